@@ -1,0 +1,495 @@
+//! The belief `b(s)` over source cells, in caller storage, and its in-place Bayes update.
+//!
+//! With the agent at cell `c`, `b(c)` is the probability `p_end` that moving there finds the
+//! source. If not found, observing `h` hits gives (paper, Eq. 2)
+//! `b'(s) = Pr(h | s) b(s) / Σ_s' Pr(h | s') b(s')` with `b'(c) = 0`. The update is computed
+//! into the normaliser first and written only if it is a usable number: an impossible
+//! observation, an underflow or a non-finite value returns an error and leaves the belief as
+//! it was, so a belief never holds NaN, negative or unnormalised values.
+//!
+//! [`Belief::successors`] gives, for one candidate move, everything the heuristics need about
+//! the successor beliefs `b'_h` without building them: `(1 - p_end) Pr(h)`, the entropy of each
+//! `b'_h` and its mean Manhattan distance to the agent. Entropies use
+//! `H(b'_h) = (ln Z_h Σ b L - Σ b L (ln b + ln L)) / (Z_h ln 2)` with `ln L` tabulated and
+//! `ln b` computed once per decision, so no logarithm is taken per cell per branch.
+//!
+//! ```
+//! use plume_runtime::{belief::Belief, case::Preset, grid::Cell, model::Likelihood};
+//! let case = Preset::IsotropicSmall.case();
+//! let mut table = vec![0.0f64; Likelihood::<f64>::table_len(&case)];
+//! let lik = Likelihood::build(&case, &mut table).unwrap();
+//! let mut storage = [0.0f64; 361];
+//! let mut belief = Belief::uniform(case.grid(), case.start(), &mut storage).unwrap();
+//! belief.observe(&lik, case.start(), 1).unwrap(); // the initial hit h0 = 1
+//! assert!((belief.p_end(Cell::new(10, 9)) - 0.0636231026563399).abs() < 1e-12);
+//! assert!((belief.entropy_bits() - 5.598729700541722).abs() < 1e-12);
+//! ```
+
+use crate::grid::{Cell, Grid};
+use crate::model::{Likelihood, MAX_HIT_VALUES};
+use crate::real::Real;
+use core::fmt;
+
+/// Probabilities at or below this are left out of entropies (as the reference does), and a
+/// hit branch whose probability is at or below it contributes nothing.
+pub const PROBABILITY_FLOOR: f64 = 1e-10;
+
+/// Why a belief operation was refused. The belief is unchanged whenever one is returned.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum BeliefError {
+    /// The storage is shorter than the grid.
+    StorageTooSmall {
+        /// Elements needed.
+        needed: usize,
+        /// Elements given.
+        given: usize,
+    },
+    /// A cell is off the grid.
+    CellOffGrid,
+    /// The hit count is not one of the model's hit values.
+    HitOutOfRange,
+    /// The likelihood table was built for another grid.
+    GridMismatch,
+    /// The observation has probability 0 under this belief.
+    ImpossibleObservation,
+    /// The normaliser underflowed: the observation is too unlikely to update on.
+    Underflow,
+    /// A value is NaN or infinite, or a probability is negative.
+    NonFinite,
+    /// The probabilities sum to 0 (nothing to normalise).
+    Empty,
+    /// The likelihood table has no `ln Pr` plane (build it with `build_with_log`).
+    MissingLogTable,
+}
+
+impl fmt::Display for BeliefError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            BeliefError::StorageTooSmall { needed, given } => {
+                write!(f, "belief storage of {given} elements, {needed} needed")
+            }
+            BeliefError::CellOffGrid => f.write_str("cell is off the grid"),
+            BeliefError::HitOutOfRange => f.write_str("hit count is out of the model's range"),
+            BeliefError::GridMismatch => f.write_str("likelihood table is for another grid"),
+            BeliefError::ImpossibleObservation => {
+                f.write_str("observation has zero probability under the belief")
+            }
+            BeliefError::Underflow => f.write_str("belief normaliser underflowed"),
+            BeliefError::NonFinite => f.write_str("non-finite or negative probability"),
+            BeliefError::Empty => f.write_str("probabilities sum to zero"),
+            BeliefError::MissingLogTable => f.write_str("likelihood table has no log plane"),
+        }
+    }
+}
+
+impl core::error::Error for BeliefError {}
+
+/// A probability distribution over source cells, with the agent's cell, in borrowed storage.
+#[derive(Debug)]
+pub struct Belief<'a, T: Real> {
+    grid: Grid,
+    agent: Cell,
+    p: &'a mut [T],
+}
+
+/// What the heuristics need about the successors of one move (see [`Belief::successors`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Successors<T: Real> {
+    /// The cell moved to.
+    pub cell: Cell,
+    /// `b(cell)`: the probability that this move finds the source.
+    pub p_end: T,
+    /// Number of hit values (entries used in the arrays below).
+    pub hit_values: usize,
+    /// `(1 - p_end) Pr(h)`: probability of not finding the source and observing `h`.
+    pub joint: [T; MAX_HIT_VALUES],
+    /// Entropy in bits of the successor belief `b'_h` (0 for a branch of negligible probability).
+    pub entropy_bits: [T; MAX_HIT_VALUES],
+    /// `Σ_s b'_h(s) |s - cell|_1` (only when asked for; 0 otherwise).
+    pub mean_distance: [T; MAX_HIT_VALUES],
+}
+
+#[inline]
+fn dot<T: Real>(a: &[T], b: &[T]) -> T {
+    // Four independent accumulators so that the loop vectorises.
+    let mut acc = [T::ZERO; 4];
+    let (a4, a_rest) = a.split_at(a.len() - a.len() % 4);
+    let (b4, b_rest) = b.split_at(a4.len());
+    for (x, y) in a4.chunks_exact(4).zip(b4.chunks_exact(4)) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut tail = T::ZERO;
+    for (&x, &y) in a_rest.iter().zip(b_rest) {
+        tail += x * y;
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+}
+
+impl<'a, T: Real> Belief<'a, T> {
+    fn checked_storage(
+        grid: Grid,
+        agent: Cell,
+        storage: &'a mut [T],
+    ) -> Result<&'a mut [T], BeliefError> {
+        if !grid.contains(agent) {
+            return Err(BeliefError::CellOffGrid);
+        }
+        let needed = grid.cells();
+        if storage.len() < needed {
+            return Err(BeliefError::StorageTooSmall {
+                needed,
+                given: storage.len(),
+            });
+        }
+        Ok(&mut storage[..needed])
+    }
+
+    /// The uniform prior `1 / (cells - 1)` on every cell but the agent's.
+    pub fn uniform(grid: Grid, agent: Cell, storage: &'a mut [T]) -> Result<Self, BeliefError> {
+        let p = Self::checked_storage(grid, agent, storage)?;
+        let value = T::ONE / T::from_f64((grid.cells() - 1) as f64);
+        p.fill(value);
+        p[grid.index(agent)] = T::ZERO;
+        Ok(Belief { grid, agent, p })
+    }
+
+    /// A belief from probabilities already in `storage` (e.g. restored after a restart): checks
+    /// that they are finite and non-negative, zeroes the agent's cell and renormalises.
+    pub fn from_storage_checked(
+        grid: Grid,
+        agent: Cell,
+        storage: &'a mut [T],
+    ) -> Result<Self, BeliefError> {
+        let p = Self::checked_storage(grid, agent, storage)?;
+        if p.iter().any(|&v| !v.is_finite() || v < T::ZERO) {
+            return Err(BeliefError::NonFinite);
+        }
+        let agent_index = grid.index(agent);
+        let total: T = p
+            .iter()
+            .enumerate()
+            .filter(|&(i, _)| i != agent_index)
+            .fold(T::ZERO, |acc, (_, &v)| acc + v);
+        if !total.is_finite() {
+            return Err(BeliefError::NonFinite);
+        }
+        if total < T::MIN_POSITIVE {
+            return Err(BeliefError::Empty);
+        }
+        p[agent_index] = T::ZERO;
+        for v in p.iter_mut() {
+            *v /= total;
+        }
+        Ok(Belief { grid, agent, p })
+    }
+
+    /// Copies `other` (same grid) into this belief's storage.
+    pub fn copy_from(&mut self, other: &Belief<'_, T>) -> Result<(), BeliefError> {
+        if other.grid != self.grid {
+            return Err(BeliefError::GridMismatch);
+        }
+        self.p.copy_from_slice(other.p);
+        self.agent = other.agent;
+        Ok(())
+    }
+
+    /// The grid.
+    pub const fn grid(&self) -> Grid {
+        self.grid
+    }
+
+    /// The agent's cell (where it last moved to).
+    pub const fn agent(&self) -> Cell {
+        self.agent
+    }
+
+    /// The probabilities, x-major (`index = x * ny + y`).
+    pub fn probabilities(&self) -> &[T] {
+        self.p
+    }
+
+    /// `b(cell)`: the probability that the source is in `cell` (0 off the grid).
+    #[inline]
+    pub fn p_end(&self, cell: Cell) -> T {
+        if self.grid.contains(cell) {
+            self.p[self.grid.index(cell)]
+        } else {
+            T::ZERO
+        }
+    }
+
+    /// The first cell (x-major order) of highest probability.
+    pub fn most_likely_cell(&self) -> Cell {
+        let mut best = 0;
+        for (i, &v) in self.p.iter().enumerate() {
+            if v > self.p[best] {
+                best = i;
+            }
+        }
+        self.grid.cell(best)
+    }
+
+    /// Entropy in bits, `-Σ b log2 b` over cells with `b > 1e-10`.
+    pub fn entropy_bits(&self) -> T {
+        let floor = T::from_f64(PROBABILITY_FLOOR);
+        let mut sum = T::ZERO;
+        for &v in self.p.iter() {
+            if v > floor {
+                sum += v * v.ln();
+            }
+        }
+        -sum / T::from_f64(core::f64::consts::LN_2)
+    }
+
+    fn check_model(&self, lik: &Likelihood<'_, T>, cell: Cell) -> Result<(), BeliefError> {
+        if lik.grid() != self.grid {
+            return Err(BeliefError::GridMismatch);
+        }
+        if !self.grid.contains(cell) {
+            return Err(BeliefError::CellOffGrid);
+        }
+        Ok(())
+    }
+
+    /// `Σ_{s ≠ cell} b(s) Pr(h | s)` for every hit value, agent at `cell`.
+    fn joint(&self, lik: &Likelihood<'_, T>, cell: Cell) -> [T; MAX_HIT_VALUES] {
+        let ny = usize::from(self.grid.ny());
+        let mut joint = [T::ZERO; MAX_HIT_VALUES];
+        for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
+            for (h, z) in joint.iter_mut().enumerate().take(lik.hit_values()) {
+                *z += dot(b_row, lik.row(h, cell, sx as u16));
+            }
+        }
+        joint
+    }
+
+    /// `Pr(h)` for an agent at `cell` that did not find the source there: the belief with
+    /// `cell` excluded, marginalised over the hit model. Entries past `hit_values` are 0.
+    pub fn hit_probabilities(
+        &self,
+        lik: &Likelihood<'_, T>,
+        cell: Cell,
+    ) -> Result<[T; MAX_HIT_VALUES], BeliefError> {
+        self.check_model(lik, cell)?;
+        let mut joint = self.joint(lik, cell);
+        let total = joint.iter().fold(T::ZERO, |acc, &z| acc + z);
+        if !(total >= T::MIN_POSITIVE) {
+            return Err(BeliefError::ImpossibleObservation);
+        }
+        for z in joint.iter_mut() {
+            *z /= total;
+        }
+        Ok(joint)
+    }
+
+    /// The agent moved to `cell`, did not find the source, and observed `hit` hits: Bayes'
+    /// rule in place. Returns the normaliser `(1 - p_end) Pr(hit)`.
+    ///
+    /// On error the belief (and the agent's cell) is unchanged.
+    pub fn observe(
+        &mut self,
+        lik: &Likelihood<'_, T>,
+        cell: Cell,
+        hit: usize,
+    ) -> Result<T, BeliefError> {
+        self.check_model(lik, cell)?;
+        if hit >= lik.hit_values() {
+            return Err(BeliefError::HitOutOfRange);
+        }
+        let ny = usize::from(self.grid.ny());
+        let mut z = T::ZERO;
+        for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
+            z += dot(b_row, lik.row(hit, cell, sx as u16));
+        }
+        if !z.is_finite() {
+            return Err(BeliefError::NonFinite);
+        }
+        if z == T::ZERO {
+            return Err(BeliefError::ImpossibleObservation);
+        }
+        if z < T::MIN_POSITIVE {
+            return Err(BeliefError::Underflow);
+        }
+        for (sx, b_row) in self.p.chunks_exact_mut(ny).enumerate() {
+            for (b, &l) in b_row.iter_mut().zip(lik.row(hit, cell, sx as u16)) {
+                *b = *b * l / z;
+            }
+        }
+        // Pr(h | r = 0) = 0 zeroes the agent's cell; make it exact whatever the table holds.
+        self.p[self.grid.index(cell)] = T::ZERO;
+        self.agent = cell;
+        Ok(z)
+    }
+
+    /// Writes `ln b` (0 where `b = 0`) into `out`, the per-decision input of [`Self::successors`].
+    pub fn log_into(&self, out: &mut [T]) -> Result<(), BeliefError> {
+        if out.len() < self.p.len() {
+            return Err(BeliefError::StorageTooSmall {
+                needed: self.p.len(),
+                given: out.len(),
+            });
+        }
+        for (o, &v) in out.iter_mut().zip(self.p.iter()) {
+            *o = if v > T::ZERO { v.ln() } else { T::ZERO };
+        }
+        Ok(())
+    }
+
+    /// Statistics of the successor beliefs of a move to `cell`, given `log_b` from
+    /// [`Self::log_into`] for this belief.
+    ///
+    /// Entropies skip cells where `b'_h <= 1e-10`, and a branch with `Pr(h) <= 1e-10` gets
+    /// entropy 0, exactly as the reference. `mean_distance` is filled when `with_distance`.
+    pub fn successors(
+        &self,
+        lik: &Likelihood<'_, T>,
+        cell: Cell,
+        log_b: &[T],
+        with_distance: bool,
+    ) -> Result<Successors<T>, BeliefError> {
+        self.check_model(lik, cell)?;
+        if !lik.has_log() {
+            return Err(BeliefError::MissingLogTable);
+        }
+        if log_b.len() < self.p.len() {
+            return Err(BeliefError::StorageTooSmall {
+                needed: self.p.len(),
+                given: log_b.len(),
+            });
+        }
+        let ny = usize::from(self.grid.ny());
+        let n = lik.hit_values();
+        let p_end = self.p_end(cell);
+        let joint = self.joint(lik, cell);
+        let floor = T::from_f64(PROBABILITY_FLOOR);
+        let not_found = T::ONE - p_end;
+
+        // Second pass: thresholded entropy sums, now that each branch's normaliser is known.
+        let mut kept = [T::ZERO; MAX_HIT_VALUES];
+        let mut kept_log = [T::ZERO; MAX_HIT_VALUES];
+        let mut weighted_distance = [T::ZERO; MAX_HIT_VALUES];
+        let mut threshold = [T::ZERO; MAX_HIT_VALUES];
+        for h in 0..n {
+            threshold[h] = joint[h] * floor;
+        }
+        for (sx, (b_row, lb_row)) in self
+            .p
+            .chunks_exact(ny)
+            .zip(log_b.chunks_exact(ny))
+            .enumerate()
+        {
+            let sx = sx as u16;
+            let dx = u32::from(sx.abs_diff(cell.x));
+            for h in 0..n {
+                let l_row = lik.row(h, cell, sx);
+                let ll_row = lik.log_row(h, cell, sx).unwrap_or(l_row);
+                let (mut k, mut kl) = (T::ZERO, T::ZERO);
+                for ((&b, &lb), (&l, &ll)) in b_row.iter().zip(lb_row).zip(l_row.iter().zip(ll_row))
+                {
+                    let bl = b * l;
+                    if bl > threshold[h] {
+                        k += bl;
+                        kl += bl * (lb + ll);
+                    }
+                }
+                kept[h] += k;
+                kept_log[h] += kl;
+                if with_distance {
+                    let mut wd = T::ZERO;
+                    for (sy, (&b, &l)) in b_row.iter().zip(l_row).enumerate() {
+                        let d = dx + u32::from((sy as u16).abs_diff(cell.y));
+                        wd += b * l * T::from_u32(d);
+                    }
+                    weighted_distance[h] += wd;
+                }
+            }
+        }
+
+        let ln2 = T::from_f64(core::f64::consts::LN_2);
+        let mut entropy_bits = [T::ZERO; MAX_HIT_VALUES];
+        let mut mean_distance = [T::ZERO; MAX_HIT_VALUES];
+        for h in 0..n {
+            let z = joint[h];
+            // The reference's branch probability is Pr(h) = z / (1 - p_end).
+            if z > floor * not_found && z >= T::MIN_POSITIVE {
+                entropy_bits[h] = (z.ln() * kept[h] - kept_log[h]) / (z * ln2);
+                mean_distance[h] = weighted_distance[h] / z;
+            } else if not_found > T::ZERO {
+                // A negligible branch is left unnormalised by the reference: entropy 0 and
+                // the distance of the unnormalised successor.
+                mean_distance[h] = weighted_distance[h] / not_found;
+            }
+        }
+        Ok(Successors {
+            cell,
+            p_end,
+            hit_values: n,
+            joint,
+            entropy_bits,
+            mean_distance,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::case::Preset;
+
+    #[test]
+    fn impossible_observation_leaves_belief_unchanged() {
+        let case = Preset::IsotropicSmall.case();
+        let mut table = [0.0f64; 3 * 37 * 37];
+        let lik = Likelihood::build(&case, &mut table).unwrap();
+        let mut storage = [0.0f64; 361];
+        let mut b = Belief::uniform(case.grid(), case.start(), &mut storage).unwrap();
+        // Put all mass on one cell; then the agent moves onto it: nothing is left to observe.
+        let target = Cell::new(10, 9);
+        let mut only = [0.0f64; 361];
+        only[case.grid().index(target)] = 1.0;
+        let mut b2 = Belief::from_storage_checked(case.grid(), case.start(), &mut only).unwrap();
+        assert_eq!(
+            b2.observe(&lik, target, 0),
+            Err(BeliefError::ImpossibleObservation)
+        );
+        assert_eq!(b2.p_end(target), 1.0);
+        assert_eq!(b2.agent(), case.start());
+        assert_eq!(
+            b.observe(&lik, case.start(), 3),
+            Err(BeliefError::HitOutOfRange)
+        );
+        assert_eq!(
+            b.observe(&lik, Cell::new(19, 0), 0),
+            Err(BeliefError::CellOffGrid)
+        );
+    }
+
+    #[test]
+    fn rejects_bad_storage() {
+        let grid = Grid::new(4, 4).unwrap();
+        let mut short = [0.0f32; 15];
+        assert!(matches!(
+            Belief::uniform(grid, Cell::new(0, 0), &mut short),
+            Err(BeliefError::StorageTooSmall {
+                needed: 16,
+                given: 15
+            })
+        ));
+        let mut nan = [0.1f32; 16];
+        nan[3] = f32::NAN;
+        assert_eq!(
+            Belief::from_storage_checked(grid, Cell::new(0, 0), &mut nan).unwrap_err(),
+            BeliefError::NonFinite
+        );
+        let mut zeros = [0.0f32; 16];
+        zeros[0] = 1.0; // only the agent's own cell
+        assert_eq!(
+            Belief::from_storage_checked(grid, Cell::new(0, 0), &mut zeros).unwrap_err(),
+            BeliefError::Empty
+        );
+    }
+}

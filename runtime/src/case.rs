@@ -1,0 +1,262 @@
+//! A search case: grid, agent start, hit model, number of hit values, `Tmax`.
+//!
+//! The paper's four benchmark cases are [`Preset`]s with stable names; any other case is built
+//! with [`Case::new`], which validates it once so that everything downstream can rely on it.
+//!
+//! ```
+//! use plume_runtime::case::Preset;
+//! let case = Preset::from_name("windy-rare").unwrap().case();
+//! assert_eq!((case.grid().nx(), case.grid().ny()), (81, 41));
+//! assert_eq!(case.hit_values(), 2);
+//! assert_eq!(case.t_max(), 10_000);
+//! ```
+
+use crate::grid::{Cell, Grid};
+use crate::model::{HitModel, MAX_HIT_VALUES, ModelError};
+use core::fmt;
+
+/// A validated search case.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Case {
+    grid: Grid,
+    start: Cell,
+    hit_model: HitModel,
+    hit_values: u8,
+    t_max: u32,
+}
+
+impl Case {
+    /// A case from its parameters. `hit_values` is `hmax + 1` (2..=[`MAX_HIT_VALUES`]); `t_max`
+    /// is the step budget after which an episode counts as a failure.
+    pub fn new(
+        grid: Grid,
+        start: Cell,
+        hit_model: HitModel,
+        hit_values: u8,
+        t_max: u32,
+    ) -> Result<Case, ModelError> {
+        hit_model.validate()?;
+        if !(2..=MAX_HIT_VALUES).contains(&usize::from(hit_values)) {
+            return Err(ModelError::BadHitValues);
+        }
+        if !grid.contains(start) {
+            return Err(ModelError::StartOffGrid);
+        }
+        if t_max == 0 {
+            return Err(ModelError::BadParameter("t_max"));
+        }
+        Ok(Case {
+            grid,
+            start,
+            hit_model,
+            hit_values,
+            t_max,
+        })
+    }
+
+    /// The number of hit values the reference derives for an isotropic model:
+    /// `ceil(mu(1) + sqrt(mu(1))) + 1`, clamped to 2..=[`MAX_HIT_VALUES`].
+    pub fn default_hit_values(hit_model: &HitModel) -> u8 {
+        let mu1 = hit_model.mean_hits(1, 0);
+        let n = libm::ceil(mu1 + libm::sqrt(mu1)) + 1.0;
+        (n as usize).clamp(2, MAX_HIT_VALUES) as u8
+    }
+
+    /// The grid.
+    pub const fn grid(&self) -> Grid {
+        self.grid
+    }
+
+    /// The agent's start cell.
+    pub const fn start(&self) -> Cell {
+        self.start
+    }
+
+    /// The hit model.
+    pub const fn hit_model(&self) -> &HitModel {
+        &self.hit_model
+    }
+
+    /// Number of hit values, `hmax + 1`.
+    pub const fn hit_values(&self) -> usize {
+        self.hit_values as usize
+    }
+
+    /// The step budget: an episode still searching at `t_max` steps is a failure.
+    pub const fn t_max(&self) -> u32 {
+        self.t_max
+    }
+
+    /// Whether an episode is cut short, as a failure, when the agent oscillates between two
+    /// cells for more than [`STUCK_STEPS`] steps (the reference does this on isotropic cases).
+    pub const fn detects_stuck(&self) -> bool {
+        self.hit_model.is_isotropic()
+    }
+}
+
+/// An agent whose position two steps ago equals its current one for more than this many
+/// consecutive steps is stuck (isotropic cases).
+pub const STUCK_STEPS: u32 = 8;
+
+/// Preset grids, checked at compile time.
+const fn preset_grid(nx: u16, ny: u16) -> Grid {
+    match Grid::new(nx, ny) {
+        Some(grid) => grid,
+        None => panic!("invalid preset grid"),
+    }
+}
+const GRID_19X19: Grid = preset_grid(19, 19);
+const GRID_53X53: Grid = preset_grid(53, 53);
+const GRID_81X41: Grid = preset_grid(81, 41);
+
+/// The paper's four benchmark cases.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Preset {
+    /// 19x19, isotropic, `λ/Δx = 1`, `RΔt = 1`, 3 hit values, `Tmax = 642`.
+    IsotropicSmall,
+    /// 53x53, isotropic, `λ/Δx = 3`, `RΔt = 2`, 4 hit values, `Tmax = 2188`.
+    IsotropicLarge,
+    /// 81x41, windy, `R̄ = 2.5`, `V̄ = 2`, `τ̄ = 150`, 2 hit values, `Tmax = 10000`.
+    WindyDetections,
+    /// 81x41, windy, `R̄ = 0.25` (almost no detections), otherwise as `WindyDetections`.
+    WindyRare,
+}
+
+impl Preset {
+    /// Every preset, in the paper's order.
+    pub const ALL: [Preset; 4] = [
+        Preset::IsotropicSmall,
+        Preset::IsotropicLarge,
+        Preset::WindyDetections,
+        Preset::WindyRare,
+    ];
+
+    /// The stable name (`isotropic-small`, `isotropic-large`, `windy-detections`, `windy-rare`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            Preset::IsotropicSmall => "isotropic-small",
+            Preset::IsotropicLarge => "isotropic-large",
+            Preset::WindyDetections => "windy-detections",
+            Preset::WindyRare => "windy-rare",
+        }
+    }
+
+    /// The preset with this stable name.
+    pub fn from_name(name: &str) -> Option<Preset> {
+        Preset::ALL.into_iter().find(|p| p.name() == name)
+    }
+
+    /// The case.
+    pub fn case(self) -> Case {
+        let (grid, start, hit_model, hit_values, t_max) = match self {
+            Preset::IsotropicSmall => (
+                GRID_19X19,
+                (9, 9),
+                HitModel::Isotropic {
+                    lambda_over_dx: 1.0,
+                    r_dt: 1.0,
+                },
+                3,
+                642,
+            ),
+            Preset::IsotropicLarge => (
+                GRID_53X53,
+                (26, 26),
+                HitModel::Isotropic {
+                    lambda_over_dx: 3.0,
+                    r_dt: 2.0,
+                },
+                4,
+                2188,
+            ),
+            Preset::WindyDetections => (
+                GRID_81X41,
+                (65, 20),
+                HitModel::Windy {
+                    r_bar: 2.5,
+                    v_bar: 2.0,
+                    tau_bar: 150.0,
+                },
+                2,
+                10_000,
+            ),
+            Preset::WindyRare => (
+                GRID_81X41,
+                (65, 20),
+                HitModel::Windy {
+                    r_bar: 0.25,
+                    v_bar: 2.0,
+                    tau_bar: 150.0,
+                },
+                2,
+                10_000,
+            ),
+        };
+        Case {
+            grid,
+            start: Cell::new(start.0, start.1),
+            hit_model,
+            hit_values,
+            t_max,
+        }
+    }
+}
+
+impl fmt::Display for Preset {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for p in Preset::ALL {
+            assert_eq!(Preset::from_name(p.name()), Some(p));
+            let c = p.case();
+            assert_eq!(
+                Case::new(c.grid, c.start, c.hit_model, c.hit_values, c.t_max),
+                Ok(c)
+            );
+        }
+        assert_eq!(Preset::from_name("isotropic"), None);
+    }
+
+    #[test]
+    fn derived_hit_values_match_presets() {
+        for p in [Preset::IsotropicSmall, Preset::IsotropicLarge] {
+            let c = p.case();
+            assert_eq!(
+                usize::from(Case::default_hit_values(c.hit_model())),
+                c.hit_values()
+            );
+        }
+    }
+
+    #[test]
+    fn rejects_bad_parameters() {
+        let grid = Grid::new(7, 7).unwrap();
+        let bad = HitModel::Isotropic {
+            lambda_over_dx: f64::NAN,
+            r_dt: 1.0,
+        };
+        assert!(Case::new(grid, Cell::new(3, 3), bad, 3, 100).is_err());
+        let good = HitModel::Isotropic {
+            lambda_over_dx: 1.0,
+            r_dt: 1.0,
+        };
+        assert_eq!(
+            Case::new(grid, Cell::new(7, 3), good, 3, 100),
+            Err(ModelError::StartOffGrid)
+        );
+        assert_eq!(
+            Case::new(grid, Cell::new(3, 3), good, 1, 100),
+            Err(ModelError::BadHitValues)
+        );
+    }
+}

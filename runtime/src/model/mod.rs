@@ -1,0 +1,344 @@
+//! The hit model `Pr(h | r)`: mean hit rate `mu(r)` and Poisson hits lumped at `hmax`.
+//!
+//! With `r = agent - source` (in cells) and `d = |r|`:
+//! - isotropic (2D): `mu(r) = R Δt / ln(2λ/Δx) · K0(d / λ)`;
+//! - windy (3D kernel, wind toward +x): `mu(r) = R̄ / d · exp(V̄ r_x / 2 - d / λ̄)`, with
+//!   `λ̄ = sqrt((τ̄ / V̄²) / (1 + τ̄ / 4))`.
+//!
+//! Hits are Poisson(`mu`) clipped at `hmax`: `Pr(h) = mu^h e^{-mu} / h!` for `h < hmax` and
+//! `Pr(hmax) = 1 - Σ_{h<hmax} Pr(h)` (by subtraction, as the reference). At `r = 0` the agent is
+//! on the source, the "found" event, and every `Pr(h | 0)` is 0.
+//!
+//! [`Likelihood`] tabulates `Pr(h | r)` (and optionally `ln Pr(h | r)`) over all
+//! `(2nx-1)(2ny-1)` offsets in caller storage, laid out so that the likelihoods of one row of
+//! source cells, seen from a given agent cell, are one contiguous slice.
+//!
+//! ```
+//! use plume_runtime::{case::Preset, grid::Cell, model::Likelihood};
+//! let case = Preset::IsotropicSmall.case();
+//! let mut table = [0.0f64; Likelihood::<f64>::table_len_for(19, 19, 3)];
+//! let lik = Likelihood::build(&case, &mut table).unwrap();
+//! let p = lik.get(0, Cell::new(10, 9), Cell::new(9, 9)); // Pr(h = 0 | r = (1, 0))
+//! assert!((p - 0.5447600431114631).abs() < 1e-12);
+//! ```
+
+pub mod bessel;
+
+use crate::case::Case;
+use crate::grid::{Cell, Grid};
+use crate::real::Real;
+use core::fmt;
+
+/// The most hit values (`hmax + 1`) a case may have.
+pub const MAX_HIT_VALUES: usize = 16;
+
+/// How odor hits depend on the offset between agent and source.
+#[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum HitModel {
+    /// No mean wind, 2D dispersion: `mu = R Δt / ln(2λ/Δx) · K0(d / λ)`.
+    Isotropic {
+        /// Dispersion length over cell size, `λ / Δx` (> 0.5 so that `ln(2λ/Δx) > 0`).
+        lambda_over_dx: f64,
+        /// Source rate times sniff duration, `R Δt` (> 0).
+        r_dt: f64,
+    },
+    /// Mean wind toward +x, 3D dispersion seen on the 2D grid.
+    Windy {
+        /// `R̄ = R Δt / 2` (> 0).
+        r_bar: f64,
+        /// `V̄ = V Δx / D` (>= 0).
+        v_bar: f64,
+        /// `τ̄ = V² τ / D` (> 0).
+        tau_bar: f64,
+    },
+}
+
+/// Why a hit model or case was rejected.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum ModelError {
+    /// A parameter is not finite or out of its range (see [`HitModel`]).
+    BadParameter(&'static str),
+    /// The number of hit values is below 2 or above [`MAX_HIT_VALUES`].
+    BadHitValues,
+    /// The agent's start cell is off the grid.
+    StartOffGrid,
+    /// A storage slice is shorter than the table needs.
+    StorageTooSmall {
+        /// Elements needed.
+        needed: usize,
+        /// Elements given.
+        given: usize,
+    },
+}
+
+impl fmt::Display for ModelError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            ModelError::BadParameter(name) => {
+                write!(f, "hit-model parameter {name} is out of range")
+            }
+            ModelError::BadHitValues => {
+                write!(f, "number of hit values must be in 2..={MAX_HIT_VALUES}")
+            }
+            ModelError::StartOffGrid => f.write_str("agent start cell is off the grid"),
+            ModelError::StorageTooSmall { needed, given } => {
+                write!(f, "storage of {given} elements, {needed} needed")
+            }
+        }
+    }
+}
+
+impl core::error::Error for ModelError {}
+
+impl HitModel {
+    /// Checks that every parameter is finite and in range.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        let ok = |v: f64, min_exclusive: f64| v.is_finite() && v > min_exclusive;
+        match *self {
+            HitModel::Isotropic {
+                lambda_over_dx,
+                r_dt,
+            } => {
+                if !ok(lambda_over_dx, 0.5) {
+                    return Err(ModelError::BadParameter("lambda_over_dx"));
+                }
+                if !ok(r_dt, 0.0) {
+                    return Err(ModelError::BadParameter("r_dt"));
+                }
+            }
+            HitModel::Windy {
+                r_bar,
+                v_bar,
+                tau_bar,
+            } => {
+                if !ok(r_bar, 0.0) {
+                    return Err(ModelError::BadParameter("r_bar"));
+                }
+                if !(v_bar.is_finite() && v_bar >= 0.0) {
+                    return Err(ModelError::BadParameter("v_bar"));
+                }
+                if !ok(tau_bar, 0.0) {
+                    return Err(ModelError::BadParameter("tau_bar"));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// True for the isotropic model (no preferred direction).
+    pub const fn is_isotropic(&self) -> bool {
+        matches!(self, HitModel::Isotropic { .. })
+    }
+
+    /// The windy model's dispersion length `λ̄` in cells (`None` when isotropic).
+    pub fn lambda_bar(&self) -> Option<f64> {
+        match *self {
+            HitModel::Windy { v_bar, tau_bar, .. } => Some(libm::sqrt(
+                (tau_bar / (v_bar * v_bar)) / (1.0 + tau_bar / 4.0),
+            )),
+            HitModel::Isotropic { .. } => None,
+        }
+    }
+
+    /// Mean number of hits `mu(r)` at offset `r = agent - source`; 0 at `r = 0`.
+    pub fn mean_hits(&self, rx: i32, ry: i32) -> f64 {
+        if rx == 0 && ry == 0 {
+            return 0.0;
+        }
+        let (fx, fy) = (f64::from(rx), f64::from(ry));
+        let d = libm::sqrt(fx * fx + fy * fy);
+        match *self {
+            HitModel::Isotropic {
+                lambda_over_dx,
+                r_dt,
+            } => r_dt / libm::log(2.0 * lambda_over_dx) * bessel::k0(d / lambda_over_dx),
+            HitModel::Windy { r_bar, v_bar, .. } => {
+                let lambda_bar = self.lambda_bar().unwrap_or(1.0);
+                r_bar / d * libm::exp(0.5 * v_bar * fx - d / lambda_bar)
+            }
+        }
+    }
+}
+
+/// Poisson probabilities of `0..hit_values` hits with mean `mu`, the last value lumping every
+/// count `>= hmax` (by subtraction). Entries from `hit_values` on are left at 0.
+pub fn lumped_poisson(mu: f64, hit_values: usize) -> [f64; MAX_HIT_VALUES] {
+    let mut pr = [0.0; MAX_HIT_VALUES];
+    let n = hit_values.clamp(1, MAX_HIT_VALUES);
+    let mut term = libm::exp(-mu);
+    let mut below = 0.0;
+    for (h, p) in pr.iter_mut().enumerate().take(n - 1) {
+        if h > 0 {
+            term *= mu / h as f64;
+        }
+        *p = term;
+        below += term;
+    }
+    pr[n - 1] = 1.0 - below;
+    pr
+}
+
+/// `Pr(h | r)` over every offset, in caller storage, with an optional `ln Pr(h | r)` table.
+///
+/// Layout: `table[(h * (2nx-1) + ux + nx-1) * (2ny-1) + uy + ny-1]` with `u = source - agent`,
+/// so that [`Likelihood::row`] is a slice. Where `Pr = 0` the log table holds 0 (the product
+/// with the zero likelihood vanishes either way, and no NaN can appear).
+#[derive(Clone, Copy, Debug)]
+pub struct Likelihood<'a, T: Real> {
+    grid: Grid,
+    hit_values: usize,
+    table: &'a [T],
+    log_table: Option<&'a [T]>,
+}
+
+impl<'a, T: Real> Likelihood<'a, T> {
+    /// Elements of storage one table needs for an `nx` by `ny` grid and `hit_values` hits.
+    pub const fn table_len_for(nx: usize, ny: usize, hit_values: usize) -> usize {
+        hit_values * (2 * nx - 1) * (2 * ny - 1)
+    }
+
+    /// Elements of storage one table needs for `case`.
+    pub fn table_len(case: &Case) -> usize {
+        Self::table_len_for(
+            usize::from(case.grid().nx()),
+            usize::from(case.grid().ny()),
+            case.hit_values(),
+        )
+    }
+
+    /// Tabulates `Pr(h | r)` for `case` into `table` (the first [`Self::table_len`] elements).
+    pub fn build(case: &Case, table: &'a mut [T]) -> Result<Self, ModelError> {
+        Self::fill(case, table, None)
+    }
+
+    /// Tabulates `Pr(h | r)` into `table` and `ln Pr(h | r)` into `log_table`, as infotaxis needs.
+    pub fn build_with_log(
+        case: &Case,
+        table: &'a mut [T],
+        log_table: &'a mut [T],
+    ) -> Result<Self, ModelError> {
+        Self::fill(case, table, Some(log_table))
+    }
+
+    fn fill(
+        case: &Case,
+        table: &'a mut [T],
+        mut log_table: Option<&'a mut [T]>,
+    ) -> Result<Self, ModelError> {
+        let needed = Self::table_len(case);
+        for given in [Some(table.len()), log_table.as_ref().map(|t| t.len())]
+            .into_iter()
+            .flatten()
+        {
+            if given < needed {
+                return Err(ModelError::StorageTooSmall { needed, given });
+            }
+        }
+        let grid = case.grid();
+        let (nx, ny) = (i32::from(grid.nx()), i32::from(grid.ny()));
+        let (wx, wy) = (2 * nx - 1, 2 * ny - 1);
+        let hit_values = case.hit_values();
+        let plane = (wx * wy) as usize;
+        for ix in 0..wx {
+            for iy in 0..wy {
+                // u = source - agent, r = agent - source = -u.
+                let (ux, uy) = (ix - (nx - 1), iy - (ny - 1));
+                let offset = (ix * wy + iy) as usize;
+                let pr = if ux == 0 && uy == 0 {
+                    [0.0; MAX_HIT_VALUES]
+                } else {
+                    lumped_poisson(case.hit_model().mean_hits(-ux, -uy), hit_values)
+                };
+                for (h, &p) in pr.iter().enumerate().take(hit_values) {
+                    // Rounding in the lumped subtraction can leave -1e-17; a likelihood is >= 0.
+                    let p = if p > 0.0 { p } else { 0.0 };
+                    table[h * plane + offset] = T::from_f64(p);
+                    if let Some(log) = log_table.as_deref_mut() {
+                        log[h * plane + offset] = if p > 0.0 {
+                            T::from_f64(libm::log(p))
+                        } else {
+                            T::ZERO
+                        };
+                    }
+                }
+            }
+        }
+        Ok(Likelihood {
+            grid,
+            hit_values,
+            table: &table[..needed],
+            log_table: log_table.map(|t| &t[..needed]),
+        })
+    }
+
+    /// The grid the table was built for.
+    pub const fn grid(&self) -> Grid {
+        self.grid
+    }
+
+    /// Number of hit values, `hmax + 1`.
+    pub const fn hit_values(&self) -> usize {
+        self.hit_values
+    }
+
+    /// True if the `ln Pr` table was built.
+    pub const fn has_log(&self) -> bool {
+        self.log_table.is_some()
+    }
+
+    #[inline]
+    fn row_start(&self, hit: usize, agent: Cell, source_x: u16) -> usize {
+        let (nx, ny) = (usize::from(self.grid.nx()), usize::from(self.grid.ny()));
+        let (wx, wy) = (2 * nx - 1, 2 * ny - 1);
+        let ix = usize::from(source_x) + nx - 1 - usize::from(agent.x);
+        (hit * wx + ix) * wy + ny - 1 - usize::from(agent.y)
+    }
+
+    /// `Pr(hit | source)` for the sources `(source_x, 0..ny)` seen from `agent`.
+    ///
+    /// The caller keeps `hit < hit_values()` and both cells on the grid.
+    #[inline]
+    pub fn row(&self, hit: usize, agent: Cell, source_x: u16) -> &'a [T] {
+        let start = self.row_start(hit, agent, source_x);
+        &self.table[start..start + usize::from(self.grid.ny())]
+    }
+
+    /// `ln Pr(hit | source)` for the sources `(source_x, 0..ny)` (0 where `Pr = 0`); `None` if
+    /// the table was built without logs.
+    #[inline]
+    pub fn log_row(&self, hit: usize, agent: Cell, source_x: u16) -> Option<&'a [T]> {
+        let start = self.row_start(hit, agent, source_x);
+        self.log_table
+            .map(|t| &t[start..start + usize::from(self.grid.ny())])
+    }
+
+    /// `Pr(hit | source)` for an agent at `agent`.
+    #[inline]
+    pub fn get(&self, hit: usize, agent: Cell, source: Cell) -> T {
+        self.row(hit, agent, source.x)[usize::from(source.y)]
+    }
+
+    /// Bytes of one table for `case` with elements of type `T`.
+    pub fn table_bytes(case: &Case) -> usize {
+        Self::table_len(case) * core::mem::size_of::<T>()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lumped_poisson_sums_to_one() {
+        for &mu in &[0.0, 1e-20, 1e-3, 0.6, 3.0, 40.0] {
+            let pr = lumped_poisson(mu, 4);
+            let total: f64 = pr.iter().sum();
+            assert!((total - 1.0).abs() < 1e-15, "mu {mu}: {total}");
+            assert!(pr[4..].iter().all(|&p| p == 0.0));
+        }
+        assert_eq!(lumped_poisson(0.0, 3)[0], 1.0);
+    }
+}

@@ -1,0 +1,162 @@
+//! Infotaxis (Vergassola, Villermaux & Shraiman, 2007) and space-aware infotaxis (Loisy &
+//! Eloy, 2022).
+//!
+//! For a move to cell `c` with `p_end = b(c)` and successor beliefs `b'_h`:
+//! - infotaxis minimises the expected entropy `(1 - p_end) Σ_h Pr(h) H(b'_h)` (the found
+//!   branch has entropy 0); its score is reported minus the current entropy, as the reference;
+//! - space-aware infotaxis minimises `Σ_h (1 - p_end) Pr(h) f(D_h + 2^(H_h - 1) - 1/2)` with
+//!   `D_h` the mean Manhattan distance from `c` under `b'_h`, `f = log2` where its argument is
+//!   positive and the identity otherwise.
+//!
+//! A move with `p_end > 1 - 1e-10` scores `-1e-10` (minus the current entropy for infotaxis),
+//! which makes it the choice. Scratch: `grid.cells()` elements holding `ln b` for one decision.
+
+use super::{ActionScores, Policy, PolicyError, check_scratch, first_minimum, legal_moves};
+use crate::belief::{Belief, BeliefError, PROBABILITY_FLOOR, Successors};
+use crate::grid::{Action, Grid};
+use crate::model::Likelihood;
+use crate::real::Real;
+
+/// Shared state of the two entropy-based heuristics: the tables and the `ln b` scratch.
+#[derive(Debug)]
+struct EntropyKernel<'a, T: Real> {
+    lik: Likelihood<'a, T>,
+    log_b: &'a mut [T],
+}
+
+impl<'a, T: Real> EntropyKernel<'a, T> {
+    fn new(lik: Likelihood<'a, T>, scratch: &'a mut [T]) -> Result<Self, PolicyError> {
+        if !lik.has_log() {
+            return Err(PolicyError::Belief(BeliefError::MissingLogTable));
+        }
+        check_scratch(scratch, lik.grid().cells())?;
+        Ok(EntropyKernel {
+            lik,
+            log_b: scratch,
+        })
+    }
+
+    /// `ln b` into scratch; returns the current entropy in bits (same floor as the belief's).
+    fn prepare(&mut self, belief: &Belief<'_, T>) -> Result<T, PolicyError> {
+        belief.log_into(self.log_b)?;
+        let floor = T::from_f64(PROBABILITY_FLOOR);
+        let mut sum = T::ZERO;
+        for (&b, &lb) in belief.probabilities().iter().zip(self.log_b.iter()) {
+            if b > floor {
+                sum += b * lb;
+            }
+        }
+        Ok(-sum / T::from_f64(core::f64::consts::LN_2))
+    }
+
+    /// The score of each legal move, from the successors of that move.
+    fn scores(
+        &mut self,
+        belief: &Belief<'_, T>,
+        with_distance: bool,
+        score: impl Fn(&Successors<T>) -> T,
+    ) -> Result<(ActionScores<T>, T), PolicyError> {
+        let entropy = self.prepare(belief)?;
+        let near_certain = T::ONE - T::from_f64(PROBABILITY_FLOOR);
+        let mut scores = [None; 4];
+        for (slot, cell) in scores
+            .iter_mut()
+            .zip(legal_moves(belief.grid(), belief.agent()))
+        {
+            let Some(cell) = cell else { continue };
+            *slot = Some(if belief.p_end(cell) > near_certain {
+                -T::from_f64(PROBABILITY_FLOOR)
+            } else {
+                score(&belief.successors(&self.lik, cell, self.log_b, with_distance)?)
+            });
+        }
+        Ok((scores, entropy))
+    }
+}
+
+/// Infotaxis: the move that minimises the expected entropy of the next belief.
+#[derive(Debug)]
+pub struct Infotaxis<'a, T: Real> {
+    kernel: EntropyKernel<'a, T>,
+}
+
+impl<'a, T: Real> Infotaxis<'a, T> {
+    /// Scratch elements a decision needs on `grid`.
+    pub const fn scratch_len(grid: Grid) -> usize {
+        grid.cells()
+    }
+
+    /// Infotaxis over `lik` (built with its log plane) with `scratch` for `ln b`.
+    pub fn new(lik: Likelihood<'a, T>, scratch: &'a mut [T]) -> Result<Self, PolicyError> {
+        Ok(Infotaxis {
+            kernel: EntropyKernel::new(lik, scratch)?,
+        })
+    }
+
+    /// Expected entropy after each legal move minus the current entropy, in bits.
+    pub fn scores(&mut self, belief: &Belief<'_, T>) -> Result<ActionScores<T>, PolicyError> {
+        let (mut scores, entropy) = self.kernel.scores(belief, false, |s| {
+            let mut expected = T::ZERO;
+            for h in 0..s.hit_values {
+                expected += s.joint[h] * s.entropy_bits[h];
+            }
+            expected
+        })?;
+        for s in scores.iter_mut().flatten() {
+            *s -= entropy;
+        }
+        Ok(scores)
+    }
+}
+
+impl<T: Real> Policy<T> for Infotaxis<'_, T> {
+    fn choose(&mut self, belief: &Belief<'_, T>) -> Result<Action, PolicyError> {
+        first_minimum(&self.scores(belief)?)
+    }
+}
+
+/// Space-aware infotaxis: entropy and distance combined into a proxy of the remaining time.
+#[derive(Debug)]
+pub struct SpaceAwareInfotaxis<'a, T: Real> {
+    kernel: EntropyKernel<'a, T>,
+}
+
+impl<'a, T: Real> SpaceAwareInfotaxis<'a, T> {
+    /// Scratch elements a decision needs on `grid`.
+    pub const fn scratch_len(grid: Grid) -> usize {
+        grid.cells()
+    }
+
+    /// Space-aware infotaxis over `lik` (built with its log plane) with `scratch` for `ln b`.
+    pub fn new(lik: Likelihood<'a, T>, scratch: &'a mut [T]) -> Result<Self, PolicyError> {
+        Ok(SpaceAwareInfotaxis {
+            kernel: EntropyKernel::new(lik, scratch)?,
+        })
+    }
+
+    /// The objective of each legal move (lower is better).
+    pub fn scores(&mut self, belief: &Belief<'_, T>) -> Result<ActionScores<T>, PolicyError> {
+        let half = T::from_f64(0.5);
+        let ln2 = T::from_f64(core::f64::consts::LN_2);
+        let (scores, _) = self.kernel.scores(belief, true, |s| {
+            let mut expected = T::ZERO;
+            for h in 0..s.hit_values {
+                let value = s.mean_distance[h] + (s.entropy_bits[h] - T::ONE).exp2() - half;
+                let value = if value > T::ZERO {
+                    value.ln() / ln2
+                } else {
+                    value
+                };
+                expected += s.joint[h] * value;
+            }
+            expected
+        })?;
+        Ok(scores)
+    }
+}
+
+impl<T: Real> Policy<T> for SpaceAwareInfotaxis<'_, T> {
+    fn choose(&mut self, belief: &Belief<'_, T>) -> Result<Action, PolicyError> {
+        first_minimum(&self.scores(belief)?)
+    }
+}

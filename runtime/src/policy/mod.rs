@@ -1,0 +1,170 @@
+//! Policies: a map from the belief to the next move, behind one [`Policy`] trait.
+//!
+//! Heuristics score each legal move (moves off the grid are excluded) and take the first
+//! action whose score is within [`Real::TIE_TOLERANCE`] of the best, as the reference does.
+//! Policies that need working memory take it from the caller at construction (`scratch_len`
+//! says how much), so a decision never allocates.
+//!
+//! ```
+//! use plume_runtime::{case::Preset, model::Likelihood, policy::{Infotaxis, Policy}, prior};
+//! let case = Preset::IsotropicSmall.case();
+//! let n = Likelihood::<f64>::table_len(&case);
+//! let (mut table, mut logs) = (vec![0.0; n], vec![0.0; n]);
+//! let lik = Likelihood::build_with_log(&case, &mut table, &mut logs).unwrap();
+//! let mut storage = vec![0.0; case.grid().cells()];
+//! let belief = prior::initial_belief(&case, &lik, 1, &mut storage).unwrap();
+//! let mut scratch = vec![0.0; Infotaxis::<f64>::scratch_len(case.grid())];
+//! let mut policy = Infotaxis::new(lik, &mut scratch).unwrap();
+//! assert_eq!(policy.choose(&belief).unwrap().index(), 0);
+//! ```
+
+mod infotaxis;
+mod simple;
+
+pub use infotaxis::{Infotaxis, SpaceAwareInfotaxis};
+pub use simple::{Greedy, MeanDistance, MostLikelyState, RandomWalk};
+
+use crate::belief::{Belief, BeliefError};
+use crate::grid::{Action, Cell, Grid};
+use crate::real::Real;
+use core::fmt;
+
+/// Why a policy could not decide.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+#[non_exhaustive]
+pub enum PolicyError {
+    /// The belief and the policy's tables disagree, or a belief computation failed.
+    Belief(BeliefError),
+    /// Scratch memory shorter than `scratch_len`.
+    ScratchTooSmall {
+        /// Elements needed.
+        needed: usize,
+        /// Elements given.
+        given: usize,
+    },
+    /// Every move leaves the grid (cannot happen on a valid grid).
+    NoLegalMove,
+}
+
+impl From<BeliefError> for PolicyError {
+    fn from(e: BeliefError) -> Self {
+        PolicyError::Belief(e)
+    }
+}
+
+impl fmt::Display for PolicyError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PolicyError::Belief(e) => write!(f, "belief: {e}"),
+            PolicyError::ScratchTooSmall { needed, given } => {
+                write!(f, "policy scratch of {given} elements, {needed} needed")
+            }
+            PolicyError::NoLegalMove => f.write_str("no legal move"),
+        }
+    }
+}
+
+impl core::error::Error for PolicyError {}
+
+/// A policy: chooses the next move from the current belief.
+pub trait Policy<T: Real> {
+    /// The move to make from `belief` (whose agent cell is the current position).
+    fn choose(&mut self, belief: &Belief<'_, T>) -> Result<Action, PolicyError>;
+}
+
+/// A score per action; `None` for a move off the grid.
+pub type ActionScores<T> = [Option<T>; 4];
+
+/// The legal moves from `agent`: the cell each reaches, `None` off the grid.
+pub fn legal_moves(grid: Grid, agent: Cell) -> [Option<Cell>; 4] {
+    Action::ALL.map(|a| grid.step(agent, a))
+}
+
+/// The first action whose score is within `T::TIE_TOLERANCE` of the minimum.
+pub fn first_minimum<T: Real>(scores: &ActionScores<T>) -> Result<Action, PolicyError> {
+    let best = scores
+        .iter()
+        .flatten()
+        .copied()
+        .fold(None, |acc: Option<T>, s| match acc {
+            Some(m) if m <= s => Some(m),
+            _ => Some(s),
+        })
+        .ok_or(PolicyError::NoLegalMove)?;
+    Action::ALL
+        .into_iter()
+        .zip(scores.iter())
+        .find(|(_, s)| s.is_some_and(|s| (s - best).abs() < T::TIE_TOLERANCE))
+        .map(|(a, _)| a)
+        .ok_or(PolicyError::NoLegalMove)
+}
+
+pub(crate) fn check_scratch<T>(scratch: &[T], needed: usize) -> Result<(), PolicyError> {
+    if scratch.len() < needed {
+        Err(PolicyError::ScratchTooSmall {
+            needed,
+            given: scratch.len(),
+        })
+    } else {
+        Ok(())
+    }
+}
+
+/// The heuristic policies by stable name, for configuration files and command lines.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Heuristic {
+    /// [`Infotaxis`].
+    Infotaxis,
+    /// [`SpaceAwareInfotaxis`].
+    SpaceAwareInfotaxis,
+    /// [`Greedy`].
+    Greedy,
+    /// [`MeanDistance`].
+    MeanDistance,
+    /// [`MostLikelyState`].
+    MostLikelyState,
+    /// [`RandomWalk`].
+    RandomWalk,
+}
+
+impl Heuristic {
+    /// Every heuristic.
+    pub const ALL: [Heuristic; 6] = [
+        Heuristic::Infotaxis,
+        Heuristic::SpaceAwareInfotaxis,
+        Heuristic::Greedy,
+        Heuristic::MeanDistance,
+        Heuristic::MostLikelyState,
+        Heuristic::RandomWalk,
+    ];
+
+    /// The stable name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Heuristic::Infotaxis => "infotaxis",
+            Heuristic::SpaceAwareInfotaxis => "space-aware-infotaxis",
+            Heuristic::Greedy => "greedy",
+            Heuristic::MeanDistance => "mean-distance",
+            Heuristic::MostLikelyState => "most-likely-state",
+            Heuristic::RandomWalk => "random-walk",
+        }
+    }
+
+    /// The heuristic with this stable name.
+    pub fn from_name(name: &str) -> Option<Heuristic> {
+        Heuristic::ALL.into_iter().find(|h| h.name() == name)
+    }
+
+    /// True if the policy needs the `ln Pr` likelihood plane and `grid.cells()` of scratch.
+    pub const fn needs_log_table(self) -> bool {
+        matches!(self, Heuristic::Infotaxis | Heuristic::SpaceAwareInfotaxis)
+    }
+}
+
+impl fmt::Display for Heuristic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
