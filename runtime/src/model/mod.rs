@@ -18,7 +18,7 @@
 //! let case = Preset::IsotropicSmall.case();
 //! let mut table = [0.0f64; Likelihood::<f64>::table_len_for(19, 19, 3)];
 //! let lik = Likelihood::build(&case, &mut table).unwrap();
-//! let p = lik.get(0, Cell::new(10, 9), Cell::new(9, 9)); // Pr(h = 0 | r = (1, 0))
+//! let p = lik.get(0, Cell::new(10, 9), Cell::new(9, 9)).unwrap(); // Pr(h = 0 | r = (1, 0))
 //! assert!((p - 0.5447600431114631).abs() < 1e-12);
 //! ```
 
@@ -299,26 +299,39 @@ impl<'a, T: Real> Likelihood<'a, T> {
 
     /// `Pr(hit | source)` for the sources `(source_x, 0..ny)` seen from `agent`.
     ///
-    /// The caller keeps `hit < hit_values()` and both cells on the grid.
+    /// Crate-internal: callers have checked `hit < hit_values()` and both cells on the grid.
     #[inline]
-    pub fn row(&self, hit: usize, agent: Cell, source_x: u16) -> &'a [T] {
+    pub(crate) fn row(&self, hit: usize, agent: Cell, source_x: u16) -> &'a [T] {
         let start = self.row_start(hit, agent, source_x);
         &self.table[start..start + usize::from(self.grid.ny())]
     }
 
     /// `ln Pr(hit | source)` for the sources `(source_x, 0..ny)` (0 where `Pr = 0`); `None` if
-    /// the table was built without logs.
+    /// the table was built without logs. Same contract as [`Self::row`].
     #[inline]
-    pub fn log_row(&self, hit: usize, agent: Cell, source_x: u16) -> Option<&'a [T]> {
+    pub(crate) fn log_row(&self, hit: usize, agent: Cell, source_x: u16) -> Option<&'a [T]> {
         let start = self.row_start(hit, agent, source_x);
-        self.log_table
-            .map(|t| &t[start..start + usize::from(self.grid.ny())])
+        self.log_table.map(|t| &t[start..start + usize::from(self.grid.ny())])
     }
 
-    /// `Pr(hit | source)` for an agent at `agent`.
+    /// `Pr(hit | source)` for an agent at `agent`; `None` if a cell is off the grid or `hit`
+    /// is not a hit value.
     #[inline]
-    pub fn get(&self, hit: usize, agent: Cell, source: Cell) -> T {
-        self.row(hit, agent, source.x)[usize::from(source.y)]
+    pub fn get(&self, hit: usize, agent: Cell, source: Cell) -> Option<T> {
+        if hit >= self.hit_values || !self.grid.contains(agent) || !self.grid.contains(source) {
+            return None;
+        }
+        Some(self.row(hit, agent, source.x)[usize::from(source.y)])
+    }
+
+    /// `Pr(h | source)` for every hit value (entries from `hit_values()` on are 0); `None` if
+    /// a cell is off the grid. What a simulator samples a hit from, given the true source.
+    pub fn hit_probabilities(&self, agent: Cell, source: Cell) -> Option<[T; MAX_HIT_VALUES]> {
+        let mut pr = [T::ZERO; MAX_HIT_VALUES];
+        for (h, p) in pr.iter_mut().enumerate().take(self.hit_values) {
+            *p = self.get(h, agent, source)?;
+        }
+        Some(pr)
     }
 
     /// Bytes of one table for `case` with elements of type `T`.

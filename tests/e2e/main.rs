@@ -1,0 +1,6 @@
+//! plume's end-to-end tests: one binary, one module per concern.
+
+mod belief_invariants;
+mod bessel;
+mod reference_model;
+mod reference_policies;
