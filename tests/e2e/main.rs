@@ -2,5 +2,6 @@
 
 mod belief_invariants;
 mod bessel;
+mod evaluator;
 mod reference_model;
 mod reference_policies;

@@ -65,6 +65,8 @@ pub enum ModelError {
     BadHitValues,
     /// The agent's start cell is off the grid.
     StartOffGrid,
+    /// A prefilled table holds a value that is not a probability (or not its logarithm).
+    BadTable,
     /// A storage slice is shorter than the table needs.
     StorageTooSmall {
         /// Elements needed.
@@ -84,6 +86,7 @@ impl fmt::Display for ModelError {
                 write!(f, "number of hit values must be in 2..={MAX_HIT_VALUES}")
             }
             ModelError::StartOffGrid => f.write_str("agent start cell is off the grid"),
+            ModelError::BadTable => f.write_str("likelihood table holds a value that is not a probability"),
             ModelError::StorageTooSmall { needed, given } => {
                 write!(f, "storage of {given} elements, {needed} needed")
             }
@@ -221,6 +224,32 @@ impl<'a, T: Real> Likelihood<'a, T> {
         log_table: &'a mut [T],
     ) -> Result<Self, ModelError> {
         Self::fill(case, table, Some(log_table))
+    }
+
+    /// A view of tables already filled for `case` (by [`Self::build`] into longer-lived
+    /// storage, or precomputed into flash), checked once: lengths, every `Pr` finite and in
+    /// `[0, 1]`, every `ln Pr` finite and `<= 0`.
+    pub fn from_filled(
+        case: &Case,
+        table: &'a [T],
+        log_table: Option<&'a [T]>,
+    ) -> Result<Self, ModelError> {
+        let needed = Self::table_len(case);
+        for given in [Some(table.len()), log_table.map(|t| t.len())].into_iter().flatten() {
+            if given < needed {
+                return Err(ModelError::StorageTooSmall { needed, given });
+            }
+        }
+        let (table, log_table) = (&table[..needed], log_table.map(|t| &t[..needed]));
+        if table.iter().any(|&p| !(p.is_finite() && p >= T::ZERO && p <= T::ONE)) {
+            return Err(ModelError::BadTable);
+        }
+        if let Some(log) = log_table {
+            if log.iter().any(|&l| !(l.is_finite() && l <= T::ZERO)) {
+                return Err(ModelError::BadTable);
+            }
+        }
+        Ok(Likelihood { grid: case.grid(), hit_values: case.hit_values(), table, log_table })
     }
 
     fn fill(

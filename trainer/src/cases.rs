@@ -1,0 +1,30 @@
+//! Case names on the command line: the four presets and OTTO's `zoo` custom case.
+
+use anyhow::{Result, bail};
+use plume_runtime::case::{Case, Preset};
+use plume_runtime::grid::Grid;
+use plume_runtime::model::HitModel;
+
+/// The custom case of OTTO's pretrained network `zoo_model_2_1_4`: 19x19, `λ/Δx = 1`,
+/// `RΔt = 4`, 5 hit values, `Tmax` as `isotropic-small`.
+pub const ZOO_CASE: &str = "isotropic-zoo-r4";
+
+/// Every name [`case_by_name`] accepts.
+pub fn case_names() -> Vec<&'static str> {
+    let mut names: Vec<&'static str> = Preset::ALL.iter().map(|p| p.name()).collect();
+    names.push(ZOO_CASE);
+    names
+}
+
+/// The case called `name`.
+pub fn case_by_name(name: &str) -> Result<Case> {
+    if let Some(preset) = Preset::from_name(name) {
+        return Ok(preset.case());
+    }
+    if name == ZOO_CASE {
+        let model = HitModel::Isotropic { lambda_over_dx: 1.0, r_dt: 4.0 };
+        let grid = Grid::new(19, 19).expect("19x19 is a valid grid");
+        return Ok(Case::new(grid, grid.centre(), model, Case::default_hit_values(&model), 642)?);
+    }
+    bail!("unknown case {name:?}; known cases: {}", case_names().join(", "))
+}

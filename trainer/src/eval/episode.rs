@@ -1,0 +1,267 @@
+//! One evaluated episode, in the reference's two ways.
+//!
+//! - **Marginal** (the paper's estimator): no source is drawn. Each step the policy moves the
+//!   agent to `c`, `p_end = b(c)` is booked as `f(t) += p_nf p_end`, `T_mean += p_nf`,
+//!   `p_nf *= 1 - p_end`; a hit is drawn from `Σ_s b~(s) Pr(h | s)` (`b~`: `b` without `c`,
+//!   renormalised) and the belief updated. The episode ends when `p_nf < 1e-6` or
+//!   `p_end > 1 - 1e-10` (success), at `Tmax` steps or when stuck (failure).
+//! - **Physical** (what a robot lives): a true source is drawn from `b0`, hits are drawn from
+//!   `Pr(h | agent - source)`, and the episode ends when the agent reaches the source.
+//!
+//! In both, cumulative hits are credited before the step's own hit, and the initial hit `h0`
+//! is not counted.
+
+use plume_runtime::Real;
+use plume_runtime::case::{Case, STUCK_STEPS};
+use plume_runtime::grid::Cell;
+use plume_runtime::model::Likelihood;
+use plume_runtime::prior::{InitialHits, initial_belief};
+
+use crate::policies::PolicySpec;
+use crate::rng::{Stream, pick, stream, uniform};
+
+/// The episode ends with success once the probability of not having found the source is
+/// below this.
+pub const STOP_P_NOT_FOUND: f64 = 1e-6;
+/// A move with `p_end` above `1 - this` ends the episode (the source is there).
+pub const NEAR_CERTAIN: f64 = 1e-10;
+
+/// How an episode is simulated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Source marginalised exactly, hits drawn from the belief (the paper's estimator).
+    Marginal,
+    /// A true source drawn from `b0`, hits drawn from it.
+    Physical,
+}
+
+/// Why an episode stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum End {
+    /// Found (physical) or almost surely found (marginal).
+    Success,
+    /// `Tmax` steps without success.
+    MaxSteps,
+    /// Oscillating between two cells for more than `STUCK_STEPS` steps (isotropic cases).
+    Stuck,
+    /// The runtime refused a decision or an update (reported, counted as a failure).
+    RuntimeError,
+}
+
+/// What one episode contributes to the statistics.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// `f(t)`, the probability of finding the source at step `t` (index `t`).
+    pub pdf_t: Vec<f64>,
+    /// The probability of finding the source with `h` cumulative hits (index `h`).
+    pub pdf_hits: Vec<f64>,
+    /// This episode's expected search time `Σ_t p_nf(t)` (marginal) or `T` (physical).
+    pub t_mean: f64,
+    /// Steps simulated.
+    pub steps: u32,
+    /// Why it stopped.
+    pub end: End,
+    /// The initial hit.
+    pub h0: usize,
+}
+
+/// One step of a recorded physical episode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub struct TrajectoryStep {
+    /// Cell after the move.
+    pub cell: Cell,
+    /// Hits observed there (0 on the final, source-finding step).
+    pub hits: u8,
+}
+
+/// A recorded physical episode (for `plume plot trajectory`).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Trajectory {
+    /// The true source.
+    pub source: Cell,
+    /// Start cell.
+    pub start: Cell,
+    /// The initial hit.
+    pub h0: usize,
+    /// Every step.
+    pub steps: Vec<TrajectoryStep>,
+    /// True if the source was reached.
+    pub found: bool,
+}
+
+/// Per-thread storage reused across episodes (fully overwritten by each one).
+pub struct Buffers<T: Real> {
+    belief: Vec<T>,
+    scratch: Vec<T>,
+}
+
+impl<T: Real> Buffers<T> {
+    /// Buffers for `policy` on `case`.
+    pub fn new(case: &Case, policy: &PolicySpec) -> Self {
+        Buffers {
+            belief: vec![T::ZERO; case.grid().cells()],
+            scratch: vec![T::ZERO; policy.scratch_len(case)],
+        }
+    }
+}
+
+/// Everything episodes share: the case, its tables, the policy and the seed.
+#[derive(Clone, Copy)]
+pub struct Setup<'a, T: Real> {
+    /// The case.
+    pub case: &'a Case,
+    /// Its likelihood tables.
+    pub lik: Likelihood<'a, T>,
+    /// `Pr(h0)`.
+    pub initial_hits: &'a InitialHits,
+    /// The policy.
+    pub policy: PolicySpec,
+    /// The run's seed.
+    pub seed: u64,
+}
+
+/// Detects the reference's "stuck" condition: the position two steps ago equals the current
+/// one for more than `STUCK_STEPS` consecutive steps.
+struct StuckDetector {
+    previous: [Option<Cell>; 2],
+    repeats: u32,
+}
+
+impl StuckDetector {
+    fn new(start: Cell) -> Self {
+        StuckDetector { previous: [None, Some(start)], repeats: 0 }
+    }
+
+    fn push(&mut self, cell: Cell) -> bool {
+        if self.previous[0] == Some(cell) {
+            self.repeats += 1;
+        } else {
+            self.repeats = 0;
+        }
+        self.previous = [self.previous[1], Some(cell)];
+        self.repeats > STUCK_STEPS
+    }
+}
+
+fn add_at(v: &mut Vec<f64>, index: usize, value: f64) {
+    if v.len() <= index {
+        v.resize(index + 1, 0.0);
+    }
+    v[index] += value;
+}
+
+/// Episode `index` of the run, in `mode`.
+pub fn run<T: Real>(setup: &Setup<'_, T>, index: u64, mode: Mode, buffers: &mut Buffers<T>) -> Outcome {
+    match mode {
+        Mode::Marginal => run_marginal(setup, index, buffers),
+        Mode::Physical => run_physical(setup, index, buffers, None),
+    }
+}
+
+fn run_marginal<T: Real>(setup: &Setup<'_, T>, index: u64, buffers: &mut Buffers<T>) -> Outcome {
+    let Setup { case, lik, initial_hits, policy, seed } = *setup;
+    let mut env = stream(seed, index, Stream::Environment);
+    let h0 = initial_hits.sample(uniform(&mut env));
+    let mut outcome =
+        Outcome { pdf_t: vec![0.0], pdf_hits: vec![0.0], t_mean: 0.0, steps: 0, end: End::RuntimeError, h0 };
+    let Ok(mut belief) = initial_belief(case, &lik, h0, &mut buffers.belief) else {
+        return outcome;
+    };
+    let Ok(mut policy) = policy.instantiate(lik, &mut buffers.scratch, stream(seed, index, Stream::Policy)) else {
+        return outcome;
+    };
+    let mut stuck = StuckDetector::new(case.start());
+    let (mut p_not_found, mut hits) = (1.0f64, 0usize);
+    let grid = case.grid();
+    for t in 1..=case.t_max() {
+        let Ok(action) = policy.choose(&belief) else { return outcome };
+        let cell = grid.step_or_stay(belief.agent(), action);
+        let p_end = belief.p_end(cell).to_f64();
+        outcome.steps = t;
+        outcome.t_mean += p_not_found;
+        add_at(&mut outcome.pdf_t, t as usize, p_not_found * p_end);
+        add_at(&mut outcome.pdf_hits, hits, p_not_found * p_end);
+        p_not_found *= 1.0 - p_end;
+        if p_not_found < STOP_P_NOT_FOUND || p_end > 1.0 - NEAR_CERTAIN {
+            outcome.end = End::Success;
+            return outcome;
+        }
+        let Ok(pr) = belief.hit_probabilities(&lik, cell) else { return outcome };
+        let hit = pick(pr.iter().take(case.hit_values()).map(|p| p.to_f64()), uniform(&mut env));
+        if belief.observe(&lik, cell, hit).is_err() {
+            return outcome;
+        }
+        hits += hit;
+        if t >= case.t_max() {
+            break;
+        }
+        if case.detects_stuck() && stuck.push(cell) {
+            outcome.end = End::Stuck;
+            return outcome;
+        }
+    }
+    outcome.end = End::MaxSteps;
+    outcome
+}
+
+/// Draws the true source from `b0`, then searches for it; records the steps if asked.
+pub fn run_physical<T: Real>(
+    setup: &Setup<'_, T>,
+    index: u64,
+    buffers: &mut Buffers<T>,
+    mut record: Option<&mut Trajectory>,
+) -> Outcome {
+    let Setup { case, lik, initial_hits, policy, seed } = *setup;
+    let mut env = stream(seed, index, Stream::Environment);
+    let h0 = initial_hits.sample(uniform(&mut env));
+    let mut outcome =
+        Outcome { pdf_t: vec![0.0], pdf_hits: vec![0.0], t_mean: 0.0, steps: 0, end: End::RuntimeError, h0 };
+    let Ok(mut belief) = initial_belief(case, &lik, h0, &mut buffers.belief) else {
+        return outcome;
+    };
+    let grid = case.grid();
+    let source = grid.cell(pick(belief.probabilities().iter().map(|p| p.to_f64()), uniform(&mut env)));
+    if let Some(r) = record.as_deref_mut() {
+        *r = Trajectory { source, start: case.start(), h0, steps: Vec::new(), found: false };
+    }
+    let Ok(mut policy) = policy.instantiate(lik, &mut buffers.scratch, stream(seed, index, Stream::Policy)) else {
+        return outcome;
+    };
+    let mut stuck = StuckDetector::new(case.start());
+    let mut hits = 0usize;
+    for t in 1..=case.t_max() {
+        let Ok(action) = policy.choose(&belief) else { return outcome };
+        let cell = grid.step_or_stay(belief.agent(), action);
+        outcome.steps = t;
+        if cell == source {
+            add_at(&mut outcome.pdf_t, t as usize, 1.0);
+            add_at(&mut outcome.pdf_hits, hits, 1.0);
+            outcome.t_mean = f64::from(t);
+            outcome.end = End::Success;
+            if let Some(r) = record.as_deref_mut() {
+                r.steps.push(TrajectoryStep { cell, hits: 0 });
+                r.found = true;
+            }
+            return outcome;
+        }
+        let Some(pr) = lik.hit_probabilities(cell, source) else { return outcome };
+        let hit = pick(pr.iter().take(case.hit_values()).map(|p| p.to_f64()), uniform(&mut env));
+        if let Some(r) = record.as_deref_mut() {
+            r.steps.push(TrajectoryStep { cell, hits: hit as u8 });
+        }
+        if belief.observe(&lik, cell, hit).is_err() {
+            return outcome;
+        }
+        hits += hit;
+        if t >= case.t_max() {
+            break;
+        }
+        if case.detects_stuck() && stuck.push(cell) {
+            outcome.end = End::Stuck;
+            return outcome;
+        }
+    }
+    outcome.end = End::MaxSteps;
+    outcome
+}

@@ -1,0 +1,180 @@
+//! Statistics of a set of episodes, computed as the reference does.
+//!
+//! From the episode-averaged pdf `f(t)`: `P(failure) = 1 - Σ f(t)` (0 if below 1e-6);
+//! `Mean T = Σ t f(t) / Σ f(t)` (conditional on success); `P50`, `P99`: where the
+//! (unconditional) CDF crosses 0.5 / 0.99, interpolated linearly between integer steps (none
+//! if it never does); mean cumulative hits from the hits pdf, conditional on success. The
+//! standard error of Mean T is the population standard deviation of the per-episode expected
+//! times over √N.
+
+use super::episode::{End, Outcome};
+
+/// Failure probabilities at or below this are reported as 0 (estimator noise).
+pub const P_FAIL_FLOOR: f64 = 1e-6;
+
+/// Sums of episode outcomes, accumulated in episode order (so that the result does not depend
+/// on how episodes were spread over threads).
+#[derive(Clone, Debug, Default)]
+pub struct Accumulator {
+    pdf_t: Vec<f64>,
+    pdf_hits: Vec<f64>,
+    t_means: Vec<f64>,
+    successes: u64,
+    max_steps: u64,
+    stuck: u64,
+    runtime_errors: u64,
+    steps: u64,
+}
+
+fn add_into(total: &mut Vec<f64>, part: &[f64]) {
+    if total.len() < part.len() {
+        total.resize(part.len(), 0.0);
+    }
+    for (t, p) in total.iter_mut().zip(part) {
+        *t += p;
+    }
+}
+
+/// The figures of a set of episodes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Summary {
+    /// Episodes.
+    pub episodes: u64,
+    /// Mean search time, conditional on success.
+    pub mean_t: f64,
+    /// Its standard error.
+    pub mean_t_stderr: f64,
+    /// Probability of never finding the source.
+    pub p_fail: f64,
+    /// Median search time (unconditional CDF), if the CDF reaches 0.5.
+    pub p50_t: Option<f64>,
+    /// 99th percentile of the search time, if the CDF reaches 0.99.
+    pub p99_t: Option<f64>,
+    /// Mean cumulative hits at the time the source is found.
+    pub mean_hits: f64,
+    /// Episode-averaged `f(t)`.
+    pub pdf_t: Vec<f64>,
+    /// Episodes that ended on `Tmax`, stuck, or a runtime error.
+    pub failed_episodes: u64,
+    /// Episodes ended by a runtime error (a refused decision or update).
+    pub runtime_errors: u64,
+    /// Mean number of steps simulated per episode.
+    pub mean_steps: f64,
+}
+
+impl Accumulator {
+    /// Adds one episode.
+    pub fn push(&mut self, outcome: &Outcome) {
+        add_into(&mut self.pdf_t, &outcome.pdf_t);
+        add_into(&mut self.pdf_hits, &outcome.pdf_hits);
+        self.t_means.push(outcome.t_mean);
+        self.steps += u64::from(outcome.steps);
+        match outcome.end {
+            End::Success => self.successes += 1,
+            End::MaxSteps => self.max_steps += 1,
+            End::Stuck => self.stuck += 1,
+            End::RuntimeError => self.runtime_errors += 1,
+        }
+    }
+
+    /// Episodes so far.
+    pub fn episodes(&self) -> u64 {
+        self.t_means.len() as u64
+    }
+
+    /// The statistics. In physical mode each successful episode's `t_mean` is its `T`, and the
+    /// standard error is taken over successful episodes only.
+    pub fn summary(&self, physical: bool) -> Summary {
+        let n = self.episodes().max(1) as f64;
+        let pdf_t: Vec<f64> = self.pdf_t.iter().map(|p| p / n).collect();
+        let found: f64 = pdf_t.iter().sum();
+        let mean_t = if found > 0.0 {
+            pdf_t.iter().enumerate().map(|(t, p)| t as f64 * p).sum::<f64>() / found
+        } else {
+            f64::NAN
+        };
+        let raw_fail = 1.0 - found;
+        let p_fail = if raw_fail <= P_FAIL_FLOOR { 0.0 } else { raw_fail };
+        let found_hits: f64 = self.pdf_hits.iter().sum();
+        let mean_hits = if found_hits > 0.0 {
+            self.pdf_hits.iter().enumerate().map(|(h, p)| h as f64 * p).sum::<f64>() / found_hits
+        } else {
+            f64::NAN
+        };
+        let samples: Vec<f64> = if physical {
+            // Failed physical episodes have no search time; t_mean is 0 for them.
+            self.t_means.iter().copied().filter(|&t| t > 0.0).collect()
+        } else {
+            self.t_means.clone()
+        };
+        let mean_t_stderr = if samples.is_empty() {
+            f64::NAN
+        } else {
+            let m = samples.iter().sum::<f64>() / samples.len() as f64;
+            let var = samples.iter().map(|t| (t - m) * (t - m)).sum::<f64>() / samples.len() as f64;
+            var.sqrt() / (samples.len() as f64).sqrt()
+        };
+        Summary {
+            episodes: self.episodes(),
+            mean_t,
+            mean_t_stderr,
+            p_fail,
+            p50_t: percentile(&pdf_t, 0.5),
+            p99_t: percentile(&pdf_t, 0.99),
+            mean_hits,
+            pdf_t,
+            failed_episodes: self.max_steps + self.stuck + self.runtime_errors,
+            runtime_errors: self.runtime_errors,
+            mean_steps: self.steps as f64 / n,
+        }
+    }
+}
+
+/// The step at which the CDF of `pdf` (index = step) first reaches `level`, interpolated
+/// linearly from the previous step; `None` if it never does.
+pub fn percentile(pdf: &[f64], level: f64) -> Option<f64> {
+    let mut cdf = 0.0;
+    for (t, &p) in pdf.iter().enumerate() {
+        let cdf_prev = cdf;
+        cdf += p;
+        if cdf >= level {
+            if t == 0 || cdf == cdf_prev {
+                return Some(t as f64);
+            }
+            return Some((t - 1) as f64 + (level - cdf_prev) / (cdf - cdf_prev));
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn outcome(pdf_t: Vec<f64>, t_mean: f64, end: End) -> Outcome {
+        let total = pdf_t.iter().sum();
+        Outcome { pdf_t, pdf_hits: vec![total], t_mean, steps: 3, end, h0: 1 }
+    }
+
+    #[test]
+    fn percentile_interpolates_between_steps() {
+        // CDF 0, 0.25, 0.75, 1.0 at t = 0..=3: it crosses 0.5 halfway from t = 1 to t = 2.
+        let pdf = [0.0, 0.25, 0.5, 0.25];
+        assert_eq!(percentile(&pdf, 0.5), Some(1.5));
+        assert_eq!(percentile(&pdf, 0.25), Some(1.0));
+        assert_eq!(percentile(&[0.0, 0.5], 0.99), None);
+    }
+
+    #[test]
+    fn mean_is_conditional_on_success() {
+        let mut acc = Accumulator::default();
+        acc.push(&outcome(vec![0.0, 0.5, 0.0, 0.25], 2.0, End::MaxSteps));
+        acc.push(&outcome(vec![0.0, 0.0, 1.0], 2.0, End::Success));
+        let s = acc.summary(false);
+        // f = (0, 0.25, 0.5, 0.125): found 0.875, mean (0.25 + 1 + 0.375) / 0.875.
+        assert!((s.mean_t - 1.625 / 0.875).abs() < 1e-12);
+        assert!((s.p_fail - 0.125).abs() < 1e-12);
+        assert_eq!(s.failed_episodes, 1);
+        assert_eq!(s.mean_t_stderr, 0.0);
+    }
+}

@@ -1,0 +1,11 @@
+//! plume's offline side (std): evaluate policies on the olfactory-search POMDP and plot them.
+//!
+//! Everything about the model (likelihood, belief update, B0, policy decisions) comes from
+//! `plume-runtime`; this crate adds what a robot does not need: many episodes in parallel, the
+//! statistics the paper reports, plots and a command line (`plume`, in `main.rs`).
+
+pub mod cases;
+pub mod eval;
+pub mod plot;
+pub mod policies;
+pub mod rng;
