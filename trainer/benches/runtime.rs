@@ -1,1 +1,64 @@
-fn main() {}
+//! Runtime kernels per preset, in f32 and f64: one in-place belief update, one infotaxis
+//! decision and one space-aware infotaxis decision, on a belief a few steps into a search.
+//! Run: `cargo bench -p plume-trainer --bench runtime`.
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use plume_runtime::Real;
+use plume_runtime::case::Preset;
+use plume_runtime::grid::Action;
+use plume_runtime::policy::{Infotaxis, Policy, SpaceAwareInfotaxis};
+use plume_runtime::prior::initial_belief;
+use plume_trainer::policies::Tables;
+
+fn bench_preset<T: Real>(c: &mut Criterion, preset: Preset) {
+    let case = preset.case();
+    let tables = Tables::<T>::new(&case).unwrap();
+    let lik = tables.likelihood().unwrap();
+    let mut storage = vec![T::ZERO; case.grid().cells()];
+    let mut belief = initial_belief(&case, &lik, 1, &mut storage).unwrap();
+    // A few steps upwind / sideways with no hits: a typical early-search belief.
+    for action in [Action::XMinus, Action::XMinus, Action::YPlus, Action::XMinus] {
+        let cell = case.grid().step_or_stay(belief.agent(), action);
+        belief.observe(&lik, cell, 0).unwrap();
+    }
+    let id = |what: &str| BenchmarkId::new(what, format!("{}/{}", preset.name(), T::NAME));
+
+    let mut scratch = vec![T::ZERO; case.grid().cells()];
+    let mut infotaxis = Infotaxis::new(lik, &mut scratch).unwrap();
+    c.bench_function(&id("infotaxis_decision").to_string(), |b| {
+        b.iter(|| black_box(infotaxis.choose(black_box(&belief)).unwrap()))
+    });
+    let mut scratch = vec![T::ZERO; case.grid().cells()];
+    let mut sai = SpaceAwareInfotaxis::new(lik, &mut scratch).unwrap();
+    c.bench_function(&id("space_aware_decision").to_string(), |b| {
+        b.iter(|| black_box(sai.choose(black_box(&belief)).unwrap()))
+    });
+
+    // Alternate between two neighbouring cells with no hit: the belief keeps a realistic
+    // shape and the update never becomes impossible.
+    let here = belief.agent();
+    let there = case.grid().step_or_stay(here, Action::YMinus);
+    let mut toggle = false;
+    c.bench_function(&id("belief_update").to_string(), |b| {
+        b.iter(|| {
+            toggle = !toggle;
+            black_box(belief.observe(&lik, if toggle { there } else { here }, 0).unwrap())
+        })
+    });
+}
+
+fn runtime(c: &mut Criterion) {
+    for preset in Preset::ALL {
+        bench_preset::<f64>(c, preset);
+        bench_preset::<f32>(c, preset);
+    }
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).warm_up_time(std::time::Duration::from_millis(300)).measurement_time(std::time::Duration::from_secs(1));
+    targets = runtime
+}
+criterion_main!(benches);
