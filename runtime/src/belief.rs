@@ -113,20 +113,92 @@ pub struct Successors<T: Real> {
 
 #[inline]
 fn dot<T: Real>(a: &[T], b: &[T]) -> T {
-    // Four independent accumulators so that the loop vectorises.
-    let mut acc = [T::ZERO; 4];
-    let (a4, a_rest) = a.split_at(a.len() - a.len() % 4);
-    let (b4, b_rest) = b.split_at(a4.len());
-    for (x, y) in a4.chunks_exact(4).zip(b4.chunks_exact(4)) {
-        for k in 0..4 {
-            acc[k] += x[k] * y[k];
+    let n = a.len().min(b.len());
+    let body = n - n % LANES;
+    let mut acc = [T::ZERO; LANES];
+    for (x, y) in a[..body]
+        .chunks_exact(LANES)
+        .zip(b[..body].chunks_exact(LANES))
+    {
+        for j in 0..LANES {
+            acc[j] += x[j] * y[j];
         }
     }
     let mut tail = T::ZERO;
-    for (&x, &y) in a_rest.iter().zip(b_rest) {
-        tail += x * y;
+    for i in body..n {
+        tail += a[i] * b[i];
     }
-    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
+    lane_sum(acc) + tail
+}
+
+/// Independent accumulators per reduction: floating-point sums cannot be reordered by the
+/// compiler, so without them every loop below would be bound by the latency of one add.
+const LANES: usize = 8;
+
+#[inline]
+fn lane_sum<T: Real>(lanes: [T; LANES]) -> T {
+    let mut half = [T::ZERO; LANES / 2];
+    for (i, h) in half.iter_mut().enumerate() {
+        *h = lanes[i] + lanes[i + LANES / 2];
+    }
+    (half[0] + half[2]) + (half[1] + half[3])
+}
+
+/// `(Σ b l, Σ b l (ln b + ln l))` over the entries with `b l > threshold`.
+#[inline]
+fn kept_sums<T: Real>(b: &[T], lb: &[T], l: &[T], ll: &[T], threshold: T) -> (T, T) {
+    let n = b.len().min(lb.len()).min(l.len()).min(ll.len());
+    let (b, lb, l, ll) = (&b[..n], &lb[..n], &l[..n], &ll[..n]);
+    let body = n - n % LANES;
+    let (mut k, mut kl) = ([T::ZERO; LANES], [T::ZERO; LANES]);
+    let chunks = b[..body]
+        .chunks_exact(LANES)
+        .zip(lb[..body].chunks_exact(LANES))
+        .zip(
+            l[..body]
+                .chunks_exact(LANES)
+                .zip(ll[..body].chunks_exact(LANES)),
+        );
+    for ((b, lb), (l, ll)) in chunks {
+        for j in 0..LANES {
+            let bl = b[j] * l[j];
+            let keep = bl > threshold;
+            k[j] += if keep { bl } else { T::ZERO };
+            kl[j] += if keep { bl * (lb[j] + ll[j]) } else { T::ZERO };
+        }
+    }
+    let (mut k_tail, mut kl_tail) = (T::ZERO, T::ZERO);
+    for i in body..n {
+        let bl = b[i] * l[i];
+        if bl > threshold {
+            k_tail += bl;
+            kl_tail += bl * (lb[i] + ll[i]);
+        }
+    }
+    (lane_sum(k) + k_tail, lane_sum(kl) + kl_tail)
+}
+
+/// `Σ_y b l (dx + |y - cy|)` over one row of sources.
+#[inline]
+fn distance_sum<T: Real>(b: &[T], l: &[T], dx: u32, cy: u16) -> T {
+    let n = b.len().min(l.len());
+    let body = n - n % LANES;
+    let mut acc = [T::ZERO; LANES];
+    for (c, (bc, lc)) in b[..body]
+        .chunks_exact(LANES)
+        .zip(l[..body].chunks_exact(LANES))
+        .enumerate()
+    {
+        for j in 0..LANES {
+            let y = (c * LANES + j) as u32;
+            acc[j] += bc[j] * lc[j] * T::from_u32(dx + y.abs_diff(u32::from(cy)));
+        }
+    }
+    let mut tail = T::ZERO;
+    for y in body..n {
+        tail += b[y] * l[y] * T::from_u32(dx + (y as u32).abs_diff(u32::from(cy)));
+    }
+    lane_sum(acc) + tail
 }
 
 impl<'a, T: Real> Belief<'a, T> {
@@ -387,24 +459,11 @@ impl<'a, T: Real> Belief<'a, T> {
             for h in 0..n {
                 let l_row = lik.row(h, cell, sx);
                 let ll_row = lik.log_row(h, cell, sx).unwrap_or(l_row);
-                let (mut k, mut kl) = (T::ZERO, T::ZERO);
-                for ((&b, &lb), (&l, &ll)) in b_row.iter().zip(lb_row).zip(l_row.iter().zip(ll_row))
-                {
-                    let bl = b * l;
-                    if bl > threshold[h] {
-                        k += bl;
-                        kl += bl * (lb + ll);
-                    }
-                }
+                let (k, kl) = kept_sums(b_row, lb_row, l_row, ll_row, threshold[h]);
                 kept[h] += k;
                 kept_log[h] += kl;
                 if with_distance {
-                    let mut wd = T::ZERO;
-                    for (sy, (&b, &l)) in b_row.iter().zip(l_row).enumerate() {
-                        let d = dx + u32::from((sy as u16).abs_diff(cell.y));
-                        wd += b * l * T::from_u32(d);
-                    }
-                    weighted_distance[h] += wd;
+                    weighted_distance[h] += distance_sum(b_row, l_row, dx, cell.y);
                 }
             }
         }

@@ -2,12 +2,12 @@
 //! finite and non-negative, sum to 1, and the agent's cell holds 0, whatever the hits, on the
 //! case with the largest grid and rarest hits (`windy-rare`), 10,000 steps per sequence.
 
+use plume_runtime::Real;
 use plume_runtime::belief::BeliefError;
 use plume_runtime::case::Preset;
 use plume_runtime::grid::Action;
 use plume_runtime::model::Likelihood;
 use plume_runtime::prior::initial_belief;
-use plume_runtime::Real;
 use proptest::prelude::*;
 use rand_core::{RngCore, SeedableRng};
 
@@ -33,13 +33,24 @@ fn check_sequence<T: Real>(seed: u64, hit_bias: u32, sum_tol: f64) {
             Ok(z) => assert!(z.is_finite() && z > T::ZERO),
             Err(BeliefError::ImpossibleObservation | BeliefError::Underflow) => {
                 refused += 1;
-                assert_eq!(belief.agent(), before_agent, "a refused update leaves the belief as it was");
+                assert_eq!(
+                    belief.agent(),
+                    before_agent,
+                    "a refused update leaves the belief as it was"
+                );
             }
             Err(e) => panic!("step {step}: unexpected {e}"),
         }
         let p = belief.probabilities();
-        assert!(p.iter().all(|v| v.is_finite() && *v >= T::ZERO), "step {step}: bad entry");
-        assert_eq!(belief.p_end(belief.agent()), T::ZERO, "step {step}: agent cell");
+        assert!(
+            p.iter().all(|v| v.is_finite() && *v >= T::ZERO),
+            "step {step}: bad entry"
+        );
+        assert_eq!(
+            belief.p_end(belief.agent()),
+            T::ZERO,
+            "step {step}: agent cell"
+        );
         let sum: f64 = p.iter().map(|v| v.to_f64()).sum();
         assert!((sum - 1.0).abs() < sum_tol, "step {step}: sum {sum}");
     }

@@ -17,5 +17,10 @@ fn k0_matches_scipy_within_stated_accuracy() {
             worst = (rel, x);
         }
     }
-    assert!(worst.0 <= K0_MAX_REL_ERROR, "worst relative error {:e} at x = {}", worst.0, worst.1);
+    assert!(
+        worst.0 <= K0_MAX_REL_ERROR,
+        "worst relative error {:e} at x = {}",
+        worst.0,
+        worst.1
+    );
 }

@@ -24,11 +24,21 @@ fn result_does_not_depend_on_thread_count() {
     for (preset, policy, mode) in [
         (Preset::IsotropicSmall, "infotaxis", Mode::Marginal),
         (Preset::IsotropicSmall, "random-walk", Mode::Physical),
-        (Preset::WindyDetections, "space-aware-infotaxis", Mode::Marginal),
+        (
+            Preset::WindyDetections,
+            "space-aware-infotaxis",
+            Mode::Marginal,
+        ),
     ] {
-        let one = evaluate(&config(preset, policy, 40, mode, 1)).unwrap().summary;
-        let two = evaluate(&config(preset, policy, 40, mode, 2)).unwrap().summary;
-        let three = evaluate(&config(preset, policy, 40, mode, 3)).unwrap().summary;
+        let one = evaluate(&config(preset, policy, 40, mode, 1))
+            .unwrap()
+            .summary;
+        let two = evaluate(&config(preset, policy, 40, mode, 2))
+            .unwrap()
+            .summary;
+        let three = evaluate(&config(preset, policy, 40, mode, 3))
+            .unwrap()
+            .summary;
         assert_eq!(one, two, "{preset} {policy}");
         assert_eq!(one, three, "{preset} {policy}");
         assert!(one.mean_t.is_finite());
@@ -41,8 +51,24 @@ fn marginal_and_physical_modes_agree() {
     // within their combined standard errors (3 sigma; the seeds are fixed, so this is not a
     // flaky test but a check that the marginal book-keeping is the expectation of the physical
     // search).
-    let marginal = evaluate(&config(Preset::IsotropicSmall, "infotaxis", 3000, Mode::Marginal, 2)).unwrap().summary;
-    let physical = evaluate(&config(Preset::IsotropicSmall, "infotaxis", 6000, Mode::Physical, 2)).unwrap().summary;
+    let marginal = evaluate(&config(
+        Preset::IsotropicSmall,
+        "infotaxis",
+        3000,
+        Mode::Marginal,
+        2,
+    ))
+    .unwrap()
+    .summary;
+    let physical = evaluate(&config(
+        Preset::IsotropicSmall,
+        "infotaxis",
+        6000,
+        Mode::Physical,
+        2,
+    ))
+    .unwrap()
+    .summary;
     let sigma = marginal.mean_t_stderr.hypot(physical.mean_t_stderr);
     let diff = (marginal.mean_t - physical.mean_t).abs();
     assert!(
@@ -57,7 +83,12 @@ fn marginal_and_physical_modes_agree() {
     let fail_sigma = (marginal.p_fail.max(1e-4) / 6000.0).sqrt();
     assert!((marginal.p_fail - physical.p_fail).abs() < 3.0 * fail_sigma + 1e-4);
     // Hits: compare with a generous bound from the spread of cumulative hits (~2).
-    assert!((marginal.mean_hits - physical.mean_hits).abs() < 0.15, "{} {}", marginal.mean_hits, physical.mean_hits);
+    assert!(
+        (marginal.mean_hits - physical.mean_hits).abs() < 0.15,
+        "{} {}",
+        marginal.mean_hits,
+        physical.mean_hits
+    );
 }
 
 #[test]

@@ -3,11 +3,11 @@
 //! Tolerance: `1e-9 · max(1, |value|)` in f64 (the agreement the reference conventions allow;
 //! most values agree to 1e-14), `2e-6 · max(1, |value|)` in f32 (a few f32 ulps of a sum).
 
+use plume_runtime::Real;
 use plume_runtime::belief::Belief;
 use plume_runtime::grid::Cell;
 use plume_runtime::model::{Likelihood, lumped_poisson};
 use plume_runtime::prior::{InitialHits, initial_belief};
-use plume_runtime::Real;
 use plume_tests::{close, load_json, parse_pair, reference_case};
 use serde_json::Value;
 
@@ -16,12 +16,20 @@ const F32_TOL: f64 = 2e-6;
 
 fn check_case<T: Real>(key: &str, data: &Value, tol: f64) {
     let case = reference_case(key);
-    assert_eq!(case.hit_values() as u64, data["Nhits"].as_u64().unwrap(), "{key}");
+    assert_eq!(
+        case.hit_values() as u64,
+        data["Nhits"].as_u64().unwrap(),
+        "{key}"
+    );
     let start = data["agent_start_0based"].as_array().unwrap();
     assert_eq!(u64::from(case.start().x), start[0].as_u64().unwrap());
     assert_eq!(u64::from(case.start().y), start[1].as_u64().unwrap());
     if let Some(lambda_bar) = data.get("lambda_bar") {
-        assert!(close(case.hit_model().lambda_bar().unwrap(), lambda_bar.as_f64().unwrap(), 1e-15));
+        assert!(close(
+            case.hit_model().lambda_bar().unwrap(),
+            lambda_bar.as_f64().unwrap(),
+            1e-15
+        ));
     }
 
     let mut table = vec![T::ZERO; Likelihood::<T>::table_len(&case)];
@@ -29,16 +37,29 @@ fn check_case<T: Real>(key: &str, data: &Value, tol: f64) {
     for (offset, v) in data["offsets_agent_minus_source"].as_object().unwrap() {
         let (rx, ry) = parse_pair(offset);
         let mu = case.hit_model().mean_hits(rx, ry);
-        assert!(close(mu, v["mu"].as_f64().unwrap(), F64_TOL), "{key} mu{offset}: {mu}");
+        assert!(
+            close(mu, v["mu"].as_f64().unwrap(), F64_TOL),
+            "{key} mu{offset}: {mu}"
+        );
         let pr = lumped_poisson(mu, case.hit_values());
         // The table, for an agent and a source both on the grid with agent - source = r.
         let agent = Cell::new(rx.max(0) as u16, ry.max(0) as u16);
-        let source = Cell::new((i32::from(agent.x) - rx) as u16, (i32::from(agent.y) - ry) as u16);
+        let source = Cell::new(
+            (i32::from(agent.x) - rx) as u16,
+            (i32::from(agent.y) - ry) as u16,
+        );
         for (h, expected) in v["Pr_h"].as_array().unwrap().iter().enumerate() {
             let expected = expected.as_f64().unwrap();
-            assert!(close(pr[h], expected, F64_TOL), "{key} Pr({h}|{offset}) = {}", pr[h]);
+            assert!(
+                close(pr[h], expected, F64_TOL),
+                "{key} Pr({h}|{offset}) = {}",
+                pr[h]
+            );
             let tabulated = lik.get(h, agent, source).unwrap().to_f64();
-            assert!(close(tabulated, expected, tol), "{key} table Pr({h}|{offset}) = {tabulated}");
+            assert!(
+                close(tabulated, expected, tol),
+                "{key} table Pr({h}|{offset}) = {tabulated}"
+            );
         }
     }
 
@@ -46,19 +67,31 @@ fn check_case<T: Real>(key: &str, data: &Value, tol: f64) {
     if let Some(pr_h0) = data.get("Pr_h0") {
         for (h, expected) in pr_h0.as_object().unwrap() {
             let h: usize = h.parse().unwrap();
-            assert!(close(b0.probability(h), expected.as_f64().unwrap(), F64_TOL), "{key} Pr(h0={h})");
+            assert!(
+                close(b0.probability(h), expected.as_f64().unwrap(), F64_TOL),
+                "{key} Pr(h0={h})"
+            );
         }
         let total: f64 = b0.iter().map(|(_, p)| p).sum();
         assert!((total - 1.0).abs() < 1e-12);
     } else {
-        assert_eq!(b0.iter().collect::<Vec<_>>(), vec![(1, 1.0)], "{key}: windy B0 is h0 = 1");
+        assert_eq!(
+            b0.iter().collect::<Vec<_>>(),
+            vec![(1, 1.0)],
+            "{key}: windy B0 is h0 = 1"
+        );
     }
 
     // b0 for each listed h0 (windy files list one belief directly).
     let beliefs: Vec<(usize, &Value)> = if data["b0"].get("cells_0based").is_some() {
         vec![(1, &data["b0"])]
     } else {
-        data["b0"].as_object().unwrap().iter().map(|(h, v)| (h.parse().unwrap(), v)).collect()
+        data["b0"]
+            .as_object()
+            .unwrap()
+            .iter()
+            .map(|(h, v)| (h.parse().unwrap(), v))
+            .collect()
     };
     for (h0, expected) in beliefs {
         let mut storage = vec![T::ZERO; case.grid().cells()];
@@ -66,16 +99,28 @@ fn check_case<T: Real>(key: &str, data: &Value, tol: f64) {
         for (cell, p) in expected["cells_0based"].as_object().unwrap() {
             let (x, y) = parse_pair(cell);
             let got = belief.p_end(Cell::new(x as u16, y as u16)).to_f64();
-            assert!(close(got, p.as_f64().unwrap(), tol), "{key} b0(h0={h0}){cell} = {got}");
+            assert!(
+                close(got, p.as_f64().unwrap(), tol),
+                "{key} b0(h0={h0}){cell} = {got}"
+            );
         }
         let p = belief.probabilities();
-        let max = p.iter().fold(T::ZERO, |m, &v| if v > m { v } else { m }).to_f64();
-        assert!(close(max, expected["max"].as_f64().unwrap(), tol), "{key} max");
+        let max = p
+            .iter()
+            .fold(T::ZERO, |m, &v| if v > m { v } else { m })
+            .to_f64();
+        assert!(
+            close(max, expected["max"].as_f64().unwrap(), tol),
+            "{key} max"
+        );
         let sum: f64 = p.iter().map(|v| v.to_f64()).sum();
         assert!(close(sum, 1.0, tol * 10.0), "{key} sum {sum}");
         let entropy = belief.entropy_bits().to_f64();
         let expected_entropy = expected["entropy_bits"].as_f64().unwrap();
-        assert!(close(entropy, expected_entropy, tol * 10.0), "{key} H(b0) {entropy}");
+        assert!(
+            close(entropy, expected_entropy, tol * 10.0),
+            "{key} H(b0) {entropy}"
+        );
         if let Some(argmax) = expected.get("argmax_first") {
             let cell = belief.most_likely_cell();
             let (x, y) = parse_pair(&argmax.to_string());
@@ -97,7 +142,10 @@ fn check_case<T: Real>(key: &str, data: &Value, tol: f64) {
         let uniform = Belief::uniform(case.grid(), case.start(), &mut storage).unwrap();
         let pr = uniform.hit_probabilities(&lik, case.start()).unwrap();
         for (h, expected) in predictive.as_array().unwrap().iter().enumerate() {
-            assert!(close(pr[h].to_f64(), expected.as_f64().unwrap(), tol), "{key} predictive {h}");
+            assert!(
+                close(pr[h].to_f64(), expected.as_f64().unwrap(), tol),
+                "{key} predictive {h}"
+            );
         }
     }
 }

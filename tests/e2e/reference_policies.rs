@@ -6,11 +6,11 @@
 //! chosen actions are compared where the reference's best score leads the next legal one by
 //! more than 1e-3 (closer calls are legitimately decided by f32 rounding).
 
+use plume_runtime::Real;
 use plume_runtime::grid::{Action, Cell};
 use plume_runtime::model::Likelihood;
 use plume_runtime::policy::{Infotaxis, Policy, SpaceAwareInfotaxis};
 use plume_runtime::prior::initial_belief;
-use plume_runtime::Real;
 use plume_tests::{cell_of, close, load_json, reference_case};
 use serde_json::Value;
 
@@ -21,18 +21,39 @@ struct Tolerances {
     action_margin: f64,
 }
 
-const F64: Tolerances = Tolerances { score: 1e-9, probability: 1e-9, action_margin: 0.0 };
-const F32: Tolerances = Tolerances { score: 3e-4, probability: 2e-6, action_margin: 1e-3 };
+const F64: Tolerances = Tolerances {
+    score: 1e-9,
+    probability: 1e-9,
+    action_margin: 0.0,
+};
+const F32: Tolerances = Tolerances {
+    score: 3e-4,
+    probability: 2e-6,
+    action_margin: 1e-3,
+};
 
 fn floats(v: &Value) -> Vec<f64> {
-    v.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect()
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect()
 }
 
 /// The lead of the best (lowest) legal score over the second best.
 fn lead(scores: &[f64], legal: &[bool]) -> f64 {
-    let mut sorted: Vec<f64> = scores.iter().zip(legal).filter(|&(_, &l)| l).map(|(&s, _)| s).collect();
+    let mut sorted: Vec<f64> = scores
+        .iter()
+        .zip(legal)
+        .filter(|&(_, &l)| l)
+        .map(|(&s, _)| s)
+        .collect();
     sorted.sort_by(f64::total_cmp);
-    if sorted.len() < 2 { f64::INFINITY } else { sorted[1] - sorted[0] }
+    if sorted.len() < 2 {
+        f64::INFINITY
+    } else {
+        sorted[1] - sorted[0]
+    }
 }
 
 fn replay<T: Real>(key: &str, steps: &[Value], tol: &Tolerances) {
@@ -49,17 +70,36 @@ fn replay<T: Real>(key: &str, steps: &[Value], tol: &Tolerances) {
 
     for step in steps {
         let at = format!("{key} step {}", step["step"]);
-        assert_eq!(belief.agent(), cell_of(&step["agent_0based"]), "{at}: agent");
+        assert_eq!(
+            belief.agent(),
+            cell_of(&step["agent_0based"]),
+            "{at}: agent"
+        );
         let entropy = belief.entropy_bits().to_f64();
-        assert!(close(entropy, step["entropy_bits"].as_f64().unwrap(), tol.score), "{at}: H = {entropy}");
-        let max = belief.probabilities().iter().fold(0.0f64, |m, v| m.max(v.to_f64()));
-        assert!(close(max, step["belief_max"].as_f64().unwrap(), tol.probability), "{at}: max");
+        assert!(
+            close(entropy, step["entropy_bits"].as_f64().unwrap(), tol.score),
+            "{at}: H = {entropy}"
+        );
+        let max = belief
+            .probabilities()
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.to_f64()));
+        assert!(
+            close(max, step["belief_max"].as_f64().unwrap(), tol.probability),
+            "{at}: max"
+        );
 
-        let legal: Vec<bool> = Action::ALL.iter().map(|&a| grid.step(belief.agent(), a).is_some()).collect();
+        let legal: Vec<bool> = Action::ALL
+            .iter()
+            .map(|&a| grid.step(belief.agent(), a).is_some())
+            .collect();
         for (a, expected) in floats(&step["p_end_per_action"]).into_iter().enumerate() {
             let cell = grid.step_or_stay(belief.agent(), Action::ALL[a]);
             let got = belief.p_end(cell).to_f64();
-            assert!(close(got, expected, tol.probability), "{at}: p_end[{a}] = {got}");
+            assert!(
+                close(got, expected, tol.probability),
+                "{at}: p_end[{a}] = {got}"
+            );
         }
 
         let checks: [(&str, &str, Vec<Option<T>>, Action); 2] = [
@@ -80,18 +120,30 @@ fn replay<T: Real>(key: &str, steps: &[Value], tol: &Tolerances) {
             let expected = floats(&step[scores_key]);
             for (a, (g, e)) in got.iter().zip(&expected).enumerate() {
                 let g = g.expect("reference steps stay off the edges").to_f64();
-                assert!(close(g, *e, tol.score), "{at}: {action_key} score[{a}] = {g}, expected {e}");
+                assert!(
+                    close(g, *e, tol.score),
+                    "{at}: {action_key} score[{a}] = {g}, expected {e}"
+                );
             }
             if lead(&expected, &legal) > tol.action_margin {
-                assert_eq!(chosen.index() as u64, step[action_key].as_u64().unwrap(), "{at}: {action_key}");
+                assert_eq!(
+                    chosen.index() as u64,
+                    step[action_key].as_u64().unwrap(),
+                    "{at}: {action_key}"
+                );
             }
         }
 
-        let Some(action) = step.get("then_action") else { break };
+        let Some(action) = step.get("then_action") else {
+            break;
+        };
         let action = Action::from_index(action.as_u64().unwrap() as u8).unwrap();
         let cell: Cell = grid.step_or_stay(belief.agent(), action);
         let p_end = belief.p_end(cell).to_f64();
-        assert!(close(p_end, step["then_p_end"].as_f64().unwrap(), tol.probability), "{at}: then_p_end");
+        assert!(
+            close(p_end, step["then_p_end"].as_f64().unwrap(), tol.probability),
+            "{at}: then_p_end"
+        );
         let hit = step["then_forced_hit"].as_u64().unwrap() as usize;
         belief.observe(&lik, cell, hit).unwrap();
     }

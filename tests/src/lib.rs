@@ -8,7 +8,9 @@ use std::path::PathBuf;
 
 /// The repository's `fixtures/` folder.
 pub fn fixtures_dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join("fixtures")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("fixtures")
 }
 
 /// A JSON fixture, by path relative to `fixtures/`.
@@ -37,22 +39,40 @@ pub fn reference_case(key: &str) -> Case {
 
 /// The case of OTTO's pretrained `zoo_model_2_1_4`: 19x19, `λ/Δx = 1`, `RΔt = 4`, 5 hit values.
 pub fn zoo_case() -> Case {
-    let model = HitModel::Isotropic { lambda_over_dx: 1.0, r_dt: 4.0 };
+    let model = HitModel::Isotropic {
+        lambda_over_dx: 1.0,
+        r_dt: 4.0,
+    };
     let grid = Grid::new(19, 19).expect("19x19 grid");
-    Case::new(grid, grid.centre(), model, Case::default_hit_values(&model), 642).expect("zoo case")
+    Case::new(
+        grid,
+        grid.centre(),
+        model,
+        Case::default_hit_values(&model),
+        642,
+    )
+    .expect("zoo case")
 }
 
 /// Parses a reference cell key such as `"(10, 9)"` or an `[x, y]` array.
 pub fn parse_pair(value: &str) -> (i32, i32) {
-    let inner = value.trim().trim_start_matches(['(', '[']).trim_end_matches([')', ']']);
-    let mut parts = inner.split(',').map(|p| p.trim().parse::<i32>().expect("integer"));
+    let inner = value
+        .trim()
+        .trim_start_matches(['(', '['])
+        .trim_end_matches([')', ']']);
+    let mut parts = inner
+        .split(',')
+        .map(|p| p.trim().parse::<i32>().expect("integer"));
     (parts.next().expect("x"), parts.next().expect("y"))
 }
 
 /// A cell from a reference `[x, y]` JSON array.
 pub fn cell_of(value: &Value) -> Cell {
     let v = value.as_array().expect("[x, y]");
-    Cell::new(v[0].as_u64().expect("x") as u16, v[1].as_u64().expect("y") as u16)
+    Cell::new(
+        v[0].as_u64().expect("x") as u16,
+        v[1].as_u64().expect("y") as u16,
+    )
 }
 
 /// `|a - b| <= tol * max(1, |b|)`: absolute near 0, relative for large values.

@@ -4,7 +4,7 @@
 
 use std::hint::black_box;
 
-use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group, criterion_main};
 use plume_runtime::Real;
 use plume_runtime::case::Preset;
 use plume_runtime::grid::Action;
@@ -23,16 +23,16 @@ fn bench_preset<T: Real>(c: &mut Criterion, preset: Preset) {
         let cell = case.grid().step_or_stay(belief.agent(), action);
         belief.observe(&lik, cell, 0).unwrap();
     }
-    let id = |what: &str| BenchmarkId::new(what, format!("{}/{}", preset.name(), T::NAME));
+    let id = |what: &str| format!("{what}/{}/{}", preset.name(), T::NAME);
 
     let mut scratch = vec![T::ZERO; case.grid().cells()];
     let mut infotaxis = Infotaxis::new(lik, &mut scratch).unwrap();
-    c.bench_function(&id("infotaxis_decision").to_string(), |b| {
+    c.bench_function(&id("infotaxis_decision"), |b| {
         b.iter(|| black_box(infotaxis.choose(black_box(&belief)).unwrap()))
     });
     let mut scratch = vec![T::ZERO; case.grid().cells()];
     let mut sai = SpaceAwareInfotaxis::new(lik, &mut scratch).unwrap();
-    c.bench_function(&id("space_aware_decision").to_string(), |b| {
+    c.bench_function(&id("space_aware_decision"), |b| {
         b.iter(|| black_box(sai.choose(black_box(&belief)).unwrap()))
     });
 
@@ -41,7 +41,7 @@ fn bench_preset<T: Real>(c: &mut Criterion, preset: Preset) {
     let here = belief.agent();
     let there = case.grid().step_or_stay(here, Action::YMinus);
     let mut toggle = false;
-    c.bench_function(&id("belief_update").to_string(), |b| {
+    c.bench_function(&id("belief_update"), |b| {
         b.iter(|| {
             toggle = !toggle;
             black_box(belief.observe(&lik, if toggle { there } else { here }, 0).unwrap())

@@ -86,7 +86,9 @@ impl fmt::Display for ModelError {
                 write!(f, "number of hit values must be in 2..={MAX_HIT_VALUES}")
             }
             ModelError::StartOffGrid => f.write_str("agent start cell is off the grid"),
-            ModelError::BadTable => f.write_str("likelihood table holds a value that is not a probability"),
+            ModelError::BadTable => {
+                f.write_str("likelihood table holds a value that is not a probability")
+            }
             ModelError::StorageTooSmall { needed, given } => {
                 write!(f, "storage of {given} elements, {needed} needed")
             }
@@ -235,13 +237,19 @@ impl<'a, T: Real> Likelihood<'a, T> {
         log_table: Option<&'a [T]>,
     ) -> Result<Self, ModelError> {
         let needed = Self::table_len(case);
-        for given in [Some(table.len()), log_table.map(|t| t.len())].into_iter().flatten() {
+        for given in [Some(table.len()), log_table.map(|t| t.len())]
+            .into_iter()
+            .flatten()
+        {
             if given < needed {
                 return Err(ModelError::StorageTooSmall { needed, given });
             }
         }
         let (table, log_table) = (&table[..needed], log_table.map(|t| &t[..needed]));
-        if table.iter().any(|&p| !(p.is_finite() && p >= T::ZERO && p <= T::ONE)) {
+        if table
+            .iter()
+            .any(|&p| !(p.is_finite() && p >= T::ZERO && p <= T::ONE))
+        {
             return Err(ModelError::BadTable);
         }
         if let Some(log) = log_table {
@@ -249,7 +257,12 @@ impl<'a, T: Real> Likelihood<'a, T> {
                 return Err(ModelError::BadTable);
             }
         }
-        Ok(Likelihood { grid: case.grid(), hit_values: case.hit_values(), table, log_table })
+        Ok(Likelihood {
+            grid: case.grid(),
+            hit_values: case.hit_values(),
+            table,
+            log_table,
+        })
     }
 
     fn fill(
@@ -340,7 +353,8 @@ impl<'a, T: Real> Likelihood<'a, T> {
     #[inline]
     pub(crate) fn log_row(&self, hit: usize, agent: Cell, source_x: u16) -> Option<&'a [T]> {
         let start = self.row_start(hit, agent, source_x);
-        self.log_table.map(|t| &t[start..start + usize::from(self.grid.ny())])
+        self.log_table
+            .map(|t| &t[start..start + usize::from(self.grid.ny())])
     }
 
     /// `Pr(hit | source)` for an agent at `agent`; `None` if a cell is off the grid or `hit`
