@@ -349,7 +349,10 @@ impl<'a, T: Real> Belief<'a, T> {
         self.check_model(lik, cell)?;
         let mut joint = self.joint(lik, cell);
         let total = joint.iter().fold(T::ZERO, |acc, &z| acc + z);
-        if !(total >= T::MIN_POSITIVE) {
+        if !total.is_finite() {
+            return Err(BeliefError::NonFinite);
+        }
+        if total < T::MIN_POSITIVE {
             return Err(BeliefError::ImpossibleObservation);
         }
         for z in joint.iter_mut() {

@@ -34,7 +34,11 @@ impl InitialHits {
             HitModel::Isotropic { lambda_over_dx, .. } => {
                 let r_max = libm::round(1000.0 * lambda_over_dx) as i32 - 1;
                 for r in 1..=r_max.max(1) {
-                    let pr = lumped_poisson(case.hit_model().mean_hits(r, 0), n);
+                    let mu = case.hit_model().mean_hits(r, 0);
+                    if mu == 0.0 {
+                        break; // K0 has underflowed: no farther source can be detected
+                    }
+                    let pr = lumped_poisson(mu, n);
                     let weight = 2.0 * core::f64::consts::PI * f64::from(r);
                     for h in 1..n {
                         probabilities[h] += pr[h] * weight;

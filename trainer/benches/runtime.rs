@@ -19,7 +19,12 @@ fn bench_preset<T: Real>(c: &mut Criterion, preset: Preset) {
     let mut storage = vec![T::ZERO; case.grid().cells()];
     let mut belief = initial_belief(&case, &lik, 1, &mut storage).unwrap();
     // A few steps upwind / sideways with no hits: a typical early-search belief.
-    for action in [Action::XMinus, Action::XMinus, Action::YPlus, Action::XMinus] {
+    for action in [
+        Action::XMinus,
+        Action::XMinus,
+        Action::YPlus,
+        Action::XMinus,
+    ] {
         let cell = case.grid().step_or_stay(belief.agent(), action);
         belief.observe(&lik, cell, 0).unwrap();
     }
@@ -44,7 +49,11 @@ fn bench_preset<T: Real>(c: &mut Criterion, preset: Preset) {
     c.bench_function(&id("belief_update"), |b| {
         b.iter(|| {
             toggle = !toggle;
-            black_box(belief.observe(&lik, if toggle { there } else { here }, 0).unwrap())
+            black_box(
+                belief
+                    .observe(&lik, if toggle { there } else { here }, 0)
+                    .unwrap(),
+            )
         })
     });
 }

@@ -22,9 +22,21 @@ pub fn case_by_name(name: &str) -> Result<Case> {
         return Ok(preset.case());
     }
     if name == ZOO_CASE {
-        let model = HitModel::Isotropic { lambda_over_dx: 1.0, r_dt: 4.0 };
+        let model = HitModel::Isotropic {
+            lambda_over_dx: 1.0,
+            r_dt: 4.0,
+        };
         let grid = Grid::new(19, 19).expect("19x19 is a valid grid");
-        return Ok(Case::new(grid, grid.centre(), model, Case::default_hit_values(&model), 642)?);
+        return Ok(Case::new(
+            grid,
+            grid.centre(),
+            model,
+            Case::default_hit_values(&model),
+            642,
+        )?);
     }
-    bail!("unknown case {name:?}; known cases: {}", case_names().join(", "))
+    bail!(
+        "unknown case {name:?}; known cases: {}",
+        case_names().join(", ")
+    )
 }

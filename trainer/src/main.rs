@@ -11,7 +11,11 @@ use plume_trainer::plot;
 use plume_trainer::policies::PolicySpec;
 
 #[derive(Parser)]
-#[command(name = "plume", version, about = "Olfactory search: evaluate policies, plot searches")]
+#[command(
+    name = "plume",
+    version,
+    about = "Olfactory search: evaluate policies, plot searches"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -115,7 +119,12 @@ fn run_eval(args: EvalArgs) -> Result<()> {
     }
     if let Some(path) = args.plot {
         let s = &report.summary;
-        let title = format!("{} on {}: {} episodes", config.policy.name(), config.case_name, s.episodes);
+        let title = format!(
+            "{} on {}: {} episodes",
+            config.policy.name(),
+            config.case_name,
+            s.episodes
+        );
         plot::search_time_distribution(&path, &title, &s.pdf_t, s.mean_t, s.p99_t)
             .with_context(|| format!("writing {}", path.display()))?;
     }
@@ -136,7 +145,11 @@ fn run_trajectory(args: TrajectoryArgs) -> Result<()> {
         .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
         "{} in {} steps, {} hits (h0 = {}), source at {}; wrote {}",
-        if trajectory.found { "found" } else { "not found" },
+        if trajectory.found {
+            "found"
+        } else {
+            "not found"
+        },
         trajectory.steps.len(),
         hits,
         trajectory.h0,

@@ -25,7 +25,10 @@ impl PolicySpec {
             Some(h) => Ok(PolicySpec::Heuristic(h)),
             None => {
                 let known: Vec<&str> = Heuristic::ALL.iter().map(|h| h.name()).collect();
-                bail!("unknown policy {name:?}; known policies: {}", known.join(", "))
+                bail!(
+                    "unknown policy {name:?}; known policies: {}",
+                    known.join(", ")
+                )
             }
         }
     }
@@ -40,7 +43,9 @@ impl PolicySpec {
     /// Scratch elements one instance needs on `case`.
     pub fn scratch_len(&self, case: &Case) -> usize {
         match self {
-            PolicySpec::Heuristic(h) if h.needs_log_table() => Infotaxis::<f64>::scratch_len(case.grid()),
+            PolicySpec::Heuristic(h) if h.needs_log_table() => {
+                Infotaxis::<f64>::scratch_len(case.grid())
+            }
             PolicySpec::Heuristic(_) => 0,
         }
     }
@@ -79,7 +84,11 @@ impl<T: Real> Tables<T> {
         let n = Likelihood::<T>::table_len(case);
         let (mut table, mut log_table) = (vec![T::ZERO; n], vec![T::ZERO; n]);
         Likelihood::build_with_log(case, &mut table, &mut log_table)?;
-        Ok(Tables { case: *case, table, log_table })
+        Ok(Tables {
+            case: *case,
+            table,
+            log_table,
+        })
     }
 
     /// The case.
@@ -89,6 +98,10 @@ impl<T: Real> Tables<T> {
 
     /// The runtime's view of the tables.
     pub fn likelihood(&self) -> Result<Likelihood<'_, T>> {
-        Ok(Likelihood::from_filled(&self.case, &self.table, Some(&self.log_table))?)
+        Ok(Likelihood::from_filled(
+            &self.case,
+            &self.table,
+            Some(&self.log_table),
+        )?)
     }
 }

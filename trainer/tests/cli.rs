@@ -3,22 +3,52 @@
 use std::process::Command;
 
 fn plume(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_plume")).args(args).output().expect("plume runs")
+    Command::new(env!("CARGO_BIN_EXE_plume"))
+        .args(args)
+        .output()
+        .expect("plume runs")
 }
 
 #[test]
 fn eval_json_has_exactly_the_documented_keys() {
-    let out = plume(&["eval", "--case", "isotropic-small", "--policy", "infotaxis", "--episodes", "64", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = plume(&[
+        "eval",
+        "--case",
+        "isotropic-small",
+        "--policy",
+        "infotaxis",
+        "--episodes",
+        "64",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = String::from_utf8(out.stdout).unwrap();
-    assert_eq!(stdout.lines().count(), 1, "one JSON object on one line: {stdout}");
+    assert_eq!(
+        stdout.lines().count(),
+        1,
+        "one JSON object on one line: {stdout}"
+    );
     let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
     let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
     assert_eq!(
         keys,
         [
-            "case", "policy", "episodes", "seed", "mean_t", "mean_t_stderr", "p_fail", "p50_t", "p99_t",
-            "mean_hits", "episodes_per_s", "wall_s"
+            "case",
+            "policy",
+            "episodes",
+            "seed",
+            "mean_t",
+            "mean_t_stderr",
+            "p_fail",
+            "p50_t",
+            "p99_t",
+            "mean_hits",
+            "episodes_per_s",
+            "wall_s"
         ]
     );
     assert_eq!(v["case"], "isotropic-small");
@@ -33,8 +63,19 @@ fn eval_json_has_exactly_the_documented_keys() {
 fn same_seed_same_numbers_whatever_the_threads() {
     let run = |threads: &str| {
         let out = plume(&[
-            "eval", "--case", "windy-rare", "--policy", "greedy", "--episodes", "6", "--seed", "11", "--json",
-            "--threads", threads, "--quiet",
+            "eval",
+            "--case",
+            "windy-rare",
+            "--policy",
+            "greedy",
+            "--episodes",
+            "6",
+            "--seed",
+            "11",
+            "--json",
+            "--threads",
+            threads,
+            "--quiet",
         ]);
         assert!(out.status.success());
         let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -51,7 +92,10 @@ fn bad_input_gives_a_clear_error() {
     let out = plume(&["eval", "--case", "isotropic-huge", "--policy", "infotaxis"]);
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("unknown case") && stderr.contains("isotropic-small"), "{stderr}");
+    assert!(
+        stderr.contains("unknown case") && stderr.contains("isotropic-small"),
+        "{stderr}"
+    );
     let out = plume(&["eval", "--case", "isotropic-small", "--policy", "telepathy"]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown policy"));
 }

@@ -38,7 +38,7 @@ pub const MAX_HIT_VALUES: usize = 16;
 pub enum HitModel {
     /// No mean wind, 2D dispersion: `mu = R Δt / ln(2λ/Δx) · K0(d / λ)`.
     Isotropic {
-        /// Dispersion length over cell size, `λ / Δx` (> 0.5 so that `ln(2λ/Δx) > 0`).
+        /// Dispersion length over cell size, `λ / Δx`, in `(0.5, 1000]` (`ln(2λ/Δx) > 0`).
         lambda_over_dx: f64,
         /// Source rate times sniff duration, `R Δt` (> 0).
         r_dt: f64,
@@ -107,7 +107,8 @@ impl HitModel {
                 lambda_over_dx,
                 r_dt,
             } => {
-                if !ok(lambda_over_dx, 0.5) {
+                // Upper bound: B0's radial sum runs to 1000 λ/Δx.
+                if !ok(lambda_over_dx, 0.5) || lambda_over_dx > 1000.0 {
                     return Err(ModelError::BadParameter("lambda_over_dx"));
                 }
                 if !ok(r_dt, 0.0) {
@@ -252,10 +253,10 @@ impl<'a, T: Real> Likelihood<'a, T> {
         {
             return Err(ModelError::BadTable);
         }
-        if let Some(log) = log_table {
-            if log.iter().any(|&l| !(l.is_finite() && l <= T::ZERO)) {
-                return Err(ModelError::BadTable);
-            }
+        if let Some(log) = log_table
+            && log.iter().any(|&l| !(l.is_finite() && l <= T::ZERO))
+        {
+            return Err(ModelError::BadTable);
         }
         Ok(Likelihood {
             grid: case.grid(),

@@ -130,7 +130,10 @@ struct StuckDetector {
 
 impl StuckDetector {
     fn new(start: Cell) -> Self {
-        StuckDetector { previous: [None, Some(start)], repeats: 0 }
+        StuckDetector {
+            previous: [None, Some(start)],
+            repeats: 0,
+        }
     }
 
     fn push(&mut self, cell: Cell) -> bool {
@@ -152,7 +155,12 @@ fn add_at(v: &mut Vec<f64>, index: usize, value: f64) {
 }
 
 /// Episode `index` of the run, in `mode`.
-pub fn run<T: Real>(setup: &Setup<'_, T>, index: u64, mode: Mode, buffers: &mut Buffers<T>) -> Outcome {
+pub fn run<T: Real>(
+    setup: &Setup<'_, T>,
+    index: u64,
+    mode: Mode,
+    buffers: &mut Buffers<T>,
+) -> Outcome {
     match mode {
         Mode::Marginal => run_marginal(setup, index, buffers),
         Mode::Physical => run_physical(setup, index, buffers, None),
@@ -160,22 +168,40 @@ pub fn run<T: Real>(setup: &Setup<'_, T>, index: u64, mode: Mode, buffers: &mut 
 }
 
 fn run_marginal<T: Real>(setup: &Setup<'_, T>, index: u64, buffers: &mut Buffers<T>) -> Outcome {
-    let Setup { case, lik, initial_hits, policy, seed } = *setup;
+    let Setup {
+        case,
+        lik,
+        initial_hits,
+        policy,
+        seed,
+    } = *setup;
     let mut env = stream(seed, index, Stream::Environment);
     let h0 = initial_hits.sample(uniform(&mut env));
-    let mut outcome =
-        Outcome { pdf_t: vec![0.0], pdf_hits: vec![0.0], t_mean: 0.0, steps: 0, end: End::RuntimeError, h0 };
+    let mut outcome = Outcome {
+        pdf_t: vec![0.0],
+        pdf_hits: vec![0.0],
+        t_mean: 0.0,
+        steps: 0,
+        end: End::RuntimeError,
+        h0,
+    };
     let Ok(mut belief) = initial_belief(case, &lik, h0, &mut buffers.belief) else {
         return outcome;
     };
-    let Ok(mut policy) = policy.instantiate(lik, &mut buffers.scratch, stream(seed, index, Stream::Policy)) else {
+    let Ok(mut policy) = policy.instantiate(
+        lik,
+        &mut buffers.scratch,
+        stream(seed, index, Stream::Policy),
+    ) else {
         return outcome;
     };
     let mut stuck = StuckDetector::new(case.start());
     let (mut p_not_found, mut hits) = (1.0f64, 0usize);
     let grid = case.grid();
     for t in 1..=case.t_max() {
-        let Ok(action) = policy.choose(&belief) else { return outcome };
+        let Ok(action) = policy.choose(&belief) else {
+            return outcome;
+        };
         let cell = grid.step_or_stay(belief.agent(), action);
         let p_end = belief.p_end(cell).to_f64();
         outcome.steps = t;
@@ -187,8 +213,13 @@ fn run_marginal<T: Real>(setup: &Setup<'_, T>, index: u64, buffers: &mut Buffers
             outcome.end = End::Success;
             return outcome;
         }
-        let Ok(pr) = belief.hit_probabilities(&lik, cell) else { return outcome };
-        let hit = pick(pr.iter().take(case.hit_values()).map(|p| p.to_f64()), uniform(&mut env));
+        let Ok(pr) = belief.hit_probabilities(&lik, cell) else {
+            return outcome;
+        };
+        let hit = pick(
+            pr.iter().take(case.hit_values()).map(|p| p.to_f64()),
+            uniform(&mut env),
+        );
         if belief.observe(&lik, cell, hit).is_err() {
             return outcome;
         }
@@ -212,26 +243,53 @@ pub fn run_physical<T: Real>(
     buffers: &mut Buffers<T>,
     mut record: Option<&mut Trajectory>,
 ) -> Outcome {
-    let Setup { case, lik, initial_hits, policy, seed } = *setup;
+    let Setup {
+        case,
+        lik,
+        initial_hits,
+        policy,
+        seed,
+    } = *setup;
     let mut env = stream(seed, index, Stream::Environment);
     let h0 = initial_hits.sample(uniform(&mut env));
-    let mut outcome =
-        Outcome { pdf_t: vec![0.0], pdf_hits: vec![0.0], t_mean: 0.0, steps: 0, end: End::RuntimeError, h0 };
+    let mut outcome = Outcome {
+        pdf_t: vec![0.0],
+        pdf_hits: vec![0.0],
+        t_mean: 0.0,
+        steps: 0,
+        end: End::RuntimeError,
+        h0,
+    };
     let Ok(mut belief) = initial_belief(case, &lik, h0, &mut buffers.belief) else {
         return outcome;
     };
     let grid = case.grid();
-    let source = grid.cell(pick(belief.probabilities().iter().map(|p| p.to_f64()), uniform(&mut env)));
+    let source = grid.cell(pick(
+        belief.probabilities().iter().map(|p| p.to_f64()),
+        uniform(&mut env),
+    ));
     if let Some(r) = record.as_deref_mut() {
-        *r = Trajectory { source, start: case.start(), h0, steps: Vec::new(), found: false };
+        *r = Trajectory {
+            source,
+            start: case.start(),
+            h0,
+            steps: Vec::new(),
+            found: false,
+        };
     }
-    let Ok(mut policy) = policy.instantiate(lik, &mut buffers.scratch, stream(seed, index, Stream::Policy)) else {
+    let Ok(mut policy) = policy.instantiate(
+        lik,
+        &mut buffers.scratch,
+        stream(seed, index, Stream::Policy),
+    ) else {
         return outcome;
     };
     let mut stuck = StuckDetector::new(case.start());
     let mut hits = 0usize;
     for t in 1..=case.t_max() {
-        let Ok(action) = policy.choose(&belief) else { return outcome };
+        let Ok(action) = policy.choose(&belief) else {
+            return outcome;
+        };
         let cell = grid.step_or_stay(belief.agent(), action);
         outcome.steps = t;
         if cell == source {
@@ -245,10 +303,18 @@ pub fn run_physical<T: Real>(
             }
             return outcome;
         }
-        let Some(pr) = lik.hit_probabilities(cell, source) else { return outcome };
-        let hit = pick(pr.iter().take(case.hit_values()).map(|p| p.to_f64()), uniform(&mut env));
+        let Some(pr) = lik.hit_probabilities(cell, source) else {
+            return outcome;
+        };
+        let hit = pick(
+            pr.iter().take(case.hit_values()).map(|p| p.to_f64()),
+            uniform(&mut env),
+        );
         if let Some(r) = record.as_deref_mut() {
-            r.steps.push(TrajectoryStep { cell, hits: hit as u8 });
+            r.steps.push(TrajectoryStep {
+                cell,
+                hits: hit as u8,
+            });
         }
         if belief.observe(&lik, cell, hit).is_err() {
             return outcome;

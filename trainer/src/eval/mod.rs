@@ -17,8 +17,8 @@ use plume_runtime::prior::InitialHits;
 use rayon::prelude::*;
 use serde_json::json;
 
-pub use episode::{Mode, Trajectory};
 use episode::{Buffers, Setup};
+pub use episode::{Mode, Trajectory};
 use stats::{Accumulator, Summary};
 
 use crate::policies::{PolicySpec, Tables};
@@ -99,13 +99,25 @@ impl EvalReport {
         let rows = [
             ("case", c.case_name.clone()),
             ("policy", c.policy.name().to_string()),
-            ("mode / precision", format!("{:?} / {:?}", c.mode, c.precision).to_lowercase()),
+            (
+                "mode / precision",
+                format!("{:?} / {:?}", c.mode, c.precision).to_lowercase(),
+            ),
             ("episodes (seed)", format!("{} ({})", s.episodes, c.seed)),
-            ("Mean T", format!("{:.4} ± {:.4} (s.e.)", s.mean_t, s.mean_t_stderr)),
+            (
+                "Mean T",
+                format!("{:.4} ± {:.4} (s.e.)", s.mean_t, s.mean_t_stderr),
+            ),
             ("P(failure)", format!("{:.3e}", s.p_fail)),
             ("P50 / P99", format!("{} / {}", opt(s.p50_t), opt(s.p99_t))),
             ("mean cumulative hits", format!("{:.3}", s.mean_hits)),
-            ("failed episodes", format!("{} ({} runtime errors)", s.failed_episodes, s.runtime_errors)),
+            (
+                "failed episodes",
+                format!(
+                    "{} ({} runtime errors)",
+                    s.failed_episodes, s.runtime_errors
+                ),
+            ),
             ("steps per episode", format!("{:.1}", s.mean_steps)),
             ("episodes / s", format!("{:.1}", self.episodes_per_s())),
             ("wall time", format!("{:.2} s", self.wall_s)),
@@ -135,7 +147,11 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport> {
         Precision::F32 => run_all::<f32>(config),
         Precision::F64 => run_all::<f64>(config),
     })?;
-    Ok(EvalReport { config: config.clone(), summary, wall_s: start.elapsed().as_secs_f64() })
+    Ok(EvalReport {
+        config: config.clone(),
+        summary,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
 }
 
 fn run_all<T: Real>(config: &EvalConfig) -> Result<Summary> {
@@ -151,9 +167,11 @@ fn run_all<T: Real>(config: &EvalConfig) -> Result<Summary> {
     let progress = if config.progress {
         let bar = ProgressBar::new(config.episodes);
         bar.set_style(
-            ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta})")
-                .expect("valid template")
-                .progress_chars("=> "),
+            ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta})",
+            )
+            .expect("valid template")
+            .progress_chars("=> "),
         );
         bar
     } else {
@@ -181,13 +199,28 @@ fn run_all<T: Real>(config: &EvalConfig) -> Result<Summary> {
 }
 
 /// One recorded physical episode (episode 0 of `seed`), for plotting.
-pub fn record_trajectory<T: Real>(case: &Case, policy: PolicySpec, seed: u64) -> Result<(Trajectory, episode::Outcome)> {
+pub fn record_trajectory<T: Real>(
+    case: &Case,
+    policy: PolicySpec,
+    seed: u64,
+) -> Result<(Trajectory, episode::Outcome)> {
     let tables = Tables::<T>::new(case)?;
     let initial_hits = InitialHits::of(case);
-    let setup = Setup { case, lik: tables.likelihood()?, initial_hits: &initial_hits, policy, seed };
+    let setup = Setup {
+        case,
+        lik: tables.likelihood()?,
+        initial_hits: &initial_hits,
+        policy,
+        seed,
+    };
     let mut buffers = Buffers::<T>::new(case, &policy);
-    let mut trajectory =
-        Trajectory { source: case.start(), start: case.start(), h0: 0, steps: Vec::new(), found: false };
+    let mut trajectory = Trajectory {
+        source: case.start(),
+        start: case.start(),
+        h0: 0,
+        steps: Vec::new(),
+        found: false,
+    };
     let outcome = episode::run_physical(&setup, 0, &mut buffers, Some(&mut trajectory));
     Ok((trajectory, outcome))
 }

@@ -89,15 +89,29 @@ impl Accumulator {
         let pdf_t: Vec<f64> = self.pdf_t.iter().map(|p| p / n).collect();
         let found: f64 = pdf_t.iter().sum();
         let mean_t = if found > 0.0 {
-            pdf_t.iter().enumerate().map(|(t, p)| t as f64 * p).sum::<f64>() / found
+            pdf_t
+                .iter()
+                .enumerate()
+                .map(|(t, p)| t as f64 * p)
+                .sum::<f64>()
+                / found
         } else {
             f64::NAN
         };
         let raw_fail = 1.0 - found;
-        let p_fail = if raw_fail <= P_FAIL_FLOOR { 0.0 } else { raw_fail };
+        let p_fail = if raw_fail <= P_FAIL_FLOOR {
+            0.0
+        } else {
+            raw_fail
+        };
         let found_hits: f64 = self.pdf_hits.iter().sum();
         let mean_hits = if found_hits > 0.0 {
-            self.pdf_hits.iter().enumerate().map(|(h, p)| h as f64 * p).sum::<f64>() / found_hits
+            self.pdf_hits
+                .iter()
+                .enumerate()
+                .map(|(h, p)| h as f64 * p)
+                .sum::<f64>()
+                / found_hits
         } else {
             f64::NAN
         };
@@ -153,7 +167,14 @@ mod tests {
 
     fn outcome(pdf_t: Vec<f64>, t_mean: f64, end: End) -> Outcome {
         let total = pdf_t.iter().sum();
-        Outcome { pdf_t, pdf_hits: vec![total], t_mean, steps: 3, end, h0: 1 }
+        Outcome {
+            pdf_t,
+            pdf_hits: vec![total],
+            t_mean,
+            steps: 3,
+            end,
+            h0: 1,
+        }
     }
 
     #[test]
