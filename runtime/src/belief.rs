@@ -144,35 +144,78 @@ fn lane_sum<T: Real>(lanes: [T; LANES]) -> T {
     (half[0] + half[2]) + (half[1] + half[3])
 }
 
-/// `(Σ b l, Σ b l (ln b + ln l))` over the entries with `b l > threshold`.
+/// `Σ_s b(s) l(s)` over the whole grid, where the likelihood row of source row `sx` starts at
+/// `origin + stride * sx` in `table`. The lane accumulators live across rows, so that short
+/// rows (19 cells) pay one reduction per grid, not per row.
 #[inline]
-fn kept_sums<T: Real>(b: &[T], lb: &[T], l: &[T], ll: &[T], threshold: T) -> (T, T) {
-    let n = b.len().min(lb.len()).min(l.len()).min(ll.len());
-    let (b, lb, l, ll) = (&b[..n], &lb[..n], &l[..n], &ll[..n]);
-    let body = n - n % LANES;
-    let (mut k, mut kl) = ([T::ZERO; LANES], [T::ZERO; LANES]);
-    let chunks = b[..body]
-        .chunks_exact(LANES)
-        .zip(lb[..body].chunks_exact(LANES))
-        .zip(
-            l[..body]
-                .chunks_exact(LANES)
-                .zip(ll[..body].chunks_exact(LANES)),
-        );
-    for ((b, lb), (l, ll)) in chunks {
-        for j in 0..LANES {
-            let bl = b[j] * l[j];
-            let keep = bl > threshold;
-            k[j] += if keep { bl } else { T::ZERO };
-            kl[j] += if keep { bl * (lb[j] + ll[j]) } else { T::ZERO };
+fn dot_rows<T: Real>(b: &[T], ny: usize, table: &[T], origin: usize, stride: usize) -> T {
+    let body = ny - ny % LANES;
+    let mut acc = [T::ZERO; LANES];
+    let mut tail = T::ZERO;
+    for (sx, b_row) in b.chunks_exact(ny).enumerate() {
+        let start = origin + stride * sx;
+        let Some(l_row) = table.get(start..start + ny) else {
+            break;
+        };
+        for (x, y) in b_row[..body]
+            .chunks_exact(LANES)
+            .zip(l_row[..body].chunks_exact(LANES))
+        {
+            for j in 0..LANES {
+                acc[j] += x[j] * y[j];
+            }
+        }
+        for (&x, &y) in b_row[body..].iter().zip(&l_row[body..]) {
+            tail += x * y;
         }
     }
+    lane_sum(acc) + tail
+}
+
+/// `(Σ b l, Σ b l (ln b + ln l))` over the cells with `b l > threshold`, over the whole grid,
+/// rows located as in [`dot_rows`].
+#[inline]
+fn kept_sums_rows<T: Real>(
+    b: &[T],
+    lb: &[T],
+    ny: usize,
+    (table, log_table): (&[T], &[T]),
+    origin: usize,
+    stride: usize,
+    threshold: T,
+) -> (T, T) {
+    let body = ny - ny % LANES;
+    let (mut k, mut kl) = ([T::ZERO; LANES], [T::ZERO; LANES]);
     let (mut k_tail, mut kl_tail) = (T::ZERO, T::ZERO);
-    for i in body..n {
-        let bl = b[i] * l[i];
-        if bl > threshold {
-            k_tail += bl;
-            kl_tail += bl * (lb[i] + ll[i]);
+    for (sx, (b_row, lb_row)) in b.chunks_exact(ny).zip(lb.chunks_exact(ny)).enumerate() {
+        let start = origin + stride * sx;
+        let (Some(l_row), Some(ll_row)) = (
+            table.get(start..start + ny),
+            log_table.get(start..start + ny),
+        ) else {
+            break;
+        };
+        let chunks = b_row[..body]
+            .chunks_exact(LANES)
+            .zip(lb_row[..body].chunks_exact(LANES))
+            .zip(
+                l_row[..body]
+                    .chunks_exact(LANES)
+                    .zip(ll_row[..body].chunks_exact(LANES)),
+            );
+        for ((b, lb), (l, ll)) in chunks {
+            for j in 0..LANES {
+                let bl = b[j] * l[j];
+                let keep = bl > threshold;
+                k[j] += bl.keep_if(keep);
+                kl[j] += (bl * (lb[j] + ll[j])).keep_if(keep);
+            }
+        }
+        for i in body..ny {
+            let bl = b_row[i] * l_row[i];
+            let keep = bl > threshold;
+            k_tail += bl.keep_if(keep);
+            kl_tail += (bl * (lb_row[i] + ll_row[i])).keep_if(keep);
         }
     }
     (lane_sum(k) + k_tail, lane_sum(kl) + kl_tail)
@@ -409,7 +452,9 @@ impl<'a, T: Real> Belief<'a, T> {
             });
         }
         for (o, &v) in out.iter_mut().zip(self.p.iter()) {
-            *o = if v > T::ZERO { v.ln() } else { T::ZERO };
+            // Branch-free logarithm, evaluated on every lane, so that this loop vectorises.
+            let ln = v.ln_positive();
+            *o = if v > T::ZERO { ln } else { T::ZERO };
         }
         Ok(())
     }
@@ -426,7 +471,22 @@ impl<'a, T: Real> Belief<'a, T> {
         log_b: &[T],
         with_distance: bool,
     ) -> Result<Successors<T>, BeliefError> {
-        self.check_model(lik, cell)?;
+        self.successors_of([cell], lik, log_b, with_distance)
+            .map(|[s]| s)
+    }
+
+    /// [`Self::successors`] of `N` moves at once: one sweep over the belief serves them all,
+    /// which is how a decision over the four moves should call it.
+    pub fn successors_of<const N: usize>(
+        &self,
+        cells: [Cell; N],
+        lik: &Likelihood<'_, T>,
+        log_b: &[T],
+        with_distance: bool,
+    ) -> Result<[Successors<T>; N], BeliefError> {
+        for &cell in &cells {
+            self.check_model(lik, cell)?;
+        }
         if !lik.has_log() {
             return Err(BeliefError::MissingLogTable);
         }
@@ -438,62 +498,76 @@ impl<'a, T: Real> Belief<'a, T> {
         }
         let ny = usize::from(self.grid.ny());
         let n = lik.hit_values();
-        let p_end = self.p_end(cell);
-        let joint = self.joint(lik, cell);
         let floor = T::from_f64(PROBABILITY_FLOOR);
-        let not_found = T::ONE - p_end;
-
-        // Second pass: thresholded entropy sums, now that each branch's normaliser is known.
-        let mut kept = [T::ZERO; MAX_HIT_VALUES];
-        let mut kept_log = [T::ZERO; MAX_HIT_VALUES];
-        let mut weighted_distance = [T::ZERO; MAX_HIT_VALUES];
-        let mut threshold = [T::ZERO; MAX_HIT_VALUES];
-        for h in 0..n {
-            threshold[h] = joint[h] * floor;
-        }
-        for (sx, (b_row, lb_row)) in self
-            .p
-            .chunks_exact(ny)
-            .zip(log_b.chunks_exact(ny))
-            .enumerate()
-        {
-            let sx = sx as u16;
-            let dx = u32::from(sx.abs_diff(cell.x));
+        let (table, log_table) = lik.tables();
+        let stride = lik.row_stride();
+        // Row origins per (move, hit), computed once; row sx is `stride * sx` further on.
+        let mut origin = [[0usize; MAX_HIT_VALUES]; N];
+        for (a, &cell) in cells.iter().enumerate() {
             for h in 0..n {
-                let l_row = lik.row(h, cell, sx);
-                let ll_row = lik.log_row(h, cell, sx).unwrap_or(l_row);
-                let (k, kl) = kept_sums(b_row, lb_row, l_row, ll_row, threshold[h]);
-                kept[h] += k;
-                kept_log[h] += kl;
+                origin[a][h] = lik.row_origin(h, cell);
+            }
+        }
+
+        // Each branch's normaliser Z_h = (1 - p_end) Pr(h), then the thresholded entropy sums
+        // now that Z_h is known.
+        let mut joint = [[T::ZERO; MAX_HIT_VALUES]; N];
+        let mut kept = [[T::ZERO; MAX_HIT_VALUES]; N];
+        let mut kept_log = [[T::ZERO; MAX_HIT_VALUES]; N];
+        let mut weighted_distance = [[T::ZERO; MAX_HIT_VALUES]; N];
+        for a in 0..N {
+            for h in 0..n {
+                let z = dot_rows(self.p, ny, table, origin[a][h], stride);
+                let (k, kl) = kept_sums_rows(
+                    self.p,
+                    log_b,
+                    ny,
+                    (table, log_table),
+                    origin[a][h],
+                    stride,
+                    z * floor,
+                );
+                joint[a][h] = z;
+                kept[a][h] = k;
+                kept_log[a][h] = kl;
                 if with_distance {
-                    weighted_distance[h] += distance_sum(b_row, l_row, dx, cell.y);
+                    for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
+                        let start = origin[a][h] + stride * sx;
+                        let l_row = table.get(start..start + ny).unwrap_or(&[]);
+                        let dx = u32::from((sx as u16).abs_diff(cells[a].x));
+                        weighted_distance[a][h] += distance_sum(b_row, l_row, dx, cells[a].y);
+                    }
                 }
             }
         }
 
         let ln2 = T::from_f64(core::f64::consts::LN_2);
-        let mut entropy_bits = [T::ZERO; MAX_HIT_VALUES];
-        let mut mean_distance = [T::ZERO; MAX_HIT_VALUES];
-        for h in 0..n {
-            let z = joint[h];
-            // The reference's branch probability is Pr(h) = z / (1 - p_end).
-            if z > floor * not_found && z >= T::MIN_POSITIVE {
-                entropy_bits[h] = (z.ln() * kept[h] - kept_log[h]) / (z * ln2);
-                mean_distance[h] = weighted_distance[h] / z;
-            } else if not_found > T::ZERO {
-                // A negligible branch is left unnormalised by the reference: entropy 0 and
-                // the distance of the unnormalised successor.
-                mean_distance[h] = weighted_distance[h] / not_found;
+        Ok(core::array::from_fn(|a| {
+            let p_end = self.p_end(cells[a]);
+            let not_found = T::ONE - p_end;
+            let mut entropy_bits = [T::ZERO; MAX_HIT_VALUES];
+            let mut mean_distance = [T::ZERO; MAX_HIT_VALUES];
+            for h in 0..n {
+                let z = joint[a][h];
+                // The reference's branch probability is Pr(h) = z / (1 - p_end).
+                if z > floor * not_found && z >= T::MIN_POSITIVE {
+                    entropy_bits[h] = (z.ln() * kept[a][h] - kept_log[a][h]) / (z * ln2);
+                    mean_distance[h] = weighted_distance[a][h] / z;
+                } else if not_found > T::ZERO {
+                    // A negligible branch is left unnormalised by the reference: entropy 0
+                    // and the distance of the unnormalised successor.
+                    mean_distance[h] = weighted_distance[a][h] / not_found;
+                }
             }
-        }
-        Ok(Successors {
-            cell,
-            p_end,
-            hit_values: n,
-            joint,
-            entropy_bits,
-            mean_distance,
-        })
+            Successors {
+                cell: cells[a],
+                p_end,
+                hit_values: n,
+                joint: joint[a],
+                entropy_bits,
+                mean_distance,
+            }
+        }))
     }
 }
 

@@ -54,10 +54,16 @@ pub trait Real:
     fn to_f64(self) -> f64;
     /// Natural logarithm.
     fn ln(self) -> Self;
+    /// Natural logarithm of a positive finite value, branch-free so that loops over slices
+    /// vectorise (see [`ln_positive_f64`]); unspecified for 0, negative or non-finite input.
+    fn ln_positive(self) -> Self;
     /// Base-2 exponential.
     fn exp2(self) -> Self;
     /// Absolute value.
     fn abs(self) -> Self;
+    /// `self` if `keep`, else `+0`: a bit mask rather than a branch or a select, which the
+    /// compiler turns into one vector `and` in the masked sums of the entropy kernels.
+    fn keep_if(self, keep: bool) -> Self;
     /// True unless NaN or infinite.
     fn is_finite(self) -> bool;
 
@@ -87,6 +93,10 @@ impl Real for f32 {
     fn ln(self) -> Self {
         libm::logf(self)
     }
+    #[inline(always)]
+    fn ln_positive(self) -> Self {
+        ln_positive_f32(self)
+    }
     #[inline]
     fn exp2(self) -> Self {
         libm::exp2f(self)
@@ -94,6 +104,10 @@ impl Real for f32 {
     #[inline]
     fn abs(self) -> Self {
         libm::fabsf(self)
+    }
+    #[inline(always)]
+    fn keep_if(self, keep: bool) -> Self {
+        f32::from_bits(self.to_bits() & u32::from(keep).wrapping_neg())
     }
     #[inline]
     fn is_finite(self) -> bool {
@@ -120,6 +134,10 @@ impl Real for f64 {
     fn ln(self) -> Self {
         libm::log(self)
     }
+    #[inline(always)]
+    fn ln_positive(self) -> Self {
+        ln_positive_f64(self)
+    }
     #[inline]
     fn exp2(self) -> Self {
         libm::exp2(self)
@@ -128,8 +146,127 @@ impl Real for f64 {
     fn abs(self) -> Self {
         libm::fabs(self)
     }
+    #[inline(always)]
+    fn keep_if(self, keep: bool) -> Self {
+        f64::from_bits(self.to_bits() & u64::from(keep).wrapping_neg())
+    }
     #[inline]
     fn is_finite(self) -> bool {
         f64::is_finite(self)
+    }
+}
+
+/// `ln x` for positive finite `x` (normal or subnormal) without branches or calls.
+///
+/// `x = 2^e m` with `m` in `[√½, √2)`, `ln m = 2 atanh(s)` with `s = (m-1)/(m+1)`, `|s| < 0.172`,
+/// summed to `s^23` (truncation below 1e-18 relative), and `e ln 2` added in two parts so that
+/// `e · ln2_hi` is exact. Within 2 ulp of `libm::log` over the positive range (tested), which
+/// the entropy kernels need since they take one logarithm per cell per decision.
+#[inline(always)]
+pub fn ln_positive_f64(x: f64) -> f64 {
+    const TWO_54: f64 = 18_014_398_509_481_984.0;
+    // ln 2 split: the high part has 32 trailing zero bits, so e * LN2_HI is exact.
+    const LN2_HI: f64 = f64::from_bits(0x3FE6_2E42_FEE0_0000);
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
+    // 2^52 + 1023: subtracting it from the exponent bits laid into a double's mantissa gives
+    // the unbiased exponent as a float without an int-to-float conversion.
+    const EXPONENT_MAGIC: f64 = 4_503_599_627_371_519.0;
+    let tiny = x < f64::MIN_POSITIVE;
+    let x = if tiny { x * TWO_54 } else { x };
+    let bits = x.to_bits();
+    let mut e = f64::from_bits(0x4330_0000_0000_0000 | (bits >> 52)) - EXPONENT_MAGIC;
+    let mut m = f64::from_bits((bits & 0x000F_FFFF_FFFF_FFFF) | 0x3FF0_0000_0000_0000);
+    let big = m > core::f64::consts::SQRT_2;
+    m = if big { m * 0.5 } else { m };
+    e += if big { 1.0 } else { 0.0 };
+    e -= if tiny { 54.0 } else { 0.0 };
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let mut p = 1.0 / 23.0;
+    for k in (1..11).rev() {
+        p = p * s2 + 1.0 / (2 * k + 1) as f64;
+    }
+    let ln_m = 2.0 * s + 2.0 * s * s2 * p;
+    e * LN2_HI + (ln_m + e * LN2_LO)
+}
+
+/// `ln x` for positive finite `f32`, as [`ln_positive_f64`] (series to `s^11`); within 2 ulp
+/// of `libm::logf` (tested).
+#[inline(always)]
+pub fn ln_positive_f32(x: f32) -> f32 {
+    const TWO_24: f32 = 16_777_216.0;
+    const EXPONENT_MAGIC: f32 = 8_388_735.0; // 2^23 + 127
+    let tiny = x < f32::MIN_POSITIVE;
+    let x = if tiny { x * TWO_24 } else { x };
+    let bits = x.to_bits();
+    let mut e = f32::from_bits(0x4B00_0000 | (bits >> 23)) - EXPONENT_MAGIC;
+    let mut m = f32::from_bits((bits & 0x007F_FFFF) | 0x3F80_0000);
+    let big = m > core::f32::consts::SQRT_2;
+    m = if big { m * 0.5 } else { m };
+    e += if big { 1.0 } else { 0.0 };
+    e -= if tiny { 24.0 } else { 0.0 };
+    let s = (m - 1.0) / (m + 1.0);
+    let s2 = s * s;
+    let p = (((1.0 / 11.0) * s2 + 1.0 / 9.0) * s2 + 1.0 / 7.0) * s2 * s2 + s2 / 5.0 + 1.0 / 3.0;
+    let ln_m = 2.0 * s + 2.0 * s * s2 * p;
+    e * core::f32::consts::LN_2 + ln_m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ulps64(a: f64, b: f64) -> f64 {
+        (a - b).abs() / (f64::EPSILON * b.abs().max(f64::MIN_POSITIVE))
+    }
+
+    #[test]
+    fn ln_positive_f64_within_two_ulp() {
+        let mut worst = 0.0f64;
+        // A geometric sweep over the whole positive range, subnormals included, plus points
+        // around 1 and around the sqrt(2) switch.
+        let mut x = 5e-324f64;
+        while x < 1e308 {
+            let b = libm::log(x);
+            if b != 0.0 {
+                worst = worst.max(ulps64(ln_positive_f64(x), b));
+            }
+            // Multiplying the smallest subnormals by 1 + 1/64 rounds back: step at least 1 ulp.
+            x = (x * (1.0 + 1.0 / 64.0)).max(f64::from_bits(x.to_bits() + 1));
+        }
+        for i in -2000..2000 {
+            for c in [1.0, core::f64::consts::SQRT_2] {
+                let x = c * (1.0 + f64::from(i) * 1e-6);
+                let (a, b) = (ln_positive_f64(x), libm::log(x));
+                if b != 0.0 {
+                    worst = worst.max(ulps64(a, b));
+                }
+            }
+        }
+        eprintln!("worst {worst} ulp");
+        assert!(worst <= 2.0, "worst {worst} ulp");
+        assert_eq!(ln_positive_f64(1.0), 0.0);
+    }
+
+    #[test]
+    fn ln_positive_f32_within_two_ulp() {
+        let mut worst = 0.0f32;
+        let mut x = 1e-45f32;
+        while x < 3e38 {
+            let (a, b) = (ln_positive_f32(x), libm::logf(x));
+            if b != 0.0 {
+                worst = worst.max((a - b).abs() / (f32::EPSILON * b.abs()));
+            }
+            x = (x * (1.0 + 1.0 / 64.0)).max(f32::from_bits(x.to_bits() + 1));
+        }
+        for i in -2000..2000 {
+            let x = 1.0 + i as f32 * 1e-4;
+            let (a, b) = (ln_positive_f32(x), libm::logf(x));
+            if b != 0.0 {
+                worst = worst.max((a - b).abs() / (f32::EPSILON * b.abs()));
+            }
+        }
+        eprintln!("worst {worst} ulp");
+        assert!(worst <= 2.0, "worst {worst} ulp");
     }
 }

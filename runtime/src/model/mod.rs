@@ -30,7 +30,7 @@ use crate::real::Real;
 use core::fmt;
 
 /// The most hit values (`hmax + 1`) a case may have.
-pub const MAX_HIT_VALUES: usize = 16;
+pub const MAX_HIT_VALUES: usize = 8;
 
 /// How odor hits depend on the offset between agent and source.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -340,6 +340,25 @@ impl<'a, T: Real> Likelihood<'a, T> {
         (hit * wx + ix) * wy + ny - 1 - usize::from(agent.y)
     }
 
+    /// Where the row of sources `(0, 0..ny)` seen from `agent` starts in the table; the row of
+    /// `(sx, 0..ny)` starts [`Self::row_stride`]` * sx` later. Crate-internal, as [`Self::row`].
+    #[inline]
+    pub(crate) fn row_origin(&self, hit: usize, agent: Cell) -> usize {
+        self.row_start(hit, agent, 0)
+    }
+
+    /// Distance in the table between the rows of consecutive source x.
+    #[inline]
+    pub(crate) fn row_stride(&self) -> usize {
+        2 * usize::from(self.grid.ny()) - 1
+    }
+
+    /// The `Pr` and `ln Pr` tables (the log one empty if not built).
+    #[inline]
+    pub(crate) fn tables(&self) -> (&'a [T], &'a [T]) {
+        (self.table, self.log_table.unwrap_or(&[]))
+    }
+
     /// `Pr(hit | source)` for the sources `(source_x, 0..ny)` seen from `agent`.
     ///
     /// Crate-internal: callers have checked `hit < hit_values()` and both cells on the grid.
@@ -347,15 +366,6 @@ impl<'a, T: Real> Likelihood<'a, T> {
     pub(crate) fn row(&self, hit: usize, agent: Cell, source_x: u16) -> &'a [T] {
         let start = self.row_start(hit, agent, source_x);
         &self.table[start..start + usize::from(self.grid.ny())]
-    }
-
-    /// `ln Pr(hit | source)` for the sources `(source_x, 0..ny)` (0 where `Pr = 0`); `None` if
-    /// the table was built without logs. Same contract as [`Self::row`].
-    #[inline]
-    pub(crate) fn log_row(&self, hit: usize, agent: Cell, source_x: u16) -> Option<&'a [T]> {
-        let start = self.row_start(hit, agent, source_x);
-        self.log_table
-            .map(|t| &t[start..start + usize::from(self.grid.ny())])
     }
 
     /// `Pr(hit | source)` for an agent at `agent`; `None` if a cell is off the grid or `hit`

@@ -58,16 +58,18 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
     ) -> Result<(ActionScores<T>, T), PolicyError> {
         let entropy = self.prepare(belief)?;
         let near_certain = T::ONE - T::from_f64(PROBABILITY_FLOOR);
+        let moves = legal_moves(belief.grid(), belief.agent());
+        // Illegal moves are evaluated at the agent's own cell (and discarded) so that one
+        // four-way sweep over the belief serves every move.
+        let cells = moves.map(|m| m.unwrap_or(belief.agent()));
+        let successors = belief.successors_of(cells, &self.lik, self.log_b, with_distance)?;
         let mut scores = [None; 4];
-        for (slot, cell) in scores
-            .iter_mut()
-            .zip(legal_moves(belief.grid(), belief.agent()))
-        {
+        for ((slot, cell), successors) in scores.iter_mut().zip(moves).zip(&successors) {
             let Some(cell) = cell else { continue };
             *slot = Some(if belief.p_end(cell) > near_certain {
                 -T::from_f64(PROBABILITY_FLOOR)
             } else {
-                score(&belief.successors(&self.lik, cell, self.log_b, with_distance)?)
+                score(successors)
             });
         }
         Ok((scores, entropy))
