@@ -111,26 +111,6 @@ pub struct Successors<T: Real> {
     pub mean_distance: [T; MAX_HIT_VALUES],
 }
 
-#[inline]
-fn dot<T: Real>(a: &[T], b: &[T]) -> T {
-    let n = a.len().min(b.len());
-    let body = n - n % LANES;
-    let mut acc = [T::ZERO; LANES];
-    for (x, y) in a[..body]
-        .chunks_exact(LANES)
-        .zip(b[..body].chunks_exact(LANES))
-    {
-        for j in 0..LANES {
-            acc[j] += x[j] * y[j];
-        }
-    }
-    let mut tail = T::ZERO;
-    for i in body..n {
-        tail += a[i] * b[i];
-    }
-    lane_sum(acc) + tail
-}
-
 /// Independent accumulators per reduction: floating-point sums cannot be reordered by the
 /// compiler, so without them every loop below would be bound by the latency of one add.
 const LANES: usize = 8;
@@ -373,11 +353,10 @@ impl<'a, T: Real> Belief<'a, T> {
     /// `Σ_{s ≠ cell} b(s) Pr(h | s)` for every hit value, agent at `cell`.
     fn joint(&self, lik: &Likelihood<'_, T>, cell: Cell) -> [T; MAX_HIT_VALUES] {
         let ny = usize::from(self.grid.ny());
+        let (table, _) = lik.tables();
         let mut joint = [T::ZERO; MAX_HIT_VALUES];
-        for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
-            for (h, z) in joint.iter_mut().enumerate().take(lik.hit_values()) {
-                *z += dot(b_row, lik.row(h, cell, sx as u16));
-            }
+        for (h, z) in joint.iter_mut().enumerate().take(lik.hit_values()) {
+            *z = dot_rows(self.p, ny, table, lik.row_origin(h, cell), lik.row_stride());
         }
         joint
     }
@@ -419,10 +398,14 @@ impl<'a, T: Real> Belief<'a, T> {
             return Err(BeliefError::HitOutOfRange);
         }
         let ny = usize::from(self.grid.ny());
-        let mut z = T::ZERO;
-        for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
-            z += dot(b_row, lik.row(hit, cell, sx as u16));
-        }
+        let (table, _) = lik.tables();
+        let z = dot_rows(
+            self.p,
+            ny,
+            table,
+            lik.row_origin(hit, cell),
+            lik.row_stride(),
+        );
         if !z.is_finite() {
             return Err(BeliefError::NonFinite);
         }
