@@ -484,13 +484,6 @@ impl<'a, T: Real> Belief<'a, T> {
         let floor = T::from_f64(PROBABILITY_FLOOR);
         let (table, log_table) = lik.tables();
         let stride = lik.row_stride();
-        // Row origins per (move, hit), computed once; row sx is `stride * sx` further on.
-        let mut origin = [[0usize; MAX_HIT_VALUES]; N];
-        for (a, &cell) in cells.iter().enumerate() {
-            for h in 0..n {
-                origin[a][h] = lik.row_origin(h, cell);
-            }
-        }
 
         // Each branch's normaliser Z_h = (1 - p_end) Pr(h), then the thresholded entropy sums
         // now that Z_h is known.
@@ -500,13 +493,15 @@ impl<'a, T: Real> Belief<'a, T> {
         let mut weighted_distance = [[T::ZERO; MAX_HIT_VALUES]; N];
         for a in 0..N {
             for h in 0..n {
-                let z = dot_rows(self.p, ny, table, origin[a][h], stride);
+                // Row sx of this (move, hit) starts `stride * sx` after its origin.
+                let origin = lik.row_origin(h, cells[a]);
+                let z = dot_rows(self.p, ny, table, origin, stride);
                 let (k, kl) = kept_sums_rows(
                     self.p,
                     log_b,
                     ny,
                     (table, log_table),
-                    origin[a][h],
+                    origin,
                     stride,
                     z * floor,
                 );
@@ -515,7 +510,7 @@ impl<'a, T: Real> Belief<'a, T> {
                 kept_log[a][h] = kl;
                 if with_distance {
                     for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
-                        let start = origin[a][h] + stride * sx;
+                        let start = origin + stride * sx;
                         let l_row = table.get(start..start + ny).unwrap_or(&[]);
                         let dx = u32::from((sx as u16).abs_diff(cells[a].x));
                         weighted_distance[a][h] += distance_sum(b_row, l_row, dx, cells[a].y);
