@@ -161,85 +161,15 @@ pub fn run<T: Real>(
     mode: Mode,
     buffers: &mut Buffers<T>,
 ) -> Outcome {
-    match mode {
-        Mode::Marginal => run_marginal(setup, index, buffers),
-        Mode::Physical => run_physical(setup, index, buffers, None),
-    }
+    run_recorded(setup, index, mode, buffers, None)
 }
 
-fn run_marginal<T: Real>(setup: &Setup<'_, T>, index: u64, buffers: &mut Buffers<T>) -> Outcome {
-    let Setup {
-        case,
-        lik,
-        initial_hits,
-        policy,
-        seed,
-    } = *setup;
-    let mut env = stream(seed, index, Stream::Environment);
-    let h0 = initial_hits.sample(uniform(&mut env));
-    let mut outcome = Outcome {
-        pdf_t: vec![0.0],
-        pdf_hits: vec![0.0],
-        t_mean: 0.0,
-        steps: 0,
-        end: End::RuntimeError,
-        h0,
-    };
-    let Ok(mut belief) = initial_belief(case, &lik, h0, &mut buffers.belief) else {
-        return outcome;
-    };
-    let Ok(mut policy) = policy.instantiate(
-        lik,
-        &mut buffers.scratch,
-        stream(seed, index, Stream::Policy),
-    ) else {
-        return outcome;
-    };
-    let mut stuck = StuckDetector::new(case.start());
-    let (mut p_not_found, mut hits) = (1.0f64, 0usize);
-    let grid = case.grid();
-    for t in 1..=case.t_max() {
-        let Ok(action) = policy.choose(&belief) else {
-            return outcome;
-        };
-        let cell = grid.step_or_stay(belief.agent(), action);
-        let p_end = belief.p_end(cell).to_f64();
-        outcome.steps = t;
-        outcome.t_mean += p_not_found;
-        add_at(&mut outcome.pdf_t, t as usize, p_not_found * p_end);
-        add_at(&mut outcome.pdf_hits, hits, p_not_found * p_end);
-        p_not_found *= 1.0 - p_end;
-        if p_not_found < STOP_P_NOT_FOUND || p_end > 1.0 - NEAR_CERTAIN {
-            outcome.end = End::Success;
-            return outcome;
-        }
-        let Ok(pr) = belief.hit_probabilities(&lik, cell) else {
-            return outcome;
-        };
-        let hit = pick(
-            pr.iter().take(case.hit_values()).map(|p| p.to_f64()),
-            uniform(&mut env),
-        );
-        if belief.observe(&lik, cell, hit).is_err() {
-            return outcome;
-        }
-        hits += hit;
-        if t >= case.t_max() {
-            break;
-        }
-        if case.detects_stuck() && stuck.push(cell) {
-            outcome.end = End::Stuck;
-            return outcome;
-        }
-    }
-    outcome.end = End::MaxSteps;
-    outcome
-}
-
-/// Draws the true source from `b0`, then searches for it; records the steps if asked.
-pub fn run_physical<T: Real>(
+/// Episode `index` of the run, in `mode`; a physical episode's steps are written to `record`
+/// when one is given.
+pub fn run_recorded<T: Real>(
     setup: &Setup<'_, T>,
     index: u64,
+    mode: Mode,
     buffers: &mut Buffers<T>,
     mut record: Option<&mut Trajectory>,
 ) -> Outcome {
@@ -250,6 +180,7 @@ pub fn run_physical<T: Real>(
         policy,
         seed,
     } = *setup;
+    let grid = case.grid();
     let mut env = stream(seed, index, Stream::Environment);
     let h0 = initial_hits.sample(uniform(&mut env));
     let mut outcome = Outcome {
@@ -263,12 +194,15 @@ pub fn run_physical<T: Real>(
     let Ok(mut belief) = initial_belief(case, &lik, h0, &mut buffers.belief) else {
         return outcome;
     };
-    let grid = case.grid();
-    let source = grid.cell(pick(
-        belief.probabilities().iter().map(|p| p.to_f64()),
-        uniform(&mut env),
-    ));
-    if let Some(r) = record.as_deref_mut() {
+    // A physical episode hides a true source, drawn from b0, before the search starts.
+    let source = match mode {
+        Mode::Marginal => None,
+        Mode::Physical => {
+            let weights = belief.probabilities().iter().map(|p| p.to_f64());
+            Some(grid.cell(pick(weights, uniform(&mut env))))
+        }
+    };
+    if let (Some(r), Some(source)) = (record.as_deref_mut(), source) {
         *r = Trajectory {
             source,
             start: case.start(),
@@ -285,25 +219,41 @@ pub fn run_physical<T: Real>(
         return outcome;
     };
     let mut stuck = StuckDetector::new(case.start());
-    let mut hits = 0usize;
+    let (mut p_not_found, mut hits) = (1.0f64, 0usize);
     for t in 1..=case.t_max() {
         let Ok(action) = policy.choose(&belief) else {
             return outcome;
         };
         let cell = grid.step_or_stay(belief.agent(), action);
         outcome.steps = t;
-        if cell == source {
-            add_at(&mut outcome.pdf_t, t as usize, 1.0);
-            add_at(&mut outcome.pdf_hits, hits, 1.0);
-            outcome.t_mean = f64::from(t);
-            outcome.end = End::Success;
-            if let Some(r) = record.as_deref_mut() {
-                r.steps.push(TrajectoryStep { cell, hits: 0 });
-                r.found = true;
+        let hit_probabilities = match source {
+            None => {
+                // The source is marginalised: book the chance of finding it on this move.
+                let p_end = belief.p_end(cell).to_f64();
+                outcome.t_mean += p_not_found;
+                add_at(&mut outcome.pdf_t, t as usize, p_not_found * p_end);
+                add_at(&mut outcome.pdf_hits, hits, p_not_found * p_end);
+                p_not_found *= 1.0 - p_end;
+                if p_not_found < STOP_P_NOT_FOUND || p_end > 1.0 - NEAR_CERTAIN {
+                    outcome.end = End::Success;
+                    return outcome;
+                }
+                belief.hit_probabilities(&lik, cell).ok()
             }
-            return outcome;
-        }
-        let Some(pr) = lik.hit_probabilities(cell, source) else {
+            Some(source) if cell == source => {
+                add_at(&mut outcome.pdf_t, t as usize, 1.0);
+                add_at(&mut outcome.pdf_hits, hits, 1.0);
+                outcome.t_mean = f64::from(t);
+                outcome.end = End::Success;
+                if let Some(r) = record.as_deref_mut() {
+                    r.steps.push(TrajectoryStep { cell, hits: 0 });
+                    r.found = true;
+                }
+                return outcome;
+            }
+            Some(source) => lik.hit_probabilities(cell, source),
+        };
+        let Some(pr) = hit_probabilities else {
             return outcome;
         };
         let hit = pick(

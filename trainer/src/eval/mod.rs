@@ -221,6 +221,12 @@ pub fn record_trajectory<T: Real>(
         steps: Vec::new(),
         found: false,
     };
-    let outcome = episode::run_physical(&setup, 0, &mut buffers, Some(&mut trajectory));
+    let outcome = episode::run_recorded(
+        &setup,
+        0,
+        Mode::Physical,
+        &mut buffers,
+        Some(&mut trajectory),
+    );
     Ok((trajectory, outcome))
 }
