@@ -88,33 +88,14 @@ impl Accumulator {
         let n = self.episodes().max(1) as f64;
         let pdf_t: Vec<f64> = self.pdf_t.iter().map(|p| p / n).collect();
         let found: f64 = pdf_t.iter().sum();
-        let mean_t = if found > 0.0 {
-            pdf_t
-                .iter()
-                .enumerate()
-                .map(|(t, p)| t as f64 * p)
-                .sum::<f64>()
-                / found
-        } else {
-            f64::NAN
-        };
+        let mean_t = pdf_mean(&pdf_t);
         let raw_fail = 1.0 - found;
         let p_fail = if raw_fail <= P_FAIL_FLOOR {
             0.0
         } else {
             raw_fail
         };
-        let found_hits: f64 = self.pdf_hits.iter().sum();
-        let mean_hits = if found_hits > 0.0 {
-            self.pdf_hits
-                .iter()
-                .enumerate()
-                .map(|(h, p)| h as f64 * p)
-                .sum::<f64>()
-                / found_hits
-        } else {
-            f64::NAN
-        };
+        let mean_hits = pdf_mean(&self.pdf_hits);
         let samples: Vec<f64> = if physical {
             // Failed physical episodes have no search time; t_mean is 0 for them.
             self.t_means.iter().copied().filter(|&t| t > 0.0).collect()
@@ -141,6 +122,20 @@ impl Accumulator {
             runtime_errors: self.runtime_errors,
             mean_steps: self.steps as f64 / n,
         }
+    }
+}
+
+/// `Σ i p_i / Σ p_i` for a (not necessarily normalised) pdf indexed by value; NaN if empty.
+fn pdf_mean(pdf: &[f64]) -> f64 {
+    let total: f64 = pdf.iter().sum();
+    if total > 0.0 {
+        pdf.iter()
+            .enumerate()
+            .map(|(i, p)| i as f64 * p)
+            .sum::<f64>()
+            / total
+    } else {
+        f64::NAN
     }
 }
 
