@@ -7,7 +7,8 @@
 //! observation, an underflow or a non-finite value returns an error and leaves the belief as
 //! it was, so a belief never holds NaN, negative or unnormalised values.
 //!
-//! [`Belief::successors`] gives, for one candidate move, everything the heuristics need about
+//! [`Belief::successors`] (or [`Belief::successors_of`], for several moves) gives, for a
+//! candidate move, everything the heuristics need about
 //! the successor beliefs `b'_h` without building them: `(1 - p_end) Pr(h)`, the entropy of each
 //! `b'_h` and its mean Manhattan distance to the agent. Entropies use
 //! `H(b'_h) = (ln Z_h Σ b L - Σ b L (ln b + ln L)) / (Z_h ln 2)` with `ln L` tabulated and
@@ -115,13 +116,17 @@ pub struct Successors<T: Real> {
 /// compiler, so without them every loop below would be bound by the latency of one add.
 const LANES: usize = 8;
 
+/// The lanes summed as a balanced tree (a fixed order, so results are reproducible).
 #[inline]
-fn lane_sum<T: Real>(lanes: [T; LANES]) -> T {
-    let mut half = [T::ZERO; LANES / 2];
-    for (i, h) in half.iter_mut().enumerate() {
-        *h = lanes[i] + lanes[i + LANES / 2];
+fn lane_sum<T: Real>(mut lanes: [T; LANES]) -> T {
+    let mut width = LANES;
+    while width > 1 {
+        width /= 2;
+        for i in 0..width {
+            lanes[i] = lanes[i] + lanes[i + width];
+        }
     }
-    (half[0] + half[2]) + (half[1] + half[3])
+    lanes[0]
 }
 
 /// `Σ_s b(s) l(s)` over the whole grid, where the likelihood row of source row `sx` starts at
