@@ -8,9 +8,9 @@
 //! it was, so a belief never holds NaN, negative or unnormalised values.
 //!
 //! [`Belief::successors`] (or [`Belief::successors_of`], for several moves) gives, for a
-//! candidate move, everything the heuristics need about
-//! the successor beliefs `b'_h` without building them: `(1 - p_end) Pr(h)`, the entropy of each
-//! `b'_h` and its mean Manhattan distance to the agent. Entropies use
+//! candidate move, everything the heuristics need about the successor beliefs `b'_h` without
+//! building them: `(1 - p_end) Pr(h)`, the entropy of each `b'_h` and its mean Manhattan
+//! distance to the agent. Entropies use
 //! `H(b'_h) = (ln Z_h Σ b L - Σ b L (ln b + ln L)) / (Z_h ln 2)` with `ln L` tabulated and
 //! `ln b` computed once per decision, so no logarithm is taken per cell per branch.
 //!
