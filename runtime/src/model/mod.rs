@@ -190,8 +190,9 @@ pub fn lumped_poisson(mu: f64, hit_values: usize) -> [f64; MAX_HIT_VALUES] {
 /// `Pr(h | r)` over every offset, in caller storage, with an optional `ln Pr(h | r)` table.
 ///
 /// Layout: `table[(h * (2nx-1) + ux + nx-1) * (2ny-1) + uy + ny-1]` with `u = source - agent`,
-/// so that [`Likelihood::row`] is a slice. Where `Pr = 0` the log table holds 0 (the product
-/// with the zero likelihood vanishes either way, and no NaN can appear).
+/// so that the likelihoods of one row of sources, seen from one agent cell, are a slice. Where
+/// `Pr = 0` the log table holds 0 (the product with the zero likelihood vanishes either way,
+/// and no NaN can appear).
 #[derive(Clone, Copy, Debug)]
 pub struct Likelihood<'a, T: Real> {
     grid: Grid,
