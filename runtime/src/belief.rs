@@ -206,25 +206,41 @@ fn kept_sums_rows<T: Real>(
     (lane_sum(k) + k_tail, lane_sum(kl) + kl_tail)
 }
 
-/// `Σ_y b l (dx + |y - cy|)` over one row of sources.
+/// `Σ_s b(s) l(s) |s - cell|_1` over the whole grid, rows located as in [`dot_rows`].
 #[inline]
-fn distance_sum<T: Real>(b: &[T], l: &[T], dx: u32, cy: u16) -> T {
-    let n = b.len().min(l.len());
-    let body = n - n % LANES;
+fn distance_rows<T: Real>(
+    b: &[T],
+    ny: usize,
+    table: &[T],
+    origin: usize,
+    stride: usize,
+    cell: Cell,
+) -> T {
+    let body = ny - ny % LANES;
     let mut acc = [T::ZERO; LANES];
-    for (c, (bc, lc)) in b[..body]
-        .chunks_exact(LANES)
-        .zip(l[..body].chunks_exact(LANES))
-        .enumerate()
-    {
-        for j in 0..LANES {
-            let y = (c * LANES + j) as u32;
-            acc[j] += bc[j] * lc[j] * T::from_u32(dx + y.abs_diff(u32::from(cy)));
-        }
-    }
     let mut tail = T::ZERO;
-    for y in body..n {
-        tail += b[y] * l[y] * T::from_u32(dx + (y as u32).abs_diff(u32::from(cy)));
+    let distance = |sx: usize, sy: usize| {
+        T::from_u32(
+            (sx as u32).abs_diff(u32::from(cell.x)) + (sy as u32).abs_diff(u32::from(cell.y)),
+        )
+    };
+    for (sx, b_row) in b.chunks_exact(ny).enumerate() {
+        let start = origin + stride * sx;
+        let Some(l_row) = table.get(start..start + ny) else {
+            break;
+        };
+        for (c, (x, y)) in b_row[..body]
+            .chunks_exact(LANES)
+            .zip(l_row[..body].chunks_exact(LANES))
+            .enumerate()
+        {
+            for j in 0..LANES {
+                acc[j] += x[j] * y[j] * distance(sx, c * LANES + j);
+            }
+        }
+        for sy in body..ny {
+            tail += b_row[sy] * l_row[sy] * distance(sx, sy);
+        }
     }
     lane_sum(acc) + tail
 }
@@ -514,12 +530,8 @@ impl<'a, T: Real> Belief<'a, T> {
                 kept[a][h] = k;
                 kept_log[a][h] = kl;
                 if with_distance {
-                    for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
-                        let start = origin + stride * sx;
-                        let l_row = table.get(start..start + ny).unwrap_or(&[]);
-                        let dx = u32::from((sx as u16).abs_diff(cells[a].x));
-                        weighted_distance[a][h] += distance_sum(b_row, l_row, dx, cells[a].y);
-                    }
+                    weighted_distance[a][h] =
+                        distance_rows(self.p, ny, table, origin, stride, cells[a]);
                 }
             }
         }
