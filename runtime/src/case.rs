@@ -37,6 +37,16 @@ impl Case {
         t_max: u32,
     ) -> Result<Case, ModelError> {
         hit_model.validate()?;
+        // The largest mean hit rates on this grid, at distance 1 and (the windy kernel is
+        // log-convex along the wind) at the far downwind end, must be finite: an isotropic
+        // lambda_over_dx just above 0.5 makes ln(2 lambda) vanish.
+        let far = i32::from(grid.nx()) - 1;
+        if [(1, 0), (0, 1), (far.max(1), 0)]
+            .into_iter()
+            .any(|(rx, ry)| !hit_model.mean_hits(rx, ry).is_finite())
+        {
+            return Err(ModelError::BadParameter("mean hit rate (overflows)"));
+        }
         if !(2..=MAX_HIT_VALUES).contains(&usize::from(hit_values)) {
             return Err(ModelError::BadHitValues);
         }
@@ -258,5 +268,13 @@ mod tests {
             Case::new(grid, Cell::new(3, 3), good, 1, 100),
             Err(ModelError::BadHitValues)
         );
+        let overflowing = HitModel::Isotropic {
+            lambda_over_dx: 0.500_000_1,
+            r_dt: 1e308,
+        };
+        assert!(matches!(
+            Case::new(grid, Cell::new(3, 3), overflowing, 3, 100),
+            Err(ModelError::BadParameter(_))
+        ));
     }
 }

@@ -186,9 +186,9 @@ impl Grid {
     pub const fn step(&self, from: Cell, action: Action) -> Option<Cell> {
         match action {
             Action::XMinus if from.x > 0 => Some(Cell::new(from.x - 1, from.y)),
-            Action::XPlus if from.x + 1 < self.nx => Some(Cell::new(from.x + 1, from.y)),
+            Action::XPlus if from.x < self.nx - 1 => Some(Cell::new(from.x + 1, from.y)),
             Action::YMinus if from.y > 0 => Some(Cell::new(from.x, from.y - 1)),
-            Action::YPlus if from.y + 1 < self.ny => Some(Cell::new(from.x, from.y + 1)),
+            Action::YPlus if from.y < self.ny - 1 => Some(Cell::new(from.x, from.y + 1)),
             _ => None,
         }
     }
@@ -229,6 +229,10 @@ mod tests {
             grid.step_or_stay(Cell::new(0, 0), Action::XMinus),
             Cell::new(0, 0)
         );
+        // Off-grid input never overflows.
+        let far = Cell::new(u16::MAX, u16::MAX);
+        assert_eq!(grid.step(far, Action::XPlus), None);
+        assert_eq!(grid.step(far, Action::YPlus), None);
     }
 
     #[test]

@@ -1,10 +1,12 @@
 //! Entropies, `p_end`, infotaxis and space-aware objectives and chosen actions along OTTO's
 //! forced-hit sequences (`reference/otto/policy_values.json`), in f64 and f32.
 //!
-//! Tolerance: `1e-9 · max(1, |value|)` in f64. In f32, `3e-4 · max(1, |value|)` on entropies
-//! and objectives (sums of a few thousand f32 terms of `b ln b`) and `2e-6` on probabilities;
-//! chosen actions are compared where the reference's best score leads the next legal one by
-//! more than 1e-3 (closer calls are legitimately decided by f32 rounding).
+//! Tolerance: `1e-9 · max(1, |value|)` in f64, and every chosen action is compared, exact ties
+//! included (they exercise the "first action within 1e-10" rule). In f32, `3e-4 · max(1,
+//! |value|)` on entropies and objectives (sums of a few thousand f32 terms of `b ln b`) and
+//! `2e-6` on probabilities; chosen actions are compared where the reference's best score leads
+//! the next legal one by more than 1e-3 or ties it exactly (closer calls are legitimately
+//! decided by f32 rounding).
 
 use plume_runtime::Real;
 use plume_runtime::grid::{Action, Cell};
@@ -24,7 +26,7 @@ struct Tolerances {
 const F64: Tolerances = Tolerances {
     score: 1e-9,
     probability: 1e-9,
-    action_margin: 0.0,
+    action_margin: f64::NEG_INFINITY,
 };
 const F32: Tolerances = Tolerances {
     score: 3e-4,
@@ -125,7 +127,8 @@ fn replay<T: Real>(key: &str, steps: &[Value], tol: &Tolerances) {
                     "{at}: {action_key} score[{a}] = {g}, expected {e}"
                 );
             }
-            if lead(&expected, &legal) > tol.action_margin {
+            let lead = lead(&expected, &legal);
+            if lead > tol.action_margin || lead == 0.0 {
                 assert_eq!(
                     chosen.index() as u64,
                     step[action_key].as_u64().unwrap(),

@@ -174,6 +174,11 @@ impl HitModel {
 pub fn lumped_poisson(mu: f64, hit_values: usize) -> [f64; MAX_HIT_VALUES] {
     let mut pr = [0.0; MAX_HIT_VALUES];
     let n = hit_values.clamp(1, MAX_HIT_VALUES);
+    if !(mu < f64::INFINITY) {
+        // An infinite mean (or NaN, which validated cases never produce) saturates the sensor.
+        pr[n - 1] = 1.0;
+        return pr;
+    }
     let mut term = libm::exp(-mu);
     let mut below = 0.0;
     for (h, p) in pr.iter_mut().enumerate().take(n - 1) {
@@ -204,7 +209,7 @@ pub struct Likelihood<'a, T: Real> {
 impl<'a, T: Real> Likelihood<'a, T> {
     /// Elements of storage one table needs for an `nx` by `ny` grid and `hit_values` hits.
     pub const fn table_len_for(nx: usize, ny: usize, hit_values: usize) -> usize {
-        hit_values * (2 * nx - 1) * (2 * ny - 1)
+        hit_values * (2 * nx).saturating_sub(1) * (2 * ny).saturating_sub(1)
     }
 
     /// Elements of storage one table needs for `case`.
@@ -258,6 +263,25 @@ impl<'a, T: Real> Likelihood<'a, T> {
             && log.iter().any(|&l| !(l.is_finite() && l <= T::ZERO))
         {
             return Err(ModelError::BadTable);
+        }
+        // Every offset's hit distribution sums to 1, except r = 0 (the found event), where
+        // every likelihood is 0: the belief update relies on both.
+        let grid = case.grid();
+        let plane = grid.offsets();
+        let (nx, ny) = (usize::from(grid.nx()), usize::from(grid.ny()));
+        let found = (nx - 1) * (2 * ny - 1) + ny - 1;
+        let tolerance = T::from_f64(1e-4);
+        for offset in 0..plane {
+            let total =
+                (0..case.hit_values()).fold(T::ZERO, |acc, h| acc + table[h * plane + offset]);
+            let bad = if offset == found {
+                total != T::ZERO
+            } else {
+                (total - T::ONE).abs() > tolerance
+            };
+            if bad {
+                return Err(ModelError::BadTable);
+            }
         }
         Ok(Likelihood {
             grid: case.grid(),
@@ -398,6 +422,46 @@ impl<'a, T: Real> Likelihood<'a, T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn prefilled_tables_are_checked() {
+        let case = crate::case::Preset::IsotropicSmall.case();
+        let n = Likelihood::<f32>::table_len(&case);
+        let mut table = [0.0f32; 3 * 37 * 37];
+        Likelihood::build(&case, &mut table).unwrap();
+        assert!(Likelihood::from_filled(&case, &table, None).is_ok());
+        assert_eq!(
+            Likelihood::from_filled(&case, &table[..n - 1], None).unwrap_err(),
+            ModelError::StorageTooSmall {
+                needed: n,
+                given: n - 1
+            }
+        );
+        // A likelihood at r = 0 (where the agent is on the source) would unnormalise beliefs.
+        let mut found = table;
+        found[18 * 37 + 18] = 0.5;
+        assert_eq!(
+            Likelihood::from_filled(&case, &found, None).unwrap_err(),
+            ModelError::BadTable
+        );
+        let mut not_a_distribution = table;
+        not_a_distribution[0] += 0.1;
+        assert_eq!(
+            Likelihood::from_filled(&case, &not_a_distribution, None).unwrap_err(),
+            ModelError::BadTable
+        );
+        let mut nan = table;
+        nan[7] = f32::NAN;
+        assert_eq!(
+            Likelihood::from_filled(&case, &nan, None).unwrap_err(),
+            ModelError::BadTable
+        );
+    }
+
+    #[test]
+    fn lumped_poisson_saturates_on_infinite_mean() {
+        assert_eq!(lumped_poisson(f64::INFINITY, 3)[..3], [0.0, 0.0, 1.0]);
+    }
 
     #[test]
     fn lumped_poisson_sums_to_one() {

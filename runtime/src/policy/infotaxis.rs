@@ -57,6 +57,8 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
         score: impl Fn(&Successors<T>) -> T,
     ) -> Result<(ActionScores<T>, T), PolicyError> {
         let entropy = self.prepare(belief)?;
+        // In f32, 1 - 1e-10 rounds to 1: a move onto all the remaining mass (p_end = 1) must
+        // still count as certain.
         let near_certain = T::ONE - T::from_f64(PROBABILITY_FLOOR);
         let moves = legal_moves(belief.grid(), belief.agent());
         // Illegal moves are evaluated at the agent's own cell (and discarded) so that one
@@ -66,7 +68,8 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
         let mut scores = [None; 4];
         for ((slot, cell), successors) in scores.iter_mut().zip(moves).zip(&successors) {
             let Some(cell) = cell else { continue };
-            *slot = Some(if belief.p_end(cell) > near_certain {
+            let p_end = belief.p_end(cell);
+            *slot = Some(if p_end > near_certain || p_end == T::ONE {
                 -T::from_f64(PROBABILITY_FLOOR)
             } else {
                 score(successors)
