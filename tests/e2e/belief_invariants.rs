@@ -9,6 +9,7 @@ use plume_runtime::grid::Action;
 use plume_runtime::model::Likelihood;
 use plume_runtime::prior::initial_belief;
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 use rand_core::{RngCore, SeedableRng};
 
 const STEPS: usize = 10_000;
@@ -21,7 +22,6 @@ fn check_sequence<T: Real>(seed: u64, hit_bias: u32, sum_tol: f64) {
     let mut storage = vec![T::ZERO; grid.cells()];
     let mut belief = initial_belief(&case, &lik, 1, &mut storage).unwrap();
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
-    let mut refused = 0;
     for step in 0..STEPS {
         let action = Action::ALL[(rng.next_u32() % 4) as usize];
         let cell = grid.step_or_stay(belief.agent(), action);
@@ -29,14 +29,15 @@ fn check_sequence<T: Real>(seed: u64, hit_bias: u32, sum_tol: f64) {
         // impossible and underflowing observations are exercised too.
         let hit = usize::from(rng.next_u32() % 16 < hit_bias);
         let before_agent = belief.agent();
+        let before = belief.probabilities().to_vec();
         match belief.observe(&lik, cell, hit) {
             Ok(z) => assert!(z.is_finite() && z > T::ZERO),
             Err(BeliefError::ImpossibleObservation | BeliefError::Underflow) => {
-                refused += 1;
-                assert_eq!(
-                    belief.agent(),
-                    before_agent,
-                    "a refused update leaves the belief as it was"
+                let unchanged =
+                    belief.agent() == before_agent && belief.probabilities() == &before[..];
+                assert!(
+                    unchanged,
+                    "step {step}: a refused update leaves the belief as it was"
                 );
             }
             Err(e) => panic!("step {step}: unexpected {e}"),
@@ -54,11 +55,16 @@ fn check_sequence<T: Real>(seed: u64, hit_bias: u32, sum_tol: f64) {
         let sum: f64 = p.iter().map(|v| v.to_f64()).sum();
         assert!((sum - 1.0).abs() < sum_tol, "step {step}: sum {sum}");
     }
-    let _ = refused;
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 8, ..ProptestConfig::default() })]
+    // A fixed seed: CI sees the same sequences every run (raise `cases` locally to explore).
+    #![proptest_config(ProptestConfig {
+        cases: 8,
+        rng_seed: RngSeed::Fixed(0x5EED_0F_B1E5),
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn belief_stays_a_distribution_f64(seed in any::<u64>(), hit_bias in 0u32..16) {

@@ -45,8 +45,8 @@ struct EvalArgs {
     /// random-walk.
     #[arg(long)]
     policy: String,
-    /// Number of episodes.
-    #[arg(long, default_value_t = 1000)]
+    /// Number of episodes (at least 1).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     episodes: u64,
     /// Seed of the run (episode i draws from streams seeded by (seed, i)).
     #[arg(long, default_value_t = 0)]
@@ -104,7 +104,7 @@ fn run_eval(args: EvalArgs) -> Result<()> {
         case_name: args.case.clone(),
         case,
         policy: PolicySpec::from_name(&args.policy)?,
-        episodes: args.episodes.max(1),
+        episodes: args.episodes,
         seed: args.seed,
         mode: args.mode,
         precision: args.precision,

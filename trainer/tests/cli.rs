@@ -97,5 +97,19 @@ fn bad_input_gives_a_clear_error() {
         "{stderr}"
     );
     let out = plume(&["eval", "--case", "isotropic-small", "--policy", "telepathy"]);
+    assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("unknown policy"));
+    let out = plume(&[
+        "eval",
+        "--case",
+        "isotropic-small",
+        "--policy",
+        "greedy",
+        "--episodes",
+        "0",
+    ]);
+    assert!(
+        !out.status.success(),
+        "zero episodes is an error, not one episode"
+    );
 }

@@ -281,3 +281,40 @@ pub fn run_recorded<T: Real>(
     outcome.end = End::MaxSteps;
     outcome
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stuck_after_more_than_eight_repeats() {
+        // Oscillating A, B, A, B, ... from A: the position two steps ago equals the current one
+        // from the second move on; the ninth such repeat makes the agent stuck.
+        let (a, b) = (Cell::new(3, 3), Cell::new(3, 4));
+        let mut detector = StuckDetector::new(a);
+        let verdicts: Vec<bool> = (0..10)
+            .map(|i| detector.push(if i % 2 == 0 { b } else { a }))
+            .collect();
+        assert_eq!(
+            verdicts,
+            [
+                false, false, false, false, false, false, false, false, false, true
+            ]
+        );
+    }
+
+    #[test]
+    fn moving_on_resets_the_count() {
+        let (a, b, c) = (Cell::new(3, 3), Cell::new(3, 4), Cell::new(4, 4));
+        let mut detector = StuckDetector::new(a);
+        for i in 0..8 {
+            assert!(!detector.push(if i % 2 == 0 { b } else { a }));
+        }
+        assert!(!detector.push(c)); // a new cell breaks the pattern
+        // b, c, b, c, ...: repeats 0, 1, ..., 8 over nine moves, stuck on the tenth.
+        for i in 0..9 {
+            assert!(!detector.push(if i % 2 == 0 { b } else { c }));
+        }
+        assert!(detector.push(c));
+    }
+}

@@ -182,6 +182,26 @@ mod tests {
     }
 
     #[test]
+    fn standard_error_is_population_sd_over_root_n() {
+        let mut acc = Accumulator::default();
+        acc.push(&outcome(vec![0.0, 1.0], 1.0, End::Success));
+        acc.push(&outcome(vec![0.0, 0.0, 0.0, 1.0], 3.0, End::Success));
+        // Population SD of {1, 3} is 1 (the sample SD would be sqrt 2).
+        assert!((acc.summary(false).mean_t_stderr - 1.0 / 2f64.sqrt()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn tiny_failure_probability_reports_as_zero() {
+        let summary = |missing: f64| {
+            let mut acc = Accumulator::default();
+            acc.push(&outcome(vec![0.0, 1.0 - missing], 1.0, End::Success));
+            acc.summary(false).p_fail
+        };
+        assert_eq!(summary(5e-7), 0.0);
+        assert!((summary(2e-6) - 2e-6).abs() < 1e-15);
+    }
+
+    #[test]
     fn mean_is_conditional_on_success() {
         let mut acc = Accumulator::default();
         acc.push(&outcome(vec![0.0, 0.5, 0.0, 0.25], 2.0, End::MaxSteps));
