@@ -174,7 +174,7 @@ impl HitModel {
 pub fn lumped_poisson(mu: f64, hit_values: usize) -> [f64; MAX_HIT_VALUES] {
     let mut pr = [0.0; MAX_HIT_VALUES];
     let n = hit_values.clamp(1, MAX_HIT_VALUES);
-    if !(mu < f64::INFINITY) {
+    if mu.is_nan() || mu == f64::INFINITY {
         // An infinite mean (or NaN, which validated cases never produce) saturates the sensor.
         pr[n - 1] = 1.0;
         return pr;
