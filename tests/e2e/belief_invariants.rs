@@ -61,7 +61,7 @@ proptest! {
     // A fixed seed: CI sees the same sequences every run (raise `cases` locally to explore).
     #![proptest_config(ProptestConfig {
         cases: 8,
-        rng_seed: RngSeed::Fixed(0x5EED_0F_B1E5),
+        rng_seed: RngSeed::Fixed(0x5EED_0FB1),
         failure_persistence: None,
         ..ProptestConfig::default()
     })]
