@@ -7,8 +7,7 @@
 //! observation, an underflow or a non-finite value returns an error and leaves the belief as
 //! it was, so a belief never holds NaN, negative or unnormalised values.
 //!
-//! [`Belief::successors`] (or [`Belief::successors_of`], for several moves) gives, for a
-//! candidate move, everything the heuristics need about the successor beliefs `b'_h` without
+//! [`Belief::successors`] gives, for a candidate move, everything the heuristics need about the successor beliefs `b'_h` without
 //! building them: `(1 - p_end) Pr(h)`, the entropy of each `b'_h` and its mean Manhattan
 //! distance to the agent. Entropies use
 //! `H(b'_h) = (ln Z_h Σ b L - Σ b L (ln b + ln L)) / (Z_h ln 2)` with `ln L` tabulated and
@@ -476,22 +475,7 @@ impl<'a, T: Real> Belief<'a, T> {
         log_b: &[T],
         with_distance: bool,
     ) -> Result<Successors<T>, BeliefError> {
-        self.successors_of([cell], lik, log_b, with_distance)
-            .map(|[s]| s)
-    }
-
-    /// [`Self::successors`] of `N` moves at once: one sweep over the belief serves them all,
-    /// which is how a decision over the four moves should call it.
-    pub fn successors_of<const N: usize>(
-        &self,
-        cells: [Cell; N],
-        lik: &Likelihood<'_, T>,
-        log_b: &[T],
-        with_distance: bool,
-    ) -> Result<[Successors<T>; N], BeliefError> {
-        for &cell in &cells {
-            self.check_model(lik, cell)?;
-        }
+        self.check_model(lik, cell)?;
         if !lik.has_log() {
             return Err(BeliefError::MissingLogTable);
         }
@@ -509,61 +493,56 @@ impl<'a, T: Real> Belief<'a, T> {
 
         // Each branch's normaliser Z_h = (1 - p_end) Pr(h), then the thresholded entropy sums
         // now that Z_h is known.
-        let mut joint = [[T::ZERO; MAX_HIT_VALUES]; N];
-        let mut kept = [[T::ZERO; MAX_HIT_VALUES]; N];
-        let mut kept_log = [[T::ZERO; MAX_HIT_VALUES]; N];
-        let mut weighted_distance = [[T::ZERO; MAX_HIT_VALUES]; N];
-        for a in 0..N {
-            for h in 0..n {
-                // Row sx of this (move, hit) starts `stride * sx` after its origin.
-                let origin = lik.row_origin(h, cells[a]);
-                let z = dot_rows(self.p, ny, table, origin, stride);
-                let (k, kl) = kept_sums_rows(
-                    self.p,
-                    log_b,
-                    ny,
-                    (table, log_table),
-                    origin,
-                    stride,
-                    z * floor,
-                );
-                joint[a][h] = z;
-                kept[a][h] = k;
-                kept_log[a][h] = kl;
-                if with_distance {
-                    weighted_distance[a][h] =
-                        distance_rows(self.p, ny, table, origin, stride, cells[a]);
-                }
+        let mut joint = [T::ZERO; MAX_HIT_VALUES];
+        let mut kept = [T::ZERO; MAX_HIT_VALUES];
+        let mut kept_log = [T::ZERO; MAX_HIT_VALUES];
+        let mut weighted_distance = [T::ZERO; MAX_HIT_VALUES];
+        for h in 0..n {
+            // Row sx of this hit's likelihoods starts `stride * sx` after its origin.
+            let origin = lik.row_origin(h, cell);
+            let z = dot_rows(self.p, ny, table, origin, stride);
+            let (k, kl) = kept_sums_rows(
+                self.p,
+                log_b,
+                ny,
+                (table, log_table),
+                origin,
+                stride,
+                z * floor,
+            );
+            joint[h] = z;
+            kept[h] = k;
+            kept_log[h] = kl;
+            if with_distance {
+                weighted_distance[h] = distance_rows(self.p, ny, table, origin, stride, cell);
             }
         }
 
         let ln2 = T::from_f64(core::f64::consts::LN_2);
-        Ok(core::array::from_fn(|a| {
-            let p_end = self.p_end(cells[a]);
-            let not_found = T::ONE - p_end;
-            let mut entropy_bits = [T::ZERO; MAX_HIT_VALUES];
-            let mut mean_distance = [T::ZERO; MAX_HIT_VALUES];
-            for h in 0..n {
-                let z = joint[a][h];
-                // The reference's branch probability is Pr(h) = z / (1 - p_end).
-                if z > floor * not_found && z >= T::MIN_POSITIVE {
-                    entropy_bits[h] = (z.ln() * kept[a][h] - kept_log[a][h]) / (z * ln2);
-                    mean_distance[h] = weighted_distance[a][h] / z;
-                } else if not_found > T::ZERO {
-                    // A negligible branch is left unnormalised by the reference: entropy 0
-                    // and the distance of the unnormalised successor.
-                    mean_distance[h] = weighted_distance[a][h] / not_found;
-                }
+        let p_end = self.p_end(cell);
+        let not_found = T::ONE - p_end;
+        let mut entropy_bits = [T::ZERO; MAX_HIT_VALUES];
+        let mut mean_distance = [T::ZERO; MAX_HIT_VALUES];
+        for h in 0..n {
+            let z = joint[h];
+            // The reference's branch probability is Pr(h) = z / (1 - p_end).
+            if z > floor * not_found && z >= T::MIN_POSITIVE {
+                entropy_bits[h] = (z.ln() * kept[h] - kept_log[h]) / (z * ln2);
+                mean_distance[h] = weighted_distance[h] / z;
+            } else if not_found > T::ZERO {
+                // A negligible branch is left unnormalised by the reference: entropy 0 and
+                // the distance of the unnormalised successor.
+                mean_distance[h] = weighted_distance[h] / not_found;
             }
-            Successors {
-                cell: cells[a],
-                p_end,
-                hit_values: n,
-                joint: joint[a],
-                entropy_bits,
-                mean_distance,
-            }
-        }))
+        }
+        Ok(Successors {
+            cell,
+            p_end,
+            hit_values: n,
+            joint,
+            entropy_bits,
+            mean_distance,
+        })
     }
 }
 

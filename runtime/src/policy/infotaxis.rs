@@ -60,19 +60,17 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
         // In f32, 1 - 1e-10 rounds to 1: a move onto all the remaining mass (p_end = 1) must
         // still count as certain.
         let near_certain = T::ONE - T::from_f64(PROBABILITY_FLOOR);
-        let moves = legal_moves(belief.grid(), belief.agent());
-        // Illegal moves are evaluated at the agent's own cell (and discarded) so that one
-        // four-way sweep over the belief serves every move.
-        let cells = moves.map(|m| m.unwrap_or(belief.agent()));
-        let successors = belief.successors_of(cells, &self.lik, self.log_b, with_distance)?;
         let mut scores = [None; 4];
-        for ((slot, cell), successors) in scores.iter_mut().zip(moves).zip(&successors) {
+        for (slot, cell) in scores
+            .iter_mut()
+            .zip(legal_moves(belief.grid(), belief.agent()))
+        {
             let Some(cell) = cell else { continue };
             let p_end = belief.p_end(cell);
             *slot = Some(if p_end > near_certain || p_end == T::ONE {
                 -T::from_f64(PROBABILITY_FLOOR)
             } else {
-                score(successors)
+                score(&belief.successors(&self.lik, cell, self.log_b, with_distance)?)
             });
         }
         Ok((scores, entropy))
