@@ -382,6 +382,18 @@ impl<'a, T: Real> Belief<'a, T> {
         joint
     }
 
+    /// `Σ_{s ≠ cell} b(s) Pr(h | s)` for every hit value, agent at `cell`: the probability of
+    /// not finding the source at `cell` and observing `h` (entries past `hit_values` are 0).
+    /// Together with `b(cell)` these sum to 1.
+    pub fn joint_probabilities(
+        &self,
+        lik: &Likelihood<'_, T>,
+        cell: Cell,
+    ) -> Result<[T; MAX_HIT_VALUES], BeliefError> {
+        self.check_model(lik, cell)?;
+        Ok(self.joint(lik, cell))
+    }
+
     /// `Pr(h)` for an agent at `cell` that did not find the source there: the belief with
     /// `cell` excluded, marginalised over the hit model. Entries past `hit_values` are 0.
     pub fn hit_probabilities(

@@ -203,6 +203,56 @@ impl Grid {
     }
 }
 
+/// A symmetry group of the search problem, acting on offsets `u = source - agent`.
+///
+/// Value networks may average their output over the copies of their input under such a group
+/// (MODEL.md: the square's 8 elements on isotropic cases, the `y → -y` flip on windy ones).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum Symmetry {
+    /// The identity only.
+    None,
+    /// The identity and `y → -y` (every case: the wind blows along `x`).
+    YFlip,
+    /// The 8 rotations and reflections of a square (isotropic models on square grids).
+    D4,
+}
+
+impl Symmetry {
+    /// The number of group elements.
+    pub const fn copies(self) -> usize {
+        match self {
+            Symmetry::None => 1,
+            Symmetry::YFlip => 2,
+            Symmetry::D4 => 8,
+        }
+    }
+
+    /// Element `k` (`< copies()`) applied to the offset `(ux, uy)`; element 0 is the identity.
+    ///
+    /// For [`Symmetry::D4`], elements 4..8 swap the axes, so they keep offsets inside the
+    /// `(2n-1)²` window only on square grids.
+    #[inline]
+    pub const fn apply(self, k: usize, ux: i32, uy: i32) -> (i32, i32) {
+        let (ux, uy) = if k >= 4 { (uy, ux) } else { (ux, uy) };
+        match self {
+            Symmetry::None => (ux, uy),
+            Symmetry::YFlip => {
+                if k & 1 == 1 {
+                    (ux, -uy)
+                } else {
+                    (ux, uy)
+                }
+            }
+            Symmetry::D4 => {
+                let ux = if k & 1 == 1 { -ux } else { ux };
+                let uy = if k & 2 == 2 { -uy } else { uy };
+                (ux, uy)
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -233,6 +283,23 @@ mod tests {
         let far = Cell::new(u16::MAX, u16::MAX);
         assert_eq!(grid.step(far, Action::XPlus), None);
         assert_eq!(grid.step(far, Action::YPlus), None);
+    }
+
+    #[test]
+    fn symmetry_elements_are_distinct_and_close() {
+        for group in [Symmetry::None, Symmetry::YFlip, Symmetry::D4] {
+            let images: [(i32, i32); 8] =
+                core::array::from_fn(|k| group.apply(k % group.copies(), 2, 1));
+            for i in 0..group.copies() {
+                for j in 0..i {
+                    assert_ne!(images[i], images[j], "{group:?} elements {i} and {j}");
+                }
+                // Every image is a signed permutation of (2, 1).
+                let (x, y) = images[i];
+                assert!(matches!((x.abs(), y.abs()), (2, 1) | (1, 2)));
+            }
+            assert_eq!(group.apply(0, 2, 1), (2, 1));
+        }
     }
 
     #[test]

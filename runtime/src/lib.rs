@@ -14,7 +14,9 @@
 //! - [`model`]: `mu(r)`, the `no_std` Bessel `K0`, the lumped Poisson likelihood table;
 //! - [`belief`]: the belief in caller storage, its in-place update, successor statistics;
 //! - [`prior`]: the initial beliefs `B0` and their probabilities;
-//! - [`policy`]: the [`Policy`](policy::Policy) trait and the heuristics.
+//! - [`policy`]: the [`Policy`](policy::Policy) trait, the heuristics, value networks and
+//!   alpha-vector sets;
+//! - [`file`]: the policy file that carries a value network or alpha vectors, validated once.
 //!
 //! The runtime is the only home of the model: simulators, trainers and the ROS 2 bridge call
 //! it rather than re-implementing any part of it.
@@ -61,6 +63,7 @@
 
 pub mod belief;
 pub mod case;
+pub mod file;
 pub mod grid;
 pub mod model;
 pub mod policy;

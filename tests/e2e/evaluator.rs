@@ -10,6 +10,7 @@ fn config(preset: Preset, policy: &str, episodes: u64, mode: Mode, threads: usiz
         case_name: preset.name().to_string(),
         case: preset.case(),
         policy: PolicySpec::from_name(policy).unwrap(),
+        compare: None,
         episodes,
         seed: 7,
         mode,

@@ -20,6 +20,7 @@ fn eval(c: &mut Criterion) {
             case_name: preset.name().into(),
             case: preset.case(),
             policy: PolicySpec::from_name("infotaxis").unwrap(),
+            compare: None,
             episodes,
             seed: 1,
             mode: Mode::Marginal,

@@ -6,6 +6,7 @@
 
 pub mod cases;
 pub mod eval;
+pub mod io;
 pub mod plot;
 pub mod policies;
 pub mod rng;

@@ -1,12 +1,16 @@
-//! `plume`: evaluate odor-search policies and plot searches. A thin command line over
-//! `plume_trainer`; every subcommand parses its flags and calls one library function.
+//! `plume`: evaluate odor-search policies, carry them in policy files, plot searches. A thin
+//! command line over `plume_trainer`; every subcommand parses its flags and calls the library.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
-use clap::{Args, Parser, Subcommand};
+use anyhow::{Context, Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use plume_runtime::case::Case;
+use plume_runtime::file::{PolicyFile, WeightType};
+use plume_runtime::grid::Symmetry;
 use plume_trainer::cases::{case_by_name, case_names};
 use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
+use plume_trainer::io::{otto_keras, policy_file, pomdp_export, sarsop_policy};
 use plume_trainer::plot;
 use plume_trainer::policies::PolicySpec;
 
@@ -28,6 +32,98 @@ enum Command {
     /// Draw things.
     #[command(subcommand)]
     Plot(PlotCommand),
+    /// Bring a policy made by another tool in, as a plume policy file.
+    #[command(subcommand)]
+    Import(ImportCommand),
+    /// Write a case in another tool's format.
+    #[command(subcommand)]
+    Export(ExportCommand),
+    /// Print a policy file's header, size, and the flash and RAM it needs on a robot.
+    Inspect(InspectArgs),
+}
+
+#[derive(Subcommand)]
+enum ImportCommand {
+    /// An OTTO Keras HDF5 weight file (`save_weights`) as a value-network policy file.
+    OttoKeras(ImportKerasArgs),
+    /// An APPL SARSOP `.policy` (for the state ordering of `plume export pomdp`) as an
+    /// alpha-vector policy file.
+    Sarsop(ImportSarsopArgs),
+}
+
+#[derive(Subcommand)]
+enum ExportCommand {
+    /// The case as a Cassandra `.pomdp` file, as APPL SARSOP reads it.
+    Pomdp(ExportPomdpArgs),
+}
+
+/// Kernel storage in a written file.
+#[derive(Clone, Copy, ValueEnum)]
+enum WeightsArg {
+    F32,
+    I8,
+}
+
+/// The group a network's value is averaged over.
+#[derive(Clone, Copy, ValueEnum)]
+enum SymmetryArg {
+    /// Per case, as the reference evaluates: d4 on isotropic square cases, y-flip otherwise.
+    Auto,
+    None,
+    YFlip,
+    D4,
+}
+
+#[derive(Args)]
+struct ImportKerasArgs {
+    /// The `.h5` weight file.
+    file: PathBuf,
+    /// The case the network was trained for.
+    #[arg(long)]
+    case: String,
+    /// Output policy file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Kernel storage: f32, or i8 with one scale per output channel.
+    #[arg(long, value_enum, default_value_t = WeightsArg::F32)]
+    weights: WeightsArg,
+    /// Symmetry averaging at decision time.
+    #[arg(long, value_enum, default_value_t = SymmetryArg::Auto)]
+    symmetry: SymmetryArg,
+}
+
+#[derive(Args)]
+struct ImportSarsopArgs {
+    /// The `.policy` XML file.
+    file: PathBuf,
+    /// The case the `.pomdp` was exported for.
+    #[arg(long)]
+    case: String,
+    /// Output policy file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Decide by one-step lookahead over the successor beliefs, not by the best vector.
+    #[arg(long)]
+    lookahead: bool,
+}
+
+#[derive(Args)]
+struct ExportPomdpArgs {
+    /// The case.
+    #[arg(long)]
+    case: String,
+    /// Output `.pomdp` file.
+    #[arg(long)]
+    out: PathBuf,
+    /// Discount factor in (0, 1] (the paper solved with 0.98).
+    #[arg(long, default_value_t = 0.98)]
+    discount: f64,
+}
+
+#[derive(Args)]
+struct InspectArgs {
+    /// The policy file.
+    file: PathBuf,
 }
 
 #[derive(Subcommand)]
@@ -43,8 +139,19 @@ struct EvalArgs {
     case: String,
     /// Policy: infotaxis, space-aware-infotaxis, greedy, mean-distance, most-likely-state,
     /// random-walk.
+    #[arg(
+        long,
+        required_unless_present = "policy_file",
+        conflicts_with = "policy_file"
+    )]
+    policy: Option<String>,
+    /// A policy file (value network or alpha vectors) made for the case.
     #[arg(long)]
-    policy: String,
+    policy_file: Option<PathBuf>,
+    /// Also ask this policy file on every belief, and report how often it chooses the same
+    /// move (it does not steer; e.g. an i8 copy of an f32 network).
+    #[arg(long)]
+    compare_file: Option<PathBuf>,
     /// Number of episodes (at least 1).
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     episodes: u64,
@@ -78,8 +185,15 @@ struct TrajectoryArgs {
     #[arg(long)]
     case: String,
     /// Policy (as for `eval`).
+    #[arg(
+        long,
+        required_unless_present = "policy_file",
+        conflicts_with = "policy_file"
+    )]
+    policy: Option<String>,
+    /// A policy file (as for `eval`).
     #[arg(long)]
-    policy: String,
+    policy_file: Option<PathBuf>,
     /// Seed: draws the initial hit, the true source and the hits.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -95,7 +209,107 @@ fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Eval(args) => run_eval(args),
         Command::Plot(PlotCommand::Trajectory(args)) => run_trajectory(args),
+        Command::Import(ImportCommand::OttoKeras(args)) => run_import_keras(args),
+        Command::Import(ImportCommand::Sarsop(args)) => run_import_sarsop(args),
+        Command::Export(ExportCommand::Pomdp(args)) => run_export_pomdp(args),
+        Command::Inspect(args) => run_inspect(args),
     }
+}
+
+/// The policy named on the command line: a heuristic or a policy file for `case`.
+fn policy_of(name: Option<&str>, file: Option<&Path>, case: &Case) -> Result<PolicySpec> {
+    match (name, file) {
+        (_, Some(path)) => PolicySpec::from_file(path, case),
+        (Some(name), None) => PolicySpec::from_name(name),
+        (None, None) => bail!("give --policy or --policy-file"),
+    }
+}
+
+fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
+}
+
+fn run_import_keras(args: ImportKerasArgs) -> Result<()> {
+    let case = case_by_name(&args.case)?;
+    let layers = otto_keras::read_dense_layers(&args.file)
+        .with_context(|| format!("reading {}", args.file.display()))?;
+    let symmetry = match args.symmetry {
+        SymmetryArg::Auto => policy_file::default_symmetry(&case),
+        SymmetryArg::None => Symmetry::None,
+        SymmetryArg::YFlip => Symmetry::YFlip,
+        SymmetryArg::D4 => Symmetry::D4,
+    };
+    let net = policy_file::Network {
+        layers: layers
+            .into_iter()
+            .map(|l| policy_file::Dense {
+                inputs: l.inputs,
+                outputs: l.outputs,
+                kernel: l.kernel,
+                bias: l.bias,
+            })
+            .collect(),
+        symmetry,
+    };
+    if net.layers.first().map(|l| l.inputs) != Some(case.grid().offsets()) {
+        bail!(
+            "the network takes {} inputs; case {} needs (2nx-1)(2ny-1) = {}",
+            net.layers.first().map_or(0, |l| l.inputs),
+            args.case,
+            case.grid().offsets()
+        );
+    }
+    let weights = match args.weights {
+        WeightsArg::F32 => WeightType::F32,
+        WeightsArg::I8 => WeightType::I8,
+    };
+    let bytes = policy_file::write_network(&case, &net, weights)?;
+    write_file(&args.out, &bytes)?;
+    eprintln!(
+        "wrote {} ({} bytes, {} parameters)",
+        args.out.display(),
+        bytes.len(),
+        net.parameters()
+    );
+    Ok(())
+}
+
+fn run_import_sarsop(args: ImportSarsopArgs) -> Result<()> {
+    let case = case_by_name(&args.case)?;
+    let xml = std::fs::read_to_string(&args.file)
+        .with_context(|| format!("reading {}", args.file.display()))?;
+    let set = sarsop_policy::read_sarsop_policy(&xml, &case)
+        .with_context(|| format!("parsing {}", args.file.display()))?;
+    let bytes =
+        policy_file::write_alpha_vectors(&case, &set.actions, &set.vectors, args.lookahead)?;
+    write_file(&args.out, &bytes)?;
+    eprintln!(
+        "wrote {} ({} bytes, {} vectors)",
+        args.out.display(),
+        bytes.len(),
+        set.actions.len()
+    );
+    Ok(())
+}
+
+fn run_export_pomdp(args: ExportPomdpArgs) -> Result<()> {
+    let case = case_by_name(&args.case)?;
+    let file = std::fs::File::create(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let mut out = std::io::BufWriter::new(file);
+    pomdp_export::write_pomdp(&case, args.discount, &mut out)?;
+    std::io::Write::flush(&mut out).with_context(|| format!("writing {}", args.out.display()))?;
+    Ok(())
+}
+
+fn run_inspect(args: InspectArgs) -> Result<()> {
+    let bytes =
+        std::fs::read(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
+    let file = PolicyFile::parse(&bytes)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("loading {}", args.file.display()))?;
+    print!("{}", policy_file::describe(&file));
+    Ok(())
 }
 
 fn run_eval(args: EvalArgs) -> Result<()> {
@@ -103,7 +317,12 @@ fn run_eval(args: EvalArgs) -> Result<()> {
     let config = EvalConfig {
         case_name: args.case.clone(),
         case,
-        policy: PolicySpec::from_name(&args.policy)?,
+        policy: policy_of(args.policy.as_deref(), args.policy_file.as_deref(), &case)?,
+        compare: args
+            .compare_file
+            .as_deref()
+            .map(|path| PolicySpec::from_file(path, &case))
+            .transpose()?,
         episodes: args.episodes,
         seed: args.seed,
         mode: args.mode,
@@ -134,7 +353,7 @@ fn run_eval(args: EvalArgs) -> Result<()> {
 fn run_trajectory(args: TrajectoryArgs) -> Result<()> {
     let case = case_by_name(&args.case)
         .with_context(|| format!("known cases: {}", case_names().join(", ")))?;
-    let policy = PolicySpec::from_name(&args.policy)?;
+    let policy = policy_of(args.policy.as_deref(), args.policy_file.as_deref(), &case)?;
     let (trajectory, _) = match args.precision {
         Precision::F32 => eval::record_trajectory::<f32>(&case, policy, args.seed)?,
         Precision::F64 => eval::record_trajectory::<f64>(&case, policy, args.seed)?,

@@ -1,24 +1,56 @@
 //! Policies by name, instantiated over shared likelihood tables for one episode at a time.
 
-use anyhow::{Result, bail};
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
 use plume_runtime::Real;
 use plume_runtime::case::Case;
+use plume_runtime::file::PolicyFile;
 use plume_runtime::model::Likelihood;
 use plume_runtime::policy::{
-    Greedy, Heuristic, Infotaxis, MeanDistance, MostLikelyState, Policy, RandomWalk,
+    FilePolicy, Greedy, Heuristic, Infotaxis, MeanDistance, MostLikelyState, Policy, RandomWalk,
     SpaceAwareInfotaxis,
 };
 
 use crate::rng::SimRng;
 
 /// A policy as chosen on the command line.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug)]
 pub enum PolicySpec {
     /// One of the runtime's heuristics.
     Heuristic(Heuristic),
+    /// The policy in a validated policy file (kept for the life of the process).
+    File(&'static LoadedFile),
+}
+
+/// A policy file read and validated once, shared by every episode and thread.
+#[derive(Debug)]
+pub struct LoadedFile {
+    /// The validated file.
+    pub file: PolicyFile<'static>,
+    /// Its name, for reports: the file name.
+    pub name: String,
 }
 
 impl PolicySpec {
+    /// The policy in the file at `path`, which must have been made for `case`.
+    pub fn from_file(path: &Path, case: &Case) -> Result<PolicySpec> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        // Leaked on purpose: the policy is used until the process exits, by every thread.
+        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+        let file = PolicyFile::load(bytes, case)
+            .map_err(anyhow::Error::msg)
+            .with_context(|| format!("loading policy file {}", path.display()))?;
+        let name = path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        Ok(PolicySpec::File(Box::leak(Box::new(LoadedFile {
+            file,
+            name,
+        }))))
+    }
+
     /// The policy called `name` (a heuristic's stable name).
     pub fn from_name(name: &str) -> Result<PolicySpec> {
         match Heuristic::from_name(name) {
@@ -33,31 +65,45 @@ impl PolicySpec {
         }
     }
 
-    /// The stable name.
+    /// The stable name (a heuristic's, or the policy file's name).
     pub fn name(&self) -> &'static str {
         match self {
             PolicySpec::Heuristic(h) => h.name(),
+            PolicySpec::File(loaded) => &loaded.name,
         }
     }
 
-    /// Scratch elements one instance needs on `case`.
+    /// Scratch elements of `T` one instance needs on `case`.
     pub fn scratch_len(&self, case: &Case) -> usize {
         match self {
             PolicySpec::Heuristic(h) if h.needs_log_table() => {
                 Infotaxis::<f64>::scratch_len(case.grid())
             }
-            PolicySpec::Heuristic(_) => 0,
+            PolicySpec::Heuristic(_) | PolicySpec::File(_) => 0,
         }
     }
 
-    /// An instance over `lik` with `scratch`; `rng` feeds randomised policies.
+    /// `f32` scratch elements one instance needs (policy files compute in `f32`).
+    pub fn scratch_f32_len(&self) -> usize {
+        match self {
+            PolicySpec::Heuristic(_) => 0,
+            PolicySpec::File(loaded) => FilePolicy::<f64>::scratch_len(&loaded.file),
+        }
+    }
+
+    /// An instance over `lik` with `scratch` and `scratch_f32`; `rng` feeds randomised
+    /// policies.
     pub fn instantiate<'a, T: Real>(
         &self,
         lik: Likelihood<'a, T>,
         scratch: &'a mut [T],
+        scratch_f32: &'a mut [f32],
         rng: SimRng,
     ) -> Result<Box<dyn Policy<T> + 'a>> {
         Ok(match self {
+            PolicySpec::File(loaded) => Box::new(
+                FilePolicy::new(&loaded.file, lik, scratch_f32).map_err(anyhow::Error::msg)?,
+            ),
             PolicySpec::Heuristic(Heuristic::Infotaxis) => Box::new(Infotaxis::new(lik, scratch)?),
             PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis) => {
                 Box::new(SpaceAwareInfotaxis::new(lik, scratch)?)

@@ -113,3 +113,136 @@ fn bad_input_gives_a_clear_error() {
         "zero episodes is an error, not one episode"
     );
 }
+
+/// The QMDP vectors of `isotropic-small` in the solver ordering of `plume export pomdp`, as
+/// APPL writes a `.policy` (6 significant digits): one vector per action, valued
+/// `-(1 + |d'|_1)`, `d'` the offset after the move.
+fn qmdp_policy_for_isotropic_small() -> String {
+    use plume_runtime::case::Preset;
+    use plume_runtime::grid::Action;
+    use plume_trainer::io::pomdp_export::{solver_state_offset, solver_successor};
+    let grid = Preset::IsotropicSmall.case().grid();
+    let mut xml = format!(
+        "<?xml version='1.0' encoding='ISO-8859-1'?>\n<Policy version=\"0.1\" type=\"value\" \
+         model=\"isotropic-small.pomdp\">\n<AlphaVector vectorLength=\"{}\" numObsValue=\"1\" \
+         numVectors=\"4\">\n",
+        grid.offsets()
+    );
+    for action in Action::ALL {
+        let values: Vec<String> = (0..grid.offsets())
+            .map(|k| {
+                if k == 0 {
+                    return "0".to_string();
+                }
+                let (dx, dy) = solver_state_offset(grid, solver_successor(grid, k, action));
+                format!("{:.5e}", -(1.0 + (dx.abs() + dy.abs()) as f64))
+            })
+            .collect();
+        xml += &format!(
+            "<Vector action=\"{}\" obsValue=\"0\">{} </Vector>\n",
+            action.index(),
+            values.join(" ")
+        );
+    }
+    xml + "</AlphaVector>\n</Policy>\n"
+}
+
+/// export pomdp -> (a solver's .policy) -> import sarsop -> inspect -> eval, as a user runs it.
+#[test]
+fn sarsop_policy_round_trip_through_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let out = plume(&[
+        "export",
+        "pomdp",
+        "--case",
+        "isotropic-small",
+        "--discount",
+        "0.98",
+        "--out",
+        &path("small.pomdp"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let pomdp = std::fs::read_to_string(path("small.pomdp")).unwrap();
+    assert!(pomdp.contains("discount: 0.98") && pomdp.contains("states: 1369"));
+
+    std::fs::write(path("small.policy"), qmdp_policy_for_isotropic_small()).unwrap();
+    let out = plume(&[
+        "import",
+        "sarsop",
+        &path("small.policy"),
+        "--case",
+        "isotropic-small",
+        "--out",
+        &path("qmdp.plume"),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let out = plume(&["inspect", &path("qmdp.plume")]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    assert!(text.contains("alpha-vectors"), "{text}");
+    assert!(text.contains("4 of 1369 entries"), "{text}");
+
+    let out = plume(&[
+        "eval",
+        "--case",
+        "isotropic-small",
+        "--policy-file",
+        &path("qmdp.plume"),
+        "--episodes",
+        "200",
+        "--json",
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["policy"], "qmdp.plume");
+    let mean_t = v["mean_t"].as_f64().unwrap();
+    // QMDP heads for the most likely source: it finds it, more slowly than infotaxis.
+    assert!((10.0..200.0).contains(&mean_t), "{v}");
+
+    // A policy file made for another case is refused before any episode runs.
+    let out = plume(&[
+        "eval",
+        "--case",
+        "isotropic-large",
+        "--policy-file",
+        &path("qmdp.plume"),
+        "--episodes",
+        "10",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("another case"), "{err}");
+}
+
+#[test]
+fn corrupt_policy_file_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("junk.plume");
+    std::fs::write(&file, b"PLUMEPOL\x01\x00\x00\x00garbage").unwrap();
+    let out = plume(&["inspect", file.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("truncated") || err.contains("inconsistent"),
+        "{err}"
+    );
+}

@@ -1,7 +1,12 @@
 //! Proof that plume-runtime builds and links with neither `std` nor `alloc`: a freestanding
-//! `_start` that drives the public API (tables, B0, belief update, every heuristic) over static
-//! storage, as firmware would. Never run; `nm` on the binary must list only memcpy-family
-//! undefined symbols.
+//! `_start` that drives the public API (tables, B0, belief update, every heuristic, a policy
+//! file) over fixed storage, as firmware would. Never run; `nm` on the binary must list only
+//! memcpy-family undefined symbols.
+//!
+//! `firmware_loop` is the shape of a robot's main loop with a trained policy: the policy file
+//! is in flash (`include_bytes!`), every buffer has a size fixed at compile time from the
+//! policy's shape (`const fn`s of the runtime), and each step takes a hit count in and gives a
+//! move out.
 
 #![no_std]
 #![no_main]
@@ -10,8 +15,10 @@ use core::hint::black_box;
 use plume_runtime::case::Preset;
 use plume_runtime::grid::Cell;
 use plume_runtime::model::Likelihood;
+use plume_runtime::file::PolicyFile;
 use plume_runtime::policy::{
-    Greedy, Infotaxis, MeanDistance, MostLikelyState, Policy, RandomWalk, SpaceAwareInfotaxis,
+    FilePolicy, Greedy, Infotaxis, MeanDistance, MostLikelyState, Policy, RandomWalk,
+    SpaceAwareInfotaxis, ValueNetwork,
 };
 use plume_runtime::prior::{InitialHits, initial_belief};
 use plume_runtime::Real;
@@ -65,8 +72,57 @@ fn search<T: Real>(table: &mut [T], logs: &mut [T], belief: &mut [T], scratch: &
     moves
 }
 
+/// OTTO's zoo network (19x19, 5 hit values, 3 x 128, D4 averaging), `i8` weights: 208 KB of
+/// flash, read in place.
+static POLICY: &[u8] = include_bytes!("../../../fixtures/policies/zoo_model_2_1_4-i8.plume");
+const ZOO_CELLS: usize = 19 * 19;
+const ZOO_TABLE: usize = Likelihood::<f32>::table_len_for(19, 19, 5);
+/// Sized from the policy's shape: 19x19 cells, 5 hit values, 8 symmetric copies, 128 wide.
+const ZOO_SCRATCH: usize = ValueNetwork::<f32>::scratch_len_for(ZOO_CELLS, 5, 8, 128);
+
+/// Stand-ins for the robot's drivers.
+fn read_hits() -> usize {
+    black_box(1)
+}
+fn source_reached() -> bool {
+    black_box(false)
+}
+fn drive(action: plume_runtime::grid::Action) {
+    black_box(action);
+}
+
+/// The robot's loop: validate the policy once, then hit in, move out.
+fn firmware_loop(table: &mut [f32], belief: &mut [f32], scratch: &mut [f32]) -> usize {
+    // A corrupt or foreign file stops here, with a typed error, before the robot moves.
+    let Ok(file) = PolicyFile::parse(POLICY) else { return 0 };
+    let case = *file.case();
+    let Ok(lik) = Likelihood::build(&case, table) else { return 0 };
+    let Ok(mut b) = initial_belief(&case, &lik, read_hits().max(1), belief) else { return 0 };
+    if FilePolicy::<f32>::scratch_len(&file) > scratch.len() {
+        return 0;
+    }
+    let Ok(mut policy) = FilePolicy::new(&file, lik, scratch) else { return 0 };
+    let mut steps = 0;
+    for _ in 0..black_box(case.t_max()) {
+        let Ok(action) = policy.choose(&b) else { break };
+        drive(action);
+        steps += 1;
+        if source_reached() {
+            break;
+        }
+        let cell = case.grid().step_or_stay(b.agent(), action);
+        // An impossible or out-of-range reading leaves the belief as it was.
+        let _ = b.observe(&lik, cell, read_hits());
+    }
+    steps
+}
+
 #[unsafe(no_mangle)]
 pub extern "C" fn _start() -> ! {
+    let mut zoo_table = [0.0f32; ZOO_TABLE];
+    let mut zoo_belief = [0.0f32; ZOO_CELLS];
+    let mut zoo_scratch = [0.0f32; ZOO_SCRATCH];
+    black_box(firmware_loop(&mut zoo_table, &mut zoo_belief, &mut zoo_scratch));
     let mut t32 = [0.0f32; TABLE];
     let mut l32 = [0.0f32; TABLE];
     let mut b32 = [0.0f32; CELLS];

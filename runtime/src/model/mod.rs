@@ -33,7 +33,7 @@ use core::fmt;
 pub const MAX_HIT_VALUES: usize = 8;
 
 /// How odor hits depend on the offset between agent and source.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum HitModel {
     /// No mean wind, 2D dispersion: `mu = R Δt / ln(2λ/Δx) · K0(d / λ)`.

@@ -18,14 +18,20 @@
 //! assert_eq!(policy.choose(&belief).unwrap().index(), 0);
 //! ```
 
+mod alpha;
 mod infotaxis;
 mod simple;
+mod value_net;
 
+pub use alpha::{ALPHA_TIE_TOLERANCE, AlphaVectors};
 pub use infotaxis::{Infotaxis, SpaceAwareInfotaxis};
 pub use simple::{Greedy, MeanDistance, MostLikelyState, RandomWalk};
+pub use value_net::{VALUE_TIE_TOLERANCE, ValueNetwork};
 
 use crate::belief::{Belief, BeliefError};
+use crate::file::{FileError, PolicyFile, PolicySpec};
 use crate::grid::{Action, Cell, Grid};
+use crate::model::Likelihood;
 use crate::real::Real;
 use core::fmt;
 
@@ -45,6 +51,16 @@ pub enum PolicyError {
     },
     /// Every move leaves the grid (cannot happen on a valid grid).
     NoLegalMove,
+    /// The policy file does not fit (wrong kind, or made for another case).
+    File(FileError),
+    /// A value computed from the policy's weights is not finite (weights far out of range).
+    NonFinite,
+}
+
+impl From<FileError> for PolicyError {
+    fn from(e: FileError) -> Self {
+        PolicyError::File(e)
+    }
 }
 
 impl From<BeliefError> for PolicyError {
@@ -61,6 +77,8 @@ impl fmt::Display for PolicyError {
                 write!(f, "policy scratch of {given} elements, {needed} needed")
             }
             PolicyError::NoLegalMove => f.write_str("no legal move"),
+            PolicyError::File(e) => write!(f, "policy file: {e}"),
+            PolicyError::NonFinite => f.write_str("policy value is not finite"),
         }
     }
 }
@@ -98,6 +116,68 @@ pub fn first_minimum<T: Real>(scores: &ActionScores<T>) -> Result<Action, Policy
         .find(|(_, s)| s.is_some_and(|s| (s - best).abs() < T::TIE_TOLERANCE))
         .map(|(a, _)| a)
         .ok_or(PolicyError::NoLegalMove)
+}
+
+/// The first action whose score is within `tolerance` of the best (the lowest, or the highest if
+/// `maximise`); scores are finite.
+pub(crate) fn first_within(scores: &[f64; 4], tolerance: f64, maximise: bool) -> Action {
+    let sign = if maximise { -1.0 } else { 1.0 };
+    let best = scores
+        .iter()
+        .map(|&s| sign * s)
+        .fold(f64::INFINITY, f64::min);
+    Action::ALL
+        .into_iter()
+        .zip(scores)
+        .find(|&(_, &s)| sign * s - best < tolerance)
+        .map_or(Action::XMinus, |(a, _)| a)
+}
+
+/// The policy a [`PolicyFile`] holds, whichever its kind.
+// No heap to box the large variant into; a robot holds one policy.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug)]
+pub enum FilePolicy<'a, T: Real> {
+    /// A value network.
+    Network(ValueNetwork<'a, T>),
+    /// An alpha-vector set.
+    Alpha(AlphaVectors<'a, T>),
+}
+
+impl<'a, T: Real> FilePolicy<'a, T> {
+    /// `f32` scratch elements the policy in `file` needs.
+    pub fn scratch_len(file: &PolicyFile<'_>) -> usize {
+        match file.header().policy {
+            PolicySpec::ValueNetwork(_) => ValueNetwork::<T>::scratch_len(file),
+            PolicySpec::AlphaVectors(_) => AlphaVectors::<T>::scratch_len(file, None),
+        }
+        .unwrap_or(0)
+    }
+
+    /// The policy in `file`, deciding with `lik` (built for the file's case).
+    pub fn new(
+        file: &PolicyFile<'a>,
+        lik: Likelihood<'a, T>,
+        scratch: &'a mut [f32],
+    ) -> Result<Self, PolicyError> {
+        Ok(match file.header().policy {
+            PolicySpec::ValueNetwork(_) => {
+                FilePolicy::Network(ValueNetwork::new(file, lik, scratch)?)
+            }
+            PolicySpec::AlphaVectors(_) => {
+                FilePolicy::Alpha(AlphaVectors::new(file, lik, scratch, None)?)
+            }
+        })
+    }
+}
+
+impl<T: Real> Policy<T> for FilePolicy<'_, T> {
+    fn choose(&mut self, belief: &Belief<'_, T>) -> Result<Action, PolicyError> {
+        match self {
+            FilePolicy::Network(p) => p.choose(belief),
+            FilePolicy::Alpha(p) => p.choose(belief),
+        }
+    }
 }
 
 pub(crate) fn check_scratch<T>(scratch: &[T], needed: usize) -> Result<(), PolicyError> {

@@ -64,6 +64,8 @@ pub struct Outcome {
     pub end: End,
     /// The initial hit.
     pub h0: usize,
+    /// Decisions the comparison policy was asked for, and how many it made like the policy.
+    pub compared: (u32, u32),
 }
 
 /// One step of a recorded physical episode.
@@ -94,14 +96,20 @@ pub struct Trajectory {
 pub struct Buffers<T: Real> {
     belief: Vec<T>,
     scratch: Vec<T>,
+    scratch_f32: Vec<f32>,
+    compare_scratch: Vec<T>,
+    compare_scratch_f32: Vec<f32>,
 }
 
 impl<T: Real> Buffers<T> {
     /// Buffers for `policy` on `case`.
-    pub fn new(case: &Case, policy: &PolicySpec) -> Self {
+    pub fn new(case: &Case, policy: &PolicySpec, compare: Option<&PolicySpec>) -> Self {
         Buffers {
             belief: vec![T::ZERO; case.grid().cells()],
             scratch: vec![T::ZERO; policy.scratch_len(case)],
+            scratch_f32: vec![0.0; policy.scratch_f32_len()],
+            compare_scratch: vec![T::ZERO; compare.map_or(0, |c| c.scratch_len(case))],
+            compare_scratch_f32: vec![0.0; compare.map_or(0, PolicySpec::scratch_f32_len)],
         }
     }
 }
@@ -117,6 +125,9 @@ pub struct Setup<'a, T: Real> {
     pub initial_hits: &'a InitialHits,
     /// The policy.
     pub policy: PolicySpec,
+    /// A policy asked for its decision on the same beliefs, to measure agreement (it does not
+    /// steer).
+    pub compare: Option<PolicySpec>,
     /// The run's seed.
     pub seed: u64,
 }
@@ -178,6 +189,7 @@ pub fn run_recorded<T: Real>(
         lik,
         initial_hits,
         policy,
+        compare,
         seed,
     } = *setup;
     let grid = case.grid();
@@ -190,6 +202,7 @@ pub fn run_recorded<T: Real>(
         steps: 0,
         end: End::RuntimeError,
         h0,
+        compared: (0, 0),
     };
     let Ok(mut belief) = initial_belief(case, &lik, h0, &mut buffers.belief) else {
         return outcome;
@@ -214,9 +227,22 @@ pub fn run_recorded<T: Real>(
     let Ok(mut policy) = policy.instantiate(
         lik,
         &mut buffers.scratch,
+        &mut buffers.scratch_f32,
         stream(seed, index, Stream::Policy),
     ) else {
         return outcome;
+    };
+    let mut compare = match compare {
+        Some(spec) => match spec.instantiate(
+            lik,
+            &mut buffers.compare_scratch,
+            &mut buffers.compare_scratch_f32,
+            stream(seed, index, Stream::Policy),
+        ) {
+            Ok(p) => Some(p),
+            Err(_) => return outcome,
+        },
+        None => None,
     };
     let mut stuck = StuckDetector::new(case.start());
     let (mut p_not_found, mut hits) = (1.0f64, 0usize);
@@ -224,6 +250,10 @@ pub fn run_recorded<T: Real>(
         let Ok(action) = policy.choose(&belief) else {
             return outcome;
         };
+        if let Some(other) = compare.as_mut() {
+            outcome.compared.0 += 1;
+            outcome.compared.1 += u32::from(other.choose(&belief) == Ok(action));
+        }
         let cell = grid.step_or_stay(belief.agent(), action);
         outcome.steps = t;
         let hit_probabilities = match source {

@@ -41,6 +41,8 @@ pub struct EvalConfig {
     pub case: Case,
     /// The policy.
     pub policy: PolicySpec,
+    /// A second policy asked on the same beliefs, to report how often it agrees.
+    pub compare: Option<PolicySpec>,
     /// Number of episodes.
     pub episodes: u64,
     /// Seed of the run.
@@ -72,10 +74,11 @@ impl EvalReport {
         self.summary.episodes as f64 / self.wall_s
     }
 
-    /// The one-object JSON report (`--json`), with exactly the documented keys.
+    /// The one-object JSON report (`--json`), with exactly the documented keys (and
+    /// `agreement` after them when a comparison policy was given).
     pub fn to_json(&self) -> serde_json::Value {
         let s = &self.summary;
-        json!({
+        let mut report = json!({
             "case": self.config.case_name,
             "policy": self.config.policy.name(),
             "episodes": s.episodes,
@@ -88,7 +91,16 @@ impl EvalReport {
             "mean_hits": finite(s.mean_hits),
             "episodes_per_s": self.episodes_per_s(),
             "wall_s": self.wall_s,
-        })
+        });
+        if let Some(compare) = &self.config.compare {
+            report["agreement"] = json!({
+                "policy": compare.name(),
+                "decisions": s.compared.0,
+                "agreed": s.compared.1,
+                "fraction": s.agreement(),
+            });
+        }
+        report
     }
 
     /// A readable table.
@@ -122,7 +134,17 @@ impl EvalReport {
             ("episodes / s", format!("{:.1}", self.episodes_per_s())),
             ("wall time", format!("{:.2} s", self.wall_s)),
         ];
-        rows.iter().map(|(k, v)| format!("{k:<22} {v}\n")).collect()
+        let mut table: String = rows.iter().map(|(k, v)| format!("{k:<22} {v}\n")).collect();
+        if let Some(compare) = &c.compare {
+            table += &format!(
+                "{:<22} {:.4} of {} decisions ({})\n",
+                "agreement",
+                s.agreement().unwrap_or(f64::NAN),
+                s.compared.0,
+                compare.name()
+            );
+        }
+        table
     }
 }
 
@@ -156,12 +178,28 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport> {
 
 fn run_all<T: Real>(config: &EvalConfig) -> Result<Summary> {
     let tables = Tables::<T>::new(&config.case)?;
+    // An episode that cannot build its policy counts as a failure; say why before the run
+    // rather than report a policy that never moved.
+    {
+        let mut scratch = vec![T::ZERO; config.policy.scratch_len(&config.case)];
+        let mut scratch_f32 = vec![0.0f32; config.policy.scratch_f32_len()];
+        config
+            .policy
+            .instantiate(
+                tables.likelihood()?,
+                &mut scratch,
+                &mut scratch_f32,
+                crate::rng::stream(config.seed, 0, crate::rng::Stream::Policy),
+            )
+            .map(drop)?;
+    }
     let initial_hits = InitialHits::of(&config.case);
     let setup = Setup {
         case: &config.case,
         lik: tables.likelihood()?,
         initial_hits: &initial_hits,
         policy: config.policy,
+        compare: config.compare,
         seed: config.seed,
     };
     let progress = if config.progress {
@@ -184,7 +222,7 @@ fn run_all<T: Real>(config: &EvalConfig) -> Result<Summary> {
         let outcomes: Vec<_> = (next..end)
             .into_par_iter()
             .map_init(
-                || Buffers::<T>::new(&config.case, &config.policy),
+                || Buffers::<T>::new(&config.case, &config.policy, config.compare.as_ref()),
                 |buffers, i| episode::run(&setup, i, config.mode, buffers),
             )
             .collect();
@@ -211,9 +249,10 @@ pub fn record_trajectory<T: Real>(
         lik: tables.likelihood()?,
         initial_hits: &initial_hits,
         policy,
+        compare: None,
         seed,
     };
-    let mut buffers = Buffers::<T>::new(case, &policy);
+    let mut buffers = Buffers::<T>::new(case, &policy, None);
     let mut trajectory = Trajectory {
         source: case.start(),
         start: case.start(),

@@ -24,6 +24,7 @@ pub struct Accumulator {
     stuck: u64,
     runtime_errors: u64,
     steps: u64,
+    compared: (u64, u64),
 }
 
 fn add_into(total: &mut Vec<f64>, part: &[f64]) {
@@ -60,6 +61,15 @@ pub struct Summary {
     pub runtime_errors: u64,
     /// Mean number of steps simulated per episode.
     pub mean_steps: f64,
+    /// Decisions asked of the comparison policy, and how many agreed.
+    pub compared: (u64, u64),
+}
+
+impl Summary {
+    /// The fraction of decisions on which the comparison policy agreed, if it was asked.
+    pub fn agreement(&self) -> Option<f64> {
+        (self.compared.0 > 0).then(|| self.compared.1 as f64 / self.compared.0 as f64)
+    }
 }
 
 impl Accumulator {
@@ -69,6 +79,8 @@ impl Accumulator {
         add_into(&mut self.pdf_hits, &outcome.pdf_hits);
         self.t_means.push(outcome.t_mean);
         self.steps += u64::from(outcome.steps);
+        self.compared.0 += u64::from(outcome.compared.0);
+        self.compared.1 += u64::from(outcome.compared.1);
         match outcome.end {
             End::Success => self.successes += 1,
             End::MaxSteps => self.max_steps += 1,
@@ -121,6 +133,7 @@ impl Accumulator {
             failed_episodes: self.max_steps + self.stuck + self.runtime_errors,
             runtime_errors: self.runtime_errors,
             mean_steps: self.steps as f64 / n,
+            compared: self.compared,
         }
     }
 }
@@ -169,6 +182,7 @@ mod tests {
             steps: 3,
             end,
             h0: 1,
+            compared: (0, 0),
         }
     }
 

@@ -1,0 +1,425 @@
+//! Value-network policy: a dense ReLU network `V(b)` estimates the expected number of steps
+//! left from belief `b`, and the agent takes the move that minimises the one-step lookahead
+//!
+//! `Q(a) = 1 + Σ_h P(a,h) V(b'_{a,h})`, with `P(a,h) = Σ_s b(s) Pr(h | s; agent_a)`,
+//!
+//! floored at `1e-10`, and `b'_{a,h} = b · Pr(h | ·; agent_a) / P(a,h)` (the found branch has
+//! value 0). As in the reference (MODEL.md "Value network"): a move off the grid is not
+//! excluded (the agent stays, its successors are those of staying), and `V` may be averaged over
+//! the symmetric copies of its input (the file says which group).
+//!
+//! # One decision, one pass over the weights
+//! All `4·H·copies` successor inputs form one batch. Each layer is computed in blocks of
+//! output columns; a block's weights are read from the file once and applied to the whole batch
+//! while they are hot, so a decision reads every weight from memory once.
+//!
+//! The input `(2nx-1)(2ny-1)` is centred on the agent, so 3/4 of it is always zero: the first
+//! layer never builds it. It walks the kernel's rows and, for each, gathers the few successor
+//! beliefs whose (transformed) window covers that row, straight from `b · Pr(h | ·)`.
+//!
+//! Arithmetic is `f32` whatever the belief's precision (what the network was trained in).
+
+use super::{Policy, PolicyError, check_scratch};
+use crate::belief::{Belief, PROBABILITY_FLOOR};
+use crate::file::{
+    DenseView, F32Codec, FileError, I8Codec, KernelCodec, NetworkView, PolicyFile, WeightType,
+};
+use crate::grid::{Action, Cell, Symmetry};
+use crate::model::{Likelihood, MAX_HIT_VALUES};
+use crate::real::Real;
+
+/// Output columns computed together (one or two SIMD registers wide).
+const BLOCK: usize = 16;
+/// Batch rows whose accumulators stay in registers in the dense layers.
+const GROUP: usize = 4;
+/// Input slots of one decision: one per (action, hit value).
+const MAX_SLOTS: usize = 4 * MAX_HIT_VALUES;
+
+/// Two actions whose `Q` differ by less than this many steps are tied (the first wins): the
+/// network runs in `f32`, whose rounding on values of order 10–1000 steps is about `1e-6`
+/// relative, so exactly symmetric moves must not be told apart by rounding noise.
+pub const VALUE_TIE_TOLERANCE: f64 = 1e-5;
+
+/// A value-network policy over a validated [`PolicyFile`].
+#[derive(Debug)]
+pub struct ValueNetwork<'a, T: Real> {
+    net: NetworkView<'a>,
+    lik: Likelihood<'a, T>,
+    scratch: &'a mut [f32],
+    last_q: [f64; 4],
+}
+
+/// The scratch of one forward pass, split once.
+struct Buffers<'s> {
+    inputs: &'s mut [f32],
+    ping: &'s mut [f32],
+    pong: &'s mut [f32],
+    values: &'s mut [f32],
+}
+
+impl<'a, T: Real> ValueNetwork<'a, T> {
+    /// Batch rows of one decision: `4 · hit_values · copies`.
+    pub const fn batch(hit_values: usize, copies: usize) -> usize {
+        4 * hit_values * copies
+    }
+
+    /// `f32` scratch elements a decision needs, for `cells` grid cells, `hit_values`, the
+    /// averaging group's `copies` and the widest hidden layer: the successor beliefs, two
+    /// activation planes and the outputs. A `const fn`, so firmware can size a static buffer.
+    pub const fn scratch_len_for(
+        cells: usize,
+        hit_values: usize,
+        copies: usize,
+        max_hidden_width: usize,
+    ) -> usize {
+        let batch = Self::batch(hit_values, copies);
+        4 * hit_values * cells + 2 * batch * max_hidden_width + batch
+    }
+
+    /// `f32` scratch elements the network in `file` needs.
+    pub fn scratch_len(file: &PolicyFile<'_>) -> Result<usize, FileError> {
+        let net = file.network()?;
+        let case = file.case();
+        Ok(Self::scratch_len_for(
+            case.grid().cells(),
+            case.hit_values(),
+            net.symmetry().copies(),
+            net.max_hidden_width(),
+        ))
+    }
+
+    /// The policy of `file`, deciding with `lik` (built for the file's case) and `scratch` of
+    /// at least [`Self::scratch_len`] elements.
+    pub fn new(
+        file: &PolicyFile<'a>,
+        lik: Likelihood<'a, T>,
+        scratch: &'a mut [f32],
+    ) -> Result<Self, PolicyError> {
+        let net = file.network()?;
+        let case = file.case();
+        if lik.grid() != case.grid() || lik.hit_values() != case.hit_values() {
+            return Err(PolicyError::File(FileError::CaseMismatch));
+        }
+        check_scratch(scratch, Self::scratch_len(file)?)?;
+        Ok(ValueNetwork {
+            net,
+            lik,
+            scratch,
+            last_q: [0.0; 4],
+        })
+    }
+
+    /// The network's layers.
+    pub fn network(&self) -> &NetworkView<'a> {
+        &self.net
+    }
+
+    /// `Q(a)` of every action at the last decision (expected steps to the source).
+    pub fn last_q(&self) -> [f64; 4] {
+        self.last_q
+    }
+
+    /// `V(b)`, averaged over the file's group if `symmetric`, else the raw output.
+    pub fn value(&mut self, belief: &Belief<'_, T>, symmetric: bool) -> Result<f32, PolicyError> {
+        self.check_belief(belief)?;
+        let group = if symmetric {
+            self.net.symmetry()
+        } else {
+            Symmetry::None
+        };
+        let cells = belief.grid().cells();
+        let net = self.net;
+        let mut buffers = self.buffers(1, group.copies());
+        for (x, &p) in buffers.inputs[..cells]
+            .iter_mut()
+            .zip(belief.probabilities())
+        {
+            *x = p.to_f64() as f32;
+        }
+        let v = forward(&net, &mut buffers, &[belief.agent()], group, cells, belief)?;
+        Ok(v[0])
+    }
+
+    /// `Q(a)` for every action (see the module docs), lowest is best.
+    pub fn q_values(&mut self, belief: &Belief<'_, T>) -> Result<[f64; 4], PolicyError> {
+        self.check_belief(belief)?;
+        let grid = belief.grid();
+        let (cells, ny) = (grid.cells(), usize::from(grid.ny()));
+        let hit_values = self.lik.hit_values();
+        let group = self.net.symmetry();
+        let agents = Action::ALL.map(|a| grid.step_or_stay(belief.agent(), a));
+        let mut probability = [[0.0f64; MAX_HIT_VALUES]; 4];
+        let mut slot_cells = [Cell::default(); MAX_SLOTS];
+        let (lik, net) = (self.lik, self.net);
+        let mut buffers = self.buffers(4 * hit_values, group.copies());
+        let p = belief.probabilities();
+        for (a, &cell) in agents.iter().enumerate() {
+            let joint = belief.joint_probabilities(&lik, cell)?;
+            for h in 0..hit_values {
+                let floored = joint[h].to_f64().max(PROBABILITY_FLOOR);
+                probability[a][h] = floored;
+                let slot = a * hit_values + h;
+                slot_cells[slot] = cell;
+                let inverse = 1.0 / floored;
+                let x = &mut buffers.inputs[slot * cells..(slot + 1) * cells];
+                for sx in 0..grid.nx() {
+                    let row = lik.row(h, cell, sx);
+                    let at = usize::from(sx) * ny;
+                    for ((x, &b), &l) in x[at..at + ny].iter_mut().zip(&p[at..at + ny]).zip(row) {
+                        *x = ((b * l).to_f64() * inverse) as f32;
+                    }
+                }
+            }
+        }
+        let slots = 4 * hit_values;
+        let values = forward(
+            &net,
+            &mut buffers,
+            &slot_cells[..slots],
+            group,
+            cells,
+            belief,
+        )?;
+        let mut q = [1.0f64; 4];
+        for (a, q) in q.iter_mut().enumerate() {
+            for h in 0..hit_values {
+                *q += probability[a][h] * f64::from(values[a * hit_values + h]);
+            }
+            if !q.is_finite() {
+                return Err(PolicyError::NonFinite);
+            }
+        }
+        self.last_q = q;
+        Ok(q)
+    }
+
+    fn check_belief(&self, belief: &Belief<'_, T>) -> Result<(), PolicyError> {
+        if belief.grid() != self.lik.grid() {
+            return Err(PolicyError::Belief(
+                crate::belief::BeliefError::GridMismatch,
+            ));
+        }
+        Ok(())
+    }
+
+    fn buffers(&mut self, slots: usize, copies: usize) -> Buffers<'_> {
+        let cells = self.lik.grid().cells();
+        let batch = slots * copies;
+        let width = self.net.max_hidden_width();
+        let (inputs, rest) = self.scratch.split_at_mut(slots * cells);
+        let (ping, rest) = rest.split_at_mut(batch * width);
+        let (pong, rest) = rest.split_at_mut(batch * width);
+        Buffers {
+            inputs,
+            ping,
+            pong,
+            values: &mut rest[..batch],
+        }
+    }
+}
+
+/// Runs the network on every slot's input (`buffers.inputs`, one belief over the grid per
+/// slot, seen from `slot_cells[slot]`) and every copy of the group; returns `V` per slot,
+/// averaged over the copies (written over the start of `buffers.values`).
+fn forward<'b, T: Real>(
+    net: &NetworkView<'_>,
+    buffers: &'b mut Buffers<'_>,
+    slot_cells: &[Cell],
+    group: Symmetry,
+    cells: usize,
+    belief: &Belief<'_, T>,
+) -> Result<&'b [f32], PolicyError> {
+    let grid = belief.grid();
+    let copies = group.copies();
+    let batch = slot_cells.len() * copies;
+    let layers = net.layers();
+    let last = layers.len() - 1;
+    let width = net.max_hidden_width();
+    for (l, layer) in layers.iter().enumerate() {
+        // Layer l reads ping (l odd) or pong (l even, l > 0) and writes the other, or the
+        // values for the last layer.
+        let (input, output): (&[f32], &mut [f32]) = match (l == last, l % 2) {
+            (true, 0) => (&*buffers.pong, &mut *buffers.values),
+            (true, _) => (&*buffers.ping, &mut *buffers.values),
+            (false, 0) => (&*buffers.pong, &mut *buffers.ping),
+            (false, _) => (&*buffers.ping, &mut *buffers.pong),
+        };
+        let out_stride = if l == last { 1 } else { width };
+        if l == 0 {
+            let first = match layer.weights() {
+                WeightType::F32 => first_layer::<F32Codec>,
+                WeightType::I8 => first_layer::<I8Codec>,
+            };
+            first(
+                layer,
+                &buffers.inputs[..slot_cells.len() * cells],
+                slot_cells,
+                group,
+                grid,
+                output,
+                out_stride,
+                l != last,
+            );
+        } else {
+            let dense = match layer.weights() {
+                WeightType::F32 => dense::<F32Codec>,
+                WeightType::I8 => dense::<I8Codec>,
+            };
+            dense(layer, input, width, batch, output, out_stride, l != last);
+        }
+    }
+    let values = &mut buffers.values[..batch];
+    for slot in 0..slot_cells.len() {
+        let copies_sum: f32 = values[slot * copies..(slot + 1) * copies].iter().sum();
+        let v = copies_sum / copies as f32;
+        if !v.is_finite() {
+            return Err(PolicyError::NonFinite);
+        }
+        values[slot] = v;
+    }
+    Ok(&buffers.values[..slot_cells.len()])
+}
+
+/// `z = W x + bias` for the first layer without building the agent-centred inputs.
+///
+/// Copy `g` of a slot's input holds, at kernel row `r`, the belief at offset `g(r)` from the
+/// slot's agent. Summing over all `g` of the group, the copy labelled `g` may as well put the
+/// belief at offset `u` on row `g(u)` (the group is closed under inverses, and `V` is averaged
+/// over the copies). A signed permutation of the axes makes that row affine in the source cell:
+/// `r = r0 + sx·step_x + sy·step_y`, so each copy walks its window of rows directly, with its
+/// 16 accumulators in registers. The rows of a block of columns are read from memory once and
+/// then from cache by every copy.
+#[allow(clippy::too_many_arguments)]
+fn first_layer<C: KernelCodec>(
+    layer: &DenseView<'_>,
+    inputs: &[f32],
+    slot_cells: &[Cell],
+    group: Symmetry,
+    grid: crate::grid::Grid,
+    output: &mut [f32],
+    out_stride: usize,
+    relu: bool,
+) {
+    let (nx, ny) = (i32::from(grid.nx()), i32::from(grid.ny()));
+    let wy = 2 * ny - 1;
+    let row_of = |ux: i32, uy: i32| (nx - 1 + ux) * wy + (ny - 1 + uy);
+    let cells = grid.cells();
+    let copies = group.copies();
+    let outputs = layer.outputs();
+    let kernel = layer.kernel_bytes();
+    for o0 in (0..outputs).step_by(BLOCK) {
+        let width = BLOCK.min(outputs - o0);
+        for (slot, agent) in slot_cells.iter().enumerate() {
+            let x = &inputs[slot * cells..(slot + 1) * cells];
+            let (ax, ay) = (i32::from(agent.x), i32::from(agent.y));
+            for g in 0..copies {
+                // Rows of the sources (0, 0), (1, 0) and (0, 1): the affine map of this copy.
+                let at = |sx: i32, sy: i32| {
+                    let (ux, uy) = group.apply(g, sx - ax, sy - ay);
+                    row_of(ux, uy)
+                };
+                let r0 = at(0, 0);
+                let (step_x, step_y) = (at(1, 0) - r0, at(0, 1) - r0);
+                // Four independent sums, so consecutive rows do not wait on one add chain.
+                let mut acc = [[0.0f32; BLOCK]; 4];
+                for sx in 0..nx {
+                    let row_x = r0 + sx * step_x;
+                    let xs = &x[(sx * ny) as usize..((sx + 1) * ny) as usize];
+                    for (sy, &c) in xs.iter().enumerate() {
+                        // Exact zeros are common (the agent's cell, and far cells for large
+                        // hit counts, whose likelihood underflows): skip their rows.
+                        if c == 0.0 {
+                            continue;
+                        }
+                        let at = (row_x + sy as i32 * step_y) as usize * outputs + o0;
+                        let w: [f32; BLOCK] = if width == BLOCK {
+                            C::block(kernel, at)
+                        } else {
+                            let mut w = [0.0; BLOCK];
+                            C::partial(kernel, at, &mut w[..width]);
+                            w
+                        };
+                        for (acc, w) in acc[sy & 3].iter_mut().zip(w) {
+                            *acc += c * w;
+                        }
+                    }
+                }
+                let k = slot * copies + g;
+                let out = &mut output[k * out_stride + o0..k * out_stride + o0 + width];
+                for (j, out) in out.iter_mut().enumerate() {
+                    *out = (acc[0][j] + acc[1][j]) + (acc[2][j] + acc[3][j]);
+                }
+                finish(layer, o0, out, relu);
+            }
+        }
+    }
+}
+
+/// `z = W a + bias` over the batch, `a` rows `in_stride` apart.
+fn dense<C: KernelCodec>(
+    layer: &DenseView<'_>,
+    input: &[f32],
+    in_stride: usize,
+    batch: usize,
+    output: &mut [f32],
+    out_stride: usize,
+    relu: bool,
+) {
+    let (inputs, outputs) = (layer.inputs(), layer.outputs());
+    let kernel = layer.kernel_bytes();
+    for o0 in (0..outputs).step_by(BLOCK) {
+        let width = BLOCK.min(outputs - o0);
+        for k0 in (0..batch).step_by(GROUP) {
+            let rows = GROUP.min(batch - k0);
+            let mut acc = [[0.0f32; BLOCK]; GROUP];
+            // Rows past the batch read row 0 again and are dropped: no branch in the loop.
+            let base: [usize; GROUP] =
+                core::array::from_fn(|m| if m < rows { (k0 + m) * in_stride } else { 0 });
+            for i in 0..inputs {
+                let at = i * outputs + o0;
+                // Zero beyond `width`, so the full-width loop below is exact and vectorises.
+                let w: [f32; BLOCK] = if width == BLOCK {
+                    C::block(kernel, at)
+                } else {
+                    let mut w = [0.0; BLOCK];
+                    C::partial(kernel, at, &mut w[..width]);
+                    w
+                };
+                for (acc, &base) in acc.iter_mut().zip(&base) {
+                    let a = input[base + i];
+                    for (acc, w) in acc.iter_mut().zip(w) {
+                        *acc += a * w;
+                    }
+                }
+            }
+            for (m, acc) in acc.iter().enumerate().take(rows) {
+                let k = k0 + m;
+                let out = &mut output[k * out_stride + o0..k * out_stride + o0 + width];
+                out.copy_from_slice(&acc[..width]);
+                finish(layer, o0, out, relu);
+            }
+        }
+    }
+}
+
+/// Scale (for `i8` kernels), bias and activation of outputs `o0..o0 + out.len()`.
+#[inline]
+fn finish(layer: &DenseView<'_>, o0: usize, out: &mut [f32], relu: bool) {
+    let quantised = layer.weights() == WeightType::I8;
+    for (j, z) in out.iter_mut().enumerate() {
+        let scaled = if quantised {
+            *z * layer.scale(o0 + j)
+        } else {
+            *z
+        };
+        let v = scaled + layer.bias(o0 + j);
+        *z = if relu { v.max(0.0) } else { v };
+    }
+}
+
+impl<T: Real> Policy<T> for ValueNetwork<'_, T> {
+    fn choose(&mut self, belief: &Belief<'_, T>) -> Result<Action, PolicyError> {
+        let q = self.q_values(belief)?;
+        Ok(super::first_within(&q, VALUE_TIE_TOLERANCE, false))
+    }
+}

@@ -1,0 +1,209 @@
+//! Decision latency of policy-file policies, against the time to merely stream their bytes.
+//!
+//! Networks on `isotropic-small` with D4 averaging (as evaluated): the paper's size
+//! (1369-512-512-512-1), OTTO's zoo network (3 x 128, on its own case), and a compact
+//! 1369-64-64-1, each in f32 and i8; alpha-vector sets of 100, 1,000 and 10,000 vectors on
+//! `isotropic-small`. Each policy's bytes are also summed as `u64`s (`stream/…`), which is what
+//! reading them from memory costs at best; the table printed at the end gives, per policy, the
+//! bytes a decision reads and the ratio decision / stream (1 would be at the memory limit).
+//!
+//! Run: `cargo bench -p plume-trainer --bench policies` (add `-- --quick` for a fast pass).
+
+use std::hint::black_box;
+use std::path::PathBuf;
+
+use criterion::{Criterion, criterion_group};
+use plume_runtime::case::{Case, Preset};
+use plume_runtime::file::{PolicyFile, WeightType};
+use plume_runtime::grid::{Action, Symmetry};
+use plume_runtime::model::Likelihood;
+use plume_runtime::policy::{FilePolicy, Policy};
+use plume_runtime::prior::initial_belief;
+use plume_trainer::cases::case_by_name;
+use plume_trainer::io::otto_keras;
+use plume_trainer::io::policy_file::{self, Dense, Network};
+use rand_core::{RngCore, SeedableRng};
+
+/// A network of the given hidden widths with random weights (decision cost does not depend
+/// on the values: the belief is dense and no activation is skipped).
+fn random_network(inputs: usize, hidden: &[usize], seed: u64) -> Network {
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
+    let mut widths = vec![inputs];
+    widths.extend_from_slice(hidden);
+    widths.push(1);
+    let layers = widths
+        .windows(2)
+        .map(|w| {
+            let scale = (2.0 / w[0] as f32).sqrt();
+            Dense {
+                inputs: w[0],
+                outputs: w[1],
+                kernel: (0..w[0] * w[1])
+                    .map(|_| (rng.next_u32() as f32 / u32::MAX as f32 - 0.5) * scale)
+                    .collect(),
+                bias: vec![0.01; w[1]],
+            }
+        })
+        .collect();
+    Network {
+        layers,
+        symmetry: Symmetry::D4,
+    }
+}
+
+fn zoo_network() -> Network {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../fixtures/reference/otto-zoo/zoo_model_2_1_4.h5");
+    let layers = otto_keras::read_dense_layers(&path).expect("zoo weights");
+    Network {
+        layers: layers
+            .into_iter()
+            .map(|l| Dense {
+                inputs: l.inputs,
+                outputs: l.outputs,
+                kernel: l.kernel,
+                bias: l.bias,
+            })
+            .collect(),
+        symmetry: Symmetry::D4,
+    }
+}
+
+fn alpha_file(case: &Case, count: usize) -> Vec<u8> {
+    let len = case.grid().offsets();
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(count as u64);
+    let actions: Vec<u8> = (0..count).map(|_| (rng.next_u32() % 4) as u8).collect();
+    let vectors: Vec<f32> = (0..count * len)
+        .map(|_| -((rng.next_u32() % 10_000) as f32) / 100.0)
+        .collect();
+    policy_file::write_alpha_vectors(case, &actions, &vectors, false).unwrap()
+}
+
+/// Sums `bytes` as little-endian `u64`: one pass over the bytes at memory speed.
+fn stream(bytes: &[u8]) -> u64 {
+    bytes.chunks_exact(8).fold(0u64, |acc, c| {
+        acc.wrapping_add(u64::from_le_bytes(c.try_into().unwrap()))
+    })
+}
+
+struct Entry {
+    name: String,
+    case: Case,
+    bytes: Vec<u8>,
+    /// Bytes one decision reads from the policy.
+    read: usize,
+}
+
+fn entries() -> Vec<Entry> {
+    let small = Preset::IsotropicSmall.case();
+    let zoo = case_by_name("isotropic-zoo-r4").unwrap();
+    let inputs = small.grid().offsets();
+    let mut out = Vec::new();
+    for (name, case, net) in [
+        (
+            "paper-1369-512x3",
+            small,
+            random_network(inputs, &[512, 512, 512], 1),
+        ),
+        ("zoo-1369-128x3", zoo, zoo_network()),
+        (
+            "compact-1369-64x2",
+            small,
+            random_network(inputs, &[64, 64], 2),
+        ),
+    ] {
+        for weights in [WeightType::F32, WeightType::I8] {
+            let bytes = policy_file::write_network(&case, &net, weights).unwrap();
+            let read = PolicyFile::parse(&bytes)
+                .unwrap()
+                .network()
+                .unwrap()
+                .weight_bytes();
+            out.push(Entry {
+                name: format!("{name}-{}", weights.name()),
+                case,
+                bytes,
+                read,
+            });
+        }
+    }
+    for count in [100, 1_000, 10_000] {
+        let bytes = alpha_file(&small, count);
+        out.push(Entry {
+            name: format!("alpha-{count}"),
+            case: small,
+            bytes,
+            // The grid's window of each vector: nx rows of ny f32.
+            read: count * small.grid().cells() * 4,
+        });
+    }
+    out
+}
+
+fn bench_policies(c: &mut Criterion) {
+    for entry in entries() {
+        let case = entry.case;
+        let file = PolicyFile::load(&entry.bytes, &case).unwrap();
+        let mut table = vec![0.0f32; Likelihood::<f32>::table_len(&case)];
+        let lik = Likelihood::build(&case, &mut table).unwrap();
+        let mut storage = vec![0.0f32; case.grid().cells()];
+        let mut belief = initial_belief(&case, &lik, 1, &mut storage).unwrap();
+        for action in [Action::XMinus, Action::XMinus, Action::YPlus] {
+            let cell = case.grid().step_or_stay(belief.agent(), action);
+            belief.observe(&lik, cell, 0).unwrap();
+        }
+        let mut scratch = vec![0.0f32; FilePolicy::<f32>::scratch_len(&file)];
+        let mut policy = FilePolicy::new(&file, lik, &mut scratch).unwrap();
+        c.bench_function(&format!("decide/{}", entry.name), |b| {
+            b.iter(|| black_box(policy.choose(black_box(&belief)).unwrap()))
+        });
+        c.bench_function(&format!("stream/{}", entry.name), |b| {
+            b.iter(|| black_box(stream(black_box(&entry.bytes))))
+        });
+    }
+}
+
+/// Criterion's mean estimate of a benchmark, in ns, from its `estimates.json`.
+fn mean_ns(id: &str) -> Option<f64> {
+    let dir = std::env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../target"));
+    let path = dir.join("criterion").join(id).join("new/estimates.json");
+    let text = std::fs::read_to_string(path).ok()?;
+    let json: serde_json::Value = serde_json::from_str(&text).ok()?;
+    json["mean"]["point_estimate"].as_f64()
+}
+
+fn report() {
+    println!(
+        "\n{:<24} {:>12} {:>12} {:>12} {:>10} {:>8}",
+        "policy", "file bytes", "read/decide", "decide", "stream", "ratio"
+    );
+    for entry in entries() {
+        let (Some(decide), Some(stream)) = (
+            mean_ns(&format!("decide_{}", entry.name)),
+            mean_ns(&format!("stream_{}", entry.name)),
+        ) else {
+            continue;
+        };
+        // Time to stream the bytes a decision reads, from the measured rate over the file.
+        let stream_read = stream * entry.read as f64 / entry.bytes.len() as f64;
+        println!(
+            "{:<24} {:>12} {:>12} {:>10.1}us {:>8.1}us {:>8.1}",
+            entry.name,
+            entry.bytes.len(),
+            entry.read,
+            decide / 1e3,
+            stream_read / 1e3,
+            decide / stream_read
+        );
+    }
+}
+
+criterion_group!(benches, bench_policies);
+
+fn main() {
+    benches();
+    Criterion::default().configure_from_args().final_summary();
+    report();
+}

@@ -1,0 +1,428 @@
+//! Writing plume policy files (the format, and reading it, live in `plume_runtime::file`).
+//!
+//! The writer lays a file out with the runtime's own [`FileLayout`], so that what it writes is
+//! by construction what the runtime reads; [`read_network`] and [`read_alpha_vectors`] go back
+//! to owned weights, and a written file read back and written again is bit-identical.
+
+use anyhow::{Context, Result, bail};
+use plume_runtime::case::Case;
+use plume_runtime::file::{
+    AlphaSpec, CRC_LEN, CaseSpec, FileLayout, Header, MAGIC, NetworkSpec, PREFIX_LEN, PolicyFile,
+    PolicySpec, Section, VERSION, WeightType, crc32,
+};
+use plume_runtime::grid::Symmetry;
+
+/// One dense layer, `y = x · kernel + bias`, in `f32`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dense {
+    /// Input width.
+    pub inputs: usize,
+    /// Output width.
+    pub outputs: usize,
+    /// Row-major `(inputs, outputs)`: `kernel[i * outputs + o]`.
+    pub kernel: Vec<f32>,
+    /// `outputs` biases.
+    pub bias: Vec<f32>,
+}
+
+/// A value network in memory: dense layers, ReLU between them, and its averaging group.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Network {
+    /// The layers, input first.
+    pub layers: Vec<Dense>,
+    /// The group `V` is averaged over at decision time.
+    pub symmetry: Symmetry,
+}
+
+impl Network {
+    /// Checks that consecutive layers fit and every array has its length.
+    pub fn check(&self) -> Result<()> {
+        if self.layers.is_empty() {
+            bail!("a network needs at least one layer");
+        }
+        for (l, layer) in self.layers.iter().enumerate() {
+            if layer.kernel.len() != layer.inputs * layer.outputs {
+                bail!(
+                    "layer {l}: kernel has {} weights, {}x{} expected",
+                    layer.kernel.len(),
+                    layer.inputs,
+                    layer.outputs
+                );
+            }
+            if layer.bias.len() != layer.outputs {
+                bail!(
+                    "layer {l}: {} biases, {} expected",
+                    layer.bias.len(),
+                    layer.outputs
+                );
+            }
+            if let Some(next) = self.layers.get(l + 1)
+                && next.inputs != layer.outputs
+            {
+                bail!(
+                    "layer {}: {} inputs after {} outputs",
+                    l + 1,
+                    next.inputs,
+                    layer.outputs
+                );
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of parameters (weights and biases).
+    pub fn parameters(&self) -> usize {
+        self.layers
+            .iter()
+            .map(|l| l.kernel.len() + l.bias.len())
+            .sum()
+    }
+}
+
+/// An `i8` quantisation of one kernel: `w ≈ q · scale[o]`, symmetric, per output channel,
+/// with the channel's largest magnitude mapped to 127.
+pub fn quantise(layer: &Dense) -> (Vec<i8>, Vec<f32>) {
+    let mut scales = vec![0.0f32; layer.outputs];
+    for (i, w) in layer.kernel.iter().enumerate() {
+        let o = i % layer.outputs;
+        scales[o] = scales[o].max(w.abs());
+    }
+    for s in &mut scales {
+        *s /= 127.0;
+    }
+    let q = layer
+        .kernel
+        .iter()
+        .enumerate()
+        .map(|(i, &w)| {
+            let s = scales[i % layer.outputs];
+            if s > 0.0 {
+                (w / s).round().clamp(-127.0, 127.0) as i8
+            } else {
+                0
+            }
+        })
+        .collect();
+    (q, scales)
+}
+
+/// Frames `header` and the payload that `fill` writes into each section.
+fn assemble(header: &Header, mut fill: impl FnMut(Section, &mut [u8])) -> Result<Vec<u8>> {
+    let encoded = postcard::to_allocvec(header).context("encoding the header")?;
+    let layout = FileLayout::new(header, encoded.len()).map_err(anyhow::Error::msg)?;
+    let mut bytes = vec![0u8; layout.total_len()];
+    bytes[..8].copy_from_slice(&MAGIC);
+    bytes[8..10].copy_from_slice(&VERSION.to_le_bytes());
+    bytes[12..16].copy_from_slice(&(encoded.len() as u32).to_le_bytes());
+    bytes[16..20].copy_from_slice(&(layout.total_len() as u32).to_le_bytes());
+    bytes[PREFIX_LEN..PREFIX_LEN + encoded.len()].copy_from_slice(&encoded);
+    let mut sections = vec![Section::Actions, Section::Vectors];
+    for l in 0..plume_runtime::file::MAX_LAYERS {
+        sections.extend([Section::Kernel(l), Section::Scales(l), Section::Bias(l)]);
+    }
+    for section in sections {
+        if let Some(range) = layout.section(section) {
+            fill(section, &mut bytes[range]);
+        }
+    }
+    let end = layout.total_len() - CRC_LEN;
+    let crc = crc32(&bytes[..end]);
+    bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    // What the runtime accepts is the definition of a valid file.
+    PolicyFile::parse(&bytes).map_err(|e| anyhow::anyhow!("written file does not load: {e}"))?;
+    Ok(bytes)
+}
+
+fn put_f32s(out: &mut [u8], values: &[f32]) {
+    for (chunk, v) in out.chunks_exact_mut(4).zip(values) {
+        chunk.copy_from_slice(&v.to_le_bytes());
+    }
+}
+
+/// The policy file of `net` for `case`, kernels stored as `weights`.
+pub fn write_network(case: &Case, net: &Network, weights: WeightType) -> Result<Vec<u8>> {
+    net.check()?;
+    let mut widths = heapless::Vec::new();
+    widths
+        .push(net.layers[0].inputs as u32)
+        .map_err(|_| anyhow::anyhow!("too many layers"))?;
+    for layer in &net.layers {
+        widths
+            .push(layer.outputs as u32)
+            .map_err(|_| anyhow::anyhow!("at most 8 layers"))?;
+    }
+    let header = Header {
+        case: CaseSpec::of(case),
+        policy: PolicySpec::ValueNetwork(NetworkSpec {
+            widths,
+            weights,
+            symmetry: net.symmetry,
+        }),
+    };
+    let quantised: Vec<(Vec<i8>, Vec<f32>)> = match weights {
+        WeightType::I8 => net.layers.iter().map(quantise).collect(),
+        WeightType::F32 => Vec::new(),
+    };
+    assemble(&header, |section, out| match section {
+        Section::Kernel(l) => match weights {
+            WeightType::F32 => put_f32s(out, &net.layers[l].kernel),
+            WeightType::I8 => {
+                for (o, &q) in out.iter_mut().zip(&quantised[l].0) {
+                    *o = q as u8;
+                }
+            }
+        },
+        Section::Scales(l) => put_f32s(out, &quantised[l].1),
+        Section::Bias(l) => put_f32s(out, &net.layers[l].bias),
+        _ => {}
+    })
+}
+
+/// The policy file of an alpha-vector set for `case`: `vectors` is `actions.len()` rows of
+/// `(2nx-1)(2ny-1)` entries in the agent-centred layout.
+pub fn write_alpha_vectors(
+    case: &Case,
+    actions: &[u8],
+    vectors: &[f32],
+    lookahead: bool,
+) -> Result<Vec<u8>> {
+    let len = case.grid().offsets();
+    if vectors.len() != actions.len() * len {
+        bail!(
+            "{} vector entries for {} vectors of {len}",
+            vectors.len(),
+            actions.len()
+        );
+    }
+    let header = Header {
+        case: CaseSpec::of(case),
+        policy: PolicySpec::AlphaVectors(AlphaSpec {
+            count: u32::try_from(actions.len()).context("too many vectors")?,
+            lookahead,
+        }),
+    };
+    assemble(&header, |section, out| match section {
+        Section::Actions => out.copy_from_slice(actions),
+        Section::Vectors => put_f32s(out, vectors),
+        _ => {}
+    })
+}
+
+/// The averaging group the reference evaluates a case's networks with: the square's 8
+/// symmetries on isotropic square grids, the `y` flip otherwise.
+pub fn default_symmetry(case: &Case) -> Symmetry {
+    if case.hit_model().is_isotropic() && case.grid().nx() == case.grid().ny() {
+        Symmetry::D4
+    } else {
+        Symmetry::YFlip
+    }
+}
+
+/// What `plume inspect` prints: the header, parameter count, and the flash and RAM the policy
+/// needs on a robot running the runtime in `f32`.
+pub fn describe(file: &PolicyFile<'_>) -> String {
+    use plume_runtime::model::{HitModel, Likelihood};
+    use plume_runtime::policy::{AlphaVectors, FilePolicy, ValueNetwork};
+    use std::fmt::Write;
+    let header = file.header();
+    let case = file.case();
+    let grid = case.grid();
+    let mut out = String::new();
+    let bytes = file.bytes();
+    let crc = u32::from_le_bytes(bytes[bytes.len() - 4..].try_into().unwrap_or([0; 4]));
+    let _ = writeln!(
+        out,
+        "format       plume policy file v{VERSION}, {} bytes, CRC-32 {crc:#010x}",
+        bytes.len()
+    );
+    let _ = writeln!(out, "kind         {}", header.policy.kind_name());
+    let model = match *case.hit_model() {
+        HitModel::Isotropic {
+            lambda_over_dx,
+            r_dt,
+        } => format!("isotropic, lambda_over_dx {lambda_over_dx}, R_dt {r_dt}"),
+        HitModel::Windy {
+            r_bar,
+            v_bar,
+            tau_bar,
+        } => format!("windy, R_bar {r_bar}, V_bar {v_bar}, tau_bar {tau_bar}"),
+    };
+    let _ = writeln!(
+        out,
+        "case         {}x{}, start {}, {model}, {} hit values, Tmax {}",
+        grid.nx(),
+        grid.ny(),
+        case.start(),
+        case.hit_values(),
+        case.t_max()
+    );
+    let (parameters, streamed) = match &header.policy {
+        PolicySpec::ValueNetwork(spec) => {
+            let widths: Vec<String> = spec.widths.iter().map(u32::to_string).collect();
+            let copies = spec.symmetry.copies();
+            let _ = writeln!(
+                out,
+                "layers       {} ({} weights), ReLU hidden, linear output",
+                widths.join("-"),
+                spec.weights.name()
+            );
+            let _ = writeln!(
+                out,
+                "symmetry     {:?}: V averaged over {copies} cop{}; batch of {} successor inputs per decision",
+                spec.symmetry,
+                if copies == 1 { "y" } else { "ies" },
+                ValueNetwork::<f32>::batch(case.hit_values(), copies)
+            );
+            let streamed = file.network().map_or(0, |n| n.weight_bytes());
+            (spec.parameters(), streamed)
+        }
+        PolicySpec::AlphaVectors(spec) => {
+            let _ = writeln!(
+                out,
+                "vectors      {} of {} entries (f32); decision: {}",
+                spec.count,
+                grid.offsets(),
+                if spec.lookahead {
+                    "one-step lookahead"
+                } else {
+                    "action of the best vector"
+                }
+            );
+            let n = spec.count as usize * grid.offsets();
+            // The window the grid covers: nx rows of ny entries per vector.
+            let read = spec.count as usize * grid.cells() * 4;
+            let _ = AlphaVectors::<f32>::scratch_len(file, None);
+            (n, read)
+        }
+    };
+    let _ = writeln!(out, "parameters   {parameters}");
+    let _ = writeln!(
+        out,
+        "flash        {} bytes (the file; used in place)",
+        bytes.len()
+    );
+    let _ = writeln!(out, "read/decision {streamed} bytes of weights");
+    let scratch = FilePolicy::<f32>::scratch_len(file) * 4;
+    for (name, size) in [("f32", 4usize), ("f64", 8)] {
+        let belief = grid.cells() * size;
+        let table = Likelihood::<f32>::table_len(case) * size;
+        let _ = writeln!(
+            out,
+            "RAM ({name})    {} bytes: belief {belief}, likelihood table {table}, policy scratch {scratch} (f32)",
+            belief + table + scratch
+        );
+    }
+    out
+}
+
+/// The network in a validated file, dequantised to `f32`, and the kernels' storage type.
+pub fn read_network(file: &PolicyFile<'_>) -> Result<(Network, WeightType)> {
+    let view = file.network().map_err(anyhow::Error::msg)?;
+    let layers = view
+        .layers()
+        .iter()
+        .map(|layer| Dense {
+            inputs: layer.inputs(),
+            outputs: layer.outputs(),
+            kernel: (0..layer.inputs() * layer.outputs())
+                .map(|i| layer.weight(i / layer.outputs(), i % layer.outputs()))
+                .collect(),
+            bias: (0..layer.outputs()).map(|o| layer.bias(o)).collect(),
+        })
+        .collect();
+    let weights = view.layers()[0].weights();
+    Ok((
+        Network {
+            layers,
+            symmetry: view.symmetry(),
+        },
+        weights,
+    ))
+}
+
+/// The actions and vectors of a validated alpha-vector file.
+pub fn read_alpha_vectors(file: &PolicyFile<'_>) -> Result<(Vec<u8>, Vec<f32>)> {
+    let set = file.alpha_vectors().map_err(anyhow::Error::msg)?;
+    let actions = (0..set.count()).map(|k| set.action(k)).collect();
+    let vectors = (0..set.count())
+        .flat_map(|k| (0..set.len()).map(move |i| set.entry(k, i)))
+        .collect();
+    Ok((actions, vectors))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plume_runtime::case::Preset;
+
+    fn tiny_network(inputs: usize) -> Network {
+        let dense = |inputs: usize, outputs: usize, seed: f32| Dense {
+            inputs,
+            outputs,
+            kernel: (0..inputs * outputs)
+                .map(|i| ((i as f32 * 0.37 + seed).sin()) * 0.1)
+                .collect(),
+            bias: (0..outputs).map(|o| o as f32 * 0.01).collect(),
+        };
+        Network {
+            layers: vec![dense(inputs, 8, 0.0), dense(8, 4, 1.0), dense(4, 1, 2.0)],
+            symmetry: Symmetry::D4,
+        }
+    }
+
+    #[test]
+    fn f32_network_round_trips_bit_exactly() {
+        let case = Preset::IsotropicSmall.case();
+        let net = tiny_network(case.grid().offsets());
+        let bytes = write_network(&case, &net, WeightType::F32).unwrap();
+        let file = PolicyFile::load(&bytes, &case).unwrap();
+        let (back, weights) = read_network(&file).unwrap();
+        assert_eq!(weights, WeightType::F32);
+        assert_eq!(back, net);
+        assert_eq!(write_network(&case, &back, weights).unwrap(), bytes);
+    }
+
+    #[test]
+    fn i8_network_is_close_and_stable() {
+        let case = Preset::IsotropicSmall.case();
+        let net = tiny_network(case.grid().offsets());
+        let bytes = write_network(&case, &net, WeightType::I8).unwrap();
+        let file = PolicyFile::load(&bytes, &case).unwrap();
+        let (back, weights) = read_network(&file).unwrap();
+        assert_eq!(weights, WeightType::I8);
+        for (a, b) in net.layers.iter().zip(&back.layers) {
+            let max = a.kernel.iter().fold(0.0f32, |m, w| m.max(w.abs()));
+            for (x, y) in a.kernel.iter().zip(&b.kernel) {
+                // Half a quantisation step of the largest channel.
+                assert!((x - y).abs() <= max / 254.0 + 1e-7, "{x} vs {y}");
+            }
+            assert_eq!(a.bias, b.bias);
+        }
+        // Re-quantising dequantised weights gives the same file.
+        assert_eq!(write_network(&case, &back, WeightType::I8).unwrap(), bytes);
+    }
+
+    #[test]
+    fn alpha_vectors_round_trip() {
+        let case = Preset::IsotropicSmall.case();
+        let len = case.grid().offsets();
+        let actions = vec![0u8, 3, 1];
+        let vectors: Vec<f32> = (0..3 * len).map(|i| -(i as f32) * 1e-3).collect();
+        let bytes = write_alpha_vectors(&case, &actions, &vectors, true).unwrap();
+        let file = PolicyFile::load(&bytes, &case).unwrap();
+        assert_eq!(read_alpha_vectors(&file).unwrap(), (actions, vectors));
+        assert!(file.alpha_vectors().unwrap().lookahead());
+    }
+
+    #[test]
+    fn wrong_case_is_refused() {
+        let case = Preset::IsotropicSmall.case();
+        let net = tiny_network(case.grid().offsets());
+        let bytes = write_network(&case, &net, WeightType::F32).unwrap();
+        let other = Preset::IsotropicLarge.case();
+        assert_eq!(
+            PolicyFile::load(&bytes, &other).unwrap_err(),
+            plume_runtime::file::FileError::CaseMismatch
+        );
+    }
+}
