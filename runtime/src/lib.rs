@@ -55,7 +55,21 @@
 //! | `windy-detections`, `windy-rare` (81×41, H 2) | 13 284 / 26 568 | 104 328 / 208 656 | 235 224 / 470 448 |
 //!
 //! The other heuristics need the belief and one table only. The stack use of every call is
-//! bounded and independent of the grid (a few fixed arrays of [`model::MAX_HIT_VALUES`]).
+//! bounded and independent of the grid (a few fixed arrays of [`model::MAX_HIT_VALUES`], and
+//! for value networks 4 x 16 `f32` accumulators).
+//!
+//! Policies from a [`file`] live in flash, used in place (the file's size), and need the
+//! belief, one table and `f32` scratch ([`policy::ValueNetwork::scratch_len_for`],
+//! [`policy::AlphaVectors::scratch_len_for`], both `const fn`s). On a 19×19 case:
+//!
+//! | policy | parameters | flash f32 / i8 | scratch with D4 averaging / without |
+//! |---|---|---|---|
+//! | paper-size network 1369-512-512-512-1, H 3 | 1 227 265 | 4.9 MB / 1.2 MB | 410 928 / 66 528 |
+//! | OTTO zoo network 1369-128-128-128-1, H 5 | 208 513 | 834 KB / 211 KB | 193 360 / 49 440 |
+//! | compact network 1369-64-64-1, H 3 | 91 905 | 368 KB / 93 KB | 66 864 / 23 520 |
+//! | 1 000 alpha vectors, H 3 | 1 369 000 | 5.5 MB / – | 1 444 (lookahead: 17 328) |
+//!
+//! (`plume inspect FILE` prints these for any file.)
 
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
@@ -104,6 +118,34 @@ pub fn ram_bytes<T: Real>(case: &case::Case) -> RamBytes {
 mod tests {
     use super::*;
     use case::Preset;
+
+    #[test]
+    fn documented_policy_scratch_figures_hold() {
+        use policy::{AlphaVectors, ValueNetwork};
+        let bytes = |cells, h, copies, width| {
+            4 * ValueNetwork::<f32>::scratch_len_for(cells, h, copies, width)
+        };
+        assert_eq!(
+            (bytes(361, 3, 8, 512), bytes(361, 3, 1, 512)),
+            (410_928, 66_528)
+        );
+        assert_eq!(
+            (bytes(361, 5, 8, 128), bytes(361, 5, 1, 128)),
+            (193_360, 49_440)
+        );
+        assert_eq!(
+            (bytes(361, 3, 8, 64), bytes(361, 3, 1, 64)),
+            (66_864, 23_520)
+        );
+        assert_eq!(
+            4 * AlphaVectors::<f32>::scratch_len_for(361, 3, false),
+            1_444
+        );
+        assert_eq!(
+            4 * AlphaVectors::<f32>::scratch_len_for(361, 3, true),
+            17_328
+        );
+    }
 
     #[test]
     fn documented_ram_figures_hold() {

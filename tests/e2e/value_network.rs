@@ -342,3 +342,18 @@ fn batched_network_matches_naive_evaluation() {
         }
     }
 }
+
+/// The committed firmware fixture is exactly what the importer writes today (so a format
+/// change cannot leave the no_std example on a stale file), and reads back bit-exactly.
+#[test]
+fn committed_i8_zoo_fixture_is_what_the_importer_writes() {
+    let committed =
+        std::fs::read(fixtures_dir().join("policies/zoo_model_2_1_4-i8.plume")).unwrap();
+    assert_eq!(zoo_policy_file(WeightType::I8), committed);
+    let file = PolicyFile::load(&committed, &zoo_case()).unwrap();
+    let (net, weights) = policy_file::read_network(&file).unwrap();
+    assert_eq!(
+        policy_file::write_network(&zoo_case(), &net, weights).unwrap(),
+        committed
+    );
+}

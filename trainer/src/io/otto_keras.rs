@@ -65,9 +65,18 @@ fn read_dense_layers_from_bytes(bytes: Vec<u8>) -> Result<Vec<DenseLayer>> {
     if !has_hdf5_signature(&bytes) {
         bail!("not an HDF5 file: no HDF5 signature at offset 0 or at a user-block boundary");
     }
+    let len = bytes.len() as u64;
     let options = OpenOptions::default().with_max_read_bytes(MAX_TENSOR_BYTES);
     let file = Hdf5File::from_vec_with_options(bytes, options)
-        .context("malformed HDF5 file: cannot read its superblock")?;
+        .context("malformed or truncated HDF5 file: cannot read its superblock")?;
+    // As libhdf5 does, refuse a file shorter than its superblock says it is.
+    let superblock = file.superblock();
+    let end = superblock
+        .base_address
+        .saturating_add(superblock.eof_address);
+    if end > len {
+        bail!("truncated HDF5 file: its superblock gives {end} bytes, the file has {len}");
+    }
     let root = file
         .root_group()
         .context("malformed HDF5 file: cannot open the root group")?;
@@ -482,6 +491,7 @@ mod tests {
         for len in [8, 100, 4096, bytes.len() / 2, bytes.len() - 1] {
             let message = error_of(&bytes[..len]);
             assert!(message.contains("weights.h5"), "{len}: {message}");
+            assert!(message.contains("truncated"), "{len}: {message}");
         }
     }
 
@@ -494,6 +504,27 @@ mod tests {
         assert!(message.contains("not an HDF5 file"), "{message}");
         let missing = tempfile::tempdir().unwrap().path().join("absent.h5");
         assert!(read_dense_layers(&missing).is_err());
+    }
+
+    /// Every byte of the file's first and last metadata blocks overwritten in turn, and the
+    /// file cut every 8 KiB: each copy reads as layers or as an error, never as a panic.
+    #[test]
+    fn corrupted_copies_never_panic() {
+        let bytes = std::fs::read(zoo_file()).unwrap();
+        let metadata = (0..8192).chain(bytes.len() - 4096..bytes.len());
+        let mut errors = 0;
+        for at in metadata {
+            let mut copy = bytes.clone();
+            copy[at] = !copy[at];
+            errors += usize::from(read_dense_layers_from_bytes(copy).is_err());
+        }
+        for len in (0..bytes.len()).step_by(8192) {
+            assert!(
+                read_dense_layers_from_bytes(bytes[..len].to_vec()).is_err(),
+                "cut at {len}"
+            );
+        }
+        assert!(errors > 0);
     }
 
     /// A NaN written over the first kernel value of the real file is refused, with the layer.
