@@ -218,6 +218,21 @@ fn sarsop_policy_round_trip_through_the_command_line() {
     // QMDP heads for the most likely source: it finds it, more slowly than infotaxis.
     assert!((10.0..200.0).contains(&mean_t), "{v}");
 
+    let out = plume(&[
+        "plot",
+        "trajectory",
+        "--case",
+        "isotropic-small",
+        "--policy-file",
+        &path("qmdp.plume"),
+        "--seed",
+        "1",
+        "--out",
+        &path("qmdp.png"),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(std::fs::metadata(path("qmdp.png")).unwrap().len() > 1000);
+
     // A policy file made for another case is refused before any episode runs.
     let out = plume(&[
         "eval",
