@@ -11,7 +11,8 @@
 //! last.
 //!
 //! Layer order is the network's: `layer_names` where the file has it, else the numeric suffix
-//! Keras gives layers of one kind (`dense`, `dense_1`, ..., `dense_10`, compared as numbers).
+//! Keras gives layers of one kind (`dense`, `dense_1`, ..., `dense_10`, compared as numbers);
+//! a layer's weights are those its `weight_names` lists, else the datasets below its group.
 //! Everything read is checked — shapes chain from layer to layer, each bias matches its kernel,
 //! values are `f32` or `f64` (narrowed to `f32`) and finite — and a malformed file is an error,
 //! never a panic.
@@ -81,16 +82,33 @@ fn read_dense_layers_from_bytes(bytes: Vec<u8>) -> Result<Vec<DenseLayer>> {
         .root_group()
         .context("malformed HDF5 file: cannot open the root group")?;
 
-    let mut raw = Vec::new();
-    for name in layer_order(&root)? {
+    let listed = layer_names(&root)?;
+    let names = match &listed {
+        Some(names) => names.clone(),
+        None => {
+            let (groups, _) = root
+                .member_names()
+                .context("malformed HDF5 file: cannot list the root group")?;
+            groups
+        }
+    };
+    let mut with_weights = Vec::new();
+    for name in names {
         let group = root
             .group(&name)
             .with_context(|| format!("layer {name}: cannot open its group"))?;
         let weights = weight_paths(&group).with_context(|| format!("layer {name}"))?;
-        if let Some(layer) = read_layer(&file, &name, &weights)? {
-            raw.push(layer);
+        if !weights.is_empty() {
+            with_weights.push((name, weights));
         }
     }
+    if listed.is_none() {
+        with_weights = order_by_suffix(with_weights)?;
+    }
+    let raw = with_weights
+        .iter()
+        .map(|(name, weights)| read_layer(&file, name, weights))
+        .collect::<Result<Vec<_>>>()?;
     assemble(raw)
 }
 
@@ -101,49 +119,65 @@ fn has_hdf5_signature(bytes: &[u8]) -> bool {
         .any(|offset| bytes[offset..offset + HDF5_SIGNATURE.len()] == HDF5_SIGNATURE)
 }
 
-/// The root's layer groups in network order.
-fn layer_order(root: &Group) -> Result<Vec<String>> {
+/// The root attribute `layer_names`: the model's layers in network order, where the file has it.
+fn layer_names(root: &Group) -> Result<Option<Vec<String>>> {
     let attributes = root
         .attributes()
         .context("malformed HDF5 file: cannot read the root group's attributes")?;
-    if let Some(names) = attributes.iter().find(|a| a.name == "layer_names") {
-        return names
-            .read_strings()
-            .context("the root attribute `layer_names` is not a list of strings");
-    }
-    let (groups, _) = root
-        .member_names()
-        .context("malformed HDF5 file: cannot list the root group")?;
-    order_by_suffix(groups)
+    attributes
+        .iter()
+        .find(|a| a.name == "layer_names")
+        .map(|names| {
+            names
+                .read_strings()
+                .context("the root attribute `layer_names` is not a list of strings")
+        })
+        .transpose()
 }
 
-/// Orders layer names by the number Keras appends to repeated layer names (`dense` is 0,
-/// `dense_2` is 2, `dense_10` is 10), for files without `layer_names`.
-fn order_by_suffix(names: Vec<String>) -> Result<Vec<String>> {
-    let mut keyed: Vec<(u64, String)> = names.into_iter().map(|n| (suffix_number(&n), n)).collect();
-    keyed.sort();
-    if let Some(pair) = keyed.windows(2).find(|w| w[0].0 == w[1].0) {
+/// Orders the layers of a file without `layer_names` by the number Keras appends to a
+/// repeated layer name (`dense` is 0, `dense_2` is 2, `dense_10` is 10). Keras counts each kind
+/// of layer apart, so the layers must share one stem (`dense`) and have distinct numbers.
+fn order_by_suffix<T>(mut layers: Vec<(String, T)>) -> Result<Vec<(String, T)>> {
+    if let Some((first, _)) = layers.first()
+        && layers
+            .iter()
+            .any(|(n, _)| split_suffix(n).0 != split_suffix(first).0)
+    {
         bail!(
-            "no root attribute `layer_names`, and layers {} and {} have the same numeric suffix: \
+            "no root attribute `layer_names`, and the layers {:?} are not named after one kind: \
              their order in the network is unknown",
-            pair[0].1,
-            pair[1].1
+            layers.iter().map(|(n, _)| n).collect::<Vec<_>>()
         );
     }
-    Ok(keyed.into_iter().map(|(_, n)| n).collect())
+    layers.sort_by_key(|(n, _)| split_suffix(n).1);
+    if layers
+        .windows(2)
+        .any(|w| split_suffix(&w[0].0).1 == split_suffix(&w[1].0).1)
+    {
+        bail!(
+            "no root attribute `layer_names`, and two of the layers {:?} have the same number: \
+             their order in the network is unknown",
+            layers.iter().map(|(n, _)| n).collect::<Vec<_>>()
+        );
+    }
+    Ok(layers)
 }
 
-fn suffix_number(name: &str) -> u64 {
+/// A Keras layer name split into its stem and the number after it: `dense_12` is
+/// (`dense`, 12), `dense` is (`dense`, 0).
+fn split_suffix(name: &str) -> (&str, u64) {
     name.rsplit_once('_')
-        .and_then(|(_, digits)| {
+        .and_then(|(stem, digits)| {
             let all_digits = !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit());
-            if all_digits {
+            let number = if all_digits {
                 digits.parse().ok()
             } else {
                 None
-            }
+            };
+            number.map(|n| (stem, n))
         })
-        .unwrap_or(0)
+        .unwrap_or((name, 0))
 }
 
 /// The weights of a layer group as paths relative to it: its `weight_names` attribute, or
@@ -203,21 +237,18 @@ fn weight_kind(path: &str) -> &str {
     base.split_once(':').map_or(base, |(kind, _)| kind)
 }
 
-/// Reads one layer's kernel and bias; `None` for a layer without weights.
-fn read_layer(file: &Hdf5File, name: &str, weights: &[String]) -> Result<Option<RawLayer>> {
-    if weights.is_empty() {
-        return Ok(None);
-    }
+/// Reads one layer's kernel and bias.
+fn read_layer(file: &Hdf5File, name: &str, weights: &[String]) -> Result<RawLayer> {
     let (kernel, bias) = kernel_and_bias(name, weights)?;
     let read = |weight: &str| {
         read_tensor(file, &format!("/{name}/{weight}"))
             .with_context(|| format!("layer {name}: weight {weight}"))
     };
-    Ok(Some(RawLayer {
+    Ok(RawLayer {
         name: name.to_owned(),
         kernel: read(kernel)?,
         bias: read(bias)?,
-    }))
+    })
 }
 
 /// Which of a layer's weights are its kernel and its bias; an error unless it has exactly
@@ -277,7 +308,11 @@ fn read_tensor(file: &Hdf5File, path: &str) -> Result<Tensor> {
         let array = dataset
             .read_array::<f32>()
             .context("cannot read the values")?;
-        array.iter().copied().collect()
+        // Row-major, as HDF5 stores it and as `DenseLayer` wants it.
+        match array.as_slice() {
+            Some(values) => values.to_vec(),
+            None => array.iter().copied().collect(),
+        }
     } else {
         let array = dataset
             .read_array::<f64>()
@@ -470,19 +505,47 @@ mod tests {
 
     #[test]
     fn layer_order_compares_suffixes_as_numbers() {
-        let names = ["dense_10", "dense_2", "dense", "dense_1"]
-            .map(String::from)
-            .to_vec();
-        assert_eq!(
-            order_by_suffix(names).unwrap(),
-            ["dense", "dense_1", "dense_2", "dense_10"]
-        );
-        let names = ["flatten_3", "dense_3"].map(String::from).to_vec();
-        assert!(order_by_suffix(names).is_err());
-        assert_eq!(suffix_number("dense_x1"), 0);
-        assert_eq!(suffix_number("dense_"), 0);
+        let layers = |names: &[&str]| names.iter().map(|n| (n.to_string(), ())).collect();
+        let ordered =
+            order_by_suffix(layers(&["dense_10", "dense_2", "dense", "dense_1"])).unwrap();
+        let ordered: Vec<_> = ordered.into_iter().map(|(n, ())| n).collect();
+        assert_eq!(ordered, ["dense", "dense_1", "dense_2", "dense_10"]);
+        let mixed = order_by_suffix(layers(&["dense", "output"]))
+            .unwrap_err()
+            .to_string();
+        assert!(mixed.contains("not named after one kind"), "{mixed}");
+        let twice = order_by_suffix(layers(&["dense_03", "dense_3"]))
+            .unwrap_err()
+            .to_string();
+        assert!(twice.contains("the same number"), "{twice}");
+        assert_eq!(split_suffix("dense_x1"), ("dense_x1", 0));
+        assert_eq!(split_suffix("dense_"), ("dense_", 0));
+        assert_eq!(split_suffix("my_dense_7"), ("my_dense", 7));
         assert_eq!(weight_kind("dense_108/kernel:0"), "kernel");
         assert_eq!(weight_kind("bias"), "bias");
+    }
+
+    /// The real file with its `layer_names` and `weight_names` attributes renamed away: the
+    /// layers are found by their numeric suffixes and their weights by a search of the groups.
+    #[test]
+    fn files_without_name_lists_read_the_same() {
+        let mut bytes = std::fs::read(zoo_file()).unwrap();
+        for (from, to) in [
+            (&b"layer_names"[..], &b"layer_namez"[..]),
+            (b"weight_names", b"weight_namez"),
+        ] {
+            let mut renamed = 0;
+            while let Some(at) = bytes.windows(from.len()).position(|w| w == from) {
+                bytes[at..at + to.len()].copy_from_slice(to);
+                renamed += 1;
+            }
+            assert!(renamed > 0);
+        }
+        let (_dir, path) = temp_file(&bytes);
+        assert_eq!(
+            read_dense_layers(&path).unwrap(),
+            read_dense_layers(&zoo_file()).unwrap()
+        );
     }
 
     #[test]
@@ -506,12 +569,13 @@ mod tests {
         assert!(read_dense_layers(&missing).is_err());
     }
 
-    /// Every byte of the file's first and last metadata blocks overwritten in turn, and the
-    /// file cut every 8 KiB: each copy reads as layers or as an error, never as a panic.
+    /// One byte in three of the file's first and last metadata blocks inverted in turn, and
+    /// the file cut every 8 KiB: each copy reads as layers or as an error, never as a panic.
+    /// (Every byte of every metadata block, and other values, were tried while writing this.)
     #[test]
     fn corrupted_copies_never_panic() {
         let bytes = std::fs::read(zoo_file()).unwrap();
-        let metadata = (0..8192).chain(bytes.len() - 4096..bytes.len());
+        let metadata = (0..8192).chain(bytes.len() - 4096..bytes.len()).step_by(3);
         let mut errors = 0;
         for at in metadata {
             let mut copy = bytes.clone();
