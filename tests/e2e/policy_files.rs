@@ -219,3 +219,56 @@ fn mutated_files_never_panic() {
         })
         .unwrap();
 }
+
+/// One policy, one byte string: padding must be zero and the header postcard's canonical
+/// encoding, so a file that loads is exactly what the writer makes of it.
+#[test]
+fn non_canonical_files_are_refused() {
+    let case = small_case();
+    let bytes = valid_files(&case).remove(0);
+    let header_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    let payload = (20 + header_len).div_ceil(64) * 64;
+    assert!(payload > 20 + header_len, "this file has padding after its header");
+    let mut padded = bytes.clone();
+    padded[20 + header_len] = 1;
+    fix_crc(&mut padded);
+    assert_eq!(
+        PolicyFile::parse(&padded).unwrap_err(),
+        FileError::InconsistentShapes("non-zero padding")
+    );
+    // The same header with t_max = 50 as an overlong varint (0xb2 0x00 instead of 0x32) and
+    // the rest shifted by one byte: it decodes, but is not the canonical encoding.
+    let header = &bytes[20..20 + header_len];
+    let at = header
+        .windows(1)
+        .rposition(|w| w[0] == 50)
+        .expect("t_max byte");
+    let mut long = bytes[..20].to_vec();
+    long[12..16].copy_from_slice(&(header_len as u32 + 1).to_le_bytes());
+    long.extend_from_slice(&header[..at]);
+    long.extend_from_slice(&[0xb2, 0x00]);
+    long.extend_from_slice(&header[at + 1..]);
+    long.resize(payload, 0);
+    long.extend_from_slice(&bytes[payload..]);
+    fix_crc(&mut long);
+    assert_eq!(PolicyFile::parse(&long).unwrap_err(), FileError::BadHeader);
+}
+
+#[test]
+fn lookahead_on_a_set_built_without_it_is_an_error_not_a_panic() {
+    use plume_runtime::policy::{AlphaVectors, PolicyError};
+    let case = small_case();
+    let bytes = &valid_files(&case)[2];
+    let file = PolicyFile::load(bytes, &case).unwrap();
+    let mut table = vec![0.0f32; Likelihood::<f32>::table_len(&case)];
+    let lik = Likelihood::build(&case, &mut table).unwrap();
+    let mut scratch = vec![0.0f32; AlphaVectors::<f32>::scratch_len(&file, None).unwrap()];
+    let mut policy = AlphaVectors::new(&file, lik, &mut scratch, None).unwrap();
+    let mut storage = vec![0.0f32; case.grid().cells()];
+    let belief = initial_belief(&case, &lik, 1, &mut storage).unwrap();
+    assert!(matches!(
+        policy.lookahead_scores(&belief),
+        Err(PolicyError::ScratchTooSmall { .. })
+    ));
+    assert!(policy.choose(&belief).is_ok());
+}

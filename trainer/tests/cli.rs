@@ -230,7 +230,11 @@ fn sarsop_policy_round_trip_through_the_command_line() {
         "--out",
         &path("qmdp.png"),
     ]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert!(std::fs::metadata(path("qmdp.png")).unwrap().len() > 1000);
 
     // A policy file made for another case is refused before any episode runs.

@@ -53,6 +53,9 @@ pub const ALIGN: usize = 64;
 pub const CRC_LEN: usize = 4;
 /// The most dense layers a value network may have.
 pub const MAX_LAYERS: usize = 8;
+/// The longest header this runtime reads (the postcard encoding of any valid [`Header`] is
+/// well below: at most 9 widths and a case, about 100 bytes).
+pub const MAX_HEADER_LEN: usize = 256;
 /// The widest layer a value network may have (hidden or input).
 pub const MAX_WIDTH: u32 = 1 << 24;
 
@@ -613,6 +616,13 @@ impl<'a> PolicyFile<'a> {
         if !rest.is_empty() {
             return Err(FileError::BadHeader);
         }
+        // One file, one byte string: the header must be postcard's own encoding of itself
+        // (no overlong varints), so that a file read and written back is the same bytes.
+        let mut canonical = [0u8; MAX_HEADER_LEN];
+        match postcard::to_slice(&header, &mut canonical) {
+            Ok(encoded) if *encoded == bytes[PREFIX_LEN..PREFIX_LEN + header_len] => {}
+            _ => return Err(FileError::BadHeader),
+        }
         let layout = FileLayout::new(&header, header_len)?;
         if layout.total_len != total_len {
             return Err(FileError::InconsistentShapes(
@@ -639,7 +649,42 @@ impl<'a> PolicyFile<'a> {
         Ok(file)
     }
 
+    /// Every byte outside the header and the sections (alignment padding) must be zero.
+    fn check_padding(&self) -> Result<(), FileError> {
+        let header_end = PREFIX_LEN + (u32_at(self.bytes, 12) as usize);
+        let mut at = header_end;
+        let mut sections = [Section::Actions; 2 + 3 * MAX_LAYERS];
+        let count = match self.layout.sections {
+            Sections::Network { count, .. } => {
+                for l in 0..count {
+                    sections[3 * l] = Section::Kernel(l);
+                    sections[3 * l + 1] = Section::Scales(l);
+                    sections[3 * l + 2] = Section::Bias(l);
+                }
+                3 * count
+            }
+            Sections::Alpha { .. } => {
+                sections[1] = Section::Vectors;
+                2
+            }
+        };
+        let end = self.bytes.len() - CRC_LEN;
+        for section in &sections[..count] {
+            if let Some(range) = self.layout.section(*section) {
+                if self.bytes[at..range.start].iter().any(|&b| b != 0) {
+                    return Err(FileError::InconsistentShapes("non-zero padding"));
+                }
+                at = range.end;
+            }
+        }
+        if self.bytes[at..end].iter().any(|&b| b != 0) {
+            return Err(FileError::InconsistentShapes("non-zero padding"));
+        }
+        Ok(())
+    }
+
     fn check_values(&self) -> Result<(), FileError> {
+        self.check_padding()?;
         let finite = |section: &'static str, layer: usize, data: &[u8], positive: bool| {
             for (index, chunk) in data.chunks_exact(4).enumerate() {
                 let v = f32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]);

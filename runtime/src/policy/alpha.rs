@@ -109,6 +109,8 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
         let grid = belief.grid();
         let (cells, ny) = (grid.cells(), usize::from(grid.ny()));
         let hit_values = self.lik.hit_values();
+        // A policy built without lookahead may have the smaller scratch.
+        check_scratch(self.scratch, Self::scratch_len_for(cells, hit_values, true))?;
         let agents = Action::ALL.map(|a| grid.step_or_stay(belief.agent(), a));
         let p = belief.probabilities();
         for (a, &cell) in agents.iter().enumerate() {

@@ -320,30 +320,18 @@ fn first_layer<C: KernelCodec>(
                 };
                 let r0 = at(0, 0);
                 let (step_x, step_y) = (at(1, 0) - r0, at(0, 1) - r0);
-                // Four independent sums, so consecutive rows do not wait on one add chain.
-                let mut acc = [[0.0f32; BLOCK]; 4];
-                for sx in 0..nx {
-                    let row_x = r0 + sx * step_x;
-                    let xs = &x[(sx * ny) as usize..((sx + 1) * ny) as usize];
-                    for (sy, &c) in xs.iter().enumerate() {
-                        // Exact zeros are common (the agent's cell, and far cells for large
-                        // hit counts, whose likelihood underflows): skip their rows.
-                        if c == 0.0 {
-                            continue;
-                        }
-                        let at = (row_x + sy as i32 * step_y) as usize * outputs + o0;
-                        let w: [f32; BLOCK] = if width == BLOCK {
-                            C::block(kernel, at)
-                        } else {
-                            let mut w = [0.0; BLOCK];
-                            C::partial(kernel, at, &mut w[..width]);
-                            w
-                        };
-                        for (acc, w) in acc[sy & 3].iter_mut().zip(w) {
-                            *acc += c * w;
-                        }
-                    }
-                }
+                let rows = CopyRows {
+                    r0,
+                    step_x,
+                    step_y,
+                    outputs,
+                    o0,
+                };
+                let acc = if width == BLOCK {
+                    gather::<C, true>(kernel, x, nx, ny, &rows, width)
+                } else {
+                    gather::<C, false>(kernel, x, nx, ny, &rows, width)
+                };
                 let k = slot * copies + g;
                 let out = &mut output[k * out_stride + o0..k * out_stride + o0 + width];
                 for (j, out) in out.iter_mut().enumerate() {
@@ -353,6 +341,77 @@ fn first_layer<C: KernelCodec>(
             }
         }
     }
+}
+
+/// Where one symmetric copy finds its kernel rows: source `(sx, sy)` is on row
+/// `r0 + sx·step_x + sy·step_y`; the block's columns start at `o0` of `outputs`.
+struct CopyRows {
+    r0: i32,
+    step_x: i32,
+    step_y: i32,
+    outputs: usize,
+    o0: usize,
+}
+
+/// `Σ_s x(s) · W[row(s), o0..o0 + BLOCK]` over the grid for one copy, in four independent
+/// register accumulators (one per source `y mod 4`) so that consecutive rows do not wait on
+/// one chain of adds. `FULL`: the block is `BLOCK` wide.
+#[inline(always)]
+fn gather<C: KernelCodec, const FULL: bool>(
+    kernel: &[u8],
+    x: &[f32],
+    nx: i32,
+    ny: i32,
+    rows: &CopyRows,
+    width: usize,
+) -> [[f32; BLOCK]; 4] {
+    let load = |row: i32| -> [f32; BLOCK] {
+        let at = row as usize * rows.outputs + rows.o0;
+        if FULL {
+            C::block(kernel, at)
+        } else {
+            let mut w = [0.0; BLOCK];
+            C::partial(kernel, at, &mut w[..width]);
+            w
+        }
+    };
+    #[inline(always)]
+    fn axpy(acc: &mut [f32; BLOCK], c: f32, w: [f32; BLOCK]) {
+        for (acc, w) in acc.iter_mut().zip(w) {
+            *acc += c * w;
+        }
+    }
+    let [mut a0, mut a1, mut a2, mut a3] = [[0.0f32; BLOCK]; 4];
+    for sx in 0..nx {
+        let row_x = rows.r0 + sx * rows.step_x;
+        let xs = &x[(sx * ny) as usize..((sx + 1) * ny) as usize];
+        let (quads, rest) = xs.as_chunks::<4>();
+        let mut row = row_x;
+        // Exact zeros are common (the agent's cell, and far cells for large hit counts,
+        // whose likelihood underflows): their rows are skipped.
+        for &[c0, c1, c2, c3] in quads {
+            if c0 != 0.0 {
+                axpy(&mut a0, c0, load(row));
+            }
+            if c1 != 0.0 {
+                axpy(&mut a1, c1, load(row + rows.step_y));
+            }
+            if c2 != 0.0 {
+                axpy(&mut a2, c2, load(row + 2 * rows.step_y));
+            }
+            if c3 != 0.0 {
+                axpy(&mut a3, c3, load(row + 3 * rows.step_y));
+            }
+            row += 4 * rows.step_y;
+        }
+        for &c in rest {
+            if c != 0.0 {
+                axpy(&mut a0, c, load(row));
+            }
+            row += rows.step_y;
+        }
+    }
+    [a0, a1, a2, a3]
 }
 
 /// `z = W a + bias` over the batch, `a` rows `in_stride` apart.
@@ -371,27 +430,16 @@ fn dense<C: KernelCodec>(
         let width = BLOCK.min(outputs - o0);
         for k0 in (0..batch).step_by(GROUP) {
             let rows = GROUP.min(batch - k0);
-            let mut acc = [[0.0f32; BLOCK]; GROUP];
-            // Rows past the batch read row 0 again and are dropped: no branch in the loop.
-            let base: [usize; GROUP] =
-                core::array::from_fn(|m| if m < rows { (k0 + m) * in_stride } else { 0 });
-            for i in 0..inputs {
-                let at = i * outputs + o0;
-                // Zero beyond `width`, so the full-width loop below is exact and vectorises.
-                let w: [f32; BLOCK] = if width == BLOCK {
-                    C::block(kernel, at)
-                } else {
-                    let mut w = [0.0; BLOCK];
-                    C::partial(kernel, at, &mut w[..width]);
-                    w
-                };
-                for (acc, &base) in acc.iter_mut().zip(&base) {
-                    let a = input[base + i];
-                    for (acc, w) in acc.iter_mut().zip(w) {
-                        *acc += a * w;
-                    }
-                }
-            }
+            // Rows past the batch repeat the first one and are dropped: no branch in the loop.
+            let activations: [&[f32]; GROUP] = core::array::from_fn(|m| {
+                let base = (k0 + if m < rows { m } else { 0 }) * in_stride;
+                &input[base..base + inputs]
+            });
+            let acc = if width == BLOCK {
+                accumulate::<C, true>(kernel, outputs, o0, width, &activations)
+            } else {
+                accumulate::<C, false>(kernel, outputs, o0, width, &activations)
+            };
             for (m, acc) in acc.iter().enumerate().take(rows) {
                 let k = k0 + m;
                 let out = &mut output[k * out_stride + o0..k * out_stride + o0 + width];
@@ -400,6 +448,38 @@ fn dense<C: KernelCodec>(
             }
         }
     }
+}
+
+/// `Σ_i a_m[i] · W[i, o0..o0 + BLOCK]` for the `GROUP` activation rows `a_m`, accumulators in
+/// registers. `FULL`: the block is `BLOCK` wide (else `width`, the rest reads as zero).
+#[inline(always)]
+fn accumulate<C: KernelCodec, const FULL: bool>(
+    kernel: &[u8],
+    outputs: usize,
+    o0: usize,
+    width: usize,
+    activations: &[&[f32]; GROUP],
+) -> [[f32; BLOCK]; GROUP] {
+    let mut acc = [[0.0f32; BLOCK]; GROUP];
+    let inputs = activations[0].len();
+    for i in 0..inputs {
+        let at = i * outputs + o0;
+        let w: [f32; BLOCK] = if FULL {
+            C::block(kernel, at)
+        } else {
+            let mut w = [0.0; BLOCK];
+            C::partial(kernel, at, &mut w[..width]);
+            w
+        };
+        for (acc, a) in acc.iter_mut().zip(activations) {
+            // `a` has `inputs` entries (sliced so), so this index is checked once per row.
+            let a = a[i];
+            for (acc, w) in acc.iter_mut().zip(w) {
+                *acc += a * w;
+            }
+        }
+    }
+    acc
 }
 
 /// Scale (for `i8` kernels), bias and activation of outputs `o0..o0 + out.len()`.

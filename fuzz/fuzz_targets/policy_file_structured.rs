@@ -1,0 +1,199 @@
+//! Structure-aware: the fuzz input picks a header (grid, start, hit model, hit values, network
+//! widths / weight type / symmetry, or alpha count / lookahead) and the payload's values, and
+//! the file is laid out with the runtime's `FileLayout` (`plume_fuzz::assemble`), so that every
+//! shape, not only the seeds', reaches the loader and the policies. Byte-level mutation of whole
+//! files (`policy_file_crc_fixed`) rarely changes a shape, since the length field and the
+//! sections must move with it.
+//!
+//! Checks, besides `plume_fuzz::exercise`: a file whose header lays out and whose values are
+//! all finite (scales non-negative, actions 0..4) parses, and one that holds a bad value does
+//! not.
+#![no_main]
+
+use libfuzzer_sys::arbitrary::{Result, Unstructured};
+use libfuzzer_sys::fuzz_target;
+use plume_runtime::file::{
+    AlphaSpec, CaseSpec, Header, MAX_LAYERS, NetworkSpec, PolicyFile, PolicySpec, Section,
+    WeightType,
+};
+use plume_runtime::grid::{Cell, Symmetry};
+use plume_runtime::model::HitModel;
+
+fn rare(u: &mut Unstructured<'_>) -> Result<bool> {
+    u.ratio(1u8, 16)
+}
+
+fn header(u: &mut Unstructured<'_>) -> Result<Header> {
+    let side = |u: &mut Unstructured<'_>| -> Result<u16> {
+        if rare(u)? {
+            u.int_in_range(0..=45)
+        } else {
+            u.int_in_range(1..=12)
+        }
+    };
+    let (nx, ny) = (side(u)?, side(u)?);
+    let start = if rare(u)? {
+        Cell::new(u.arbitrary()?, u.arbitrary()?)
+    } else {
+        Cell::new(
+            u.int_in_range(0..=nx.saturating_sub(1))?,
+            u.int_in_range(0..=ny.saturating_sub(1))?,
+        )
+    };
+    let scaled = |u: &mut Unstructured<'_>, lo: f64, span: f64| -> Result<f64> {
+        if rare(u)? {
+            Ok(f64::from_bits(u.arbitrary()?))
+        } else {
+            Ok(lo + span * f64::from(u.arbitrary::<u16>()?) / 65535.0)
+        }
+    };
+    let hit_model = if u.arbitrary()? {
+        HitModel::Isotropic {
+            lambda_over_dx: scaled(u, 0.5, 10.0)?,
+            r_dt: scaled(u, 1e-3, 10.0)?,
+        }
+    } else {
+        HitModel::Windy {
+            r_bar: scaled(u, 1e-3, 5.0)?,
+            v_bar: scaled(u, 0.0, 5.0)?,
+            tau_bar: scaled(u, 1e-2, 500.0)?,
+        }
+    };
+    let hit_values = if rare(u)? {
+        u.arbitrary()?
+    } else {
+        u.int_in_range(2..=8)?
+    };
+    let t_max = u.arbitrary()?;
+    let offsets = (2 * u32::from(nx.max(1)) - 1) * (2 * u32::from(ny.max(1)) - 1);
+    let policy = if u.arbitrary()? {
+        let layers = if rare(u)? {
+            u.int_in_range(0..=MAX_LAYERS)?
+        } else {
+            u.int_in_range(1..=4)?
+        };
+        let mut widths = heapless::Vec::new();
+        let first = if rare(u)? { u.arbitrary()? } else { offsets };
+        let _ = widths.push(first);
+        for l in 0..layers {
+            let w = if l + 1 == layers {
+                if rare(u)? { u.int_in_range(0..=3)? } else { 1 }
+            } else if rare(u)? {
+                u.int_in_range(0..=200)?
+            } else {
+                u.int_in_range(1..=40)?
+            };
+            let _ = widths.push(w);
+        }
+        PolicySpec::ValueNetwork(NetworkSpec {
+            widths,
+            weights: *u.choose(&[WeightType::F32, WeightType::I8])?,
+            symmetry: *u.choose(&[Symmetry::None, Symmetry::YFlip, Symmetry::D4])?,
+        })
+    } else {
+        PolicySpec::AlphaVectors(AlphaSpec {
+            count: if rare(u)? {
+                u.int_in_range(0..=40)?
+            } else {
+                u.int_in_range(1..=6)?
+            },
+            lookahead: u.arbitrary()?,
+        })
+    };
+    Ok(Header {
+        case: CaseSpec {
+            nx,
+            ny,
+            start,
+            hit_model,
+            hit_values,
+            t_max,
+        },
+        policy,
+    })
+}
+
+fuzz_target!(|data: &[u8]| {
+    let mut u = Unstructured::new(data);
+    let Ok(header) = header(&mut u) else {
+        return;
+    };
+    // How values are drawn: 0 small, 1 large (products overflow f32), 2 raw bits (NaN, inf).
+    let mode = u.int_in_range(0u8..=2).unwrap_or(0);
+    let mut valid = true;
+    let mut value = |u: &mut Unstructured<'_>, offset: f32| -> f32 {
+        let v = match mode {
+            0 => offset + f32::from(u.arbitrary::<i8>().unwrap_or(0)) * 0.02,
+            1 => f32::from(u.arbitrary::<i8>().unwrap_or(0)) * 2.0e36,
+            _ => f32::from_bits(u.arbitrary().unwrap_or(0)),
+        };
+        valid &= v.is_finite();
+        v
+    };
+    let last = match &header.policy {
+        PolicySpec::ValueNetwork(n) => n.layers().saturating_sub(1),
+        PolicySpec::AlphaVectors(_) => 0,
+    };
+    let put = |out: &mut [u8], f: &mut dyn FnMut() -> f32| {
+        for chunk in out.chunks_exact_mut(4) {
+            chunk.copy_from_slice(&f().to_le_bytes());
+        }
+    };
+    let mut bad_action = false;
+    let mut bad_scale = false;
+    let built = plume_fuzz::assemble(&header, |section, out| match section {
+        Section::Kernel(_) => {
+            if let PolicySpec::ValueNetwork(NetworkSpec {
+                weights: WeightType::I8,
+                ..
+            }) = header.policy
+            {
+                for b in out.iter_mut() {
+                    *b = u.arbitrary().unwrap_or(0);
+                }
+            } else {
+                put(out, &mut || value(&mut u, 0.0));
+            }
+        }
+        Section::Scales(_) => put(out, &mut || {
+            let v = value(&mut u, 0.03).abs();
+            // Raw bits may give a negative scale (or -0.0, which is allowed).
+            if mode == 2 && u.ratio(1u8, 8).unwrap_or(false) {
+                bad_scale |= v > 0.0;
+                -v
+            } else {
+                v
+            }
+        }),
+        Section::Bias(l) => put(out, &mut || {
+            value(&mut u, if l == last { 10.0 } else { 0.0 })
+        }),
+        Section::Actions => {
+            for b in out.iter_mut() {
+                *b = if u.ratio(1u8, 32).unwrap_or(false) {
+                    u.int_in_range(4..=255).unwrap_or(4)
+                } else {
+                    u.int_in_range(0..=3).unwrap_or(0)
+                };
+                bad_action |= *b >= 4;
+            }
+        }
+        Section::Vectors => put(out, &mut || value(&mut u, -10.0)),
+        _ => {}
+    });
+    let Ok(mut bytes) = built else {
+        return;
+    };
+    let valid = valid && !bad_action && !bad_scale;
+    let parsed = PolicyFile::parse(&bytes);
+    assert_eq!(
+        parsed.is_ok(),
+        valid,
+        "a laid-out file with valid = {valid} parsed as {:?}",
+        parsed.as_ref().err()
+    );
+    // Trailing control bytes, as `exercise` reads them.
+    let n = u.len().min(5);
+    bytes.extend_from_slice(u.bytes(n).unwrap_or(&[]));
+    plume_fuzz::exercise(&bytes);
+});
