@@ -67,7 +67,7 @@
 //! | paper-size network 1369-512-512-512-1, H 3 | 1 227 265 | 4.9 MB / 1.2 MB | 410 928 / 66 528 |
 //! | OTTO zoo network 1369-128-128-128-1, H 5 | 208 513 | 834 KB / 211 KB | 193 360 / 49 440 |
 //! | compact network 1369-64-64-1, H 3 | 91 905 | 368 KB / 93 KB | 66 864 / 23 520 |
-//! | 1 000 alpha vectors, H 3 | 1 369 000 | 5.5 MB / – | 1 444 (lookahead: 17 328) |
+//! | 1 000 alpha vectors, H 3 | 1 369 000 | 5.5 MB / – | 2 812 (lookahead: 33 744) |
 //!
 //! (`plume inspect FILE` prints these for any file.)
 
@@ -138,12 +138,12 @@ mod tests {
             (66_864, 23_520)
         );
         assert_eq!(
-            4 * AlphaVectors::<f32>::scratch_len_for(361, 3, false),
-            1_444
+            4 * AlphaVectors::<f32>::scratch_len_for(19, 19, 3, false),
+            2_812
         );
         assert_eq!(
-            4 * AlphaVectors::<f32>::scratch_len_for(361, 3, true),
-            17_328
+            4 * AlphaVectors::<f32>::scratch_len_for(19, 19, 3, true),
+            33_744
         );
     }
 

@@ -228,7 +228,10 @@ fn non_canonical_files_are_refused() {
     let bytes = valid_files(&case).remove(0);
     let header_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
     let payload = (20 + header_len).div_ceil(64) * 64;
-    assert!(payload > 20 + header_len, "this file has padding after its header");
+    assert!(
+        payload > 20 + header_len,
+        "this file has padding after its header"
+    );
     let mut padded = bytes.clone();
     padded[20 + header_len] = 1;
     fix_crc(&mut padded);

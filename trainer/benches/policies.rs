@@ -133,8 +133,13 @@ fn entries() -> Vec<Entry> {
             name: format!("alpha-{count}"),
             case: small,
             bytes,
-            // The grid's window of each vector: nx rows of ny f32.
-            read: count * small.grid().cells() * 4,
+            // The nx rows of each vector that the grid covers (nx · (2ny-1) f32; the window
+            // proper is nx · ny of them, but its rows are 2ny-1 apart, so the cache lines
+            // are about the same).
+            read: count
+                * usize::from(small.grid().nx())
+                * (2 * usize::from(small.grid().ny()) - 1)
+                * 4,
         });
     }
     out

@@ -32,13 +32,20 @@ pub struct AlphaVectors<'a, T: Real> {
 }
 
 impl<'a, T: Real> AlphaVectors<'a, T> {
-    /// `f32` scratch elements for `cells` grid cells and `hit_values`: the belief in `f32`, and
-    /// with lookahead the `4 · hit_values` weighted successors.
-    pub const fn scratch_len_for(cells: usize, hit_values: usize, lookahead: bool) -> usize {
+    /// `f32` scratch elements for an `nx × ny` grid and `hit_values`: the belief laid out on
+    /// the `nx` rows of the agent-centred layout that the grid covers (`nx · (2ny-1)`), and with
+    /// lookahead one such plane per `(move, hit)` successor.
+    pub const fn scratch_len_for(
+        nx: usize,
+        ny: usize,
+        hit_values: usize,
+        lookahead: bool,
+    ) -> usize {
+        let plane = nx * (2 * ny - 1);
         if lookahead {
-            4 * hit_values * cells
+            4 * hit_values * plane
         } else {
-            cells
+            plane
         }
     }
 
@@ -46,8 +53,10 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
     pub fn scratch_len(file: &PolicyFile<'_>, lookahead: Option<bool>) -> Result<usize, FileError> {
         let set = file.alpha_vectors()?;
         let case = file.case();
+        let grid = case.grid();
         Ok(Self::scratch_len_for(
-            case.grid().cells(),
+            usize::from(grid.nx()),
+            usize::from(grid.ny()),
             case.hit_values(),
             lookahead.unwrap_or(set.lookahead()),
         ))
@@ -82,10 +91,8 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
             ));
         }
         let grid = belief.grid();
-        let x = &mut self.scratch[..grid.cells()];
-        for (x, &p) in x.iter_mut().zip(belief.probabilities()) {
-            *x = p.to_f64() as f32;
-        }
+        let x = &mut self.scratch[..plane_len(grid)];
+        place(grid, belief.agent(), belief.probabilities(), |_, b| b, x);
         let mut best = (f32::NEG_INFINITY, 0);
         for k in 0..self.set.count() {
             let v = window_dot(&self.set, k, grid, belief.agent(), x);
@@ -107,23 +114,19 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
             ));
         }
         let grid = belief.grid();
-        let (cells, ny) = (grid.cells(), usize::from(grid.ny()));
+        let plane = plane_len(grid);
         let hit_values = self.lik.hit_values();
         // A policy built without lookahead may have the smaller scratch.
-        check_scratch(self.scratch, Self::scratch_len_for(cells, hit_values, true))?;
+        check_scratch(self.scratch, 4 * hit_values * plane)?;
         let agents = Action::ALL.map(|a| grid.step_or_stay(belief.agent(), a));
         let p = belief.probabilities();
+        let lik = self.lik;
         for (a, &cell) in agents.iter().enumerate() {
             for h in 0..hit_values {
                 let slot = a * hit_values + h;
-                let x = &mut self.scratch[slot * cells..(slot + 1) * cells];
-                for sx in 0..grid.nx() {
-                    let row = self.lik.row(h, cell, sx);
-                    let at = usize::from(sx) * ny;
-                    for ((x, &b), &l) in x[at..at + ny].iter_mut().zip(&p[at..at + ny]).zip(row) {
-                        *x = (b * l).to_f64() as f32;
-                    }
-                }
+                let x = &mut self.scratch[slot * plane..(slot + 1) * plane];
+                // b(s) · Pr(h | s; cell), row by row of sources.
+                place(grid, cell, p, |sx, b| (b, lik.row(h, cell, sx)), x);
             }
         }
         let mut best = [[f32::NEG_INFINITY; MAX_HIT_VALUES]; 4];
@@ -131,7 +134,7 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
             for (a, (&cell, best)) in agents.iter().zip(best.iter_mut()).enumerate() {
                 for (h, best) in best.iter_mut().enumerate().take(hit_values) {
                     let slot = a * hit_values + h;
-                    let x = &self.scratch[slot * cells..(slot + 1) * cells];
+                    let x = &self.scratch[slot * plane..(slot + 1) * plane];
                     *best = best.max(window_dot(&self.set, k, grid, cell, x));
                 }
             }
@@ -147,27 +150,72 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
     }
 }
 
-/// `Σ_s α_k[s - agent] x(s)` over the grid.
+/// Entries of the `nx` rows of the agent-centred layout that the grid covers.
+fn plane_len(grid: Grid) -> usize {
+    usize::from(grid.nx()) * (2 * usize::from(grid.ny()) - 1)
+}
+
+/// A row of sources to lay out: the belief alone, or with the likelihood row to weight it by.
+trait SourceRow<'r, T: Real> {
+    fn value(&self, y: usize) -> f32;
+}
+
+impl<'r, T: Real> SourceRow<'r, T> for &'r [T] {
+    #[inline]
+    fn value(&self, y: usize) -> f32 {
+        self[y].to_f64() as f32
+    }
+}
+
+impl<'r, T: Real> SourceRow<'r, T> for (&'r [T], &'r [T]) {
+    #[inline]
+    fn value(&self, y: usize) -> f32 {
+        (self.0[y] * self.1[y]).to_f64() as f32
+    }
+}
+
+/// Lays `belief` (weighted by `row(sx, belief_row)`) out on the rows `nx-1-ax ..` of the
+/// agent-centred layout seen from `agent`, zeros elsewhere: a vector's dot with it is then one
+/// contiguous pass over `nx · (2ny-1)` entries.
+fn place<'r, T: Real, R: SourceRow<'r, T>>(
+    grid: Grid,
+    agent: Cell,
+    belief: &'r [T],
+    row: impl Fn(u16, &'r [T]) -> R,
+    out: &mut [f32],
+) {
+    let ny = usize::from(grid.ny());
+    let wy = 2 * ny - 1;
+    out.fill(0.0);
+    let y0 = ny - 1 - usize::from(agent.y);
+    for sx in 0..grid.nx() {
+        let at = usize::from(sx) * ny;
+        let source_row = row(sx, &belief[at..at + ny]);
+        let dst = &mut out[usize::from(sx) * wy + y0..usize::from(sx) * wy + y0 + ny];
+        for (y, d) in dst.iter_mut().enumerate() {
+            *d = source_row.value(y);
+        }
+    }
+}
+
+/// `Σ_s α_k[s - agent] x(s)` over the grid, with `x` laid out by [`place`].
 fn window_dot(set: &AlphaView<'_>, k: usize, grid: Grid, agent: Cell, x: &[f32]) -> f32 {
     let (nx, ny) = (usize::from(grid.nx()), usize::from(grid.ny()));
     let wy = 2 * ny - 1;
-    let vector = set.vector_bytes(k);
-    // Eight independent sums, so the loop is not bound by the latency of one add.
-    let mut lanes = [0.0f32; 8];
-    for sx in 0..nx {
-        let start = (nx - 1 + sx - usize::from(agent.x)) * wy + ny - 1 - usize::from(agent.y);
-        let row = &vector[4 * start..4 * (start + ny)];
-        let xs = &x[sx * ny..(sx + 1) * ny];
-        let (mut xc, mut rc) = (xs.chunks_exact(8), row.chunks_exact(32));
-        for (x8, r32) in (&mut xc).zip(&mut rc) {
-            for (j, lane) in lanes.iter_mut().enumerate() {
-                let b = &r32[4 * j..4 * j + 4];
-                *lane += x8[j] * f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-            }
+    let start = (nx - 1 - usize::from(agent.x)) * wy;
+    let vector = &set.vector_bytes(k)[4 * start..4 * (start + nx * wy)];
+    // Sixteen independent sums, so the loop is not bound by the latency of one add.
+    let mut lanes = [0.0f32; 16];
+    let (xs, x_rest) = x.as_chunks::<16>();
+    let (vs, v_rest) = vector.as_chunks::<64>();
+    for (x16, v64) in xs.iter().zip(vs) {
+        for (j, lane) in lanes.iter_mut().enumerate() {
+            let b = &v64[4 * j..4 * j + 4];
+            *lane += x16[j] * f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
         }
-        for (&x, b) in xc.remainder().iter().zip(rc.remainder().chunks_exact(4)) {
-            lanes[0] += x * f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-        }
+    }
+    for (&x, b) in x_rest.iter().zip(v_rest.chunks_exact(4)) {
+        lanes[0] += x * f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
     }
     lanes.iter().sum()
 }

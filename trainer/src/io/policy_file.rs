@@ -222,7 +222,7 @@ pub fn default_symmetry(case: &Case) -> Symmetry {
 /// needs on a robot running the runtime in `f32`.
 pub fn describe(file: &PolicyFile<'_>) -> String {
     use plume_runtime::model::{HitModel, Likelihood};
-    use plume_runtime::policy::{AlphaVectors, FilePolicy, ValueNetwork};
+    use plume_runtime::policy::{FilePolicy, ValueNetwork};
     use std::fmt::Write;
     let header = file.header();
     let case = file.case();
@@ -289,10 +289,9 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
                 }
             );
             let n = spec.count as usize * grid.offsets();
-            // The window the grid covers: nx rows of ny entries per vector.
-            let read = spec.count as usize * grid.cells() * 4;
-            let _ = AlphaVectors::<f32>::scratch_len(file, None);
-            (n, read)
+            // The nx rows of each vector that the grid covers, read contiguously.
+            let rows = usize::from(grid.nx()) * (2 * usize::from(grid.ny()) - 1);
+            (n, spec.count as usize * rows * 4)
         }
     };
     let _ = writeln!(out, "parameters   {parameters}");
