@@ -357,3 +357,87 @@ fn committed_i8_zoo_fixture_is_what_the_importer_writes() {
         committed
     );
 }
+
+/// An overflow inside the network (finite but huge weights) is reported, not hidden by the
+/// ReLU as a 0 that then looks like a normal value.
+#[test]
+fn overflow_inside_the_network_is_an_error() {
+    use plume_runtime::case::Case;
+    use plume_runtime::grid::{Grid, Symmetry};
+    use plume_runtime::model::HitModel;
+    use plume_runtime::policy::PolicyError;
+    let grid = Grid::new(5, 5).unwrap();
+    let model = HitModel::Isotropic {
+        lambda_over_dx: 1.0,
+        r_dt: 1.0,
+    };
+    let case = Case::new(grid, grid.centre(), model, 3, 50).unwrap();
+    let inputs = grid.offsets();
+    // Two hidden units both overflow to +inf; the next layer computes inf - inf = NaN, and a
+    // bias after that would make a NaN-swallowing ReLU return a plausible 7.
+    let net = policy_file::Network {
+        layers: vec![
+            policy_file::Dense {
+                inputs,
+                outputs: 2,
+                kernel: vec![3e38; inputs * 2],
+                bias: vec![3e38; 2],
+            },
+            policy_file::Dense {
+                inputs: 2,
+                outputs: 1,
+                kernel: vec![1.0, -1.0],
+                bias: vec![0.0],
+            },
+            policy_file::Dense {
+                inputs: 1,
+                outputs: 1,
+                kernel: vec![1.0],
+                bias: vec![7.0],
+            },
+        ],
+        symmetry: Symmetry::None,
+    };
+    let bytes = policy_file::write_network(&case, &net, WeightType::F32).unwrap();
+    let file = PolicyFile::load(&bytes, &case).unwrap();
+    let mut table = vec![0.0; Likelihood::<f64>::table_len(&case)];
+    let lik = Likelihood::build(&case, &mut table).unwrap();
+    let mut scratch = vec![0.0f32; ValueNetwork::<f64>::scratch_len(&file).unwrap()];
+    let mut policy = ValueNetwork::new(&file, lik, &mut scratch).unwrap();
+    let mut storage = vec![0.0; grid.cells()];
+    let belief = initial_belief(&case, &lik, 1, &mut storage).unwrap();
+    assert_eq!(policy.value(&belief, false), Err(PolicyError::NonFinite));
+    assert_eq!(policy.choose(&belief), Err(PolicyError::NonFinite));
+}
+
+/// On a belief symmetric under D4, the four moves' `Q`s are equal up to f32 rounding, which
+/// grows with the value: the first move must win whatever the scale (a relative tie rule).
+#[test]
+fn symmetric_moves_tie_at_every_value_scale() {
+    use plume_runtime::case::Preset;
+    use plume_runtime::grid::Symmetry;
+    let case = Preset::IsotropicLarge.case();
+    let mut table = vec![0.0; Likelihood::<f64>::table_len(&case)];
+    let lik = Likelihood::build(&case, &mut table).unwrap();
+    // Values of about 1, 100 and 2000 steps (the output bias sets the scale; f32 rounding of
+    // the output grows with it, to about 1e-4 at 2000).
+    for (seed, scale) in [(1u64, 1.0f32), (2, 100.0), (3, 2000.0)] {
+        let mut net = random_network(case.grid().offsets(), &[32], Symmetry::D4, seed);
+        let last = net.layers.last_mut().unwrap();
+        last.bias[0] = scale;
+        let bytes = policy_file::write_network(&case, &net, WeightType::F32).unwrap();
+        let file = PolicyFile::load(&bytes, &case).unwrap();
+        let mut scratch = vec![0.0f32; ValueNetwork::<f64>::scratch_len(&file).unwrap()];
+        let mut policy = ValueNetwork::new(&file, lik, &mut scratch).unwrap();
+        for h0 in 1..=3 {
+            let mut storage = vec![0.0; case.grid().cells()];
+            let belief = initial_belief(&case, &lik, h0, &mut storage).unwrap();
+            let q = policy.q_values(&belief).unwrap();
+            assert_eq!(
+                policy.choose(&belief).unwrap(),
+                Action::XMinus,
+                "h0={h0} scale {scale}: Q {q:?}"
+            );
+        }
+    }
+}

@@ -23,6 +23,9 @@ pub enum PolicySpec {
     File(&'static LoadedFile),
 }
 
+/// The most scratch a policy file may ask for per instance (one instance per worker thread).
+pub const MAX_SCRATCH_BYTES: usize = 1 << 30;
+
 /// A policy file read and validated once, shared by every episode and thread.
 #[derive(Debug)]
 pub struct LoadedFile {
@@ -41,6 +44,14 @@ impl PolicySpec {
         let file = PolicyFile::load(bytes, case)
             .map_err(anyhow::Error::msg)
             .with_context(|| format!("loading policy file {}", path.display()))?;
+        // One instance per worker thread: refuse, with the reason, what cannot be allocated.
+        let scratch = FilePolicy::<f64>::scratch_len(&file).saturating_mul(4);
+        if scratch > MAX_SCRATCH_BYTES {
+            bail!(
+                "policy file {} needs {scratch} bytes of scratch per decision (at most {MAX_SCRATCH_BYTES})",
+                path.display()
+            );
+        }
         let name = path.file_name().map_or_else(
             || path.display().to_string(),
             |n| n.to_string_lossy().into_owned(),

@@ -12,16 +12,16 @@
 #![no_main]
 
 use core::hint::black_box;
+use plume_runtime::Real;
 use plume_runtime::case::Preset;
+use plume_runtime::file::PolicyFile;
 use plume_runtime::grid::Cell;
 use plume_runtime::model::Likelihood;
-use plume_runtime::file::PolicyFile;
 use plume_runtime::policy::{
     FilePolicy, Greedy, Infotaxis, MeanDistance, MostLikelyState, Policy, RandomWalk,
-    SpaceAwareInfotaxis, ValueNetwork,
+    SpaceAwareInfotaxis, value_network_scratch_len,
 };
 use plume_runtime::prior::{InitialHits, initial_belief};
-use plume_runtime::Real;
 
 const CELLS: usize = 19 * 19;
 const TABLE: usize = Likelihood::<f32>::table_len_for(19, 19, 3);
@@ -48,26 +48,40 @@ impl rand_core::RngCore for XorShift {
 
 fn search<T: Real>(table: &mut [T], logs: &mut [T], belief: &mut [T], scratch: &mut [T]) -> usize {
     let case = Preset::IsotropicSmall.case();
-    let Ok(lik) = Likelihood::build_with_log(&case, table, logs) else { return 0 };
+    let Ok(lik) = Likelihood::build_with_log(&case, table, logs) else {
+        return 0;
+    };
     let h0 = InitialHits::of(&case).sample(0.3);
-    let Ok(mut b) = initial_belief(&case, &lik, h0, belief) else { return 0 };
+    let Ok(mut b) = initial_belief(&case, &lik, h0, belief) else {
+        return 0;
+    };
     let mut moves = 0;
     {
-        let Ok(mut infotaxis) = Infotaxis::new(lik, scratch) else { return 0 };
+        let Ok(mut infotaxis) = Infotaxis::new(lik, scratch) else {
+            return 0;
+        };
         for _ in 0..black_box(4) {
-            let Ok(action) = infotaxis.choose(&b) else { return moves };
+            let Ok(action) = infotaxis.choose(&b) else {
+                return moves;
+            };
             let cell = case.grid().step_or_stay(b.agent(), action);
             let _ = b.observe(&lik, cell, black_box(0));
             moves += action.index();
         }
     }
-    let Ok(mut sai) = SpaceAwareInfotaxis::new(lik, scratch) else { return 0 };
+    let Ok(mut sai) = SpaceAwareInfotaxis::new(lik, scratch) else {
+        return 0;
+    };
     moves += sai.choose(&b).map_or(0, |a| a.index());
     moves += Greedy.choose(&b).map_or(0, |a| a.index());
     moves += MeanDistance.choose(&b).map_or(0, |a| a.index());
     moves += MostLikelyState.choose(&b).map_or(0, |a| a.index());
-    moves += RandomWalk::new(XorShift(black_box(7))).choose(&b).map_or(0, |a| a.index());
-    moves += b.hit_probabilities(&lik, Cell::new(10, 9)).map_or(0, |p| (p[0].to_f64() > 0.5) as usize);
+    moves += RandomWalk::new(XorShift(black_box(7)))
+        .choose(&b)
+        .map_or(0, |a| a.index());
+    moves += b
+        .hit_probabilities(&lik, Cell::new(10, 9))
+        .map_or(0, |p| (p[0].to_f64() > 0.5) as usize);
     moves += (b.entropy_bits().to_f64() > 1.0) as usize;
     moves
 }
@@ -78,7 +92,7 @@ static POLICY: &[u8] = include_bytes!("../../../fixtures/policies/zoo_model_2_1_
 const ZOO_CELLS: usize = 19 * 19;
 const ZOO_TABLE: usize = Likelihood::<f32>::table_len_for(19, 19, 5);
 /// Sized from the policy's shape: 19x19 cells, 5 hit values, 8 symmetric copies, 128 wide.
-const ZOO_SCRATCH: usize = ValueNetwork::<f32>::scratch_len_for(ZOO_CELLS, 5, 8, 128);
+const ZOO_SCRATCH: usize = value_network_scratch_len(ZOO_CELLS, 5, 8, 128);
 
 /// Stand-ins for the robot's drivers.
 fn read_hits() -> usize {
@@ -94,14 +108,22 @@ fn drive(action: plume_runtime::grid::Action) {
 /// The robot's loop: validate the policy once, then hit in, move out.
 fn firmware_loop(table: &mut [f32], belief: &mut [f32], scratch: &mut [f32]) -> usize {
     // A corrupt or foreign file stops here, with a typed error, before the robot moves.
-    let Ok(file) = PolicyFile::parse(POLICY) else { return 0 };
+    let Ok(file) = PolicyFile::parse(POLICY) else {
+        return 0;
+    };
     let case = *file.case();
-    let Ok(lik) = Likelihood::build(&case, table) else { return 0 };
-    let Ok(mut b) = initial_belief(&case, &lik, read_hits().max(1), belief) else { return 0 };
+    let Ok(lik) = Likelihood::build(&case, table) else {
+        return 0;
+    };
+    let Ok(mut b) = initial_belief(&case, &lik, read_hits().max(1), belief) else {
+        return 0;
+    };
     if FilePolicy::<f32>::scratch_len(&file) > scratch.len() {
         return 0;
     }
-    let Ok(mut policy) = FilePolicy::new(&file, lik, scratch) else { return 0 };
+    let Ok(mut policy) = FilePolicy::new(&file, lik, scratch) else {
+        return 0;
+    };
     let mut steps = 0;
     for _ in 0..black_box(case.t_max()) {
         let Ok(action) = policy.choose(&b) else { break };
@@ -122,7 +144,11 @@ pub extern "C" fn _start() -> ! {
     let mut zoo_table = [0.0f32; ZOO_TABLE];
     let mut zoo_belief = [0.0f32; ZOO_CELLS];
     let mut zoo_scratch = [0.0f32; ZOO_SCRATCH];
-    black_box(firmware_loop(&mut zoo_table, &mut zoo_belief, &mut zoo_scratch));
+    black_box(firmware_loop(
+        &mut zoo_table,
+        &mut zoo_belief,
+        &mut zoo_scratch,
+    ));
     let mut t32 = [0.0f32; TABLE];
     let mut l32 = [0.0f32; TABLE];
     let mut b32 = [0.0f32; CELLS];

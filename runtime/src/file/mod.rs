@@ -46,8 +46,10 @@ pub const MAGIC: [u8; 8] = *b"PLUMEPOL";
 pub const VERSION: u16 = 1;
 /// Bytes before the header: magic, version, flags, header length, total length.
 pub const PREFIX_LEN: usize = 20;
-/// Alignment of every payload section, from the start of the file (a cache line; also enough
-/// for SIMD loads and DMA).
+/// Alignment of every payload section, from the start of the file (a cache line). The runtime
+/// reads with `from_le_bytes` and needs no alignment; to have the sections aligned in memory
+/// too, place the file at an aligned address (e.g. `include_bytes!` inside a
+/// `#[repr(C, align(64))]` struct).
 pub const ALIGN: usize = 64;
 /// Bytes of the trailing CRC.
 pub const CRC_LEN: usize = 4;
@@ -56,8 +58,9 @@ pub const MAX_LAYERS: usize = 8;
 /// The longest header this runtime reads (the postcard encoding of any valid [`Header`] is
 /// well below: at most 9 widths and a case, about 100 bytes).
 pub const MAX_HEADER_LEN: usize = 256;
-/// The widest layer a value network may have (hidden or input).
-pub const MAX_WIDTH: u32 = 1 << 24;
+/// The widest hidden layer a value network may have (the paper's widest is 1024). The input
+/// width is fixed by the grid, `(2nx-1)(2ny-1)`.
+pub const MAX_WIDTH: u32 = 1 << 16;
 
 /// The case a policy was made for, as stored in the header.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -419,7 +422,7 @@ impl FileLayout {
                 if count == 0 || count > MAX_LAYERS {
                     return Err(FileError::InconsistentShapes("1 to 8 dense layers"));
                 }
-                if net.widths.iter().any(|&w| w == 0 || w > MAX_WIDTH) {
+                if net.widths[1..].iter().any(|&w| w == 0 || w > MAX_WIDTH) {
                     return Err(FileError::InconsistentShapes("layer width 0 or too wide"));
                 }
                 if net.widths[0] as usize != offsets {
@@ -821,6 +824,9 @@ impl<'a> DenseView<'a> {
     }
 
     /// Kernel weight `(i, o)`, dequantised.
+    ///
+    /// # Panics
+    /// If `i >= inputs()` or `o >= outputs()`.
     pub fn weight(&self, i: usize, o: usize) -> f32 {
         let at = i * self.outputs + o;
         match self.weights {
@@ -974,11 +980,17 @@ impl<'a> AlphaView<'a> {
     }
 
     /// The action index (0..4) of vector `k`.
+    ///
+    /// # Panics
+    /// If `k >= count()`.
     pub fn action(&self, k: usize) -> u8 {
         self.actions[k]
     }
 
     /// Entry `i` of vector `k`.
+    ///
+    /// # Panics
+    /// If `k >= count()` or `i >= len()`.
     pub fn entry(&self, k: usize, i: usize) -> f32 {
         f32_at(self.vectors, k * self.len + i)
     }

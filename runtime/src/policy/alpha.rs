@@ -18,9 +18,9 @@ use crate::grid::{Action, Cell, Grid};
 use crate::model::{Likelihood, MAX_HIT_VALUES};
 use crate::real::Real;
 
-/// Moves whose lookahead values differ by less than this are tied (the first wins): values are
-/// `f32` dot products of order 1–1000.
-pub const ALPHA_TIE_TOLERANCE: f64 = 1e-5;
+/// Moves whose lookahead values differ by at most this fraction of the best (of 1, if smaller)
+/// are tied, and the first wins: values are `f32` dot products, equal moves differ by rounding.
+pub const ALPHA_TIE_TOLERANCE: f64 = 1e-6;
 
 /// An alpha-vector policy over a validated [`PolicyFile`].
 #[derive(Debug)]
@@ -41,12 +41,7 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
         hit_values: usize,
         lookahead: bool,
     ) -> usize {
-        let plane = nx * (2 * ny - 1);
-        if lookahead {
-            4 * hit_values * plane
-        } else {
-            plane
-        }
+        super::alpha_scratch_len(nx, ny, hit_values, lookahead)
     }
 
     /// Scratch the set in `file` needs with the file's lookahead setting (or `lookahead`).
@@ -96,6 +91,11 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
         let mut best = (f32::NEG_INFINITY, 0);
         for k in 0..self.set.count() {
             let v = window_dot(&self.set, k, grid, belief.agent(), x);
+            // Entries are finite, but a dot product of huge ones can overflow: say so rather
+            // than skip the vector.
+            if v.is_nan() {
+                return Err(PolicyError::NonFinite);
+            }
             if v > best.0 {
                 best = (v, k);
             }
@@ -135,7 +135,11 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
                 for (h, best) in best.iter_mut().enumerate().take(hit_values) {
                     let slot = a * hit_values + h;
                     let x = &self.scratch[slot * plane..(slot + 1) * plane];
-                    *best = best.max(window_dot(&self.set, k, grid, cell, x));
+                    let v = window_dot(&self.set, k, grid, cell, x);
+                    if v.is_nan() {
+                        return Err(PolicyError::NonFinite);
+                    }
+                    *best = best.max(v);
                 }
             }
         }

@@ -118,19 +118,48 @@ pub fn first_minimum<T: Real>(scores: &ActionScores<T>) -> Result<Action, Policy
         .ok_or(PolicyError::NoLegalMove)
 }
 
-/// The first action whose score is within `tolerance` of the best (the lowest, or the highest if
-/// `maximise`); scores are finite.
+/// The first action whose score is within `tolerance · max(1, |best|)` of the best (the
+/// lowest, or the highest if `maximise`); scores are finite.
 pub(crate) fn first_within(scores: &[f64; 4], tolerance: f64, maximise: bool) -> Action {
     let sign = if maximise { -1.0 } else { 1.0 };
     let best = scores
         .iter()
         .map(|&s| sign * s)
         .fold(f64::INFINITY, f64::min);
+    let margin = tolerance * best.abs().max(1.0);
     Action::ALL
         .into_iter()
         .zip(scores)
-        .find(|&(_, &s)| sign * s - best < tolerance)
+        .find(|&(_, &s)| sign * s - best <= margin)
         .map_or(Action::XMinus, |(a, _)| a)
+}
+
+/// `f32` scratch elements a value network's decision needs, for `cells` grid cells,
+/// `hit_values`, the averaging group's `copies` and the widest hidden layer: the successor
+/// beliefs, two activation planes and the outputs. Saturates instead of overflowing (a
+/// validated file's needs fit: hidden widths are at most [`crate::file::MAX_WIDTH`]).
+pub const fn value_network_scratch_len(
+    cells: usize,
+    hit_values: usize,
+    copies: usize,
+    max_hidden_width: usize,
+) -> usize {
+    let batch = (4 * hit_values).saturating_mul(copies);
+    let inputs = (4 * hit_values).saturating_mul(cells);
+    let planes = batch.saturating_mul(max_hidden_width).saturating_mul(2);
+    inputs.saturating_add(planes).saturating_add(batch)
+}
+
+/// `f32` scratch elements an alpha-vector decision needs on an `nx × ny` grid: the belief laid
+/// out on the `nx` rows of the agent-centred layout that the grid covers (`nx · (2ny-1)`), and
+/// with lookahead one such plane per `(move, hit)` successor.
+pub const fn alpha_scratch_len(nx: usize, ny: usize, hit_values: usize, lookahead: bool) -> usize {
+    let plane = nx.saturating_mul(2 * ny - 1);
+    if lookahead {
+        (4 * hit_values).saturating_mul(plane)
+    } else {
+        plane
+    }
 }
 
 /// The policy a [`PolicyFile`] holds, whichever its kind.

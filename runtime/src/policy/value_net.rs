@@ -35,10 +35,11 @@ const GROUP: usize = 4;
 /// Input slots of one decision: one per (action, hit value).
 const MAX_SLOTS: usize = 4 * MAX_HIT_VALUES;
 
-/// Two actions whose `Q` differ by less than this many steps are tied (the first wins): the
-/// network runs in `f32`, whose rounding on values of order 10–1000 steps is about `1e-6`
-/// relative, so exactly symmetric moves must not be told apart by rounding noise.
-pub const VALUE_TIE_TOLERANCE: f64 = 1e-5;
+/// Two actions whose `Q` differ by at most this fraction of the best `Q` (of 1 step, if
+/// smaller) are tied, and the first wins. The network runs in `f32`: on exactly symmetric moves
+/// its rounding leaves `Q`s about `1e-7` apart relative to their size (measured up to `2e-4`
+/// steps on values of 2000), and such moves must not be told apart by rounding noise.
+pub const VALUE_TIE_TOLERANCE: f64 = 1e-6;
 
 /// A value-network policy over a validated [`PolicyFile`].
 #[derive(Debug)]
@@ -66,14 +67,16 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
     /// `f32` scratch elements a decision needs, for `cells` grid cells, `hit_values`, the
     /// averaging group's `copies` and the widest hidden layer: the successor beliefs, two
     /// activation planes and the outputs. A `const fn`, so firmware can size a static buffer.
+    ///
+    /// The same as [`value_network_scratch_len`](super::value_network_scratch_len), which needs
+    /// no type parameter.
     pub const fn scratch_len_for(
         cells: usize,
         hit_values: usize,
         copies: usize,
         max_hidden_width: usize,
     ) -> usize {
-        let batch = Self::batch(hit_values, copies);
-        4 * hit_values * cells + 2 * batch * max_hidden_width + batch
+        super::value_network_scratch_len(cells, hit_values, copies, max_hidden_width)
     }
 
     /// `f32` scratch elements the network in `file` needs.
@@ -493,7 +496,9 @@ fn finish(layer: &DenseView<'_>, o0: usize, out: &mut [f32], relu: bool) {
             *z
         };
         let v = scaled + layer.bias(o0 + j);
-        *z = if relu { v.max(0.0) } else { v };
+        // Not `v.max(0.0)`: that would turn a NaN (an overflow inside the network) into 0
+        // and hide it; this lets it reach the finiteness check on the output.
+        *z = if relu && v < 0.0 { 0.0 } else { v };
     }
 }
 

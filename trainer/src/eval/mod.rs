@@ -41,7 +41,8 @@ pub struct EvalConfig {
     pub case: Case,
     /// The policy.
     pub policy: PolicySpec,
-    /// A second policy asked on the same beliefs, to report how often it agrees.
+    /// A second policy asked on the same beliefs, to report how often it agrees (every
+    /// decision counts once, so long episodes weigh more).
     pub compare: Option<PolicySpec>,
     /// Number of episodes.
     pub episodes: u64,
@@ -180,11 +181,10 @@ fn run_all<T: Real>(config: &EvalConfig) -> Result<Summary> {
     let tables = Tables::<T>::new(&config.case)?;
     // An episode that cannot build its policy counts as a failure; say why before the run
     // rather than report a policy that never moved.
-    {
-        let mut scratch = vec![T::ZERO; config.policy.scratch_len(&config.case)];
-        let mut scratch_f32 = vec![0.0f32; config.policy.scratch_f32_len()];
-        config
-            .policy
+    for policy in std::iter::once(&config.policy).chain(&config.compare) {
+        let mut scratch = vec![T::ZERO; policy.scratch_len(&config.case)];
+        let mut scratch_f32 = vec![0.0f32; policy.scratch_f32_len()];
+        policy
             .instantiate(
                 tables.likelihood()?,
                 &mut scratch,

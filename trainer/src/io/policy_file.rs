@@ -56,6 +56,14 @@ impl Network {
                     layer.outputs
                 );
             }
+            if let Some(i) = layer
+                .kernel
+                .iter()
+                .chain(&layer.bias)
+                .position(|v| !v.is_finite())
+            {
+                bail!("layer {l}: parameter {i} is not finite");
+            }
             if let Some(next) = self.layers.get(l + 1)
                 && next.inputs != layer.outputs
             {
@@ -411,6 +419,17 @@ mod tests {
         let file = PolicyFile::load(&bytes, &case).unwrap();
         assert_eq!(read_alpha_vectors(&file).unwrap(), (actions, vectors));
         assert!(file.alpha_vectors().unwrap().lookahead());
+    }
+
+    #[test]
+    fn non_finite_weights_are_refused_before_quantisation() {
+        let case = Preset::IsotropicSmall.case();
+        let mut net = tiny_network(case.grid().offsets());
+        net.layers[1].kernel[3] = f32::NAN;
+        for weights in [WeightType::F32, WeightType::I8] {
+            let err = write_network(&case, &net, weights).unwrap_err().to_string();
+            assert!(err.contains("layer 1: parameter 3 is not finite"), "{err}");
+        }
     }
 
     #[test]
