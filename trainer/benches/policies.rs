@@ -5,7 +5,10 @@
 //! 1369-64-64-1, each in f32 and i8; alpha-vector sets of 100, 1,000 and 10,000 vectors on
 //! `isotropic-small`. Each policy's bytes are also summed as `u64`s (`stream/…`), which is what
 //! reading them from memory costs at best; the table printed at the end gives, per policy, the
-//! bytes a decision reads and the ratio decision / stream (1 would be at the memory limit).
+//! bytes a decision reads and the ratio decision / stream (1 would be at the memory limit), and
+//! the multiply-adds of a decision and their rate. A network decision applies every weight to
+//! the whole batch of `4·H·copies` successors (96 to 160 here), so it is bound by arithmetic,
+//! not by memory: its ratio is of the order of the batch.
 //!
 //! Run: `cargo bench -p plume-trainer --bench policies` (add `-- --quick` for a fast pass).
 
@@ -92,6 +95,19 @@ struct Entry {
     bytes: Vec<u8>,
     /// Bytes one decision reads from the policy.
     read: usize,
+    /// Multiply-adds of one decision (networks: the batch through every layer, the first one
+    /// over the grid's window only; alpha vectors: the rows read).
+    macs: usize,
+}
+
+/// Multiply-adds of one network decision on `case`.
+fn network_macs(case: &Case, file: &PolicyFile<'_>) -> usize {
+    let net = file.network().unwrap();
+    let batch = 4 * case.hit_values() * net.symmetry().copies();
+    let layers = net.layers();
+    let first = case.grid().cells() * layers[0].outputs();
+    let rest: usize = layers[1..].iter().map(|l| l.inputs() * l.outputs()).sum();
+    batch * (first + rest)
 }
 
 fn entries() -> Vec<Entry> {
@@ -114,19 +130,19 @@ fn entries() -> Vec<Entry> {
     ] {
         for weights in [WeightType::F32, WeightType::I8] {
             let bytes = policy_file::write_network(&case, &net, weights).unwrap();
-            let read = PolicyFile::parse(&bytes)
-                .unwrap()
-                .network()
-                .unwrap()
-                .weight_bytes();
+            let file = PolicyFile::parse(&bytes).unwrap();
+            let read = file.network().unwrap().weight_bytes();
+            let macs = network_macs(&case, &file);
             out.push(Entry {
                 name: format!("{name}-{}", weights.name()),
                 case,
                 bytes,
                 read,
+                macs,
             });
         }
     }
+    let rows = usize::from(small.grid().nx()) * (2 * usize::from(small.grid().ny()) - 1);
     for count in [100, 1_000, 10_000] {
         let bytes = alpha_file(&small, count);
         out.push(Entry {
@@ -136,10 +152,8 @@ fn entries() -> Vec<Entry> {
             // The nx rows of each vector that the grid covers (nx · (2ny-1) f32; the window
             // proper is nx · ny of them, but its rows are 2ny-1 apart, so the cache lines
             // are about the same).
-            read: count
-                * usize::from(small.grid().nx())
-                * (2 * usize::from(small.grid().ny()) - 1)
-                * 4,
+            read: 4 * count * rows,
+            macs: count * rows,
         });
     }
     out
@@ -181,8 +195,8 @@ fn mean_ns(id: &str) -> Option<f64> {
 
 fn report() {
     println!(
-        "\n{:<24} {:>12} {:>12} {:>12} {:>10} {:>8}",
-        "policy", "file bytes", "read/decide", "decide", "stream", "ratio"
+        "\n{:<24} {:>12} {:>12} {:>12} {:>10} {:>8} {:>10} {:>8}",
+        "policy", "file bytes", "read/decide", "decide", "stream", "ratio", "MMAC", "GMAC/s"
     );
     for entry in entries() {
         let (Some(decide), Some(stream)) = (
@@ -194,13 +208,15 @@ fn report() {
         // Time to stream the bytes a decision reads, from the measured rate over the file.
         let stream_read = stream * entry.read as f64 / entry.bytes.len() as f64;
         println!(
-            "{:<24} {:>12} {:>12} {:>10.1}us {:>8.1}us {:>8.1}",
+            "{:<24} {:>12} {:>12} {:>10.1}us {:>8.1}us {:>8.1} {:>10.2} {:>8.2}",
             entry.name,
             entry.bytes.len(),
             entry.read,
             decide / 1e3,
             stream_read / 1e3,
-            decide / stream_read
+            decide / stream_read,
+            entry.macs as f64 / 1e6,
+            entry.macs as f64 / decide
         );
     }
 }
