@@ -16,7 +16,7 @@
 //! - [`prior`]: the initial beliefs `B0` and their probabilities;
 //! - [`policy`]: the [`Policy`](policy::Policy) trait, the heuristics, value networks and
 //!   alpha-vector sets;
-//! - [`file`]: the policy file that carries a value network or alpha vectors, validated once.
+//! - [`file`](mod@file): the policy file that carries a value network or alpha vectors, validated once.
 //!
 //! The runtime is the only home of the model: simulators, trainers and the ROS 2 bridge call
 //! it rather than re-implementing any part of it.
@@ -58,7 +58,7 @@
 //! bounded and independent of the grid (a few fixed arrays of [`model::MAX_HIT_VALUES`], and
 //! for value networks 4 x 16 `f32` accumulators).
 //!
-//! Policies from a [`file`] live in flash, used in place (the file's size), and need the
+//! Policies from a [`file`](mod@file) live in flash, used in place (the file's size), and need the
 //! belief, one table and `f32` scratch ([`policy::ValueNetwork::scratch_len_for`],
 //! [`policy::AlphaVectors::scratch_len_for`], both `const fn`s). On a 19×19 case:
 //!
