@@ -265,3 +265,71 @@ fn corrupt_policy_file_is_a_clear_error() {
         "{err}"
     );
 }
+
+/// OTTO's Keras file -> plume policy file -> inspect -> eval, as the README shows it.
+#[test]
+fn otto_keras_import_inspect_and_eval() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_file = dir.path().join("zoo.plume");
+    let h5 = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/reference/otto-zoo/zoo_model_2_1_4.h5"
+    );
+    let out = plume(&[
+        "import",
+        "otto-keras",
+        h5,
+        "--case",
+        "isotropic-zoo-r4",
+        "--out",
+        out_file.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = plume(&["inspect", out_file.to_str().unwrap()]);
+    let text = String::from_utf8(out.stdout).unwrap();
+    for expected in [
+        "value-network",
+        "1369-128-128-128-1 (f32 weights)",
+        "parameters   208513",
+        "834120 bytes",
+        "D4",
+    ] {
+        assert!(text.contains(expected), "{expected:?} not in\n{text}");
+    }
+    let out = plume(&[
+        "eval",
+        "--case",
+        "isotropic-zoo-r4",
+        "--policy-file",
+        out_file.to_str().unwrap(),
+        "--episodes",
+        "16",
+        "--json",
+        "--quiet",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mean_t = v["mean_t"].as_f64().unwrap();
+    // 20,000 episodes give 10.09; 16 are noisy but nowhere near a broken policy.
+    assert!((5.0..20.0).contains(&mean_t), "{v}");
+    // The zoo network is for its own case only.
+    let out = plume(&[
+        "import",
+        "otto-keras",
+        h5,
+        "--case",
+        "isotropic-large",
+        "--out",
+        dir.path().join("x.plume").to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("1369 inputs"));
+}
