@@ -23,6 +23,18 @@ pub enum PolicySpec {
     File(&'static LoadedFile),
 }
 
+/// A case in one line, for error messages.
+pub fn describe_case(case: &Case) -> String {
+    format!(
+        "{}x{} grid, start {}, {:?}, {} hit values",
+        case.grid().nx(),
+        case.grid().ny(),
+        case.start(),
+        case.hit_model(),
+        case.hit_values()
+    )
+}
+
 /// The most scratch a policy file may ask for per instance (one instance per worker thread).
 pub const MAX_SCRATCH_BYTES: usize = 1 << 30;
 
@@ -41,9 +53,17 @@ impl PolicySpec {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
         // Leaked on purpose: the policy is used until the process exits, by every thread.
         let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-        let file = PolicyFile::load(bytes, case)
+        let file = PolicyFile::parse(bytes)
             .map_err(anyhow::Error::msg)
             .with_context(|| format!("loading policy file {}", path.display()))?;
+        if !file.header().case.matches(case) {
+            bail!(
+                "policy file {} was made for another case than the one given: {}; the case given is {}",
+                path.display(),
+                describe_case(file.case()),
+                describe_case(case)
+            );
+        }
         // One instance per worker thread: refuse, with the reason, what cannot be allocated.
         let scratch = FilePolicy::<f64>::scratch_len(&file).saturating_mul(4);
         if scratch > MAX_SCRATCH_BYTES {
