@@ -9,9 +9,12 @@
 //! the symmetric copies of its input (the file says which group).
 //!
 //! # One decision, one pass over the weights
-//! All `4·H·copies` successor inputs form one batch. Each layer is computed in blocks of
-//! output columns; a block's weights are read from the file once and applied to the whole batch
-//! while they are hot, so a decision reads every weight from memory once.
+//! All `4·H·copies` successor inputs form one batch. Each layer is computed in blocks of 16
+//! output columns; a block's weights (at most `inputs × 64` bytes) are brought in from memory
+//! once and reused from cache by the whole batch (the dense layers take it 4 rows at a time,
+//! with the accumulators in registers), so a decision reads every weight from memory once.
+//! On a target whose flash has no cache in front of it, that reuse is a re-read: each hidden
+//! weight is fetched `batch / 4` times and each first-layer weight once per successor copy.
 //!
 //! The input `(2nx-1)(2ny-1)` is centred on the agent, so 3/4 of it is always zero: the first
 //! layer never builds it. It walks the kernel's rows and, for each, gathers the few successor
