@@ -18,8 +18,8 @@
 use plume_runtime::Real;
 use plume_runtime::belief::Belief;
 use plume_runtime::file::{
-    CRC_LEN, FileError, FileLayout, Header, MAGIC, MAX_LAYERS, PREFIX_LEN, PolicyFile, PolicySpec,
-    Section, VERSION, WeightType, crc32,
+    CRC_LEN, FileError, FileLayout, Header, MAX_LAYERS, PREFIX_LEN, PolicyFile, PolicySpec,
+    Section, WeightType, crc32, write_file,
 };
 use plume_runtime::model::Likelihood;
 use plume_runtime::policy::{AlphaVectors, FilePolicy, Policy, PolicyError, ValueNetwork};
@@ -49,33 +49,16 @@ pub fn fix_crc(data: &mut [u8]) -> bool {
     true
 }
 
-/// Frames `header` and fills each payload section with `fill`, laid out by the runtime's own
-/// `FileLayout` as the trainer's writer (`trainer/src/io/policy_file.rs`) does; padding is zero.
+/// Frames `header` and fills each payload section with `fill`, with the runtime's own writer
+/// (`plume_runtime::file::write_file`, as the trainer's writer does); values are not checked.
 /// `Err` when the header does not lay out.
 pub fn assemble(
     header: &Header,
-    mut fill: impl FnMut(Section, &mut [u8]),
+    fill: impl FnMut(Section, &mut [u8]),
 ) -> Result<Vec<u8>, FileError> {
-    let encoded = postcard::to_allocvec(header).expect("a header encodes");
-    let layout = FileLayout::new(header, encoded.len())?;
+    let layout = FileLayout::for_header(header)?;
     let mut bytes = vec![0u8; layout.total_len()];
-    bytes[..8].copy_from_slice(&MAGIC);
-    bytes[8..10].copy_from_slice(&VERSION.to_le_bytes());
-    bytes[12..16].copy_from_slice(&(encoded.len() as u32).to_le_bytes());
-    bytes[16..20].copy_from_slice(&(layout.total_len() as u32).to_le_bytes());
-    bytes[PREFIX_LEN..PREFIX_LEN + encoded.len()].copy_from_slice(&encoded);
-    let mut sections = vec![Section::Actions, Section::Vectors];
-    for l in 0..MAX_LAYERS {
-        sections.extend([Section::Kernel(l), Section::Scales(l), Section::Bias(l)]);
-    }
-    for section in sections {
-        if let Some(range) = layout.section(section) {
-            fill(section, &mut bytes[range]);
-        }
-    }
-    let end = layout.total_len() - CRC_LEN;
-    let crc = crc32(&bytes[..end]);
-    bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    write_file(header, &mut bytes, fill)?;
     Ok(bytes)
 }
 

@@ -21,20 +21,9 @@ const TOLERANCE: f64 = 1e-4;
 /// The zoo network as a plume policy file (`Symmetry::D4`, as OTTO evaluates it).
 pub fn zoo_policy_file(weights: WeightType) -> Vec<u8> {
     let path = fixtures_dir().join("reference/otto-zoo/zoo_model_2_1_4.h5");
-    let layers = otto_keras::read_dense_layers(&path).expect("zoo weights");
     let case = zoo_case();
-    let net = policy_file::Network {
-        layers: layers
-            .into_iter()
-            .map(|l| policy_file::Dense {
-                inputs: l.inputs,
-                outputs: l.outputs,
-                kernel: l.kernel,
-                bias: l.bias,
-            })
-            .collect(),
-        symmetry: policy_file::default_symmetry(&case),
-    };
+    let net =
+        otto_keras::read_network(&path, policy_file::default_symmetry(&case)).expect("zoo weights");
     policy_file::write_network(&case, &net, weights).expect("writes")
 }
 

@@ -57,19 +57,7 @@ fn random_network(inputs: usize, hidden: &[usize], seed: u64) -> Network {
 fn zoo_network() -> Network {
     let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../fixtures/reference/otto-zoo/zoo_model_2_1_4.h5");
-    let layers = otto_keras::read_dense_layers(&path).expect("zoo weights");
-    Network {
-        layers: layers
-            .into_iter()
-            .map(|l| Dense {
-                inputs: l.inputs,
-                outputs: l.outputs,
-                kernel: l.kernel,
-                bias: l.bias,
-            })
-            .collect(),
-        symmetry: Symmetry::D4,
-    }
+    otto_keras::read_network(&path, Symmetry::D4).expect("zoo weights")
 }
 
 fn alpha_file(case: &Case, count: usize) -> Vec<u8> {

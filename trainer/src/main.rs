@@ -231,26 +231,14 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
 
 fn run_import_keras(args: ImportKerasArgs) -> Result<()> {
     let case = case_by_name(&args.case)?;
-    let layers = otto_keras::read_dense_layers(&args.file)
-        .with_context(|| format!("reading {}", args.file.display()))?;
     let symmetry = match args.symmetry {
         SymmetryArg::Auto => policy_file::default_symmetry(&case),
         SymmetryArg::None => Symmetry::None,
         SymmetryArg::YFlip => Symmetry::YFlip,
         SymmetryArg::D4 => Symmetry::D4,
     };
-    let net = policy_file::Network {
-        layers: layers
-            .into_iter()
-            .map(|l| policy_file::Dense {
-                inputs: l.inputs,
-                outputs: l.outputs,
-                kernel: l.kernel,
-                bias: l.bias,
-            })
-            .collect(),
-        symmetry,
-    };
+    let net = otto_keras::read_network(&args.file, symmetry)
+        .with_context(|| format!("reading {}", args.file.display()))?;
     if net.layers.first().map(|l| l.inputs) != Some(case.grid().offsets()) {
         bail!(
             "the network takes {} inputs; case {} needs (2nx-1)(2ny-1) = {}",

@@ -375,6 +375,51 @@ pub struct FileLayout {
     total_len: usize,
 }
 
+/// Writes a policy file for `header` into `out`, which must hold at least
+/// [`FileLayout::for_header`]`(header)?.total_len()` bytes, and returns its length. `fill` is
+/// given each payload section (see [`FileLayout::section`]) to write, little-endian; the
+/// prefix, the padding and the CRC are written here. The values are not checked: a writer
+/// should [`PolicyFile::parse`] what it wrote (a NaN weight, say, is refused there).
+pub fn write_file(
+    header: &Header,
+    out: &mut [u8],
+    mut fill: impl FnMut(Section, &mut [u8]),
+) -> Result<usize, FileError> {
+    let layout = FileLayout::for_header(header)?;
+    let total = layout.total_len();
+    if out.len() < total {
+        return Err(FileError::Truncated {
+            needed: total,
+            given: out.len(),
+        });
+    }
+    let out = &mut out[..total];
+    out.fill(0);
+    let header_len = postcard::to_slice(header, &mut out[PREFIX_LEN..])
+        .map_err(|_| FileError::BadHeader)?
+        .len();
+    out[..8].copy_from_slice(&MAGIC);
+    out[8..10].copy_from_slice(&VERSION.to_le_bytes());
+    out[12..16].copy_from_slice(&(header_len as u32).to_le_bytes());
+    out[16..20].copy_from_slice(&(total as u32).to_le_bytes());
+    let mut sections = [Section::Actions; 2 + 3 * MAX_LAYERS];
+    sections[1] = Section::Vectors;
+    for l in 0..MAX_LAYERS {
+        sections[2 + 3 * l] = Section::Kernel(l);
+        sections[3 + 3 * l] = Section::Scales(l);
+        sections[4 + 3 * l] = Section::Bias(l);
+    }
+    for section in sections {
+        if let Some(range) = layout.section(section) {
+            fill(section, &mut out[range]);
+        }
+    }
+    let end = total - CRC_LEN;
+    let crc = crc32(&out[..end]);
+    out[end..].copy_from_slice(&crc.to_le_bytes());
+    Ok(total)
+}
+
 /// A section of the payload, for writers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[non_exhaustive]
@@ -483,6 +528,15 @@ impl FileLayout {
             payload_start,
             total_len,
         })
+    }
+
+    /// The layout of a file with `header` (its postcard encoding computed here).
+    pub fn for_header(header: &Header) -> Result<FileLayout, FileError> {
+        let mut encoded = [0u8; MAX_HEADER_LEN];
+        let header_len = postcard::to_slice(header, &mut encoded)
+            .map_err(|_| FileError::BadHeader)?
+            .len();
+        FileLayout::new(header, header_len)
     }
 
     /// The file's length in bytes, CRC included.

@@ -26,17 +26,19 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use hdf5_reader::{Datatype, Hdf5File, OpenOptions, group::Group};
 
-/// One dense layer, y = x · kernel + bias.
-#[derive(Clone, Debug, PartialEq)]
-pub struct DenseLayer {
-    /// Input width (the kernel's rows).
-    pub inputs: usize,
-    /// Output width (the kernel's columns, and the bias length).
-    pub outputs: usize,
-    /// row-major (inputs, outputs): kernel[i * outputs + o]
-    pub kernel: Vec<f32>,
-    /// `outputs` biases.
-    pub bias: Vec<f32>,
+/// One dense layer, y = x · kernel + bias: the policy writer's own type, so that what is read
+/// here is written as it is.
+pub type DenseLayer = super::policy_file::Dense;
+
+/// The network of a Keras `save_weights` file, to be averaged over `symmetry` at decision time.
+pub fn read_network(
+    path: &Path,
+    symmetry: plume_runtime::grid::Symmetry,
+) -> Result<super::policy_file::Network> {
+    Ok(super::policy_file::Network {
+        layers: read_dense_layers(path)?,
+        symmetry,
+    })
 }
 
 /// The dense layers of a Keras `save_weights` HDF5 file, in network order.

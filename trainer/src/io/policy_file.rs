@@ -7,8 +7,8 @@
 use anyhow::{Context, Result, bail};
 use plume_runtime::case::Case;
 use plume_runtime::file::{
-    AlphaSpec, CRC_LEN, CaseSpec, FileLayout, Header, MAGIC, NetworkSpec, PREFIX_LEN, PolicyFile,
-    PolicySpec, Section, VERSION, WeightType, crc32,
+    AlphaSpec, CaseSpec, FileLayout, Header, NetworkSpec, PolicyFile, PolicySpec, Section, VERSION,
+    WeightType, write_file,
 };
 use plume_runtime::grid::Symmetry;
 
@@ -114,28 +114,12 @@ pub fn quantise(layer: &Dense) -> (Vec<i8>, Vec<f32>) {
     (q, scales)
 }
 
-/// Frames `header` and the payload that `fill` writes into each section.
-fn assemble(header: &Header, mut fill: impl FnMut(Section, &mut [u8])) -> Result<Vec<u8>> {
-    let encoded = postcard::to_allocvec(header).context("encoding the header")?;
-    let layout = FileLayout::new(header, encoded.len()).map_err(anyhow::Error::msg)?;
+/// The file of `header` with the payload that `fill` writes into each section, laid out,
+/// framed and checked by the runtime's own writer.
+fn assemble(header: &Header, fill: impl FnMut(Section, &mut [u8])) -> Result<Vec<u8>> {
+    let layout = FileLayout::for_header(header).map_err(anyhow::Error::msg)?;
     let mut bytes = vec![0u8; layout.total_len()];
-    bytes[..8].copy_from_slice(&MAGIC);
-    bytes[8..10].copy_from_slice(&VERSION.to_le_bytes());
-    bytes[12..16].copy_from_slice(&(encoded.len() as u32).to_le_bytes());
-    bytes[16..20].copy_from_slice(&(layout.total_len() as u32).to_le_bytes());
-    bytes[PREFIX_LEN..PREFIX_LEN + encoded.len()].copy_from_slice(&encoded);
-    let mut sections = vec![Section::Actions, Section::Vectors];
-    for l in 0..plume_runtime::file::MAX_LAYERS {
-        sections.extend([Section::Kernel(l), Section::Scales(l), Section::Bias(l)]);
-    }
-    for section in sections {
-        if let Some(range) = layout.section(section) {
-            fill(section, &mut bytes[range]);
-        }
-    }
-    let end = layout.total_len() - CRC_LEN;
-    let crc = crc32(&bytes[..end]);
-    bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    write_file(header, &mut bytes, fill).map_err(anyhow::Error::msg)?;
     // What the runtime accepts is the definition of a valid file.
     PolicyFile::parse(&bytes).map_err(|e| anyhow::anyhow!("written file does not load: {e}"))?;
     Ok(bytes)
