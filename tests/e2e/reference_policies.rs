@@ -13,7 +13,7 @@ use plume_runtime::grid::{Action, Cell};
 use plume_runtime::model::Likelihood;
 use plume_runtime::policy::{Infotaxis, Policy, SpaceAwareInfotaxis};
 use plume_runtime::prior::initial_belief;
-use plume_tests::{cell_of, close, load_json, reference_case};
+use plume_tests::{cell_of, close, floats, load_json, reference_case};
 use serde_json::Value;
 
 struct Tolerances {
@@ -33,14 +33,6 @@ const F32: Tolerances = Tolerances {
     probability: 2e-6,
     action_margin: 1e-3,
 };
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
-}
 
 /// The lead of the best (lowest) legal score over the second best.
 fn lead(scores: &[f64], legal: &[bool]) -> f64 {

@@ -12,7 +12,7 @@ use plume_runtime::grid::{Action, Cell};
 use plume_runtime::model::Likelihood;
 use plume_runtime::policy::{Policy, ValueNetwork};
 use plume_runtime::prior::initial_belief;
-use plume_tests::{cell_of, close, fixtures_dir, load_json, zoo_case};
+use plume_tests::{cell_of, close, fixtures_dir, floats, load_json, zoo_case};
 use plume_trainer::io::{otto_keras, policy_file};
 use serde_json::Value;
 
@@ -25,14 +25,6 @@ pub fn zoo_policy_file(weights: WeightType) -> Vec<u8> {
     let net =
         otto_keras::read_network(&path, policy_file::default_symmetry(&case)).expect("zoo weights");
     policy_file::write_network(&case, &net, weights).expect("writes")
-}
-
-fn floats(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
 }
 
 fn check(what: &str, got: f64, want: f64, worst: &mut f64) {

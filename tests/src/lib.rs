@@ -54,6 +54,15 @@ pub fn zoo_case() -> Case {
     .expect("zoo case")
 }
 
+/// The numbers of a JSON array.
+pub fn floats(v: &Value) -> Vec<f64> {
+    v.as_array()
+        .expect("array")
+        .iter()
+        .map(|x| x.as_f64().expect("number"))
+        .collect()
+}
+
 /// Parses a reference cell key such as `"(10, 9)"` or an `[x, y]` array.
 pub fn parse_pair(value: &str) -> (i32, i32) {
     let inner = value

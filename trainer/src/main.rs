@@ -132,11 +132,9 @@ enum PlotCommand {
     Trajectory(TrajectoryArgs),
 }
 
+/// The policy to run: a heuristic by name, or a policy file.
 #[derive(Args)]
-struct EvalArgs {
-    /// Case: isotropic-small, isotropic-large, windy-detections, windy-rare (or isotropic-zoo-r4).
-    #[arg(long)]
-    case: String,
+struct PolicyChoice {
     /// Policy: infotaxis, space-aware-infotaxis, greedy, mean-distance, most-likely-state,
     /// random-walk.
     #[arg(
@@ -148,6 +146,26 @@ struct EvalArgs {
     /// A policy file (value network or alpha vectors) made for the case.
     #[arg(long)]
     policy_file: Option<PathBuf>,
+}
+
+impl PolicyChoice {
+    /// The chosen policy, for `case` (a policy file must have been made for it).
+    fn resolve(&self, case: &Case) -> Result<PolicySpec> {
+        match (&self.policy, &self.policy_file) {
+            (_, Some(path)) => PolicySpec::from_file(path, case),
+            (Some(name), None) => PolicySpec::from_name(name),
+            (None, None) => bail!("give --policy or --policy-file"),
+        }
+    }
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// Case: isotropic-small, isotropic-large, windy-detections, windy-rare (or isotropic-zoo-r4).
+    #[arg(long)]
+    case: String,
+    #[command(flatten)]
+    policy: PolicyChoice,
     /// Also ask this policy file on every belief, and report how often it chooses the same
     /// move (it does not steer; e.g. an i8 copy of an f32 network).
     #[arg(long)]
@@ -184,16 +202,8 @@ struct TrajectoryArgs {
     /// Case (as for `eval`).
     #[arg(long)]
     case: String,
-    /// Policy (as for `eval`).
-    #[arg(
-        long,
-        required_unless_present = "policy_file",
-        conflicts_with = "policy_file"
-    )]
-    policy: Option<String>,
-    /// A policy file (as for `eval`).
-    #[arg(long)]
-    policy_file: Option<PathBuf>,
+    #[command(flatten)]
+    policy: PolicyChoice,
     /// Seed: draws the initial hit, the true source and the hits.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -213,15 +223,6 @@ fn main() -> Result<()> {
         Command::Import(ImportCommand::Sarsop(args)) => run_import_sarsop(args),
         Command::Export(ExportCommand::Pomdp(args)) => run_export_pomdp(args),
         Command::Inspect(args) => run_inspect(args),
-    }
-}
-
-/// The policy named on the command line: a heuristic or a policy file for `case`.
-fn policy_of(name: Option<&str>, file: Option<&Path>, case: &Case) -> Result<PolicySpec> {
-    match (name, file) {
-        (_, Some(path)) => PolicySpec::from_file(path, case),
-        (Some(name), None) => PolicySpec::from_name(name),
-        (None, None) => bail!("give --policy or --policy-file"),
     }
 }
 
@@ -305,7 +306,7 @@ fn run_eval(args: EvalArgs) -> Result<()> {
     let config = EvalConfig {
         case_name: args.case.clone(),
         case,
-        policy: policy_of(args.policy.as_deref(), args.policy_file.as_deref(), &case)?,
+        policy: args.policy.resolve(&case)?,
         compare: args
             .compare_file
             .as_deref()
@@ -341,7 +342,7 @@ fn run_eval(args: EvalArgs) -> Result<()> {
 fn run_trajectory(args: TrajectoryArgs) -> Result<()> {
     let case = case_by_name(&args.case)
         .with_context(|| format!("known cases: {}", case_names().join(", ")))?;
-    let policy = policy_of(args.policy.as_deref(), args.policy_file.as_deref(), &case)?;
+    let policy = args.policy.resolve(&case)?;
     let (trajectory, _) = match args.precision {
         Precision::F32 => eval::record_trajectory::<f32>(&case, policy, args.seed)?,
         Precision::F64 => eval::record_trajectory::<f64>(&case, policy, args.seed)?,

@@ -9,9 +9,21 @@ fn plume(args: &[&str]) -> std::process::Output {
         .expect("plume runs")
 }
 
+/// `plume args`, which must succeed (its stderr is shown if it does not).
+fn plume_ok(args: &[&str]) -> std::process::Output {
+    let out = plume(args);
+    assert!(
+        out.status.success(),
+        "plume {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 #[test]
 fn eval_json_has_exactly_the_documented_keys() {
-    let out = plume(&[
+    let out = plume_ok(&[
         "eval",
         "--case",
         "isotropic-small",
@@ -21,11 +33,6 @@ fn eval_json_has_exactly_the_documented_keys() {
         "64",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let stdout = String::from_utf8(out.stdout).unwrap();
     assert_eq!(
         stdout.lines().count(),
@@ -152,7 +159,7 @@ fn qmdp_policy_for_isotropic_small() -> String {
 fn sarsop_policy_round_trip_through_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
     let path = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    let out = plume(&[
+    plume_ok(&[
         "export",
         "pomdp",
         "--case",
@@ -162,16 +169,11 @@ fn sarsop_policy_round_trip_through_the_command_line() {
         "--out",
         &path("small.pomdp"),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let pomdp = std::fs::read_to_string(path("small.pomdp")).unwrap();
     assert!(pomdp.contains("discount: 0.98") && pomdp.contains("states: 1369"));
 
     std::fs::write(path("small.policy"), qmdp_policy_for_isotropic_small()).unwrap();
-    let out = plume(&[
+    plume_ok(&[
         "import",
         "sarsop",
         &path("small.policy"),
@@ -180,23 +182,13 @@ fn sarsop_policy_round_trip_through_the_command_line() {
         "--out",
         &path("qmdp.plume"),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
 
-    let out = plume(&["inspect", &path("qmdp.plume")]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let out = plume_ok(&["inspect", &path("qmdp.plume")]);
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("alpha-vectors"), "{text}");
     assert!(text.contains("4 of 1369 entries"), "{text}");
 
-    let out = plume(&[
+    let out = plume_ok(&[
         "eval",
         "--case",
         "isotropic-small",
@@ -207,18 +199,13 @@ fn sarsop_policy_round_trip_through_the_command_line() {
         "--json",
         "--quiet",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["policy"], "qmdp.plume");
     let mean_t = v["mean_t"].as_f64().unwrap();
     // QMDP heads for the most likely source: it finds it, more slowly than infotaxis.
     assert!((10.0..200.0).contains(&mean_t), "{v}");
 
-    let out = plume(&[
+    plume_ok(&[
         "plot",
         "trajectory",
         "--case",
@@ -230,11 +217,6 @@ fn sarsop_policy_round_trip_through_the_command_line() {
         "--out",
         &path("qmdp.png"),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     assert!(std::fs::metadata(path("qmdp.png")).unwrap().len() > 1000);
 
     // A policy file made for another case is refused before any episode runs.
@@ -275,7 +257,7 @@ fn otto_keras_import_inspect_and_eval() {
         env!("CARGO_MANIFEST_DIR"),
         "/../fixtures/reference/otto-zoo/zoo_model_2_1_4.h5"
     );
-    let out = plume(&[
+    plume_ok(&[
         "import",
         "otto-keras",
         h5,
@@ -284,11 +266,6 @@ fn otto_keras_import_inspect_and_eval() {
         "--out",
         out_file.to_str().unwrap(),
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let out = plume(&["inspect", out_file.to_str().unwrap()]);
     let text = String::from_utf8(out.stdout).unwrap();
     for expected in [
@@ -300,7 +277,7 @@ fn otto_keras_import_inspect_and_eval() {
     ] {
         assert!(text.contains(expected), "{expected:?} not in\n{text}");
     }
-    let out = plume(&[
+    let out = plume_ok(&[
         "eval",
         "--case",
         "isotropic-zoo-r4",
@@ -311,11 +288,6 @@ fn otto_keras_import_inspect_and_eval() {
         "--json",
         "--quiet",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let mean_t = v["mean_t"].as_f64().unwrap();
     // 20,000 episodes give 10.09; 16 are noisy but nowhere near a broken policy.

@@ -11,7 +11,7 @@
 //! (the reward `-1` and the discount are the same for every move, and the found branch is
 //! worth 0), which needs no normalisation and so no probability floor.
 
-use super::{Policy, PolicyError, check_scratch};
+use super::{Policy, PolicyError, check_grid, check_scratch};
 use crate::belief::Belief;
 use crate::file::{AlphaView, FileError, PolicyFile};
 use crate::grid::{Action, Cell, Grid};
@@ -80,11 +80,7 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
 
     /// `max_k α_k · b` and the maximising vector (the first of equal ones).
     pub fn value(&mut self, belief: &Belief<'_, T>) -> Result<(f32, usize), PolicyError> {
-        if belief.grid() != self.lik.grid() {
-            return Err(PolicyError::Belief(
-                crate::belief::BeliefError::GridMismatch,
-            ));
-        }
+        check_grid(belief, &self.lik)?;
         let grid = belief.grid();
         let x = &mut self.scratch[..plane_len(grid)];
         place(grid, belief.agent(), belief.probabilities(), |_, b| b, x);
@@ -108,11 +104,7 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
 
     /// The lookahead score of every move, highest is best (see the module docs).
     pub fn lookahead_scores(&mut self, belief: &Belief<'_, T>) -> Result<[f64; 4], PolicyError> {
-        if belief.grid() != self.lik.grid() {
-            return Err(PolicyError::Belief(
-                crate::belief::BeliefError::GridMismatch,
-            ));
-        }
+        check_grid(belief, &self.lik)?;
         let grid = belief.grid();
         let plane = plane_len(grid);
         let hit_values = self.lik.hit_values();

@@ -209,6 +209,18 @@ impl<T: Real> Policy<T> for FilePolicy<'_, T> {
     }
 }
 
+/// The belief must be over the grid the policy's likelihood was built for.
+pub(crate) fn check_grid<T: Real>(
+    belief: &Belief<'_, T>,
+    lik: &Likelihood<'_, T>,
+) -> Result<(), PolicyError> {
+    if belief.grid() == lik.grid() {
+        Ok(())
+    } else {
+        Err(PolicyError::Belief(BeliefError::GridMismatch))
+    }
+}
+
 pub(crate) fn check_scratch<T>(scratch: &[T], needed: usize) -> Result<(), PolicyError> {
     if scratch.len() < needed {
         Err(PolicyError::ScratchTooSmall {

@@ -22,7 +22,7 @@
 //!
 //! Arithmetic is `f32` whatever the belief's precision (what the network was trained in).
 
-use super::{Policy, PolicyError, check_scratch};
+use super::{Policy, PolicyError, check_grid, check_scratch};
 use crate::belief::{Belief, PROBABILITY_FLOOR};
 use crate::file::{
     DenseView, F32Codec, FileError, I8Codec, KernelCodec, NetworkView, PolicyFile, WeightType,
@@ -127,7 +127,7 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
 
     /// `V(b)`, averaged over the file's group if `symmetric`, else the raw output.
     pub fn value(&mut self, belief: &Belief<'_, T>, symmetric: bool) -> Result<f32, PolicyError> {
-        self.check_belief(belief)?;
+        check_grid(belief, &self.lik)?;
         let group = if symmetric {
             self.net.symmetry()
         } else {
@@ -148,7 +148,7 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
 
     /// `Q(a)` for every action (see the module docs), lowest is best.
     pub fn q_values(&mut self, belief: &Belief<'_, T>) -> Result<[f64; 4], PolicyError> {
-        self.check_belief(belief)?;
+        check_grid(belief, &self.lik)?;
         let grid = belief.grid();
         let (cells, ny) = (grid.cells(), usize::from(grid.ny()));
         let hit_values = self.lik.hit_values();
@@ -197,15 +197,6 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
         }
         self.last_q = q;
         Ok(q)
-    }
-
-    fn check_belief(&self, belief: &Belief<'_, T>) -> Result<(), PolicyError> {
-        if belief.grid() != self.lik.grid() {
-            return Err(PolicyError::Belief(
-                crate::belief::BeliefError::GridMismatch,
-            ));
-        }
-        Ok(())
     }
 
     fn buffers(&mut self, slots: usize, copies: usize) -> Buffers<'_> {
