@@ -45,21 +45,31 @@ pub struct LoadedFile {
     pub file: PolicyFile<'static>,
     /// Its name, for reports: the file name.
     pub name: String,
+    /// The file's bytes (what `file` views).
+    pub bytes: &'static [u8],
 }
 
 impl PolicySpec {
     /// The policy in the file at `path`, which must have been made for `case`.
     pub fn from_file(path: &Path, case: &Case) -> Result<PolicySpec> {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let name = path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        Self::from_bytes(bytes, name, case)
+            .with_context(|| format!("loading policy file {}", path.display()))
+    }
+
+    /// The policy in the policy-file `bytes` called `name` (e.g. carried in a recording), which
+    /// must have been made for `case`.
+    pub fn from_bytes(bytes: Vec<u8>, name: String, case: &Case) -> Result<PolicySpec> {
         // Leaked on purpose: the policy is used until the process exits, by every thread.
         let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-        let file = PolicyFile::parse(bytes)
-            .map_err(anyhow::Error::msg)
-            .with_context(|| format!("loading policy file {}", path.display()))?;
+        let file = PolicyFile::parse(bytes).map_err(anyhow::Error::msg)?;
         if !file.header().case.matches(case) {
             bail!(
-                "policy file {} was made for another case than the one given: {}; the case given is {}",
-                path.display(),
+                "policy file {name} was made for another case than the one given: {}; the case given is {}",
                 describe_case(file.case()),
                 describe_case(case)
             );
@@ -68,17 +78,13 @@ impl PolicySpec {
         let scratch = FilePolicy::<f64>::scratch_len(&file).saturating_mul(4);
         if scratch > MAX_SCRATCH_BYTES {
             bail!(
-                "policy file {} needs {scratch} bytes of scratch per decision (at most {MAX_SCRATCH_BYTES})",
-                path.display()
+                "policy file {name} needs {scratch} bytes of scratch per decision (at most {MAX_SCRATCH_BYTES})"
             );
         }
-        let name = path.file_name().map_or_else(
-            || path.display().to_string(),
-            |n| n.to_string_lossy().into_owned(),
-        );
         Ok(PolicySpec::File(Box::leak(Box::new(LoadedFile {
             file,
             name,
+            bytes,
         }))))
     }
 

@@ -1,0 +1,395 @@
+//! Sensor readings to hits.
+//!
+//! The model's observation is a hit count `h ∈ {0..H-1}` per sniff: the number of odor
+//! encounters while the robot stands in a cell (paper, section 2; `H` is the policy's number of
+//! hit values, the last one lumping `h >= H-1`). A real sensor gives a stream of concentration
+//! readings instead. Over one sniff window (`window_s` seconds from the first reading after the
+//! robot stops) the readings become one count:
+//!
+//! - `count` (default): the number of readings above `threshold_ppm`, as MAPIRlab's source
+//!   localisation counts detections (its default threshold is 0.1 ppm);
+//! - `mean`: `floor(mean / quantum_ppm)`, the window's mean concentration quantised;
+//!
+//! either clipped to `H-1`. A window whose mean reaches `found_ppm` means the robot stands at
+//! the source: the search ends there.
+//!
+//! Readings are converted to ppm as MAPIRlab does: `UNITS_PPM` as is, `UNITS_PPB / 1000`,
+//! `UNITS_OHM` (metal-oxide) as `(raw / 50000 / calib_a)^(1 / calib_b)`. `std_msgs/Float32`
+//! readings are taken as ppm. Anything that cannot be a concentration is rejected and counted,
+//! never fed to the belief.
+
+use serde::{Deserialize, Serialize};
+
+use crate::msgs::{GasSensor, Header, Time, units};
+
+/// How a window's readings become a hit count.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum HitRule {
+    /// Readings above `threshold_ppm`.
+    Count,
+    /// `floor(mean / quantum_ppm)`.
+    Mean,
+}
+
+/// The hit-mapping parameters (units in the names).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct HitConfig {
+    /// Sniff window length, seconds, from the first reading after the robot stopped.
+    pub window_s: f64,
+    /// Fewest valid readings a window needs; a shorter window is extended until it has them.
+    pub min_readings: u32,
+    /// How readings become hits.
+    pub rule: HitRule,
+    /// `count`: a reading above this many ppm is a hit.
+    pub threshold_ppm: f64,
+    /// `mean`: ppm per hit.
+    pub quantum_ppm: f64,
+    /// A window mean at or above this many ppm means the source is here.
+    pub found_ppm: f64,
+    /// If not empty, GasSensor readings must carry this `header.frame_id`.
+    pub sensor_frame: String,
+}
+
+impl Default for HitConfig {
+    fn default() -> Self {
+        HitConfig {
+            window_s: 2.0,
+            min_readings: 1,
+            rule: HitRule::Count,
+            threshold_ppm: 0.1,
+            quantum_ppm: 0.1,
+            found_ppm: 100.0,
+            sensor_frame: String::new(),
+        }
+    }
+}
+
+impl HitConfig {
+    /// Checks the parameters.
+    pub fn validate(&self) -> anyhow::Result<()> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        anyhow::ensure!(
+            positive(self.window_s),
+            "sniff window must be > 0 s, got {}",
+            self.window_s
+        );
+        anyhow::ensure!(self.min_readings >= 1, "min_readings must be >= 1");
+        anyhow::ensure!(
+            self.threshold_ppm.is_finite() && self.threshold_ppm >= 0.0,
+            "threshold must be a finite, non-negative ppm value"
+        );
+        anyhow::ensure!(positive(self.quantum_ppm), "quantum must be > 0 ppm");
+        anyhow::ensure!(
+            self.found_ppm > self.threshold_ppm && !self.found_ppm.is_nan(),
+            "found concentration ({} ppm) must exceed the hit threshold ({} ppm)",
+            self.found_ppm,
+            self.threshold_ppm
+        );
+        Ok(())
+    }
+}
+
+/// Why a reading was rejected.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Rejection {
+    /// NaN or infinite.
+    NonFinite,
+    /// A negative concentration.
+    Negative,
+    /// Units that are not a concentration (volts, amperes, ppm·m, unknown).
+    Units,
+    /// A metal-oxide reading whose calibration cannot be applied.
+    Calibration,
+    /// Stamped before the last accepted reading.
+    StampBackwards,
+    /// Another frame than the configured sensor frame.
+    WrongFrame,
+}
+
+/// Counts of rejected inputs, by reason (published in the status, persisted across restarts).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Counters {
+    /// Readings accepted into a window.
+    pub accepted: u64,
+    /// Valid readings outside a sniff window (while moving, stalled or finished).
+    pub ignored: u64,
+    /// NaN or infinite readings.
+    pub non_finite: u64,
+    /// Negative concentrations.
+    pub negative: u64,
+    /// Readings in units that are not a concentration.
+    pub units: u64,
+    /// Unusable metal-oxide calibrations.
+    pub calibration: u64,
+    /// Readings stamped before the previous one.
+    pub stamp_backwards: u64,
+    /// Readings from another frame.
+    pub wrong_frame: u64,
+    /// Pose or odometry messages rejected (frame, non-finite, off the grid, stamp).
+    pub pose_rejected: u64,
+    /// Payloads that did not decode.
+    pub malformed: u64,
+    /// Observations impossible under the belief.
+    pub impossible: u64,
+    /// Times the sensor went silent for longer than the stall timeout.
+    pub stalls: u64,
+}
+
+impl Counters {
+    /// Books one rejection.
+    pub fn reject(&mut self, why: Rejection) {
+        let slot = match why {
+            Rejection::NonFinite => &mut self.non_finite,
+            Rejection::Negative => &mut self.negative,
+            Rejection::Units => &mut self.units,
+            Rejection::Calibration => &mut self.calibration,
+            Rejection::StampBackwards => &mut self.stamp_backwards,
+            Rejection::WrongFrame => &mut self.wrong_frame,
+        };
+        *slot += 1;
+    }
+
+    /// All rejected sensor readings.
+    pub fn rejected_readings(&self) -> u64 {
+        self.non_finite
+            + self.negative
+            + self.units
+            + self.calibration
+            + self.stamp_backwards
+            + self.wrong_frame
+    }
+}
+
+/// A GasSensor reading in ppm, or why it is not one.
+pub fn gas_sensor_ppm(msg: &GasSensor) -> Result<f64, Rejection> {
+    if !msg.raw.is_finite() {
+        return Err(Rejection::NonFinite);
+    }
+    let ppm = match msg.raw_units {
+        units::PPM => msg.raw,
+        units::PPB => msg.raw / 1000.0,
+        units::OHM => {
+            let (a, b) = (msg.calib_a, msg.calib_b);
+            if !(a.is_finite() && b.is_finite() && a > 0.0 && b != 0.0) || msg.raw <= 0.0 {
+                return Err(Rejection::Calibration);
+            }
+            (msg.raw / 50_000.0 / a).powf(1.0 / b)
+        }
+        _ => return Err(Rejection::Units),
+    };
+    if !ppm.is_finite() {
+        return Err(Rejection::NonFinite);
+    }
+    if ppm < 0.0 {
+        return Err(Rejection::Negative);
+    }
+    Ok(ppm)
+}
+
+/// A Float32 reading (ppm), or why it is not one.
+pub fn float_ppm(value: f32) -> Result<f64, Rejection> {
+    let ppm = f64::from(value);
+    if !ppm.is_finite() {
+        return Err(Rejection::NonFinite);
+    }
+    if ppm < 0.0 {
+        return Err(Rejection::Negative);
+    }
+    Ok(ppm)
+}
+
+/// Header checks: the sensor frame, and stamps that never go backwards (a zero stamp, which
+/// drivers use for "unstamped", is not compared).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct StampGuard {
+    last: Option<Time>,
+}
+
+impl StampGuard {
+    /// Accepts `header` (and remembers its stamp) or says why not.
+    pub fn check(&mut self, header: &Header, frame: &str) -> Result<(), Rejection> {
+        if !frame.is_empty() && header.frame_id != frame {
+            return Err(Rejection::WrongFrame);
+        }
+        if header.stamp == Time::default() {
+            return Ok(());
+        }
+        if self.last.is_some_and(|last| header.stamp < last) {
+            return Err(Rejection::StampBackwards);
+        }
+        self.last = Some(header.stamp);
+        Ok(())
+    }
+}
+
+/// What one sniff window measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Sniff {
+    /// No source here: this many hits (already clipped to the model's range).
+    Hits(usize),
+    /// The window's mean reached `found_ppm`.
+    Found,
+}
+
+/// One sniff window's readings (ppm).
+#[derive(Clone, Debug, Default)]
+pub struct Window {
+    /// When the first reading arrived, ns.
+    pub opened_ns: Option<u64>,
+    readings: Vec<f64>,
+}
+
+impl Window {
+    /// Adds a valid reading received at `now_ns`.
+    pub fn push(&mut self, now_ns: u64, ppm: f64) {
+        self.opened_ns.get_or_insert(now_ns);
+        self.readings.push(ppm);
+    }
+
+    /// Readings so far.
+    pub fn len(&self) -> usize {
+        self.readings.len()
+    }
+
+    /// Whether no reading arrived yet.
+    pub fn is_empty(&self) -> bool {
+        self.readings.is_empty()
+    }
+
+    /// The mean concentration, ppm (0 for an empty window).
+    pub fn mean_ppm(&self) -> f64 {
+        if self.readings.is_empty() {
+            return 0.0;
+        }
+        self.readings.iter().sum::<f64>() / self.readings.len() as f64
+    }
+
+    /// The window's observation under `config`, for a model with `hit_values` hit values.
+    pub fn sniff(&self, config: &HitConfig, hit_values: usize) -> Sniff {
+        let mean = self.mean_ppm();
+        if mean >= config.found_ppm {
+            return Sniff::Found;
+        }
+        let raw = match config.rule {
+            HitRule::Count => self
+                .readings
+                .iter()
+                .filter(|&&c| c > config.threshold_ppm)
+                .count(),
+            // The mean is finite and non-negative (every reading is), and below found_ppm.
+            HitRule::Mean => (mean / config.quantum_ppm).floor().min(usize::MAX as f64) as usize,
+        };
+        Sniff::Hits(raw.min(hit_values.saturating_sub(1)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gas(raw: f64, raw_units: u8) -> GasSensor {
+        GasSensor {
+            raw,
+            raw_units,
+            calib_a: 1.0,
+            calib_b: 1.0,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn units_convert_as_mapirlab_does() {
+        assert_eq!(gas_sensor_ppm(&gas(2.5, units::PPM)), Ok(2.5));
+        assert_eq!(gas_sensor_ppm(&gas(2500.0, units::PPB)), Ok(2.5));
+        let mut mox = gas(100_000.0, units::OHM);
+        mox.calib_a = 0.5;
+        mox.calib_b = 2.0;
+        // (100000 / 50000 / 0.5)^(1/2) = 2
+        assert!((gas_sensor_ppm(&mox).unwrap() - 2.0).abs() < 1e-12);
+        assert_eq!(
+            gas_sensor_ppm(&gas(1.0, units::VOLT)),
+            Err(Rejection::Units)
+        );
+        assert_eq!(gas_sensor_ppm(&gas(1.0, 0)), Err(Rejection::Units));
+    }
+
+    #[test]
+    fn bad_readings_are_rejected_with_their_reason() {
+        assert_eq!(
+            gas_sensor_ppm(&gas(f64::NAN, units::PPM)),
+            Err(Rejection::NonFinite)
+        );
+        assert_eq!(
+            gas_sensor_ppm(&gas(f64::INFINITY, units::PPM)),
+            Err(Rejection::NonFinite)
+        );
+        assert_eq!(
+            gas_sensor_ppm(&gas(-0.1, units::PPM)),
+            Err(Rejection::Negative)
+        );
+        let mut mox = gas(100.0, units::OHM);
+        mox.calib_a = 0.0;
+        assert_eq!(gas_sensor_ppm(&mox), Err(Rejection::Calibration));
+        assert_eq!(
+            gas_sensor_ppm(&gas(-5.0, units::OHM)),
+            Err(Rejection::Calibration)
+        );
+        assert_eq!(float_ppm(f32::NAN), Err(Rejection::NonFinite));
+        assert_eq!(float_ppm(-1.0), Err(Rejection::Negative));
+    }
+
+    #[test]
+    fn stamps_must_not_go_backwards_and_frames_must_match() {
+        let mut guard = StampGuard::default();
+        let h = |sec, frame: &str| Header {
+            stamp: Time { sec, nanosec: 0 },
+            frame_id: frame.into(),
+        };
+        assert_eq!(guard.check(&h(5, "pid"), "pid"), Ok(()));
+        assert_eq!(guard.check(&h(5, "pid"), "pid"), Ok(()));
+        assert_eq!(
+            guard.check(&h(4, "pid"), "pid"),
+            Err(Rejection::StampBackwards)
+        );
+        assert_eq!(guard.check(&h(6, "mox"), "pid"), Err(Rejection::WrongFrame));
+        assert_eq!(guard.check(&h(0, "pid"), "pid"), Ok(()), "unstamped");
+        assert_eq!(guard.check(&h(6, "any"), ""), Ok(()), "no frame configured");
+    }
+
+    #[test]
+    fn windows_count_hits_clip_them_and_detect_the_source() {
+        let config = HitConfig::default();
+        let mut w = Window::default();
+        for (i, c) in [0.0, 0.5, 0.05, 1.0, 0.2].into_iter().enumerate() {
+            w.push(i as u64, c);
+        }
+        assert_eq!(w.opened_ns, Some(0));
+        assert_eq!(w.sniff(&config, 8), Sniff::Hits(3));
+        assert_eq!(w.sniff(&config, 3), Sniff::Hits(2), "clipped to H-1");
+        let mean = HitConfig {
+            rule: HitRule::Mean,
+            quantum_ppm: 0.1,
+            ..config.clone()
+        };
+        // mean 0.35 ppm -> 3 quanta
+        assert_eq!(w.sniff(&mean, 8), Sniff::Hits(3));
+        w.push(9, 1000.0);
+        assert_eq!(w.sniff(&config, 3), Sniff::Found);
+    }
+
+    #[test]
+    fn configs_are_checked() {
+        assert!(HitConfig::default().validate().is_ok());
+        let bad = HitConfig {
+            window_s: f64::NAN,
+            ..Default::default()
+        };
+        assert!(bad.validate().is_err());
+        let bad = HitConfig {
+            found_ppm: 0.01,
+            ..Default::default()
+        };
+        assert!(bad.validate().is_err());
+    }
+}

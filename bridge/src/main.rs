@@ -1,0 +1,544 @@
+//! `plume-bridge`: run plume's search as a ROS 2 node, replay recordings, simulate searches.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context as _, Result, bail};
+use clap::{Args, Parser, Subcommand};
+use plume_bridge::geometry::GridFrame;
+use plume_bridge::hits::{HitConfig, HitRule};
+use plume_bridge::logic::{Bridge, BridgeConfig, End, PositionSource, SavedState, resolve_policy};
+use plume_bridge::mcap_io::{Session, Topics};
+use plume_bridge::node::{LiveOptions, LiveReport, Network, domain_from_env, run_live};
+use plume_bridge::replay::{Fallback, replay};
+use plume_bridge::sim::{Faults, RobotOptions, run_robot};
+
+#[derive(Parser)]
+#[command(
+    name = "plume-bridge",
+    version,
+    about = "plume's ROS 2 bridge: odor sensor messages to hits, the runtime's policy to move commands"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the search as a ROS 2 node.
+    Run(RunArgs),
+    /// Replay a recording without DDS; exits non-zero at the first divergent command.
+    Replay(ReplayArgs),
+    /// Closed-loop simulation: a virtual robot and the bridge over DDS on loopback.
+    Sim(SimArgs),
+    /// Print latency and replay-speed figures.
+    Bench(BenchArgs),
+}
+
+/// The search: case, policy and the bridge's parameters.
+#[derive(Args, Clone)]
+struct SearchArgs {
+    /// Case name (as in `plume eval`).
+    #[arg(long, default_value = "isotropic-small")]
+    case: String,
+    /// Heuristic policy.
+    #[arg(long, default_value = "infotaxis", conflicts_with = "policy_file")]
+    policy: String,
+    /// Policy file (value network or alpha vectors).
+    #[arg(long)]
+    policy_file: Option<PathBuf>,
+    /// Seed of randomised policies and of the simulation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Sniff window, s.
+    #[arg(long)]
+    window_s: Option<f64>,
+    /// Fewest readings per window.
+    #[arg(long, default_value_t = 1)]
+    min_readings: u32,
+    /// How readings become hits.
+    #[arg(long, value_enum, default_value = "count")]
+    hit_rule: HitRule,
+    /// `count`: a reading above this is a hit, ppm.
+    #[arg(long, default_value_t = 0.1)]
+    threshold_ppm: f64,
+    /// `mean`: ppm per hit.
+    #[arg(long, default_value_t = 0.1)]
+    quantum_ppm: f64,
+    /// A window mean at or above this means the source is here, ppm.
+    #[arg(long, default_value_t = 100.0)]
+    found_ppm: f64,
+    /// Required GasSensor frame_id (empty: any).
+    #[arg(long)]
+    sensor_frame: Option<String>,
+    /// Cell side, m.
+    #[arg(long, default_value_t = 1.0)]
+    cell_size_m: f64,
+    /// Map x of cell (0, 0)'s centre, m.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    origin_x_m: f64,
+    /// Map y of cell (0, 0)'s centre, m.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    origin_y_m: f64,
+    /// Grid x axis angle in the map, rad.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    grid_yaw_rad: f64,
+    /// Map frame id.
+    #[arg(long, default_value = "map")]
+    map_frame: String,
+    /// Where the robot's cell comes from.
+    #[arg(long, value_enum, default_value = "dead-reckoning")]
+    position: PositionSource,
+    /// Move speed, m/s.
+    #[arg(long)]
+    speed_m_s: Option<f64>,
+    /// Stop the robot after this long without sensor data, s.
+    #[arg(long)]
+    stall_timeout_s: Option<f64>,
+    /// Status heartbeat period, s.
+    #[arg(long, default_value_t = 1.0)]
+    status_period_s: f64,
+    /// Do not publish goal poses.
+    #[arg(long)]
+    no_goal: bool,
+    #[command(flatten)]
+    topics: TopicArgs,
+}
+
+#[derive(Args, Clone)]
+struct TopicArgs {
+    /// GasSensor topic.
+    #[arg(long, default_value = "/PID/Sensor_reading")]
+    gas_topic: String,
+    /// Float32 concentration topic (ppm).
+    #[arg(long, default_value = "/odor")]
+    concentration_topic: String,
+    /// PoseStamped topic.
+    #[arg(long, default_value = "/pose")]
+    pose_topic: String,
+    /// Odometry topic.
+    #[arg(long, default_value = "/odom")]
+    odom_topic: String,
+    /// Twist command topic.
+    #[arg(long, default_value = "/cmd_vel")]
+    cmd_vel_topic: String,
+    /// Goal pose topic.
+    #[arg(long, default_value = "/plume/goal")]
+    goal_topic: String,
+    /// Status topic.
+    #[arg(long, default_value = "/plume/status")]
+    status_topic: String,
+    /// Belief (OccupancyGrid) topic.
+    #[arg(long, default_value = "/plume/belief")]
+    belief_topic: String,
+}
+
+impl TopicArgs {
+    fn topics(&self) -> Topics {
+        Topics {
+            gas: self.gas_topic.clone(),
+            concentration: self.concentration_topic.clone(),
+            pose: self.pose_topic.clone(),
+            odometry: self.odom_topic.clone(),
+            cmd_vel: self.cmd_vel_topic.clone(),
+            goal: self.goal_topic.clone(),
+            status: self.status_topic.clone(),
+            belief: self.belief_topic.clone(),
+        }
+    }
+}
+
+/// Defaults that differ between a real robot and the (faster than real time) simulation.
+struct Pace {
+    window_s: f64,
+    speed_m_s: f64,
+    stall_timeout_s: f64,
+    sensor_frame: &'static str,
+}
+
+const ROBOT_PACE: Pace = Pace {
+    window_s: 2.0,
+    speed_m_s: 0.5,
+    stall_timeout_s: 5.0,
+    sensor_frame: "",
+};
+
+const SIM_PACE: Pace = Pace {
+    window_s: 0.2,
+    speed_m_s: 10.0,
+    stall_timeout_s: 0.5,
+    sensor_frame: "pid_link",
+};
+
+impl SearchArgs {
+    fn config(&self, pace: &Pace) -> Result<(BridgeConfig, Option<Vec<u8>>)> {
+        let (policy, bytes) = match &self.policy_file {
+            Some(path) => {
+                let bytes =
+                    std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+                let name = path.file_name().map_or_else(
+                    || path.display().to_string(),
+                    |n| n.to_string_lossy().into_owned(),
+                );
+                (name, Some(bytes))
+            }
+            None => (self.policy.clone(), None),
+        };
+        let config = BridgeConfig {
+            case: self.case.clone(),
+            policy,
+            seed: self.seed,
+            hits: HitConfig {
+                window_s: self.window_s.unwrap_or(pace.window_s),
+                min_readings: self.min_readings,
+                rule: self.hit_rule,
+                threshold_ppm: self.threshold_ppm,
+                quantum_ppm: self.quantum_ppm,
+                found_ppm: self.found_ppm,
+                sensor_frame: self
+                    .sensor_frame
+                    .clone()
+                    .unwrap_or_else(|| pace.sensor_frame.to_owned()),
+            },
+            frame: GridFrame {
+                cell_size_m: self.cell_size_m,
+                origin_x_m: self.origin_x_m,
+                origin_y_m: self.origin_y_m,
+                yaw_rad: self.grid_yaw_rad,
+            },
+            map_frame: self.map_frame.clone(),
+            position: self.position,
+            speed_m_s: self.speed_m_s.unwrap_or(pace.speed_m_s),
+            move_timeout_factor: 4.0,
+            stall_timeout_s: self.stall_timeout_s.unwrap_or(pace.stall_timeout_s),
+            status_period_s: self.status_period_s,
+            publish_goal: !self.no_goal,
+        };
+        config.validate()?;
+        Ok((config, bytes))
+    }
+}
+
+#[derive(Args)]
+struct RunArgs {
+    #[command(flatten)]
+    search: SearchArgs,
+    /// DDS interfaces: ROS 2's default (all) or loopback only.
+    #[arg(long, value_enum, default_value = "default")]
+    network: Network,
+    /// ROS domain (default: ROS_DOMAIN_ID, else 0).
+    #[arg(long)]
+    domain: Option<u16>,
+    /// Record every message in and out.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Persist the search here after every step.
+    #[arg(long)]
+    state: Option<PathBuf>,
+    /// Continue the search saved in `--state`.
+    #[arg(long, requires = "state")]
+    resume: bool,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    max_seconds: Option<f64>,
+    /// Stop after this many input messages.
+    #[arg(long)]
+    max_inputs: Option<u64>,
+    /// Print each step.
+    #[arg(long, short)]
+    verbose: bool,
+}
+
+#[derive(Args)]
+struct ReplayArgs {
+    /// The recording.
+    file: PathBuf,
+    /// For a recording without plume's metadata: the search to run it with.
+    #[command(flatten)]
+    search: SearchArgs,
+    /// Print the report as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args)]
+struct SimArgs {
+    #[command(flatten)]
+    search: SearchArgs,
+    /// Record the bridge's messages in and out.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Virtual sensor rate, Hz.
+    #[arg(long, default_value_t = 100.0)]
+    rate_hz: f64,
+    /// Faults to inject: nan, negative, out-of-order, wrong-frame, dropout, all.
+    #[arg(long, default_value = "")]
+    faults: String,
+    /// Give up after this many seconds.
+    #[arg(long, default_value_t = 120.0)]
+    max_seconds: f64,
+    /// ROS domain (the simulation is loopback-only whatever the domain).
+    #[arg(long, default_value_t = 0)]
+    domain: u16,
+}
+
+#[derive(Args)]
+struct BenchArgs {
+    /// Recording to replay for the replay-speed figure.
+    #[arg(long, default_value = "fixtures/sessions/sim-isotropic-small.mcap")]
+    session: PathBuf,
+    /// Repetitions.
+    #[arg(long, default_value_t = 20)]
+    repeat: u32,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(args) => cmd_run(args),
+        Command::Replay(args) => cmd_replay(args),
+        Command::Sim(args) => cmd_sim(args),
+        Command::Bench(args) => plume_bridge::bench::run(&args.session, args.repeat),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("plume-bridge: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn print_end(report: &LiveReport) -> ExitCode {
+    match &report.end {
+        Some(end @ End::Found { .. }) => {
+            println!("{end}");
+            ExitCode::SUCCESS
+        }
+        Some(end @ End::GaveUp { .. }) => {
+            println!("{end}");
+            ExitCode::from(1)
+        }
+        None => {
+            println!("stopped after {} steps, source not found", report.steps);
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn print_counters(c: &plume_bridge::hits::Counters) {
+    println!(
+        "readings: {} accepted, {} ignored while moving; rejected: {} non-finite, {} negative, {} units, {} calibration, {} stamp backwards, {} wrong frame; {} poses rejected; {} malformed; {} impossible observations; {} stalls",
+        c.accepted,
+        c.ignored,
+        c.non_finite,
+        c.negative,
+        c.units,
+        c.calibration,
+        c.stamp_backwards,
+        c.wrong_frame,
+        c.pose_rejected,
+        c.malformed,
+        c.impossible,
+        c.stalls
+    );
+}
+
+fn cmd_run(args: RunArgs) -> Result<ExitCode> {
+    let (config, policy_bytes) = args.search.config(&ROBOT_PACE)?;
+    let policy = resolve_policy(&config.case, &config.policy, policy_bytes.clone())?;
+    let mut resume_bytes = None;
+    if let Some(path) = &args.state {
+        if args.resume {
+            let bytes =
+                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+            SavedState::decode(&bytes).with_context(|| format!("loading {}", path.display()))?;
+            resume_bytes = Some(bytes);
+        } else if path.exists() {
+            bail!(
+                "{} holds a saved search: pass --resume to continue it, or remove it to start anew",
+                path.display()
+            );
+        }
+    }
+    let resume = resume_bytes
+        .as_deref()
+        .map(SavedState::decode)
+        .transpose()?;
+    let bridge = Bridge::new(config, policy, resume)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let opts = LiveOptions {
+        domain: args.domain.map_or_else(domain_from_env, Ok)?,
+        network: args.network,
+        topics: args.search.topics.topics(),
+        record: args.record,
+        state_file: args.state,
+        max_duration: args.max_seconds.map(Duration::from_secs_f64),
+        max_inputs: args.max_inputs,
+        wait_for_subscriber: None,
+        stop: Some(stop),
+        verbose: args.verbose,
+    };
+    let report = run_live(
+        bridge,
+        policy_bytes.as_deref(),
+        resume_bytes.as_deref(),
+        &opts,
+    )?;
+    print_counters(&report.counters);
+    Ok(print_end(&report))
+}
+
+fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
+    let session = Session::read_file(&args.file)?;
+    let fallback = if session.info.is_none() {
+        let (config, policy_file) = args.search.config(&ROBOT_PACE)?;
+        eprintln!(
+            "{}: no plume metadata; replaying with --case {} --policy {} (no recorded commands to compare)",
+            args.file.display(),
+            config.case,
+            config.policy
+        );
+        Some(Fallback {
+            config,
+            topics: args.search.topics.topics(),
+            policy_file,
+        })
+    } else {
+        None
+    };
+    let report = replay(&session, fallback.as_ref())
+        .with_context(|| format!("replaying {}", args.file.display()))?;
+    let speed = report.recorded_s / report.wall_s.max(1e-9);
+    if args.json {
+        let end = report.end.as_ref().map(|e| e.to_string());
+        println!(
+            "{}",
+            serde_json::json!({
+                "inputs": report.inputs,
+                "commands_compared": report.commands_compared,
+                "compared": report.compared,
+                "outputs": report.outputs,
+                "steps": report.steps,
+                "end": end,
+                "recorded_s": report.recorded_s,
+                "wall_s": report.wall_s,
+                "speed_x_real_time": speed,
+                "skipped": report.skipped,
+            })
+        );
+    } else {
+        println!(
+            "replayed {} inputs: {} commands {}, {} steps; {}",
+            report.inputs,
+            report.commands_compared,
+            if report.compared {
+                "identical to the recording"
+            } else {
+                "emitted (nothing recorded to compare)"
+            },
+            report.steps,
+            report
+                .end
+                .as_ref()
+                .map_or_else(|| "search not finished".to_owned(), |e| e.to_string())
+        );
+        println!(
+            "{:.2} s recorded replayed in {:.4} s ({:.0}x real time); {} messages skipped",
+            report.recorded_s, report.wall_s, speed, report.skipped
+        );
+        print_counters(&report.counters);
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
+    let (config, policy_bytes) = args.search.config(&SIM_PACE)?;
+    anyhow::ensure!(
+        config.position == PositionSource::DeadReckoning,
+        "the simulated robot reports no pose: use --position dead-reckoning"
+    );
+    anyhow::ensure!(
+        args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 10_000.0,
+        "sensor rate must be in (0, 10000] Hz"
+    );
+    let policy = resolve_policy(&config.case, &config.policy, policy_bytes.clone())?;
+    let case = plume_trainer::cases::case_by_name(&config.case)?;
+    let topics = args.search.topics.topics();
+    let robot = RobotOptions {
+        case,
+        seed: config.seed,
+        frame: config.frame,
+        rate_hz: args.rate_hz,
+        readings_per_window: config.hits.window_s * args.rate_hz,
+        sensor_frame: if config.hits.sensor_frame.is_empty() {
+            "pid_link".to_owned()
+        } else {
+            config.hits.sensor_frame.clone()
+        },
+        gas_topic: topics.gas.clone(),
+        cmd_topic: topics.cmd_vel.clone(),
+        domain: args.domain,
+        faults: Faults::parse(&args.faults)?,
+        stall_timeout_s: config.stall_timeout_s,
+    };
+    let source = plume_bridge::sim::draw_source(&case, config.seed)?;
+    println!(
+        "sim: {} with {}, seed {}; source hidden at {source}, robot starts at {}",
+        config.case,
+        config.policy,
+        config.seed,
+        case.start()
+    );
+    let limit = Duration::from_secs_f64(args.max_seconds);
+    let stop = Arc::new(AtomicBool::new(false));
+    let robot_thread = {
+        let stop = stop.clone();
+        std::thread::spawn(move || run_robot(&robot, stop, limit + Duration::from_secs(5)))
+    };
+    let bridge = Bridge::new(config, policy, None)?;
+    let opts = LiveOptions {
+        domain: args.domain,
+        network: Network::Loopback,
+        topics,
+        record: args.record.clone(),
+        state_file: None,
+        max_duration: Some(limit),
+        max_inputs: None,
+        wait_for_subscriber: Some(Duration::from_secs(20)),
+        stop: None,
+        verbose: true,
+    };
+    let report = run_live(bridge, policy_bytes.as_deref(), None, &opts);
+    stop.store(true, Ordering::Relaxed);
+    let robot = robot_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the virtual robot panicked"))??;
+    let report = report?;
+    print_counters(&report.counters);
+    println!(
+        "robot: {} readings published, {} twists received, ends at {}",
+        robot.published,
+        robot.twists,
+        robot
+            .final_cell
+            .map_or_else(|| "off the grid".to_owned(), |c| c.to_string())
+    );
+    if let Some(path) = &args.record {
+        println!("recorded {}", path.display());
+    }
+    let code = print_end(&report);
+    if let Some(End::Found { cell, .. }) = &report.end
+        && *cell != robot.source
+    {
+        bail!(
+            "the bridge says found at {cell} but the source is at {}",
+            robot.source
+        );
+    }
+    Ok(code)
+}

@@ -1,0 +1,309 @@
+//! MCAP recording and reading, in rosbag2's conventions: profile `ros2`, message encoding
+//! `cdr`, schemas `ros2msg` with full definitions, so Foxglove, `rosbags` and
+//! `mcap-ros2-support` read the files.
+//!
+//! A plume recording also carries what a replay needs to run exactly as the live run did:
+//! a metadata record `plume.session` (the bridge's parameters and topics, as JSON), the policy
+//! file as attachment `policy.plume` when one was used, and the restored state as attachment
+//! `resume.state` when the run continued a saved search. Messages are written unchunked and
+//! flushed after every step, so that a recording cut short by a crash keeps all but its last
+//! few messages.
+
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+
+use anyhow::{Context as _, Result};
+use mcap::read::{ChunkFlattener, Options};
+use mcap::records::{MessageHeader, Metadata, Record};
+use serde::{Deserialize, Serialize};
+
+use crate::logic::BridgeConfig;
+use crate::msgs::RosMessage;
+
+/// The ROS topics the bridge uses.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Topics {
+    /// `olfaction_msgs/GasSensor` readings in.
+    pub gas: String,
+    /// `std_msgs/Float32` concentrations (ppm) in.
+    pub concentration: String,
+    /// `geometry_msgs/PoseStamped` in.
+    pub pose: String,
+    /// `nav_msgs/Odometry` in.
+    pub odometry: String,
+    /// `geometry_msgs/Twist` out.
+    pub cmd_vel: String,
+    /// `geometry_msgs/PoseStamped` goals out.
+    pub goal: String,
+    /// `diagnostic_msgs/DiagnosticStatus` out.
+    pub status: String,
+    /// `nav_msgs/OccupancyGrid` belief out.
+    pub belief: String,
+}
+
+impl Default for Topics {
+    fn default() -> Self {
+        Topics {
+            gas: "/PID/Sensor_reading".into(),
+            concentration: "/odor".into(),
+            pose: "/pose".into(),
+            odometry: "/odom".into(),
+            cmd_vel: "/cmd_vel".into(),
+            goal: "/plume/goal".into(),
+            status: "/plume/status".into(),
+            belief: "/plume/belief".into(),
+        }
+    }
+}
+
+/// What a replay needs besides the messages.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SessionInfo {
+    /// The bridge's parameters.
+    pub config: BridgeConfig,
+    /// The topics.
+    pub topics: Topics,
+    /// The logical time the search started, ns.
+    pub start_ns: u64,
+    /// plume-bridge's version that recorded it.
+    pub recorder: String,
+}
+
+/// The metadata record's name.
+pub const SESSION_METADATA: &str = "plume.session";
+/// The policy file attachment's name.
+pub const POLICY_ATTACHMENT: &str = "policy.plume";
+/// The restored-state attachment's name.
+pub const RESUME_ATTACHMENT: &str = "resume.state";
+
+/// Writes a session as it happens.
+pub struct Recorder {
+    writer: mcap::Writer<BufWriter<File>>,
+    channels: HashMap<String, u16>,
+    schemas: HashMap<String, u16>,
+    sequence: u32,
+}
+
+impl Recorder {
+    /// Creates `path` and writes the session's metadata and attachments.
+    pub fn create(
+        path: &Path,
+        info: &SessionInfo,
+        policy_file: Option<&[u8]>,
+        resume_state: Option<&[u8]>,
+    ) -> Result<Recorder> {
+        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let mut writer = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(format!("plume-bridge {}", env!("CARGO_PKG_VERSION")))
+            .use_chunks(false)
+            .create(BufWriter::new(file))?;
+        let mut metadata = BTreeMap::new();
+        metadata.insert("session".to_owned(), serde_json::to_string(info)?);
+        writer.write_metadata(&Metadata {
+            name: SESSION_METADATA.to_owned(),
+            metadata,
+        })?;
+        for (name, bytes) in [
+            (POLICY_ATTACHMENT, policy_file),
+            (RESUME_ATTACHMENT, resume_state),
+        ] {
+            if let Some(bytes) = bytes {
+                writer.attach(&mcap::Attachment {
+                    log_time: info.start_ns,
+                    create_time: info.start_ns,
+                    name: name.to_owned(),
+                    media_type: "application/octet-stream".to_owned(),
+                    data: bytes.into(),
+                })?;
+            }
+        }
+        Ok(Recorder {
+            writer,
+            channels: HashMap::new(),
+            schemas: HashMap::new(),
+            sequence: 0,
+        })
+    }
+
+    /// Records `message` on `topic` at `time_ns`.
+    pub fn record<M: RosMessage>(&mut self, topic: &str, time_ns: u64, message: &M) -> Result<()> {
+        let payload = crate::msgs::encode(message)?;
+        self.record_payload::<M>(topic, time_ns, &payload)
+    }
+
+    /// Records an already encoded `payload` of type `M`.
+    pub fn record_payload<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        time_ns: u64,
+        payload: &[u8],
+    ) -> Result<()> {
+        let channel_id = match self.channels.get(topic) {
+            Some(&id) => id,
+            None => {
+                let schema_name = M::schema_name();
+                let schema_id = match self.schemas.get(&schema_name) {
+                    Some(&id) => id,
+                    None => {
+                        let id = self.writer.add_schema(
+                            &schema_name,
+                            "ros2msg",
+                            M::definition().as_bytes(),
+                        )?;
+                        self.schemas.insert(schema_name, id);
+                        id
+                    }
+                };
+                let id = self
+                    .writer
+                    .add_channel(schema_id, topic, "cdr", &BTreeMap::new())?;
+                self.channels.insert(topic.to_owned(), id);
+                id
+            }
+        };
+        self.sequence = self.sequence.wrapping_add(1);
+        self.writer.write_to_known_channel(
+            &MessageHeader {
+                channel_id,
+                sequence: self.sequence,
+                log_time: time_ns,
+                publish_time: time_ns,
+            },
+            payload,
+        )?;
+        Ok(())
+    }
+
+    /// Pushes what is buffered to the file.
+    pub fn flush(&mut self) -> Result<()> {
+        self.writer.flush()?;
+        Ok(())
+    }
+
+    /// Writes the summary and closes the file.
+    pub fn finish(mut self) -> Result<()> {
+        self.writer.finish()?;
+        Ok(())
+    }
+}
+
+/// One recorded message.
+#[derive(Clone, Debug)]
+pub struct RecordedMessage {
+    /// Topic.
+    pub topic: String,
+    /// Schema name (`pkg/msg/Type`), empty without a schema.
+    pub schema: String,
+    /// Message encoding.
+    pub encoding: String,
+    /// Log time, ns.
+    pub log_time: u64,
+    /// CDR payload.
+    pub payload: Vec<u8>,
+}
+
+/// A recording read into memory.
+#[derive(Clone, Debug, Default)]
+pub struct Session {
+    /// The plume metadata, if the file has it.
+    pub info: Option<SessionInfo>,
+    /// The messages, in file order.
+    pub messages: Vec<RecordedMessage>,
+    /// Attachments by name.
+    pub attachments: HashMap<String, Vec<u8>>,
+    /// Why reading stopped early (a truncated or corrupt file), with what was read kept.
+    pub damage: Option<String>,
+}
+
+impl Session {
+    /// Reads `path`.
+    pub fn read_file(path: &Path) -> Result<Session> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        Session::read(&bytes).with_context(|| format!("reading {}", path.display()))
+    }
+
+    /// Reads a recording from its bytes. Damage after the first record is not an error here:
+    /// what was readable is kept and the damage described in [`Session::damage`].
+    pub fn read(bytes: &[u8]) -> Result<Session> {
+        anyhow::ensure!(
+            bytes.starts_with(mcap::MAGIC),
+            "not an MCAP file (no magic at the start)"
+        );
+        let mut session = Session::default();
+        let mut schemas: HashMap<u16, String> = HashMap::new();
+        let mut channels: HashMap<u16, (String, String, String)> = HashMap::new();
+        // The end magic is checked by hand: a truncated file still yields its first records.
+        let records = ChunkFlattener::new_with_options(bytes, Options::IgnoreEndMagic.into())?;
+        let mut ended = false;
+        for record in records {
+            let record = match record {
+                Ok(r) => r,
+                Err(e) => {
+                    session.damage = Some(format!(
+                        "unreadable after {} messages: {e}",
+                        session.messages.len()
+                    ));
+                    break;
+                }
+            };
+            match record {
+                Record::Schema { header, .. } => {
+                    schemas.insert(header.id, header.name.clone());
+                }
+                Record::Channel(c) => {
+                    let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                    channels.insert(c.id, (c.topic, schema, c.message_encoding));
+                }
+                Record::Message { header, data } => {
+                    let Some((topic, schema, encoding)) = channels.get(&header.channel_id) else {
+                        session.damage = Some(format!(
+                            "message {} on unknown channel {}",
+                            session.messages.len(),
+                            header.channel_id
+                        ));
+                        break;
+                    };
+                    session.messages.push(RecordedMessage {
+                        topic: topic.clone(),
+                        schema: schema.clone(),
+                        encoding: encoding.clone(),
+                        log_time: header.log_time,
+                        payload: data.into_owned(),
+                    });
+                }
+                Record::Metadata(m) if m.name == SESSION_METADATA => {
+                    let json = m
+                        .metadata
+                        .get("session")
+                        .context("plume.session metadata without its 'session' entry")?;
+                    session.info =
+                        Some(serde_json::from_str(json).context("plume.session metadata")?);
+                }
+                Record::Attachment { header, data, .. } => {
+                    session.attachments.insert(header.name, data.into_owned());
+                }
+                Record::DataEnd(_) | Record::Footer(_) => ended = true,
+                _ => {}
+            }
+        }
+        if session.damage.is_none() && !ended {
+            session.damage = Some(format!(
+                "file ends after {} messages without its data-end record (truncated)",
+                session.messages.len()
+            ));
+        }
+        Ok(session)
+    }
+
+    /// The recorded span, ns (first to last message).
+    pub fn span_ns(&self) -> u64 {
+        let times = self.messages.iter().map(|m| m.log_time);
+        match (times.clone().min(), times.max()) {
+            (Some(a), Some(b)) => b - a,
+            _ => 0,
+        }
+    }
+}

@@ -1,0 +1,402 @@
+//! The live node: DDS (ros2-client over RustDDS) around the [`Bridge`].
+//!
+//! One single-threaded executor runs the node's spinner, one task per subscription (each
+//! forwards decoded messages to a channel) and the main loop. The main loop takes the clock
+//! once per event: a message is handled at its receive time, after every deadline before it;
+//! a timer wakes the loop for the next deadline, which fires at its own time. That is the order
+//! a replay reproduces from the recording.
+//!
+//! QoS: sensor, pose and odometry subscriptions are best effort with a deep history, which
+//! matches both best-effort sensor drivers and reliable publishers; commands, goals, status
+//! and the belief are published reliable.
+
+use std::net::{IpAddr, Ipv4Addr};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::{Context as _, Result};
+use futures::FutureExt as _;
+use ros2_client::{
+    Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, Subscription,
+    qos::{History, QosProfile},
+};
+use rustdds::DomainParticipantBuilder;
+use serde::de::DeserializeOwned;
+use smol::LocalExecutor;
+
+use crate::logic::{Bridge, Emitted, End, Input, Output};
+use crate::mcap_io::{Recorder, SessionInfo, Topics};
+use crate::msgs::{
+    DiagnosticStatus, Float32, GasSensor, OccupancyGrid, Odometry, PoseStamped, RosMessage, Twist,
+};
+
+/// Which interfaces DDS uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Network {
+    /// Loopback only (127.0.0.1): discovery and data never leave the machine.
+    Loopback,
+    /// ROS 2's default: every interface (for a real robot's network).
+    Default,
+}
+
+/// A domain participant for `domain` on `network`.
+pub fn participant(domain: u16, network: Network) -> Result<rustdds::DomainParticipant> {
+    let builder = DomainParticipantBuilder::new(domain);
+    let builder = match network {
+        Network::Loopback => builder.with_only_networks([IpAddr::V4(Ipv4Addr::LOCALHOST)]),
+        Network::Default => builder,
+    };
+    builder
+        .build()
+        .context("creating the DDS domain participant")
+}
+
+/// The ROS domain from `ROS_DOMAIN_ID` (0 when unset); ros2-client does not read it.
+pub fn domain_from_env() -> Result<u16> {
+    match std::env::var("ROS_DOMAIN_ID") {
+        Ok(v) if !v.trim().is_empty() => {
+            let d: u16 = v
+                .trim()
+                .parse()
+                .with_context(|| format!("ROS_DOMAIN_ID={v:?} is not a number"))?;
+            anyhow::ensure!(d <= 232, "ROS_DOMAIN_ID {d} is out of range (0..=232)");
+            Ok(d)
+        }
+        _ => Ok(0),
+    }
+}
+
+/// How a live run is bounded and what it writes.
+#[derive(Clone, Debug)]
+pub struct LiveOptions {
+    /// ROS domain.
+    pub domain: u16,
+    /// Interfaces.
+    pub network: Network,
+    /// Topics.
+    pub topics: Topics,
+    /// Record every message in and out here.
+    pub record: Option<PathBuf>,
+    /// Persist the search here after every step.
+    pub state_file: Option<PathBuf>,
+    /// Stop after this long.
+    pub max_duration: Option<Duration>,
+    /// Stop after this many input messages.
+    pub max_inputs: Option<u64>,
+    /// Wait (up to this long) for a `cmd_vel` subscriber before handling input.
+    pub wait_for_subscriber: Option<Duration>,
+    /// Set by someone else to stop the run.
+    pub stop: Option<Arc<AtomicBool>>,
+    /// Print the search as it goes.
+    pub verbose: bool,
+}
+
+/// What a live run did.
+#[derive(Clone, Debug)]
+pub struct LiveReport {
+    /// How the search ended (`None`: stopped by a bound first).
+    pub end: Option<End>,
+    /// Moves made.
+    pub steps: u32,
+    /// Input messages handled.
+    pub inputs: u64,
+    /// Messages published.
+    pub outputs: u64,
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// Rejection counters.
+    pub counters: crate::hits::Counters,
+    /// The sniffs.
+    pub history: Vec<crate::logic::Visit>,
+}
+
+/// Wall-clock nanoseconds since the epoch, never going backwards.
+struct Clock {
+    last: u64,
+}
+
+impl Clock {
+    fn now(&mut self) -> u64 {
+        let t = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
+        self.last = self.last.max(t);
+        self.last
+    }
+
+    /// The instant at which the clock reads `t_ns`.
+    fn instant_of(&mut self, t_ns: u64) -> Instant {
+        let now = self.now();
+        Instant::now() + Duration::from_nanos(t_ns.saturating_sub(now))
+    }
+}
+
+fn topic_name(topic: &str) -> Result<Name> {
+    Name::parse(topic).map_err(|e| anyhow::anyhow!("bad topic name {topic:?}: {e:?}"))
+}
+
+fn subscribe<M: RosMessage + 'static>(node: &mut Node, topic: &str) -> Result<Subscription<M>> {
+    let qos = QosProfile::subscription_default().history(History::KeepLast { depth: 256 });
+    let t = node.create_topic(
+        &topic_name(topic)?,
+        MessageTypeName::new(M::PACKAGE, M::NAME),
+        &qos,
+    )?;
+    Ok(node.create_subscription::<M>(&t, None)?)
+}
+
+fn advertise<M: RosMessage>(node: &mut Node, topic: &str) -> Result<Publisher<M>> {
+    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 16 });
+    let t = node.create_topic(
+        &topic_name(topic)?,
+        MessageTypeName::new(M::PACKAGE, M::NAME),
+        &qos,
+    )?;
+    Ok(node.create_publisher::<M>(&t, None)?)
+}
+
+/// Forwards `sub`'s messages, mapped by `wrap`, to `tx`; decode failures as `Err`.
+async fn forward<M: DeserializeOwned + 'static>(
+    sub: Subscription<M>,
+    wrap: fn(M) -> Input,
+    tx: smol::channel::Sender<Result<Input, String>>,
+) {
+    loop {
+        let item = sub
+            .async_take()
+            .await
+            .map(|(m, _)| wrap(m))
+            .map_err(|e| format!("{e:?}"));
+        if tx.send(item).await.is_err() {
+            return;
+        }
+    }
+}
+
+struct Outputs {
+    cmd: Publisher<Twist>,
+    goal: Publisher<PoseStamped>,
+    status: Publisher<DiagnosticStatus>,
+    belief: Publisher<OccupancyGrid>,
+}
+
+impl Outputs {
+    fn publish(&self, e: &Emitted) -> Result<()> {
+        let r = match &e.output {
+            Output::Cmd(m) => self.cmd.publish(*m).map_err(|e| format!("{e:?}")),
+            Output::Goal(m) => self.goal.publish(m.clone()).map_err(|e| format!("{e:?}")),
+            Output::Status(m) => self.status.publish(m.clone()).map_err(|e| format!("{e:?}")),
+            Output::Belief(m) => self.belief.publish(m.clone()).map_err(|e| format!("{e:?}")),
+        };
+        r.map_err(|e| anyhow::anyhow!("publishing: {e}"))
+    }
+}
+
+/// Records `input` on its topic.
+fn record_input(rec: &mut Recorder, topics: &Topics, t: u64, input: &Input) -> Result<()> {
+    match input {
+        Input::Gas(m) => rec.record(&topics.gas, t, m),
+        Input::Concentration(m) => rec.record(&topics.concentration, t, m),
+        Input::Pose(m) => rec.record(&topics.pose, t, m),
+        Input::Odometry(m) => rec.record(&topics.odometry, t, m.as_ref()),
+    }
+}
+
+/// Records `e` on its topic.
+fn record_output(rec: &mut Recorder, topics: &Topics, e: &Emitted) -> Result<()> {
+    let t = e.time_ns;
+    match &e.output {
+        Output::Cmd(m) => rec.record(&topics.cmd_vel, t, m),
+        Output::Goal(m) => rec.record(&topics.goal, t, m),
+        Output::Status(m) => rec.record(&topics.status, t, m),
+        Output::Belief(m) => rec.record(&topics.belief, t, m),
+    }
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file beside it, synced, then renamed over
+/// it (and the directory synced), so a crash leaves the old state or the new, never half.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write as _;
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let tmp = path.with_extension("tmp");
+    let mut f =
+        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    f.write_all(bytes)?;
+    f.sync_all()?;
+    drop(f);
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+    if let Ok(d) = std::fs::File::open(dir) {
+        // Not every platform can sync a directory; the rename is what matters.
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+enum Event {
+    Message(Result<Input, String>),
+    Timer,
+    Closed,
+}
+
+/// Runs `bridge` live until its search ends or a bound is reached. `policy_file` and
+/// `resume_state` are the bytes the recording carries for its replay.
+pub fn run_live(
+    mut bridge: Bridge,
+    policy_file: Option<&[u8]>,
+    resume_state: Option<&[u8]>,
+    opts: &LiveOptions,
+) -> Result<LiveReport> {
+    let started = Instant::now();
+    let context = Context::from_domain_participant(participant(opts.domain, opts.network)?)?;
+    let mut node = context.new_node(
+        NodeName::new("/", "plume_bridge").map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        NodeOptions::new().enable_rosout(false),
+    )?;
+    let topics = &opts.topics;
+    let gas = subscribe::<GasSensor>(&mut node, &topics.gas)?;
+    let concentration = subscribe::<Float32>(&mut node, &topics.concentration)?;
+    let pose = subscribe::<PoseStamped>(&mut node, &topics.pose)?;
+    let odometry = subscribe::<Odometry>(&mut node, &topics.odometry)?;
+    let outputs = Outputs {
+        cmd: advertise(&mut node, &topics.cmd_vel)?,
+        goal: advertise(&mut node, &topics.goal)?,
+        status: advertise(&mut node, &topics.status)?,
+        belief: advertise(&mut node, &topics.belief)?,
+    };
+
+    let executor = LocalExecutor::new();
+    executor.spawn(node.spinner()?.spin()).detach();
+    let (tx, rx) = smol::channel::unbounded();
+    executor
+        .spawn(forward(gas, Input::Gas, tx.clone()))
+        .detach();
+    executor
+        .spawn(forward(concentration, Input::Concentration, tx.clone()))
+        .detach();
+    executor
+        .spawn(forward(pose, Input::Pose, tx.clone()))
+        .detach();
+    executor
+        .spawn(forward(odometry, |m| Input::Odometry(Box::new(m)), tx))
+        .detach();
+
+    let mut clock = Clock { last: 0 };
+    let mut recorder = None;
+    let mut report = LiveReport {
+        end: None,
+        steps: 0,
+        inputs: 0,
+        outputs: 0,
+        wall_s: 0.0,
+        counters: Default::default(),
+        history: Vec::new(),
+    };
+    let stop_requested = || {
+        opts.stop
+            .as_ref()
+            .is_some_and(|s| s.load(Ordering::Relaxed))
+    };
+    let main = async {
+        if let Some(limit) = opts.wait_for_subscriber {
+            let until = Instant::now() + limit;
+            while outputs.cmd.get_subscription_count(&node) == 0 {
+                anyhow::ensure!(
+                    Instant::now() < until,
+                    "no subscriber on {} within {limit:?}",
+                    topics.cmd_vel
+                );
+                smol::Timer::after(Duration::from_millis(10)).await;
+            }
+        }
+        let start_ns = clock.now();
+        if let Some(path) = &opts.record {
+            let info = SessionInfo {
+                config: bridge.config().clone(),
+                topics: topics.clone(),
+                start_ns,
+                recorder: format!("plume-bridge {}", env!("CARGO_PKG_VERSION")),
+            };
+            recorder = Some(Recorder::create(path, &info, policy_file, resume_state)?);
+        }
+        let mut pending = bridge.start(start_ns);
+        let mut shown = 0;
+        loop {
+            for e in pending.drain(..) {
+                outputs.publish(&e)?;
+                report.outputs += 1;
+                if let Some(rec) = recorder.as_mut() {
+                    record_output(rec, topics, &e)?;
+                }
+            }
+            if let (Some(path), Some(state)) = (&opts.state_file, bridge.take_saved_state()) {
+                write_atomic(path, &state.encode()?)?;
+            }
+            // After every sniff: the recording is flushed, so a crash loses at most one step.
+            if bridge.history().len() > shown {
+                if let Some(rec) = recorder.as_mut() {
+                    rec.flush()?;
+                }
+                for v in &bridge.history()[shown..] {
+                    if opts.verbose {
+                        let hits = v
+                            .hits
+                            .map_or_else(|| "source".to_owned(), |h| h.to_string());
+                        eprintln!("step {:>4}  cell {}  hits {hits}", v.step, v.cell);
+                    }
+                }
+                shown = bridge.history().len();
+            }
+            if bridge.end().is_some()
+                || stop_requested()
+                || opts.max_duration.is_some_and(|d| started.elapsed() >= d)
+                || opts.max_inputs.is_some_and(|n| report.inputs >= n)
+            {
+                break;
+            }
+            // Wake for the next deadline, and at least every 50 ms to check the bounds.
+            let poll = Instant::now() + Duration::from_millis(50);
+            let wake = bridge
+                .next_deadline()
+                .map_or(poll, |d| clock.instant_of(d).min(poll));
+            let event = smol::future::or(
+                rx.recv().map(|r| r.map_or(Event::Closed, Event::Message)),
+                async {
+                    smol::Timer::at(wake).await;
+                    Event::Timer
+                },
+            )
+            .await;
+            let now = clock.now();
+            match event {
+                Event::Message(Ok(input)) => {
+                    report.inputs += 1;
+                    if let Some(rec) = recorder.as_mut() {
+                        record_input(rec, topics, now, &input)?;
+                    }
+                    pending = bridge.handle(now, input);
+                }
+                Event::Message(Err(_)) => bridge.malformed(),
+                Event::Timer => pending = bridge.advance(now),
+                Event::Closed => break,
+            }
+        }
+        // Let the reliable writers deliver the final stop before the participant goes.
+        smol::Timer::after(Duration::from_millis(200)).await;
+        anyhow::Ok(())
+    };
+    smol::block_on(executor.run(main))?;
+    if let Some(rec) = recorder {
+        rec.finish()?;
+    }
+    report.end = bridge.end().cloned();
+    report.steps = bridge.step();
+    report.counters = *bridge.counters();
+    report.history = bridge.history().to_vec();
+    report.wall_s = started.elapsed().as_secs_f64();
+    Ok(report)
+}

@@ -1,0 +1,267 @@
+//! Replay: a recording's inputs through the same [`Bridge`] as live, without DDS and as fast
+//! as the machine goes, comparing the motion commands it emits with the recorded ones.
+//!
+//! Inputs are fed at their recorded log times and deadlines fire in between, exactly as in the
+//! live loop; after the last message the clock runs on to the recording's last log time, so
+//! commands a live timer produced after the last input are replayed too.
+
+use anyhow::{Context as _, Result, bail};
+
+use crate::logic::{Bridge, BridgeConfig, End, Input, Output, SavedState, resolve_policy};
+use crate::mcap_io::{POLICY_ATTACHMENT, RESUME_ATTACHMENT, RecordedMessage, Session, Topics};
+use crate::msgs::{self, RosMessage};
+
+/// What a replay found.
+#[derive(Clone, Debug)]
+pub struct ReplayReport {
+    /// Input messages fed.
+    pub inputs: usize,
+    /// Recorded commands compared (all matched).
+    pub commands_compared: usize,
+    /// Whether the recording had plume's metadata (and so commands to compare against).
+    pub compared: bool,
+    /// Outputs the replay produced.
+    pub outputs: usize,
+    /// How the replayed search ended.
+    pub end: Option<End>,
+    /// Moves made.
+    pub steps: u32,
+    /// Recorded span, s.
+    pub recorded_s: f64,
+    /// Replay wall time, s.
+    pub wall_s: f64,
+    /// Messages skipped: not an input, not cdr, or undecodable.
+    pub skipped: usize,
+    /// The replayed bridge's rejection counters.
+    pub counters: crate::hits::Counters,
+}
+
+/// A replayed command that differs from the recording.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "divergence at command {index} (log time {time_ns} ns, after input {inputs}): recorded {recorded}, replayed {replayed}"
+)]
+pub struct Divergence {
+    /// 0-based index among commands.
+    pub index: usize,
+    /// Log time of the command (the replayed one when the recording has none).
+    pub time_ns: u64,
+    /// Inputs fed before it.
+    pub inputs: usize,
+    /// The recorded command.
+    pub recorded: String,
+    /// The replayed one.
+    pub replayed: String,
+}
+
+/// A recording damaged part-way: replayed up to the damage.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "recording damaged: {damage}; replayed the {inputs} readable inputs and {commands} commands without divergence"
+)]
+pub struct Damaged {
+    /// What is wrong.
+    pub damage: String,
+    /// Inputs replayed.
+    pub inputs: usize,
+    /// Commands compared.
+    pub commands: usize,
+}
+
+/// How to run a recording without plume metadata (a bag from another tool).
+#[derive(Clone, Debug)]
+pub struct Fallback {
+    /// Parameters to run it with.
+    pub config: BridgeConfig,
+    /// Topics to read.
+    pub topics: Topics,
+    /// Policy file bytes, if the policy is a file.
+    pub policy_file: Option<Vec<u8>>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+enum Command {
+    Cmd(msgs::Twist),
+    Goal(msgs::PoseStamped),
+}
+
+impl std::fmt::Display for Command {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Command::Cmd(t) => write!(
+                f,
+                "Twist(linear {:.6}, {:.6}, {:.6}; angular z {:.6})",
+                t.linear.x, t.linear.y, t.linear.z, t.angular.z
+            ),
+            Command::Goal(g) => write!(
+                f,
+                "goal({:.6}, {:.6} in {:?})",
+                g.pose.position.x, g.pose.position.y, g.header.frame_id
+            ),
+        }
+    }
+}
+
+fn is_type<M: RosMessage>(m: &RecordedMessage) -> bool {
+    m.schema.is_empty()
+        || m.schema == M::schema_name()
+        || m.schema == format!("{}/{}", M::PACKAGE, M::NAME)
+}
+
+/// Replays `session`; `fallback` runs a recording without plume metadata (nothing to compare).
+pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayReport> {
+    let started = std::time::Instant::now();
+    let (config, topics, policy_bytes, start_ns) = match (&session.info, fallback) {
+        (Some(info), _) => (
+            info.config.clone(),
+            info.topics.clone(),
+            session.attachments.get(POLICY_ATTACHMENT).cloned(),
+            Some(info.start_ns),
+        ),
+        (None, Some(f)) => (
+            f.config.clone(),
+            f.topics.clone(),
+            f.policy_file.clone(),
+            None,
+        ),
+        (None, None) => bail!(
+            "the recording has no plume.session metadata: give the case, policy and topics to replay it with"
+        ),
+    };
+    let compare = session.info.is_some();
+    let policy = resolve_policy(&config.case, &config.policy, policy_bytes)
+        .context("the recording's policy")?;
+    let resume = match session.attachments.get(RESUME_ATTACHMENT) {
+        Some(bytes) => Some(SavedState::decode(bytes).context("the recording's resume state")?),
+        None => None,
+    };
+    let mut bridge = Bridge::new(config, policy, resume)?;
+
+    let recorded: Vec<(u64, Command)> = if compare {
+        session
+            .messages
+            .iter()
+            .filter_map(|m| {
+                let cmd = if m.topic == topics.cmd_vel {
+                    msgs::decode::<msgs::Twist>(&m.payload)
+                        .ok()
+                        .map(Command::Cmd)
+                } else if m.topic == topics.goal {
+                    msgs::decode::<msgs::PoseStamped>(&m.payload)
+                        .ok()
+                        .map(Command::Goal)
+                } else {
+                    None
+                };
+                cmd.map(|c| (m.log_time, c))
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+
+    let mut report = ReplayReport {
+        inputs: 0,
+        commands_compared: 0,
+        compared: compare,
+        outputs: 0,
+        end: None,
+        steps: 0,
+        recorded_s: session.span_ns() as f64 * 1e-9,
+        wall_s: 0.0,
+        skipped: 0,
+        counters: Default::default(),
+    };
+    let check = |emitted: Vec<crate::logic::Emitted>, report: &mut ReplayReport| -> Result<()> {
+        for e in emitted {
+            report.outputs += 1;
+            let replayed = match e.output {
+                Output::Cmd(t) => Command::Cmd(t),
+                Output::Goal(g) => Command::Goal(g),
+                _ => continue,
+            };
+            if !compare {
+                continue;
+            }
+            let index = report.commands_compared;
+            match recorded.get(index) {
+                Some((_, c)) if *c == replayed => report.commands_compared += 1,
+                other => {
+                    return Err(Divergence {
+                        index,
+                        time_ns: other.map_or(e.time_ns, |(t, _)| *t),
+                        inputs: report.inputs,
+                        recorded: other
+                            .map_or_else(|| "nothing more".to_owned(), |(_, c)| c.to_string()),
+                        replayed: replayed.to_string(),
+                    }
+                    .into());
+                }
+            }
+        }
+        Ok(())
+    };
+
+    let first_time = session.messages.iter().map(|m| m.log_time).min();
+    if let Some(t) = start_ns.or(first_time) {
+        let out = bridge.start(t);
+        check(out, &mut report)?;
+    }
+    for m in &session.messages {
+        if m.encoding != "cdr" {
+            report.skipped += 1;
+            continue;
+        }
+        let input = if m.topic == topics.gas && is_type::<msgs::GasSensor>(m) {
+            msgs::decode(&m.payload).map(Input::Gas)
+        } else if m.topic == topics.concentration && is_type::<msgs::Float32>(m) {
+            msgs::decode(&m.payload).map(Input::Concentration)
+        } else if m.topic == topics.pose && is_type::<msgs::PoseStamped>(m) {
+            msgs::decode(&m.payload).map(Input::Pose)
+        } else if m.topic == topics.odometry && is_type::<msgs::Odometry>(m) {
+            msgs::decode(&m.payload).map(|o| Input::Odometry(Box::new(o)))
+        } else {
+            report.skipped += 1;
+            continue;
+        };
+        match input {
+            Ok(input) => {
+                let out = bridge.handle(m.log_time, input);
+                report.inputs += 1;
+                check(out, &mut report)?;
+            }
+            Err(_) => {
+                bridge.malformed();
+                report.skipped += 1;
+            }
+        }
+    }
+    if let Some(last) = session.messages.iter().map(|m| m.log_time).max() {
+        let out = bridge.advance(last);
+        check(out, &mut report)?;
+    }
+    report.end = bridge.end().cloned();
+    report.steps = bridge.step();
+    report.counters = *bridge.counters();
+    report.wall_s = started.elapsed().as_secs_f64();
+    if let Some(damage) = &session.damage {
+        return Err(Damaged {
+            damage: damage.clone(),
+            inputs: report.inputs,
+            commands: report.commands_compared,
+        }
+        .into());
+    }
+    if compare && report.commands_compared < recorded.len() {
+        let (t, c) = &recorded[report.commands_compared];
+        return Err(Divergence {
+            index: report.commands_compared,
+            time_ns: *t,
+            inputs: report.inputs,
+            recorded: c.to_string(),
+            replayed: "nothing more".to_owned(),
+        }
+        .into());
+    }
+    Ok(report)
+}
