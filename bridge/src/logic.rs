@@ -1,10 +1,12 @@
 //! The bridge's state machine: messages in, commands out, with no DDS and no clock of its own.
 //!
 //! A search as the robot lives it (the paper's POMDP, section 2): the robot stands in a cell
-//! and sniffs for one window; the window's readings become a hit count `h` ([`crate::hits`]);
-//! the runtime updates the belief `b(s)` by Bayes' rule (`Belief::observe`, or `b0(h0)` on
-//! the first sniff); the policy picks a move `a`; the robot moves one cell; repeat until a
-//! window says "source here" (found) or the case's `Tmax` steps pass (gave up).
+//! and sniffs for one window; the window's readings become a hit count `h` ([`crate::hits`]).
+//! At the start cell it sniffs until a first detection `h0 >= 1` (the paper's `B0`, appendix
+//! B.1), which gives `b0(h0)`; from then on the runtime updates the belief `b(s)` by Bayes'
+//! rule after every window (`Belief::observe`), the policy picks a move `a`, the robot moves
+//! one cell; repeat until a window says "source here" (found) or the case's `Tmax` steps pass
+//! (gave up).
 //!
 //! Time enters only as the `now` (ns) given with each input. Timers (end of a dead-reckoned
 //! move, end of a sniff window, sensor stall, status heartbeat) are deadlines that
@@ -116,6 +118,9 @@ impl BridgeConfig {
         seconds_to_ns(self.frame.cell_size_m / self.speed_m_s)
     }
 }
+
+/// Heartbeats a clock jump may skip before they are coalesced into one.
+const MAX_MISSED_HEARTBEATS: u64 = 10;
 
 fn seconds_to_ns(s: f64) -> u64 {
     (s * 1e9).round().clamp(1.0, u64::MAX as f64) as u64
@@ -275,9 +280,11 @@ pub struct Bridge {
     counters: Counters,
     notice: Option<String>,
     end: Option<End>,
-    dirty: bool,
+    saved: Option<SavedState>,
+    last_now_ns: u64,
     started: bool,
     history: Vec<Visit>,
+    windows_without_detection: u64,
     /// Wall time of the last policy decision (for benchmarks only: never read by the logic).
     last_decision: std::time::Duration,
 }
@@ -332,9 +339,11 @@ impl Bridge {
             counters: Counters::default(),
             notice: None,
             end: None,
-            dirty: false,
+            saved: None,
+            last_now_ns: 0,
             started: false,
             history: Vec::new(),
+            windows_without_detection: 0,
             last_decision: std::time::Duration::ZERO,
         };
         if let Some(saved) = resume {
@@ -427,22 +436,10 @@ impl Bridge {
         &self.history
     }
 
-    /// The state to persist, if it changed since the last call.
+    /// The state to persist, if it changed since the last call: the search as of its last
+    /// update (a restart continues with the decision that followed it).
     pub fn take_saved_state(&mut self) -> Option<SavedState> {
-        if !self.dirty {
-            return None;
-        }
-        self.dirty = false;
-        Some(SavedState {
-            case: CaseSpec::of(&self.case),
-            policy: self.policy.name().to_owned(),
-            step: self.step,
-            agent: self.agent?,
-            belief: self.belief.clone()?,
-            total_hits: self.total_hits,
-            counters: self.counters,
-            end: self.end.clone(),
-        })
+        self.saved.take()
     }
 
     /// Starts the search at `now_ns`: stops the robot, publishes the status, and (resumed)
@@ -452,6 +449,7 @@ impl Bridge {
         if self.started {
             return out;
         }
+        let now_ns = self.clock(now_ns);
         self.started = true;
         self.next_status_ns = Some(now_ns + seconds_to_ns(self.config.status_period_s));
         emit(&mut out, now_ns, Output::Cmd(Twist::STOP));
@@ -498,6 +496,7 @@ impl Bridge {
 
     /// Fires every deadline up to `now_ns`, each at its own time.
     pub fn advance(&mut self, now_ns: u64) -> Vec<Emitted> {
+        let now_ns = self.clock(now_ns);
         let mut out = Vec::new();
         self.advance_into(now_ns, &mut out);
         out
@@ -510,14 +509,25 @@ impl Bridge {
             } else if self.stall_deadline() == Some(t) {
                 self.stall(t, out);
             } else {
-                self.next_status_ns = Some(t + seconds_to_ns(self.config.status_period_s));
+                let period = seconds_to_ns(self.config.status_period_s);
+                // A clock that jumps far ahead (a suspended machine, a corrupt recording)
+                // gets one heartbeat, not one per missed period.
+                let behind = now_ns - t > MAX_MISSED_HEARTBEATS.saturating_mul(period);
+                self.next_status_ns = Some(if behind { now_ns } else { t } + period);
                 self.push_status(t, out);
             }
         }
     }
 
+    /// Logical time never goes backwards: an earlier `now` is taken as the latest seen.
+    fn clock(&mut self, now_ns: u64) -> u64 {
+        self.last_now_ns = self.last_now_ns.max(now_ns);
+        self.last_now_ns
+    }
+
     /// Handles `input` received at `now_ns` (after the deadlines before it).
     pub fn handle(&mut self, now_ns: u64, input: Input) -> Vec<Emitted> {
+        let now_ns = self.clock(now_ns);
         let mut out = Vec::new();
         if !self.started {
             out.extend(self.start(now_ns));
@@ -727,6 +737,13 @@ impl Bridge {
                     out,
                 );
             }
+            Sniff::Hits(0) if self.belief.is_none() => {
+                // The search starts at the first detection (paper, appendix B.1: B0 is the
+                // set of beliefs after h0 >= 1 hits at the start): until then, sniff again.
+                self.windows_without_detection += 1;
+                self.phase = Phase::Sniffing(Window::default());
+                self.push_status(t, out);
+            }
             Sniff::Hits(h) => {
                 if let Err(reason) = self.update(cell, h) {
                     self.finish(
@@ -762,9 +779,10 @@ impl Bridge {
         }
     }
 
-    /// Bayes' rule with `h` hits at `cell`; an impossible observation excludes the cell
-    /// without using the hits (the source is not there: the robot stands on it and did not
-    /// read the source's concentration).
+    /// Bayes' rule with `h` hits at `cell`. An observation impossible under the belief
+    /// excludes the cell without using the hits (the source is not there: the robot stands on
+    /// it and did not read the source's concentration); if the belief was certain of that
+    /// very cell, it restarts from the uniform prior.
     fn update(&mut self, cell: Cell, h: usize) -> Result<(), String> {
         let grid = self.case.grid();
         let lik = self.tables.likelihood().map_err(|e| e.to_string())?;
@@ -781,8 +799,9 @@ impl Bridge {
                     .and_then(|mut b| b.observe(&lik, cell, h).map(|_| ()))
             }
         } else {
-            // Re-viewed at the new cell: it zeroes b(cell) and renormalises, the "not found
-            // here" factor that `observe` applies anyway, so the update is unchanged.
+            // Viewed at the new cell, the belief has b(cell) zeroed and is renormalised: the
+            // "not found here" factor `observe` applies anyway, so the update is unchanged.
+            // On error `observe` leaves that excluded belief in place.
             Belief::from_storage_checked(grid, cell, &mut storage)
                 .and_then(|mut b| b.observe(&lik, cell, h).map(|_| ()))
         };
@@ -798,19 +817,42 @@ impl Bridge {
                 self.notice = Some(format!(
                     "{h} hits at {cell} are impossible under the belief: cell excluded, hits unused"
                 ));
-                if first {
-                    Belief::uniform(grid, cell, &mut storage).map_err(|e| e.to_string())?;
-                } else {
-                    Belief::from_storage_checked(grid, cell, &mut storage)
-                        .map_err(|e| format!("belief after excluding {cell}: {e}"))?;
-                }
                 self.last_hits = None;
             }
-            Err(e) => return Err(format!("belief update at {cell} refused: {e}")),
+            Err(BeliefError::Empty) if !first => {
+                // The belief was certain of this very cell, and the source is not here: the
+                // model is wrong about this place. Start over from the uniform prior.
+                self.counters.impossible += 1;
+                Belief::uniform(grid, cell, &mut storage).map_err(|e| e.to_string())?;
+                self.notice = Some(format!(
+                    "{h} hits at {cell} are impossible under the belief, which was certain of {cell}: belief reset to uniform"
+                ));
+                self.last_hits = None;
+            }
+            Err(e) => {
+                self.belief = (!first).then_some(storage);
+                return Err(format!("belief update at {cell} refused: {e}"));
+            }
         }
         self.belief = Some(storage);
-        self.dirty = true;
+        self.snapshot(cell);
         Ok(())
+    }
+
+    /// Keeps the state to persist as it is now (after an update, or at the end).
+    fn snapshot(&mut self, cell: Cell) {
+        if let Some(belief) = &self.belief {
+            self.saved = Some(SavedState {
+                case: CaseSpec::of(&self.case),
+                policy: self.policy.name().to_owned(),
+                step: self.step,
+                agent: cell,
+                belief: belief.clone(),
+                total_hits: self.total_hits,
+                counters: self.counters,
+                end: self.end.clone(),
+            });
+        }
     }
 
     fn decide(&mut self, t: u64, out: &mut Vec<Emitted>) {
@@ -904,7 +946,9 @@ impl Bridge {
         self.notice = Some(end.to_string());
         self.end = Some(end);
         self.phase = Phase::Done;
-        self.dirty = true;
+        if let Some(cell) = self.agent {
+            self.snapshot(cell);
+        }
         self.push_status(t, out);
     }
 
@@ -923,6 +967,7 @@ impl Bridge {
             (None, None, Phase::Moving { .. }) => "moving",
             (None, None, _) if self.agent.is_none() => "waiting_for_pose",
             (None, None, _) if self.last_sensor_ns.is_none() => "waiting_for_sensor",
+            (None, None, _) if self.belief.is_none() => "waiting_for_detection",
             _ => "sniffing",
         }
     }
@@ -980,6 +1025,10 @@ impl Bridge {
             ("malformed", c.malformed.to_string()),
             ("impossible_observations", c.impossible.to_string()),
             ("stalls", c.stalls.to_string()),
+            (
+                "windows_without_detection",
+                self.windows_without_detection.to_string(),
+            ),
         ];
         let message = self
             .notice

@@ -470,21 +470,10 @@ fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
     let case = plume_trainer::cases::case_by_name(&config.case)?;
     let topics = args.search.topics.topics();
     let robot = RobotOptions {
-        case,
-        seed: config.seed,
-        frame: config.frame,
-        rate_hz: args.rate_hz,
-        readings_per_window: config.hits.window_s * args.rate_hz,
-        sensor_frame: if config.hits.sensor_frame.is_empty() {
-            "pid_link".to_owned()
-        } else {
-            config.hits.sensor_frame.clone()
-        },
         gas_topic: topics.gas.clone(),
         cmd_topic: topics.cmd_vel.clone(),
         domain: args.domain,
-        faults: Faults::parse(&args.faults)?,
-        stall_timeout_s: config.stall_timeout_s,
+        ..RobotOptions::for_bridge(&config, args.rate_hz, Faults::parse(&args.faults)?)?
     };
     let source = plume_bridge::sim::draw_source(&case, config.seed)?;
     println!(

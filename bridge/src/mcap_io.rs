@@ -15,11 +15,11 @@ use std::io::BufWriter;
 use std::path::Path;
 
 use anyhow::{Context as _, Result};
-use mcap::read::{ChunkFlattener, Options};
+use mcap::read::{ChunkReader, LinearReader, Options};
 use mcap::records::{MessageHeader, Metadata, Record};
 use serde::{Deserialize, Serialize};
 
-use crate::logic::BridgeConfig;
+use crate::logic::{BridgeConfig, Emitted, Input, Output};
 use crate::msgs::RosMessage;
 
 /// The ROS topics the bridge uses.
@@ -177,6 +177,27 @@ impl Recorder {
         Ok(())
     }
 
+    /// Records a bridge input on its topic.
+    pub fn record_input(&mut self, topics: &Topics, time_ns: u64, input: &Input) -> Result<()> {
+        match input {
+            Input::Gas(m) => self.record(&topics.gas, time_ns, m),
+            Input::Concentration(m) => self.record(&topics.concentration, time_ns, m),
+            Input::Pose(m) => self.record(&topics.pose, time_ns, m),
+            Input::Odometry(m) => self.record(&topics.odometry, time_ns, m.as_ref()),
+        }
+    }
+
+    /// Records a bridge output on its topic, at its logical time.
+    pub fn record_output(&mut self, topics: &Topics, e: &Emitted) -> Result<()> {
+        let t = e.time_ns;
+        match &e.output {
+            Output::Cmd(m) => self.record(&topics.cmd_vel, t, m),
+            Output::Goal(m) => self.record(&topics.goal, t, m),
+            Output::Status(m) => self.record(&topics.status, t, m),
+            Output::Belief(m) => self.record(&topics.belief, t, m),
+        }
+    }
+
     /// Pushes what is buffered to the file.
     pub fn flush(&mut self) -> Result<()> {
         self.writer.flush()?;
@@ -232,68 +253,64 @@ impl Session {
             bytes.starts_with(mcap::MAGIC),
             "not an MCAP file (no magic at the start)"
         );
-        let mut session = Session::default();
-        let mut schemas: HashMap<u16, String> = HashMap::new();
-        let mut channels: HashMap<u16, (String, String, String)> = HashMap::new();
-        // The end magic is checked by hand: a truncated file still yields its first records.
-        let records = ChunkFlattener::new_with_options(bytes, Options::IgnoreEndMagic.into())?;
-        let mut ended = false;
-        for record in records {
+        let mut reader = SessionReader::default();
+        // The linear reader bounds every record by the file's length (a corrupt length field
+        // cannot make it allocate more); chunks are unpacked here, with the same care. The end
+        // magic is checked by hand, so that a truncated file still yields its first records.
+        let records = LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())?;
+        'records: for record in records {
             let record = match record {
                 Ok(r) => r,
                 Err(e) => {
-                    session.damage = Some(format!(
-                        "unreadable after {} messages: {e}",
-                        session.messages.len()
-                    ));
+                    reader.damage(format!("unreadable record: {e}"));
                     break;
                 }
             };
-            match record {
-                Record::Schema { header, .. } => {
-                    schemas.insert(header.id, header.name.clone());
+            if let Record::Chunk { header, data } = record {
+                // Chunks hold at most a few MB here; a size past this is a corrupt header.
+                let limit = (64 * data.len() as u64 + (1 << 20)).min(1 << 30);
+                if header.uncompressed_size > limit {
+                    reader.damage(format!(
+                        "chunk claims {} bytes uncompressed from {}",
+                        header.uncompressed_size,
+                        data.len()
+                    ));
+                    break;
                 }
-                Record::Channel(c) => {
-                    let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                    channels.insert(c.id, (c.topic, schema, c.message_encoding));
-                }
-                Record::Message { header, data } => {
-                    let Some((topic, schema, encoding)) = channels.get(&header.channel_id) else {
-                        session.damage = Some(format!(
-                            "message {} on unknown channel {}",
-                            session.messages.len(),
-                            header.channel_id
-                        ));
+                let chunk = match ChunkReader::new(header, &data) {
+                    Ok(c) => c,
+                    Err(e) => {
+                        reader.damage(format!("unreadable chunk: {e}"));
                         break;
-                    };
-                    session.messages.push(RecordedMessage {
-                        topic: topic.clone(),
-                        schema: schema.clone(),
-                        encoding: encoding.clone(),
-                        log_time: header.log_time,
-                        payload: data.into_owned(),
-                    });
+                    }
+                };
+                for inner in chunk {
+                    match inner {
+                        Ok(r) => {
+                            if !reader.absorb(r)? {
+                                break 'records;
+                            }
+                        }
+                        Err(e) => {
+                            reader.damage(format!("unreadable record in a chunk: {e}"));
+                            break 'records;
+                        }
+                    }
                 }
-                Record::Metadata(m) if m.name == SESSION_METADATA => {
-                    let json = m
-                        .metadata
-                        .get("session")
-                        .context("plume.session metadata without its 'session' entry")?;
-                    session.info =
-                        Some(serde_json::from_str(json).context("plume.session metadata")?);
-                }
-                Record::Attachment { header, data, .. } => {
-                    session.attachments.insert(header.name, data.into_owned());
-                }
-                Record::DataEnd(_) | Record::Footer(_) => ended = true,
-                _ => {}
+            } else if !reader.absorb(record)? {
+                break;
             }
         }
-        if session.damage.is_none() && !ended {
+        let mut session = reader.session;
+        if session.damage.is_none() && !reader.ended {
             session.damage = Some(format!(
                 "file ends after {} messages without its data-end record (truncated)",
                 session.messages.len()
             ));
+        }
+        if session.damage.is_none() && !bytes.ends_with(mcap::MAGIC) {
+            session.damage =
+                Some("file does not end with the MCAP magic (truncated or overwritten)".to_owned());
         }
         Ok(session)
     }
@@ -305,5 +322,66 @@ impl Session {
             (Some(a), Some(b)) => b - a,
             _ => 0,
         }
+    }
+}
+
+#[derive(Default)]
+struct SessionReader {
+    session: Session,
+    schemas: HashMap<u16, String>,
+    channels: HashMap<u16, (String, String, String)>,
+    ended: bool,
+}
+
+impl SessionReader {
+    fn damage(&mut self, what: String) {
+        let n = self.session.messages.len();
+        self.session.damage = Some(format!("after {n} messages: {what}"));
+    }
+
+    /// Takes one record in; `false` when reading must stop (damage).
+    fn absorb(&mut self, record: Record<'_>) -> Result<bool> {
+        match record {
+            Record::Schema { header, .. } => {
+                self.schemas.insert(header.id, header.name.clone());
+            }
+            Record::Channel(c) => {
+                let schema = self.schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                self.channels
+                    .insert(c.id, (c.topic, schema, c.message_encoding));
+            }
+            Record::Message { header, data } => {
+                let Some((topic, schema, encoding)) = self.channels.get(&header.channel_id) else {
+                    self.damage(format!(
+                        "a message on unknown channel {}",
+                        header.channel_id
+                    ));
+                    return Ok(false);
+                };
+                self.session.messages.push(RecordedMessage {
+                    topic: topic.clone(),
+                    schema: schema.clone(),
+                    encoding: encoding.clone(),
+                    log_time: header.log_time,
+                    payload: data.into_owned(),
+                });
+            }
+            Record::Metadata(m) if m.name == SESSION_METADATA => {
+                let json = m
+                    .metadata
+                    .get("session")
+                    .context("plume.session metadata without its 'session' entry")?;
+                self.session.info =
+                    Some(serde_json::from_str(json).context("plume.session metadata")?);
+            }
+            Record::Attachment { header, data, .. } => {
+                self.session
+                    .attachments
+                    .insert(header.name, data.into_owned());
+            }
+            Record::DataEnd(_) | Record::Footer(_) => self.ended = true,
+            _ => {}
+        }
+        Ok(true)
     }
 }

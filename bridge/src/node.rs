@@ -194,27 +194,6 @@ impl Outputs {
     }
 }
 
-/// Records `input` on its topic.
-fn record_input(rec: &mut Recorder, topics: &Topics, t: u64, input: &Input) -> Result<()> {
-    match input {
-        Input::Gas(m) => rec.record(&topics.gas, t, m),
-        Input::Concentration(m) => rec.record(&topics.concentration, t, m),
-        Input::Pose(m) => rec.record(&topics.pose, t, m),
-        Input::Odometry(m) => rec.record(&topics.odometry, t, m.as_ref()),
-    }
-}
-
-/// Records `e` on its topic.
-fn record_output(rec: &mut Recorder, topics: &Topics, e: &Emitted) -> Result<()> {
-    let t = e.time_ns;
-    match &e.output {
-        Output::Cmd(m) => rec.record(&topics.cmd_vel, t, m),
-        Output::Goal(m) => rec.record(&topics.goal, t, m),
-        Output::Status(m) => rec.record(&topics.status, t, m),
-        Output::Belief(m) => rec.record(&topics.belief, t, m),
-    }
-}
-
 /// Writes `bytes` to `path` atomically: a temporary file beside it, synced, then renamed over
 /// it (and the directory synced), so a crash leaves the old state or the new, never half.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
@@ -330,7 +309,7 @@ pub fn run_live(
                 outputs.publish(&e)?;
                 report.outputs += 1;
                 if let Some(rec) = recorder.as_mut() {
-                    record_output(rec, topics, &e)?;
+                    rec.record_output(topics, &e)?;
                 }
             }
             if let (Some(path), Some(state)) = (&opts.state_file, bridge.take_saved_state()) {
@@ -376,7 +355,7 @@ pub fn run_live(
                 Event::Message(Ok(input)) => {
                     report.inputs += 1;
                     if let Some(rec) = recorder.as_mut() {
-                        record_input(rec, topics, now, &input)?;
+                        rec.record_input(topics, now, &input)?;
                     }
                     pending = bridge.handle(now, input);
                 }

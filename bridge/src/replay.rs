@@ -129,6 +129,7 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
         ),
     };
     let compare = session.info.is_some();
+    let damaged = session.damage.is_some();
     let policy = resolve_policy(&config.case, &config.policy, policy_bytes)
         .context("the recording's policy")?;
     let resume = match session.attachments.get(RESUME_ATTACHMENT) {
@@ -186,6 +187,9 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
             let index = report.commands_compared;
             match recorded.get(index) {
                 Some((_, c)) if *c == replayed => report.commands_compared += 1,
+                // A damaged recording ends early: past its last readable command there is
+                // nothing to compare, and the damage is reported at the end.
+                None if damaged => {}
                 other => {
                     return Err(Divergence {
                         index,

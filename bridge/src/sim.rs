@@ -33,6 +33,7 @@ use ros2_client::{
 use smol::LocalExecutor;
 
 use crate::geometry::GridFrame;
+use crate::logic::{Bridge, BridgeConfig, Emitted, Input, Output};
 use crate::msgs::{GasSensor, Header, RosMessage, Time, Twist, technology, units};
 use crate::node::{Network, participant};
 
@@ -108,6 +109,31 @@ pub struct RobotOptions {
     pub stall_timeout_s: f64,
 }
 
+impl RobotOptions {
+    /// The robot for a bridge configured with `config`: same case, seed, grid frame, sensor
+    /// frame and stall timeout; `rate_hz` readings per second; default topics, domain 0.
+    pub fn for_bridge(config: &BridgeConfig, rate_hz: f64, faults: Faults) -> Result<RobotOptions> {
+        let topics = crate::mcap_io::Topics::default();
+        Ok(RobotOptions {
+            case: plume_trainer::cases::case_by_name(&config.case)?,
+            seed: config.seed,
+            frame: config.frame,
+            rate_hz,
+            readings_per_window: config.hits.window_s * rate_hz,
+            sensor_frame: if config.hits.sensor_frame.is_empty() {
+                "pid_link".to_owned()
+            } else {
+                config.hits.sensor_frame.clone()
+            },
+            gas_topic: topics.gas,
+            cmd_topic: topics.cmd_vel,
+            domain: 0,
+            faults,
+            stall_timeout_s: config.stall_timeout_s,
+        })
+    }
+}
+
 /// What the virtual robot did.
 #[derive(Clone, Debug)]
 pub struct RobotReport {
@@ -135,21 +161,148 @@ pub fn draw_source(case: &Case, seed: u64) -> Result<Cell> {
     Ok(case.grid().cell(pick(weights, uniform(&mut env))))
 }
 
-struct Motion {
+/// The robot's body: integrates the commanded velocity and settles on the nearest cell
+/// centre when told to stop.
+#[derive(Clone, Debug)]
+pub struct Kinematics {
+    frame: GridFrame,
+    grid: plume_runtime::grid::Grid,
     x: f64,
     y: f64,
     vx: f64,
     vy: f64,
-    since: Instant,
-    twists: u64,
+    since_ns: u64,
+    /// Twists applied.
+    pub twists: u64,
 }
 
-impl Motion {
-    fn integrate(&mut self, now: Instant) {
-        let dt = now.saturating_duration_since(self.since).as_secs_f64();
+impl Kinematics {
+    /// At rest at `cell`'s centre at time `t_ns`.
+    pub fn at(frame: GridFrame, grid: plume_runtime::grid::Grid, cell: Cell, t_ns: u64) -> Self {
+        let (x, y) = frame.centre(cell);
+        Kinematics {
+            frame,
+            grid,
+            x,
+            y,
+            vx: 0.0,
+            vy: 0.0,
+            since_ns: t_ns,
+            twists: 0,
+        }
+    }
+
+    /// Moves on to `t_ns` at the current velocity.
+    pub fn integrate(&mut self, t_ns: u64) {
+        let dt = t_ns.saturating_sub(self.since_ns) as f64 * 1e-9;
         self.x += self.vx * dt;
         self.y += self.vy * dt;
-        self.since = now;
+        self.since_ns = self.since_ns.max(t_ns);
+    }
+
+    /// Applies `twist` received at `t_ns`.
+    pub fn apply(&mut self, t_ns: u64, twist: &Twist) {
+        self.integrate(t_ns);
+        self.twists += 1;
+        self.vx = twist.linear.x;
+        self.vy = twist.linear.y;
+        if twist.is_stop()
+            && let Some(cell) = self.cell()
+        {
+            (self.x, self.y) = self.frame.centre(cell);
+        }
+    }
+
+    /// The cell the robot is in (`None` off the grid).
+    pub fn cell(&self) -> Option<Cell> {
+        self.frame.cell_of(self.grid, self.x, self.y)
+    }
+}
+
+/// The virtual sensor: readings at the robot's cell, with the faults it injects.
+#[derive(Clone, Debug)]
+pub struct VirtualSensor {
+    /// The hidden source.
+    pub source: Cell,
+    hit_model: plume_runtime::model::HitModel,
+    readings_per_window: f64,
+    faults: Faults,
+    dropout_ns: std::ops::Range<u64>,
+    rng: SimRng,
+    sensor_frame: String,
+    count: u64,
+}
+
+impl VirtualSensor {
+    /// The sensor for `opts` (the source drawn from its seed).
+    pub fn new(opts: &RobotOptions) -> Result<VirtualSensor> {
+        let second = 1_000_000_000;
+        Ok(VirtualSensor {
+            source: draw_source(&opts.case, opts.seed)?,
+            hit_model: *opts.case.hit_model(),
+            readings_per_window: opts.readings_per_window.max(1.0),
+            faults: opts.faults,
+            dropout_ns: second..second + (3.0 * opts.stall_timeout_s * 1e9) as u64,
+            rng: stream(opts.seed, 1, Stream::Environment),
+            sensor_frame: opts.sensor_frame.clone(),
+            count: 0,
+        })
+    }
+
+    /// The reading (`None`: dropped out) at `cell`, `elapsed_ns` after the first reading,
+    /// stamped `stamp_ns`.
+    pub fn reading(
+        &mut self,
+        cell: Option<Cell>,
+        elapsed_ns: u64,
+        stamp_ns: u64,
+    ) -> Option<GasSensor> {
+        self.count += 1;
+        let k = self.count;
+        let n = self.readings_per_window;
+        let ppm = match cell {
+            Some(c) if c == self.source => 1000.0,
+            Some(c) => {
+                let mu = self.hit_model.mean_hits(
+                    i32::from(c.x) - i32::from(self.source.x),
+                    i32::from(c.y) - i32::from(self.source.y),
+                );
+                if uniform(&mut self.rng) < 1.0 - (-mu / n).exp() {
+                    1.0
+                } else {
+                    0.05 * uniform(&mut self.rng)
+                }
+            }
+            None => 0.05 * uniform(&mut self.rng),
+        };
+        if self.faults.dropout && self.dropout_ns.contains(&elapsed_ns) {
+            return None;
+        }
+        let mut msg = GasSensor {
+            header: Header {
+                stamp: Time::from_nanos(stamp_ns),
+                frame_id: self.sensor_frame.clone(),
+            },
+            technology: technology::PID,
+            raw: ppm,
+            raw_units: units::PPM,
+            calib_a: 1.0,
+            calib_b: 1.0,
+            ..Default::default()
+        };
+        if self.faults.nan && k % 13 == 5 {
+            msg.raw = f64::NAN;
+        }
+        if self.faults.negative && k % 23 == 7 {
+            msg.raw = -1.0;
+        }
+        if self.faults.out_of_order && k % 17 == 3 {
+            msg.header.stamp = Time::from_nanos(stamp_ns.saturating_sub(2_000_000_000));
+        }
+        if self.faults.wrong_frame && k % 19 == 11 {
+            msg.header.frame_id = "other_link".to_owned();
+        }
+        Some(msg)
     }
 }
 
@@ -167,8 +320,10 @@ pub fn run_robot(
 ) -> Result<RobotReport> {
     let case = opts.case;
     let grid = case.grid();
-    let source = draw_source(&case, opts.seed)?;
-    let mut rng: SimRng = stream(opts.seed, 1, Stream::Environment);
+    let mut sensor = VirtualSensor::new(opts)?;
+    let source = sensor.source;
+    let clock = Instant::now();
+    let elapsed_ns = move || clock.elapsed().as_nanos() as u64;
 
     let context = Context::from_domain_participant(participant(opts.domain, Network::Loopback)?)?;
     let mut node = context.new_node(
@@ -191,33 +346,20 @@ pub fn run_robot(
     )?;
     let cmd_sub = node.create_subscription::<Twist>(&cmd_topic, None)?;
 
-    let (sx, sy) = opts.frame.centre(case.start());
-    let motion = Rc::new(RefCell::new(Motion {
-        x: sx,
-        y: sy,
-        vx: 0.0,
-        vy: 0.0,
-        since: Instant::now(),
-        twists: 0,
-    }));
+    let body = Rc::new(RefCell::new(Kinematics::at(
+        opts.frame,
+        grid,
+        case.start(),
+        0,
+    )));
     let executor = LocalExecutor::new();
     executor.spawn(node.spinner()?.spin()).detach();
-    let frame = opts.frame;
     {
-        let motion = motion.clone();
+        let body = body.clone();
         executor
             .spawn(async move {
                 while let Ok((twist, _)) = cmd_sub.async_take().await {
-                    let mut m = motion.borrow_mut();
-                    m.integrate(Instant::now());
-                    m.twists += 1;
-                    m.vx = twist.linear.x;
-                    m.vy = twist.linear.y;
-                    if twist.is_stop()
-                        && let Some(cell) = frame.cell_of(grid, m.x, m.y)
-                    {
-                        (m.x, m.y) = frame.centre(cell);
-                    }
+                    body.borrow_mut().apply(elapsed_ns(), &twist);
                 }
             })
             .detach();
@@ -226,9 +368,6 @@ pub fn run_robot(
     let started = Instant::now();
     let mut published = 0u64;
     let period = Duration::from_secs_f64(1.0 / opts.rate_hz);
-    let faults = opts.faults;
-    let n = opts.readings_per_window.max(1.0);
-    let hit_model = *case.hit_model();
     let main = async {
         // Publish only once the bridge listens, or the first readings are lost to discovery.
         while gas_pub.get_subscription_count(&node) == 0 {
@@ -239,62 +378,19 @@ pub fn run_robot(
             );
             smol::Timer::after(Duration::from_millis(10)).await;
         }
-        let first = Instant::now();
-        let dropout = Duration::from_secs(1)
-            ..Duration::from_secs(1) + Duration::from_secs_f64(3.0 * opts.stall_timeout_s);
+        let first = elapsed_ns();
         let mut ticker = smol::Timer::interval(period);
-        let mut k: u64 = 0;
         while !stop.load(Ordering::Relaxed) && started.elapsed() < limit {
             futures::StreamExt::next(&mut ticker).await;
-            k += 1;
-            let now = Instant::now();
+            let now = elapsed_ns();
             let cell = {
-                let mut m = motion.borrow_mut();
-                m.integrate(now);
-                frame.cell_of(grid, m.x, m.y)
+                let mut b = body.borrow_mut();
+                b.integrate(now);
+                b.cell()
             };
-            let ppm = match cell {
-                Some(c) if c == source => 1000.0,
-                Some(c) => {
-                    let mu = hit_model.mean_hits(
-                        i32::from(c.x) - i32::from(source.x),
-                        i32::from(c.y) - i32::from(source.y),
-                    );
-                    if uniform(&mut rng) < 1.0 - (-mu / n).exp() {
-                        1.0
-                    } else {
-                        0.05 * uniform(&mut rng)
-                    }
-                }
-                None => 0.05 * uniform(&mut rng),
-            };
-            if faults.dropout && dropout.contains(&now.duration_since(first)) {
+            let Some(msg) = sensor.reading(cell, now - first, wall_ns()) else {
                 continue;
-            }
-            let mut msg = GasSensor {
-                header: Header {
-                    stamp: Time::from_nanos(wall_ns()),
-                    frame_id: opts.sensor_frame.clone(),
-                },
-                technology: technology::PID,
-                raw: ppm,
-                raw_units: units::PPM,
-                calib_a: 1.0,
-                calib_b: 1.0,
-                ..Default::default()
             };
-            if faults.nan && k % 13 == 5 {
-                msg.raw = f64::NAN;
-            }
-            if faults.negative && k % 23 == 7 {
-                msg.raw = -1.0;
-            }
-            if faults.out_of_order && k % 17 == 3 {
-                msg.header.stamp = Time::from_nanos(wall_ns().saturating_sub(2_000_000_000));
-            }
-            if faults.wrong_frame && k % 19 == 11 {
-                msg.header.frame_id = "other_link".to_owned();
-            }
             gas_pub
                 .publish(msg)
                 .map_err(|e| anyhow::anyhow!("publishing a reading: {e:?}"))?;
@@ -303,11 +399,106 @@ pub fn run_robot(
         anyhow::Ok(())
     };
     smol::block_on(executor.run(main)).context("virtual robot")?;
-    let m = motion.borrow();
+    let b = body.borrow();
     Ok(RobotReport {
         source,
-        final_cell: frame.cell_of(grid, m.x, m.y),
+        final_cell: b.cell(),
         published,
-        twists: m.twists,
+        twists: b.twists,
     })
+}
+
+/// A search without DDS: the virtual robot and `bridge` in lockstep on a simulated clock
+/// (one reading every `1 / rate_hz` s from `start_ns`), for tests and benchmarks. Returns
+/// every input handed to the bridge and every output, in order.
+///
+/// The robot starts at rest at `start_cell` (the case's start if `None`).
+pub fn run_offline(
+    bridge: &mut Bridge,
+    opts: &RobotOptions,
+    start_cell: Option<Cell>,
+    start_ns: u64,
+    max_s: f64,
+) -> Result<OfflineRun> {
+    let mut sensor = VirtualSensor::new(opts)?;
+    let grid = opts.case.grid();
+    let start_cell = start_cell.unwrap_or(opts.case.start());
+    let mut body = Kinematics::at(opts.frame, grid, start_cell, start_ns);
+    let period_ns = (1e9 / opts.rate_hz).round().max(1.0) as u64;
+    let end_ns = start_ns + (max_s * 1e9) as u64;
+    let mut run = OfflineRun {
+        source: sensor.source,
+        log: Vec::new(),
+    };
+    let apply = |out: Vec<Emitted>, body: &mut Kinematics, run: &mut OfflineRun| {
+        for e in out {
+            if let Output::Cmd(t) = &e.output {
+                body.apply(e.time_ns, t);
+            }
+            run.log.push(Logged::Output(e));
+        }
+    };
+    let out = bridge.start(start_ns);
+    apply(out, &mut body, &mut run);
+    let mut t = start_ns;
+    while bridge.end().is_none() && t < end_ns {
+        t += period_ns;
+        // Timers before this reading act on the robot first, at their own times.
+        let out = bridge.advance(t);
+        apply(out, &mut body, &mut run);
+        body.integrate(t);
+        let Some(msg) = sensor.reading(body.cell(), t - start_ns, t) else {
+            continue;
+        };
+        run.log.push(Logged::Input(t, Input::Gas(msg.clone())));
+        let out = bridge.handle(t, Input::Gas(msg));
+        apply(out, &mut body, &mut run);
+    }
+    Ok(run)
+}
+
+/// What [`run_offline`] did.
+#[derive(Clone, Debug)]
+pub struct OfflineRun {
+    /// The hidden source.
+    pub source: Cell,
+    /// Inputs and outputs, in the order the live loop would record them.
+    pub log: Vec<Logged>,
+}
+
+/// One entry of a run's log.
+#[derive(Clone, Debug)]
+pub enum Logged {
+    /// An input at its receive time.
+    Input(u64, Input),
+    /// An output.
+    Output(Emitted),
+}
+
+impl OfflineRun {
+    /// The outputs.
+    pub fn outputs(&self) -> impl Iterator<Item = &Emitted> {
+        self.log.iter().filter_map(|l| match l {
+            Logged::Output(e) => Some(e),
+            Logged::Input(..) => None,
+        })
+    }
+
+    /// Writes the run as a recording, as `plume-bridge run --record` would have.
+    pub fn record(
+        &self,
+        path: &std::path::Path,
+        info: &crate::mcap_io::SessionInfo,
+        policy_file: Option<&[u8]>,
+        resume_state: Option<&[u8]>,
+    ) -> Result<()> {
+        let mut rec = crate::mcap_io::Recorder::create(path, info, policy_file, resume_state)?;
+        for l in &self.log {
+            match l {
+                Logged::Input(t, input) => rec.record_input(&info.topics, *t, input)?,
+                Logged::Output(e) => rec.record_output(&info.topics, e)?,
+            }
+        }
+        rec.finish()
+    }
 }

@@ -1,0 +1,465 @@
+//! The bridge's state machine without DDS: searches against the offline virtual robot,
+//! recordings and their replay, faults, restarts, poses.
+
+use plume_bridge::hits::HitConfig;
+use plume_bridge::logic::{
+    Bridge, BridgeConfig, End, Input, Output, PositionSource, SavedState, resolve_policy,
+};
+use plume_bridge::mcap_io::{Session, SessionInfo, Topics};
+use plume_bridge::msgs::{
+    DiagnosticStatus, GasSensor, Header, Point, Pose, PoseStamped, Time, Twist, units,
+};
+use plume_bridge::replay::{Fallback, replay};
+use plume_bridge::sim::{Faults, Logged, OfflineRun, RobotOptions, run_offline};
+use plume_runtime::grid::Cell;
+
+/// An arbitrary epoch time (2025-12) for the simulated clock.
+const T0: u64 = 1_765_000_000_000_000_000;
+const RATE_HZ: f64 = 100.0;
+
+fn config(case: &str, policy: &str, seed: u64) -> BridgeConfig {
+    BridgeConfig {
+        seed,
+        hits: HitConfig {
+            window_s: 0.2,
+            sensor_frame: "pid_link".into(),
+            ..HitConfig::default()
+        },
+        speed_m_s: 10.0,
+        stall_timeout_s: 0.5,
+        ..BridgeConfig::new(case, policy)
+    }
+}
+
+fn bridge(config: &BridgeConfig, resume: Option<SavedState>) -> Bridge {
+    let policy = resolve_policy(&config.case, &config.policy, None).unwrap();
+    Bridge::new(config.clone(), policy, resume).unwrap()
+}
+
+fn offline(config: &BridgeConfig, faults: Faults, max_s: f64) -> (Bridge, OfflineRun) {
+    let mut b = bridge(config, None);
+    let robot = RobotOptions::for_bridge(config, RATE_HZ, faults).unwrap();
+    let run = run_offline(&mut b, &robot, None, T0, max_s).unwrap();
+    (b, run)
+}
+
+fn info(config: &BridgeConfig) -> SessionInfo {
+    SessionInfo {
+        config: config.clone(),
+        topics: Topics::default(),
+        start_ns: T0,
+        recorder: "test".into(),
+    }
+}
+
+fn statuses(run: &OfflineRun) -> Vec<DiagnosticStatus> {
+    run.outputs()
+        .filter_map(|e| match &e.output {
+            Output::Status(s) => Some(s.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+fn moves(run: &OfflineRun) -> Vec<Twist> {
+    run.outputs()
+        .filter_map(|e| match &e.output {
+            Output::Cmd(t) if !t.is_stop() => Some(*t),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn offline_searches_find_the_hidden_source() {
+    let mut steps = Vec::new();
+    for seed in 0..6 {
+        let c = config("isotropic-small", "infotaxis", seed);
+        let (b, run) = offline(&c, Faults::default(), 120.0);
+        match b.end() {
+            Some(End::Found { cell, steps: n }) => {
+                assert_eq!(*cell, run.source, "seed {seed}");
+                steps.push(*n);
+            }
+            other => panic!("seed {seed}: {other:?}"),
+        }
+        // Every move is one axis at the configured speed, and each is followed by a stop.
+        for t in moves(&run) {
+            let speed = t.linear.x.abs() + t.linear.y.abs();
+            assert!(
+                (speed - 10.0).abs() < 1e-9 && t.linear.x * t.linear.y == 0.0,
+                "{t:?}"
+            );
+        }
+        let belief = b.belief().unwrap();
+        assert!(belief.iter().all(|p| p.is_finite() && *p >= 0.0));
+        assert_eq!(b.counters().rejected_readings(), 0);
+    }
+    assert!(steps.iter().all(|&n| n >= 1), "{steps:?}");
+}
+
+#[test]
+fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = config("isotropic-small", "infotaxis", 5);
+    let (b, run) = offline(&c, Faults::default(), 120.0);
+    let path = dir.path().join("run.mcap");
+    run.record(&path, &info(&c), None, None).unwrap();
+    let session = Session::read_file(&path).unwrap();
+    assert!(session.damage.is_none());
+    let report = replay(&session, None).unwrap();
+    let commands = run.outputs().filter(|e| e.output.is_command()).count();
+    assert_eq!(report.commands_compared, commands);
+    assert_eq!(report.end.as_ref(), b.end());
+    assert_eq!(report.steps, b.step());
+
+    // The same run with the fourth move reversed: the replay stops there and says so.
+    let mut changed = run.clone();
+    let mut seen = 0;
+    let mut index = None;
+    let mut k = 0;
+    for l in &mut changed.log {
+        if let Logged::Output(e) = l {
+            if e.output.is_command() {
+                k += 1;
+            }
+            if let Output::Cmd(t) = &mut e.output
+                && !t.is_stop()
+            {
+                seen += 1;
+                if seen == 4 {
+                    t.linear.x = -t.linear.x;
+                    t.linear.y = -t.linear.y;
+                    index = Some(k - 1);
+                }
+            }
+        }
+    }
+    let path = dir.path().join("changed.mcap");
+    changed.record(&path, &info(&c), None, None).unwrap();
+    let err = replay(&Session::read_file(&path).unwrap(), None).unwrap_err();
+    let divergence = err
+        .downcast_ref::<plume_bridge::replay::Divergence>()
+        .unwrap_or_else(|| panic!("{err:#}"));
+    assert_eq!(Some(divergence.index), index, "{err}");
+    assert!(err.to_string().contains("divergence at command"), "{err}");
+}
+
+#[test]
+fn truncated_recordings_replay_what_is_readable_then_fail_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = config("isotropic-small", "infotaxis", 1);
+    let (_, run) = offline(&c, Faults::default(), 120.0);
+    let path = dir.path().join("run.mcap");
+    run.record(&path, &info(&c), None, None).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let mut cuts: Vec<usize> = (0..40).map(|i| bytes.len() * i / 40).collect();
+    cuts.extend([0, 7, 8, 9, bytes.len() - 1]);
+    for cut in cuts {
+        let result = Session::read(&bytes[..cut]).and_then(|s| replay(&s, None).map(|_| s));
+        let err = match result {
+            Ok(_) => panic!("a file cut at {cut} of {} replayed as whole", bytes.len()),
+            Err(e) => format!("{e:#}"),
+        };
+        assert!(
+            err.contains("not an MCAP file")
+                || err.contains("damaged")
+                || err.contains("plume.session")
+                || err.contains("unreadable"),
+            "cut {cut}: {err}"
+        );
+    }
+    // A damaged middle (flipped bytes) is also an error, never a panic.
+    // (A flipped log time once made the heartbeat catch up one period at a time, forever.)
+    for at in (8..bytes.len()).step_by(bytes.len() / 400) {
+        let mut bad = bytes.clone();
+        bad[at] ^= 0xA5;
+        if let Ok(s) = Session::read(&bad) {
+            let _ = replay(&s, None);
+        }
+    }
+}
+
+#[test]
+fn faulty_readings_are_rejected_counted_and_a_dropout_stops_the_robot() {
+    let c = config("isotropic-small", "infotaxis", 6);
+    let all = Faults::parse("all").unwrap();
+    let (b, run) = offline(&c, all, 120.0);
+    let counters = *b.counters();
+    assert!(counters.non_finite > 0, "{counters:?}");
+    assert!(counters.negative > 0, "{counters:?}");
+    assert!(counters.stamp_backwards > 0, "{counters:?}");
+    assert!(counters.wrong_frame > 0, "{counters:?}");
+    assert!(counters.stalls >= 1, "{counters:?}");
+    assert!(
+        matches!(b.end(), Some(End::Found { cell, .. }) if *cell == run.source),
+        "{:?}",
+        b.end()
+    );
+    assert!(b.belief().unwrap().iter().all(|p| p.is_finite()));
+
+    // The stall: a stop command and a WARN status "stalled", then data back and a status
+    // saying so; no move is commanded while stalled.
+    let mut stalled_at = None;
+    let mut resumed = false;
+    for l in &run.log {
+        let Logged::Output(e) = l else { continue };
+        match &e.output {
+            Output::Status(s) if s.get("state") == Some("stalled") && stalled_at.is_none() => {
+                assert_eq!(s.level, DiagnosticStatus::WARN);
+                stalled_at = Some(e.time_ns);
+            }
+            Output::Status(s) if stalled_at.is_some() && s.message.contains("sensor data back") => {
+                resumed = true;
+                break;
+            }
+            Output::Cmd(t) if stalled_at.is_some() => {
+                assert!(t.is_stop() || resumed, "a move while stalled: {t:?}");
+            }
+            _ => {}
+        }
+    }
+    assert!(stalled_at.is_some() && resumed);
+    // Same faults without the dropout: no stall.
+    let (b, _) = offline(
+        &c,
+        Faults {
+            dropout: false,
+            ..all
+        },
+        120.0,
+    );
+    assert_eq!(b.counters().stalls, 0);
+}
+
+#[test]
+fn a_saved_search_resumes_where_it_stopped() {
+    let c = config("isotropic-small", "infotaxis", 5);
+    let (mut first, run) = offline(&c, Faults::default(), 1.2);
+    assert!(
+        first.end().is_none() && first.step() >= 2,
+        "step {}",
+        first.step()
+    );
+    let saved = first.take_saved_state().expect("state after the steps");
+    assert!(first.take_saved_state().is_none(), "taken once per change");
+    let bytes = saved.encode().unwrap();
+    let restored = SavedState::decode(&bytes).unwrap();
+    assert_eq!(restored, saved);
+
+    let mut second = bridge(&c, Some(restored.clone()));
+    assert_eq!(second.step(), saved.step);
+    // The same belief (renormalised once on restore: equal to rounding).
+    for (a, b) in second.belief().unwrap().iter().zip(&saved.belief) {
+        assert!((a - b).abs() <= 1e-12 * b.abs().max(1e-300), "{a} vs {b}");
+    }
+    let robot = RobotOptions::for_bridge(&c, RATE_HZ, Faults::default()).unwrap();
+    let cont = run_offline(
+        &mut second,
+        &robot,
+        Some(saved.agent),
+        T0 + 10_000_000_000,
+        120.0,
+    )
+    .unwrap();
+    // It moves on at once (the decision the restart interrupted), and finds the source.
+    let first_move = cont
+        .outputs()
+        .find(|e| matches!(&e.output, Output::Cmd(t) if !t.is_stop()));
+    assert_eq!(first_move.map(|e| e.time_ns), Some(T0 + 10_000_000_000));
+    assert!(matches!(second.end(), Some(End::Found { cell, .. }) if *cell == run.source));
+    assert!(second.step() > saved.step);
+
+    // A recording of the continued run carries the state and replays identically.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("resumed.mcap");
+    let mut i = info(&c);
+    i.start_ns = T0 + 10_000_000_000;
+    cont.record(&path, &i, None, Some(&bytes)).unwrap();
+    let report = replay(&Session::read_file(&path).unwrap(), None).unwrap();
+    assert!(report.commands_compared > 0);
+
+    // Bad saved states are refused with a reason, never used.
+    assert!(SavedState::decode(b"garbage").is_err());
+    assert!(SavedState::decode(&bytes[..bytes.len() / 2]).is_err());
+    let mut nan = restored.clone();
+    nan.belief[3] = f64::NAN;
+    let policy = resolve_policy(&c.case, &c.policy, None).unwrap();
+    let err = Bridge::new(c.clone(), policy, Some(nan)).err().unwrap();
+    assert!(format!("{err:#}").contains("invalid"), "{err:#}");
+    let other = config("windy-detections", "infotaxis", 0);
+    let policy = resolve_policy(&other.case, &other.policy, None).unwrap();
+    let err = Bridge::new(other, policy, Some(restored)).err().unwrap();
+    assert!(format!("{err:#}").contains("another case"), "{err:#}");
+}
+
+#[test]
+fn an_impossible_observation_is_reported_and_the_search_goes_on() {
+    // A belief certain that the source is at (9, 10), next to the robot; the source is not
+    // there, so the robot reaches (9, 10) and reads nothing like a source.
+    let c = config("isotropic-small", "greedy", 5);
+    let mut belief = vec![0.0; 19 * 19];
+    belief[9 * 19 + 10] = 1.0;
+    let saved = SavedState {
+        case: plume_runtime::file::CaseSpec::of(
+            &plume_runtime::case::Preset::IsotropicSmall.case(),
+        ),
+        policy: "greedy".into(),
+        step: 3,
+        agent: Cell::new(9, 9),
+        belief,
+        total_hits: 0,
+        counters: Default::default(),
+        end: None,
+    };
+    let mut b = bridge(&c, Some(saved));
+    let robot = RobotOptions::for_bridge(&c, RATE_HZ, Faults::default()).unwrap();
+    assert_ne!(robot_source(&robot), Cell::new(9, 10));
+    let run = run_offline(&mut b, &robot, Some(Cell::new(9, 9)), T0, 120.0).unwrap();
+    assert_eq!(b.counters().impossible, 1);
+    let warned = statuses(&run)
+        .into_iter()
+        .any(|s| s.level == DiagnosticStatus::WARN && s.message.contains("impossible"));
+    assert!(warned);
+    assert!(matches!(b.end(), Some(End::Found { .. })), "{:?}", b.end());
+    assert!(b.belief().unwrap().iter().all(|p| p.is_finite()));
+}
+
+fn robot_source(robot: &RobotOptions) -> Cell {
+    plume_bridge::sim::draw_source(&robot.case, robot.seed).unwrap()
+}
+
+fn reading(t_ns: u64, ppm: f64) -> Input {
+    Input::Gas(GasSensor {
+        header: Header {
+            stamp: Time::from_nanos(t_ns),
+            frame_id: "pid_link".into(),
+        },
+        raw: ppm,
+        raw_units: units::PPM,
+        ..Default::default()
+    })
+}
+
+fn pose(t_ns: u64, x: f64, y: f64, frame: &str) -> Input {
+    Input::Pose(PoseStamped {
+        header: Header {
+            stamp: Time::from_nanos(t_ns),
+            frame_id: frame.into(),
+        },
+        pose: Pose {
+            position: Point { x, y, z: 0.0 },
+            ..Default::default()
+        },
+    })
+}
+
+#[test]
+fn with_poses_the_robot_sniffs_only_once_it_has_arrived() {
+    let c = BridgeConfig {
+        position: PositionSource::Pose,
+        ..config("isotropic-small", "infotaxis", 0)
+    };
+    let mut b = bridge(&c, None);
+    let ms = 1_000_000;
+    let mut t = T0;
+    let mut out = b.start(t);
+    // No pose yet: readings are not used.
+    out.extend(b.handle(t + ms, reading(t + ms, 1.0)));
+    assert_eq!(b.counters().accepted, 0);
+    // Poses in another frame or off the grid are rejected.
+    out.extend(b.handle(t + 2 * ms, pose(t + 2 * ms, 9.0, 9.0, "odom")));
+    out.extend(b.handle(t + 3 * ms, pose(t + 3 * ms, -5.0, 9.0, "map")));
+    assert_eq!(b.counters().pose_rejected, 2);
+    out.extend(b.handle(t + 4 * ms, pose(t + 4 * ms, 9.1, 8.9, "map")));
+    // One window of readings with hits: b0 and a first move.
+    for k in 0..25u64 {
+        t = T0 + 5 * ms + k * 10 * ms;
+        out.extend(b.handle(t, reading(t, if k % 4 == 0 { 1.0 } else { 0.0 })));
+    }
+    let target = out.iter().find_map(|e| match &e.output {
+        Output::Goal(g) => Some(g.pose.position),
+        _ => None,
+    });
+    let target = target.expect("a goal after the first window");
+    assert_eq!(b.step(), 0);
+    // Until the pose reaches the goal's cell, readings are ignored and no step is counted.
+    let ignored = b.counters().ignored;
+    t += 10 * ms;
+    b.handle(t, pose(t, 9.0, 9.0, "map"));
+    b.handle(t + ms, reading(t + ms, 0.0));
+    assert_eq!(b.counters().ignored, ignored + 1);
+    assert_eq!(b.step(), 0);
+    let arrived = b.handle(
+        t + 2 * ms,
+        pose(t + 2 * ms, target.x + 0.2, target.y, "map"),
+    );
+    assert!(
+        arrived
+            .iter()
+            .any(|e| matches!(&e.output, Output::Cmd(t) if t.is_stop()))
+    );
+    assert_eq!(b.step(), 1);
+}
+
+#[test]
+fn a_recording_from_another_tool_replays_with_the_parameters_given() {
+    // Only sensor readings, on the gaden topic, no plume metadata: what a rosbag of a real
+    // robot holds.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bag.mcap");
+    let c = config("isotropic-small", "infotaxis", 5);
+    let (_, run) = offline(&c, Faults::default(), 120.0);
+    {
+        let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+        let mut w = mcap::WriteOptions::new()
+            .profile("ros2")
+            .create(file)
+            .unwrap();
+        use plume_bridge::msgs::RosMessage;
+        let schema = w
+            .add_schema(
+                &GasSensor::schema_name(),
+                "ros2msg",
+                GasSensor::definition().as_bytes(),
+            )
+            .unwrap();
+        let channel = w
+            .add_channel(schema, "/PID/Sensor_reading", "cdr", &Default::default())
+            .unwrap();
+        for (i, l) in run.log.iter().enumerate() {
+            if let Logged::Input(t, Input::Gas(g)) = l {
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence: i as u32,
+                    log_time: *t,
+                    publish_time: *t,
+                };
+                w.write_to_known_channel(&header, &plume_bridge::msgs::encode(g).unwrap())
+                    .unwrap();
+            }
+        }
+        w.finish().unwrap();
+    }
+    let session = Session::read_file(&path).unwrap();
+    assert!(session.info.is_none());
+    let err = replay(&session, None).unwrap_err();
+    assert!(err.to_string().contains("no plume.session"), "{err}");
+    let fallback = Fallback {
+        config: c.clone(),
+        topics: Topics::default(),
+        policy_file: None,
+    };
+    let report = replay(&session, Some(&fallback)).unwrap();
+    assert!(!report.compared);
+    // Fed the same readings at the same times, the search is the same one.
+    let expected = run.outputs().filter(|e| e.output.is_command()).count();
+    assert_eq!(
+        report.end.as_ref().map(|e| e.to_string()),
+        Some(format!(
+            "source found at {} after {} steps",
+            run.source, report.steps
+        ))
+    );
+    assert!(report.outputs >= expected);
+}
