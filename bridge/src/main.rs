@@ -14,7 +14,7 @@ use plume_bridge::logic::{Bridge, BridgeConfig, End, PositionSource, SavedState,
 use plume_bridge::mcap_io::{Session, Topics};
 use plume_bridge::node::{LiveOptions, LiveReport, Network, domain_from_env, run_live};
 use plume_bridge::replay::{Fallback, replay};
-use plume_bridge::sim::{Faults, RobotOptions, run_robot};
+use plume_bridge::sim::{ClosedLoopReport, Faults, RobotOptions, run_closed_loop};
 
 #[derive(Parser)]
 #[command(
@@ -371,6 +371,12 @@ fn cmd_run(args: RunArgs) -> Result<ExitCode> {
         .transpose()?;
     let bridge = Bridge::new(config, policy, resume)?;
     let stop = Arc::new(AtomicBool::new(false));
+    {
+        // Ctrl-C or SIGTERM: stop the robot, close the recording, then exit.
+        let stop = stop.clone();
+        ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))
+            .context("installing the signal handler")?;
+    }
     let opts = LiveOptions {
         domain: args.domain.map_or_else(domain_from_env, Ok)?,
         network: args.network,
@@ -483,31 +489,16 @@ fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
         config.seed,
         case.start()
     );
-    let limit = Duration::from_secs_f64(args.max_seconds);
-    let stop = Arc::new(AtomicBool::new(false));
-    let robot_thread = {
-        let stop = stop.clone();
-        std::thread::spawn(move || run_robot(&robot, stop, limit + Duration::from_secs(5)))
-    };
     let bridge = Bridge::new(config, policy, None)?;
-    let opts = LiveOptions {
-        domain: args.domain,
-        network: Network::Loopback,
+    let ClosedLoopReport { bridge: report, robot } = run_closed_loop(
+        bridge,
+        policy_bytes.as_deref(),
+        robot,
         topics,
-        record: args.record.clone(),
-        state_file: None,
-        max_duration: Some(limit),
-        max_inputs: None,
-        wait_for_subscriber: Some(Duration::from_secs(20)),
-        stop: None,
-        verbose: true,
-    };
-    let report = run_live(bridge, policy_bytes.as_deref(), None, &opts);
-    stop.store(true, Ordering::Relaxed);
-    let robot = robot_thread
-        .join()
-        .map_err(|_| anyhow::anyhow!("the virtual robot panicked"))??;
-    let report = report?;
+        args.record.clone(),
+        Duration::from_secs_f64(args.max_seconds),
+        true,
+    )?;
     print_counters(&report.counters);
     println!(
         "robot: {} readings published, {} twists received, ends at {}",

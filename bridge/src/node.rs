@@ -364,6 +364,18 @@ pub fn run_live(
                 Event::Closed => break,
             }
         }
+        if bridge.end().is_none() {
+            // Stopped by a bound or a signal mid-search: the robot must not keep moving.
+            let stop = Emitted {
+                time_ns: clock.now(),
+                output: Output::Cmd(Twist::STOP),
+            };
+            outputs.publish(&stop)?;
+            report.outputs += 1;
+            if let Some(rec) = recorder.as_mut() {
+                rec.record_output(topics, &stop)?;
+            }
+        }
         // Let the reliable writers deliver the final stop before the participant goes.
         smol::Timer::after(Duration::from_millis(200)).await;
         anyhow::Ok(())

@@ -256,7 +256,12 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
         }
         .into());
     }
-    if compare && report.commands_compared < recorded.len() {
+    // A live run stopped by a bound or a signal ends with a stop the logic did not decide.
+    let halted = report.end.is_none()
+        && recorded[report.commands_compared.min(recorded.len())..]
+            .iter()
+            .all(|(_, c)| matches!(c, Command::Cmd(t) if t.is_stop()));
+    if compare && report.commands_compared < recorded.len() && !halted {
         let (t, c) = &recorded[report.commands_compared];
         return Err(Divergence {
             index: report.commands_compared,

@@ -502,3 +502,52 @@ impl OfflineRun {
         rec.finish()
     }
 }
+
+/// What a closed-loop simulation did.
+#[derive(Clone, Debug)]
+pub struct ClosedLoopReport {
+    /// The bridge's side.
+    pub bridge: crate::node::LiveReport,
+    /// The robot's side.
+    pub robot: RobotReport,
+}
+
+/// Runs `bridge` live against the virtual robot `robot`, both on loopback-only participants of
+/// `robot.domain`, for at most `limit`; records the bridge's messages to `record`.
+pub fn run_closed_loop(
+    bridge: Bridge,
+    policy_file: Option<&[u8]>,
+    robot: RobotOptions,
+    topics: crate::mcap_io::Topics,
+    record: Option<std::path::PathBuf>,
+    limit: Duration,
+    verbose: bool,
+) -> Result<ClosedLoopReport> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let domain = robot.domain;
+    let robot_thread = {
+        let stop = stop.clone();
+        std::thread::spawn(move || run_robot(&robot, stop, limit + Duration::from_secs(5)))
+    };
+    let opts = crate::node::LiveOptions {
+        domain,
+        network: Network::Loopback,
+        topics,
+        record,
+        state_file: None,
+        max_duration: Some(limit),
+        max_inputs: None,
+        wait_for_subscriber: Some(Duration::from_secs(20)),
+        stop: None,
+        verbose,
+    };
+    let report = crate::node::run_live(bridge, policy_file, None, &opts);
+    stop.store(true, Ordering::Relaxed);
+    let robot = robot_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the virtual robot panicked"))??;
+    Ok(ClosedLoopReport {
+        bridge: report?,
+        robot,
+    })
+}

@@ -2,6 +2,7 @@
 
 mod alpha_vectors;
 mod belief_invariants;
+mod bridge_sessions;
 mod bessel;
 mod evaluator;
 mod policy_files;

@@ -1,0 +1,163 @@
+//! Live DDS: the bridge against the virtual robot (two in-process participants, loopback only),
+//! against an independent peer (Cyclone DDS from Python, in its own network namespace), and a
+//! check that no DDS traffic leaves loopback.
+//!
+//! Network safety: every participant here is loopback-only (RustDDS `with_only_networks`
+//! 127.0.0.1; Cyclone configured for `lo` without multicast), and the tests that start
+//! processes run them inside `unshare -n`. Each test uses its own ROS domain so that tests
+//! running in parallel never see each other, and each is bounded in time and messages.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Duration;
+
+use plume_bridge::hits::HitConfig;
+use plume_bridge::logic::{Bridge, BridgeConfig, End, resolve_policy};
+use plume_bridge::mcap_io::{Session, Topics};
+use plume_bridge::replay::replay;
+use plume_bridge::sim::{Faults, RobotOptions, run_closed_loop};
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn sim_config(seed: u64) -> BridgeConfig {
+    BridgeConfig {
+        seed,
+        hits: HitConfig {
+            window_s: 0.2,
+            sensor_frame: "pid_link".into(),
+            ..HitConfig::default()
+        },
+        speed_m_s: 10.0,
+        stall_timeout_s: 0.5,
+        ..BridgeConfig::new("isotropic-small", "infotaxis")
+    }
+}
+
+#[test]
+fn a_live_search_over_loopback_finds_the_source_and_its_recording_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let record = dir.path().join("live.mcap");
+    let config = sim_config(3);
+    let policy = resolve_policy(&config.case, &config.policy, None).unwrap();
+    let bridge = Bridge::new(config.clone(), policy, None).unwrap();
+    let robot = RobotOptions {
+        domain: 101,
+        ..RobotOptions::for_bridge(&config, 100.0, Faults::default()).unwrap()
+    };
+    let report = run_closed_loop(
+        bridge,
+        None,
+        robot,
+        Topics::default(),
+        Some(record.clone()),
+        Duration::from_secs(60),
+        false,
+    )
+    .unwrap();
+    match &report.bridge.end {
+        Some(End::Found { cell, .. }) => assert_eq!(*cell, report.robot.source),
+        other => panic!("{other:?} (source at {})", report.robot.source),
+    }
+    assert_eq!(report.robot.final_cell, Some(report.robot.source));
+    assert!(report.bridge.counters.accepted > 0);
+    // Every move the bridge commanded reached the robot, and each was stopped.
+    let moves = report.bridge.history.len() as u64;
+    assert!(report.robot.twists >= 2 * (moves - 1), "{} twists for {moves} sniffs", report.robot.twists);
+
+    let session = Session::read_file(&record).unwrap();
+    let replayed = replay(&session, None).unwrap();
+    assert_eq!(replayed.end, report.bridge.end);
+    assert!(replayed.commands_compared >= 2);
+}
+
+fn python() -> PathBuf {
+    let venv = workspace().join(".venv/bin/python");
+    assert!(
+        venv.exists(),
+        "{} is missing: run scripts/setup (it installs bridge/peers/requirements.txt)",
+        venv.display()
+    );
+    venv
+}
+
+fn in_namespace(script: &str) -> std::process::Output {
+    Command::new("timeout")
+        .args(["120", "unshare", "-n", "sh", "-c"])
+        .arg(format!("set -e; ip link set lo up; {script}"))
+        .current_dir(workspace())
+        .output()
+        .expect("unshare -n (needs root or user namespaces) and ip (iproute2)")
+}
+
+#[test]
+fn interop_with_a_cyclone_dds_peer_gas_sensor_in_twist_out() {
+    let bridge = env!("CARGO_BIN_EXE_plume-bridge");
+    let py = python();
+    let out = in_namespace(&format!(
+        "timeout 60 {py} bridge/peers/cyclone_peer.py --domain 7 --timeout 40 --max-twists 6 --hit-probability 0.1 > peer.out.$$ &
+         peer=$!
+         timeout 60 {bridge} run --network loopback --domain 7 --case isotropic-small \
+             --window-s 0.2 --speed-m-s 10 --sensor-frame pid_link --max-seconds 45 > bridge.out.$$ 2>&1 &
+         node=$!
+         wait $peer; status=$?
+         kill -INT $node; wait $node || true
+         cat peer.out.$$; echo ---; cat bridge.out.$$; rm -f peer.out.$$ bridge.out.$$
+         exit $status",
+        py = py.display()
+    ));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "peer failed\n{stdout}\n{stderr}");
+    let (peer, bridge_out) = stdout.split_once("---").unwrap();
+    let summary: serde_json::Value = serde_json::from_str(peer.trim()).unwrap();
+    assert!(summary["nonzero_twists"].as_u64().unwrap() >= 1, "{summary}");
+    // Cyclone's GasSensor samples decoded and were accepted, none rejected.
+    let counters = bridge_out
+        .lines()
+        .find(|l| l.starts_with("readings:"))
+        .unwrap_or_else(|| panic!("{bridge_out}"));
+    let accepted: u64 = counters
+        .split_whitespace()
+        .nth(1)
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!(accepted > 0, "{counters}");
+    assert!(counters.contains("0 non-finite, 0 negative, 0 units"), "{counters}");
+    // Every twist the peer saw is a one-cell move at 10 m/s along one axis, or a stop.
+    for t in summary["twists_list"].as_array().unwrap() {
+        let (x, y) = (t[0].as_f64().unwrap(), t[1].as_f64().unwrap());
+        assert!((x.abs() + y.abs() == 10.0 && x * y == 0.0) || (x == 0.0 && y == 0.0), "{t}");
+    }
+}
+
+#[test]
+fn no_dds_traffic_leaves_loopback() {
+    // A namespace with a second interface (a veth pair, with a multicast route, IPv6 off so
+    // that only what the programs send is counted): the loopback-only simulation sends
+    // nothing on it; a participant on ROS 2's default interfaces does, which shows the check
+    // can see traffic.
+    let bridge = env!("CARGO_BIN_EXE_plume-bridge");
+    let out = in_namespace(&format!(
+        "ip link add v0 type veth peer name v1
+         sysctl -qw net.ipv6.conf.v0.disable_ipv6=1; sysctl -qw net.ipv6.conf.v1.disable_ipv6=1
+         ip addr add 10.9.9.1/24 dev v0; ip link set v0 up; ip link set v1 up
+         ip route add 224.0.0.0/4 dev v0
+         tx() {{ awk -F'[: ]+' '/v0:/ {{ print $11 }}' /proc/net/dev; }}
+         before=$(tx)
+         timeout 60 {bridge} sim --case isotropic-small --seed 2 --domain 9 --max-seconds 8 > /dev/null
+         after=$(tx)
+         timeout 30 {bridge} run --network default --domain 9 --max-seconds 2 > /dev/null 2>&1 || true
+         control=$(tx)
+         echo $before $after $control"
+    ));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let n: Vec<u64> = stdout
+        .split_whitespace()
+        .map(|v| v.parse().unwrap())
+        .collect();
+    assert_eq!(n[1], n[0], "the loopback-only simulation sent {} packets off loopback", n[1] - n[0]);
+    assert!(n[2] > n[1], "the control participant sent nothing: the check is blind");
+}

@@ -1,0 +1,89 @@
+//! Every recorded session in `fixtures/sessions/` replays through the bridge with the very
+//! commands it recorded (fixtures/README.md says where each comes from).
+
+use plume_bridge::logic::End;
+use plume_bridge::mcap_io::Session;
+use plume_bridge::replay::{ReplayReport, replay};
+use plume_tests::fixtures_dir;
+
+fn replayed(name: &str) -> (Session, ReplayReport) {
+    let path = fixtures_dir().join("sessions").join(name);
+    let session = Session::read_file(&path).unwrap();
+    assert!(session.damage.is_none(), "{name}: {:?}", session.damage);
+    let report = replay(&session, None).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+    assert!(report.compared, "{name} has no plume metadata");
+    assert!(report.commands_compared >= 3, "{name}: {report:?}");
+    assert!(matches!(report.end, Some(End::Found { .. })), "{name}: {:?}", report.end);
+    (session, report)
+}
+
+#[test]
+fn every_fixture_session_is_covered_here() {
+    let mut names: Vec<String> = std::fs::read_dir(fixtures_dir().join("sessions"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".mcap"))
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "reencoded-isotropic-small.mcap",
+            "sim-faults-isotropic-small.mcap",
+            "sim-isotropic-small.mcap",
+            "sim-windy-detections.mcap",
+            "sim-zoo-network.mcap",
+        ]
+    );
+}
+
+#[test]
+fn the_isotropic_simulation_replays_identically() {
+    let (session, report) = replayed("sim-isotropic-small.mcap");
+    assert_eq!(session.info.as_ref().unwrap().config.case, "isotropic-small");
+    assert_eq!(report.counters.rejected_readings(), 0);
+}
+
+#[test]
+fn the_windy_simulation_replays_identically() {
+    let (session, report) = replayed("sim-windy-detections.mcap");
+    assert_eq!(session.info.as_ref().unwrap().config.case, "windy-detections");
+    assert!(report.steps > 10);
+}
+
+#[test]
+fn the_value_network_simulation_replays_with_its_attached_policy_file() {
+    let (session, _) = replayed("sim-zoo-network.mcap");
+    let attached = &session.attachments["policy.plume"];
+    let bundled = std::fs::read(fixtures_dir().join("policies/zoo_model_2_1_4-i8.plume")).unwrap();
+    assert_eq!(attached, &bundled);
+}
+
+#[test]
+fn the_faulty_session_replays_with_every_fault_rejected_and_the_stall() {
+    let (_, report) = replayed("sim-faults-isotropic-small.mcap");
+    let c = report.counters;
+    assert!(c.non_finite > 0 && c.negative > 0 && c.stamp_backwards > 0 && c.wrong_frame > 0, "{c:?}");
+    assert!(c.stalls >= 1, "{c:?}");
+}
+
+#[test]
+fn the_session_re_encoded_by_mcap_ros2_support_replays_like_the_original() {
+    let (copy, report) = replayed("reencoded-isotropic-small.mcap");
+    let (original, original_report) = replayed("sim-isotropic-small.mcap");
+    // An independent writer: its own file layout (zstd chunks), the same messages.
+    let dir = fixtures_dir().join("sessions");
+    assert_ne!(
+        std::fs::read(dir.join("reencoded-isotropic-small.mcap")).unwrap(),
+        std::fs::read(dir.join("sim-isotropic-small.mcap")).unwrap()
+    );
+    assert_eq!(copy.messages.len(), original.messages.len());
+    assert_eq!(report.commands_compared, original_report.commands_compared);
+    assert_eq!(report.end, original_report.end);
+    // mcap-ros2-support decoded every message from the recorded ros2msg schemas and encoded
+    // it again: byte for byte what the bridge's CDR writes.
+    for (a, b) in copy.messages.iter().zip(&original.messages) {
+        assert_eq!((&a.topic, &a.schema, a.log_time), (&b.topic, &b.schema, b.log_time));
+        assert_eq!(a.payload, b.payload, "{} at {}", a.topic, a.log_time);
+    }
+}
