@@ -105,3 +105,121 @@ pub fn run(path: &Path, repeat: u32) -> Result<std::process::ExitCode> {
     );
     Ok(std::process::ExitCode::SUCCESS)
 }
+
+/// Latency over DDS on loopback, from a GasSensor sample's publication to the reception of
+/// the move it causes, `samples` times. The bridge sniffs one reading per window (`window_s`
+/// 0) and uses the `greedy` policy, whose decision (a few microseconds on this case, printed
+/// beside) is the only policy time included.
+pub fn run_dds(samples: u32, domain: u16) -> Result<()> {
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::time::Duration;
+
+    use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions};
+
+    use crate::logic::BridgeConfig;
+    use crate::msgs::{GasSensor, RosMessage, Twist};
+    use crate::node::{LiveOptions, Network, participant, run_live};
+
+    let mut config = BridgeConfig::new("isotropic-small", "greedy");
+    config.hits.window_s = 0.0;
+    // Moves take a microsecond: the next sample waits for the stop, not for a robot.
+    config.speed_m_s = 1e6;
+    config.stall_timeout_s = 60.0;
+    let policy = resolve_policy(&config.case, &config.policy, None)?;
+    let bridge = Bridge::new(config, policy, None)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    let opts = LiveOptions {
+        domain,
+        network: Network::Loopback,
+        topics: crate::mcap_io::Topics::default(),
+        record: None,
+        state_file: None,
+        max_duration: Some(Duration::from_secs(120)),
+        max_inputs: None,
+        wait_for_subscriber: None,
+        stop: Some(stop.clone()),
+        verbose: false,
+    };
+    let node_thread = std::thread::spawn(move || run_live(bridge, None, None, &opts));
+
+    let context = Context::from_domain_participant(participant(domain, Network::Loopback)?)?;
+    let mut node = context.new_node(
+        NodeName::new("/", "plume_bench").map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        NodeOptions::new().enable_rosout(false),
+    )?;
+    let name = |t: &str| Name::parse(t).map_err(|e| anyhow::anyhow!("{e:?}"));
+    let qos = ros2_client::qos::QosProfile::publisher_default();
+    let gas_topic = node.create_topic(
+        &name("/PID/Sensor_reading")?,
+        MessageTypeName::new(GasSensor::PACKAGE, GasSensor::NAME),
+        &qos,
+    )?;
+    let gas = node.create_publisher::<GasSensor>(&gas_topic, None)?;
+    let cmd_topic = node.create_topic(
+        &name("/cmd_vel")?,
+        MessageTypeName::new(Twist::PACKAGE, Twist::NAME),
+        &qos,
+    )?;
+    let cmd = node.create_subscription::<Twist>(&cmd_topic, None)?;
+    let executor = smol::LocalExecutor::new();
+    executor.spawn(node.spinner()?.spin()).detach();
+    let mut latencies = Vec::new();
+    let main = async {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while gas.get_subscription_count(&node) == 0 || cmd.get_publisher_count(&node) == 0 {
+            anyhow::ensure!(Instant::now() < deadline, "the bridge was not discovered");
+            smol::Timer::after(Duration::from_millis(10)).await;
+        }
+        // Let discovery settle both ways before timing anything.
+        smol::Timer::after(Duration::from_millis(300)).await;
+        let reading = GasSensor {
+            raw: 1.0,
+            raw_units: crate::msgs::units::PPM,
+            ..Default::default()
+        };
+        for _ in 0..samples + 1 {
+            let sent = Instant::now();
+            gas.publish(reading.clone())
+                .map_err(|e| anyhow::anyhow!("publishing: {e:?}"))?;
+            // The move, then its stop.
+            let mut moved = None;
+            while moved.is_none() {
+                let (t, _) = smol::future::or(
+                    async { Some(cmd.async_take().await) },
+                    async {
+                        smol::Timer::after(Duration::from_secs(5)).await;
+                        None
+                    },
+                )
+                .await
+                .context("no command within 5 s")??;
+                if !t.is_stop() {
+                    moved = Some(sent.elapsed());
+                }
+            }
+            loop {
+                let (t, _) = cmd.async_take().await?;
+                if t.is_stop() {
+                    break;
+                }
+            }
+            latencies.push(moved.unwrap_or_default().as_secs_f64() * 1e6);
+        }
+        anyhow::Ok(())
+    };
+    let result = smol::block_on(executor.run(main));
+    stop.store(true, Ordering::Relaxed);
+    let _ = node_thread.join();
+    result?;
+    // The first sample also carries the initial belief's construction.
+    latencies.remove(0);
+    latencies.sort_by(f64::total_cmp);
+    println!(
+        "over DDS on loopback (greedy policy, one reading per sniff): sensor message -> Twist median {:.0} us, p99 {:.0} us over {} samples",
+        quantile(&latencies, 0.5),
+        quantile(&latencies, 0.99),
+        latencies.len()
+    );
+    Ok(())
+}

@@ -35,7 +35,8 @@ pub enum HitRule {
 /// The hit-mapping parameters (units in the names).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HitConfig {
-    /// Sniff window length, seconds, from the first reading after the robot stopped.
+    /// Sniff window length, seconds, from the first reading after the robot stopped; 0 makes
+    /// every reading (after `min_readings`) one sniff, for drivers that integrate themselves.
     pub window_s: f64,
     /// Fewest valid readings a window needs; a shorter window is extended until it has them.
     pub min_readings: u32,
@@ -70,8 +71,8 @@ impl HitConfig {
     pub fn validate(&self) -> anyhow::Result<()> {
         let positive = |v: f64| v.is_finite() && v > 0.0;
         anyhow::ensure!(
-            positive(self.window_s),
-            "sniff window must be > 0 s, got {}",
+            self.window_s.is_finite() && self.window_s >= 0.0,
+            "sniff window must be >= 0 s, got {}",
             self.window_s
         );
         anyhow::ensure!(self.min_readings >= 1, "min_readings must be >= 1");

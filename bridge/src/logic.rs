@@ -123,7 +123,7 @@ impl BridgeConfig {
 const MAX_MISSED_HEARTBEATS: u64 = 10;
 
 fn seconds_to_ns(s: f64) -> u64 {
-    (s * 1e9).round().clamp(1.0, u64::MAX as f64) as u64
+    (s * 1e9).round().clamp(0.0, u64::MAX as f64) as u64
 }
 
 /// An input message.

@@ -294,6 +294,12 @@ struct BenchArgs {
     /// Repetitions.
     #[arg(long, default_value_t = 20)]
     repeat: u32,
+    /// Also measure over DDS on loopback, with this many samples (0: skip).
+    #[arg(long, default_value_t = 200)]
+    dds_samples: u32,
+    /// ROS domain of the DDS measurement (loopback only).
+    #[arg(long, default_value_t = 42)]
+    domain: u16,
 }
 
 fn main() -> ExitCode {
@@ -302,7 +308,12 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd_run(args),
         Command::Replay(args) => cmd_replay(args),
         Command::Sim(args) => cmd_sim(args),
-        Command::Bench(args) => plume_bridge::bench::run(&args.session, args.repeat),
+        Command::Bench(args) => plume_bridge::bench::run(&args.session, args.repeat).and_then(|code| {
+            if args.dds_samples > 0 {
+                plume_bridge::bench::run_dds(args.dds_samples, args.domain)?;
+            }
+            Ok(code)
+        }),
     };
     match result {
         Ok(code) => code,
