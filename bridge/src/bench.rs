@@ -185,13 +185,10 @@ pub fn run_dds(samples: u32, domain: u16) -> Result<()> {
             // The move, then its stop.
             let mut moved = None;
             while moved.is_none() {
-                let (t, _) = smol::future::or(
-                    async { Some(cmd.async_take().await) },
-                    async {
-                        smol::Timer::after(Duration::from_secs(5)).await;
-                        None
-                    },
-                )
+                let (t, _) = smol::future::or(async { Some(cmd.async_take().await) }, async {
+                    smol::Timer::after(Duration::from_secs(5)).await;
+                    None
+                })
                 .await
                 .context("no command within 5 s")??;
                 if !t.is_stop() {

@@ -308,12 +308,14 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd_run(args),
         Command::Replay(args) => cmd_replay(args),
         Command::Sim(args) => cmd_sim(args),
-        Command::Bench(args) => plume_bridge::bench::run(&args.session, args.repeat).and_then(|code| {
-            if args.dds_samples > 0 {
-                plume_bridge::bench::run_dds(args.dds_samples, args.domain)?;
-            }
-            Ok(code)
-        }),
+        Command::Bench(args) => {
+            plume_bridge::bench::run(&args.session, args.repeat).and_then(|code| {
+                if args.dds_samples > 0 {
+                    plume_bridge::bench::run_dds(args.dds_samples, args.domain)?;
+                }
+                Ok(code)
+            })
+        }
     };
     match result {
         Ok(code) => code,
@@ -501,7 +503,10 @@ fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
         case.start()
     );
     let bridge = Bridge::new(config, policy, None)?;
-    let ClosedLoopReport { bridge: report, robot } = run_closed_loop(
+    let ClosedLoopReport {
+        bridge: report,
+        robot,
+    } = run_closed_loop(
         bridge,
         policy_bytes.as_deref(),
         robot,

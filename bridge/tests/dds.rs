@@ -64,7 +64,11 @@ fn a_live_search_over_loopback_finds_the_source_and_its_recording_replays() {
     assert!(report.bridge.counters.accepted > 0);
     // Every move the bridge commanded reached the robot, and each was stopped.
     let moves = report.bridge.history.len() as u64;
-    assert!(report.robot.twists >= 2 * (moves - 1), "{} twists for {moves} sniffs", report.robot.twists);
+    assert!(
+        report.robot.twists >= 2 * (moves - 1),
+        "{} twists for {moves} sniffs",
+        report.robot.twists
+    );
 
     let session = Session::read_file(&record).unwrap();
     let replayed = replay(&session, None).unwrap();
@@ -112,7 +116,10 @@ fn interop_with_a_cyclone_dds_peer_gas_sensor_in_twist_out() {
     assert!(out.status.success(), "peer failed\n{stdout}\n{stderr}");
     let (peer, bridge_out) = stdout.split_once("---").unwrap();
     let summary: serde_json::Value = serde_json::from_str(peer.trim()).unwrap();
-    assert!(summary["nonzero_twists"].as_u64().unwrap() >= 1, "{summary}");
+    assert!(
+        summary["nonzero_twists"].as_u64().unwrap() >= 1,
+        "{summary}"
+    );
     // Cyclone's GasSensor samples decoded and were accepted, none rejected.
     let counters = bridge_out
         .lines()
@@ -124,11 +131,17 @@ fn interop_with_a_cyclone_dds_peer_gas_sensor_in_twist_out() {
         .and_then(|n| n.parse().ok())
         .unwrap();
     assert!(accepted > 0, "{counters}");
-    assert!(counters.contains("0 non-finite, 0 negative, 0 units"), "{counters}");
+    assert!(
+        counters.contains("0 non-finite, 0 negative, 0 units"),
+        "{counters}"
+    );
     // Every twist the peer saw is a one-cell move at 10 m/s along one axis, or a stop.
     for t in summary["twists_list"].as_array().unwrap() {
         let (x, y) = (t[0].as_f64().unwrap(), t[1].as_f64().unwrap());
-        assert!((x.abs() + y.abs() == 10.0 && x * y == 0.0) || (x == 0.0 && y == 0.0), "{t}");
+        assert!(
+            (x.abs() + y.abs() == 10.0 && x * y == 0.0) || (x == 0.0 && y == 0.0),
+            "{t}"
+        );
     }
 }
 
@@ -153,11 +166,23 @@ fn no_dds_traffic_leaves_loopback() {
          echo $before $after $control"
     ));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let n: Vec<u64> = stdout
         .split_whitespace()
         .map(|v| v.parse().unwrap())
         .collect();
-    assert_eq!(n[1], n[0], "the loopback-only simulation sent {} packets off loopback", n[1] - n[0]);
-    assert!(n[2] > n[1], "the control participant sent nothing: the check is blind");
+    assert_eq!(
+        n[1],
+        n[0],
+        "the loopback-only simulation sent {} packets off loopback",
+        n[1] - n[0]
+    );
+    assert!(
+        n[2] > n[1],
+        "the control participant sent nothing: the check is blind"
+    );
 }

@@ -13,7 +13,11 @@ fn replayed(name: &str) -> (Session, ReplayReport) {
     let report = replay(&session, None).unwrap_or_else(|e| panic!("{name}: {e:#}"));
     assert!(report.compared, "{name} has no plume metadata");
     assert!(report.commands_compared >= 3, "{name}: {report:?}");
-    assert!(matches!(report.end, Some(End::Found { .. })), "{name}: {:?}", report.end);
+    assert!(
+        matches!(report.end, Some(End::Found { .. })),
+        "{name}: {:?}",
+        report.end
+    );
     (session, report)
 }
 
@@ -40,14 +44,20 @@ fn every_fixture_session_is_covered_here() {
 #[test]
 fn the_isotropic_simulation_replays_identically() {
     let (session, report) = replayed("sim-isotropic-small.mcap");
-    assert_eq!(session.info.as_ref().unwrap().config.case, "isotropic-small");
+    assert_eq!(
+        session.info.as_ref().unwrap().config.case,
+        "isotropic-small"
+    );
     assert_eq!(report.counters.rejected_readings(), 0);
 }
 
 #[test]
 fn the_windy_simulation_replays_identically() {
     let (session, report) = replayed("sim-windy-detections.mcap");
-    assert_eq!(session.info.as_ref().unwrap().config.case, "windy-detections");
+    assert_eq!(
+        session.info.as_ref().unwrap().config.case,
+        "windy-detections"
+    );
     assert!(report.steps > 10);
 }
 
@@ -63,7 +73,10 @@ fn the_value_network_simulation_replays_with_its_attached_policy_file() {
 fn the_faulty_session_replays_with_every_fault_rejected_and_the_stall() {
     let (_, report) = replayed("sim-faults-isotropic-small.mcap");
     let c = report.counters;
-    assert!(c.non_finite > 0 && c.negative > 0 && c.stamp_backwards > 0 && c.wrong_frame > 0, "{c:?}");
+    assert!(
+        c.non_finite > 0 && c.negative > 0 && c.stamp_backwards > 0 && c.wrong_frame > 0,
+        "{c:?}"
+    );
     assert!(c.stalls >= 1, "{c:?}");
 }
 
@@ -83,7 +96,10 @@ fn the_session_re_encoded_by_mcap_ros2_support_replays_like_the_original() {
     // mcap-ros2-support decoded every message from the recorded ros2msg schemas and encoded
     // it again: byte for byte what the bridge's CDR writes.
     for (a, b) in copy.messages.iter().zip(&original.messages) {
-        assert_eq!((&a.topic, &a.schema, a.log_time), (&b.topic, &b.schema, b.log_time));
+        assert_eq!(
+            (&a.topic, &a.schema, a.log_time),
+            (&b.topic, &b.schema, b.log_time)
+        );
         assert_eq!(a.payload, b.payload, "{} at {}", a.topic, a.log_time);
     }
 }

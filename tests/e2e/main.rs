@@ -2,8 +2,8 @@
 
 mod alpha_vectors;
 mod belief_invariants;
-mod bridge_sessions;
 mod bessel;
+mod bridge_sessions;
 mod evaluator;
 mod policy_files;
 mod pomdp_export;
