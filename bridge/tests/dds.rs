@@ -88,28 +88,32 @@ fn python() -> PathBuf {
 
 fn in_namespace(script: &str) -> std::process::Output {
     Command::new("timeout")
-        .args(["120", "unshare", "-n", "sh", "-c"])
+        .args(["120", "unshare", "--map-root-user", "--net", "sh", "-c"])
         .arg(format!("set -e; ip link set lo up; {script}"))
         .current_dir(workspace())
         .output()
-        .expect("unshare -n (needs root or user namespaces) and ip (iproute2)")
+        .expect("unshare (util-linux; root, or unprivileged user namespaces) and ip (iproute2)")
 }
 
 #[test]
 fn interop_with_a_cyclone_dds_peer_gas_sensor_in_twist_out() {
     let bridge = env!("CARGO_BIN_EXE_plume-bridge");
     let py = python();
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("search.state");
     let out = in_namespace(&format!(
         "timeout 60 {py} bridge/peers/cyclone_peer.py --domain 7 --timeout 40 --max-twists 6 --hit-probability 0.1 > peer.out.$$ &
          peer=$!
          timeout 60 {bridge} run --network loopback --domain 7 --case isotropic-small \
-             --window-s 0.2 --speed-m-s 10 --sensor-frame pid_link --max-seconds 45 > bridge.out.$$ 2>&1 &
+             --window-s 0.2 --speed-m-s 10 --sensor-frame pid_link --max-seconds 45 \
+             --state {state} > bridge.out.$$ 2>&1 &
          node=$!
          wait $peer; status=$?
          kill -INT $node; wait $node || true
          cat peer.out.$$; echo ---; cat bridge.out.$$; rm -f peer.out.$$ bridge.out.$$
          exit $status",
-        py = py.display()
+        py = py.display(),
+        state = state.display()
     ));
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -135,6 +139,10 @@ fn interop_with_a_cyclone_dds_peer_gas_sensor_in_twist_out() {
         counters.contains("0 non-finite, 0 negative, 0 units"),
         "{counters}"
     );
+    // The search was persisted after its updates, atomically (no temporary file left).
+    let saved = plume_bridge::logic::SavedState::decode(&std::fs::read(&state).unwrap()).unwrap();
+    assert_eq!(saved.belief.len(), 19 * 19);
+    assert!(!state.with_extension("tmp").exists());
     // Every twist the peer saw is a one-cell move at 10 m/s along one axis, or a stop.
     for t in summary["twists_list"].as_array().unwrap() {
         let (x, y) = (t[0].as_f64().unwrap(), t[1].as_f64().unwrap());

@@ -1,0 +1,111 @@
+//! The `plume-bridge` command line on bad input: every refusal is a clear message and a
+//! non-zero exit, and nothing is lost. None of these start a DDS participant.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn bridge(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_plume-bridge"))
+        .args(args)
+        .current_dir(workspace())
+        .output()
+        .unwrap()
+}
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn fails_with(out: &Output, needle: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "succeeded: {stderr}");
+    assert!(stderr.contains(needle), "expected {needle:?} in: {stderr}");
+}
+
+const SESSION: &str = "fixtures/sessions/sim-isotropic-small.mcap";
+
+#[test]
+fn replay_of_a_fixture_succeeds_and_reports_json() {
+    let out = bridge(&["replay", SESSION, "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["compared"], true);
+    assert!(report["commands_compared"].as_u64().unwrap() > 0);
+    assert!(report["speed_x_real_time"].as_f64().unwrap() > 1.0);
+    assert!(report["end"].as_str().unwrap().starts_with("source found"));
+}
+
+#[test]
+fn replay_of_a_truncated_file_says_so_after_replaying_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let bytes = std::fs::read(workspace().join(SESSION)).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let out = bridge(&["replay", cut.to_str().unwrap()]);
+    fails_with(&out, "recording damaged");
+    fails_with(&out, "without divergence");
+    let garbage = dir.path().join("garbage.mcap");
+    std::fs::write(&garbage, b"not an mcap file at all").unwrap();
+    fails_with(
+        &bridge(&["replay", garbage.to_str().unwrap()]),
+        "not an MCAP file",
+    );
+    fails_with(
+        &bridge(&["replay", "/nonexistent.mcap"]),
+        "reading /nonexistent.mcap",
+    );
+}
+
+#[test]
+fn a_corrupt_state_file_is_refused_and_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("search.state");
+    std::fs::write(&state, b"PLUMEST1 and then garbage").unwrap();
+    let out = bridge(&[
+        "run",
+        "--network",
+        "loopback",
+        "--state",
+        state.to_str().unwrap(),
+        "--resume",
+    ]);
+    fails_with(&out, "corrupt plume-bridge state file");
+    assert_eq!(std::fs::read(&state).unwrap(), b"PLUMEST1 and then garbage");
+    // Without --resume an existing state is not overwritten either.
+    let out = bridge(&[
+        "run",
+        "--network",
+        "loopback",
+        "--state",
+        state.to_str().unwrap(),
+    ]);
+    fails_with(&out, "pass --resume");
+    assert_eq!(std::fs::read(&state).unwrap(), b"PLUMEST1 and then garbage");
+}
+
+#[test]
+fn bad_parameters_are_refused_before_anything_starts() {
+    fails_with(&bridge(&["sim", "--window-s=-1"]), "sniff window");
+    fails_with(
+        &bridge(&["sim", "--found-ppm", "0.01"]),
+        "must exceed the hit threshold",
+    );
+    fails_with(&bridge(&["sim", "--cell-size-m", "0"]), "cell size");
+    fails_with(&bridge(&["sim", "--case", "nowhere"]), "unknown case");
+    fails_with(&bridge(&["sim", "--policy", "oracle"]), "unknown policy");
+    fails_with(&bridge(&["sim", "--faults", "gremlins"]), "unknown fault");
+    fails_with(
+        &bridge(&[
+            "run",
+            "--case",
+            "windy-detections",
+            "--policy-file",
+            "fixtures/policies/zoo_model_2_1_4-i8.plume",
+        ]),
+        "another case",
+    );
+}
