@@ -6,7 +6,8 @@ Mode `peer` (default) plays the bridge's world: a virtual PID sensor and a virtu
     (BEST_EFFORT, VOLATILE, KEEP_LAST 1) at --rate Hz; a reading is 1.0 ppm with probability
     --hit-probability (seeded by --seed, so runs are reproducible) and 0.0 ppm otherwise;
   * subscribes geometry_msgs/msg/Twist on `rt/cmd_vel` (RELIABLE, VOLATILE, KEEP_LAST 10);
-  * stops after --max-twists Twists or --timeout seconds, prints ONE JSON line
+  * stops after --max-twists Twists, --max-moves non-zero ones or --timeout seconds, prints ONE
+    JSON line
     {"twists", "nonzero_twists", "published", "first_twist_s", "twists_list": [[lx, ly, az], ...]}
     (first_twist_s: seconds from start to the first Twist, or null) and exits 0 if at least one
     non-zero Twist arrived, else 1.
@@ -180,7 +181,12 @@ def run_peer(dp: DomainParticipant, args: argparse.Namespace) -> int:
     twists = []
     first_twist_s = None
 
-    while len(twists) < args.max_twists and time.monotonic() < deadline:
+    def moves():
+        return sum(1 for t in twists if any((t.linear.x, t.linear.y, t.linear.z,
+                                             t.angular.x, t.angular.y, t.angular.z)))
+
+    while (len(twists) < args.max_twists and moves() < args.max_moves
+           and time.monotonic() < deadline):
         now = time.monotonic()
         if now >= next_publish:
             raw = HIT_PPM if rng.random() < args.hit_probability else 0.0
@@ -264,6 +270,9 @@ def main() -> int:
                         help="chance that a reading is 1.0 ppm (else 0.0 ppm)")
     parser.add_argument("--max-twists", type=int, default=6,
                         help="stop after this many Twists (fake-bridge: sent, peer: received)")
+    parser.add_argument("--max-moves", type=int, default=1_000_000,
+                        help="peer: stop after this many non-zero Twists (a bridge re-sends "
+                             "its current command, stops included, several times a second)")
     parser.add_argument("--timeout", type=float, default=60.0, help="stop after this many seconds")
     parser.add_argument("--twist-every", type=int, default=10,
                         help="fake-bridge: publish one Twist per this many readings")

@@ -123,8 +123,8 @@ pub fn run_dds(samples: u32, domain: u16) -> Result<()> {
 
     let mut config = BridgeConfig::new("isotropic-small", "greedy");
     config.hits.window_s = 0.0;
-    // Moves take a microsecond: the next sample waits for the stop, not for a robot.
-    config.speed_m_s = 1e6;
+    // Moves take a millisecond: the next sample waits for the stop, not for a robot.
+    config.speed_m_s = 1000.0;
     config.stall_timeout_s = 60.0;
     let policy = resolve_policy(&config.case, &config.policy, None)?;
     let bridge = Bridge::new(config, policy, None)?;

@@ -85,28 +85,34 @@ impl GridFrame {
         }
     }
 
-    /// The velocity of a move, in the map frame, at `speed` m/s.
+    /// The twist velocity of a move at `speed` m/s, in the grid's axes: the body frame of a
+    /// holonomic base whose heading is the grid's x axis (`cmd_vel` is in the body frame).
     pub fn velocity(&self, action: Action, speed: f64) -> Vector3 {
         let (dx, dy) = action.delta();
-        let v = self.isometry().rotation * Vector2::new(f64::from(dx), f64::from(dy)) * speed;
         Vector3 {
-            x: v.x,
-            y: v.y,
+            x: f64::from(dx) * speed,
+            y: f64::from(dy) * speed,
             z: 0.0,
         }
     }
-}
 
-/// The heading (yaw, rad) of a quaternion, for checks on poses.
-pub fn yaw_of(q: &Quaternion) -> f64 {
-    let siny = 2.0 * (q.w * q.z + q.x * q.y);
-    let cosy = 1.0 - 2.0 * (q.y * q.y + q.z * q.z);
-    siny.atan2(cosy)
+    /// A body-frame velocity (grid axes) in the map frame.
+    pub fn to_map(&self, v: &Vector3) -> (f64, f64) {
+        let m = self.isometry().rotation * Vector2::new(v.x, v.y);
+        (m.x, m.y)
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The heading (yaw, rad) of a quaternion, for checks on poses.
+    fn yaw_of(q: &Quaternion) -> f64 {
+        let siny = 2.0 * (q.w * q.z + q.x * q.y);
+        let cosy = 1.0 - 2.0 * (q.y * q.y + q.z * q.z);
+        siny.atan2(cosy)
+    }
 
     #[test]
     fn cells_and_map_points_agree_under_a_rotated_grid() {
@@ -124,8 +130,11 @@ mod tests {
         assert_eq!(frame.cell_of(grid, x + 0.2, y - 0.2), Some(cell));
         assert_eq!(frame.cell_of(grid, 100.0, 0.0), None);
         assert_eq!(frame.cell_of(grid, f64::NAN, 0.0), None);
+        // The twist is in the grid's axes; in the map, grid +x is map +y.
         let v = frame.velocity(Action::XPlus, 2.0);
-        assert!(v.x.abs() < 1e-12 && (v.y - 2.0).abs() < 1e-12);
+        assert_eq!((v.x, v.y), (2.0, 0.0));
+        let (mx, my) = frame.to_map(&v);
+        assert!(mx.abs() < 1e-12 && (my - 2.0).abs() < 1e-12);
         assert!((yaw_of(&frame.pose(cell).orientation) - frame.yaw_rad).abs() < 1e-12);
     }
 }

@@ -50,6 +50,9 @@ pub struct HitConfig {
     pub found_ppm: f64,
     /// If not empty, GasSensor readings must carry this `header.frame_id`.
     pub sensor_frame: String,
+    /// Readings down to this many ppm below zero count as 0 (PIDs read slightly negative in
+    /// clean air after their baseline correction); lower ones are rejected.
+    pub negative_tolerance_ppm: f64,
 }
 
 impl Default for HitConfig {
@@ -62,6 +65,7 @@ impl Default for HitConfig {
             quantum_ppm: 0.1,
             found_ppm: 100.0,
             sensor_frame: String::new(),
+            negative_tolerance_ppm: 0.05,
         }
     }
 }
@@ -81,6 +85,10 @@ impl HitConfig {
             "threshold must be a finite, non-negative ppm value"
         );
         anyhow::ensure!(positive(self.quantum_ppm), "quantum must be > 0 ppm");
+        anyhow::ensure!(
+            self.negative_tolerance_ppm.is_finite() && self.negative_tolerance_ppm >= 0.0,
+            "negative tolerance must be a finite, non-negative ppm value"
+        );
         anyhow::ensure!(
             self.found_ppm > self.threshold_ppm && !self.found_ppm.is_nan(),
             "found concentration ({} ppm) must exceed the hit threshold ({} ppm)",
@@ -163,7 +171,7 @@ impl Counters {
 }
 
 /// A GasSensor reading in ppm, or why it is not one.
-pub fn gas_sensor_ppm(msg: &GasSensor) -> Result<f64, Rejection> {
+pub fn gas_sensor_ppm(msg: &GasSensor, config: &HitConfig) -> Result<f64, Rejection> {
     if !msg.raw.is_finite() {
         return Err(Rejection::NonFinite);
     }
@@ -179,48 +187,62 @@ pub fn gas_sensor_ppm(msg: &GasSensor) -> Result<f64, Rejection> {
         }
         _ => return Err(Rejection::Units),
     };
-    if !ppm.is_finite() {
-        return Err(Rejection::NonFinite);
-    }
-    if ppm < 0.0 {
-        return Err(Rejection::Negative);
-    }
-    Ok(ppm)
+    checked_ppm(ppm, config)
 }
 
 /// A Float32 reading (ppm), or why it is not one.
-pub fn float_ppm(value: f32) -> Result<f64, Rejection> {
-    let ppm = f64::from(value);
+pub fn float_ppm(value: f32, config: &HitConfig) -> Result<f64, Rejection> {
+    checked_ppm(f64::from(value), config)
+}
+
+fn checked_ppm(ppm: f64, config: &HitConfig) -> Result<f64, Rejection> {
     if !ppm.is_finite() {
         return Err(Rejection::NonFinite);
     }
-    if ppm < 0.0 {
+    if ppm < -config.negative_tolerance_ppm {
         return Err(Rejection::Negative);
     }
-    Ok(ppm)
+    Ok(ppm.max(0.0))
 }
 
 /// Header checks: the sensor frame, and stamps that never go backwards (a zero stamp, which
-/// drivers use for "unstamped", is not compared).
-#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+/// drivers use for "unstamped", is not compared). A stamp is remembered only once its message
+/// was accepted whole, so a rejected message cannot block the good ones after it.
+#[derive(Clone, Debug, Default)]
 pub struct StampGuard {
     last: Option<Time>,
+    backwards_run: u32,
 }
 
 impl StampGuard {
-    /// Accepts `header` (and remembers its stamp) or says why not.
+    /// Whether `header` may be accepted (nothing is remembered yet).
     pub fn check(&mut self, header: &Header, frame: &str) -> Result<(), Rejection> {
         if !frame.is_empty() && header.frame_id != frame {
             return Err(Rejection::WrongFrame);
         }
-        if header.stamp == Time::default() {
-            return Ok(());
-        }
-        if self.last.is_some_and(|last| header.stamp < last) {
+        if header.stamp != Time::default() && self.last.is_some_and(|last| header.stamp < last) {
+            self.backwards_run += 1;
             return Err(Rejection::StampBackwards);
         }
-        self.last = Some(header.stamp);
         Ok(())
+    }
+
+    /// Remembers the stamp of an accepted message.
+    pub fn accept(&mut self, header: &Header) {
+        self.backwards_run = 0;
+        if header.stamp != Time::default() {
+            self.last = Some(header.stamp);
+        }
+    }
+
+    /// Messages rejected in a row for a stamp in the past.
+    pub fn backwards_run(&self) -> u32 {
+        self.backwards_run
+    }
+
+    /// Forgets the last stamp: the source's clock was reset.
+    pub fn resync(&mut self) {
+        *self = StampGuard::default();
     }
 }
 
@@ -301,43 +323,38 @@ mod tests {
 
     #[test]
     fn units_convert_as_mapirlab_does() {
-        assert_eq!(gas_sensor_ppm(&gas(2.5, units::PPM)), Ok(2.5));
-        assert_eq!(gas_sensor_ppm(&gas(2500.0, units::PPB)), Ok(2.5));
+        let c = HitConfig::default();
+        assert_eq!(gas_sensor_ppm(&gas(2.5, units::PPM), &c), Ok(2.5));
+        assert_eq!(gas_sensor_ppm(&gas(2500.0, units::PPB), &c), Ok(2.5));
         let mut mox = gas(100_000.0, units::OHM);
         mox.calib_a = 0.5;
         mox.calib_b = 2.0;
         // (100000 / 50000 / 0.5)^(1/2) = 2
-        assert!((gas_sensor_ppm(&mox).unwrap() - 2.0).abs() < 1e-12);
+        assert!((gas_sensor_ppm(&mox, &c).unwrap() - 2.0).abs() < 1e-12);
         assert_eq!(
-            gas_sensor_ppm(&gas(1.0, units::VOLT)),
+            gas_sensor_ppm(&gas(1.0, units::VOLT), &c),
             Err(Rejection::Units)
         );
-        assert_eq!(gas_sensor_ppm(&gas(1.0, 0)), Err(Rejection::Units));
+        assert_eq!(gas_sensor_ppm(&gas(1.0, 0), &c), Err(Rejection::Units));
     }
 
     #[test]
     fn bad_readings_are_rejected_with_their_reason() {
-        assert_eq!(
-            gas_sensor_ppm(&gas(f64::NAN, units::PPM)),
-            Err(Rejection::NonFinite)
-        );
-        assert_eq!(
-            gas_sensor_ppm(&gas(f64::INFINITY, units::PPM)),
-            Err(Rejection::NonFinite)
-        );
-        assert_eq!(
-            gas_sensor_ppm(&gas(-0.1, units::PPM)),
-            Err(Rejection::Negative)
-        );
+        let c = HitConfig::default();
+        let ppm = |raw| gas_sensor_ppm(&gas(raw, units::PPM), &c);
+        assert_eq!(ppm(f64::NAN), Err(Rejection::NonFinite));
+        assert_eq!(ppm(f64::INFINITY), Err(Rejection::NonFinite));
+        assert_eq!(ppm(-0.1), Err(Rejection::Negative));
+        assert_eq!(ppm(-0.01), Ok(0.0), "within the clean-air tolerance");
         let mut mox = gas(100.0, units::OHM);
         mox.calib_a = 0.0;
-        assert_eq!(gas_sensor_ppm(&mox), Err(Rejection::Calibration));
+        assert_eq!(gas_sensor_ppm(&mox, &c), Err(Rejection::Calibration));
         assert_eq!(
-            gas_sensor_ppm(&gas(-5.0, units::OHM)),
+            gas_sensor_ppm(&gas(-5.0, units::OHM), &c),
             Err(Rejection::Calibration)
         );
-        assert_eq!(float_ppm(f32::NAN), Err(Rejection::NonFinite));
-        assert_eq!(float_ppm(-1.0), Err(Rejection::Negative));
+        assert_eq!(float_ppm(f32::NAN, &c), Err(Rejection::NonFinite));
+        assert_eq!(float_ppm(-1.0, &c), Err(Rejection::Negative));
     }
 
     #[test]
@@ -347,15 +364,23 @@ mod tests {
             stamp: Time { sec, nanosec: 0 },
             frame_id: frame.into(),
         };
-        assert_eq!(guard.check(&h(5, "pid"), "pid"), Ok(()));
-        assert_eq!(guard.check(&h(5, "pid"), "pid"), Ok(()));
-        assert_eq!(
-            guard.check(&h(4, "pid"), "pid"),
-            Err(Rejection::StampBackwards)
-        );
-        assert_eq!(guard.check(&h(6, "mox"), "pid"), Err(Rejection::WrongFrame));
-        assert_eq!(guard.check(&h(0, "pid"), "pid"), Ok(()), "unstamped");
-        assert_eq!(guard.check(&h(6, "any"), ""), Ok(()), "no frame configured");
+        let mut take = |header: Header, frame: &str| {
+            let r = guard.check(&header, frame);
+            if r.is_ok() {
+                guard.accept(&header);
+            }
+            r
+        };
+        assert_eq!(take(h(5, "pid"), "pid"), Ok(()));
+        assert_eq!(take(h(5, "pid"), "pid"), Ok(()));
+        assert_eq!(take(h(4, "pid"), "pid"), Err(Rejection::StampBackwards));
+        assert_eq!(take(h(6, "mox"), "pid"), Err(Rejection::WrongFrame));
+        assert_eq!(take(h(0, "pid"), "pid"), Ok(()), "unstamped");
+        assert_eq!(take(h(6, "any"), ""), Ok(()), "no frame configured");
+        // Checked but not accepted (say, a NaN reading): its stamp does not count.
+        let mut guard = StampGuard::default();
+        assert_eq!(guard.check(&h(100, "pid"), "pid"), Ok(()));
+        assert_eq!(guard.check(&h(7, "pid"), "pid"), Ok(()));
     }
 
     #[test]

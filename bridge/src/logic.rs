@@ -9,10 +9,13 @@
 //! (gave up).
 //!
 //! Time enters only as the `now` (ns) given with each input. Timers (end of a dead-reckoned
-//! move, end of a sniff window, sensor stall, status heartbeat) are deadlines that
-//! [`Bridge::advance`] fires at their own time, before any input that arrives later. So the
-//! outputs depend only on the inputs and their times: a live run and the replay of its
-//! recording produce the same commands, at the same logical times.
+//! move, end of a sniff window, sensor stall, the command refresh, the status heartbeat) are
+//! deadlines that [`Bridge::advance`] fires at their own time, before any input that arrives
+//! later. So the commands depend only on the inputs and their times: a live run and the replay
+//! of its recording produce the same commands, at the same logical times.
+//!
+//! The current motion command is re-sent every `command_period_s` (robot bases stop when
+//! `cmd_vel` goes quiet, and a lost stop must not leave the robot driving).
 
 use anyhow::{Context as _, Result, bail};
 use plume_runtime::belief::{Belief, BeliefError};
@@ -25,7 +28,9 @@ use plume_trainer::rng::{Stream, stream};
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::GridFrame;
-use crate::hits::{Counters, HitConfig, Sniff, StampGuard, Window, float_ppm, gas_sensor_ppm};
+use crate::hits::{
+    Counters, HitConfig, Rejection, Sniff, StampGuard, Window, float_ppm, gas_sensor_ppm,
+};
 use crate::msgs::{
     DiagnosticStatus, Float32, GasSensor, Header, KeyValue, MapMetaData, OccupancyGrid, Odometry,
     Pose, PoseStamped, Time, Twist,
@@ -43,6 +48,16 @@ pub enum PositionSource {
     Odometry,
 }
 
+/// Which reading topic feeds the windows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum SensorInput {
+    /// `olfaction_msgs/GasSensor` (units converted, header checked).
+    GasSensor,
+    /// `std_msgs/Float32`, taken as ppm (no header: no stamp or frame check).
+    Float32,
+}
+
 /// Everything that decides the bridge's behaviour (recorded with every session, so that a
 /// replay runs with exactly the parameters of the live run).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -53,26 +68,41 @@ pub struct BridgeConfig {
     pub policy: String,
     /// Seed of randomised policies (random walk).
     pub seed: u64,
+    /// Which readings are used.
+    pub sensor: SensorInput,
     /// Readings to hits.
     pub hits: HitConfig,
     /// The grid in the map frame.
     pub frame: GridFrame,
-    /// The map frame poses must be in and outputs are stamped with.
+    /// The frame poses must be in and goals and the belief are stamped with.
     pub map_frame: String,
     /// Where the robot's cell comes from.
     pub position: PositionSource,
     /// Speed of a move, m/s.
     pub speed_m_s: f64,
-    /// With poses: a move not completed after this many times its nominal duration is
-    /// declared blocked, and the robot sniffs where it stands.
+    /// With poses: the twist of a move stops after this many times the move's nominal
+    /// duration, and the move is declared blocked (the robot sniffs where it stands) after
+    /// `move_timeout_factor` times it, unless the pose reached the target cell before.
+    pub coast_factor: f64,
+    /// See `coast_factor`.
     pub move_timeout_factor: f64,
-    /// No valid sensor message for this long (s) stops the robot until data returns.
+    /// No valid reading for this long (s) stops the robot until data returns.
     pub stall_timeout_s: f64,
+    /// The current twist is re-sent this often, s (bases stop when `cmd_vel` goes quiet).
+    pub command_period_s: f64,
     /// Status heartbeat period, s.
     pub status_period_s: f64,
-    /// Also publish each target cell as a goal pose (nav2 style).
+    /// Publish twists on `cmd_vel` (off: goals only, for a navigation stack that drives).
+    pub publish_twist: bool,
+    /// Publish each target cell as a goal pose (nav2 style).
     pub publish_goal: bool,
 }
+
+/// The shortest and longest durations a parameter may have, s.
+const MIN_DURATION_S: f64 = 1e-3;
+const MAX_DURATION_S: f64 = 86_400.0;
+/// Logical times are clamped below this (about year 2116), so that deadlines never overflow.
+const MAX_TIME_NS: u64 = 1 << 62;
 
 impl BridgeConfig {
     /// The defaults for `case` and `policy`.
@@ -81,35 +111,63 @@ impl BridgeConfig {
             case: case.to_owned(),
             policy: policy.to_owned(),
             seed: 0,
+            sensor: SensorInput::GasSensor,
             hits: HitConfig::default(),
             frame: GridFrame::default(),
             map_frame: "map".to_owned(),
             position: PositionSource::DeadReckoning,
             speed_m_s: 0.5,
+            coast_factor: 1.5,
             move_timeout_factor: 4.0,
             stall_timeout_s: 5.0,
+            command_period_s: 0.1,
             status_period_s: 1.0,
+            publish_twist: true,
             publish_goal: true,
         }
     }
 
-    /// Checks the parameters.
+    /// Checks the parameters: durations between 1 ms and one day, factors ordered.
     pub fn validate(&self) -> Result<()> {
         self.hits.validate()?;
         self.frame.validate()?;
-        let positive = |v: f64| v.is_finite() && v > 0.0;
-        anyhow::ensure!(positive(self.speed_m_s), "speed must be > 0 m/s");
+        let duration = |name: &str, v: f64| {
+            anyhow::ensure!(
+                (MIN_DURATION_S..=MAX_DURATION_S).contains(&v),
+                "{name} must be between {MIN_DURATION_S} s and {MAX_DURATION_S} s, got {v}"
+            );
+            Ok(())
+        };
         anyhow::ensure!(
-            positive(self.move_timeout_factor) && self.move_timeout_factor >= 1.0,
-            "move timeout factor must be >= 1"
+            self.hits.window_s <= MAX_DURATION_S,
+            "sniff window must be at most {MAX_DURATION_S} s"
         );
         anyhow::ensure!(
-            positive(self.stall_timeout_s),
-            "stall timeout must be > 0 s"
+            self.speed_m_s.is_finite() && self.speed_m_s > 0.0,
+            "speed must be > 0 m/s"
+        );
+        duration(
+            "a move (cell size / speed)",
+            self.frame.cell_size_m / self.speed_m_s,
+        )?;
+        duration("the stall timeout", self.stall_timeout_s)?;
+        duration("the command period", self.command_period_s)?;
+        duration("the status period", self.status_period_s)?;
+        anyhow::ensure!(
+            self.coast_factor >= 1.0 && self.move_timeout_factor >= self.coast_factor,
+            "need 1 <= coast factor <= move timeout factor"
+        );
+        duration(
+            "a move's timeout",
+            self.frame.cell_size_m / self.speed_m_s * self.move_timeout_factor,
+        )?;
+        anyhow::ensure!(
+            self.publish_twist || self.position != PositionSource::DeadReckoning,
+            "dead reckoning needs the bridge's own twists: publish twists or use poses"
         );
         anyhow::ensure!(
-            positive(self.status_period_s),
-            "status period must be > 0 s"
+            self.publish_twist || self.publish_goal,
+            "the bridge must publish twists, goals or both"
         );
         Ok(())
     }
@@ -117,13 +175,20 @@ impl BridgeConfig {
     fn nominal_move_ns(&self) -> u64 {
         seconds_to_ns(self.frame.cell_size_m / self.speed_m_s)
     }
+
+    fn scaled_move_ns(&self, factor: f64) -> u64 {
+        seconds_to_ns(self.frame.cell_size_m / self.speed_m_s * factor)
+    }
 }
 
 /// Heartbeats a clock jump may skip before they are coalesced into one.
 const MAX_MISSED_HEARTBEATS: u64 = 10;
+/// Consecutive readings stamped before the last accepted one after which the sensor's clock
+/// is taken to have been reset (a driver restart, a switch to simulated time).
+const STAMP_RESYNC_AFTER: u32 = 50;
 
 fn seconds_to_ns(s: f64) -> u64 {
-    (s * 1e9).round().clamp(0.0, u64::MAX as f64) as u64
+    (s * 1e9).round().clamp(0.0, MAX_TIME_NS as f64) as u64
 }
 
 /// An input message.
@@ -207,6 +272,12 @@ pub struct SavedState {
     pub step: u32,
     /// The robot's cell after them.
     pub agent: Cell,
+    /// Whether the robot had arrived at `agent` but not sniffed there yet (a restart sniffs
+    /// first); otherwise the belief includes `agent`'s sniff and a restart decides the next
+    /// move.
+    pub sniff_pending: bool,
+    /// The cell of the belief's last update (where it is 0: the robot was there).
+    pub belief_cell: Cell,
     /// `b(s)`, x-major (the runtime's order).
     pub belief: Vec<f64>,
     /// Hits counted since the start (not counting `h0`).
@@ -234,25 +305,38 @@ impl SavedState {
     }
 }
 
-const SAVED_STATE_MAGIC: [u8; 8] = *b"PLUMEST1";
+const SAVED_STATE_MAGIC: [u8; 8] = *b"PLUMEST2";
 
 #[derive(Clone, Debug)]
 enum Phase {
     /// Collecting one window's readings at the robot's cell.
     Sniffing(Window),
     /// Moving to `to`.
-    Moving {
-        action: Action,
-        to: Cell,
-        /// Dead reckoning: when the move ends; poses: when it is declared blocked. `None`
-        /// while stalled.
-        deadline_ns: Option<u64>,
-        /// Dead reckoning: motion left when a stall paused the move.
-        remaining_ns: u64,
-    },
-    /// Resumed from a saved state: the next move is decided at start.
+    Moving(Move),
+    /// Resumed with a sniff already in the belief: the next move is decided on the first
+    /// valid reading (so that a dead sensor does not send the robot off).
     Deciding,
     Done,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Move {
+    action: Action,
+    to: Cell,
+    /// Dead reckoning: when the move ends. Poses: when it is declared blocked. `None` while
+    /// stalled.
+    end_ns: Option<u64>,
+    /// Poses: when the twist stops (`None` once stopped, or while stalled).
+    coast_ns: Option<u64>,
+    /// Dead reckoning: motion left when a stall paused the move.
+    remaining_ns: u64,
+}
+
+/// How a status message's notice weighs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Severity {
+    Info,
+    Warn,
 }
 
 /// The bridge: one search.
@@ -263,8 +347,12 @@ pub struct Bridge {
     tables: Tables<f64>,
     scratch: Vec<f64>,
     scratch_f32: Vec<f32>,
+    /// A copy of the belief for the status (its figures come from the runtime's `Belief`).
+    status_scratch: Vec<f64>,
     /// `None` until the first window (which gives `b0(h0)`).
     belief: Option<Vec<f64>>,
+    /// Where the belief was last updated (its zero).
+    belief_cell: Option<Cell>,
     agent: Option<Cell>,
     step: u32,
     total_hits: u64,
@@ -274,11 +362,14 @@ pub struct Bridge {
     stalled_since: Option<u64>,
     last_sensor_ns: Option<u64>,
     next_status_ns: Option<u64>,
+    /// The twist in force and when it is next re-sent.
+    command: Twist,
+    next_command_ns: Option<u64>,
     sensor_guard: StampGuard,
     pose_guard: StampGuard,
     pose_cell: Option<Cell>,
     counters: Counters,
-    notice: Option<String>,
+    notice: Option<(Severity, String)>,
     end: Option<End>,
     saved: Option<SavedState>,
     last_now_ns: u64,
@@ -296,8 +387,29 @@ pub struct Visit {
     pub step: u32,
     /// Where.
     pub cell: Cell,
-    /// Hits used (`None`: found there, or an impossible observation).
-    pub hits: Option<usize>,
+    /// What it read.
+    pub outcome: VisitOutcome,
+}
+
+/// What a sniff read.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VisitOutcome {
+    /// This many hits, used in the belief.
+    Hits(usize),
+    /// Hits impossible under the belief: the cell was excluded, the hits unused.
+    Impossible(usize),
+    /// The source.
+    Found,
+}
+
+impl std::fmt::Display for VisitOutcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            VisitOutcome::Hits(h) => write!(f, "hits {h}"),
+            VisitOutcome::Impossible(h) => write!(f, "hits {h} (impossible: unused)"),
+            VisitOutcome::Found => f.write_str("source"),
+        }
+    }
 }
 
 impl Bridge {
@@ -318,6 +430,7 @@ impl Bridge {
                 PositionSource::DeadReckoning => Some(case.start()),
                 PositionSource::Pose | PositionSource::Odometry => None,
             },
+            status_scratch: vec![0.0; case.grid().cells()],
             config,
             case,
             policy,
@@ -325,6 +438,7 @@ impl Bridge {
             scratch,
             scratch_f32,
             belief: None,
+            belief_cell: None,
             step: 0,
             total_hits: 0,
             last_hits: None,
@@ -333,6 +447,8 @@ impl Bridge {
             stalled_since: None,
             last_sensor_ns: None,
             next_status_ns: None,
+            command: Twist::STOP,
+            next_command_ns: None,
             sensor_guard: StampGuard::default(),
             pose_guard: StampGuard::default(),
             pose_cell: None,
@@ -369,8 +485,12 @@ impl Bridge {
             );
         }
         let grid = self.case.grid();
-        if !grid.contains(saved.agent) {
-            bail!("the saved robot cell {} is off the grid", saved.agent);
+        if !grid.contains(saved.agent) || !grid.contains(saved.belief_cell) {
+            bail!(
+                "the saved robot cell {} or belief cell {} is off the grid",
+                saved.agent,
+                saved.belief_cell
+            );
         }
         let mut storage = saved.belief;
         if storage.len() != grid.cells() {
@@ -380,17 +500,18 @@ impl Bridge {
                 grid.cells()
             );
         }
-        Belief::from_storage_checked(grid, saved.agent, &mut storage)
+        Belief::from_storage_checked(grid, saved.belief_cell, &mut storage)
             .map_err(|e| anyhow::anyhow!("the saved belief is invalid: {e}"))?;
         self.belief = Some(storage);
+        self.belief_cell = Some(saved.belief_cell);
         self.agent = Some(saved.agent);
         self.step = saved.step;
         self.total_hits = saved.total_hits;
         self.counters = saved.counters;
-        self.phase = if saved.end.is_some() {
-            Phase::Done
-        } else {
-            Phase::Deciding
+        self.phase = match (&saved.end, saved.sniff_pending) {
+            (Some(_), _) => Phase::Done,
+            (None, true) => Phase::Sniffing(Window::default()),
+            (None, false) => Phase::Deciding,
         };
         self.end = saved.end;
         Ok(())
@@ -416,6 +537,11 @@ impl Bridge {
         self.step
     }
 
+    /// The latest logical time handled, ns.
+    pub fn now_ns(&self) -> u64 {
+        self.last_now_ns
+    }
+
     /// The rejection counters.
     pub fn counters(&self) -> &Counters {
         &self.counters
@@ -437,13 +563,12 @@ impl Bridge {
     }
 
     /// The state to persist, if it changed since the last call: the search as of its last
-    /// update (a restart continues with the decision that followed it).
+    /// sniff or arrival.
     pub fn take_saved_state(&mut self) -> Option<SavedState> {
         self.saved.take()
     }
 
-    /// Starts the search at `now_ns`: stops the robot, publishes the status, and (resumed)
-    /// decides the next move.
+    /// Starts the search at `now_ns`: stops the robot and publishes the status.
     pub fn start(&mut self, now_ns: u64) -> Vec<Emitted> {
         let mut out = Vec::new();
         if self.started {
@@ -452,13 +577,11 @@ impl Bridge {
         let now_ns = self.clock(now_ns);
         self.started = true;
         self.next_status_ns = Some(now_ns + seconds_to_ns(self.config.status_period_s));
-        emit(&mut out, now_ns, Output::Cmd(Twist::STOP));
-        if matches!(self.phase, Phase::Deciding) {
-            self.notice = Some(format!("resumed at step {}", self.step));
-            self.decide(now_ns, &mut out);
-        } else {
-            self.push_status(now_ns, &mut out);
+        self.command(now_ns, Twist::STOP, &mut out);
+        if matches!(self.phase, Phase::Deciding | Phase::Sniffing(_)) && self.belief.is_some() {
+            self.note(Severity::Info, format!("resumed at step {}", self.step));
         }
+        self.push_status(now_ns, &mut out);
         out
     }
 
@@ -470,6 +593,7 @@ impl Bridge {
         [
             self.phase_deadline(),
             self.stall_deadline(),
+            self.next_command_ns,
             self.next_status_ns,
         ]
         .into_iter()
@@ -479,7 +603,7 @@ impl Bridge {
 
     fn phase_deadline(&self) -> Option<u64> {
         match &self.phase {
-            Phase::Moving { deadline_ns, .. } => *deadline_ns,
+            Phase::Moving(m) => [m.end_ns, m.coast_ns].into_iter().flatten().min(),
             Phase::Sniffing(w) if w.len() >= self.config.hits.min_readings as usize => w
                 .opened_ns
                 .map(|t| t + seconds_to_ns(self.config.hits.window_s)),
@@ -503,45 +627,56 @@ impl Bridge {
     }
 
     fn advance_into(&mut self, now_ns: u64, out: &mut Vec<Emitted>) {
+        // Every firing moves its own deadline strictly later or clears it, so this ends.
         while let Some(t) = self.next_deadline().filter(|&t| t <= now_ns) {
             if self.phase_deadline() == Some(t) {
                 self.fire_phase(t, out);
             } else if self.stall_deadline() == Some(t) {
                 self.stall(t, out);
+            } else if self.next_command_ns == Some(t) {
+                // Re-sent, not re-decided: the command in force, as of its own period.
+                let command = self.command;
+                self.command(t, command, out);
             } else {
                 let period = seconds_to_ns(self.config.status_period_s);
                 // A clock that jumps far ahead (a suspended machine, a corrupt recording)
                 // gets one heartbeat, not one per missed period.
-                let behind = now_ns - t > MAX_MISSED_HEARTBEATS.saturating_mul(period);
+                let behind = now_ns - t > MAX_MISSED_HEARTBEATS * period;
                 self.next_status_ns = Some(if behind { now_ns } else { t } + period);
                 self.push_status(t, out);
             }
         }
     }
 
-    /// Logical time never goes backwards: an earlier `now` is taken as the latest seen.
+    /// Logical time never goes backwards (an earlier `now` is taken as the latest seen) and
+    /// stays below [`MAX_TIME_NS`].
     fn clock(&mut self, now_ns: u64) -> u64 {
-        self.last_now_ns = self.last_now_ns.max(now_ns);
+        self.last_now_ns = self.last_now_ns.max(now_ns.min(MAX_TIME_NS));
         self.last_now_ns
     }
 
     /// Handles `input` received at `now_ns` (after the deadlines before it).
     pub fn handle(&mut self, now_ns: u64, input: Input) -> Vec<Emitted> {
-        let now_ns = self.clock(now_ns);
         let mut out = Vec::new();
         if !self.started {
             out.extend(self.start(now_ns));
         }
+        let now_ns = self.clock(now_ns);
         self.advance_into(now_ns, &mut out);
         match input {
-            Input::Gas(msg) => {
+            Input::Gas(msg) if self.config.sensor == SensorInput::GasSensor => {
                 let ppm = self
                     .sensor_guard
                     .check(&msg.header, &self.config.hits.sensor_frame)
-                    .and_then(|()| gas_sensor_ppm(&msg));
+                    .and_then(|()| gas_sensor_ppm(&msg, &self.config.hits));
+                if ppm.is_ok() {
+                    self.sensor_guard.accept(&msg.header);
+                }
                 self.reading(now_ns, ppm, &mut out);
             }
-            Input::Concentration(msg) => self.reading(now_ns, float_ppm(msg.data), &mut out),
+            Input::Concentration(msg) if self.config.sensor == SensorInput::Float32 => {
+                self.reading(now_ns, float_ppm(msg.data, &self.config.hits), &mut out);
+            }
             Input::Pose(msg) => self.pose(
                 now_ns,
                 &msg.header,
@@ -556,6 +691,8 @@ impl Bridge {
                 PositionSource::Odometry,
                 &mut out,
             ),
+            // Readings of the sensor not configured: not used.
+            Input::Gas(_) | Input::Concentration(_) => {}
         }
         out
     }
@@ -565,16 +702,29 @@ impl Bridge {
         self.counters.malformed += 1;
     }
 
-    fn reading(
-        &mut self,
-        now_ns: u64,
-        ppm: Result<f64, crate::hits::Rejection>,
-        out: &mut Vec<Emitted>,
-    ) {
+    fn note(&mut self, severity: Severity, text: String) {
+        // A warning is not overwritten by information before it is published.
+        if severity == Severity::Warn || !matches!(self.notice, Some((Severity::Warn, _))) {
+            self.notice = Some((severity, text));
+        }
+    }
+
+    fn reading(&mut self, now_ns: u64, ppm: Result<f64, Rejection>, out: &mut Vec<Emitted>) {
         let ppm = match ppm {
             Ok(ppm) => ppm,
             Err(why) => {
                 self.counters.reject(why);
+                if why == Rejection::StampBackwards
+                    && self.sensor_guard.backwards_run() >= STAMP_RESYNC_AFTER
+                {
+                    self.sensor_guard.resync();
+                    self.note(
+                        Severity::Warn,
+                        format!(
+                            "{STAMP_RESYNC_AFTER} readings in a row stamped in the past: the sensor clock was reset, following it"
+                        ),
+                    );
+                }
                 return;
             }
         };
@@ -590,6 +740,11 @@ impl Bridge {
             Phase::Sniffing(window) if self.agent.is_some() => {
                 window.push(now_ns, ppm);
                 self.counters.accepted += 1;
+            }
+            Phase::Deciding => {
+                self.counters.ignored += 1;
+                self.decide(now_ns, out);
+                return;
             }
             _ => self.counters.ignored += 1,
         }
@@ -611,25 +766,28 @@ impl Bridge {
             // Not the configured position source: not an error, just not used.
             return;
         }
-        let cell = self
-            .pose_guard
-            .check(header, &self.config.map_frame)
-            .ok()
-            .and_then(|()| {
-                self.config
-                    .frame
-                    .cell_of(self.case.grid(), pose.position.x, pose.position.y)
-            });
+        let checked = self.pose_guard.check(header, &self.config.map_frame);
+        let cell = checked.ok().and_then(|()| {
+            self.config
+                .frame
+                .cell_of(self.case.grid(), pose.position.x, pose.position.y)
+        });
         let Some(cell) = cell else {
             self.counters.pose_rejected += 1;
+            if checked == Err(Rejection::StampBackwards)
+                && self.pose_guard.backwards_run() >= STAMP_RESYNC_AFTER
+            {
+                self.pose_guard.resync();
+            }
             return;
         };
+        self.pose_guard.accept(header);
         self.pose_cell = Some(cell);
         if self.agent.is_none() {
             self.agent = Some(cell);
         }
-        if let Phase::Moving { to, .. } = self.phase
-            && cell == to
+        if let Phase::Moving(m) = self.phase
+            && cell == m.to
         {
             self.arrive(now_ns, cell, out);
         }
@@ -638,11 +796,20 @@ impl Bridge {
     fn fire_phase(&mut self, t: u64, out: &mut Vec<Emitted>) {
         match std::mem::replace(&mut self.phase, Phase::Done) {
             Phase::Sniffing(window) => self.close_window(t, &window, out),
-            Phase::Moving { to, .. } => match self.config.position {
-                PositionSource::DeadReckoning => self.arrive(t, to, out),
+            Phase::Moving(mut m) if m.coast_ns == Some(t) && m.end_ns != Some(t) => {
+                // Poses: the twist has run its course; wait for the pose to confirm.
+                m.coast_ns = None;
+                self.phase = Phase::Moving(m);
+                self.command(t, Twist::STOP, out);
+            }
+            Phase::Moving(m) => match self.config.position {
+                PositionSource::DeadReckoning => self.arrive(t, m.to, out),
                 PositionSource::Pose | PositionSource::Odometry => {
-                    let here = self.pose_cell.or(self.agent).unwrap_or(to);
-                    self.notice = Some(format!("move to {to} blocked; sniffing at {here}"));
+                    let here = self.pose_cell.or(self.agent).unwrap_or(m.to);
+                    self.note(
+                        Severity::Warn,
+                        format!("move to {} blocked; sniffing at {here}", m.to),
+                    );
                     self.arrive(t, here, out);
                 }
             },
@@ -651,68 +818,71 @@ impl Bridge {
     }
 
     fn arrive(&mut self, t: u64, cell: Cell, out: &mut Vec<Emitted>) {
-        emit(out, t, Output::Cmd(Twist::STOP));
+        self.command(t, Twist::STOP, out);
         self.agent = Some(cell);
         self.step += 1;
         self.phase = Phase::Sniffing(Window::default());
+        self.snapshot(cell, true);
+    }
+
+    /// Emits `twist` as the command in force (when twists are published) and schedules its
+    /// re-sending.
+    fn command(&mut self, t: u64, twist: Twist, out: &mut Vec<Emitted>) {
+        self.command = twist;
+        if self.config.publish_twist {
+            emit(out, t, Output::Cmd(twist));
+            self.next_command_ns = Some(t + seconds_to_ns(self.config.command_period_s));
+        }
     }
 
     fn stall(&mut self, t: u64, out: &mut Vec<Emitted>) {
         self.stalled_since = Some(t);
         self.counters.stalls += 1;
-        emit(out, t, Output::Cmd(Twist::STOP));
+        self.command(t, Twist::STOP, out);
         match &mut self.phase {
-            Phase::Moving {
-                deadline_ns,
-                remaining_ns,
-                ..
-            } => {
+            Phase::Moving(m) => {
                 if self.config.position == PositionSource::DeadReckoning
-                    && let Some(d) = *deadline_ns
+                    && let Some(end) = m.end_ns
                 {
-                    *remaining_ns = d.saturating_sub(t);
+                    m.remaining_ns = end.saturating_sub(t);
                 }
-                *deadline_ns = None;
+                m.end_ns = None;
+                m.coast_ns = None;
             }
             // Readings from before the dropout are not trusted with the ones after it.
             Phase::Sniffing(window) => *window = Window::default(),
             _ => {}
         }
-        self.notice = Some(format!(
-            "no sensor data for {} s: robot stopped",
-            self.config.stall_timeout_s
-        ));
+        self.note(
+            Severity::Warn,
+            format!(
+                "no valid sensor reading for {} s: robot stopped",
+                self.config.stall_timeout_s
+            ),
+        );
         self.push_status(t, out);
     }
 
     fn resume_from_stall(&mut self, t: u64, since: u64, out: &mut Vec<Emitted>) {
-        let nominal = self.config.nominal_move_ns();
-        let timeout = seconds_to_ns(nominal as f64 * 1e-9 * self.config.move_timeout_factor);
-        if let Phase::Moving {
-            action,
-            deadline_ns,
-            remaining_ns,
-            ..
-        } = &mut self.phase
-        {
-            *deadline_ns = Some(match self.config.position {
-                PositionSource::DeadReckoning => t + (*remaining_ns).max(1),
-                PositionSource::Pose | PositionSource::Odometry => t + timeout,
-            });
-            let v = self.config.frame.velocity(*action, self.config.speed_m_s);
-            emit(
-                out,
-                t,
-                Output::Cmd(Twist {
-                    linear: v,
-                    ..Twist::STOP
-                }),
-            );
+        let config = &self.config;
+        if let Phase::Moving(m) = &mut self.phase {
+            match config.position {
+                PositionSource::DeadReckoning => m.end_ns = Some(t + m.remaining_ns.max(1)),
+                PositionSource::Pose | PositionSource::Odometry => {
+                    m.end_ns = Some(t + config.scaled_move_ns(config.move_timeout_factor));
+                    m.coast_ns = Some(t + config.scaled_move_ns(config.coast_factor));
+                }
+            }
+            let twist = Twist {
+                linear: config.frame.velocity(m.action, config.speed_m_s),
+                ..Twist::STOP
+            };
+            self.command(t, twist, out);
         }
-        self.notice = Some(format!(
-            "sensor data back after {:.3} s",
-            (t - since) as f64 * 1e-9
-        ));
+        self.note(
+            Severity::Info,
+            format!("sensor data back after {:.3} s", (t - since) as f64 * 1e-9),
+        );
         self.push_status(t, out);
     }
 
@@ -726,16 +896,13 @@ impl Bridge {
                 self.history.push(Visit {
                     step: self.step,
                     cell,
-                    hits: None,
+                    outcome: VisitOutcome::Found,
                 });
-                self.finish(
-                    t,
-                    End::Found {
-                        cell,
-                        steps: self.step,
-                    },
-                    out,
-                );
+                let end = End::Found {
+                    cell,
+                    steps: self.step,
+                };
+                self.finish(t, end, out);
             }
             Sniff::Hits(0) if self.belief.is_none() => {
                 // The search starts at the first detection (paper, appendix B.1: B0 is the
@@ -745,33 +912,24 @@ impl Bridge {
                 self.push_status(t, out);
             }
             Sniff::Hits(h) => {
-                if let Err(reason) = self.update(cell, h) {
-                    self.finish(
-                        t,
-                        End::GaveUp {
-                            reason,
-                            steps: self.step,
-                        },
-                        out,
-                    );
-                    return;
-                }
+                let outcome = match self.update(cell, h) {
+                    Ok(outcome) => outcome,
+                    Err(reason) => {
+                        let steps = self.step;
+                        self.finish(t, End::GaveUp { reason, steps }, out);
+                        return;
+                    }
+                };
                 self.history.push(Visit {
                     step: self.step,
                     cell,
-                    hits: self.last_hits,
+                    outcome,
                 });
                 self.push_belief(t, out);
                 if self.step >= self.case.t_max() {
                     let reason = format!("Tmax = {} steps reached", self.case.t_max());
-                    self.finish(
-                        t,
-                        End::GaveUp {
-                            reason,
-                            steps: self.step,
-                        },
-                        out,
-                    );
+                    let steps = self.step;
+                    self.finish(t, End::GaveUp { reason, steps }, out);
                     return;
                 }
                 self.decide(t, out);
@@ -783,7 +941,7 @@ impl Bridge {
     /// excludes the cell without using the hits (the source is not there: the robot stands on
     /// it and did not read the source's concentration); if the belief was certain of that
     /// very cell, it restarts from the uniform prior.
-    fn update(&mut self, cell: Cell, h: usize) -> Result<(), String> {
+    fn update(&mut self, cell: Cell, h: usize) -> Result<VisitOutcome, String> {
         let grid = self.case.grid();
         let lik = self.tables.likelihood().map_err(|e| e.to_string())?;
         let first = self.belief.is_none();
@@ -805,48 +963,60 @@ impl Bridge {
             Belief::from_storage_checked(grid, cell, &mut storage)
                 .and_then(|mut b| b.observe(&lik, cell, h).map(|_| ()))
         };
-        match result {
+        let outcome = match result {
             Ok(()) => {
                 if !first {
                     self.total_hits += h as u64;
                 }
                 self.last_hits = Some(h);
+                VisitOutcome::Hits(h)
             }
             Err(BeliefError::ImpossibleObservation | BeliefError::Underflow) => {
                 self.counters.impossible += 1;
-                self.notice = Some(format!(
-                    "{h} hits at {cell} are impossible under the belief: cell excluded, hits unused"
-                ));
+                self.note(
+                    Severity::Warn,
+                    format!(
+                        "{h} hits at {cell} are impossible under the belief: cell excluded, hits unused"
+                    ),
+                );
                 self.last_hits = None;
+                VisitOutcome::Impossible(h)
             }
             Err(BeliefError::Empty) if !first => {
                 // The belief was certain of this very cell, and the source is not here: the
                 // model is wrong about this place. Start over from the uniform prior.
                 self.counters.impossible += 1;
                 Belief::uniform(grid, cell, &mut storage).map_err(|e| e.to_string())?;
-                self.notice = Some(format!(
-                    "{h} hits at {cell} are impossible under the belief, which was certain of {cell}: belief reset to uniform"
-                ));
+                self.note(
+                    Severity::Warn,
+                    format!(
+                        "{h} hits at {cell} are impossible under the belief, which was certain of {cell}: belief reset to uniform"
+                    ),
+                );
                 self.last_hits = None;
+                VisitOutcome::Impossible(h)
             }
             Err(e) => {
                 self.belief = (!first).then_some(storage);
                 return Err(format!("belief update at {cell} refused: {e}"));
             }
-        }
+        };
         self.belief = Some(storage);
-        self.snapshot(cell);
-        Ok(())
+        self.belief_cell = Some(cell);
+        self.snapshot(cell, false);
+        Ok(outcome)
     }
 
-    /// Keeps the state to persist as it is now (after an update, or at the end).
-    fn snapshot(&mut self, cell: Cell) {
-        if let Some(belief) = &self.belief {
+    /// Keeps the state to persist as it is now.
+    fn snapshot(&mut self, cell: Cell, sniff_pending: bool) {
+        if let (Some(belief), Some(belief_cell)) = (&self.belief, self.belief_cell) {
             self.saved = Some(SavedState {
                 case: CaseSpec::of(&self.case),
                 policy: self.policy.name().to_owned(),
                 step: self.step,
                 agent: cell,
+                sniff_pending,
+                belief_cell,
                 belief: belief.clone(),
                 total_hits: self.total_hits,
                 counters: self.counters,
@@ -857,41 +1027,34 @@ impl Bridge {
 
     fn decide(&mut self, t: u64, out: &mut Vec<Emitted>) {
         let Some(cell) = self.agent else { return };
-        let decision = self.choose(cell);
-        let action = match decision {
-            Ok(a) => a,
+        let (action, p_next) = match self.choose(cell) {
+            Ok(decision) => decision,
             Err(reason) => {
-                self.finish(
-                    t,
-                    End::GaveUp {
-                        reason,
-                        steps: self.step,
-                    },
-                    out,
-                );
+                let steps = self.step;
+                self.finish(t, End::GaveUp { reason, steps }, out);
                 return;
             }
         };
+        self.p_next = p_next;
         let grid = self.case.grid();
         let to = grid.step_or_stay(cell, action);
-        self.p_next = self.belief.as_ref().map_or(0.0, |b| b[grid.index(to)]);
         if to == cell {
             // An off-grid move (value networks may choose one): the robot stays, a step passes.
-            self.notice = Some(format!("{action} leaves the grid: staying at {cell}"));
+            self.note(
+                Severity::Info,
+                format!("{action} leaves the grid: staying at {cell}"),
+            );
             self.step += 1;
             self.phase = Phase::Sniffing(Window::default());
+            self.snapshot(cell, true);
             self.push_status(t, out);
             return;
         }
-        let velocity = self.config.frame.velocity(action, self.config.speed_m_s);
-        emit(
-            out,
-            t,
-            Output::Cmd(Twist {
-                linear: velocity,
-                ..Twist::STOP
-            }),
-        );
+        let twist = Twist {
+            linear: self.config.frame.velocity(action, self.config.speed_m_s),
+            ..Twist::STOP
+        };
+        self.command(t, twist, out);
         if self.config.publish_goal {
             emit(
                 out,
@@ -902,27 +1065,29 @@ impl Bridge {
                 }),
             );
         }
-        let nominal = self.config.nominal_move_ns();
-        let deadline = match self.config.position {
-            PositionSource::DeadReckoning => nominal,
-            PositionSource::Pose | PositionSource::Odometry => {
-                seconds_to_ns(nominal as f64 * 1e-9 * self.config.move_timeout_factor)
-            }
+        let config = &self.config;
+        let stalled = self.stalled_since.is_some();
+        let (end_ns, coast_ns) = match config.position {
+            PositionSource::DeadReckoning => (t + config.nominal_move_ns(), None),
+            PositionSource::Pose | PositionSource::Odometry => (
+                t + config.scaled_move_ns(config.move_timeout_factor),
+                config
+                    .publish_twist
+                    .then(|| t + config.scaled_move_ns(config.coast_factor)),
+            ),
         };
-        self.phase = Phase::Moving {
+        self.phase = Phase::Moving(Move {
             action,
             to,
-            deadline_ns: if self.stalled_since.is_some() {
-                None
-            } else {
-                Some(t + deadline)
-            },
-            remaining_ns: nominal,
-        };
+            end_ns: (!stalled).then_some(end_ns),
+            coast_ns: coast_ns.filter(|_| !stalled),
+            remaining_ns: config.nominal_move_ns(),
+        });
         self.push_status(t, out);
     }
 
-    fn choose(&mut self, cell: Cell) -> Result<Action, String> {
+    /// The policy's move from `cell`, and the probability that it finds the source.
+    fn choose(&mut self, cell: Cell) -> Result<(Action, f64), String> {
         let grid = self.case.grid();
         let lik = self.tables.likelihood().map_err(|e| e.to_string())?;
         let storage = self.belief.as_mut().ok_or("no belief yet")?;
@@ -936,18 +1101,24 @@ impl Bridge {
             .map_err(|e| format!("policy: {e}"))?;
         let action = policy
             .choose(&belief)
-            .map_err(|e| format!("policy refused to decide: {e}"));
+            .map_err(|e| format!("policy refused to decide: {e}"))?;
         self.last_decision = clock.elapsed();
-        action
+        let p_next = belief.p_end(grid.step_or_stay(cell, action));
+        Ok((action, p_next))
     }
 
     fn finish(&mut self, t: u64, end: End, out: &mut Vec<Emitted>) {
-        emit(out, t, Output::Cmd(Twist::STOP));
-        self.notice = Some(end.to_string());
+        self.command(t, Twist::STOP, out);
+        self.next_command_ns = None;
+        let severity = match end {
+            End::Found { .. } => Severity::Info,
+            End::GaveUp { .. } => Severity::Warn,
+        };
+        self.notice = Some((severity, end.to_string()));
         self.end = Some(end);
         self.phase = Phase::Done;
         if let Some(cell) = self.agent {
-            self.snapshot(cell);
+            self.snapshot(cell, false);
         }
         self.push_status(t, out);
     }
@@ -964,7 +1135,7 @@ impl Bridge {
             (Some(End::Found { .. }), ..) => "found",
             (Some(End::GaveUp { .. }), ..) => "gave_up",
             (None, Some(_), _) => "stalled",
-            (None, None, Phase::Moving { .. }) => "moving",
+            (None, None, Phase::Moving(_)) => "moving",
             (None, None, _) if self.agent.is_none() => "waiting_for_pose",
             (None, None, _) if self.last_sensor_ns.is_none() => "waiting_for_sensor",
             (None, None, _) if self.belief.is_none() => "waiting_for_detection",
@@ -972,30 +1143,26 @@ impl Bridge {
         }
     }
 
+    /// Entropy (bits) and the largest probability of the belief, from the runtime.
+    fn belief_figures(&mut self) -> (f64, f64) {
+        let (Some(b), Some(cell)) = (&self.belief, self.belief_cell) else {
+            return (f64::NAN, f64::NAN);
+        };
+        // A copy: viewing the belief renormalises it, which the status must not do.
+        self.status_scratch.copy_from_slice(b);
+        match Belief::from_storage_checked(self.case.grid(), cell, &mut self.status_scratch) {
+            Ok(view) => (view.entropy_bits(), view.p_end(view.most_likely_cell())),
+            Err(_) => (f64::NAN, f64::NAN),
+        }
+    }
+
     fn push_status(&mut self, t: u64, out: &mut Vec<Emitted>) {
         let state = self.state_name();
-        let level = match state {
-            "gave_up" => DiagnosticStatus::ERROR,
-            "stalled" => DiagnosticStatus::WARN,
-            _ if self
-                .notice
-                .as_deref()
-                .is_some_and(|n| n.contains("impossible")) =>
-            {
-                DiagnosticStatus::WARN
-            }
+        let (entropy, p_max) = self.belief_figures();
+        let level = match (state, self.notice.as_ref().map(|n| n.0)) {
+            ("gave_up", _) => DiagnosticStatus::ERROR,
+            ("stalled", _) | (_, Some(Severity::Warn)) => DiagnosticStatus::WARN,
             _ => DiagnosticStatus::OK,
-        };
-        let (entropy, p_max) = match &self.belief {
-            Some(b) => {
-                let entropy: f64 = b
-                    .iter()
-                    .filter(|&&p| p > 1e-10)
-                    .map(|&p| -p * p.log2())
-                    .sum();
-                (entropy, b.iter().copied().fold(0.0, f64::max))
-            }
-            None => (f64::NAN, f64::NAN),
         };
         let c = &self.counters;
         let cell = self
@@ -1033,7 +1200,7 @@ impl Bridge {
         let message = self
             .notice
             .take()
-            .unwrap_or_else(|| state.replace('_', " "));
+            .map_or_else(|| state.replace('_', " "), |(_, text)| text);
         emit(
             out,
             t,

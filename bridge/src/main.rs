@@ -10,7 +10,9 @@ use anyhow::{Context as _, Result, bail};
 use clap::{Args, Parser, Subcommand};
 use plume_bridge::geometry::GridFrame;
 use plume_bridge::hits::{HitConfig, HitRule};
-use plume_bridge::logic::{Bridge, BridgeConfig, End, PositionSource, SavedState, resolve_policy};
+use plume_bridge::logic::{
+    Bridge, BridgeConfig, End, PositionSource, SavedState, SensorInput, resolve_policy,
+};
 use plume_bridge::mcap_io::{Session, Topics};
 use plume_bridge::node::{LiveOptions, LiveReport, Network, domain_from_env, run_live};
 use plume_bridge::replay::{Fallback, replay};
@@ -54,6 +56,9 @@ struct SearchArgs {
     /// Seed of randomised policies and of the simulation.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Which readings feed the sniff windows.
+    #[arg(long, value_enum, default_value = "gas-sensor")]
+    sensor: SensorInput,
     /// Sniff window, s.
     #[arg(long)]
     window_s: Option<f64>,
@@ -75,6 +80,9 @@ struct SearchArgs {
     /// Required GasSensor frame_id (empty: any).
     #[arg(long)]
     sensor_frame: Option<String>,
+    /// Readings down to this far below zero count as 0 ppm; lower ones are rejected.
+    #[arg(long, default_value_t = 0.05)]
+    negative_tolerance_ppm: f64,
     /// Cell side, m.
     #[arg(long, default_value_t = 1.0)]
     cell_size_m: f64,
@@ -96,9 +104,21 @@ struct SearchArgs {
     /// Move speed, m/s.
     #[arg(long)]
     speed_m_s: Option<f64>,
-    /// Stop the robot after this long without sensor data, s.
+    /// Stop the robot after this long without a valid reading, s.
     #[arg(long)]
     stall_timeout_s: Option<f64>,
+    /// Re-send the current twist this often, s.
+    #[arg(long, default_value_t = 0.1)]
+    command_period_s: f64,
+    /// With poses: stop a move's twist after this many nominal move durations.
+    #[arg(long, default_value_t = 1.5)]
+    coast_factor: f64,
+    /// With poses: declare a move blocked after this many nominal move durations.
+    #[arg(long, default_value_t = 4.0)]
+    move_timeout_factor: f64,
+    /// Do not publish twists (a navigation stack follows the goal poses).
+    #[arg(long)]
+    no_twist: bool,
     /// Status heartbeat period, s.
     #[arg(long, default_value_t = 1.0)]
     status_period_s: f64,
@@ -192,6 +212,7 @@ impl SearchArgs {
             case: self.case.clone(),
             policy,
             seed: self.seed,
+            sensor: self.sensor,
             hits: HitConfig {
                 window_s: self.window_s.unwrap_or(pace.window_s),
                 min_readings: self.min_readings,
@@ -203,6 +224,7 @@ impl SearchArgs {
                     .sensor_frame
                     .clone()
                     .unwrap_or_else(|| pace.sensor_frame.to_owned()),
+                negative_tolerance_ppm: self.negative_tolerance_ppm,
             },
             frame: GridFrame {
                 cell_size_m: self.cell_size_m,
@@ -213,9 +235,12 @@ impl SearchArgs {
             map_frame: self.map_frame.clone(),
             position: self.position,
             speed_m_s: self.speed_m_s.unwrap_or(pace.speed_m_s),
-            move_timeout_factor: 4.0,
+            coast_factor: self.coast_factor,
+            move_timeout_factor: self.move_timeout_factor,
             stall_timeout_s: self.stall_timeout_s.unwrap_or(pace.stall_timeout_s),
+            command_period_s: self.command_period_s,
             status_period_s: self.status_period_s,
+            publish_twist: !self.no_twist,
             publish_goal: !self.no_goal,
         };
         config.validate()?;
@@ -231,7 +256,7 @@ struct RunArgs {
     #[arg(long, value_enum, default_value = "default")]
     network: Network,
     /// ROS domain (default: ROS_DOMAIN_ID, else 0).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u16).range(0..=232))]
     domain: Option<u16>,
     /// Record every message in and out.
     #[arg(long)]
@@ -282,7 +307,7 @@ struct SimArgs {
     #[arg(long, default_value_t = 120.0)]
     max_seconds: f64,
     /// ROS domain (the simulation is loopback-only whatever the domain).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u16).range(0..=232))]
     domain: u16,
 }
 
@@ -298,7 +323,7 @@ struct BenchArgs {
     #[arg(long, default_value_t = 200)]
     dds_samples: u32,
     /// ROS domain of the DDS measurement (loopback only).
-    #[arg(long, default_value_t = 42)]
+    #[arg(long, default_value_t = 42, value_parser = clap::value_parser!(u16).range(0..=232))]
     domain: u16,
 }
 
@@ -361,6 +386,15 @@ fn print_counters(c: &plume_bridge::hits::Counters) {
     );
 }
 
+/// A duration from seconds given on the command line.
+fn seconds(name: &str, s: f64) -> Result<Duration> {
+    anyhow::ensure!(
+        s.is_finite() && s > 0.0 && s <= 1e9,
+        "{name} must be a positive number of seconds, got {s}"
+    );
+    Ok(Duration::from_secs_f64(s))
+}
+
 fn cmd_run(args: RunArgs) -> Result<ExitCode> {
     let (config, policy_bytes) = args.search.config(&ROBOT_PACE)?;
     let policy = resolve_policy(&config.case, &config.policy, policy_bytes.clone())?;
@@ -396,7 +430,10 @@ fn cmd_run(args: RunArgs) -> Result<ExitCode> {
         topics: args.search.topics.topics(),
         record: args.record,
         state_file: args.state,
-        max_duration: args.max_seconds.map(Duration::from_secs_f64),
+        max_duration: args
+            .max_seconds
+            .map(|s| seconds("--max-seconds", s))
+            .transpose()?,
         max_inputs: args.max_inputs,
         wait_for_subscriber: None,
         stop: Some(stop),
@@ -512,7 +549,7 @@ fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
         robot,
         topics,
         args.record.clone(),
-        Duration::from_secs_f64(args.max_seconds),
+        seconds("--max-seconds", args.max_seconds)?,
         true,
     )?;
     print_counters(&report.counters);

@@ -267,8 +267,8 @@ impl Session {
                 }
             };
             if let Record::Chunk { header, data } = record {
-                // Chunks hold at most a few MB here; a size past this is a corrupt header.
-                let limit = (64 * data.len() as u64 + (1 << 20)).min(1 << 30);
+                // Writers keep chunks to a few MB; a size past this is a corrupt header.
+                let limit = 1 << 30;
                 if header.uncompressed_size > limit {
                     reader.damage(format!(
                         "chunk claims {} bytes uncompressed from {}",

@@ -356,6 +356,15 @@ impl DiagnosticStatus {
     }
 }
 
+/// `diagnostic_msgs/msg/DiagnosticArray`: the status as `/diagnostics` carries it.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiagnosticArray {
+    /// Stamp.
+    pub header: Header,
+    /// The statuses.
+    pub status: Vec<DiagnosticStatus>,
+}
+
 /// A message type the bridge knows: its ROS name and full definition.
 pub trait RosMessage: Serialize + DeserializeOwned {
     /// Package, e.g. `geometry_msgs`.
@@ -486,18 +495,21 @@ impl RosMessage for OccupancyGrid {
 impl RosMessage for DiagnosticStatus {
     const PACKAGE: &'static str = "diagnostic_msgs";
     const NAME: &'static str = "DiagnosticStatus";
-    const MSG: &'static str = "\
-byte OK=0
-byte WARN=1
-byte ERROR=2
-byte STALE=3
-byte level
-string name
-string message
-string hardware_id
-KeyValue[] values
-";
+    const MSG: &'static str = DIAGNOSTIC_STATUS.1;
     const DEPENDENCIES: &'static [(&'static str, &'static str)] = &[KEY_VALUE];
+}
+
+const DIAGNOSTIC_STATUS: (&str, &str) = (
+    "diagnostic_msgs/DiagnosticStatus",
+    "byte OK=0\nbyte WARN=1\nbyte ERROR=2\nbyte STALE=3\nbyte level\nstring name\nstring message\nstring hardware_id\nKeyValue[] values\n",
+);
+
+impl RosMessage for DiagnosticArray {
+    const PACKAGE: &'static str = "diagnostic_msgs";
+    const NAME: &'static str = "DiagnosticArray";
+    const MSG: &'static str = "std_msgs/Header header\nDiagnosticStatus[] status\n";
+    const DEPENDENCIES: &'static [(&'static str, &'static str)] =
+        &[HEADER, TIME, DIAGNOSTIC_STATUS, KEY_VALUE];
 }
 
 /// The CDR encapsulation header for little-endian plain CDR (`CDR_LE`).
@@ -550,7 +562,8 @@ ros2_message!(
     PoseStamped,
     Odometry,
     OccupancyGrid,
-    DiagnosticStatus
+    DiagnosticStatus,
+    DiagnosticArray
 );
 
 #[cfg(test)]

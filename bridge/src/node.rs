@@ -20,16 +20,17 @@ use anyhow::{Context as _, Result};
 use futures::FutureExt as _;
 use ros2_client::{
     Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, Subscription,
-    qos::{History, QosProfile},
+    qos::{Durability, History, QosProfile},
 };
 use rustdds::DomainParticipantBuilder;
 use serde::de::DeserializeOwned;
 use smol::LocalExecutor;
 
-use crate::logic::{Bridge, Emitted, End, Input, Output};
+use crate::logic::{Bridge, Emitted, End, Input, Output, PositionSource, SensorInput};
 use crate::mcap_io::{Recorder, SessionInfo, Topics};
 use crate::msgs::{
-    DiagnosticStatus, Float32, GasSensor, OccupancyGrid, Odometry, PoseStamped, RosMessage, Twist,
+    DiagnosticArray, DiagnosticStatus, Float32, GasSensor, Header, OccupancyGrid, Odometry,
+    PoseStamped, RosMessage, Time, Twist,
 };
 
 /// Which interfaces DDS uses.
@@ -104,6 +105,8 @@ pub struct LiveReport {
     pub inputs: u64,
     /// Messages published.
     pub outputs: u64,
+    /// Publications that failed (counted, not fatal).
+    pub publish_failures: u64,
     /// Wall time, s.
     pub wall_s: f64,
     /// Rejection counters.
@@ -112,24 +115,30 @@ pub struct LiveReport {
     pub history: Vec<crate::logic::Visit>,
 }
 
-/// Wall-clock nanoseconds since the epoch, never going backwards.
+/// Nanoseconds since the epoch, as the wall clock read at the start plus the monotonic time
+/// since: recorded times look like ROS stamps, and timers are immune to clock steps (NTP).
 struct Clock {
-    last: u64,
+    start_wall_ns: u64,
+    start: Instant,
 }
 
 impl Clock {
-    fn now(&mut self) -> u64 {
-        let t = SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as u64);
-        self.last = self.last.max(t);
-        self.last
+    fn new() -> Clock {
+        Clock {
+            start_wall_ns: SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as u64),
+            start: Instant::now(),
+        }
+    }
+
+    fn now(&self) -> u64 {
+        self.start_wall_ns + self.start.elapsed().as_nanos() as u64
     }
 
     /// The instant at which the clock reads `t_ns`.
-    fn instant_of(&mut self, t_ns: u64) -> Instant {
-        let now = self.now();
-        Instant::now() + Duration::from_nanos(t_ns.saturating_sub(now))
+    fn instant_of(&self, t_ns: u64) -> Instant {
+        self.start + Duration::from_nanos(t_ns.saturating_sub(self.start_wall_ns))
     }
 }
 
@@ -148,7 +157,18 @@ fn subscribe<M: RosMessage + 'static>(node: &mut Node, topic: &str) -> Result<Su
 }
 
 fn advertise<M: RosMessage>(node: &mut Node, topic: &str) -> Result<Publisher<M>> {
-    let qos = QosProfile::publisher_default().history(History::KeepLast { depth: 16 });
+    advertise_with(
+        node,
+        topic,
+        QosProfile::publisher_default().history(History::KeepLast { depth: 16 }),
+    )
+}
+
+fn advertise_with<M: RosMessage>(
+    node: &mut Node,
+    topic: &str,
+    qos: QosProfile,
+) -> Result<Publisher<M>> {
     let t = node.create_topic(
         &topic_name(topic)?,
         MessageTypeName::new(M::PACKAGE, M::NAME),
@@ -169,8 +189,13 @@ async fn forward<M: DeserializeOwned + 'static>(
             .await
             .map(|(m, _)| wrap(m))
             .map_err(|e| format!("{e:?}"));
+        let failed = item.is_err();
         if tx.send(item).await.is_err() {
             return;
+        }
+        if failed {
+            // A reader that keeps failing must not spin the executor.
+            smol::Timer::after(Duration::from_millis(10)).await;
         }
     }
 }
@@ -179,18 +204,33 @@ struct Outputs {
     cmd: Publisher<Twist>,
     goal: Publisher<PoseStamped>,
     status: Publisher<DiagnosticStatus>,
+    diagnostics: Publisher<DiagnosticArray>,
     belief: Publisher<OccupancyGrid>,
 }
 
 impl Outputs {
-    fn publish(&self, e: &Emitted) -> Result<()> {
-        let r = match &e.output {
+    /// Publishes `e`; a failure (a slow reliable reader, say) is returned, not fatal.
+    fn publish(&self, e: &Emitted) -> Result<(), String> {
+        match &e.output {
             Output::Cmd(m) => self.cmd.publish(*m).map_err(|e| format!("{e:?}")),
             Output::Goal(m) => self.goal.publish(m.clone()).map_err(|e| format!("{e:?}")),
-            Output::Status(m) => self.status.publish(m.clone()).map_err(|e| format!("{e:?}")),
+            Output::Status(m) => {
+                // Also as the standard diagnostics array, for rqt_robot_monitor and the
+                // diagnostic aggregator.
+                let array = DiagnosticArray {
+                    header: Header {
+                        stamp: Time::from_nanos(e.time_ns),
+                        frame_id: String::new(),
+                    },
+                    status: vec![m.clone()],
+                };
+                self.diagnostics
+                    .publish(array)
+                    .map_err(|e| format!("{e:?}"))?;
+                self.status.publish(m.clone()).map_err(|e| format!("{e:?}"))
+            }
             Output::Belief(m) => self.belief.publish(m.clone()).map_err(|e| format!("{e:?}")),
-        };
-        r.map_err(|e| anyhow::anyhow!("publishing: {e}"))
+        }
     }
 }
 
@@ -202,7 +242,9 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    let tmp = path.with_extension("tmp");
+    let mut tmp_name = path.file_name().unwrap_or_default().to_owned();
+    tmp_name.push(".tmp");
+    let tmp = path.with_file_name(tmp_name);
     let mut f =
         std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     f.write_all(bytes)?;
@@ -237,40 +279,61 @@ pub fn run_live(
         NodeOptions::new().enable_rosout(false),
     )?;
     let topics = &opts.topics;
-    let gas = subscribe::<GasSensor>(&mut node, &topics.gas)?;
-    let concentration = subscribe::<Float32>(&mut node, &topics.concentration)?;
-    let pose = subscribe::<PoseStamped>(&mut node, &topics.pose)?;
-    let odometry = subscribe::<Odometry>(&mut node, &topics.odometry)?;
+    let config = bridge.config().clone();
+    let executor = LocalExecutor::new();
+    let (tx, rx) = smol::channel::unbounded();
+    // Only what the configuration uses is subscribed.
+    match config.sensor {
+        SensorInput::GasSensor => {
+            let sub = subscribe::<GasSensor>(&mut node, &topics.gas)?;
+            executor
+                .spawn(forward(sub, Input::Gas, tx.clone()))
+                .detach();
+        }
+        SensorInput::Float32 => {
+            let sub = subscribe::<Float32>(&mut node, &topics.concentration)?;
+            executor
+                .spawn(forward(sub, Input::Concentration, tx.clone()))
+                .detach();
+        }
+    }
+    match config.position {
+        PositionSource::DeadReckoning => {}
+        PositionSource::Pose => {
+            let sub = subscribe::<PoseStamped>(&mut node, &topics.pose)?;
+            executor
+                .spawn(forward(sub, Input::Pose, tx.clone()))
+                .detach();
+        }
+        PositionSource::Odometry => {
+            let sub = subscribe::<Odometry>(&mut node, &topics.odometry)?;
+            executor
+                .spawn(forward(sub, |m| Input::Odometry(Box::new(m)), tx.clone()))
+                .detach();
+        }
+    }
+    drop(tx);
+    // The belief is latched (transient local, depth 1), as rviz's map display expects.
+    let latched = QosProfile::publisher_default()
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1 });
     let outputs = Outputs {
         cmd: advertise(&mut node, &topics.cmd_vel)?,
         goal: advertise(&mut node, &topics.goal)?,
         status: advertise(&mut node, &topics.status)?,
-        belief: advertise(&mut node, &topics.belief)?,
+        diagnostics: advertise(&mut node, "/diagnostics")?,
+        belief: advertise_with(&mut node, &topics.belief, latched)?,
     };
-
-    let executor = LocalExecutor::new();
     executor.spawn(node.spinner()?.spin()).detach();
-    let (tx, rx) = smol::channel::unbounded();
-    executor
-        .spawn(forward(gas, Input::Gas, tx.clone()))
-        .detach();
-    executor
-        .spawn(forward(concentration, Input::Concentration, tx.clone()))
-        .detach();
-    executor
-        .spawn(forward(pose, Input::Pose, tx.clone()))
-        .detach();
-    executor
-        .spawn(forward(odometry, |m| Input::Odometry(Box::new(m)), tx))
-        .detach();
 
-    let mut clock = Clock { last: 0 };
-    let mut recorder = None;
+    let clock = Clock::new();
+    let mut recorder: Option<Recorder> = None;
     let mut report = LiveReport {
         end: None,
         steps: 0,
         inputs: 0,
         outputs: 0,
+        publish_failures: 0,
         wall_s: 0.0,
         counters: Default::default(),
         history: Vec::new(),
@@ -279,6 +342,17 @@ pub fn run_live(
         opts.stop
             .as_ref()
             .is_some_and(|s| s.load(Ordering::Relaxed))
+    };
+    let publish = |e: &Emitted, report: &mut LiveReport| {
+        report.outputs += 1;
+        if let Err(why) = outputs.publish(e) {
+            if report.publish_failures == 0 {
+                eprintln!(
+                    "plume-bridge: warning: publishing failed ({why}); counting further failures"
+                );
+            }
+            report.publish_failures += 1;
+        }
     };
     let main = async {
         if let Some(limit) = opts.wait_for_subscriber {
@@ -295,7 +369,7 @@ pub fn run_live(
         let start_ns = clock.now();
         if let Some(path) = &opts.record {
             let info = SessionInfo {
-                config: bridge.config().clone(),
+                config: config.clone(),
                 topics: topics.clone(),
                 start_ns,
                 recorder: format!("plume-bridge {}", env!("CARGO_PKG_VERSION")),
@@ -306,8 +380,7 @@ pub fn run_live(
         let mut shown = 0;
         loop {
             for e in pending.drain(..) {
-                outputs.publish(&e)?;
-                report.outputs += 1;
+                publish(&e, &mut report);
                 if let Some(rec) = recorder.as_mut() {
                     rec.record_output(topics, &e)?;
                 }
@@ -322,10 +395,7 @@ pub fn run_live(
                 }
                 for v in &bridge.history()[shown..] {
                     if opts.verbose {
-                        let hits = v
-                            .hits
-                            .map_or_else(|| "source".to_owned(), |h| h.to_string());
-                        eprintln!("step {:>4}  cell {}  hits {hits}", v.step, v.cell);
+                        eprintln!("step {:>4}  cell {}  {}", v.step, v.cell, v.outcome);
                     }
                 }
                 shown = bridge.history().len();
@@ -364,25 +434,31 @@ pub fn run_live(
                 Event::Closed => break,
             }
         }
-        if bridge.end().is_none() {
-            // Stopped by a bound or a signal mid-search: the robot must not keep moving.
-            let stop = Emitted {
-                time_ns: clock.now(),
-                output: Output::Cmd(Twist::STOP),
-            };
-            outputs.publish(&stop)?;
-            report.outputs += 1;
-            if let Some(rec) = recorder.as_mut() {
-                rec.record_output(topics, &stop)?;
-            }
-        }
-        // Let the reliable writers deliver the final stop before the participant goes.
-        smol::Timer::after(Duration::from_millis(200)).await;
         anyhow::Ok(())
     };
-    smol::block_on(executor.run(main))?;
-    if let Some(rec) = recorder {
-        rec.finish()?;
+    let result = smol::block_on(executor.run(main));
+    // However the loop ended (the search's end, a bound, a signal, an error), the robot
+    // stops. Stamped with the last logical time, so that a replay, which runs to the last
+    // recorded time, fires no timer the live run did not.
+    let stop = Emitted {
+        time_ns: bridge.now_ns(),
+        output: Output::Cmd(Twist::STOP),
+    };
+    if bridge.config().publish_twist {
+        publish(&stop, &mut report);
+        if let Some(rec) = recorder.as_mut()
+            && bridge.end().is_none()
+        {
+            // Best effort: the recorder may be what failed.
+            let _ = rec.record_output(topics, &stop);
+        }
+    }
+    // Let the reliable writers deliver the final stop before the participant goes.
+    smol::block_on(executor.run(smol::Timer::after(Duration::from_millis(200))));
+    let finished = recorder.map(Recorder::finish);
+    result?;
+    if let Some(f) = finished {
+        f?;
     }
     report.end = bridge.end().cloned();
     report.steps = bridge.step();

@@ -138,28 +138,28 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
     };
     let mut bridge = Bridge::new(config, policy, resume)?;
 
-    let recorded: Vec<(u64, Command)> = if compare {
-        session
-            .messages
-            .iter()
-            .filter_map(|m| {
-                let cmd = if m.topic == topics.cmd_vel {
-                    msgs::decode::<msgs::Twist>(&m.payload)
-                        .ok()
-                        .map(Command::Cmd)
-                } else if m.topic == topics.goal {
-                    msgs::decode::<msgs::PoseStamped>(&m.payload)
-                        .ok()
-                        .map(Command::Goal)
-                } else {
-                    None
-                };
-                cmd.map(|c| (m.log_time, c))
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
+    let mut recorded: Vec<(u64, Command)> = Vec::new();
+    if compare {
+        for m in &session.messages {
+            let cmd = if m.topic == topics.cmd_vel {
+                msgs::decode::<msgs::Twist>(&m.payload).map(Command::Cmd)
+            } else if m.topic == topics.goal {
+                msgs::decode::<msgs::PoseStamped>(&m.payload).map(Command::Goal)
+            } else {
+                continue;
+            };
+            // A command that cannot be read would shift every comparison after it.
+            let cmd = cmd.with_context(|| {
+                format!(
+                    "recorded command {} on {} at {} ns does not decode",
+                    recorded.len(),
+                    m.topic,
+                    m.log_time
+                )
+            })?;
+            recorded.push((m.log_time, cmd));
+        }
+    }
 
     let mut report = ReplayReport {
         inputs: 0,
@@ -186,7 +186,7 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
             }
             let index = report.commands_compared;
             match recorded.get(index) {
-                Some((_, c)) if *c == replayed => report.commands_compared += 1,
+                Some((t, c)) if *c == replayed && *t == e.time_ns => report.commands_compared += 1,
                 // A damaged recording ends early: past its last readable command there is
                 // nothing to compare, and the damage is reported at the end.
                 None if damaged => {}
@@ -195,9 +195,11 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
                         index,
                         time_ns: other.map_or(e.time_ns, |(t, _)| *t),
                         inputs: report.inputs,
-                        recorded: other
-                            .map_or_else(|| "nothing more".to_owned(), |(_, c)| c.to_string()),
-                        replayed: replayed.to_string(),
+                        recorded: other.map_or_else(
+                            || "nothing more".to_owned(),
+                            |(t, c)| format!("{c} at {t} ns"),
+                        ),
+                        replayed: format!("{replayed} at {} ns", e.time_ns),
                     }
                     .into());
                 }
@@ -211,7 +213,11 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
         let out = bridge.start(t);
         check(out, &mut report)?;
     }
-    for m in &session.messages {
+    // Inputs in log-time order (another writer's file may interleave topics out of order;
+    // the bridge's own recordings are in order already, and the sort is stable).
+    let mut inputs: Vec<&RecordedMessage> = session.messages.iter().collect();
+    inputs.sort_by_key(|m| m.log_time);
+    for m in inputs {
         if m.encoding != "cdr" {
             report.skipped += 1;
             continue;

@@ -204,8 +204,8 @@ impl Kinematics {
     pub fn apply(&mut self, t_ns: u64, twist: &Twist) {
         self.integrate(t_ns);
         self.twists += 1;
-        self.vx = twist.linear.x;
-        self.vy = twist.linear.y;
+        // The twist is in the body frame, which faces along the grid's x axis.
+        (self.vx, self.vy) = self.frame.to_map(&twist.linear);
         if twist.is_stop()
             && let Some(cell) = self.cell()
         {
@@ -525,6 +525,8 @@ pub fn run_closed_loop(
 ) -> Result<ClosedLoopReport> {
     let stop = Arc::new(AtomicBool::new(false));
     let domain = robot.domain;
+    // Bounded in messages as well as time: at most twice what the sensor can send.
+    let max_inputs = (2.0 * robot.rate_hz * limit.as_secs_f64()).ceil() as u64 + 100;
     let robot_thread = {
         let stop = stop.clone();
         std::thread::spawn(move || run_robot(&robot, stop, limit + Duration::from_secs(5)))
@@ -536,7 +538,7 @@ pub fn run_closed_loop(
         record,
         state_file: None,
         max_duration: Some(limit),
-        max_inputs: None,
+        max_inputs: Some(max_inputs),
         wait_for_subscriber: Some(Duration::from_secs(20)),
         stop: None,
         verbose,

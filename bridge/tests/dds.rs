@@ -3,9 +3,10 @@
 //! check that no DDS traffic leaves loopback.
 //!
 //! Network safety: every participant here is loopback-only (RustDDS `with_only_networks`
-//! 127.0.0.1; Cyclone configured for `lo` without multicast), and the tests that start
-//! processes run them inside `unshare -n`. Each test uses its own ROS domain so that tests
-//! running in parallel never see each other, and each is bounded in time and messages.
+//! 127.0.0.1; Cyclone configured for `lo` without multicast) and runs inside its own network
+//! namespace (`unshare --net`; the in-process test re-runs itself in one), so nothing can
+//! reach or be reached from another interface or another test. Each is bounded in time and in
+//! messages.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -35,8 +36,34 @@ fn sim_config(seed: u64) -> BridgeConfig {
     }
 }
 
+/// Runs the test `name` of this binary again inside a private network namespace (loopback up)
+/// and checks that it passed; `true` in that inner run, which does the work.
+fn in_private_namespace(name: &str) -> bool {
+    if std::env::var_os("PLUME_TEST_IN_NETNS").is_some() {
+        return true;
+    }
+    let exe = std::env::current_exe().unwrap();
+    let out = Command::new("timeout")
+        .args(["180", "unshare", "--map-root-user", "--net", "sh", "-c"])
+        .arg("ip link set lo up && exec \"$0\" --exact \"$1\" --nocapture --test-threads=1")
+        .arg(&exe)
+        .arg(name)
+        .env("PLUME_TEST_IN_NETNS", "1")
+        .output()
+        .expect("unshare (util-linux; root, or unprivileged user namespaces)");
+    let log = String::from_utf8_lossy(&out.stdout) + String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{name} in its namespace:\n{log}");
+    assert!(log.contains("1 passed"), "{name} did not run:\n{log}");
+    false
+}
+
 #[test]
 fn a_live_search_over_loopback_finds_the_source_and_its_recording_replays() {
+    if !in_private_namespace(
+        "a_live_search_over_loopback_finds_the_source_and_its_recording_replays",
+    ) {
+        return;
+    }
     let dir = tempfile::tempdir().unwrap();
     let record = dir.path().join("live.mcap");
     let config = sim_config(3);
@@ -102,13 +129,13 @@ fn interop_with_a_cyclone_dds_peer_gas_sensor_in_twist_out() {
     let dir = tempfile::tempdir().unwrap();
     let state = dir.path().join("search.state");
     let out = in_namespace(&format!(
-        "timeout 60 {py} bridge/peers/cyclone_peer.py --domain 7 --timeout 40 --max-twists 6 --hit-probability 0.1 > peer.out.$$ &
+        "timeout 60 {py} bridge/peers/cyclone_peer.py --domain 7 --timeout 40 --max-twists 400 --max-moves 3 --hit-probability 0.1 > peer.out.$$ &
          peer=$!
          timeout 60 {bridge} run --network loopback --domain 7 --case isotropic-small \
              --window-s 0.2 --speed-m-s 10 --sensor-frame pid_link --max-seconds 45 \
              --state {state} > bridge.out.$$ 2>&1 &
          node=$!
-         wait $peer; status=$?
+         status=0; wait $peer || status=$?
          kill -INT $node; wait $node || true
          cat peer.out.$$; echo ---; cat bridge.out.$$; rm -f peer.out.$$ bridge.out.$$
          exit $status",
@@ -165,11 +192,11 @@ fn no_dds_traffic_leaves_loopback() {
          sysctl -qw net.ipv6.conf.v0.disable_ipv6=1; sysctl -qw net.ipv6.conf.v1.disable_ipv6=1
          ip addr add 10.9.9.1/24 dev v0; ip link set v0 up; ip link set v1 up
          ip route add 224.0.0.0/4 dev v0
-         tx() {{ awk -F'[: ]+' '/v0:/ {{ print $11 }}' /proc/net/dev; }}
+         tx() {{ awk -F'[: ]+' '/v0:/ {{ print $12 }}' /proc/net/dev; }}
          before=$(tx)
          timeout 60 {bridge} sim --case isotropic-small --seed 2 --domain 9 --max-seconds 8 > /dev/null
          after=$(tx)
-         timeout 30 {bridge} run --network default --domain 9 --max-seconds 2 > /dev/null 2>&1 || true
+         timeout 30 {bridge} run --network default --domain 9 --max-seconds 2 --max-inputs 100 > /dev/null 2>&1 || true
          control=$(tx)
          echo $before $after $control"
     ));

@@ -262,11 +262,19 @@ fn a_saved_search_resumes_where_it_stopped() {
         120.0,
     )
     .unwrap();
-    // It moves on at once (the decision the restart interrupted), and finds the source.
+    // It moves on only once the sensor is heard from: at the first reading if the state
+    // already holds the last cell's sniff, after a window there otherwise.
     let first_move = cont
         .outputs()
-        .find(|e| matches!(&e.output, Output::Cmd(t) if !t.is_stop()));
-    assert_eq!(first_move.map(|e| e.time_ns), Some(T0 + 10_000_000_000));
+        .find(|e| matches!(&e.output, Output::Cmd(t) if !t.is_stop()))
+        .map(|e| e.time_ns)
+        .unwrap();
+    let first_reading = T0 + 10_000_000_000 + 10_000_000;
+    if saved.sniff_pending {
+        assert!(first_move >= first_reading + 200_000_000, "{first_move}");
+    } else {
+        assert_eq!(first_move, first_reading);
+    }
     assert!(matches!(second.end(), Some(End::Found { cell, .. }) if *cell == run.source));
     assert!(second.step() > saved.step);
 
@@ -307,6 +315,8 @@ fn an_impossible_observation_is_reported_and_the_search_goes_on() {
         policy: "greedy".into(),
         step: 3,
         agent: Cell::new(9, 9),
+        sniff_pending: false,
+        belief_cell: Cell::new(9, 9),
         belief,
         total_hits: 0,
         counters: Default::default(),
@@ -462,4 +472,48 @@ fn a_recording_from_another_tool_replays_with_the_parameters_given() {
         ))
     );
     assert!(report.outputs >= expected);
+}
+
+#[test]
+fn the_command_in_force_is_re_sent_every_period_until_the_end() {
+    let c = config("isotropic-small", "infotaxis", 5);
+    let (b, run) = offline(&c, Faults::default(), 120.0);
+    assert!(matches!(b.end(), Some(End::Found { .. })));
+    let times: Vec<u64> = run
+        .outputs()
+        .filter(|e| matches!(e.output, Output::Cmd(_)))
+        .map(|e| e.time_ns)
+        .collect();
+    let period = (c.command_period_s * 1e9) as u64;
+    for pair in times.windows(2) {
+        assert!(
+            pair[1] - pair[0] <= period,
+            "{} ns without a command",
+            pair[1] - pair[0]
+        );
+    }
+    // The last command is the final stop.
+    let last = run.outputs().filter_map(|e| match &e.output {
+        Output::Cmd(t) => Some(*t),
+        _ => None,
+    });
+    assert!(last.last().unwrap().is_stop());
+}
+
+#[test]
+fn a_sensor_clock_reset_is_followed_after_a_run_of_past_stamps() {
+    let c = config("isotropic-small", "infotaxis", 0);
+    let mut b = bridge(&c, None);
+    let ms = 1_000_000;
+    b.start(T0);
+    // One reading stamped an hour ahead (a driver glitch), then the sensor's real clock.
+    let hour = 3_600_000 * ms;
+    b.handle(T0 + ms, reading(T0 + hour, 0.0));
+    for k in 0..60u64 {
+        let t = T0 + (2 + k) * ms;
+        b.handle(t, reading(t, 0.0));
+    }
+    let c = b.counters();
+    assert_eq!(c.stamp_backwards, 50, "{c:?}");
+    assert_eq!(c.accepted, 1 + 10, "{c:?}");
 }
