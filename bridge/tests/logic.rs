@@ -517,3 +517,31 @@ fn a_sensor_clock_reset_is_followed_after_a_run_of_past_stamps() {
     assert_eq!(c.stamp_backwards, 50, "{c:?}");
     assert_eq!(c.accepted, 1 + 10, "{c:?}");
 }
+
+#[test]
+fn odometry_places_the_robot_and_poses_are_then_not_used() {
+    let c = BridgeConfig {
+        position: PositionSource::Odometry,
+        map_frame: "odom".into(),
+        ..config("isotropic-small", "infotaxis", 0)
+    };
+    let mut b = bridge(&c, None);
+    let ms = 1_000_000;
+    b.start(T0);
+    // A PoseStamped is not the configured source: ignored, not counted as rejected.
+    b.handle(T0 + ms, pose(T0 + ms, 3.0, 3.0, "odom"));
+    assert_eq!(b.counters().pose_rejected, 0);
+    b.handle(T0 + 2 * ms, reading(T0 + 2 * ms, 1.0));
+    assert_eq!(b.counters().accepted, 0, "no position yet");
+    let mut odom = plume_bridge::msgs::Odometry::default();
+    odom.header.frame_id = "odom".into();
+    odom.header.stamp = Time::from_nanos(T0 + 3 * ms);
+    odom.pose.pose.position = Point {
+        x: 9.0,
+        y: 9.0,
+        z: 0.0,
+    };
+    b.handle(T0 + 3 * ms, Input::Odometry(Box::new(odom)));
+    b.handle(T0 + 4 * ms, reading(T0 + 4 * ms, 1.0));
+    assert_eq!(b.counters().accepted, 1);
+}
