@@ -477,6 +477,7 @@ fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
             serde_json::json!({
                 "inputs": report.inputs,
                 "commands_compared": report.commands_compared,
+                "commands_emitted": report.commands_emitted,
                 "compared": report.compared,
                 "outputs": report.outputs,
                 "steps": report.steps,
@@ -491,7 +492,7 @@ fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
         println!(
             "replayed {} inputs: {} commands {}, {} steps; {}",
             report.inputs,
-            report.commands_compared,
+            report.commands_emitted,
             if report.compared {
                 "identical to the recording"
             } else {

@@ -18,6 +18,8 @@ pub struct ReplayReport {
     pub inputs: usize,
     /// Recorded commands compared (all matched).
     pub commands_compared: usize,
+    /// Commands the replay emitted.
+    pub commands_emitted: usize,
     /// Whether the recording had plume's metadata (and so commands to compare against).
     pub compared: bool,
     /// Outputs the replay produced.
@@ -164,6 +166,7 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
     let mut report = ReplayReport {
         inputs: 0,
         commands_compared: 0,
+        commands_emitted: 0,
         compared: compare,
         outputs: 0,
         end: None,
@@ -181,6 +184,7 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
                 Output::Goal(g) => Command::Goal(g),
                 _ => continue,
             };
+            report.commands_emitted += 1;
             if !compare {
                 continue;
             }

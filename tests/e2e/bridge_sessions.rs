@@ -26,13 +26,13 @@ fn every_fixture_session_is_covered_here() {
     let mut names: Vec<String> = std::fs::read_dir(fixtures_dir().join("sessions"))
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
-        .filter(|n| n.ends_with(".mcap"))
         .collect();
     names.sort();
     assert_eq!(
         names,
         [
             "reencoded-isotropic-small.mcap",
+            "rosbags-gaden-like",
             "sim-faults-isotropic-small.mcap",
             "sim-isotropic-small.mcap",
             "sim-windy-detections.mcap",
@@ -102,4 +102,43 @@ fn the_session_re_encoded_by_mcap_ros2_support_replays_like_the_original() {
         );
         assert_eq!(a.payload, b.payload, "{} at {}", a.topic, a.log_time);
     }
+}
+
+#[test]
+fn a_rosbag2_bag_written_by_rosbags_replays_with_the_parameters_given() {
+    use plume_bridge::hits::HitConfig;
+    use plume_bridge::logic::BridgeConfig;
+    use plume_bridge::mcap_io::Topics;
+    use plume_bridge::replay::Fallback;
+
+    // A gaden-like bag from another tool (bridge/peers/make_foreign_bag.py): 600 GasSensor
+    // readings at 100 Hz, a third of them metal-oxide in ohms, 99 above 0.1 ppm; /rosout,
+    // /tf and a Float64 on the bridge's Float32 topic name, which must all be skipped.
+    let path = fixtures_dir().join("sessions/rosbags-gaden-like/rosbags-gaden-like.mcap");
+    let session = Session::read_file(&path).unwrap();
+    assert!(session.damage.is_none(), "{:?}", session.damage);
+    assert!(session.info.is_none());
+    let fallback = Fallback {
+        config: BridgeConfig {
+            hits: HitConfig {
+                window_s: 0.2,
+                sensor_frame: "pid_link".into(),
+                ..HitConfig::default()
+            },
+            speed_m_s: 10.0,
+            ..BridgeConfig::new("isotropic-small", "infotaxis")
+        },
+        topics: Topics::default(),
+        policy_file: None,
+    };
+    let report = replay(&session, Some(&fallback)).unwrap();
+    assert!(!report.compared);
+    assert_eq!(report.inputs, 600);
+    assert_eq!(report.skipped, 15, "/rosout 3, /tf 6, /odor (Float64) 6");
+    let c = report.counters;
+    assert_eq!(c.rejected_readings(), 0, "{c:?}");
+    assert_eq!(c.accepted + c.ignored, 600, "{c:?}");
+    // The readings (position-independent: a bag, not a closed loop) start a search that moves.
+    assert!(report.steps >= 5, "{report:?}");
+    assert!(report.commands_emitted > 10);
 }
