@@ -10,6 +10,7 @@ use crate::msgs::{Pose, Quaternion, Vector3};
 
 /// Where the grid lies in the map frame (metres, radians).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct GridFrame {
     /// Side of a cell, m.
     pub cell_size_m: f64,

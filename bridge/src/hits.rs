@@ -32,8 +32,9 @@ pub enum HitRule {
     Mean,
 }
 
-/// The hit-mapping parameters (units in the names).
+/// The hit-mapping parameters (units in the names; a missing field takes its default).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct HitConfig {
     /// Sniff window length, seconds, from the first reading after the robot stopped; 0 makes
     /// every reading (after `min_readings`) one sniff, for drivers that integrate themselves.

@@ -59,8 +59,10 @@ pub enum SensorInput {
 }
 
 /// Everything that decides the bridge's behaviour (recorded with every session, so that a
-/// replay runs with exactly the parameters of the live run).
+/// replay runs with exactly the parameters of the live run). A field missing from a recorded
+/// configuration (one written before the field existed) takes its default.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct BridgeConfig {
     /// Case name (`plume eval`'s names).
     pub case: String,
@@ -103,6 +105,12 @@ const MIN_DURATION_S: f64 = 1e-3;
 const MAX_DURATION_S: f64 = 86_400.0;
 /// Logical times are clamped below this (about year 2116), so that deadlines never overflow.
 const MAX_TIME_NS: u64 = 1 << 62;
+
+impl Default for BridgeConfig {
+    fn default() -> Self {
+        BridgeConfig::new("isotropic-small", "infotaxis")
+    }
+}
 
 impl BridgeConfig {
     /// The defaults for `case` and `policy`.

@@ -22,8 +22,9 @@ use serde::{Deserialize, Serialize};
 use crate::logic::{BridgeConfig, Emitted, Input, Output};
 use crate::msgs::RosMessage;
 
-/// The ROS topics the bridge uses.
+/// The ROS topics the bridge uses (a missing field takes its default).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Topics {
     /// `olfaction_msgs/GasSensor` readings in.
     pub gas: String,

@@ -545,3 +545,14 @@ fn odometry_places_the_robot_and_poses_are_then_not_used() {
     b.handle(T0 + 4 * ms, reading(T0 + 4 * ms, 1.0));
     assert_eq!(b.counters().accepted, 1);
 }
+
+#[test]
+fn a_recorded_configuration_missing_newer_fields_takes_their_defaults() {
+    let c: BridgeConfig =
+        serde_json::from_str(r#"{"case": "windy-detections", "hits": {"window_s": 0.5}}"#).unwrap();
+    assert_eq!(c.case, "windy-detections");
+    assert_eq!(c.hits.window_s, 0.5);
+    assert_eq!(c.hits.threshold_ppm, HitConfig::default().threshold_ppm);
+    assert_eq!(c.command_period_s, BridgeConfig::default().command_period_s);
+    assert!(c.validate().is_ok());
+}
