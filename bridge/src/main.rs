@@ -516,21 +516,25 @@ fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
 fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
     let (config, policy_bytes) = args.search.config(&SIM_PACE)?;
     anyhow::ensure!(
-        config.position == PositionSource::DeadReckoning,
-        "the simulated robot reports no pose: use --position dead-reckoning"
-    );
-    anyhow::ensure!(
         args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 10_000.0,
         "sensor rate must be in (0, 10000] Hz"
     );
     let policy = resolve_policy(&config.case, &config.policy, policy_bytes.clone())?;
     let case = plume_trainer::cases::case_by_name(&config.case)?;
     let topics = args.search.topics.topics();
+    let base_robot = RobotOptions::for_bridge(&config, args.rate_hz, Faults::parse(&args.faults)?)?;
     let robot = RobotOptions {
         gas_topic: topics.gas.clone(),
         cmd_topic: topics.cmd_vel.clone(),
         domain: args.domain,
-        ..RobotOptions::for_bridge(&config, args.rate_hz, Faults::parse(&args.faults)?)?
+        pose: base_robot.pose.clone().map(|(kind, _, frame)| {
+            let topic = match kind {
+                PositionSource::Odometry => topics.odometry.clone(),
+                _ => topics.pose.clone(),
+            };
+            (kind, topic, frame)
+        }),
+        ..base_robot
     };
     let source = plume_bridge::sim::draw_source(&case, config.seed)?;
     println!(

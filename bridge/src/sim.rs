@@ -33,8 +33,10 @@ use ros2_client::{
 use smol::LocalExecutor;
 
 use crate::geometry::GridFrame;
-use crate::logic::{Bridge, BridgeConfig, Emitted, Input, Output};
-use crate::msgs::{GasSensor, Header, RosMessage, Time, Twist, technology, units};
+use crate::logic::{Bridge, BridgeConfig, Emitted, Input, Output, PositionSource};
+use crate::msgs::{
+    GasSensor, Header, Odometry, PoseStamped, RosMessage, Time, Twist, technology, units,
+};
 use crate::node::{Network, participant};
 
 /// Faults the virtual sensor injects.
@@ -107,6 +109,9 @@ pub struct RobotOptions {
     pub faults: Faults,
     /// The bridge's stall timeout (for the dropout's length), s.
     pub stall_timeout_s: f64,
+    /// Also publish the robot's pose with every reading: `PoseStamped` or `Odometry` (for a
+    /// bridge that positions the robot from them), on this topic, in this frame.
+    pub pose: Option<(crate::logic::PositionSource, String, String)>,
 }
 
 impl RobotOptions {
@@ -130,6 +135,15 @@ impl RobotOptions {
             domain: 0,
             faults,
             stall_timeout_s: config.stall_timeout_s,
+            pose: match config.position {
+                PositionSource::DeadReckoning => None,
+                PositionSource::Pose => {
+                    Some((config.position, topics.pose, config.map_frame.clone()))
+                }
+                PositionSource::Odometry => {
+                    Some((config.position, topics.odometry, config.map_frame.clone()))
+                }
+            },
         })
     }
 }
@@ -211,6 +225,11 @@ impl Kinematics {
         {
             (self.x, self.y) = self.frame.centre(cell);
         }
+    }
+
+    /// The map position, m.
+    pub fn position(&self) -> (f64, f64) {
+        (self.x, self.y)
     }
 
     /// The cell the robot is in (`None` off the grid).
@@ -345,6 +364,27 @@ pub fn run_robot(
         &cmd_qos,
     )?;
     let cmd_sub = node.create_subscription::<Twist>(&cmd_topic, None)?;
+    let pose_qos = QosProfile::publisher_default().history(History::KeepLast { depth: 16 });
+    let (mut pose_pub, mut odom_pub) = (None, None);
+    match &opts.pose {
+        Some((PositionSource::Pose, topic, _)) => {
+            let t = node.create_topic(
+                &name(topic)?,
+                MessageTypeName::new(PoseStamped::PACKAGE, PoseStamped::NAME),
+                &pose_qos,
+            )?;
+            pose_pub = Some(node.create_publisher::<PoseStamped>(&t, None)?);
+        }
+        Some((PositionSource::Odometry, topic, _)) => {
+            let t = node.create_topic(
+                &name(topic)?,
+                MessageTypeName::new(Odometry::PACKAGE, Odometry::NAME),
+                &pose_qos,
+            )?;
+            odom_pub = Some(node.create_publisher::<Odometry>(&t, None)?);
+        }
+        _ => {}
+    }
 
     let body = Rc::new(RefCell::new(Kinematics::at(
         opts.frame,
@@ -383,11 +423,37 @@ pub fn run_robot(
         while !stop.load(Ordering::Relaxed) && started.elapsed() < limit {
             futures::StreamExt::next(&mut ticker).await;
             let now = elapsed_ns();
-            let cell = {
+            let (cell, (x, y)) = {
                 let mut b = body.borrow_mut();
                 b.integrate(now);
-                b.cell()
+                (b.cell(), b.position())
             };
+            if let Some((_, _, frame_id)) = &opts.pose {
+                let header = Header {
+                    stamp: Time::from_nanos(wall_ns()),
+                    frame_id: frame_id.clone(),
+                };
+                let pose = crate::msgs::Pose {
+                    position: crate::msgs::Point { x, y, z: 0.0 },
+                    orientation: crate::msgs::Quaternion::from_yaw(opts.frame.yaw_rad),
+                };
+                let sent = match (&pose_pub, &odom_pub) {
+                    (Some(p), _) => p
+                        .publish(PoseStamped { header, pose })
+                        .map_err(|e| format!("{e:?}")),
+                    (_, Some(p)) => {
+                        let mut odom = Odometry {
+                            header,
+                            child_frame_id: "base_link".to_owned(),
+                            ..Default::default()
+                        };
+                        odom.pose.pose = pose;
+                        p.publish(odom).map_err(|e| format!("{e:?}"))
+                    }
+                    _ => Ok(()),
+                };
+                sent.map_err(|e| anyhow::anyhow!("publishing the pose: {e}"))?;
+            }
             let Some(msg) = sensor.reading(cell, now - first, wall_ns()) else {
                 continue;
             };

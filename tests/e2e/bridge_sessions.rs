@@ -35,6 +35,7 @@ fn every_fixture_session_is_covered_here() {
             "rosbags-gaden-like",
             "sim-faults-isotropic-small.mcap",
             "sim-isotropic-small.mcap",
+            "sim-pose-isotropic-small.mcap",
             "sim-windy-detections.mcap",
             "sim-zoo-network.mcap",
         ]
@@ -49,6 +50,18 @@ fn the_isotropic_simulation_replays_identically() {
         "isotropic-small"
     );
     assert_eq!(report.counters.rejected_readings(), 0);
+}
+
+#[test]
+fn the_simulation_positioned_by_poses_replays_identically() {
+    use plume_bridge::logic::PositionSource;
+    let (session, report) = replayed("sim-pose-isotropic-small.mcap");
+    assert_eq!(
+        session.info.as_ref().unwrap().config.position,
+        PositionSource::Pose
+    );
+    assert!(session.messages.iter().any(|m| m.topic == "/pose"));
+    assert_eq!(report.counters.pose_rejected, 0);
 }
 
 #[test]
