@@ -13,7 +13,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use plume_bridge::hits::HitConfig;
-use plume_bridge::logic::{Bridge, BridgeConfig, End, resolve_policy};
+use plume_bridge::logic::{Bridge, BridgeConfig, End, PositionSource, resolve_policy};
 use plume_bridge::mcap_io::{Session, Topics};
 use plume_bridge::replay::replay;
 use plume_bridge::sim::{Faults, RobotOptions, run_closed_loop};
@@ -57,16 +57,15 @@ fn in_private_namespace(name: &str) -> bool {
     false
 }
 
-#[test]
-fn a_live_search_over_loopback_finds_the_source_and_its_recording_replays() {
-    if !in_private_namespace(
-        "a_live_search_over_loopback_finds_the_source_and_its_recording_replays",
-    ) {
-        return;
-    }
+/// A closed-loop search over DDS: it finds the hidden source, every move reached the robot,
+/// and its recording replays with the same commands.
+fn live_search(position: PositionSource) {
     let dir = tempfile::tempdir().unwrap();
     let record = dir.path().join("live.mcap");
-    let config = sim_config(3);
+    let config = BridgeConfig {
+        position,
+        ..sim_config(3)
+    };
     let policy = resolve_policy(&config.case, &config.policy, None).unwrap();
     let bridge = Bridge::new(config.clone(), policy, None).unwrap();
     let robot = RobotOptions {
@@ -89,6 +88,7 @@ fn a_live_search_over_loopback_finds_the_source_and_its_recording_replays() {
     }
     assert_eq!(report.robot.final_cell, Some(report.robot.source));
     assert!(report.bridge.counters.accepted > 0);
+    assert_eq!(report.bridge.counters.pose_rejected, 0);
     // Every move the bridge commanded reached the robot, and each was stopped.
     let moves = report.bridge.history.len() as u64;
     assert!(
@@ -101,6 +101,22 @@ fn a_live_search_over_loopback_finds_the_source_and_its_recording_replays() {
     let replayed = replay(&session, None).unwrap();
     assert_eq!(replayed.end, report.bridge.end);
     assert!(replayed.commands_compared >= 2);
+}
+
+#[test]
+fn a_live_search_over_loopback_finds_the_source_and_its_recording_replays() {
+    if in_private_namespace(
+        "a_live_search_over_loopback_finds_the_source_and_its_recording_replays",
+    ) {
+        live_search(PositionSource::DeadReckoning);
+    }
+}
+
+#[test]
+fn a_live_search_positioned_by_poses_finds_the_source_and_replays() {
+    if in_private_namespace("a_live_search_positioned_by_poses_finds_the_source_and_replays") {
+        live_search(PositionSource::Pose);
+    }
 }
 
 fn python() -> PathBuf {
