@@ -100,6 +100,15 @@ pub struct BridgeConfig {
     pub publish_goal: bool,
 }
 
+/// The simulation's pace (see [`BridgeConfig::simulated`]).
+pub const SIM_WINDOW_S: f64 = 0.2;
+/// See [`SIM_WINDOW_S`].
+pub const SIM_SPEED_M_S: f64 = 10.0;
+/// See [`SIM_WINDOW_S`].
+pub const SIM_STALL_TIMEOUT_S: f64 = 0.5;
+/// The virtual sensor's frame.
+pub const SIM_SENSOR_FRAME: &str = "pid_link";
+
 /// The shortest and longest durations a parameter may have, s.
 const MIN_DURATION_S: f64 = 1e-3;
 const MAX_DURATION_S: f64 = 86_400.0;
@@ -133,6 +142,18 @@ impl BridgeConfig {
             publish_twist: true,
             publish_goal: true,
         }
+    }
+
+    /// The defaults for a search with the virtual robot of [`crate::sim`], which runs faster
+    /// than a real one: 0.2 s windows, 10 m/s moves, a 0.5 s stall timeout, its sensor frame.
+    pub fn simulated(case: &str, policy: &str, seed: u64) -> BridgeConfig {
+        let mut config = BridgeConfig::new(case, policy);
+        config.seed = seed;
+        config.hits.window_s = SIM_WINDOW_S;
+        config.hits.sensor_frame = SIM_SENSOR_FRAME.to_owned();
+        config.speed_m_s = SIM_SPEED_M_S;
+        config.stall_timeout_s = SIM_STALL_TIMEOUT_S;
+        config
     }
 
     /// Checks the parameters: durations between 1 ms and one day, factors ordered.

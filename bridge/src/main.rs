@@ -11,7 +11,7 @@ use clap::{Args, Parser, Subcommand};
 use plume_bridge::geometry::GridFrame;
 use plume_bridge::hits::{HitConfig, HitRule};
 use plume_bridge::logic::{
-    Bridge, BridgeConfig, End, PositionSource, SavedState, SensorInput, resolve_policy,
+    self, Bridge, BridgeConfig, End, PositionSource, SavedState, SensorInput, resolve_policy,
 };
 use plume_bridge::mcap_io::{Session, Topics};
 use plume_bridge::node::{LiveOptions, LiveReport, Network, domain_from_env, run_live};
@@ -188,10 +188,10 @@ const ROBOT_PACE: Pace = Pace {
 };
 
 const SIM_PACE: Pace = Pace {
-    window_s: 0.2,
-    speed_m_s: 10.0,
-    stall_timeout_s: 0.5,
-    sensor_frame: "pid_link",
+    window_s: logic::SIM_WINDOW_S,
+    speed_m_s: logic::SIM_SPEED_M_S,
+    stall_timeout_s: logic::SIM_STALL_TIMEOUT_S,
+    sensor_frame: logic::SIM_SENSOR_FRAME,
 };
 
 impl SearchArgs {

@@ -12,7 +12,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use plume_bridge::hits::HitConfig;
 use plume_bridge::logic::{Bridge, BridgeConfig, End, PositionSource, resolve_policy};
 use plume_bridge::mcap_io::{Session, Topics};
 use plume_bridge::replay::replay;
@@ -20,20 +19,6 @@ use plume_bridge::sim::{Faults, RobotOptions, run_closed_loop};
 
 fn workspace() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn sim_config(seed: u64) -> BridgeConfig {
-    BridgeConfig {
-        seed,
-        hits: HitConfig {
-            window_s: 0.2,
-            sensor_frame: "pid_link".into(),
-            ..HitConfig::default()
-        },
-        speed_m_s: 10.0,
-        stall_timeout_s: 0.5,
-        ..BridgeConfig::new("isotropic-small", "infotaxis")
-    }
 }
 
 /// Runs the test `name` of this binary again inside a private network namespace (loopback up)
@@ -64,7 +49,7 @@ fn live_search(position: PositionSource) {
     let record = dir.path().join("live.mcap");
     let config = BridgeConfig {
         position,
-        ..sim_config(3)
+        ..BridgeConfig::simulated("isotropic-small", "infotaxis", 3)
     };
     let policy = resolve_policy(&config.case, &config.policy, None).unwrap();
     let bridge = Bridge::new(config.clone(), policy, None).unwrap();

@@ -17,20 +17,6 @@ use plume_runtime::grid::Cell;
 const T0: u64 = 1_765_000_000_000_000_000;
 const RATE_HZ: f64 = 100.0;
 
-fn config(case: &str, policy: &str, seed: u64) -> BridgeConfig {
-    BridgeConfig {
-        seed,
-        hits: HitConfig {
-            window_s: 0.2,
-            sensor_frame: "pid_link".into(),
-            ..HitConfig::default()
-        },
-        speed_m_s: 10.0,
-        stall_timeout_s: 0.5,
-        ..BridgeConfig::new(case, policy)
-    }
-}
-
 fn bridge(config: &BridgeConfig, resume: Option<SavedState>) -> Bridge {
     let policy = resolve_policy(&config.case, &config.policy, None).unwrap();
     Bridge::new(config.clone(), policy, resume).unwrap()
@@ -74,7 +60,7 @@ fn moves(run: &OfflineRun) -> Vec<Twist> {
 fn offline_searches_find_the_hidden_source() {
     let mut steps = Vec::new();
     for seed in 0..6 {
-        let c = config("isotropic-small", "infotaxis", seed);
+        let c = BridgeConfig::simulated("isotropic-small", "infotaxis", seed);
         let (b, run) = offline(&c, Faults::default(), 120.0);
         match b.end() {
             Some(End::Found { cell, steps: n }) => {
@@ -101,7 +87,7 @@ fn offline_searches_find_the_hidden_source() {
 #[test]
 fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
     let dir = tempfile::tempdir().unwrap();
-    let c = config("isotropic-small", "infotaxis", 5);
+    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
     let (b, run) = offline(&c, Faults::default(), 120.0);
     let path = dir.path().join("run.mcap");
     run.record(&path, &info(&c), None, None).unwrap();
@@ -148,7 +134,7 @@ fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
 #[test]
 fn truncated_recordings_replay_what_is_readable_then_fail_clearly() {
     let dir = tempfile::tempdir().unwrap();
-    let c = config("isotropic-small", "infotaxis", 1);
+    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 1);
     let (_, run) = offline(&c, Faults::default(), 120.0);
     let path = dir.path().join("run.mcap");
     run.record(&path, &info(&c), None, None).unwrap();
@@ -182,7 +168,7 @@ fn truncated_recordings_replay_what_is_readable_then_fail_clearly() {
 
 #[test]
 fn faulty_readings_are_rejected_counted_and_a_dropout_stops_the_robot() {
-    let c = config("isotropic-small", "infotaxis", 6);
+    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 6);
     let all = Faults::parse("all").unwrap();
     let (b, run) = offline(&c, all, 120.0);
     let counters = *b.counters();
@@ -234,7 +220,7 @@ fn faulty_readings_are_rejected_counted_and_a_dropout_stops_the_robot() {
 
 #[test]
 fn a_saved_search_resumes_where_it_stopped() {
-    let c = config("isotropic-small", "infotaxis", 5);
+    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
     let (mut first, run) = offline(&c, Faults::default(), 1.2);
     assert!(
         first.end().is_none() && first.step() >= 2,
@@ -295,7 +281,7 @@ fn a_saved_search_resumes_where_it_stopped() {
     let policy = resolve_policy(&c.case, &c.policy, None).unwrap();
     let err = Bridge::new(c.clone(), policy, Some(nan)).err().unwrap();
     assert!(format!("{err:#}").contains("invalid"), "{err:#}");
-    let other = config("windy-detections", "infotaxis", 0);
+    let other = BridgeConfig::simulated("windy-detections", "infotaxis", 0);
     let policy = resolve_policy(&other.case, &other.policy, None).unwrap();
     let err = Bridge::new(other, policy, Some(restored)).err().unwrap();
     assert!(format!("{err:#}").contains("another case"), "{err:#}");
@@ -305,7 +291,7 @@ fn a_saved_search_resumes_where_it_stopped() {
 fn an_impossible_observation_is_reported_and_the_search_goes_on() {
     // A belief certain that the source is at (9, 10), next to the robot; the source is not
     // there, so the robot reaches (9, 10) and reads nothing like a source.
-    let c = config("isotropic-small", "greedy", 5);
+    let c = BridgeConfig::simulated("isotropic-small", "greedy", 5);
     let mut belief = vec![0.0; 19 * 19];
     belief[9 * 19 + 10] = 1.0;
     let saved = SavedState {
@@ -368,7 +354,7 @@ fn pose(t_ns: u64, x: f64, y: f64, frame: &str) -> Input {
 fn with_poses_the_robot_sniffs_only_once_it_has_arrived() {
     let c = BridgeConfig {
         position: PositionSource::Pose,
-        ..config("isotropic-small", "infotaxis", 0)
+        ..BridgeConfig::simulated("isotropic-small", "infotaxis", 0)
     };
     let mut b = bridge(&c, None);
     let ms = 1_000_000;
@@ -418,7 +404,7 @@ fn a_recording_from_another_tool_replays_with_the_parameters_given() {
     // robot holds.
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bag.mcap");
-    let c = config("isotropic-small", "infotaxis", 5);
+    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
     let (_, run) = offline(&c, Faults::default(), 120.0);
     {
         let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
@@ -476,7 +462,7 @@ fn a_recording_from_another_tool_replays_with_the_parameters_given() {
 
 #[test]
 fn the_command_in_force_is_re_sent_every_period_until_the_end() {
-    let c = config("isotropic-small", "infotaxis", 5);
+    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
     let (b, run) = offline(&c, Faults::default(), 120.0);
     assert!(matches!(b.end(), Some(End::Found { .. })));
     let times: Vec<u64> = run
@@ -502,7 +488,7 @@ fn the_command_in_force_is_re_sent_every_period_until_the_end() {
 
 #[test]
 fn a_sensor_clock_reset_is_followed_after_a_run_of_past_stamps() {
-    let c = config("isotropic-small", "infotaxis", 0);
+    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 0);
     let mut b = bridge(&c, None);
     let ms = 1_000_000;
     b.start(T0);
@@ -523,7 +509,7 @@ fn odometry_places_the_robot_and_poses_are_then_not_used() {
     let c = BridgeConfig {
         position: PositionSource::Odometry,
         map_frame: "odom".into(),
-        ..config("isotropic-small", "infotaxis", 0)
+        ..BridgeConfig::simulated("isotropic-small", "infotaxis", 0)
     };
     let mut b = bridge(&c, None);
     let ms = 1_000_000;
