@@ -213,8 +213,11 @@ impl BridgeConfig {
 /// Heartbeats a clock jump may skip before they are coalesced into one.
 const MAX_MISSED_HEARTBEATS: u64 = 10;
 /// Consecutive readings stamped before the last accepted one after which the sensor's clock
-/// is taken to have been reset (a driver restart, a switch to simulated time).
+/// is taken to have been reset (a driver restart, a switch to simulated time); or fewer, once
+/// they have lasted half the stall timeout.
 const STAMP_RESYNC_AFTER: u32 = 50;
+/// How often a stop is re-sent before the bridge goes quiet on `cmd_vel`.
+pub const STOP_RESENDS: u32 = 10;
 
 fn seconds_to_ns(s: f64) -> u64 {
     (s * 1e9).round().clamp(0.0, MAX_TIME_NS as f64) as u64
@@ -357,8 +360,10 @@ struct Move {
     end_ns: Option<u64>,
     /// Poses: when the twist stops (`None` once stopped, or while stalled).
     coast_ns: Option<u64>,
-    /// Dead reckoning: motion left when a stall paused the move.
+    /// While stalled: what was left until `end_ns`, and until `coast_ns` (`None`: the twist
+    /// had already stopped), so that the move resumes where it paused.
     remaining_ns: u64,
+    coast_left_ns: Option<u64>,
 }
 
 /// How a status message's notice weighs.
@@ -391,9 +396,12 @@ pub struct Bridge {
     stalled_since: Option<u64>,
     last_sensor_ns: Option<u64>,
     next_status_ns: Option<u64>,
-    /// The twist in force and when it is next re-sent.
+    /// The twist in force, when it is next re-sent, and how often a stop was re-sent.
     command: Twist,
     next_command_ns: Option<u64>,
+    stop_resends: u32,
+    /// When the sensor's readings started coming stamped in the past.
+    backwards_since: Option<u64>,
     sensor_guard: StampGuard,
     pose_guard: StampGuard,
     pose_cell: Option<Cell>,
@@ -478,6 +486,8 @@ impl Bridge {
             next_status_ns: None,
             command: Twist::STOP,
             next_command_ns: None,
+            stop_resends: 0,
+            backwards_since: None,
             sensor_guard: StampGuard::default(),
             pose_guard: StampGuard::default(),
             pose_cell: None,
@@ -519,6 +529,13 @@ impl Bridge {
                 "the saved robot cell {} or belief cell {} is off the grid",
                 saved.agent,
                 saved.belief_cell
+            );
+        }
+        if saved.step > self.case.t_max() {
+            bail!(
+                "the saved state is at step {}, past the case's Tmax {}",
+                saved.step,
+                self.case.t_max()
             );
         }
         let mut storage = saved.belief;
@@ -743,20 +760,24 @@ impl Bridge {
             Ok(ppm) => ppm,
             Err(why) => {
                 self.counters.reject(why);
-                if why == Rejection::StampBackwards
-                    && self.sensor_guard.backwards_run() >= STAMP_RESYNC_AFTER
-                {
+                if why != Rejection::StampBackwards {
+                    return;
+                }
+                let since = *self.backwards_since.get_or_insert(now_ns);
+                let long = now_ns - since >= seconds_to_ns(self.config.stall_timeout_s / 2.0);
+                if self.sensor_guard.backwards_run() >= STAMP_RESYNC_AFTER || long {
                     self.sensor_guard.resync();
+                    self.backwards_since = None;
                     self.note(
                         Severity::Warn,
-                        format!(
-                            "{STAMP_RESYNC_AFTER} readings in a row stamped in the past: the sensor clock was reset, following it"
-                        ),
+                        "readings keep coming stamped in the past: the sensor clock was reset, following it"
+                            .to_owned(),
                     );
                 }
                 return;
             }
         };
+        self.backwards_since = None;
         if self.end.is_some() {
             self.counters.ignored += 1;
             return;
@@ -849,32 +870,70 @@ impl Bridge {
     fn arrive(&mut self, t: u64, cell: Cell, out: &mut Vec<Emitted>) {
         self.command(t, Twist::STOP, out);
         self.agent = Some(cell);
-        self.step += 1;
+        self.step = self.step.saturating_add(1);
         self.phase = Phase::Sniffing(Window::default());
         self.snapshot(cell, true);
     }
 
     /// Emits `twist` as the command in force (when twists are published) and schedules its
-    /// re-sending.
+    /// re-sending: a moving twist for as long as it is in force (a move is bounded), a stop
+    /// [`STOP_RESENDS`] times, then the bridge goes quiet on `cmd_vel` (so that a teleoperator
+    /// is not fought, and a clock jump costs a bounded number of messages).
     fn command(&mut self, t: u64, twist: Twist, out: &mut Vec<Emitted>) {
+        let repeat = self.command == twist && self.next_command_ns == Some(t);
+        self.stop_resends = match (twist.is_stop(), repeat) {
+            (true, true) => self.stop_resends + 1,
+            _ => 0,
+        };
         self.command = twist;
+        self.next_command_ns = None;
         if self.config.publish_twist {
             emit(out, t, Output::Cmd(twist));
-            self.next_command_ns = Some(t + seconds_to_ns(self.config.command_period_s));
+            if !twist.is_stop() || self.stop_resends < STOP_RESENDS {
+                self.next_command_ns = Some(t + seconds_to_ns(self.config.command_period_s));
+            }
         }
+    }
+
+    /// Stops the robot: a zero twist, or without twists a goal on the cell it stands in (a
+    /// navigation stack following goals then holds there).
+    fn hold(&mut self, t: u64, out: &mut Vec<Emitted>) {
+        if self.config.publish_twist {
+            self.command(t, Twist::STOP, out);
+        } else if let Some(cell) = self.pose_cell.or(self.agent)
+            && self.config.publish_goal
+        {
+            emit(
+                out,
+                t,
+                Output::Goal(PoseStamped {
+                    header: self.header(t),
+                    pose: self.config.frame.pose(cell),
+                }),
+            );
+        }
+    }
+
+    /// The commands that stop the robot now, for a run that ends before its search does (a
+    /// bound, a signal, an error): what the node sends last and a replay expects last.
+    pub fn halt(&mut self) -> Vec<Emitted> {
+        let mut out = Vec::new();
+        let t = self.last_now_ns;
+        self.hold(t, &mut out);
+        self.next_command_ns = None;
+        out
     }
 
     fn stall(&mut self, t: u64, out: &mut Vec<Emitted>) {
         self.stalled_since = Some(t);
-        self.counters.stalls += 1;
-        self.command(t, Twist::STOP, out);
+        self.counters.stalls = self.counters.stalls.saturating_add(1);
+        self.hold(t, out);
         match &mut self.phase {
             Phase::Moving(m) => {
-                if self.config.position == PositionSource::DeadReckoning
-                    && let Some(end) = m.end_ns
-                {
+                if let Some(end) = m.end_ns {
                     m.remaining_ns = end.saturating_sub(t);
                 }
+                m.coast_left_ns = m.coast_ns.map(|c| c.saturating_sub(t));
                 m.end_ns = None;
                 m.coast_ns = None;
             }
@@ -895,18 +954,32 @@ impl Bridge {
     fn resume_from_stall(&mut self, t: u64, since: u64, out: &mut Vec<Emitted>) {
         let config = &self.config;
         if let Phase::Moving(m) = &mut self.phase {
-            match config.position {
-                PositionSource::DeadReckoning => m.end_ns = Some(t + m.remaining_ns.max(1)),
+            // The move goes on where it paused: the same motion and waiting time left.
+            m.end_ns = Some(t + m.remaining_ns.max(1));
+            let drives = match config.position {
+                PositionSource::DeadReckoning => true,
                 PositionSource::Pose | PositionSource::Odometry => {
-                    m.end_ns = Some(t + config.scaled_move_ns(config.move_timeout_factor));
-                    m.coast_ns = Some(t + config.scaled_move_ns(config.coast_factor));
+                    m.coast_ns = m.coast_left_ns.map(|left| t + left.max(1));
+                    m.coast_ns.is_some()
                 }
-            }
+            };
             let twist = Twist {
                 linear: config.frame.velocity(m.action, config.speed_m_s),
                 ..Twist::STOP
             };
-            self.command(t, twist, out);
+            if drives && config.publish_twist {
+                self.command(t, twist, out);
+            } else if config.publish_goal && !config.publish_twist {
+                let to = m.to;
+                emit(
+                    out,
+                    t,
+                    Output::Goal(PoseStamped {
+                        header: self.header(t),
+                        pose: self.config.frame.pose(to),
+                    }),
+                );
+            }
         }
         self.note(
             Severity::Info,
@@ -995,7 +1068,7 @@ impl Bridge {
         let outcome = match result {
             Ok(()) => {
                 if !first {
-                    self.total_hits += h as u64;
+                    self.total_hits = self.total_hits.saturating_add(h as u64);
                 }
                 self.last_hits = Some(h);
                 VisitOutcome::Hits(h)
@@ -1073,7 +1146,7 @@ impl Bridge {
                 Severity::Info,
                 format!("{action} leaves the grid: staying at {cell}"),
             );
-            self.step += 1;
+            self.step = self.step.saturating_add(1);
             self.phase = Phase::Sniffing(Window::default());
             self.snapshot(cell, true);
             self.push_status(t, out);
@@ -1110,7 +1183,8 @@ impl Bridge {
             to,
             end_ns: (!stalled).then_some(end_ns),
             coast_ns: coast_ns.filter(|_| !stalled),
-            remaining_ns: config.nominal_move_ns(),
+            remaining_ns: end_ns - t,
+            coast_left_ns: coast_ns.map(|c| c - t),
         });
         self.push_status(t, out);
     }
@@ -1137,7 +1211,7 @@ impl Bridge {
     }
 
     fn finish(&mut self, t: u64, end: End, out: &mut Vec<Emitted>) {
-        self.command(t, Twist::STOP, out);
+        self.hold(t, out);
         self.next_command_ns = None;
         let severity = match end {
             End::Found { .. } => Severity::Info,

@@ -436,26 +436,29 @@ pub fn run_live(
         }
         anyhow::Ok(())
     };
-    let result = smol::block_on(executor.run(main));
-    // However the loop ended (the search's end, a bound, a signal, an error), the robot
-    // stops. Stamped with the last logical time, so that a replay, which runs to the last
-    // recorded time, fires no timer the live run did not.
-    let stop = Emitted {
-        time_ns: bridge.now_ns(),
-        output: Output::Cmd(Twist::STOP),
-    };
-    if bridge.config().publish_twist {
-        publish(&stop, &mut report);
-        if let Some(rec) = recorder.as_mut()
-            && bridge.end().is_none()
-        {
-            // Best effort: the recorder may be what failed.
-            let _ = rec.record_output(topics, &stop);
+    // A panic in the loop must not skip the stop below: it is caught, and re-raised after.
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        smol::block_on(executor.run(main))
+    }));
+    // However the loop ended (a bound, a signal, an error, a panic) before the search did, the
+    // robot is stopped, at the last logical time: a replay, which runs to the last recorded
+    // time, then fires no timer the live run did not, and expects exactly these commands.
+    if bridge.end().is_none() {
+        for e in bridge.halt() {
+            publish(&e, &mut report);
+            if let Some(rec) = recorder.as_mut() {
+                // Best effort: the recorder may be what failed.
+                let _ = rec.record_output(topics, &e);
+            }
         }
     }
     // Let the reliable writers deliver the final stop before the participant goes.
     smol::block_on(executor.run(smol::Timer::after(Duration::from_millis(200))));
     let finished = recorder.map(Recorder::finish);
+    let result = match result {
+        Ok(r) => r,
+        Err(panic) => std::panic::resume_unwind(panic),
+    };
     result?;
     if let Some(f) = finished {
         f?;

@@ -41,10 +41,12 @@ pub struct ReplayReport {
 /// A replayed command that differs from the recording.
 #[derive(Debug, thiserror::Error)]
 #[error(
-    "divergence at command {index} (log time {time_ns} ns, after input {inputs}): recorded {recorded}, replayed {replayed}"
+    "divergence at command {index} on {topic} (log time {time_ns} ns, after input {inputs}): recorded {recorded}, replayed {replayed}"
 )]
 pub struct Divergence {
-    /// 0-based index among commands.
+    /// The command topic.
+    pub topic: String,
+    /// 0-based index among that topic's commands.
     pub index: usize,
     /// Log time of the command (the replayed one when the recording has none).
     pub time_ns: u64,
@@ -140,13 +142,19 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
     };
     let mut bridge = Bridge::new(config, policy, resume)?;
 
-    let mut recorded: Vec<(u64, Command)> = Vec::new();
+    // The recorded commands, per topic (twists, goals): each stream is compared in order;
+    // between the two only the times matter (another writer may order a twist and a goal of
+    // the same instant either way).
+    let mut recorded: [Vec<(u64, Command)>; 2] = [Vec::new(), Vec::new()];
     if compare {
         for m in &session.messages {
-            let cmd = if m.topic == topics.cmd_vel {
-                msgs::decode::<msgs::Twist>(&m.payload).map(Command::Cmd)
+            let (stream, cmd) = if m.topic == topics.cmd_vel {
+                (0, msgs::decode::<msgs::Twist>(&m.payload).map(Command::Cmd))
             } else if m.topic == topics.goal {
-                msgs::decode::<msgs::PoseStamped>(&m.payload).map(Command::Goal)
+                (
+                    1,
+                    msgs::decode::<msgs::PoseStamped>(&m.payload).map(Command::Goal),
+                )
             } else {
                 continue;
             };
@@ -154,14 +162,15 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
             let cmd = cmd.with_context(|| {
                 format!(
                     "recorded command {} on {} at {} ns does not decode",
-                    recorded.len(),
+                    recorded[stream].len(),
                     m.topic,
                     m.log_time
                 )
             })?;
-            recorded.push((m.log_time, cmd));
+            recorded[stream].push((m.log_time, cmd));
         }
     }
+    let mut compared = [0usize; 2];
 
     let mut report = ReplayReport {
         inputs: 0,
@@ -176,41 +185,46 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
         skipped: 0,
         counters: Default::default(),
     };
-    let check = |emitted: Vec<crate::logic::Emitted>, report: &mut ReplayReport| -> Result<()> {
-        for e in emitted {
-            report.outputs += 1;
-            let replayed = match e.output {
-                Output::Cmd(t) => Command::Cmd(t),
-                Output::Goal(g) => Command::Goal(g),
-                _ => continue,
-            };
-            report.commands_emitted += 1;
-            if !compare {
-                continue;
-            }
-            let index = report.commands_compared;
-            match recorded.get(index) {
-                Some((t, c)) if *c == replayed && *t == e.time_ns => report.commands_compared += 1,
-                // A damaged recording ends early: past its last readable command there is
-                // nothing to compare, and the damage is reported at the end.
-                None if damaged => {}
-                other => {
-                    return Err(Divergence {
-                        index,
-                        time_ns: other.map_or(e.time_ns, |(t, _)| *t),
-                        inputs: report.inputs,
-                        recorded: other.map_or_else(
-                            || "nothing more".to_owned(),
-                            |(t, c)| format!("{c} at {t} ns"),
-                        ),
-                        replayed: format!("{replayed} at {} ns", e.time_ns),
+    let mut check =
+        |emitted: Vec<crate::logic::Emitted>, report: &mut ReplayReport| -> Result<()> {
+            for e in emitted {
+                report.outputs += 1;
+                let (stream, replayed) = match e.output {
+                    Output::Cmd(t) => (0, Command::Cmd(t)),
+                    Output::Goal(g) => (1, Command::Goal(g)),
+                    _ => continue,
+                };
+                report.commands_emitted += 1;
+                if !compare {
+                    continue;
+                }
+                let index = compared[stream];
+                match recorded[stream].get(index) {
+                    Some((t, c)) if *c == replayed && *t == e.time_ns => {
+                        compared[stream] += 1;
+                        report.commands_compared += 1;
                     }
-                    .into());
+                    // A damaged recording ends early: past its last readable command there is
+                    // nothing to compare, and the damage is reported at the end.
+                    None if damaged => {}
+                    other => {
+                        return Err(Divergence {
+                            topic: [&topics.cmd_vel, &topics.goal][stream].clone(),
+                            index,
+                            time_ns: other.map_or(e.time_ns, |(t, _)| *t),
+                            inputs: report.inputs,
+                            recorded: other.map_or_else(
+                                || "nothing more".to_owned(),
+                                |(t, c)| format!("{c} at {t} ns"),
+                            ),
+                            replayed: format!("{replayed} at {} ns", e.time_ns),
+                        }
+                        .into());
+                    }
                 }
             }
-        }
-        Ok(())
-    };
+            Ok(())
+        };
 
     let first_time = session.messages.iter().map(|m| m.log_time).min();
     if let Some(t) = start_ns.or(first_time) {
@@ -254,6 +268,12 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
         let out = bridge.advance(last);
         check(out, &mut report)?;
     }
+    // A live run stopped before its search ended (a bound, a signal) sent the bridge's halt
+    // commands last: expected here too, exactly.
+    if bridge.end().is_none() && compare {
+        let out = bridge.halt();
+        check(out, &mut report)?;
+    }
     report.end = bridge.end().cloned();
     report.steps = bridge.step();
     report.counters = *bridge.counters();
@@ -266,21 +286,18 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
         }
         .into());
     }
-    // A live run stopped by a bound or a signal ends with a stop the logic did not decide.
-    let halted = report.end.is_none()
-        && recorded[report.commands_compared.min(recorded.len())..]
-            .iter()
-            .all(|(_, c)| matches!(c, Command::Cmd(t) if t.is_stop()));
-    if compare && report.commands_compared < recorded.len() && !halted {
-        let (t, c) = &recorded[report.commands_compared];
-        return Err(Divergence {
-            index: report.commands_compared,
-            time_ns: *t,
-            inputs: report.inputs,
-            recorded: c.to_string(),
-            replayed: "nothing more".to_owned(),
+    for stream in 0..2 {
+        if let Some((t, c)) = recorded[stream].get(compared[stream]) {
+            return Err(Divergence {
+                topic: [&topics.cmd_vel, &topics.goal][stream].clone(),
+                index: compared[stream],
+                time_ns: *t,
+                inputs: report.inputs,
+                recorded: format!("{c} at {t} ns"),
+                replayed: "nothing more".to_owned(),
+            }
+            .into());
         }
-        .into());
     }
     Ok(report)
 }

@@ -3,7 +3,8 @@
 
 use plume_bridge::hits::HitConfig;
 use plume_bridge::logic::{
-    Bridge, BridgeConfig, End, Input, Output, PositionSource, SavedState, resolve_policy,
+    Bridge, BridgeConfig, End, Input, Output, PositionSource, STOP_RESENDS, SavedState,
+    resolve_policy,
 };
 use plume_bridge::mcap_io::{Session, SessionInfo, Topics};
 use plume_bridge::msgs::{
@@ -99,14 +100,15 @@ fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
     assert_eq!(report.end.as_ref(), b.end());
     assert_eq!(report.steps, b.step());
 
-    // The same run with the fourth move reversed: the replay stops there and says so.
+    // The same run with the fourth move reversed: the replay stops there and says so (the
+    // index counts the twists on cmd_vel).
     let mut changed = run.clone();
     let mut seen = 0;
     let mut index = None;
     let mut k = 0;
     for l in &mut changed.log {
         if let Logged::Output(e) = l {
-            if e.output.is_command() {
+            if matches!(e.output, Output::Cmd(_)) {
                 k += 1;
             }
             if let Output::Cmd(t) = &mut e.output
@@ -128,6 +130,7 @@ fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
         .downcast_ref::<plume_bridge::replay::Divergence>()
         .unwrap_or_else(|| panic!("{err:#}"));
     assert_eq!(Some(divergence.index), index, "{err}");
+    assert_eq!(divergence.topic, "/cmd_vel");
     assert!(err.to_string().contains("divergence at command"), "{err}");
 }
 
@@ -276,6 +279,14 @@ fn a_saved_search_resumes_where_it_stopped() {
     // Bad saved states are refused with a reason, never used.
     assert!(SavedState::decode(b"garbage").is_err());
     assert!(SavedState::decode(&bytes[..bytes.len() / 2]).is_err());
+    let mut late = restored.clone();
+    late.step = u32::MAX;
+    let policy = resolve_policy(&c.case, &c.policy, None).unwrap();
+    let err = Bridge::new(c.clone(), policy, Some(late)).err().unwrap();
+    assert!(
+        format!("{err:#}").contains("past the case's Tmax"),
+        "{err:#}"
+    );
     let mut nan = restored.clone();
     nan.belief[3] = f64::NAN;
     let policy = resolve_policy(&c.case, &c.policy, None).unwrap();
@@ -461,29 +472,59 @@ fn a_recording_from_another_tool_replays_with_the_parameters_given() {
 }
 
 #[test]
-fn the_command_in_force_is_re_sent_every_period_until_the_end() {
+fn moves_are_re_sent_every_period_and_stops_a_bounded_number_of_times() {
     let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
     let (b, run) = offline(&c, Faults::default(), 120.0);
     assert!(matches!(b.end(), Some(End::Found { .. })));
-    let times: Vec<u64> = run
+    let cmds: Vec<(u64, Twist)> = run
         .outputs()
-        .filter(|e| matches!(e.output, Output::Cmd(_)))
-        .map(|e| e.time_ns)
+        .filter_map(|e| match &e.output {
+            Output::Cmd(t) => Some((e.time_ns, *t)),
+            _ => None,
+        })
         .collect();
     let period = (c.command_period_s * 1e9) as u64;
-    for pair in times.windows(2) {
+    let mut stops_in_a_row = 0;
+    for pair in cmds.windows(2) {
+        let ((t0, a), (t1, b)) = (pair[0], pair[1]);
+        if !a.is_stop() {
+            // A move is re-sent (or ended) within a period.
+            assert!(t1 - t0 <= period, "{} ns after a move twist", t1 - t0);
+        }
+        stops_in_a_row = if a.is_stop() && b.is_stop() {
+            stops_in_a_row + 1
+        } else {
+            0
+        };
         assert!(
-            pair[1] - pair[0] <= period,
-            "{} ns without a command",
-            pair[1] - pair[0]
+            stops_in_a_row <= STOP_RESENDS,
+            "{stops_in_a_row} stops re-sent"
         );
     }
-    // The last command is the final stop.
-    let last = run.outputs().filter_map(|e| match &e.output {
-        Output::Cmd(t) => Some(*t),
-        _ => None,
-    });
-    assert!(last.last().unwrap().is_stop());
+    assert!(
+        cmds.last().unwrap().1.is_stop(),
+        "the last command is the final stop"
+    );
+}
+
+#[test]
+fn a_run_halted_before_its_end_replays_with_exactly_its_halt_commands() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
+    let (mut b, mut run) = offline(&c, Faults::default(), 1.0);
+    assert!(b.end().is_none());
+    // What the node does when a bound stops it: the bridge's halt commands, recorded last.
+    let halt = b.halt();
+    assert!(matches!(halt.as_slice(), [e] if matches!(&e.output, Output::Cmd(t) if t.is_stop())));
+    run.log.extend(halt.iter().cloned().map(Logged::Output));
+    let path = dir.path().join("halted.mcap");
+    run.record(&path, &info(&c), None, None).unwrap();
+    assert!(replay(&Session::read_file(&path).unwrap(), None).is_ok());
+    // One stop more than the halt: a divergence, not tolerated.
+    run.log.extend(halt.into_iter().map(Logged::Output));
+    run.record(&path, &info(&c), None, None).unwrap();
+    let err = replay(&Session::read_file(&path).unwrap(), None).unwrap_err();
+    assert!(err.to_string().contains("replayed nothing more"), "{err}");
 }
 
 #[test]
