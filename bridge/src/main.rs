@@ -59,7 +59,7 @@ struct SearchArgs {
     /// Which readings feed the sniff windows.
     #[arg(long, value_enum, default_value = "gas-sensor")]
     sensor: SensorInput,
-    /// Sniff window, s.
+    /// Sniff window, s (default 2; `sim`: 0.2; 0: one reading per sniff).
     #[arg(long)]
     window_s: Option<f64>,
     /// Fewest readings per window.
@@ -77,7 +77,7 @@ struct SearchArgs {
     /// A window mean at or above this means the source is here, ppm.
     #[arg(long, default_value_t = 100.0)]
     found_ppm: f64,
-    /// Required GasSensor frame_id (empty: any).
+    /// Required GasSensor frame_id (default: any; `sim`: pid_link).
     #[arg(long)]
     sensor_frame: Option<String>,
     /// Readings down to this far below zero count as 0 ppm; lower ones are rejected.
@@ -101,10 +101,10 @@ struct SearchArgs {
     /// Where the robot's cell comes from.
     #[arg(long, value_enum, default_value = "dead-reckoning")]
     position: PositionSource,
-    /// Move speed, m/s.
+    /// Move speed, m/s (default 0.5; `sim`: 10).
     #[arg(long)]
     speed_m_s: Option<f64>,
-    /// Stop the robot after this long without a valid reading, s.
+    /// Stop the robot after this long without a valid reading, s (default 5; `sim`: 0.5).
     #[arg(long)]
     stall_timeout_s: Option<f64>,
     /// Re-send the current twist this often, s.
@@ -282,7 +282,8 @@ struct RunArgs {
 struct ReplayArgs {
     /// The recording.
     file: PathBuf,
-    /// For a recording without plume's metadata: the search to run it with.
+    /// For a recording without plume's metadata: the search to run it with (a plume recording
+    /// replays with its own recorded parameters, and these are ignored).
     #[command(flatten)]
     search: SearchArgs,
     /// Print the report as JSON.
