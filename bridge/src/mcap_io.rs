@@ -15,8 +15,10 @@ use std::io::BufWriter;
 use std::path::Path;
 
 use anyhow::{Context as _, Result};
-use mcap::read::{ChunkReader, LinearReader, Options};
+use std::io::Read;
+
 use mcap::records::{MessageHeader, Metadata, Record};
+use mcap::sans_io::{LinearReadEvent, LinearReader as SansIoReader, LinearReaderOptions};
 use serde::{Deserialize, Serialize};
 
 use crate::logic::{BridgeConfig, Emitted, Input, Output};
@@ -238,68 +240,69 @@ pub struct Session {
     pub attachments: HashMap<String, Vec<u8>>,
     /// Why reading stopped early (a truncated or corrupt file), with what was read kept.
     pub damage: Option<String>,
+    /// Messages of types the bridge does not use, counted but not kept.
+    pub dropped: usize,
+    /// The first and last log times of all messages, ns.
+    pub log_times: Option<(u64, u64)>,
 }
 
 impl Session {
-    /// Reads `path`.
+    /// Reads `path`, streaming: memory holds the messages the bridge uses, not the file.
     pub fn read_file(path: &Path) -> Result<Session> {
-        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        Session::read(&bytes).with_context(|| format!("reading {}", path.display()))
+        let file = File::open(path).with_context(|| format!("reading {}", path.display()))?;
+        let len = file.metadata().map_or(usize::MAX, |m| m.len() as usize);
+        Session::read_from(std::io::BufReader::new(file), len)
+            .with_context(|| format!("reading {}", path.display()))
     }
 
-    /// Reads a recording from its bytes. Damage after the first record is not an error here:
-    /// what was readable is kept and the damage described in [`Session::damage`].
+    /// Reads a recording from its bytes.
     pub fn read(bytes: &[u8]) -> Result<Session> {
+        Session::read_from(bytes, bytes.len())
+    }
+
+    /// Reads a recording of `len` bytes from `input`. Damage after the first record is not an
+    /// error here: what was readable is kept and the damage described in
+    /// [`Session::damage`]. Records are bounded by the file's length (a corrupt length field
+    /// cannot make the reader allocate more), chunks are unpacked as they come, and the
+    /// payloads of message types the bridge does not know (camera images, say) are not kept.
+    pub fn read_from(mut input: impl Read, len: usize) -> Result<Session> {
+        let mut magic = [0u8; 8];
+        let got = read_up_to(&mut input, &mut magic)?;
         anyhow::ensure!(
-            bytes.starts_with(mcap::MAGIC),
+            got == magic.len() && magic == *mcap::MAGIC,
             "not an MCAP file (no magic at the start)"
         );
+        // A record longer than the file is corrupt, except inside compressed chunks, where a
+        // large message (an image, a point cloud) may well be: those are allowed up to a cap.
+        let options = LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_emit_chunks(false)
+            .with_record_length_limit(len.max(MAX_CHUNKED_RECORD));
+        let mut stream = SansIoReader::new_with_options(options);
         let mut reader = SessionReader::default();
-        // The linear reader bounds every record by the file's length (a corrupt length field
-        // cannot make it allocate more); chunks are unpacked here, with the same care. The end
-        // magic is checked by hand, so that a truncated file still yields its first records.
-        let records = LinearReader::new_with_options(bytes, Options::IgnoreEndMagic.into())?;
-        'records: for record in records {
-            let record = match record {
-                Ok(r) => r,
-                Err(e) => {
-                    reader.damage(format!("unreadable record: {e}"));
-                    break;
+        while let Some(event) = stream.next_event() {
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = read_up_to(&mut input, stream.insert(need))?;
+                    stream.notify_read(n);
                 }
-            };
-            if let Record::Chunk { header, data } = record {
-                // Writers keep chunks to a few MB; a size past this is a corrupt header.
-                let limit = 1 << 30;
-                if header.uncompressed_size > limit {
-                    reader.damage(format!(
-                        "chunk claims {} bytes uncompressed from {}",
-                        header.uncompressed_size,
-                        data.len()
-                    ));
-                    break;
-                }
-                let chunk = match ChunkReader::new(header, &data) {
-                    Ok(c) => c,
-                    Err(e) => {
-                        reader.damage(format!("unreadable chunk: {e}"));
-                        break;
-                    }
-                };
-                for inner in chunk {
-                    match inner {
-                        Ok(r) => {
-                            if !reader.absorb(r)? {
-                                break 'records;
+                Ok(LinearReadEvent::Record { opcode, data }) => {
+                    match mcap::parse_record(opcode, data) {
+                        Ok(record) => {
+                            if !reader.absorb(record)? {
+                                break;
                             }
                         }
                         Err(e) => {
-                            reader.damage(format!("unreadable record in a chunk: {e}"));
-                            break 'records;
+                            reader.damage(format!("unreadable record: {e}"));
+                            break;
                         }
                     }
                 }
-            } else if !reader.absorb(record)? {
-                break;
+                Err(e) => {
+                    reader.damage(format!("unreadable: {e}"));
+                    break;
+                }
             }
         }
         let mut session = reader.session;
@@ -309,21 +312,49 @@ impl Session {
                 session.messages.len()
             ));
         }
-        if session.damage.is_none() && !bytes.ends_with(mcap::MAGIC) {
-            session.damage =
-                Some("file does not end with the MCAP magic (truncated or overwritten)".to_owned());
-        }
         Ok(session)
     }
 
-    /// The recorded span, ns (first to last message).
+    /// The recorded span, ns (first to last message, kept or not).
     pub fn span_ns(&self) -> u64 {
-        let times = self.messages.iter().map(|m| m.log_time);
-        match (times.clone().min(), times.max()) {
-            (Some(a), Some(b)) => b - a,
-            _ => 0,
+        match self.log_times {
+            Some((first, last)) => last - first,
+            None => 0,
         }
     }
+}
+
+/// The longest record read from inside a compressed chunk, bytes.
+const MAX_CHUNKED_RECORD: usize = 256 << 20;
+
+/// Reads until `buf` is full or the input ends; the bytes read.
+fn read_up_to(input: &mut impl Read, buf: &mut [u8]) -> Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match input.read(&mut buf[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok(n)
+}
+
+/// Whether the bridge reads messages of the schema `name` (an empty name: no schema, kept).
+fn known_schema(name: &str) -> bool {
+    use crate::msgs::*;
+    fn named<M: RosMessage>(name: &str) -> bool {
+        name == M::schema_name() || name == format!("{}/{}", M::PACKAGE, M::NAME)
+    }
+    name.is_empty()
+        || named::<GasSensor>(name)
+        || named::<Float32>(name)
+        || named::<PoseStamped>(name)
+        || named::<Odometry>(name)
+        || named::<Twist>(name)
+        || named::<DiagnosticStatus>(name)
+        || named::<OccupancyGrid>(name)
 }
 
 #[derive(Default)]
@@ -359,6 +390,15 @@ impl SessionReader {
                     ));
                     return Ok(false);
                 };
+                let t = header.log_time;
+                self.session.log_times = Some(match self.session.log_times {
+                    Some((first, last)) => (first.min(t), last.max(t)),
+                    None => (t, t),
+                });
+                if !known_schema(schema) {
+                    self.session.dropped += 1;
+                    return Ok(true);
+                }
                 self.session.messages.push(RecordedMessage {
                     topic: topic.clone(),
                     schema: schema.clone(),

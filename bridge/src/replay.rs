@@ -182,7 +182,7 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
         steps: 0,
         recorded_s: session.span_ns() as f64 * 1e-9,
         wall_s: 0.0,
-        skipped: 0,
+        skipped: session.dropped,
         counters: Default::default(),
     };
     let mut check =
@@ -226,7 +226,7 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
             Ok(())
         };
 
-    let first_time = session.messages.iter().map(|m| m.log_time).min();
+    let first_time = session.log_times.map(|(first, _)| first);
     if let Some(t) = start_ns.or(first_time) {
         let out = bridge.start(t);
         check(out, &mut report)?;
@@ -264,7 +264,7 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
             }
         }
     }
-    if let Some(last) = session.messages.iter().map(|m| m.log_time).max() {
+    if let Some((_, last)) = session.log_times {
         let out = bridge.advance(last);
         check(out, &mut report)?;
     }

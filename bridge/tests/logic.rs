@@ -434,6 +434,23 @@ fn a_recording_from_another_tool_replays_with_the_parameters_given() {
         let channel = w
             .add_channel(schema, "/PID/Sensor_reading", "cdr", &Default::default())
             .unwrap();
+        // A camera a real robot records too: its payloads are counted, not kept.
+        let image_schema = w
+            .add_schema("sensor_msgs/msg/Image", "ros2msg", b"uint8[] data\n")
+            .unwrap();
+        let camera = w
+            .add_channel(image_schema, "/camera/image", "cdr", &Default::default())
+            .unwrap();
+        for k in 0..3u32 {
+            let header = mcap::records::MessageHeader {
+                channel_id: camera,
+                sequence: k,
+                log_time: T0 + u64::from(k),
+                publish_time: T0,
+            };
+            w.write_to_known_channel(&header, &vec![0u8; 1 << 20])
+                .unwrap();
+        }
         for (i, l) in run.log.iter().enumerate() {
             if let Logged::Input(t, Input::Gas(g)) = l {
                 let header = mcap::records::MessageHeader {
@@ -450,6 +467,8 @@ fn a_recording_from_another_tool_replays_with_the_parameters_given() {
     }
     let session = Session::read_file(&path).unwrap();
     assert!(session.info.is_none());
+    assert_eq!(session.dropped, 3);
+    assert!(session.messages.iter().all(|m| m.topic != "/camera/image"));
     let err = replay(&session, None).unwrap_err();
     assert!(err.to_string().contains("no plume.session"), "{err}");
     let fallback = Fallback {
