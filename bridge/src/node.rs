@@ -8,7 +8,8 @@
 //!
 //! QoS: sensor, pose and odometry subscriptions are best effort with a deep history, which
 //! matches both best-effort sensor drivers and reliable publishers; commands, goals, status
-//! and the belief are published reliable.
+//! (also as `/diagnostics`) and the belief are published reliable, the belief latched
+//! (transient local, depth 1).
 
 use std::net::{IpAddr, Ipv4Addr};
 use std::path::{Path, PathBuf};
@@ -469,4 +470,30 @@ pub fn run_live(
     report.history = bridge.history().to_vec();
     report.wall_s = started.elapsed().as_secs_f64();
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn atomic_writes_replace_the_file_and_leave_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("search.state");
+        write_atomic(&path, b"first").unwrap();
+        write_atomic(&path, b"second").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"second");
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, ["search.state"]);
+        // The temporary name extends the whole file name, so even a state file called
+        // `*.tmp` is replaced atomically rather than written in place.
+        let tmp_named = dir.path().join("b.tmp");
+        write_atomic(&tmp_named, b"one").unwrap();
+        write_atomic(&tmp_named, b"two").unwrap();
+        assert_eq!(std::fs::read(&tmp_named).unwrap(), b"two");
+        assert!(!dir.path().join("b.tmp.tmp").exists());
+    }
 }
