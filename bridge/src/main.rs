@@ -18,6 +18,14 @@ use plume_bridge::node::{LiveOptions, LiveReport, Network, domain_from_env, run_
 use plume_bridge::replay::{Fallback, replay};
 use plume_bridge::sim::{ClosedLoopReport, Faults, RobotOptions, run_closed_loop};
 
+/// `println!` that tolerates a closed stdout (`plume-bridge replay F | head` must not panic).
+macro_rules! out {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout(), $($arg)*);
+    }};
+}
+
 #[derive(Parser)]
 #[command(
     name = "plume-bridge",
@@ -355,22 +363,22 @@ fn main() -> ExitCode {
 fn print_end(report: &LiveReport) -> ExitCode {
     match &report.end {
         Some(end @ End::Found { .. }) => {
-            println!("{end}");
+            out!("{end}");
             ExitCode::SUCCESS
         }
         Some(end @ End::GaveUp { .. }) => {
-            println!("{end}");
+            out!("{end}");
             ExitCode::from(1)
         }
         None => {
-            println!("stopped after {} steps, source not found", report.steps);
+            out!("stopped after {} steps, source not found", report.steps);
             ExitCode::from(1)
         }
     }
 }
 
 fn print_counters(c: &plume_bridge::hits::Counters) {
-    println!(
+    out!(
         "readings: {} accepted, {} ignored while moving; rejected: {} non-finite, {} negative, {} units, {} calibration, {} stamp backwards, {} wrong frame; {} poses rejected; {} malformed; {} impossible observations; {} stalls",
         c.accepted,
         c.ignored,
@@ -473,7 +481,7 @@ fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
     let speed = report.recorded_s / report.wall_s.max(1e-9);
     if args.json {
         let end = report.end.as_ref().map(|e| e.to_string());
-        println!(
+        out!(
             "{}",
             serde_json::json!({
                 "inputs": report.inputs,
@@ -490,7 +498,7 @@ fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
             })
         );
     } else {
-        println!(
+        out!(
             "replayed {} inputs: {} commands {}, {} steps; {}",
             report.inputs,
             report.commands_emitted,
@@ -505,9 +513,12 @@ fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
                 .as_ref()
                 .map_or_else(|| "search not finished".to_owned(), |e| e.to_string())
         );
-        println!(
+        out!(
             "{:.2} s recorded replayed in {:.4} s ({:.0}x real time); {} messages skipped",
-            report.recorded_s, report.wall_s, speed, report.skipped
+            report.recorded_s,
+            report.wall_s,
+            speed,
+            report.skipped
         );
         print_counters(&report.counters);
     }
@@ -538,7 +549,7 @@ fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
         ..base_robot
     };
     let source = plume_bridge::sim::draw_source(&case, config.seed)?;
-    println!(
+    out!(
         "sim: {} with {}, seed {}; source hidden at {source}, robot starts at {}",
         config.case,
         config.policy,
@@ -559,7 +570,7 @@ fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
         true,
     )?;
     print_counters(&report.counters);
-    println!(
+    out!(
         "robot: {} readings published, {} twists received, ends at {}",
         robot.published,
         robot.twists,
@@ -568,7 +579,7 @@ fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
             .map_or_else(|| "off the grid".to_owned(), |c| c.to_string())
     );
     if let Some(path) = &args.record {
-        println!("recorded {}", path.display());
+        out!("recorded {}", path.display());
     }
     let code = print_end(&report);
     if let Some(End::Found { cell, .. }) = &report.end
