@@ -115,11 +115,9 @@ pub fn run_dds(samples: u32, domain: u16) -> Result<()> {
     use std::sync::atomic::{AtomicBool, Ordering};
     use std::time::Duration;
 
-    use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions};
-
     use crate::logic::BridgeConfig;
-    use crate::msgs::{GasSensor, RosMessage, Twist};
-    use crate::node::{LiveOptions, Network, participant, run_live};
+    use crate::msgs::{GasSensor, Twist};
+    use crate::node::{LiveOptions, Network, advertise_with, new_node, run_live, subscribe_with};
 
     let mut config = BridgeConfig::new("isotropic-small", "greedy");
     config.hits.window_s = 0.0;
@@ -143,25 +141,10 @@ pub fn run_dds(samples: u32, domain: u16) -> Result<()> {
     };
     let node_thread = std::thread::spawn(move || run_live(bridge, None, None, &opts));
 
-    let context = Context::from_domain_participant(participant(domain, Network::Loopback)?)?;
-    let mut node = context.new_node(
-        NodeName::new("/", "plume_bench").map_err(|e| anyhow::anyhow!("{e:?}"))?,
-        NodeOptions::new().enable_rosout(false),
-    )?;
-    let name = |t: &str| Name::parse(t).map_err(|e| anyhow::anyhow!("{e:?}"));
+    let (_context, mut node) = new_node(domain, Network::Loopback, "plume_bench")?;
     let qos = ros2_client::qos::QosProfile::publisher_default();
-    let gas_topic = node.create_topic(
-        &name("/PID/Sensor_reading")?,
-        MessageTypeName::new(GasSensor::PACKAGE, GasSensor::NAME),
-        &qos,
-    )?;
-    let gas = node.create_publisher::<GasSensor>(&gas_topic, None)?;
-    let cmd_topic = node.create_topic(
-        &name("/cmd_vel")?,
-        MessageTypeName::new(Twist::PACKAGE, Twist::NAME),
-        &qos,
-    )?;
-    let cmd = node.create_subscription::<Twist>(&cmd_topic, None)?;
+    let gas = advertise_with::<GasSensor>(&mut node, "/PID/Sensor_reading", qos.clone())?;
+    let cmd = subscribe_with::<Twist>(&mut node, "/cmd_vel", qos)?;
     let executor = smol::LocalExecutor::new();
     executor.spawn(node.spinner()?.spin()).detach();
     let mut latencies = Vec::new();

@@ -77,6 +77,21 @@ impl GridFrame {
         Some(Cell::new(gx as u16, gy as u16))
     }
 
+    /// The pose of the grid's outer corner (cell (0, 0)'s low corner), facing along the grid's
+    /// x axis: a map's origin, as `nav_msgs/MapMetaData` has it.
+    pub fn corner_pose(&self) -> Pose {
+        let half = self.cell_size_m / 2.0;
+        let p = self.isometry() * Point2::new(-half, -half);
+        Pose {
+            position: crate::msgs::Point {
+                x: p.x,
+                y: p.y,
+                z: 0.0,
+            },
+            orientation: Quaternion::from_yaw(self.yaw_rad),
+        }
+    }
+
     /// The pose at `cell`'s centre, facing along the grid's x axis.
     pub fn pose(&self, cell: Cell) -> Pose {
         let (x, y) = self.centre(cell);
@@ -137,5 +152,9 @@ mod tests {
         let (mx, my) = frame.to_map(&v);
         assert!(mx.abs() < 1e-12 && (my - 2.0).abs() < 1e-12);
         assert!((yaw_of(&frame.pose(cell).orientation) - frame.yaw_rad).abs() < 1e-12);
+        // The corner is half a cell back along both grid axes from cell (0, 0)'s centre:
+        // (-0.25, -0.25) rotated by 90 degrees is (0.25, -0.25).
+        let corner = frame.corner_pose().position;
+        assert!((corner.x - 2.25).abs() < 1e-12 && (corner.y + 1.25).abs() < 1e-12);
     }
 }

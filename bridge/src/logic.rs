@@ -1337,17 +1337,6 @@ impl Bridge {
             }
         }
         let frame = &self.config.frame;
-        let half = frame.cell_size_m / 2.0;
-        let (ox, oy) = frame.centre(Cell::new(0, 0));
-        let (s, c) = frame.yaw_rad.sin_cos();
-        let origin = Pose {
-            position: crate::msgs::Point {
-                x: ox - c * half + s * half,
-                y: oy - s * half - c * half,
-                z: 0.0,
-            },
-            orientation: crate::msgs::Quaternion::from_yaw(frame.yaw_rad),
-        };
         emit(
             out,
             t,
@@ -1358,7 +1347,7 @@ impl Bridge {
                     resolution: frame.cell_size_m as f32,
                     width: nx as u32,
                     height: ny as u32,
-                    origin,
+                    origin: frame.corner_pose(),
                 },
                 data,
             }),

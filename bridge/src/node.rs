@@ -143,20 +143,41 @@ impl Clock {
     }
 }
 
-fn topic_name(topic: &str) -> Result<Name> {
-    Name::parse(topic).map_err(|e| anyhow::anyhow!("bad topic name {topic:?}: {e:?}"))
+/// A ROS node called `name` on its own participant for `domain` on `network` (the context
+/// is returned with it: it must outlive the node's use).
+pub(crate) fn new_node(domain: u16, network: Network, name: &str) -> Result<(Context, Node)> {
+    let context = Context::from_domain_participant(participant(domain, network)?)?;
+    let node = context.new_node(
+        NodeName::new("/", name).map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        NodeOptions::new().enable_rosout(false),
+    )?;
+    Ok((context, node))
 }
 
+/// The topic `topic` of message type `M`, with `qos`.
+fn topic<M: RosMessage>(node: &mut Node, topic: &str, qos: &QosProfile) -> Result<rustdds::Topic> {
+    let name =
+        Name::parse(topic).map_err(|e| anyhow::anyhow!("bad topic name {topic:?}: {e:?}"))?;
+    Ok(node.create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), qos)?)
+}
+
+/// The bridge's input QoS: best effort (matching best-effort and reliable publishers), deep.
 fn subscribe<M: RosMessage + 'static>(node: &mut Node, topic: &str) -> Result<Subscription<M>> {
     let qos = QosProfile::subscription_default().history(History::KeepLast { depth: 256 });
-    let t = node.create_topic(
-        &topic_name(topic)?,
-        MessageTypeName::new(M::PACKAGE, M::NAME),
-        &qos,
-    )?;
+    subscribe_with(node, topic, qos)
+}
+
+/// A subscription to `topic` with `qos`.
+pub(crate) fn subscribe_with<M: RosMessage + 'static>(
+    node: &mut Node,
+    name: &str,
+    qos: QosProfile,
+) -> Result<Subscription<M>> {
+    let t = topic::<M>(node, name, &qos)?;
     Ok(node.create_subscription::<M>(&t, None)?)
 }
 
+/// The bridge's output QoS: reliable, depth 16.
 fn advertise<M: RosMessage>(node: &mut Node, topic: &str) -> Result<Publisher<M>> {
     advertise_with(
         node,
@@ -165,16 +186,13 @@ fn advertise<M: RosMessage>(node: &mut Node, topic: &str) -> Result<Publisher<M>
     )
 }
 
-fn advertise_with<M: RosMessage>(
+/// A publisher on `topic` with `qos`.
+pub(crate) fn advertise_with<M: RosMessage>(
     node: &mut Node,
-    topic: &str,
+    name: &str,
     qos: QosProfile,
 ) -> Result<Publisher<M>> {
-    let t = node.create_topic(
-        &topic_name(topic)?,
-        MessageTypeName::new(M::PACKAGE, M::NAME),
-        &qos,
-    )?;
+    let t = topic::<M>(node, name, &qos)?;
     Ok(node.create_publisher::<M>(&t, None)?)
 }
 
@@ -274,11 +292,7 @@ pub fn run_live(
     opts: &LiveOptions,
 ) -> Result<LiveReport> {
     let started = Instant::now();
-    let context = Context::from_domain_participant(participant(opts.domain, opts.network)?)?;
-    let mut node = context.new_node(
-        NodeName::new("/", "plume_bridge").map_err(|e| anyhow::anyhow!("{e:?}"))?,
-        NodeOptions::new().enable_rosout(false),
-    )?;
+    let (_context, mut node) = new_node(opts.domain, opts.network, "plume_bridge")?;
     let topics = &opts.topics;
     let config = bridge.config().clone();
     let executor = LocalExecutor::new();

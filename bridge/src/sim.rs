@@ -26,18 +26,13 @@ use plume_runtime::grid::Cell;
 use plume_runtime::prior::{InitialHits, initial_belief};
 use plume_trainer::policies::Tables;
 use plume_trainer::rng::{SimRng, Stream, pick, stream, uniform};
-use ros2_client::{
-    Context, MessageTypeName, Name, NodeName, NodeOptions,
-    qos::{History, QosProfile},
-};
+use ros2_client::qos::{History, QosProfile};
 use smol::LocalExecutor;
 
 use crate::geometry::GridFrame;
 use crate::logic::{Bridge, BridgeConfig, Emitted, Input, Output, PositionSource};
-use crate::msgs::{
-    GasSensor, Header, Odometry, PoseStamped, RosMessage, Time, Twist, technology, units,
-};
-use crate::node::{Network, participant};
+use crate::msgs::{GasSensor, Header, Odometry, PoseStamped, Time, Twist, technology, units};
+use crate::node::{Network, advertise_with, new_node, subscribe_with};
 
 /// Faults the virtual sensor injects.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -344,44 +339,19 @@ pub fn run_robot(
     let clock = Instant::now();
     let elapsed_ns = move || clock.elapsed().as_nanos() as u64;
 
-    let context = Context::from_domain_participant(participant(opts.domain, Network::Loopback)?)?;
-    let mut node = context.new_node(
-        NodeName::new("/", "plume_sim_robot").map_err(|e| anyhow::anyhow!("{e:?}"))?,
-        NodeOptions::new().enable_rosout(false),
-    )?;
-    let name = |t: &str| Name::parse(t).map_err(|e| anyhow::anyhow!("bad topic {t:?}: {e:?}"));
+    let (_context, mut node) = new_node(opts.domain, Network::Loopback, "plume_sim_robot")?;
+    // The sensor publishes best effort, as drivers do; twists are taken reliably.
     let sensor_qos = QosProfile::subscription_default().history(History::KeepLast { depth: 1 });
-    let gas_topic = node.create_topic(
-        &name(&opts.gas_topic)?,
-        MessageTypeName::new(GasSensor::PACKAGE, GasSensor::NAME),
-        &sensor_qos,
-    )?;
-    let gas_pub = node.create_publisher::<GasSensor>(&gas_topic, None)?;
-    let cmd_qos = QosProfile::publisher_default().history(History::KeepLast { depth: 16 });
-    let cmd_topic = node.create_topic(
-        &name(&opts.cmd_topic)?,
-        MessageTypeName::new(Twist::PACKAGE, Twist::NAME),
-        &cmd_qos,
-    )?;
-    let cmd_sub = node.create_subscription::<Twist>(&cmd_topic, None)?;
-    let pose_qos = QosProfile::publisher_default().history(History::KeepLast { depth: 16 });
+    let gas_pub = advertise_with::<GasSensor>(&mut node, &opts.gas_topic, sensor_qos)?;
+    let reliable = QosProfile::publisher_default().history(History::KeepLast { depth: 16 });
+    let cmd_sub = subscribe_with::<Twist>(&mut node, &opts.cmd_topic, reliable.clone())?;
     let (mut pose_pub, mut odom_pub) = (None, None);
     match &opts.pose {
         Some((PositionSource::Pose, topic, _)) => {
-            let t = node.create_topic(
-                &name(topic)?,
-                MessageTypeName::new(PoseStamped::PACKAGE, PoseStamped::NAME),
-                &pose_qos,
-            )?;
-            pose_pub = Some(node.create_publisher::<PoseStamped>(&t, None)?);
+            pose_pub = Some(advertise_with::<PoseStamped>(&mut node, topic, reliable)?);
         }
         Some((PositionSource::Odometry, topic, _)) => {
-            let t = node.create_topic(
-                &name(topic)?,
-                MessageTypeName::new(Odometry::PACKAGE, Odometry::NAME),
-                &pose_qos,
-            )?;
-            odom_pub = Some(node.create_publisher::<Odometry>(&t, None)?);
+            odom_pub = Some(advertise_with::<Odometry>(&mut node, topic, reliable)?);
         }
         _ => {}
     }
