@@ -377,7 +377,7 @@ enum Severity {
 pub struct Bridge {
     config: BridgeConfig,
     case: Case,
-    policy: PolicySpec,
+    policy: PolicySpec<'static>,
     tables: Tables<f64>,
     scratch: Vec<f64>,
     scratch_f32: Vec<f32>,
@@ -454,7 +454,7 @@ impl Bridge {
     /// continuing `resume`.
     pub fn new(
         config: BridgeConfig,
-        policy: PolicySpec,
+        policy: PolicySpec<'static>,
         resume: Option<SavedState>,
     ) -> Result<Bridge> {
         config.validate()?;
@@ -1361,7 +1361,11 @@ fn emit(out: &mut Vec<Emitted>, time_ns: u64, output: Output) {
 
 /// The policy called `name` (a heuristic), or the policy file `bytes` named `name`, for
 /// `case_name`.
-pub fn resolve_policy(case_name: &str, name: &str, bytes: Option<Vec<u8>>) -> Result<PolicySpec> {
+pub fn resolve_policy(
+    case_name: &str,
+    name: &str,
+    bytes: Option<Vec<u8>>,
+) -> Result<PolicySpec<'static>> {
     let case = plume_trainer::cases::case_by_name(case_name)?;
     match bytes {
         Some(bytes) => PolicySpec::from_bytes(bytes, name.to_owned(), &case),

@@ -5,7 +5,13 @@ use plume_runtime::case::Preset;
 use plume_trainer::eval::{EvalConfig, Mode, Precision, evaluate};
 use plume_trainer::policies::PolicySpec;
 
-fn config(preset: Preset, policy: &str, episodes: u64, mode: Mode, threads: usize) -> EvalConfig {
+fn config(
+    preset: Preset,
+    policy: &str,
+    episodes: u64,
+    mode: Mode,
+    threads: usize,
+) -> EvalConfig<'static> {
     EvalConfig {
         case_name: preset.name().to_string(),
         case: preset.case(),

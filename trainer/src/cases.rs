@@ -9,10 +9,16 @@ use plume_runtime::model::HitModel;
 /// `RΔt = 4`, 5 hit values, `Tmax` as `isotropic-small`.
 pub const ZOO_CASE: &str = "isotropic-zoo-r4";
 
+/// A small case for tests and quick trials of the solvers: 7x7, `λ/Δx = 1`, `RΔt = 1` (as
+/// `isotropic-small`), 3 hit values, start at the centre, `Tmax = 100`. Its relative POMDP has
+/// 169 states, so a point-based solver converges on it in seconds.
+pub const TINY_CASE: &str = "isotropic-7x7";
+
 /// Every name [`case_by_name`] accepts.
 pub fn case_names() -> Vec<&'static str> {
     let mut names: Vec<&'static str> = Preset::ALL.iter().map(|p| p.name()).collect();
     names.push(ZOO_CASE);
+    names.push(TINY_CASE);
     names
 }
 
@@ -34,6 +40,14 @@ pub fn case_by_name(name: &str) -> Result<Case> {
             Case::default_hit_values(&model),
             642,
         )?);
+    }
+    if name == TINY_CASE {
+        let model = HitModel::Isotropic {
+            lambda_over_dx: 1.0,
+            r_dt: 1.0,
+        };
+        let grid = Grid::new(7, 7).expect("7x7 is a valid grid");
+        return Ok(Case::new(grid, grid.centre(), model, 3, 100)?);
     }
     bail!(
         "unknown case {name:?}; known cases: {}",

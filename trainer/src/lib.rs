@@ -7,6 +7,8 @@
 pub mod cases;
 pub mod eval;
 pub mod io;
+pub mod linalg;
+pub mod pbvi;
 pub mod plot;
 pub mod policies;
 pub mod rng;

@@ -1,6 +1,7 @@
 //! `plume`: evaluate odor-search policies, carry them in policy files, plot searches. A thin
 //! command line over `plume_trainer`; every subcommand parses its flags and calls the library.
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
@@ -11,7 +12,10 @@ use plume_runtime::grid::Symmetry;
 use plume_trainer::cases::{case_by_name, case_names};
 use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::io::{otto_keras, policy_file, pomdp_export, sarsop_policy};
+use plume_trainer::pbvi::solve::{PerseusConfig, write_log};
+use plume_trainer::pbvi::{self, AlphaSet, Collection};
 use plume_trainer::plot;
+use plume_trainer::policies::LoadedFile;
 use plume_trainer::policies::PolicySpec;
 
 #[derive(Parser)]
@@ -40,6 +44,116 @@ enum Command {
     Export(ExportCommand),
     /// Print a policy file's header, size, and the flash and RAM it needs on a robot.
     Inspect(InspectArgs),
+    /// Compute a policy with a solver.
+    #[command(subcommand)]
+    Train(TrainCommand),
+    /// Shrink an alpha-vector policy file to a vector budget (greedy coverage of beliefs its
+    /// own searches visit).
+    Prune(PruneArgs),
+}
+
+#[derive(Subcommand)]
+enum TrainCommand {
+    /// Point-based value iteration (Perseus) over beliefs collected by a heuristic, with
+    /// reward shaping; writes the alpha-vector policy of the best evaluated stage.
+    Perseus(PerseusArgs),
+}
+
+#[derive(Args)]
+struct PerseusArgs {
+    /// Case (as for `eval`).
+    #[arg(long)]
+    case: String,
+    /// Beliefs in the fixed set the stages back up.
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..))]
+    beliefs: u64,
+    /// Discount in (0, 1) (the paper used 0.95 to 0.98 for Perseus).
+    #[arg(long, default_value_t = 0.95)]
+    gamma: f64,
+    /// Shaping constant c of the potential phi = -c |source - agent|_1 (0: no shaping).
+    #[arg(long, default_value_t = 0.5)]
+    shaping: f64,
+    /// At most this many stages.
+    #[arg(long, default_value_t = 300)]
+    stages: usize,
+    /// Stop after this many evaluations without a better Mean T.
+    #[arg(long, default_value_t = 15)]
+    patience: usize,
+    /// Evaluate the policy every this many stages.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    eval_every: u64,
+    /// Episodes per evaluation (marginal estimator).
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+    eval_episodes: u64,
+    /// Seed of every evaluation; keep it apart from the seed of the final `plume eval`, so
+    /// that the stage is not chosen on the searches it is reported on.
+    #[arg(long, default_value_t = 1)]
+    eval_seed: u64,
+    /// The heuristic whose searches collect the beliefs.
+    #[arg(long, default_value = "infotaxis")]
+    collect_policy: String,
+    /// Probability of a random move during collection.
+    #[arg(long, default_value_t = 0.1)]
+    epsilon: f64,
+    /// Probability that a visited belief is kept (below 1 for long searches, so that the set
+    /// spans more episodes).
+    #[arg(long, default_value_t = 1.0)]
+    keep: f64,
+    /// Seed of the collection.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Stop before the first stage with more vectors than this (the paper's "Sarsop-Light":
+    /// a solver stopped early to fit a size).
+    #[arg(long)]
+    max_vectors: Option<usize>,
+    /// Write a policy that decides by one-step lookahead over the successor beliefs.
+    #[arg(long)]
+    lookahead: bool,
+    /// Stop when the largest Bellman error on the beliefs falls below this.
+    #[arg(long, default_value_t = 1e-4)]
+    tolerance: f64,
+    /// Worker threads (default: one per core). The result does not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output policy file.
+    #[arg(long)]
+    out: PathBuf,
+    /// The per-stage log (CSV); default: the output with extension `.csv`.
+    #[arg(long)]
+    log: Option<PathBuf>,
+    /// The learning curve (PNG); default: the output with extension `.png`.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct PruneArgs {
+    /// The alpha-vector policy file.
+    file: PathBuf,
+    /// At most this many vectors.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    budget: u64,
+    /// Beliefs sampled along the input policy's own searches.
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..))]
+    beliefs: u64,
+    /// Probability of a random move while sampling.
+    #[arg(long, default_value_t = 0.1)]
+    epsilon: f64,
+    /// Seed of the sampling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Write a policy that decides by one-step lookahead (default: as the input file).
+    #[arg(long)]
+    lookahead: bool,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output policy file.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Subcommand)]
@@ -150,7 +264,7 @@ struct PolicyChoice {
 
 impl PolicyChoice {
     /// The chosen policy, for `case` (a policy file must have been made for it).
-    fn resolve(&self, case: &Case) -> Result<PolicySpec> {
+    fn resolve(&self, case: &Case) -> Result<PolicySpec<'static>> {
         match (&self.policy, &self.policy_file) {
             (_, Some(path)) => PolicySpec::from_file(path, case),
             (Some(name), None) => PolicySpec::from_name(name),
@@ -161,7 +275,8 @@ impl PolicyChoice {
 
 #[derive(Args)]
 struct EvalArgs {
-    /// Case: isotropic-small, isotropic-large, windy-detections, windy-rare (or isotropic-zoo-r4).
+    /// Case: isotropic-small, isotropic-large, windy-detections, windy-rare (or the custom
+    /// isotropic-zoo-r4 and isotropic-7x7).
     #[arg(long)]
     case: String,
     #[command(flatten)]
@@ -223,6 +338,8 @@ fn main() -> Result<()> {
         Command::Import(ImportCommand::Sarsop(args)) => run_import_sarsop(args),
         Command::Export(ExportCommand::Pomdp(args)) => run_export_pomdp(args),
         Command::Inspect(args) => run_inspect(args),
+        Command::Train(TrainCommand::Perseus(args)) => run_perseus(args),
+        Command::Prune(args) => run_prune(args),
     }
 }
 
@@ -363,6 +480,134 @@ fn run_trajectory(args: TrajectoryArgs) -> Result<()> {
         trajectory.h0,
         trajectory.source,
         args.out.display()
+    );
+    Ok(())
+}
+
+fn run_perseus(args: PerseusArgs) -> Result<()> {
+    let case = case_by_name(&args.case)?;
+    let config = PerseusConfig {
+        case_name: args.case.clone(),
+        case,
+        gamma: args.gamma,
+        shaping: args.shaping,
+        collection: Collection {
+            beliefs: usize::try_from(args.beliefs)?,
+            policy: PolicySpec::from_name(&args.collect_policy)?,
+            epsilon: args.epsilon,
+            keep: args.keep,
+            seed: args.seed,
+        },
+        stages: args.stages,
+        patience: args.patience,
+        eval_every: usize::try_from(args.eval_every)?,
+        eval_episodes: args.eval_episodes,
+        eval_seed: args.eval_seed,
+        max_vectors: args.max_vectors,
+        lookahead: args.lookahead,
+        tolerance: args.tolerance,
+        threads: args.threads,
+        progress: !args.quiet,
+    };
+    let log_path = args.log.unwrap_or_else(|| args.out.with_extension("csv"));
+    let plot_path = args.plot.unwrap_or_else(|| args.out.with_extension("png"));
+    let mut log = std::io::BufWriter::new(
+        std::fs::File::create(&log_path)
+            .with_context(|| format!("creating {}", log_path.display()))?,
+    );
+    let mut log_error = None;
+    let run = pbvi::solve::solve(&config, |record| {
+        if log_error.is_none()
+            && let Err(e) = write_log(&mut log, record).and_then(|()| Ok(log.flush()?))
+        {
+            log_error = Some(e);
+        }
+    })?;
+    if let Some(e) = log_error {
+        return Err(e).with_context(|| format!("writing {}", log_path.display()));
+    }
+    pbvi::solve::plot_run(&plot_path, &config, &run)
+        .with_context(|| format!("writing {}", plot_path.display()))?;
+    let Some((stage, set, evaluation)) = &run.best else {
+        bail!(
+            "no stage was evaluated before the solve stopped ({:?}); nothing written",
+            run.stop
+        );
+    };
+    let bytes = set.to_file(&case, args.lookahead)?;
+    write_file(&args.out, &bytes)?;
+    eprintln!(
+        "{} beliefs collected in {:.1} s; {} stages in {:.1} s (stopped: {:?})",
+        run.beliefs,
+        run.collection_s,
+        run.records.len(),
+        run.total_s,
+        run.stop
+    );
+    eprintln!(
+        "best: stage {stage}, {} vectors, Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
+        set.len(),
+        evaluation.mean_t,
+        evaluation.mean_t_stderr,
+        evaluation.p_fail,
+        args.eval_episodes,
+        args.eval_seed
+    );
+    eprintln!(
+        "wrote {} ({} bytes), {}, {}",
+        args.out.display(),
+        bytes.len(),
+        log_path.display(),
+        plot_path.display()
+    );
+    Ok(())
+}
+
+fn run_prune(args: PruneArgs) -> Result<()> {
+    let bytes =
+        std::fs::read(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
+    let file = PolicyFile::parse(&bytes)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("loading {}", args.file.display()))?;
+    let case = *file.case();
+    let (set, lookahead) = AlphaSet::from_file(&file)
+        .with_context(|| format!("{} is not an alpha-vector policy", args.file.display()))?;
+    let name = args.file.display().to_string();
+    let loaded = LoadedFile::new(&bytes, name, &case)?;
+    let collection = Collection {
+        beliefs: usize::try_from(args.beliefs)?,
+        policy: PolicySpec::File(&loaded),
+        epsilon: args.epsilon,
+        keep: 1.0,
+        seed: args.seed,
+    };
+    let budget = usize::try_from(args.budget)?;
+    let pool = {
+        let mut builder = rayon::ThreadPoolBuilder::new();
+        if let Some(n) = args.threads {
+            builder = builder.num_threads(n);
+        }
+        builder.build()?
+    };
+    let (pruned, beliefs) = pool.install(|| -> Result<_> {
+        let beliefs = pbvi::beliefs::collect(&case, &collection)?;
+        Ok((
+            pbvi::prune::greedy_coverage(&set, &beliefs, budget),
+            beliefs.len(),
+        ))
+    })?;
+    let kept = set.select(&pruned.chosen);
+    let out = kept.to_file(&case, lookahead || args.lookahead)?;
+    write_file(&args.out, &out)?;
+    eprintln!(
+        "kept {} of {} vectors; over {} sampled beliefs their value is {:.4} lower on average \
+         than with every vector; wrote {} ({} bytes)",
+        kept.len(),
+        set.len(),
+        beliefs,
+        pruned.mean_loss,
+        args.out.display(),
+        out.len()
     );
     Ok(())
 }

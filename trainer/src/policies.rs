@@ -14,13 +14,14 @@ use plume_runtime::policy::{
 
 use crate::rng::SimRng;
 
-/// A policy as chosen on the command line.
+/// A policy as chosen on the command line, or as a solver evaluates its current policy: `'f`
+/// is how long the policy file it names lives (`'static` for files read by the command line).
 #[derive(Clone, Copy, Debug)]
-pub enum PolicySpec {
+pub enum PolicySpec<'f> {
     /// One of the runtime's heuristics.
     Heuristic(Heuristic),
-    /// The policy in a validated policy file (kept for the life of the process).
-    File(&'static LoadedFile),
+    /// The policy in a validated policy file.
+    File(&'f LoadedFile<'f>),
 }
 
 /// A case in one line, for error messages.
@@ -40,32 +41,18 @@ pub const MAX_SCRATCH_BYTES: usize = 1 << 30;
 
 /// A policy file read and validated once, shared by every episode and thread.
 #[derive(Debug)]
-pub struct LoadedFile {
+pub struct LoadedFile<'f> {
     /// The validated file.
-    pub file: PolicyFile<'static>,
+    pub file: PolicyFile<'f>,
     /// Its name, for reports: the file name.
     pub name: String,
     /// The file's bytes (what `file` views).
-    pub bytes: &'static [u8],
+    pub bytes: &'f [u8],
 }
 
-impl PolicySpec {
-    /// The policy in the file at `path`, which must have been made for `case`.
-    pub fn from_file(path: &Path, case: &Case) -> Result<PolicySpec> {
-        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        let name = path.file_name().map_or_else(
-            || path.display().to_string(),
-            |n| n.to_string_lossy().into_owned(),
-        );
-        Self::from_bytes(bytes, name, case)
-            .with_context(|| format!("loading policy file {}", path.display()))
-    }
-
-    /// The policy in the policy-file `bytes` called `name` (e.g. carried in a recording), which
-    /// must have been made for `case`.
-    pub fn from_bytes(bytes: Vec<u8>, name: String, case: &Case) -> Result<PolicySpec> {
-        // Leaked on purpose: the policy is used until the process exits, by every thread.
-        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+impl<'f> LoadedFile<'f> {
+    /// Validates the policy-file `bytes` called `name`, which must have been made for `case`.
+    pub fn new(bytes: &'f [u8], name: String, case: &Case) -> Result<LoadedFile<'f>> {
         let file = PolicyFile::parse(bytes).map_err(anyhow::Error::msg)?;
         if !file.header().case.matches(case) {
             bail!(
@@ -81,15 +68,35 @@ impl PolicySpec {
                 "policy file {name} needs {scratch} bytes of scratch per decision (at most {MAX_SCRATCH_BYTES})"
             );
         }
-        Ok(PolicySpec::File(Box::leak(Box::new(LoadedFile {
-            file,
-            name,
-            bytes,
-        }))))
+        Ok(LoadedFile { file, name, bytes })
+    }
+}
+
+impl PolicySpec<'static> {
+    /// The policy in the file at `path`, which must have been made for `case`.
+    pub fn from_file(path: &Path, case: &Case) -> Result<PolicySpec<'static>> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let name = path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        Self::from_bytes(bytes, name, case)
+            .with_context(|| format!("loading policy file {}", path.display()))
+    }
+
+    /// The policy in the policy-file `bytes` called `name` (e.g. carried in a recording), which
+    /// must have been made for `case`.
+    pub fn from_bytes(bytes: Vec<u8>, name: String, case: &Case) -> Result<PolicySpec<'static>> {
+        // Leaked on purpose: the policy is used until the process exits, by every thread. A
+        // solver that evaluates many short-lived policies borrows them instead
+        // ([`LoadedFile::new`] and [`PolicySpec::File`]).
+        let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+        let loaded = LoadedFile::new(bytes, name, case)?;
+        Ok(PolicySpec::File(Box::leak(Box::new(loaded))))
     }
 
     /// The policy called `name` (a heuristic's stable name).
-    pub fn from_name(name: &str) -> Result<PolicySpec> {
+    pub fn from_name(name: &str) -> Result<PolicySpec<'static>> {
         match Heuristic::from_name(name) {
             Some(h) => Ok(PolicySpec::Heuristic(h)),
             None => {
@@ -101,9 +108,11 @@ impl PolicySpec {
             }
         }
     }
+}
 
+impl<'f> PolicySpec<'f> {
     /// The stable name (a heuristic's, or the policy file's name).
-    pub fn name(&self) -> &'static str {
+    pub fn name(&self) -> &'f str {
         match self {
             PolicySpec::Heuristic(h) => h.name(),
             PolicySpec::File(loaded) => &loaded.name,
@@ -136,7 +145,10 @@ impl PolicySpec {
         scratch: &'a mut [T],
         scratch_f32: &'a mut [f32],
         rng: SimRng,
-    ) -> Result<Box<dyn Policy<T> + 'a>> {
+    ) -> Result<Box<dyn Policy<T> + 'a>>
+    where
+        'f: 'a,
+    {
         Ok(match self {
             PolicySpec::File(loaded) => Box::new(
                 FilePolicy::new(&loaded.file, lik, scratch_f32).map_err(anyhow::Error::msg)?,

@@ -14,6 +14,8 @@ pub enum Stream {
     Environment = 1,
     /// The policy's own randomness (random walk).
     Policy = 2,
+    /// A solver's exploration while it collects data (random moves, which beliefs to keep).
+    Exploration = 3,
 }
 
 /// SplitMix64 finaliser: a bijective mix that decorrelates nearby seeds.

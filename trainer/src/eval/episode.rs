@@ -103,7 +103,7 @@ pub struct Buffers<T: Real> {
 
 impl<T: Real> Buffers<T> {
     /// Buffers for `policy` on `case`.
-    pub fn new(case: &Case, policy: &PolicySpec, compare: Option<&PolicySpec>) -> Self {
+    pub fn new(case: &Case, policy: &PolicySpec<'_>, compare: Option<&PolicySpec<'_>>) -> Self {
         Buffers {
             belief: vec![T::ZERO; case.grid().cells()],
             scratch: vec![T::ZERO; policy.scratch_len(case)],
@@ -124,10 +124,10 @@ pub struct Setup<'a, T: Real> {
     /// `Pr(h0)`.
     pub initial_hits: &'a InitialHits,
     /// The policy.
-    pub policy: PolicySpec,
+    pub policy: PolicySpec<'a>,
     /// A policy asked for its decision on the same beliefs, to measure agreement (it does not
     /// steer).
-    pub compare: Option<PolicySpec>,
+    pub compare: Option<PolicySpec<'a>>,
     /// The run's seed.
     pub seed: u64,
 }

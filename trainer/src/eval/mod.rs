@@ -34,16 +34,16 @@ pub enum Precision {
 
 /// What to evaluate.
 #[derive(Clone, Debug)]
-pub struct EvalConfig {
+pub struct EvalConfig<'f> {
     /// Name of the case, for the report.
     pub case_name: String,
     /// The case.
     pub case: Case,
     /// The policy.
-    pub policy: PolicySpec,
+    pub policy: PolicySpec<'f>,
     /// A second policy asked on the same beliefs, to report how often it agrees (every
     /// decision counts once, so long episodes weigh more).
-    pub compare: Option<PolicySpec>,
+    pub compare: Option<PolicySpec<'f>>,
     /// Number of episodes.
     pub episodes: u64,
     /// Seed of the run.
@@ -60,16 +60,16 @@ pub struct EvalConfig {
 
 /// The result of a run.
 #[derive(Clone, Debug)]
-pub struct EvalReport {
+pub struct EvalReport<'f> {
     /// What was run.
-    pub config: EvalConfig,
+    pub config: EvalConfig<'f>,
     /// The statistics.
     pub summary: Summary,
     /// Wall-clock seconds.
     pub wall_s: f64,
 }
 
-impl EvalReport {
+impl EvalReport<'_> {
     /// Episodes per second of wall time.
     pub fn episodes_per_s(&self) -> f64 {
         self.summary.episodes as f64 / self.wall_s
@@ -157,7 +157,7 @@ fn finite(v: f64) -> Option<f64> {
 const BATCH: u64 = 512;
 
 /// Runs the evaluation.
-pub fn evaluate(config: &EvalConfig) -> Result<EvalReport> {
+pub fn evaluate<'f>(config: &EvalConfig<'f>) -> Result<EvalReport<'f>> {
     let pool = {
         let mut builder = rayon::ThreadPoolBuilder::new();
         if let Some(n) = config.threads {
@@ -177,7 +177,7 @@ pub fn evaluate(config: &EvalConfig) -> Result<EvalReport> {
     })
 }
 
-fn run_all<T: Real>(config: &EvalConfig) -> Result<Summary> {
+fn run_all<T: Real>(config: &EvalConfig<'_>) -> Result<Summary> {
     let tables = Tables::<T>::new(&config.case)?;
     // An episode that cannot build its policy counts as a failure; say why before the run
     // rather than report a policy that never moved.
@@ -239,7 +239,7 @@ fn run_all<T: Real>(config: &EvalConfig) -> Result<Summary> {
 /// One recorded physical episode (episode 0 of `seed`), for plotting.
 pub fn record_trajectory<T: Real>(
     case: &Case,
-    policy: PolicySpec,
+    policy: PolicySpec<'_>,
     seed: u64,
 ) -> Result<(Trajectory, episode::Outcome)> {
     let tables = Tables::<T>::new(case)?;

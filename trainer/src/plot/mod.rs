@@ -1,14 +1,17 @@
 //! PNG plots of evaluations: the search-time distribution `f(t)` of a policy on a case
 //! ([`search_time_distribution`]) and one recorded search drawn on the grid over the hit
-//! likelihood around its true source ([`trajectory`]).
+//! likelihood around its true source ([`trajectory`]). Training runs get a learning curve of one
+//! or more series against a shared x axis such as the stage or iteration ([`learning_curve`]).
 //!
 //! Text is rendered with `ab_glyph` from DejaVu Sans, read from the system's font directory
 //! once per process: plotters' default `font-kit` path would pull in fontconfig.
 
 mod distribution;
+mod learning_curve;
 mod trajectory;
 
 pub use distribution::search_time_distribution;
+pub use learning_curve::{Series, learning_curve};
 pub use trajectory::trajectory;
 
 use std::sync::OnceLock;

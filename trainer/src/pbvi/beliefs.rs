@@ -1,0 +1,245 @@
+//! The fixed set of beliefs a point-based solver backs up, collected along simulated searches.
+//!
+//! The paper (appendix C.2) collects Perseus's beliefs along episodes of a good heuristic,
+//! infotaxis, made epsilon-greedy so that the set also holds beliefs just off its path. An
+//! episode here is a physical search: `h0` is drawn from `Pr(h0)`, the source from `b0`, hits
+//! from the runtime's likelihood, and every belief the agent decides on (from `b0` on) is kept
+//! with probability `keep`, in the relative layout of [`super::RelativeModel`]. Episodes are simulated
+//! in parallel and kept in episode order, so a set depends only on its parameters and seed.
+
+use anyhow::{Result, ensure};
+use plume_runtime::grid::Action;
+use plume_runtime::prior::{InitialHits, initial_belief};
+use rayon::prelude::*;
+
+use plume_runtime::case::Case;
+use plume_runtime::grid::{Cell, Grid};
+
+use crate::policies::{PolicySpec, Tables};
+use crate::rng::{Stream, pick, stream, uniform};
+
+/// Beliefs over the relative states, one row of `(2nx-1)(2ny-1)` `f32` each.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BeliefSet {
+    states: usize,
+    data: Vec<f32>,
+}
+
+impl BeliefSet {
+    /// A set from rows of `states` entries.
+    pub fn from_rows(states: usize, data: Vec<f32>) -> Result<BeliefSet> {
+        ensure!(
+            states > 0 && data.len().is_multiple_of(states),
+            "belief data of {} entries is not rows of {states}",
+            data.len()
+        );
+        Ok(BeliefSet { states, data })
+    }
+
+    /// Number of beliefs.
+    pub fn len(&self) -> usize {
+        self.data.len() / self.states
+    }
+
+    /// True if there is none.
+    pub fn is_empty(&self) -> bool {
+        self.data.is_empty()
+    }
+
+    /// Entries per belief.
+    pub fn states(&self) -> usize {
+        self.states
+    }
+
+    /// Belief `i`.
+    pub fn row(&self, i: usize) -> &[f32] {
+        &self.data[i * self.states..(i + 1) * self.states]
+    }
+
+    /// Every belief, row after row.
+    pub fn data(&self) -> &[f32] {
+        &self.data
+    }
+}
+
+/// How beliefs are collected.
+#[derive(Clone, Copy, Debug)]
+pub struct Collection<'f> {
+    /// Beliefs wanted.
+    pub beliefs: usize,
+    /// The policy that drives the searches.
+    pub policy: PolicySpec<'f>,
+    /// Probability of a uniformly random legal move instead of the policy's.
+    pub epsilon: f64,
+    /// Probability that a visited belief is kept (below 1 spreads a set over more episodes,
+    /// for cases whose searches are long).
+    pub keep: f64,
+    /// Seed of the episodes.
+    pub seed: u64,
+}
+
+/// Episodes simulated per parallel batch.
+const BATCH: u64 = 64;
+
+/// At most this many episodes per requested belief: a policy that never keeps anything ends
+/// the collection with an error rather than a hang.
+const MAX_EPISODES_PER_BELIEF: u64 = 1000;
+
+/// The relative layout of the belief `probabilities` (over the grid's cells) of an agent at
+/// `agent`, added into `out` (of `(2nx-1)(2ny-1)` entries): source `s` goes to the state of
+/// `u = s - agent`.
+pub fn place(grid: Grid, agent: Cell, probabilities: &[f64], out: &mut [f32]) {
+    let (nx, ny) = (usize::from(grid.nx()), usize::from(grid.ny()));
+    let wy = 2 * ny - 1;
+    for sx in 0..nx {
+        let row = &probabilities[sx * ny..(sx + 1) * ny];
+        let start = (sx + nx - 1 - usize::from(agent.x)) * wy + ny - 1 - usize::from(agent.y);
+        for (o, &p) in out[start..start + ny].iter_mut().zip(row) {
+            *o += p as f32;
+        }
+    }
+}
+
+/// Collects `collection.beliefs` beliefs on `case`.
+pub fn collect(case: &Case, collection: &Collection<'_>) -> Result<BeliefSet> {
+    ensure!(
+        collection.beliefs > 0,
+        "at least one belief must be collected"
+    );
+    ensure!(
+        (0.0..=1.0).contains(&collection.epsilon),
+        "epsilon must be in [0, 1], not {}",
+        collection.epsilon
+    );
+    ensure!(
+        collection.keep > 0.0 && collection.keep <= 1.0,
+        "the keep probability must be in (0, 1], not {}",
+        collection.keep
+    );
+    let tables = Tables::<f64>::new(case)?;
+    let initial_hits = InitialHits::of(case);
+    let states = case.grid().offsets();
+    let wanted = collection.beliefs;
+    let mut data = Vec::with_capacity(wanted * states);
+    let mut next = 0u64;
+    let limit = (wanted as u64).saturating_mul(MAX_EPISODES_PER_BELIEF);
+    while data.len() < wanted * states {
+        ensure!(
+            next < limit,
+            "{next} episodes kept only {} of {wanted} beliefs",
+            data.len() / states
+        );
+        let episodes: Vec<Result<Vec<f32>>> = (next..next + BATCH)
+            .into_par_iter()
+            .map(|i| episode(case, &tables, &initial_hits, collection, i))
+            .collect();
+        for beliefs in episodes {
+            data.extend_from_slice(&beliefs?);
+        }
+        next += BATCH;
+    }
+    data.truncate(wanted * states);
+    BeliefSet::from_rows(states, data)
+}
+
+/// The beliefs kept along episode `index`, concatenated.
+fn episode(
+    case: &Case,
+    tables: &Tables<f64>,
+    initial_hits: &InitialHits,
+    collection: &Collection<'_>,
+    index: u64,
+) -> Result<Vec<f32>> {
+    let grid = case.grid();
+    let states = grid.offsets();
+    let lik = tables.likelihood()?;
+    let mut env = stream(collection.seed, index, Stream::Environment);
+    let mut exploration = stream(collection.seed, index, Stream::Exploration);
+    let mut storage = vec![0.0f64; grid.cells()];
+    let h0 = initial_hits.sample(uniform(&mut env));
+    let mut belief = initial_belief(case, &lik, h0, &mut storage)?;
+    let source = grid.cell(pick(
+        belief.probabilities().iter().copied(),
+        uniform(&mut env),
+    ));
+    let mut scratch = vec![0.0f64; collection.policy.scratch_len(case)];
+    let mut scratch_f32 = vec![0.0f32; collection.policy.scratch_f32_len()];
+    let mut policy = collection.policy.instantiate(
+        lik,
+        &mut scratch,
+        &mut scratch_f32,
+        stream(collection.seed, index, Stream::Policy),
+    )?;
+    let mut kept = Vec::new();
+    for _ in 0..case.t_max() {
+        if uniform(&mut exploration) < collection.keep {
+            let start = kept.len();
+            kept.resize(start + states, 0.0);
+            place(
+                grid,
+                belief.agent(),
+                belief.probabilities(),
+                &mut kept[start..],
+            );
+        }
+        let action = if uniform(&mut exploration) < collection.epsilon {
+            let legal: Vec<Action> = Action::ALL
+                .into_iter()
+                .filter(|&a| grid.step(belief.agent(), a).is_some())
+                .collect();
+            legal[(uniform(&mut exploration) * legal.len() as f64) as usize % legal.len()]
+        } else {
+            policy.choose(&belief)?
+        };
+        let cell = grid.step_or_stay(belief.agent(), action);
+        if cell == source {
+            break;
+        }
+        let pr = lik
+            .hit_probabilities(cell, source)
+            .expect("both cells are on the grid");
+        let hit = pick(
+            pr.iter().take(case.hit_values()).copied(),
+            uniform(&mut env),
+        );
+        belief.observe(&lik, cell, hit)?;
+    }
+    Ok(kept)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use plume_runtime::case::Preset;
+
+    #[test]
+    fn collection_is_reproducible_and_normalised() {
+        let case = Preset::IsotropicSmall.case();
+        let centre = 18 * 37 + 18;
+        let collection = Collection {
+            beliefs: 100,
+            policy: PolicySpec::from_name("infotaxis").unwrap(),
+            epsilon: 0.2,
+            keep: 1.0,
+            seed: 3,
+        };
+        let a = collect(&case, &collection).unwrap();
+        assert_eq!(a.len(), 100);
+        assert_eq!(a, collect(&case, &collection).unwrap());
+        for i in 0..a.len() {
+            let row = a.row(i);
+            let total: f32 = row.iter().sum();
+            assert!((total - 1.0).abs() < 1e-4);
+            assert_eq!(row[centre], 0.0, "the agent's own cell is excluded");
+        }
+        let other = collect(
+            &case,
+            &Collection {
+                seed: 4,
+                ..collection
+            },
+        )
+        .unwrap();
+        assert_ne!(a, other);
+    }
+}

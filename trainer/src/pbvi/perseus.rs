@@ -1,0 +1,264 @@
+//! Perseus (Spaan & Vlassis 2005): randomised point-based value iteration over a fixed belief
+//! set, here backing beliefs up in order of decreasing Bellman error (Shani et al. 2008).
+//!
+//! A stage turns the set `Γ_n` into `Γ_{n+1}` so that no belief's value drops:
+//! `V_{n+1}(b) >= V_n(b)` for every `b` in the set. It takes the not yet improved belief of
+//! largest Bellman error, backs it up, keeps the new vector if it does not lower that
+//! belief's value (otherwise the old vector best at it), and marks improved every belief the
+//! vector lifts to at least its old value; until none is left. Usually a fraction of the
+//! beliefs need their own vector.
+//!
+//! The backup of `b` with `Γ_n` is, for each action `a` and hit `h`, the vector of `Γ_n` best
+//! on the successor `x_{a,h} = Pr(h | ·) ⊙ T_a b` (a shift, then an element-wise product;
+//! [`super::RelativeModel`]), and the vector of the best action:
+//! `α(u) = r_a(u) + γ Σ_h Pr(h | u') α_{i*(a,h)}(u')` with `u' = T_a u`, 0 at the centre.
+//! Every `α_i · x_{a,h}` of a block of beliefs is one matrix product with the whole set, so
+//! a stage computes all the backups it may need at once, on both cores; the chosen
+//! `(a, i*(a, h))` of each belief is kept, and a vector is built only when it is added.
+
+use plume_runtime::model::MAX_HIT_VALUES;
+use rayon::prelude::*;
+
+use super::alpha_set::AlphaSet;
+use super::beliefs::BeliefSet;
+use super::model::RelativeModel;
+use crate::linalg::matmul_transposed;
+
+/// The backup of one belief: its best action, the vector of the current set chosen for each
+/// hit after it, and the backed-up value `Q(b, a)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Backup {
+    /// The best action.
+    pub action: u8,
+    /// Per hit value, the index in the set of the vector best on the successor.
+    pub next: [u32; MAX_HIT_VALUES],
+    /// `max_a Q(b, a)`.
+    pub value: f32,
+}
+
+/// Beliefs per parallel block of backups: `BLOCK · 4 · H` successor rows per product.
+const BLOCK: usize = 32;
+
+/// Backs every belief up with `set`.
+pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) -> Vec<Backup> {
+    let states = model.states();
+    let hits = model.hit_values();
+    let k = set.len();
+    let rows_per_belief = 4 * hits;
+    let blocks: Vec<Vec<Backup>> = beliefs
+        .data()
+        .par_chunks(BLOCK * states)
+        .map(|block| {
+            let count = block.len() / states;
+            let mut successors = vec![0.0f32; count * rows_per_belief * states];
+            let mut moved = vec![0.0f32; states];
+            for (b, belief) in block.chunks_exact(states).enumerate() {
+                for a in 0..4 {
+                    model.push_forward(a, belief, &mut moved);
+                    for h in 0..hits {
+                        let row = (b * rows_per_belief + a * hits + h) * states;
+                        let out = &mut successors[row..row + states];
+                        for ((o, &m), &p) in out.iter_mut().zip(&moved).zip(model.observation(h)) {
+                            *o = m * p;
+                        }
+                    }
+                }
+            }
+            let mut products = vec![0.0f32; count * rows_per_belief * k];
+            matmul_transposed(
+                &successors,
+                set.vectors(),
+                count * rows_per_belief,
+                k,
+                states,
+                &mut products,
+            );
+            block
+                .chunks_exact(states)
+                .enumerate()
+                .map(|(b, belief)| {
+                    let mut best: Option<Backup> = None;
+                    for a in 0..4 {
+                        let mut next = [0u32; MAX_HIT_VALUES];
+                        let mut future = 0.0f32;
+                        for (h, slot) in next.iter_mut().enumerate().take(hits) {
+                            let row = (b * rows_per_belief + a * hits + h) * k;
+                            let (v, i) = argmax(&products[row..row + k]);
+                            *slot = i;
+                            future += v;
+                        }
+                        let reward: f32 =
+                            belief.iter().zip(model.reward(a)).map(|(p, r)| p * r).sum();
+                        let value = reward + model.gamma() * future;
+                        if best.is_none_or(|b| value > b.value) {
+                            best = Some(Backup {
+                                action: a as u8,
+                                next,
+                                value,
+                            });
+                        }
+                    }
+                    best.expect("four actions were scored")
+                })
+                .collect()
+        })
+        .collect();
+    blocks.concat()
+}
+
+/// The largest entry and its first index (`0` for an empty or all-NaN slice).
+fn argmax(values: &[f32]) -> (f32, u32) {
+    values
+        .iter()
+        .enumerate()
+        .fold((f32::NEG_INFINITY, 0), |acc, (i, &v)| {
+            if v > acc.0 { (v, i as u32) } else { acc }
+        })
+}
+
+/// The vector of `backup` over `set`.
+pub fn backup_vector(model: &RelativeModel, set: &AlphaSet, backup: &Backup, out: &mut [f32]) {
+    let a = usize::from(backup.action);
+    let successor = model.successor(a);
+    let reward = model.reward(a);
+    let gamma = model.gamma();
+    for (u, o) in out.iter_mut().enumerate() {
+        let next = successor[u] as usize;
+        let mut future = 0.0f32;
+        for h in 0..model.hit_values() {
+            future += model.observation(h)[next] * set.vector(backup.next[h] as usize)[next];
+        }
+        *o = reward[u] + gamma * future;
+    }
+    out[model.centre()] = 0.0;
+}
+
+/// What a stage did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageStats {
+    /// Vectors in the new set.
+    pub vectors: usize,
+    /// Of which new backups (the others are vectors of the old set kept for their belief).
+    pub backed_up: usize,
+    /// Mean over beliefs of `max(0, backup value - old value)`.
+    pub mean_bellman_error: f64,
+    /// Largest Bellman error.
+    pub max_bellman_error: f64,
+    /// Mean new value over the beliefs (shaped).
+    pub mean_value: f64,
+}
+
+/// The state of a solve between stages: the set and its values on the beliefs.
+#[derive(Clone, Debug)]
+pub struct ValueFunction {
+    /// The vectors.
+    pub set: AlphaSet,
+    /// `max_i α_i · b` per belief.
+    pub values: Vec<f32>,
+    /// The maximising vector per belief.
+    pub best: Vec<u32>,
+}
+
+impl ValueFunction {
+    /// `set` with its values on `beliefs`.
+    pub fn new(set: AlphaSet, beliefs: &BeliefSet) -> ValueFunction {
+        let (values, best) = set.values(beliefs);
+        ValueFunction { set, values, best }
+    }
+
+    /// The one-vector lower bound Perseus starts from.
+    pub fn lower_bound(model: &RelativeModel, beliefs: &BeliefSet) -> ValueFunction {
+        let mut set = AlphaSet::new(model.states());
+        set.push(0, &model.lower_bound());
+        ValueFunction::new(set, beliefs)
+    }
+}
+
+/// Candidate vectors valued against every belief at once (one product each time).
+const CHUNK: usize = 32;
+
+/// One Perseus stage.
+pub fn stage(
+    model: &RelativeModel,
+    current: &ValueFunction,
+    beliefs: &BeliefSet,
+) -> (ValueFunction, StageStats) {
+    let n = beliefs.len();
+    let states = model.states();
+    let backups = backup_all(model, &current.set, beliefs);
+    let errors: Vec<f32> = backups
+        .iter()
+        .zip(&current.values)
+        .map(|(b, &v)| b.value - v)
+        .collect();
+    let mut order: Vec<usize> = (0..n).collect();
+    // Largest error first; ties (and NaN, which cannot arise from finite vectors) by index.
+    order.sort_by(|&i, &j| errors[j].total_cmp(&errors[i]).then(i.cmp(&j)));
+    let mut next = ValueFunction {
+        set: AlphaSet::new(states),
+        values: vec![f32::NEG_INFINITY; n],
+        best: vec![0; n],
+    };
+    let mut backed_up = 0;
+    let mut position = 0;
+    let mut vector = vec![0.0f32; states];
+    let mut from_backup = Vec::with_capacity(CHUNK);
+    let mut chunk = Vec::with_capacity(CHUNK);
+    while position < n {
+        chunk.clear();
+        while chunk.len() < CHUNK && position < n {
+            let b = order[position];
+            position += 1;
+            if next.values[b] < current.values[b] {
+                chunk.push(b);
+            }
+        }
+        if chunk.is_empty() {
+            break;
+        }
+        let mut candidates = AlphaSet::new(states);
+        from_backup.clear();
+        for &b in &chunk {
+            if backups[b].value >= current.values[b] {
+                backup_vector(model, &current.set, &backups[b], &mut vector);
+                candidates.push(backups[b].action, &vector);
+                from_backup.push(true);
+            } else {
+                let old = current.best[b] as usize;
+                candidates.push(current.set.action(old), current.set.vector(old));
+                from_backup.push(false);
+            }
+        }
+        // Row j: candidate j's value on every belief.
+        let values = candidates.value_matrix(beliefs);
+        for (j, &b) in chunk.iter().enumerate() {
+            // An earlier candidate of this chunk may have improved it already.
+            if next.values[b] >= current.values[b] {
+                continue;
+            }
+            let index = next.set.len() as u32;
+            next.set.push(candidates.action(j), candidates.vector(j));
+            backed_up += usize::from(from_backup[j]);
+            for ((v, best), &new) in next
+                .values
+                .iter_mut()
+                .zip(next.best.iter_mut())
+                .zip(&values[j * n..(j + 1) * n])
+            {
+                if new > *v {
+                    *v = new;
+                    *best = index;
+                }
+            }
+        }
+    }
+    let positive: Vec<f64> = errors.iter().map(|&e| f64::from(e.max(0.0))).collect();
+    let stats = StageStats {
+        vectors: next.set.len(),
+        backed_up,
+        mean_bellman_error: positive.iter().sum::<f64>() / n as f64,
+        max_bellman_error: positive.iter().copied().fold(0.0, f64::max),
+        mean_value: next.values.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64,
+    };
+    (next, stats)
+}

@@ -1,0 +1,142 @@
+//! Shrinking an alpha-vector set to a budget by greedy maximum coverage of sampled beliefs.
+//!
+//! Choose, one at a time, the vector that most increases `f(C) = Σ_b max_{i ∈ C} α_i · b`
+//! over the sampled beliefs `b`. Measured from a floor below every value, `f` is monotone
+//! and submodular (a facility-location objective), so the greedy choice is within `1 - 1/e`
+//! of the best `K`-subset (Nemhauser, Wolsey & Fisher 1978), and gains only shrink as the
+//! choice grows: each round re-scores only the vectors whose stale gain could still win
+//! ("lazy greedy", Minoux 1978), which gives the same choice as scoring every vector. The
+//! choice stops early once no vector raises any belief's value: every belief then has a
+//! vector as good as the best of the whole set.
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use super::alpha_set::AlphaSet;
+use super::beliefs::BeliefSet;
+
+/// What pruning did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Pruned {
+    /// The chosen vectors' indices in the input set, in the order chosen.
+    pub chosen: Vec<usize>,
+    /// `f` after each choice, relative to the floor.
+    pub coverage: Vec<f64>,
+    /// `f` of the whole input set, relative to the floor.
+    pub full_coverage: f64,
+    /// Mean over the beliefs of how much lower their value is with the chosen vectors than
+    /// with the whole set (0 when every belief keeps its best vector).
+    pub mean_loss: f64,
+}
+
+/// A vector and an upper bound of its gain, ordered by the bound (then lower index first).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Candidate {
+    gain: f64,
+    index: usize,
+}
+
+impl Eq for Candidate {}
+
+impl PartialOrd for Candidate {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Candidate {
+    fn cmp(&self, other: &Self) -> Ordering {
+        self.gain
+            .total_cmp(&other.gain)
+            .then_with(|| other.index.cmp(&self.index))
+    }
+}
+
+/// Chooses at most `budget` vectors of `set` by greedy coverage of `beliefs`.
+pub fn greedy_coverage(set: &AlphaSet, beliefs: &BeliefSet, budget: usize) -> Pruned {
+    let n = beliefs.len();
+    let values = set.value_matrix(beliefs);
+    let floor = values.iter().copied().fold(f32::INFINITY, f32::min) - 1.0;
+    let row = |i: usize| &values[i * n..(i + 1) * n];
+    let mut current = vec![floor; n];
+    let gain = |i: usize, current: &[f32]| -> f64 {
+        row(i)
+            .iter()
+            .zip(current)
+            .map(|(&v, &c)| f64::from((v - c).max(0.0)))
+            .sum()
+    };
+    let mut full = vec![floor; n];
+    for i in 0..set.len() {
+        for (b, &v) in full.iter_mut().zip(row(i)) {
+            *b = b.max(v);
+        }
+    }
+    let full_coverage = full.iter().map(|&b| f64::from(b - floor)).sum();
+    let mut heap: BinaryHeap<Candidate> = (0..set.len())
+        .map(|index| Candidate {
+            gain: gain(index, &current),
+            index,
+        })
+        .collect();
+    let mut chosen = Vec::new();
+    let mut coverage = Vec::new();
+    let mut total = 0.0f64;
+    while chosen.len() < budget {
+        let Some(top) = heap.pop() else { break };
+        let fresh = gain(top.index, &current);
+        // Stale bounds only shrink: if the re-scored gain still beats every other bound, it
+        // is the best gain.
+        if heap.peek().is_some_and(|next| fresh < next.gain) {
+            heap.push(Candidate {
+                gain: fresh,
+                index: top.index,
+            });
+            continue;
+        }
+        if fresh <= 0.0 {
+            break;
+        }
+        for (c, &v) in current.iter_mut().zip(row(top.index)) {
+            *c = c.max(v);
+        }
+        total += fresh;
+        chosen.push(top.index);
+        coverage.push(total);
+    }
+    let mean_loss = full
+        .iter()
+        .zip(&current)
+        .map(|(&f, &c)| f64::from(f - c))
+        .sum::<f64>()
+        / n.max(1) as f64;
+    Pruned {
+        chosen,
+        coverage,
+        full_coverage,
+        mean_loss,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn greedy_picks_the_largest_gain_first_and_stops_when_nothing_improves() {
+        // Three beliefs, point masses on states 0, 1, 2; vector 3 is dominated.
+        let beliefs = BeliefSet::from_rows(3, vec![1., 0., 0., 0., 1., 0., 0., 0., 1.]).unwrap();
+        let mut set = AlphaSet::new(3);
+        set.push(0, &[-1.0, -9.0, -9.0]);
+        set.push(1, &[-2.0, -2.0, -2.0]);
+        set.push(2, &[-9.0, -9.0, -1.0]);
+        set.push(3, &[-9.0, -9.0, -9.0]);
+        let one = greedy_coverage(&set, &beliefs, 1);
+        assert_eq!(one.chosen, [1]);
+        let all = greedy_coverage(&set, &beliefs, 10);
+        assert_eq!(all.chosen, [1, 0, 2]);
+        assert!((all.coverage[2] - all.full_coverage).abs() < 1e-9);
+        assert_eq!(all.mean_loss, 0.0);
+        assert!((one.mean_loss - 1.0 / 3.0 * 2.0).abs() < 1e-6);
+    }
+}

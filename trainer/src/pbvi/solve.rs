@@ -1,0 +1,342 @@
+//! `plume train perseus`: collect beliefs, run Perseus stages, evaluate each stage's policy
+//! with the evaluator, keep the best.
+//!
+//! Perseus's values do not translate monotonically into search times (the paper, appendix
+//! C.2), so every `eval_every` stages the policy is written as a policy file, loaded by the
+//! runtime and evaluated on a fixed seed; the solve stops when no evaluation has improved for
+//! `patience` evaluations, after `stages` stages, or when the Bellman error vanishes. With a
+//! vector budget it stops before the first stage whose set exceeds it: the paper's
+//! "Sarsop-Light", a solver stopped early to fit a size.
+
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::Result;
+use indicatif::{ProgressBar, ProgressStyle};
+use plume_runtime::case::Case;
+
+use super::alpha_set::AlphaSet;
+use super::beliefs::{BeliefSet, Collection, collect};
+use super::model::RelativeModel;
+use super::perseus::{StageStats, ValueFunction, stage};
+use crate::eval::{self, EvalConfig, Mode, Precision};
+use crate::plot::{Series, learning_curve};
+use crate::policies::{LoadedFile, PolicySpec};
+
+/// A policy whose failure probability is at most this is judged on its Mean T alone.
+pub const ACCEPTABLE_P_FAIL: f64 = 1e-3;
+
+/// What to solve and how.
+#[derive(Clone, Debug)]
+pub struct PerseusConfig<'f> {
+    /// Name of the case, for reports.
+    pub case_name: String,
+    /// The case.
+    pub case: Case,
+    /// Discount, in (0, 1).
+    pub gamma: f64,
+    /// Shaping constant `c` of `φ = -c |u|₁`.
+    pub shaping: f64,
+    /// How the belief set is collected.
+    pub collection: Collection<'f>,
+    /// At most this many stages.
+    pub stages: usize,
+    /// Stop after this many evaluations without improvement.
+    pub patience: usize,
+    /// Evaluate every this many stages.
+    pub eval_every: usize,
+    /// Episodes per evaluation.
+    pub eval_episodes: u64,
+    /// Seed of every evaluation (the same one, so stages are compared on the same searches).
+    pub eval_seed: u64,
+    /// Stop before a stage whose set exceeds this many vectors.
+    pub max_vectors: Option<usize>,
+    /// Whether the written policy decides by one-step lookahead.
+    pub lookahead: bool,
+    /// Stop when the largest Bellman error falls below this.
+    pub tolerance: f64,
+    /// Worker threads (`None`: one per core).
+    pub threads: Option<usize>,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// An evaluation of a stage's policy.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Evaluation {
+    /// Mean search time, conditional on success.
+    pub mean_t: f64,
+    /// Its standard error.
+    pub mean_t_stderr: f64,
+    /// Probability of never finding the source.
+    pub p_fail: f64,
+}
+
+impl Evaluation {
+    /// Whether this is better than `other`: fewer failures while either fails too often,
+    /// otherwise a shorter Mean T.
+    pub fn better_than(&self, other: &Evaluation) -> bool {
+        if self.p_fail > ACCEPTABLE_P_FAIL || other.p_fail > ACCEPTABLE_P_FAIL {
+            self.p_fail < other.p_fail
+                || (self.p_fail == other.p_fail && self.mean_t < other.mean_t)
+        } else {
+            self.mean_t < other.mean_t
+        }
+    }
+}
+
+/// One line of the solve's log.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageRecord {
+    /// Stage number (1 is the first backup of the lower bound).
+    pub stage: usize,
+    /// What the stage did.
+    pub stats: StageStats,
+    /// Its policy's evaluation, if it was evaluated.
+    pub evaluation: Option<Evaluation>,
+    /// Seconds since the solve started.
+    pub elapsed_s: f64,
+}
+
+/// Why a solve stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    /// `stages` stages were run.
+    Stages,
+    /// `patience` evaluations without improvement.
+    Patience,
+    /// The Bellman error fell below the tolerance.
+    Converged,
+    /// The next stage would exceed the vector budget.
+    Budget,
+}
+
+/// The result of a solve.
+#[derive(Clone, Debug)]
+pub struct PerseusRun {
+    /// Every stage.
+    pub records: Vec<StageRecord>,
+    /// The best evaluated stage: its number, its set (values of the original, unshaped
+    /// problem) and its evaluation.
+    pub best: Option<(usize, AlphaSet, Evaluation)>,
+    /// Why the solve stopped.
+    pub stop: StopReason,
+    /// Beliefs in the set.
+    pub beliefs: usize,
+    /// Seconds spent collecting them.
+    pub collection_s: f64,
+    /// Seconds of the whole solve.
+    pub total_s: f64,
+}
+
+/// Evaluates the policy of `set` (unshaped) on the case, in the solver's fixed conditions.
+pub fn evaluate_set(
+    config: &PerseusConfig<'_>,
+    set: &AlphaSet,
+    name: &str,
+    episodes: u64,
+) -> Result<Evaluation> {
+    let bytes = set.to_file(&config.case, config.lookahead)?;
+    let loaded = LoadedFile::new(&bytes, name.to_string(), &config.case)?;
+    let report = eval::evaluate(&EvalConfig {
+        case_name: config.case_name.clone(),
+        case: config.case,
+        policy: PolicySpec::File(&loaded),
+        compare: None,
+        episodes,
+        seed: config.eval_seed,
+        mode: Mode::Marginal,
+        precision: Precision::F64,
+        threads: config.threads,
+        progress: false,
+    })?;
+    Ok(Evaluation {
+        mean_t: report.summary.mean_t,
+        mean_t_stderr: report.summary.mean_t_stderr,
+        p_fail: report.summary.p_fail,
+    })
+}
+
+/// Runs the solve; `on_stage` sees every record as it is made (for logs).
+pub fn solve(
+    config: &PerseusConfig<'_>,
+    mut on_stage: impl FnMut(&StageRecord) + Send,
+) -> Result<PerseusRun> {
+    let pool = {
+        let mut builder = rayon::ThreadPoolBuilder::new();
+        if let Some(n) = config.threads {
+            builder = builder.num_threads(n);
+        }
+        builder.build()?
+    };
+    pool.install(|| solve_in_pool(config, &mut on_stage))
+}
+
+fn solve_in_pool(
+    config: &PerseusConfig<'_>,
+    on_stage: &mut (dyn FnMut(&StageRecord) + Send),
+) -> Result<PerseusRun> {
+    let start = Instant::now();
+    let model = RelativeModel::new(&config.case, config.gamma, config.shaping)?;
+    let bar = if config.progress {
+        ProgressBar::new_spinner()
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_message(format!(
+        "collecting {} beliefs with {}",
+        config.collection.beliefs,
+        config.collection.policy.name()
+    ));
+    let beliefs: BeliefSet = collect(&config.case, &config.collection)?;
+    let collection_s = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let bar = if config.progress {
+        let bar = ProgressBar::new(config.stages as u64);
+        bar.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] stage {pos}/{len} {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let mut current = ValueFunction::lower_bound(&model, &beliefs);
+    let mut records = Vec::new();
+    let mut best: Option<(usize, AlphaSet, Evaluation)> = None;
+    let mut since_best = 0;
+    let mut evaluations = 0;
+    let mut stop = StopReason::Stages;
+    let mut last = String::from("-");
+    for number in 1..=config.stages {
+        let (next, stats) = stage(&model, &current, &beliefs);
+        let converged = stats.max_bellman_error < config.tolerance;
+        if config.max_vectors.is_some_and(|k| next.set.len() > k) {
+            stop = StopReason::Budget;
+            break;
+        }
+        current = next;
+        // The last stage is always evaluated, so that a solve always has a policy to write.
+        let last_stage = number == config.stages || converged;
+        let evaluation = if number.is_multiple_of(config.eval_every.max(1)) || last_stage {
+            let mut set = current.set.clone();
+            set.map_vectors(|v| model.unshape(v));
+            let e = evaluate_set(
+                config,
+                &set,
+                &format!("perseus stage {number}"),
+                config.eval_episodes,
+            )?;
+            evaluations += 1;
+            last = format!("{:.3}", e.mean_t);
+            if best.as_ref().is_none_or(|(_, _, b)| e.better_than(b)) {
+                best = Some((number, set, e));
+                since_best = 0;
+            } else {
+                since_best += 1;
+            }
+            Some(e)
+        } else {
+            None
+        };
+        let record = StageRecord {
+            stage: number,
+            stats,
+            evaluation,
+            elapsed_s: start.elapsed().as_secs_f64(),
+        };
+        on_stage(&record);
+        records.push(record);
+        bar.set_position(number as u64);
+        bar.set_message(format!(
+            "{} vectors, Bellman error {:.2e}, Mean T {last} (best {})",
+            stats.vectors,
+            stats.max_bellman_error,
+            best.as_ref().map_or("-".to_string(), |(s, _, e)| format!(
+                "{:.3} at {s}",
+                e.mean_t
+            ))
+        ));
+        if evaluations > 0 && since_best >= config.patience {
+            stop = StopReason::Patience;
+            break;
+        }
+        if converged {
+            stop = StopReason::Converged;
+            break;
+        }
+    }
+    bar.finish_and_clear();
+    Ok(PerseusRun {
+        records,
+        best,
+        stop,
+        beliefs: beliefs.len(),
+        collection_s,
+        total_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The header of the per-stage CSV log.
+pub const LOG_HEADER: &str = "stage,vectors,backed_up,mean_bellman_error,max_bellman_error,\
+mean_value,mean_t,mean_t_stderr,p_fail,elapsed_s";
+
+/// Appends `record` to a CSV log (the header first, with stage 1); columns of a stage that was
+/// not evaluated are empty.
+pub fn write_log(out: &mut impl Write, record: &StageRecord) -> Result<()> {
+    if record.stage == 1 {
+        writeln!(out, "{LOG_HEADER}")?;
+    }
+    let s = &record.stats;
+    let (mean_t, stderr, p_fail) = record.evaluation.map_or_else(
+        || (String::new(), String::new(), String::new()),
+        |e| {
+            (
+                format!("{:.4}", e.mean_t),
+                format!("{:.4}", e.mean_t_stderr),
+                format!("{:.3e}", e.p_fail),
+            )
+        },
+    );
+    writeln!(
+        out,
+        "{},{},{},{:.6e},{:.6e},{:.6},{mean_t},{stderr},{p_fail},{:.2}",
+        record.stage,
+        s.vectors,
+        s.backed_up,
+        s.mean_bellman_error,
+        s.max_bellman_error,
+        s.mean_value,
+        record.elapsed_s
+    )?;
+    Ok(())
+}
+
+/// The learning curve of a solve: Mean T of each evaluated stage.
+pub fn plot_run(path: &Path, config: &PerseusConfig<'_>, run: &PerseusRun) -> Result<()> {
+    let points: Vec<(f64, f64)> = run
+        .records
+        .iter()
+        .filter_map(|r| r.evaluation.map(|e| (r.stage as f64, e.mean_t)))
+        .collect();
+    let title = format!(
+        "Perseus on {}: {} beliefs, gamma {}, shaping {}",
+        config.case_name, run.beliefs, config.gamma, config.shaping
+    );
+    let label = format!(
+        "Mean T, {} episodes (seed {})",
+        config.eval_episodes, config.eval_seed
+    );
+    learning_curve(
+        path,
+        &title,
+        "stage",
+        "Mean T (steps)",
+        &[Series {
+            label: &label,
+            points: &points,
+        }],
+    )
+}

@@ -1,0 +1,207 @@
+//! Perseus and pruning on the 7x7 test case: backups, stages, the solve, pruned files.
+
+use plume_runtime::file::PolicyFile;
+use plume_trainer::cases::{TINY_CASE, case_by_name};
+use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
+use plume_trainer::pbvi::beliefs::{self, BeliefSet, Collection};
+use plume_trainer::pbvi::perseus::{ValueFunction, backup_all, backup_vector, stage};
+use plume_trainer::pbvi::prune::greedy_coverage;
+use plume_trainer::pbvi::solve::{PerseusConfig, StopReason, solve};
+use plume_trainer::pbvi::{AlphaSet, RelativeModel};
+use plume_trainer::policies::{LoadedFile, PolicySpec};
+
+fn tiny_beliefs(count: usize, seed: u64) -> (RelativeModel, BeliefSet) {
+    let case = case_by_name(TINY_CASE).unwrap();
+    let model = RelativeModel::new(&case, 0.95, 0.5).unwrap();
+    let set = beliefs::collect(
+        &case,
+        &Collection {
+            beliefs: count,
+            policy: PolicySpec::from_name("infotaxis").unwrap(),
+            epsilon: 0.2,
+            keep: 1.0,
+            seed,
+        },
+    )
+    .unwrap();
+    (model, set)
+}
+
+fn evaluate(set: &AlphaSet, episodes: u64) -> (f64, f64) {
+    let case = case_by_name(TINY_CASE).unwrap();
+    let bytes = set.to_file(&case, false).unwrap();
+    let loaded = LoadedFile::new(&bytes, "test".into(), &case).unwrap();
+    let report = eval::evaluate(&EvalConfig {
+        case_name: TINY_CASE.into(),
+        case,
+        policy: PolicySpec::File(&loaded),
+        compare: None,
+        episodes,
+        seed: 7,
+        mode: Mode::Marginal,
+        precision: Precision::F64,
+        threads: None,
+        progress: false,
+    })
+    .unwrap();
+    (report.summary.mean_t, report.summary.p_fail)
+}
+
+#[test]
+fn a_backup_vector_has_the_backed_up_value() {
+    let (model, beliefs) = tiny_beliefs(200, 1);
+    let mut current = ValueFunction::lower_bound(&model, &beliefs);
+    for _ in 0..4 {
+        current = stage(&model, &current, &beliefs).0;
+    }
+    let backups = backup_all(&model, &current.set, &beliefs);
+    let mut vector = vec![0.0; model.states()];
+    for (i, backup) in backups.iter().enumerate() {
+        backup_vector(&model, &current.set, backup, &mut vector);
+        let value: f32 = vector.iter().zip(beliefs.row(i)).map(|(a, b)| a * b).sum();
+        assert!(
+            (value - backup.value).abs() <= 1e-4 * backup.value.abs().max(1.0),
+            "belief {i}: vector gives {value}, backup says {}",
+            backup.value
+        );
+        assert_eq!(vector[model.centre()], 0.0);
+    }
+}
+
+#[test]
+fn stages_never_lower_a_belief_value_and_the_bellman_error_falls() {
+    let (model, beliefs) = tiny_beliefs(400, 2);
+    let mut current = ValueFunction::lower_bound(&model, &beliefs);
+    let mut errors = Vec::new();
+    for number in 0..40 {
+        let (next, stats) = stage(&model, &current, &beliefs);
+        for (i, (&new, &old)) in next.values.iter().zip(&current.values).enumerate() {
+            assert!(
+                new >= old - 1e-5 * old.abs().max(1.0),
+                "stage {number}: belief {i} fell from {old} to {new}"
+            );
+        }
+        // The values kept are those of the set kept.
+        let (recomputed, _) = next.set.values(&beliefs);
+        for (&kept, &fresh) in next.values.iter().zip(&recomputed) {
+            assert!((kept - fresh).abs() <= 1e-4 * fresh.abs().max(1.0));
+        }
+        assert!(stats.vectors <= beliefs.len() && stats.backed_up <= stats.vectors);
+        errors.push(stats.max_bellman_error);
+        current = next;
+    }
+    // Value iteration contracts by gamma = 0.95 per stage at best; after 40 stages the error
+    // is a small fraction of the first one.
+    assert!(
+        errors[39] < 0.05 * errors[0],
+        "Bellman error {} after 40 stages, {} at the first",
+        errors[39],
+        errors[0]
+    );
+}
+
+#[test]
+fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
+    let case = case_by_name(TINY_CASE).unwrap();
+    let config = PerseusConfig {
+        case_name: TINY_CASE.into(),
+        case,
+        gamma: 0.95,
+        shaping: 0.5,
+        collection: Collection {
+            beliefs: 1000,
+            policy: PolicySpec::from_name("infotaxis").unwrap(),
+            epsilon: 0.1,
+            keep: 1.0,
+            seed: 0,
+        },
+        stages: 40,
+        patience: 100,
+        eval_every: 10,
+        eval_episodes: 500,
+        eval_seed: 1,
+        max_vectors: None,
+        lookahead: false,
+        tolerance: 0.0,
+        threads: None,
+        progress: false,
+    };
+    let mut seen = Vec::new();
+    let run = solve(&config, |r| seen.push(r.stage)).unwrap();
+    assert_eq!(seen, (1..=40).collect::<Vec<_>>());
+    assert_eq!(run.stop, StopReason::Stages);
+    let (_, set, _) = run.best.clone().expect("four stages were evaluated");
+    // Infotaxis: Mean T 10.26 (plume eval --case isotropic-7x7 --policy infotaxis
+    // --episodes 5000); the solved policy is about 0.35 shorter there. 3000 episodes give a
+    // standard error near 0.08.
+    let (mean_t, p_fail) = evaluate(&set, 3000);
+    let infotaxis = eval::evaluate(&EvalConfig {
+        case_name: TINY_CASE.into(),
+        case,
+        policy: PolicySpec::from_name("infotaxis").unwrap(),
+        compare: None,
+        episodes: 3000,
+        seed: 7,
+        mode: Mode::Marginal,
+        precision: Precision::F64,
+        threads: None,
+        progress: false,
+    })
+    .unwrap();
+    assert!(
+        mean_t < infotaxis.summary.mean_t,
+        "Perseus {mean_t} vs infotaxis {}",
+        infotaxis.summary.mean_t
+    );
+    assert!(p_fail < 5e-3, "P(failure) {p_fail}");
+
+    // The budgeted solve ("Sarsop-Light") stops before its set outgrows the budget.
+    let budgeted = solve(
+        &PerseusConfig {
+            max_vectors: Some(30),
+            eval_every: 1,
+            ..config.clone()
+        },
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(budgeted.stop, StopReason::Budget);
+    let (_, small, _) = budgeted.best.unwrap();
+    assert!(!small.is_empty() && small.len() <= 30);
+}
+
+#[test]
+fn pruning_keeps_every_belief_best_value_when_the_budget_allows() {
+    let (model, beliefs) = tiny_beliefs(300, 3);
+    let mut current = ValueFunction::lower_bound(&model, &beliefs);
+    for _ in 0..15 {
+        current = stage(&model, &current, &beliefs).0;
+    }
+    let full = &current.set;
+    let (full_values, best) = full.values(&beliefs);
+    let mut distinct = best.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    let pruned = greedy_coverage(full, &beliefs, full.len());
+    assert!(pruned.chosen.len() <= distinct.len());
+    let kept = full.select(&pruned.chosen);
+    let (kept_values, _) = kept.values(&beliefs);
+    for (&k, &f) in kept_values.iter().zip(&full_values) {
+        assert!(k >= f - 1e-6 * f.abs().max(1.0), "{k} < {f}");
+    }
+    assert!(pruned.mean_loss.abs() < 1e-5);
+    // Coverage grows with every choice.
+    assert!(pruned.coverage.windows(2).all(|w| w[1] > w[0]));
+
+    // A tight budget loses value, but the pruned file still loads and searches.
+    let small = full.select(&greedy_coverage(full, &beliefs, 5).chosen);
+    assert_eq!(small.len(), 5);
+    let case = case_by_name(TINY_CASE).unwrap();
+    let bytes = small.to_file(&case, true).unwrap();
+    let file = PolicyFile::parse(&bytes).unwrap();
+    let (read, lookahead) = AlphaSet::from_file(&file).unwrap();
+    assert!(lookahead);
+    assert_eq!(read, small);
+    let (mean_t, _) = evaluate(&small, 200);
+    assert!(mean_t.is_finite() && mean_t > 0.0);
+}
