@@ -100,6 +100,7 @@ mod tests {
         let mut out = vec![f32::NAN; 4];
         matmul_transposed(&[], &[], 2, 2, 0, &mut out);
         assert_eq!(out, [0.0; 4]);
-        matmul_transposed(&[], &[], 0, 2, 3, &mut out);
+        matmul_transposed(&[], &[1.0; 6], 0, 2, 3, &mut out);
+        assert_eq!(out, [0.0; 4], "no rows: nothing written");
     }
 }
