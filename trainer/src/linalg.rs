@@ -21,8 +21,41 @@ pub fn matmul_transposed(
     inner: usize,
     out: &mut [f32],
 ) {
-    assert!(a.len() >= rows * inner, "a is shorter than rows × inner");
-    assert!(b.len() >= cols * inner, "b is shorter than cols × inner");
+    matmul_transposed_strided(a, inner, b, inner, rows, cols, inner, out);
+}
+
+/// As [`matmul_transposed`], with rows of `a` starting every `a_stride` elements and rows of
+/// `b` every `b_stride` (both `>= inner`): the product of column windows of wider matrices.
+///
+/// # Panics
+/// If a stride is below `inner` or a slice is shorter than its shape says.
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_transposed_strided(
+    a: &[f32],
+    a_stride: usize,
+    b: &[f32],
+    b_stride: usize,
+    rows: usize,
+    cols: usize,
+    inner: usize,
+    out: &mut [f32],
+) {
+    assert!(a_stride >= inner && b_stride >= inner, "stride below inner");
+    let needed = |count: usize, stride: usize| {
+        if count == 0 {
+            0
+        } else {
+            (count - 1) * stride + inner
+        }
+    };
+    assert!(
+        a.len() >= needed(rows, a_stride),
+        "a is shorter than its shape"
+    );
+    assert!(
+        b.len() >= needed(cols, b_stride),
+        "b is shorter than its shape"
+    );
     assert!(out.len() >= rows * cols, "out is shorter than rows × cols");
     if rows == 0 || cols == 0 {
         return;
@@ -33,9 +66,9 @@ pub fn matmul_transposed(
     }
     let stride = |n: usize| isize::try_from(n).expect("matrix dimensions fit in isize");
     // SAFETY: the asserts above keep every element gemm reads or writes inside the slices:
-    // out[i, j] at i·cols + j, a[i, l] at i·inner + l, bᵀ[l, j] = b[j, l] at j·inner + l, for
-    // i < rows, j < cols, l < inner. `out` is borrowed mutably, so it overlaps neither input.
-    // With `read_dst` false the destination is only written.
+    // out[i, j] at i·cols + j, a[i, l] at i·a_stride + l, bᵀ[l, j] = b[j, l] at
+    // j·b_stride + l, for i < rows, j < cols, l < inner. `out` is borrowed mutably, so it
+    // overlaps neither input. With `read_dst` false the destination is only written.
     unsafe {
         gemm(
             rows,
@@ -47,9 +80,9 @@ pub fn matmul_transposed(
             false,
             a.as_ptr(),
             1,
-            stride(inner),
+            stride(a_stride),
             b.as_ptr(),
-            stride(inner),
+            stride(b_stride),
             1,
             0.0,
             1.0,
@@ -93,6 +126,32 @@ mod tests {
                 assert!((x - y).abs() <= 1e-4 * y.abs().max(1.0), "{x} vs {y}");
             }
         }
+    }
+
+    #[test]
+    fn windows_of_wider_matrices() {
+        let (rows, cols, inner, wide) = (5, 4, 6, 10);
+        let a: Vec<f32> = (0..rows * wide).map(|i| (i % 7) as f32 - 3.0).collect();
+        let b: Vec<f32> = (0..cols * wide).map(|i| (i % 5) as f32).collect();
+        let offset = 3;
+        let mut out = vec![0.0; rows * cols];
+        matmul_transposed_strided(
+            &a[offset..],
+            wide,
+            &b[offset..],
+            wide,
+            rows,
+            cols,
+            inner,
+            &mut out,
+        );
+        let pack = |m: &[f32], n: usize| -> Vec<f32> {
+            (0..n)
+                .flat_map(|r| m[r * wide + offset..r * wide + offset + inner].to_vec())
+                .collect()
+        };
+        let expected = naive(&pack(&a, rows), &pack(&b, cols), rows, cols, inner);
+        assert_eq!(out, expected);
     }
 
     #[test]

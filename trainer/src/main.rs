@@ -12,8 +12,8 @@ use plume_runtime::grid::Symmetry;
 use plume_trainer::cases::{case_by_name, case_names};
 use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::io::{otto_keras, policy_file, pomdp_export, sarsop_policy};
-use plume_trainer::pbvi::solve::{PerseusConfig, write_log};
-use plume_trainer::pbvi::{self, AlphaSet, Collection};
+use plume_trainer::pbvi::solve::{Evaluator, PerseusConfig, write_log};
+use plume_trainer::pbvi::{self, AlphaSet, Collection, RelativeModel};
 use plume_trainer::plot;
 use plume_trainer::policies::LoadedFile;
 use plume_trainer::policies::PolicySpec;
@@ -136,7 +136,8 @@ struct PruneArgs {
     /// At most this many vectors.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     budget: u64,
-    /// Beliefs sampled along the input policy's own searches.
+    /// Beliefs sampled along the input policy's own searches (and as many per resampling
+    /// round).
     #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..))]
     beliefs: u64,
     /// Probability of a random move while sampling.
@@ -148,6 +149,24 @@ struct PruneArgs {
     /// Write a policy that decides by one-step lookahead (default: as the input file).
     #[arg(long)]
     lookahead: bool,
+    /// Rounds of sampling as many beliefs again along the pruned policy's own searches and
+    /// pruning anew on every sample so far.
+    #[arg(long, default_value_t = 2)]
+    resample_rounds: usize,
+    /// Then run this many Perseus stages restricted to the budget (each backs the pruned set
+    /// up and prunes old and new vectors back to the budget), evaluate every set, and write
+    /// the best.
+    #[arg(long, default_value_t = 0)]
+    refine_stages: usize,
+    /// Discount of the refining stages (that of the solve which made the file).
+    #[arg(long, default_value_t = 0.95)]
+    gamma: f64,
+    /// Episodes per evaluation of a refined set.
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+    eval_episodes: u64,
+    /// Seed of those evaluations.
+    #[arg(long, default_value_t = 1)]
+    eval_seed: u64,
     /// Worker threads (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
@@ -509,6 +528,7 @@ fn run_perseus(args: PerseusArgs) -> Result<()> {
         threads: args.threads,
         progress: !args.quiet,
     };
+    config.validate()?;
     let log_path = args.log.unwrap_or_else(|| args.out.with_extension("csv"));
     let plot_path = args.plot.unwrap_or_else(|| args.out.with_extension("png"));
     let mut log = std::io::BufWriter::new(
@@ -589,24 +609,65 @@ fn run_prune(args: PruneArgs) -> Result<()> {
         }
         builder.build()?
     };
-    let (pruned, beliefs) = pool.install(|| -> Result<_> {
-        let beliefs = pbvi::beliefs::collect(&case, &collection)?;
-        Ok((
-            pbvi::prune::greedy_coverage(&set, &beliefs, budget),
+    let lookahead = lookahead || args.lookahead;
+    let evaluator = Evaluator {
+        case_name: args.file.display().to_string(),
+        case,
+        lookahead,
+        episodes: args.eval_episodes,
+        seed: args.eval_seed,
+        threads: args.threads,
+    };
+    let kept = pool.install(|| -> Result<AlphaSet> {
+        let (pruned, beliefs) = pbvi::prune::prune_on_policy(
+            &case,
+            &set,
+            lookahead,
+            &collection,
+            budget,
+            args.resample_rounds,
+        )?;
+        let kept = set.select(&pruned.chosen);
+        eprintln!(
+            "greedy coverage kept {} of {} vectors; over {} sampled beliefs their value is \
+             {:.4} lower on average than with every vector",
+            kept.len(),
+            set.len(),
             beliefs.len(),
-        ))
+            pruned.mean_loss
+        );
+        if args.refine_stages == 0 {
+            return Ok(kept);
+        }
+        let model = RelativeModel::new(&case, args.gamma, 0.0)?;
+        let mut best = (evaluator.evaluate(&kept, "pruned")?, kept.clone());
+        eprintln!(
+            "refinement 0: Mean T {:.3} ± {:.3}, P(failure) {:.2e}",
+            best.0.mean_t, best.0.mean_t_stderr, best.0.p_fail
+        );
+        let refined = pbvi::prune::refine(&model, &kept, &beliefs, budget, args.refine_stages);
+        for (r, candidate) in refined.into_iter().enumerate() {
+            let e = evaluator.evaluate(&candidate, "refined")?;
+            eprintln!(
+                "refinement {}: {} vectors, Mean T {:.3} ± {:.3}, P(failure) {:.2e}",
+                r + 1,
+                candidate.len(),
+                e.mean_t,
+                e.mean_t_stderr,
+                e.p_fail
+            );
+            if e.better_than(&best.0) {
+                best = (e, candidate);
+            }
+        }
+        Ok(best.1)
     })?;
-    let kept = set.select(&pruned.chosen);
-    let out = kept.to_file(&case, lookahead || args.lookahead)?;
+    let out = kept.to_file(&case, lookahead)?;
     write_file(&args.out, &out)?;
     eprintln!(
-        "kept {} of {} vectors; over {} sampled beliefs their value is {:.4} lower on average \
-         than with every vector; wrote {} ({} bytes)",
-        kept.len(),
-        set.len(),
-        beliefs,
-        pruned.mean_loss,
+        "wrote {} ({} vectors, {} bytes)",
         args.out.display(),
+        kept.len(),
         out.len()
     );
     Ok(())

@@ -305,3 +305,105 @@ fn otto_keras_import_inspect_and_eval() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("1369 inputs"));
 }
+
+#[test]
+fn perseus_prune_inspect_and_eval_through_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("perseus.plume");
+    let out = plume_ok(&[
+        "train",
+        "perseus",
+        "--case",
+        "isotropic-7x7",
+        "--beliefs",
+        "300",
+        "--stages",
+        "12",
+        "--eval-every",
+        "4",
+        "--eval-episodes",
+        "200",
+        "--quiet",
+        "--out",
+        full.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("best: stage"), "{stderr}");
+    // The log has a header and one line per stage; the curve is a PNG.
+    let log = std::fs::read_to_string(full.with_extension("csv")).unwrap();
+    assert_eq!(log.lines().count(), 13, "{log}");
+    assert!(log.starts_with("stage,vectors,"));
+    let png = std::fs::read(full.with_extension("png")).unwrap();
+    assert_eq!(&png[..4], b"\x89PNG");
+
+    let small = dir.path().join("pruned.plume");
+    let out = plume_ok(&[
+        "prune",
+        full.to_str().unwrap(),
+        "--budget",
+        "5",
+        "--beliefs",
+        "300",
+        "--resample-rounds",
+        "1",
+        "--refine-stages",
+        "1",
+        "--eval-episodes",
+        "100",
+        "--out",
+        small.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("refinement 1: "), "{stderr}");
+    let inspect = plume_ok(&["inspect", small.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&inspect.stdout);
+    assert!(
+        text.contains("alpha-vectors") && text.contains("vectors      5 of 169"),
+        "{text}"
+    );
+    let eval = plume_ok(&[
+        "eval",
+        "--case",
+        "isotropic-7x7",
+        "--policy-file",
+        small.to_str().unwrap(),
+        "--episodes",
+        "50",
+        "--json",
+        "--quiet",
+    ]);
+    let report: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    assert!(report["mean_t"].as_f64().unwrap() > 0.0);
+
+    // Refusals: a network is not prunable, a discount of 1 is not solvable.
+    let bad = plume(&[
+        "train",
+        "perseus",
+        "--case",
+        "isotropic-7x7",
+        "--gamma",
+        "1",
+        "--out",
+        dir.path().join("x.plume").to_str().unwrap(),
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("gamma < 1"));
+    assert!(
+        !dir.path().join("x.csv").exists(),
+        "a refused solve writes nothing"
+    );
+    let network = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/policies/zoo_model_2_1_4-i8.plume"
+    );
+    let bad = plume(&[
+        "prune",
+        network,
+        "--budget",
+        "5",
+        "--out",
+        dir.path().join("y.plume").to_str().unwrap(),
+    ]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("is not an alpha-vector policy"));
+}

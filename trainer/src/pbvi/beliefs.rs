@@ -60,6 +60,13 @@ impl BeliefSet {
     pub fn data(&self) -> &[f32] {
         &self.data
     }
+
+    /// Appends the beliefs of `other` (of the same case).
+    pub fn extend(&mut self, other: &BeliefSet) -> Result<()> {
+        ensure!(other.states == self.states, "beliefs of another case");
+        self.data.extend_from_slice(&other.data);
+        Ok(())
+    }
 }
 
 /// How beliefs are collected.

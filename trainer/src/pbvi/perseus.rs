@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use super::alpha_set::AlphaSet;
 use super::beliefs::BeliefSet;
 use super::model::RelativeModel;
-use crate::linalg::matmul_transposed;
+use crate::linalg::matmul_transposed_strided;
 
 /// The backup of one belief: its best action, the vector of the current set chosen for each
 /// hit after it, and the backed-up value `Q(b, a)`.
@@ -40,43 +40,70 @@ pub struct Backup {
 const BLOCK: usize = 32;
 
 /// Backs every belief up with `set`.
+///
+/// A belief and its successors are zero outside a band of rows of the relative layout (the
+/// rows of the grid seen from the agent, one more on each side after a move), so beliefs are
+/// taken in order of their band and each block's product runs over its band only: about half
+/// of the states on the preset cases, fewer once a belief has narrowed.
 pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) -> Vec<Backup> {
     let states = model.states();
     let hits = model.hit_values();
     let k = set.len();
     let rows_per_belief = 4 * hits;
-    let blocks: Vec<Vec<Backup>> = beliefs
-        .data()
-        .par_chunks(BLOCK * states)
+    let grid = model.case().grid();
+    let wy = 2 * usize::from(grid.ny()) - 1;
+    let wx = states / wy;
+    let bands: Vec<(usize, usize)> = (0..beliefs.len())
+        .map(|i| support_rows(beliefs.row(i), wy))
+        .collect();
+    let mut order: Vec<usize> = (0..beliefs.len()).collect();
+    order.sort_by_key(|&i| (bands[i], i));
+    let blocks: Vec<Vec<(usize, Backup)>> = order
+        .par_chunks(BLOCK)
         .map(|block| {
-            let count = block.len() / states;
-            let mut successors = vec![0.0f32; count * rows_per_belief * states];
+            let count = block.len();
+            // One row more on each side: where a move can shift the support.
+            let lo = block
+                .iter()
+                .map(|&i| bands[i].0)
+                .min()
+                .unwrap_or(0)
+                .saturating_sub(1);
+            let hi = (block.iter().map(|&i| bands[i].1).max().unwrap_or(0) + 2).min(wx);
+            let (from, inner) = (lo * wy, (hi - lo) * wy);
+            let mut successors = vec![0.0f32; count * rows_per_belief * inner];
             let mut moved = vec![0.0f32; states];
-            for (b, belief) in block.chunks_exact(states).enumerate() {
+            for (b, &index) in block.iter().enumerate() {
+                let belief = beliefs.row(index);
                 for a in 0..4 {
                     model.push_forward(a, belief, &mut moved);
                     for h in 0..hits {
-                        let row = (b * rows_per_belief + a * hits + h) * states;
-                        let out = &mut successors[row..row + states];
-                        for ((o, &m), &p) in out.iter_mut().zip(&moved).zip(model.observation(h)) {
+                        let row = (b * rows_per_belief + a * hits + h) * inner;
+                        let out = &mut successors[row..row + inner];
+                        let window = &moved[from..from + inner];
+                        let observation = &model.observation(h)[from..from + inner];
+                        for ((o, &m), &p) in out.iter_mut().zip(window).zip(observation) {
                             *o = m * p;
                         }
                     }
                 }
             }
             let mut products = vec![0.0f32; count * rows_per_belief * k];
-            matmul_transposed(
+            matmul_transposed_strided(
                 &successors,
-                set.vectors(),
+                inner,
+                &set.vectors()[from..],
+                states,
                 count * rows_per_belief,
                 k,
-                states,
+                inner,
                 &mut products,
             );
             block
-                .chunks_exact(states)
+                .iter()
                 .enumerate()
-                .map(|(b, belief)| {
+                .map(|(b, &index)| {
+                    let belief = beliefs.row(index);
                     let mut best: Option<Backup> = None;
                     for a in 0..4 {
                         let mut next = [0u32; MAX_HIT_VALUES];
@@ -98,12 +125,32 @@ pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) ->
                             });
                         }
                     }
-                    best.expect("four actions were scored")
+                    (index, best.expect("four actions were scored"))
                 })
                 .collect()
         })
         .collect();
-    blocks.concat()
+    let mut out = vec![
+        Backup {
+            action: 0,
+            next: [0; MAX_HIT_VALUES],
+            value: f32::NEG_INFINITY,
+        };
+        beliefs.len()
+    ];
+    for (index, backup) in blocks.into_iter().flatten() {
+        out[index] = backup;
+    }
+    out
+}
+
+/// The first and last rows (of `wy` states) of the relative layout where `belief` is not zero.
+fn support_rows(belief: &[f32], wy: usize) -> (usize, usize) {
+    let nonzero = |row: &[f32]| row.iter().any(|&p| p != 0.0);
+    let rows: Vec<bool> = belief.chunks_exact(wy).map(nonzero).collect();
+    let first = rows.iter().position(|&r| r).unwrap_or(0);
+    let last = rows.iter().rposition(|&r| r).unwrap_or(first);
+    (first, last)
 }
 
 /// The largest entry and its first index (`0` for an empty or all-NaN slice).

@@ -8,12 +8,27 @@
 //! ("lazy greedy", Minoux 1978), which gives the same choice as scoring every vector. The
 //! choice stops early once no vector raises any belief's value: every belief then has a
 //! vector as good as the best of the whole set.
+//!
+//! A pruned policy leaves the searches of the full one, into beliefs the sample may lack;
+//! [`prune_on_policy`] therefore samples again along the pruned policy's own searches and
+//! prunes the full set anew on both samples (the idea of DAgger, Ross et al. 2011).
+//!
+//! [`refine`] then runs Perseus stages restricted to the budget: a stage backs the pruned set
+//! up on the sampled beliefs, and greedy coverage chooses the budget again among the old and
+//! the new vectors. Backed-up vectors are one step of lookahead over the pruned set, so they
+//! repair beliefs that pruning left badly valued.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
+use anyhow::Result;
+use plume_runtime::case::Case;
+
 use super::alpha_set::AlphaSet;
-use super::beliefs::BeliefSet;
+use super::beliefs::{BeliefSet, Collection, collect};
+use super::model::RelativeModel;
+use super::perseus::{ValueFunction, stage};
+use crate::policies::{LoadedFile, PolicySpec};
 
 /// What pruning did.
 #[derive(Clone, Debug, PartialEq)]
@@ -116,6 +131,65 @@ pub fn greedy_coverage(set: &AlphaSet, beliefs: &BeliefSet, budget: usize) -> Pr
         full_coverage,
         mean_loss,
     }
+}
+
+/// Greedy coverage of beliefs sampled along `collection` (whose policy is normally `set`'s
+/// own), then `rounds` times: sample as many beliefs again along the searches of the pruned
+/// policy (seeds `collection.seed + round`) and prune `set` anew on every sample so far.
+/// Returns the pruning and the beliefs it was made on.
+pub fn prune_on_policy(
+    case: &Case,
+    set: &AlphaSet,
+    lookahead: bool,
+    collection: &Collection<'_>,
+    budget: usize,
+    rounds: usize,
+) -> Result<(Pruned, BeliefSet)> {
+    let mut beliefs = collect(case, collection)?;
+    let mut pruned = greedy_coverage(set, &beliefs, budget);
+    for round in 1..=rounds {
+        let bytes = set.select(&pruned.chosen).to_file(case, lookahead)?;
+        let loaded = LoadedFile::new(&bytes, format!("pruned, round {round}"), case)?;
+        let more = collect(
+            case,
+            &Collection {
+                policy: PolicySpec::File(&loaded),
+                seed: collection.seed.wrapping_add(round as u64),
+                ..*collection
+            },
+        )?;
+        beliefs.extend(&more)?;
+        pruned = greedy_coverage(set, &beliefs, budget);
+    }
+    Ok((pruned, beliefs))
+}
+
+/// `stages` Perseus stages of `set` on `beliefs`, each pruned back to `budget` vectors by
+/// greedy coverage of the old and new vectors together; every intermediate set, in order
+/// (the caller evaluates them and keeps the best).
+pub fn refine(
+    model: &RelativeModel,
+    set: &AlphaSet,
+    beliefs: &BeliefSet,
+    budget: usize,
+    stages: usize,
+) -> Vec<AlphaSet> {
+    let mut current = set.clone();
+    let mut out = Vec::with_capacity(stages);
+    for _ in 0..stages {
+        let (next, _) = stage(
+            model,
+            &ValueFunction::new(current.clone(), beliefs),
+            beliefs,
+        );
+        let mut union = current.clone();
+        for i in 0..next.set.len() {
+            union.push(next.set.action(i), next.set.vector(i));
+        }
+        current = union.select(&greedy_coverage(&union, beliefs, budget).chosen);
+        out.push(current.clone());
+    }
+    out
 }
 
 #[cfg(test)]

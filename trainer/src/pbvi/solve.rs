@@ -62,6 +62,25 @@ pub struct PerseusConfig<'f> {
     pub progress: bool,
 }
 
+impl PerseusConfig<'_> {
+    /// Refuses parameters a solve cannot run with, before anything is computed or written.
+    pub fn validate(&self) -> Result<()> {
+        RelativeModel::new(&self.case, self.gamma, self.shaping)?;
+        anyhow::ensure!(self.stages >= 1, "at least one stage");
+        anyhow::ensure!(
+            (0.0..=1.0).contains(&self.collection.epsilon),
+            "epsilon must be in [0, 1], not {}",
+            self.collection.epsilon
+        );
+        anyhow::ensure!(
+            self.collection.keep > 0.0 && self.collection.keep <= 1.0,
+            "the keep probability must be in (0, 1], not {}",
+            self.collection.keep
+        );
+        Ok(())
+    }
+}
+
 /// An evaluation of a stage's policy.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Evaluation {
@@ -130,32 +149,61 @@ pub struct PerseusRun {
     pub total_s: f64,
 }
 
-/// Evaluates the policy of `set` (unshaped) on the case, in the solver's fixed conditions.
-pub fn evaluate_set(
-    config: &PerseusConfig<'_>,
-    set: &AlphaSet,
-    name: &str,
-    episodes: u64,
-) -> Result<Evaluation> {
-    let bytes = set.to_file(&config.case, config.lookahead)?;
-    let loaded = LoadedFile::new(&bytes, name.to_string(), &config.case)?;
-    let report = eval::evaluate(&EvalConfig {
-        case_name: config.case_name.clone(),
-        case: config.case,
-        policy: PolicySpec::File(&loaded),
-        compare: None,
-        episodes,
-        seed: config.eval_seed,
-        mode: Mode::Marginal,
-        precision: Precision::F64,
-        threads: config.threads,
-        progress: false,
-    })?;
-    Ok(Evaluation {
-        mean_t: report.summary.mean_t,
-        mean_t_stderr: report.summary.mean_t_stderr,
-        p_fail: report.summary.p_fail,
-    })
+/// How a solver evaluates its policies: always on the same searches.
+#[derive(Clone, Debug)]
+pub struct Evaluator {
+    /// Name of the case, for reports.
+    pub case_name: String,
+    /// The case.
+    pub case: Case,
+    /// Whether the policy decides by one-step lookahead.
+    pub lookahead: bool,
+    /// Episodes per evaluation (marginal estimator, `f64` runtime).
+    pub episodes: u64,
+    /// Seed of every evaluation.
+    pub seed: u64,
+    /// Worker threads (`None`: one per core).
+    pub threads: Option<usize>,
+}
+
+impl Evaluator {
+    /// Evaluates the policy of `set` (values of the unshaped problem), loaded by the runtime
+    /// from its policy file.
+    pub fn evaluate(&self, set: &AlphaSet, name: &str) -> Result<Evaluation> {
+        let bytes = set.to_file(&self.case, self.lookahead)?;
+        let loaded = LoadedFile::new(&bytes, name.to_string(), &self.case)?;
+        let report = eval::evaluate(&EvalConfig {
+            case_name: self.case_name.clone(),
+            case: self.case,
+            policy: PolicySpec::File(&loaded),
+            compare: None,
+            episodes: self.episodes,
+            seed: self.seed,
+            mode: Mode::Marginal,
+            precision: Precision::F64,
+            threads: self.threads,
+            progress: false,
+        })?;
+        Ok(Evaluation {
+            mean_t: report.summary.mean_t,
+            mean_t_stderr: report.summary.mean_t_stderr,
+            p_fail: report.summary.p_fail,
+        })
+    }
+}
+
+impl PerseusConfig<'_> {
+    /// The evaluator of this solve's stages.
+    pub fn evaluator(&self) -> Evaluator {
+        Evaluator {
+            case_name: self.case_name.clone(),
+            case: self.case,
+            lookahead: self.lookahead,
+            episodes: self.eval_episodes,
+            seed: self.eval_seed,
+            threads: self.threads,
+        }
+    }
 }
 
 /// Runs the solve; `on_stage` sees every record as it is made (for logs).
@@ -178,6 +226,7 @@ fn solve_in_pool(
     on_stage: &mut (dyn FnMut(&StageRecord) + Send),
 ) -> Result<PerseusRun> {
     let start = Instant::now();
+    config.validate()?;
     let model = RelativeModel::new(&config.case, config.gamma, config.shaping)?;
     let bar = if config.progress {
         ProgressBar::new_spinner()
@@ -203,6 +252,7 @@ fn solve_in_pool(
     } else {
         ProgressBar::hidden()
     };
+    let evaluator = config.evaluator();
     let mut current = ValueFunction::lower_bound(&model, &beliefs);
     let mut records = Vec::new();
     let mut best: Option<(usize, AlphaSet, Evaluation)> = None;
@@ -223,12 +273,7 @@ fn solve_in_pool(
         let evaluation = if number.is_multiple_of(config.eval_every.max(1)) || last_stage {
             let mut set = current.set.clone();
             set.map_vectors(|v| model.unshape(v));
-            let e = evaluate_set(
-                config,
-                &set,
-                &format!("perseus stage {number}"),
-                config.eval_episodes,
-            )?;
+            let e = evaluator.evaluate(&set, &format!("perseus stage {number}"))?;
             evaluations += 1;
             last = format!("{:.3}", e.mean_t);
             if best.as_ref().is_none_or(|(_, _, b)| e.better_than(b)) {
