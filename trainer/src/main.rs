@@ -366,6 +366,17 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
 }
 
+/// Writes `bytes` to a temporary file beside `path`, then renames it over `path`, so that a
+/// reader never sees a half-written policy.
+fn write_file_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    write_file(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+}
+
 fn run_import_keras(args: ImportKerasArgs) -> Result<()> {
     let case = case_by_name(&args.case)?;
     let symmetry = match args.symmetry {
@@ -535,16 +546,23 @@ fn run_perseus(args: PerseusArgs) -> Result<()> {
         std::fs::File::create(&log_path)
             .with_context(|| format!("creating {}", log_path.display()))?,
     );
-    let mut log_error = None;
-    let run = pbvi::solve::solve(&config, |record| {
-        if log_error.is_none()
-            && let Err(e) = write_log(&mut log, record).and_then(|()| Ok(log.flush()?))
-        {
-            log_error = Some(e);
+    let mut failure = None;
+    let run = pbvi::solve::solve(&config, |record, best| {
+        if failure.is_some() {
+            return;
         }
+        let logged = write_log(&mut log, record)
+            .and_then(|()| Ok(log.flush()?))
+            .with_context(|| format!("writing {}", log_path.display()));
+        // The best policy so far is on disk at every moment, so an interrupted solve keeps it.
+        let saved = best.map_or(Ok(()), |set| {
+            set.to_file(&case, args.lookahead)
+                .and_then(|bytes| write_file_atomic(&args.out, &bytes))
+        });
+        failure = logged.and(saved).err();
     })?;
-    if let Some(e) = log_error {
-        return Err(e).with_context(|| format!("writing {}", log_path.display()));
+    if let Some(e) = failure {
+        return Err(e);
     }
     pbvi::solve::plot_run(&plot_path, &config, &run)
         .with_context(|| format!("writing {}", plot_path.display()))?;
@@ -555,7 +573,7 @@ fn run_perseus(args: PerseusArgs) -> Result<()> {
         );
     };
     let bytes = set.to_file(&case, args.lookahead)?;
-    write_file(&args.out, &bytes)?;
+    write_file_atomic(&args.out, &bytes)?;
     eprintln!(
         "{} beliefs collected in {:.1} s; {} stages in {:.1} s (stopped: {:?})",
         run.beliefs,

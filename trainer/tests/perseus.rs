@@ -127,7 +127,13 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
         progress: false,
     };
     let mut seen = Vec::new();
-    let run = solve(&config, |r| seen.push(r.stage)).unwrap();
+    let mut bests = 0;
+    let run = solve(&config, |r, best| {
+        seen.push(r.stage);
+        bests += usize::from(best.is_some());
+    })
+    .unwrap();
+    assert!(bests >= 1);
     assert_eq!(seen, (1..=40).collect::<Vec<_>>());
     assert_eq!(run.stop, StopReason::Stages);
     let (_, set, _) = run.best.clone().expect("four stages were evaluated");
@@ -162,7 +168,7 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
             eval_every: 1,
             ..config.clone()
         },
-        |_| {},
+        |_, _| {},
     )
     .unwrap();
     assert_eq!(budgeted.stop, StopReason::Budget);

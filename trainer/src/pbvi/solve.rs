@@ -206,10 +206,11 @@ impl PerseusConfig<'_> {
     }
 }
 
-/// Runs the solve; `on_stage` sees every record as it is made (for logs).
+/// Runs the solve; `on_stage` sees every record as it is made (for logs), with the stage's
+/// set when it is the best so far (so that a long solve can save it as it goes).
 pub fn solve(
     config: &PerseusConfig<'_>,
-    mut on_stage: impl FnMut(&StageRecord) + Send,
+    mut on_stage: impl FnMut(&StageRecord, Option<&AlphaSet>) + Send,
 ) -> Result<PerseusRun> {
     let pool = {
         let mut builder = rayon::ThreadPoolBuilder::new();
@@ -223,7 +224,7 @@ pub fn solve(
 
 fn solve_in_pool(
     config: &PerseusConfig<'_>,
-    on_stage: &mut (dyn FnMut(&StageRecord) + Send),
+    on_stage: &mut (dyn FnMut(&StageRecord, Option<&AlphaSet>) + Send),
 ) -> Result<PerseusRun> {
     let start = Instant::now();
     config.validate()?;
@@ -270,6 +271,7 @@ fn solve_in_pool(
         current = next;
         // The last stage is always evaluated, so that a solve always has a policy to write.
         let last_stage = number == config.stages || converged;
+        let mut improved = false;
         let evaluation = if number.is_multiple_of(config.eval_every.max(1)) || last_stage {
             let mut set = current.set.clone();
             set.map_vectors(|v| model.unshape(v));
@@ -279,6 +281,7 @@ fn solve_in_pool(
             if best.as_ref().is_none_or(|(_, _, b)| e.better_than(b)) {
                 best = Some((number, set, e));
                 since_best = 0;
+                improved = true;
             } else {
                 since_best += 1;
             }
@@ -292,7 +295,10 @@ fn solve_in_pool(
             evaluation,
             elapsed_s: start.elapsed().as_secs_f64(),
         };
-        on_stage(&record);
+        on_stage(
+            &record,
+            best.as_ref().filter(|_| improved).map(|(_, set, _)| set),
+        );
         records.push(record);
         bar.set_position(number as u64);
         bar.set_message(format!(
