@@ -1,4 +1,5 @@
-//! plume's offline side (std): evaluate policies on the olfactory-search POMDP and plot them.
+//! plume's offline side (std): evaluate policies on the olfactory-search POMDP, compute
+//! alpha-vector policies with Perseus and prune them to a budget ([`pbvi`]), and plot.
 //!
 //! Everything about the model (likelihood, belief update, B0, policy decisions) comes from
 //! `plume-runtime`; this crate adds what a robot does not need: many episodes in parallel, the

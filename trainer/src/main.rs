@@ -438,12 +438,17 @@ fn run_export_pomdp(args: ExportPomdpArgs) -> Result<()> {
     Ok(())
 }
 
+/// The validated policy file in `bytes`, read from `path` (named in the error).
+fn parse_policy_file<'b>(path: &Path, bytes: &'b [u8]) -> Result<PolicyFile<'b>> {
+    PolicyFile::parse(bytes)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("loading {}", path.display()))
+}
+
 fn run_inspect(args: InspectArgs) -> Result<()> {
     let bytes =
         std::fs::read(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
-    let file = PolicyFile::parse(&bytes)
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("loading {}", args.file.display()))?;
+    let file = parse_policy_file(&args.file, &bytes)?;
     print!("{}", policy_file::describe(&file));
     Ok(())
 }
@@ -604,9 +609,7 @@ fn run_perseus(args: PerseusArgs) -> Result<()> {
 fn run_prune(args: PruneArgs) -> Result<()> {
     let bytes =
         std::fs::read(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
-    let file = PolicyFile::parse(&bytes)
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("loading {}", args.file.display()))?;
+    let file = parse_policy_file(&args.file, &bytes)?;
     let case = *file.case();
     let (set, lookahead) = AlphaSet::from_file(&file)
         .with_context(|| format!("{} is not an alpha-vector policy", args.file.display()))?;
