@@ -17,6 +17,16 @@ pub struct AlphaSet {
     vectors: Vec<f32>,
 }
 
+/// The largest entry and its first index (`0` for an empty or all-NaN slice).
+pub(super) fn argmax(values: &[f32]) -> (f32, u32) {
+    values
+        .iter()
+        .enumerate()
+        .fold((f32::NEG_INFINITY, 0), |acc, (i, &v)| {
+            if v > acc.0 { (v, i as u32) } else { acc }
+        })
+}
+
 /// Beliefs per parallel block of a product with a vector set.
 const BLOCK: usize = 256;
 
@@ -113,13 +123,7 @@ impl AlphaSet {
         let best: Vec<(f32, u32)> = self.blocks(beliefs, |out, rows| {
             out.chunks_exact(self.len())
                 .take(rows)
-                .map(|row| {
-                    row.iter()
-                        .enumerate()
-                        .fold((f32::NEG_INFINITY, 0), |acc, (i, &v)| {
-                            if v > acc.0 { (v, i as u32) } else { acc }
-                        })
-                })
+                .map(argmax)
                 .collect()
         });
         best.into_iter().unzip()

@@ -19,7 +19,7 @@
 use plume_runtime::model::MAX_HIT_VALUES;
 use rayon::prelude::*;
 
-use super::alpha_set::AlphaSet;
+use super::alpha_set::{AlphaSet, argmax};
 use super::beliefs::BeliefSet;
 use super::model::RelativeModel;
 use crate::linalg::matmul_transposed_strided;
@@ -151,16 +151,6 @@ fn support_rows(belief: &[f32], wy: usize) -> (usize, usize) {
     let first = rows.iter().position(|&r| r).unwrap_or(0);
     let last = rows.iter().rposition(|&r| r).unwrap_or(first);
     (first, last)
-}
-
-/// The largest entry and its first index (`0` for an empty or all-NaN slice).
-fn argmax(values: &[f32]) -> (f32, u32) {
-    values
-        .iter()
-        .enumerate()
-        .fold((f32::NEG_INFINITY, 0), |acc, (i, &v)| {
-            if v > acc.0 { (v, i as u32) } else { acc }
-        })
 }
 
 /// The vector of `backup` over `set`.
