@@ -416,6 +416,47 @@ impl<'a, T: Real> Belief<'a, T> {
         Ok(joint)
     }
 
+    /// Writes `b(s) Pr(hit | s; cell) · scale` for every source cell `s` into `out` (grid
+    /// layout, `f32`): with `scale = 1 / P(hit)` from [`Self::joint_probabilities`], the
+    /// successor belief `b'_hit` of a move to `cell`, left in place of the belief it came from.
+    ///
+    /// This is the input a value network sees for each successor; the runtime's policy and the
+    /// trainer's targets both build it here, so that they see the same numbers.
+    pub fn write_scaled_successor(
+        &self,
+        lik: &Likelihood<'_, T>,
+        cell: Cell,
+        hit: usize,
+        scale: f64,
+        out: &mut [f32],
+    ) -> Result<(), BeliefError> {
+        self.check_model(lik, cell)?;
+        if hit >= lik.hit_values() {
+            return Err(BeliefError::HitOutOfRange);
+        }
+        if out.len() < self.p.len() {
+            return Err(BeliefError::StorageTooSmall {
+                needed: self.p.len(),
+                given: out.len(),
+            });
+        }
+        let ny = usize::from(self.grid.ny());
+        for (sx, (x_row, b_row)) in out
+            .chunks_exact_mut(ny)
+            .zip(self.p.chunks_exact(ny))
+            .enumerate()
+        {
+            for ((x, &b), &l) in x_row
+                .iter_mut()
+                .zip(b_row)
+                .zip(lik.row(hit, cell, sx as u16))
+            {
+                *x = ((b * l).to_f64() * scale) as f32;
+            }
+        }
+        Ok(())
+    }
+
     /// The agent moved to `cell`, did not find the source, and observed `hit` hits: Bayes'
     /// rule in place. Returns the normaliser `(1 - p_end) Pr(hit)`.
     ///

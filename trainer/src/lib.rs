@@ -1,11 +1,13 @@
 //! plume's offline side (std): evaluate policies on the olfactory-search POMDP, compute
-//! alpha-vector policies with Perseus and prune them to a budget ([`pbvi`]), and plot.
+//! alpha-vector policies with Perseus and prune them to a budget ([`pbvi`]), train value networks
+//! by model-based DQN ([`dqn`]), and plot.
 //!
 //! Everything about the model (likelihood, belief update, B0, policy decisions) comes from
 //! `plume-runtime`; this crate adds what a robot does not need: many episodes in parallel, the
 //! statistics the paper reports, plots and a command line (`plume`, in `main.rs`).
 
 pub mod cases;
+pub mod dqn;
 pub mod eval;
 pub mod io;
 pub mod linalg;

@@ -94,6 +94,101 @@ pub fn matmul_transposed_strided(
     }
 }
 
+/// A read-only matrix view: element `(i, j)` is `data[i * row_stride + j * col_stride]`, so a
+/// transpose is the same data with the strides swapped.
+#[derive(Clone, Copy, Debug)]
+pub struct MatRef<'a> {
+    /// The elements.
+    pub data: &'a [f32],
+    /// Rows.
+    pub rows: usize,
+    /// Columns.
+    pub cols: usize,
+    /// Distance between consecutive rows.
+    pub row_stride: usize,
+    /// Distance between consecutive columns.
+    pub col_stride: usize,
+}
+
+impl<'a> MatRef<'a> {
+    /// A row-major `rows × cols` matrix.
+    pub fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
+        MatRef {
+            data,
+            rows,
+            cols,
+            row_stride: cols,
+            col_stride: 1,
+        }
+    }
+
+    /// The transpose (no copy).
+    pub fn t(self) -> Self {
+        MatRef {
+            rows: self.cols,
+            cols: self.rows,
+            row_stride: self.col_stride,
+            col_stride: self.row_stride,
+            ..self
+        }
+    }
+
+    /// Whether every element lies inside `data`.
+    fn fits(&self) -> bool {
+        self.rows == 0
+            || self.cols == 0
+            || (self.rows - 1) * self.row_stride + (self.cols - 1) * self.col_stride
+                < self.data.len()
+    }
+}
+
+/// `out = a · b` (or `out += a · b` when `accumulate`), `out` row-major `a.rows × b.cols`.
+///
+/// # Panics
+/// If the inner dimensions differ or a slice is shorter than its shape says (a caller's bug).
+pub fn matmul(a: MatRef<'_>, b: MatRef<'_>, out: &mut [f32], accumulate: bool) {
+    assert_eq!(a.cols, b.rows, "inner dimensions differ");
+    assert!(a.fits() && b.fits(), "a view is larger than its data");
+    let (m, n, k) = (a.rows, b.cols, a.cols);
+    assert!(out.len() >= m * n, "out is shorter than its shape");
+    if m == 0 || n == 0 {
+        return;
+    }
+    if k == 0 {
+        if !accumulate {
+            out[..m * n].fill(0.0);
+        }
+        return;
+    }
+    let stride = |n: usize| isize::try_from(n).expect("matrix dimensions fit in isize");
+    // SAFETY: `fits` keeps every element of `a` and `b` that gemm reads inside their slices,
+    // and the assert above keeps out[i, j] at i·n + j inside `out`, which is borrowed mutably
+    // and so overlaps neither input. With `read_dst` false the destination is only written.
+    unsafe {
+        gemm(
+            m,
+            n,
+            k,
+            out.as_mut_ptr(),
+            1,
+            stride(n),
+            accumulate,
+            a.data.as_ptr(),
+            stride(a.col_stride),
+            stride(a.row_stride),
+            b.data.as_ptr(),
+            stride(b.col_stride),
+            stride(b.row_stride),
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            Parallelism::None,
+        );
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -152,6 +247,35 @@ mod tests {
         };
         let expected = naive(&pack(&a, rows), &pack(&b, cols), rows, cols, inner);
         assert_eq!(out, expected);
+    }
+
+    #[test]
+    fn strided_views_and_accumulation() {
+        let (m, n, k) = (7, 5, 9);
+        let a: Vec<f32> = (0..m * k).map(|i| ((i * 3) % 7) as f32 - 3.0).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| ((i * 5) % 11) as f32 * 0.25).collect();
+        // a · b with b row-major is matmul_transposed against bᵀ laid out row-major.
+        let bt: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
+        let expected = naive(&a, &bt, m, n, k);
+        let mut out = vec![f32::NAN; m * n];
+        matmul(
+            MatRef::row_major(&a, m, k),
+            MatRef::row_major(&b, k, n),
+            &mut out,
+            false,
+        );
+        assert_eq!(out, expected);
+        // (aᵀ)ᵀ = a, and accumulating adds the product once more.
+        let at: Vec<f32> = (0..k * m).map(|i| a[(i % m) * k + i / m]).collect();
+        matmul(
+            MatRef::row_major(&at, k, m).t(),
+            MatRef::row_major(&bt, n, k).t(),
+            &mut out,
+            true,
+        );
+        for (x, y) in out.iter().zip(&expected) {
+            assert_eq!(*x, 2.0 * y);
+        }
     }
 
     #[test]

@@ -10,6 +10,12 @@ use plume_runtime::case::Case;
 use plume_runtime::file::{PolicyFile, WeightType};
 use plume_runtime::grid::Symmetry;
 use plume_trainer::cases::{case_by_name, case_names};
+use plume_trainer::dqn::{
+    self,
+    lookahead::Lookahead,
+    train::{Hyperparameters, Schedule, Trainer},
+};
+use plume_trainer::eval::selection::FileEvaluator;
 use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::io::{otto_keras, policy_file, pomdp_export, sarsop_policy};
 use plume_trainer::pbvi::solve::{Evaluator, PerseusConfig, write_log};
@@ -46,7 +52,7 @@ enum Command {
     Inspect(InspectArgs),
     /// Compute a policy with a solver.
     #[command(subcommand)]
-    Train(TrainCommand),
+    Train(Box<TrainCommand>),
     /// Shrink an alpha-vector policy file to a vector budget (greedy coverage of beliefs its
     /// own searches visit).
     Prune(PruneArgs),
@@ -57,6 +63,85 @@ enum TrainCommand {
     /// Point-based value iteration (Perseus) over beliefs collected by a heuristic, with
     /// reward shaping; writes the alpha-vector policy of the best evaluated stage.
     Perseus(PerseusArgs),
+    /// Model-based DQN (the paper's Algorithm 1): a value network trained on its own
+    /// searches; writes the best evaluated network in f32 and i8.
+    Dqn(DqnArgs),
+}
+
+#[derive(Args)]
+struct DqnArgs {
+    /// Case (as for `eval`).
+    #[arg(long)]
+    case: String,
+    /// Hidden layer widths, comma-separated (default: the paper's, 512,512,512 on
+    /// isotropic-small, 1024,1024,1024 on the other presets).
+    #[arg(long, value_delimiter = ',')]
+    hidden: Option<Vec<usize>>,
+    /// Train until this many iterations are done (a resumed run continues to it).
+    #[arg(long, default_value_t = 20_000)]
+    iterations: u64,
+    /// Seed of the initial weights, the searches and the minibatches.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Adam's learning rate (default: 1e-3, 5e-4 on windy cases).
+    #[arg(long)]
+    learning_rate: Option<f32>,
+    /// Minibatch size [default: 64].
+    #[arg(long)]
+    minibatch: Option<usize>,
+    /// Gradient steps per iteration [default: 12].
+    #[arg(long)]
+    gd_steps: Option<usize>,
+    /// New transitions per iteration [default: 192].
+    #[arg(long)]
+    transitions: Option<usize>,
+    /// Replay memory, in beliefs (default: 1000, 2000 on windy-rare).
+    #[arg(long)]
+    memory: Option<usize>,
+    /// Copy the network to the target network every this many iterations [default: 1].
+    #[arg(long)]
+    target_sync: Option<u64>,
+    /// Time scale of epsilon's decay, in iterations (default: 10000 on isotropic-small,
+    /// 20000 on isotropic-large and windy-detections, 40000 on windy-rare).
+    #[arg(long)]
+    epsilon_decay: Option<f64>,
+    /// The lowest epsilon [default: 0.1].
+    #[arg(long)]
+    epsilon_floor: Option<f64>,
+    /// Evaluate the network (and checkpoint) every this many iterations, and after the last.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
+    eval_every: u64,
+    /// Episodes per evaluation (marginal estimator).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
+    eval_episodes: u64,
+    /// Seed of every evaluation; keep it apart from the seed of the final `plume eval`.
+    #[arg(long, default_value_t = 1)]
+    eval_seed: u64,
+    /// Write a checkpoint here at every evaluation.
+    #[arg(long)]
+    checkpoint_dir: Option<PathBuf>,
+    /// Continue the run checkpointed in this directory, with its hyperparameters (and keep
+    /// checkpointing there unless --checkpoint-dir says otherwise).
+    #[arg(long, conflicts_with = "hidden")]
+    resume: Option<PathBuf>,
+    /// Worker threads (default: one per core). The result does not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output policy file (f32 weights).
+    #[arg(long)]
+    out: PathBuf,
+    /// The i8 (post-training quantised) copy; default: the output's name with `-i8`.
+    #[arg(long)]
+    out_i8: Option<PathBuf>,
+    /// The per-iteration log (CSV); default: the output with extension `.csv`.
+    #[arg(long)]
+    log: Option<PathBuf>,
+    /// The learning curve (PNG); default: the output with extension `.png`.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(Args)]
@@ -357,7 +442,10 @@ fn main() -> Result<()> {
         Command::Import(ImportCommand::Sarsop(args)) => run_import_sarsop(args),
         Command::Export(ExportCommand::Pomdp(args)) => run_export_pomdp(args),
         Command::Inspect(args) => run_inspect(args),
-        Command::Train(TrainCommand::Perseus(args)) => run_perseus(args),
+        Command::Train(train) => match *train {
+            TrainCommand::Perseus(args) => run_perseus(args),
+            TrainCommand::Dqn(args) => run_dqn(args),
+        },
         Command::Prune(args) => run_prune(args),
     }
 }
@@ -600,6 +688,171 @@ fn run_perseus(args: PerseusArgs) -> Result<()> {
         "wrote {} ({} bytes), {}, {}",
         args.out.display(),
         bytes.len(),
+        log_path.display(),
+        plot_path.display()
+    );
+    Ok(())
+}
+
+/// The hyperparameters of a new DQN run: the paper's for the case, overridden by the flags.
+fn dqn_hyperparameters(args: &DqnArgs, case: &Case) -> Hyperparameters {
+    let mut h = Hyperparameters::paper(&args.case, case);
+    if let Some(hidden) = &args.hidden {
+        h.hidden.clone_from(hidden);
+    }
+    h.seed = args.seed.unwrap_or(h.seed);
+    h.learning_rate = args.learning_rate.unwrap_or(h.learning_rate);
+    h.minibatch = args.minibatch.unwrap_or(h.minibatch);
+    h.gd_steps = args.gd_steps.unwrap_or(h.gd_steps);
+    h.transitions = args.transitions.unwrap_or(h.transitions);
+    h.memory = args.memory.unwrap_or(h.memory);
+    h.target_sync = args.target_sync.unwrap_or(h.target_sync);
+    h.epsilon_decay = args.epsilon_decay.unwrap_or(h.epsilon_decay);
+    h.epsilon_floor = args.epsilon_floor.unwrap_or(h.epsilon_floor);
+    h
+}
+
+fn run_dqn(args: DqnArgs) -> Result<()> {
+    let case = case_by_name(&args.case)?;
+    let mut trainer = match &args.resume {
+        Some(dir) => {
+            let overridden = args.seed.is_some()
+                || args.learning_rate.is_some()
+                || args.minibatch.is_some()
+                || args.gd_steps.is_some()
+                || args.transitions.is_some()
+                || args.memory.is_some()
+                || args.target_sync.is_some()
+                || args.epsilon_decay.is_some()
+                || args.epsilon_floor.is_some();
+            if overridden {
+                bail!("--resume continues with the checkpoint's hyperparameters; drop the others");
+            }
+            let trainer = Trainer::load(dir)?;
+            if trainer.case_name() != args.case {
+                bail!(
+                    "{} holds a run on {}, not {}",
+                    dir.display(),
+                    trainer.case_name(),
+                    args.case
+                );
+            }
+            trainer
+        }
+        None => Trainer::new(&args.case, &case, dqn_hyperparameters(&args, &case))?,
+    };
+    let checkpoint_dir = args.checkpoint_dir.clone().or_else(|| args.resume.clone());
+    let out_i8 = args.out_i8.clone().unwrap_or_else(|| {
+        let stem = args
+            .out
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned());
+        args.out.with_file_name(format!(
+            "{}-i8.plume",
+            stem.unwrap_or_else(|| "policy".into())
+        ))
+    });
+    let log_path = args
+        .log
+        .clone()
+        .unwrap_or_else(|| args.out.with_extension("csv"));
+    let plot_path = args
+        .plot
+        .clone()
+        .unwrap_or_else(|| args.out.with_extension("png"));
+    let evaluator = FileEvaluator {
+        case_name: args.case.clone(),
+        case,
+        episodes: args.eval_episodes,
+        seed: args.eval_seed,
+        threads: args.threads,
+    };
+    let tables = plume_trainer::policies::Tables::<f64>::new(&case)?;
+    let look = Lookahead::new(case, tables.likelihood()?);
+    let schedule = Schedule {
+        iterations: args.iterations,
+        eval_every: args.eval_every,
+        progress: !args.quiet,
+    };
+    let pool = {
+        let mut builder = rayon::ThreadPoolBuilder::new();
+        if let Some(n) = args.threads {
+            builder = builder.num_threads(n);
+        }
+        builder.build()?
+    };
+    let start = std::time::Instant::now();
+    pool.install(|| {
+        dqn::train::train(&mut trainer, &look, &evaluator, &schedule, |t, improved| {
+            // The best network and the run so far are on disk at every evaluation, so an
+            // interrupted run loses at most `eval_every` iterations.
+            if improved && let Some(best) = t.best() {
+                let bytes = Trainer::policy_file(&best.net, &case, WeightType::F32)?;
+                write_file_atomic(&args.out, &bytes)?;
+            }
+            if let Some(dir) = &checkpoint_dir {
+                t.save(dir)?;
+            }
+            dqn::train::write_log(&log_path, t.records())
+        })
+    })?;
+    dqn::train::plot_curve(
+        &plot_path,
+        &args.case,
+        trainer.records(),
+        args.eval_episodes,
+    )
+    .with_context(|| format!("writing {}", plot_path.display()))?;
+    let Some(best) = trainer.best() else {
+        bail!("no network was evaluated; nothing written");
+    };
+    let f32_bytes = Trainer::policy_file(&best.net, &case, WeightType::F32)?;
+    write_file_atomic(&args.out, &f32_bytes)?;
+    let i8_bytes = Trainer::policy_file(&best.net, &case, WeightType::I8)?;
+    let i8_eval = pool.install(|| evaluator.evaluate(&i8_bytes, "dqn i8"))?;
+    write_file_atomic(&out_i8, &i8_bytes)?;
+    let training_s = trainer.records().last().map_or(0.0, |r| r.elapsed_s);
+    let summary = serde_json::json!({
+        "case": args.case,
+        "widths": best.net.widths(),
+        "parameters": best.net.parameters(),
+        "hyperparameters": trainer.hyperparameters(),
+        "iterations": trainer.iteration(),
+        "best_iteration": best.iteration,
+        "training_s": training_s,
+        "eval_episodes": args.eval_episodes,
+        "eval_seed": args.eval_seed,
+        "f32": {"file": args.out, "bytes": f32_bytes.len(), "evaluation": best.evaluation},
+        "i8": {"file": out_i8, "bytes": i8_bytes.len(), "evaluation": i8_eval},
+    });
+    let summary_path = args.out.with_extension("json");
+    write_file(&summary_path, format!("{summary:#}\n").as_bytes())?;
+    eprintln!(
+        "{} iterations ({:.0} s of training, {:.0} s this session); best at iteration {}",
+        trainer.iteration(),
+        training_s,
+        start.elapsed().as_secs_f64(),
+        best.iteration
+    );
+    for (name, bytes, e) in [
+        ("f32", f32_bytes.len(), best.evaluation),
+        ("i8", i8_bytes.len(), i8_eval),
+    ] {
+        eprintln!(
+            "{name}: {} parameters, {bytes} bytes, Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
+            best.net.parameters(),
+            e.mean_t,
+            e.mean_t_stderr,
+            e.p_fail,
+            args.eval_episodes,
+            args.eval_seed
+        );
+    }
+    eprintln!(
+        "wrote {}, {}, {}, {}, {}",
+        args.out.display(),
+        out_i8.display(),
+        summary_path.display(),
         log_path.display(),
         plot_path.display()
     );

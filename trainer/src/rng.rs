@@ -16,6 +16,8 @@ pub enum Stream {
     Policy = 2,
     /// A solver's exploration while it collects data (random moves, which beliefs to keep).
     Exploration = 3,
+    /// A learner's own draws: initial weights, minibatches.
+    Training = 4,
 }
 
 /// SplitMix64 finaliser: a bijective mix that decorrelates nearby seeds.

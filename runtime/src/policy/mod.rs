@@ -120,7 +120,7 @@ pub fn first_minimum<T: Real>(scores: &ActionScores<T>) -> Result<Action, Policy
 
 /// The first action whose score is within `tolerance · max(1, |best|)` of the best (the
 /// lowest, or the highest if `maximise`); scores are finite.
-pub(crate) fn first_within(scores: &[f64; 4], tolerance: f64, maximise: bool) -> Action {
+pub fn first_within(scores: &[f64; 4], tolerance: f64, maximise: bool) -> Action {
     let sign = if maximise { -1.0 } else { 1.0 };
     let best = scores
         .iter()

@@ -150,7 +150,7 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
     pub fn q_values(&mut self, belief: &Belief<'_, T>) -> Result<[f64; 4], PolicyError> {
         check_grid(belief, &self.lik)?;
         let grid = belief.grid();
-        let (cells, ny) = (grid.cells(), usize::from(grid.ny()));
+        let cells = grid.cells();
         let hit_values = self.lik.hit_values();
         let group = self.net.symmetry();
         let agents = Action::ALL.map(|a| grid.step_or_stay(belief.agent(), a));
@@ -158,7 +158,6 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
         let mut slot_cells = [Cell::default(); MAX_SLOTS];
         let (lik, net) = (self.lik, self.net);
         let mut buffers = self.buffers(4 * hit_values, group.copies());
-        let p = belief.probabilities();
         for (a, &cell) in agents.iter().enumerate() {
             let joint = belief.joint_probabilities(&lik, cell)?;
             for h in 0..hit_values {
@@ -166,15 +165,8 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
                 probability[a][h] = floored;
                 let slot = a * hit_values + h;
                 slot_cells[slot] = cell;
-                let inverse = 1.0 / floored;
                 let x = &mut buffers.inputs[slot * cells..(slot + 1) * cells];
-                for sx in 0..grid.nx() {
-                    let row = lik.row(h, cell, sx);
-                    let at = usize::from(sx) * ny;
-                    for ((x, &b), &l) in x[at..at + ny].iter_mut().zip(&p[at..at + ny]).zip(row) {
-                        *x = ((b * l).to_f64() * inverse) as f32;
-                    }
-                }
+                belief.write_scaled_successor(&lik, cell, h, 1.0 / floored, x)?;
             }
         }
         let slots = 4 * hit_values;

@@ -5,6 +5,7 @@
 //! precision, seed and episode count — never on the number of threads.
 
 pub mod episode;
+pub mod selection;
 pub mod stats;
 
 use std::time::Instant;

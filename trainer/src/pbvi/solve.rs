@@ -20,12 +20,9 @@ use super::alpha_set::AlphaSet;
 use super::beliefs::{BeliefSet, Collection, collect};
 use super::model::RelativeModel;
 use super::perseus::{StageStats, ValueFunction, stage};
-use crate::eval::{self, EvalConfig, Mode, Precision};
+use crate::eval::selection::FileEvaluator;
+pub use crate::eval::selection::{ACCEPTABLE_P_FAIL, Evaluation};
 use crate::plot::{Series, learning_curve};
-use crate::policies::{LoadedFile, PolicySpec};
-
-/// A policy whose failure probability is at most this is judged on its Mean T alone.
-pub const ACCEPTABLE_P_FAIL: f64 = 1e-3;
 
 /// What to solve and how.
 #[derive(Clone, Debug)]
@@ -78,30 +75,6 @@ impl PerseusConfig<'_> {
             self.collection.keep
         );
         Ok(())
-    }
-}
-
-/// An evaluation of a stage's policy.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Evaluation {
-    /// Mean search time, conditional on success.
-    pub mean_t: f64,
-    /// Its standard error.
-    pub mean_t_stderr: f64,
-    /// Probability of never finding the source.
-    pub p_fail: f64,
-}
-
-impl Evaluation {
-    /// Whether this is better than `other`: fewer failures while either fails too often,
-    /// otherwise a shorter Mean T.
-    pub fn better_than(&self, other: &Evaluation) -> bool {
-        if self.p_fail > ACCEPTABLE_P_FAIL || other.p_fail > ACCEPTABLE_P_FAIL {
-            self.p_fail < other.p_fail
-                || (self.p_fail == other.p_fail && self.mean_t < other.mean_t)
-        } else {
-            self.mean_t < other.mean_t
-        }
     }
 }
 
@@ -171,24 +144,14 @@ impl Evaluator {
     /// from its policy file.
     pub fn evaluate(&self, set: &AlphaSet, name: &str) -> Result<Evaluation> {
         let bytes = set.to_file(&self.case, self.lookahead)?;
-        let loaded = LoadedFile::new(&bytes, name.to_string(), &self.case)?;
-        let report = eval::evaluate(&EvalConfig {
+        FileEvaluator {
             case_name: self.case_name.clone(),
             case: self.case,
-            policy: PolicySpec::File(&loaded),
-            compare: None,
             episodes: self.episodes,
             seed: self.seed,
-            mode: Mode::Marginal,
-            precision: Precision::F64,
             threads: self.threads,
-            progress: false,
-        })?;
-        Ok(Evaluation {
-            mean_t: report.summary.mean_t,
-            mean_t_stderr: report.summary.mean_t_stderr,
-            p_fail: report.summary.p_fail,
-        })
+        }
+        .evaluate(&bytes, name)
     }
 }
 

@@ -1,0 +1,671 @@
+//! Model-based DQN (the paper's Algorithm 1), resumable bit for bit.
+//!
+//! Each iteration:
+//! 1. **Experience.** Two fixed streams of searches each add half of `transitions` beliefs to a
+//!    replay memory of `memory` beliefs (oldest out first). A search follows the current
+//!    network's lookahead with probability `1 - ε`, `ε = max(ε0 · exp(-it / decay), ε_floor)`,
+//!    and a uniform random move otherwise. Before every step the whole environment is turned by
+//!    a random element of the case's symmetry group. Searches are simulated on the belief MDP:
+//!    the source is found with probability `b(a')`, otherwise `h` hits are drawn from `P(h)`
+//!    and the belief is updated by the runtime.
+//! 2. **Learning.** `gd_steps` Adam steps on the mean squared error between `V(b)` and
+//!    `y(b) = min_m 1 + Σ_h P(m, h) V⁻(b'_{m,h})` ([`super::lookahead`]) over minibatches drawn
+//!    from the memory without replacement; `V⁻` is the target network, synced every
+//!    `target_sync` iterations.
+//!
+//! Every random draw comes from a stream seeded by `(seed, iteration, purpose)`, and work is
+//! split into parts that do not depend on the number of threads (two experience streams, two
+//! halves of each minibatch, whose gradients are added in a fixed order), so a run is
+//! reproducible for a seed whatever the threads, and a run resumed from a checkpoint continues
+//! exactly as if it had never stopped.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail, ensure};
+use indicatif::{ProgressBar, ProgressStyle};
+use plume_runtime::case::{Case, Preset};
+use plume_runtime::grid::{Action, Symmetry};
+use plume_runtime::prior::{InitialHits, initial_belief};
+use rand_core::RngCore;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::lookahead::{Lookahead, Scratch, State, best_move};
+use super::mlp::{Activations, Adam, Mlp};
+use crate::eval::selection::{Evaluation, FileEvaluator};
+use crate::io::policy_file::{default_symmetry, write_network};
+use crate::rng::{Stream, pick, stream, uniform};
+use plume_runtime::belief::Belief;
+use plume_runtime::file::WeightType;
+
+/// Independent streams of searches that generate experience.
+const ENV_STREAMS: usize = 2;
+/// Parts each minibatch is split into (one per core of the machines this is made for).
+const PARTS: usize = 2;
+/// The first bytes of a checkpoint, with its format version.
+const CHECKPOINT_MAGIC: &[u8; 8] = b"PLUMEDQ1";
+/// The checkpoint's file name inside its directory.
+pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
+
+/// What is trained and how; everything a checkpoint must agree on to be resumed.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Hyperparameters {
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// Adam's learning rate.
+    pub learning_rate: f32,
+    /// Minibatch size.
+    pub minibatch: usize,
+    /// Gradient steps per iteration.
+    pub gd_steps: usize,
+    /// New transitions (beliefs) per iteration.
+    pub transitions: usize,
+    /// Replay memory capacity, in beliefs.
+    pub memory: usize,
+    /// Copy the network to the target network every this many iterations.
+    pub target_sync: u64,
+    /// `ε` at iteration 0.
+    pub epsilon_init: f64,
+    /// The lowest `ε`.
+    pub epsilon_floor: f64,
+    /// Time scale of `ε`'s decay, in iterations.
+    pub epsilon_decay: f64,
+    /// The group whose random element turns the environment before each step.
+    pub symmetry: Symmetry,
+    /// Seed of every random draw.
+    pub seed: u64,
+}
+
+impl Hyperparameters {
+    /// The paper's values for case `case_name` (MODEL.md; Table 3 of the paper): 3 hidden
+    /// layers of 512 on `isotropic-small`, 1024 on the others; `ε` decay 10,000, 20,000 or
+    /// 40,000 iterations; learning rate 5e-4 on windy cases; memory 2,000 on `windy-rare`.
+    /// Custom cases get `isotropic-small`'s values.
+    pub fn paper(case_name: &str, case: &Case) -> Self {
+        let (width, decay, learning_rate, memory) = match Preset::from_name(case_name) {
+            Some(Preset::IsotropicSmall) | None => (512, 10_000.0, 1e-3, 1000),
+            Some(Preset::IsotropicLarge) => (1024, 20_000.0, 1e-3, 1000),
+            Some(Preset::WindyDetections) => (1024, 20_000.0, 5e-4, 1000),
+            Some(Preset::WindyRare) => (1024, 40_000.0, 5e-4, 2000),
+        };
+        Hyperparameters {
+            hidden: vec![width; 3],
+            learning_rate,
+            minibatch: 64,
+            gd_steps: 12,
+            transitions: 192,
+            memory,
+            target_sync: 1,
+            epsilon_init: 1.0,
+            epsilon_floor: 0.1,
+            epsilon_decay: decay,
+            symmetry: default_symmetry(case),
+            seed: 0,
+        }
+    }
+
+    /// Refuses values a run cannot train with.
+    pub fn validate(&self) -> Result<()> {
+        ensure!(
+            !self.hidden.is_empty() && !self.hidden.contains(&0),
+            "at least one hidden layer, all of positive width"
+        );
+        ensure!(
+            self.learning_rate > 0.0 && self.learning_rate.is_finite(),
+            "the learning rate must be positive"
+        );
+        ensure!(self.minibatch >= PARTS, "a minibatch of at least {PARTS}");
+        ensure!(
+            self.gd_steps >= 1,
+            "at least one gradient step per iteration"
+        );
+        ensure!(
+            self.transitions >= ENV_STREAMS,
+            "at least {ENV_STREAMS} transitions per iteration"
+        );
+        ensure!(
+            self.memory >= self.minibatch,
+            "the replay memory ({}) must hold a minibatch ({})",
+            self.memory,
+            self.minibatch
+        );
+        ensure!(
+            self.target_sync >= 1,
+            "target sync every 1 or more iterations"
+        );
+        ensure!(
+            (0.0..=1.0).contains(&self.epsilon_init) && (0.0..=1.0).contains(&self.epsilon_floor),
+            "epsilon values must be in [0, 1]"
+        );
+        ensure!(
+            self.epsilon_decay > 0.0,
+            "the epsilon decay must be positive"
+        );
+        Ok(())
+    }
+
+    /// `ε` at iteration `it`.
+    pub fn epsilon(&self, it: u64) -> f64 {
+        (self.epsilon_init * (-(it as f64) / self.epsilon_decay).exp()).max(self.epsilon_floor)
+    }
+}
+
+/// One iteration's line of the log.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Record {
+    /// Iterations done (1 after the first).
+    pub iteration: u64,
+    /// Mean minibatch loss over the iteration's gradient steps.
+    pub loss: f64,
+    /// `ε` of the iteration's experience.
+    pub epsilon: f64,
+    /// Searches completed so far by the experience streams.
+    pub episodes: u64,
+    /// Seconds of training so far (over every session of a resumed run).
+    pub elapsed_s: f64,
+    /// The network's evaluation after this iteration, if it was evaluated.
+    pub evaluation: Option<Evaluation>,
+}
+
+/// A search in progress in one experience stream.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Search {
+    /// The current belief; `None` once the search has ended.
+    state: Option<State>,
+    /// Steps taken.
+    steps: u32,
+}
+
+/// The best network evaluated so far.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Best {
+    /// Iterations done when it was evaluated.
+    pub iteration: u64,
+    /// The network.
+    pub net: Mlp,
+    /// Its evaluation.
+    pub evaluation: Evaluation,
+}
+
+/// A training run's whole state: what a checkpoint holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Trainer {
+    case_name: String,
+    hyper: Hyperparameters,
+    iteration: u64,
+    net: Mlp,
+    target: Mlp,
+    adam: Adam,
+    memory: Vec<State>,
+    /// Where the next belief goes once the memory is full.
+    memory_next: usize,
+    searches: Vec<Search>,
+    episodes: u64,
+    best: Option<Best>,
+    records: Vec<Record>,
+    elapsed_s: f64,
+}
+
+impl Trainer {
+    /// A new run: Glorot-initialised network (target equal to it), empty memory.
+    pub fn new(case_name: &str, case: &Case, hyper: Hyperparameters) -> Result<Self> {
+        hyper.validate()?;
+        if hyper.symmetry == Symmetry::D4 && case.grid().nx() != case.grid().ny() {
+            bail!("the square's symmetries do not map a non-square grid onto itself");
+        }
+        let mut widths = vec![case.grid().offsets()];
+        widths.extend_from_slice(&hyper.hidden);
+        widths.push(1);
+        let net = Mlp::glorot(&widths, &mut stream(hyper.seed, 0, Stream::Training))?;
+        Ok(Trainer {
+            case_name: case_name.to_string(),
+            iteration: 0,
+            target: net.clone(),
+            adam: Adam::new(net.parameters(), hyper.learning_rate),
+            net,
+            memory: Vec::with_capacity(hyper.memory),
+            memory_next: 0,
+            searches: vec![
+                Search {
+                    state: None,
+                    steps: 0
+                };
+                ENV_STREAMS
+            ],
+            episodes: 0,
+            best: None,
+            records: Vec::new(),
+            elapsed_s: 0.0,
+            hyper,
+        })
+    }
+
+    /// The case's name.
+    pub fn case_name(&self) -> &str {
+        &self.case_name
+    }
+
+    /// The hyperparameters.
+    pub fn hyperparameters(&self) -> &Hyperparameters {
+        &self.hyper
+    }
+
+    /// Iterations done.
+    pub fn iteration(&self) -> u64 {
+        self.iteration
+    }
+
+    /// The current network.
+    pub fn net(&self) -> &Mlp {
+        &self.net
+    }
+
+    /// The best evaluated network so far.
+    pub fn best(&self) -> Option<&Best> {
+        self.best.as_ref()
+    }
+
+    /// Every iteration's record.
+    pub fn records(&self) -> &[Record] {
+        &self.records
+    }
+
+    /// One iteration of Algorithm 1; returns its record (also appended to the log).
+    pub fn iterate(&mut self, look: &Lookahead<'_>, clock: &Clock) -> Result<Record> {
+        let it = self.iteration;
+        let epsilon = self.hyper.epsilon(it);
+        let case = *look.case();
+        let (seed, group, transitions) =
+            (self.hyper.seed, self.hyper.symmetry, self.hyper.transitions);
+        let net = &self.net;
+        let generated: Vec<Result<(Vec<State>, u64)>> = self
+            .searches
+            .par_iter_mut()
+            .enumerate()
+            .map(|(s, search)| {
+                let count = transitions / ENV_STREAMS + usize::from(s < transitions % ENV_STREAMS);
+                let mut rng = stream(
+                    seed,
+                    it * ENV_STREAMS as u64 + s as u64,
+                    Stream::Exploration,
+                );
+                experience(search, net, look, &case, group, epsilon, count, &mut rng)
+            })
+            .collect();
+        for part in generated {
+            let (states, ended) = part?;
+            self.episodes += ended;
+            for state in states {
+                if self.memory.len() < self.hyper.memory {
+                    self.memory.push(state);
+                } else {
+                    self.memory[self.memory_next] = state;
+                    self.memory_next = (self.memory_next + 1) % self.hyper.memory;
+                }
+            }
+        }
+
+        let mut rng = stream(seed, it + 1, Stream::Training);
+        let mut loss = 0.0;
+        for _ in 0..self.hyper.gd_steps {
+            let batch = sample_indices(self.memory.len(), self.hyper.minibatch, &mut rng);
+            let part_len = batch.len().div_ceil(PARTS);
+            let (net, target, memory) = (&self.net, &self.target, &self.memory);
+            let parts: Vec<Result<(Vec<f32>, f64)>> = batch
+                .par_chunks(part_len)
+                .map(|indices| {
+                    let weight = indices.len() as f32 / batch.len() as f32;
+                    part_gradient(net, target, look, memory, indices, weight)
+                })
+                .collect();
+            let mut grad = vec![0.0f32; self.net.parameters()];
+            for part in parts {
+                let (g, part_loss) = part?;
+                for (a, b) in grad.iter_mut().zip(&g) {
+                    *a += b;
+                }
+                loss += part_loss;
+            }
+            self.adam.step(&mut self.net, &grad);
+        }
+        self.iteration += 1;
+        if self.iteration.is_multiple_of(self.hyper.target_sync) {
+            self.target.clone_from(&self.net);
+        }
+        let record = Record {
+            iteration: self.iteration,
+            loss: loss / self.hyper.gd_steps as f64,
+            epsilon,
+            episodes: self.episodes,
+            elapsed_s: self.elapsed_s + clock.seconds(),
+            evaluation: None,
+        };
+        self.records.push(record);
+        Ok(record)
+    }
+
+    /// The policy file of `net` for `case`, averaged over the case's default group at
+    /// decision time (as the paper evaluates its networks).
+    pub fn policy_file(net: &Mlp, case: &Case, weights: WeightType) -> Result<Vec<u8>> {
+        write_network(case, &net.to_network(default_symmetry(case)), weights)
+    }
+
+    /// Evaluates the current network with `evaluator`, records it on the last iteration's
+    /// line and keeps it if it is the best; returns the evaluation and whether it is the best.
+    pub fn evaluate(&mut self, evaluator: &FileEvaluator) -> Result<(Evaluation, bool)> {
+        let bytes = Self::policy_file(&self.net, &evaluator.case, WeightType::F32)?;
+        let e = evaluator.evaluate(&bytes, &format!("dqn iteration {}", self.iteration))?;
+        if let Some(last) = self.records.last_mut() {
+            last.evaluation = Some(e);
+        }
+        let improved = self
+            .best
+            .as_ref()
+            .is_none_or(|b| e.better_than(&b.evaluation));
+        if improved {
+            self.best = Some(Best {
+                iteration: self.iteration,
+                net: self.net.clone(),
+                evaluation: e,
+            });
+        }
+        Ok((e, improved))
+    }
+
+    /// Adds this session's training time to the run's total (before a checkpoint or the end).
+    pub fn close_session(&mut self, clock: &mut Clock) {
+        self.elapsed_s += clock.seconds();
+        *clock = Clock::start();
+    }
+
+    /// The checkpoint's bytes.
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        let mut bytes = CHECKPOINT_MAGIC.to_vec();
+        bytes.extend(postcard::to_allocvec(self).context("encoding the checkpoint")?);
+        Ok(bytes)
+    }
+
+    /// A run from a checkpoint's bytes.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+        let body = bytes
+            .strip_prefix(CHECKPOINT_MAGIC.as_slice())
+            .context("not a plume DQN checkpoint (or one of another format version)")?;
+        let trainer: Trainer =
+            postcard::from_bytes(body).context("the checkpoint is truncated or corrupt")?;
+        trainer.hyper.validate()?;
+        ensure!(
+            trainer.net.parameters() == trainer.target.parameters()
+                && trainer.memory.len() <= trainer.hyper.memory
+                && trainer.searches.len() == ENV_STREAMS,
+            "the checkpoint is inconsistent"
+        );
+        Ok(trainer)
+    }
+
+    /// Writes the checkpoint to `dir/checkpoint.bin`, atomically.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let path = dir.join(CHECKPOINT_FILE);
+        let tmp = dir.join(format!("{CHECKPOINT_FILE}.tmp"));
+        std::fs::write(&tmp, self.to_bytes()?)
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))
+    }
+
+    /// The run saved in `dir`.
+    pub fn load(dir: &Path) -> Result<Self> {
+        let path = dir.join(CHECKPOINT_FILE);
+        let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        Self::from_bytes(&bytes).with_context(|| format!("loading {}", path.display()))
+    }
+}
+
+/// Wall-clock time of a training session.
+#[derive(Clone, Copy, Debug)]
+pub struct Clock(Instant);
+
+impl Clock {
+    /// Starts now.
+    pub fn start() -> Self {
+        Clock(Instant::now())
+    }
+
+    /// Seconds since the start.
+    pub fn seconds(&self) -> f64 {
+        self.0.elapsed().as_secs_f64()
+    }
+}
+
+/// `count` distinct indices below `len` (all of them if fewer), by a partial Fisher-Yates.
+fn sample_indices(len: usize, count: usize, rng: &mut impl RngCore) -> Vec<usize> {
+    let mut all: Vec<usize> = (0..len).collect();
+    let count = count.min(len);
+    for i in 0..count {
+        let j = i + (rng.next_u64() % (len - i) as u64) as usize;
+        all.swap(i, j);
+    }
+    all.truncate(count);
+    all
+}
+
+/// Steps one stream's search `count` times; returns the beliefs it stood on (after the
+/// symmetry of each step) and how many searches ended.
+#[allow(clippy::too_many_arguments)]
+fn experience(
+    search: &mut Search,
+    net: &Mlp,
+    look: &Lookahead<'_>,
+    case: &Case,
+    group: Symmetry,
+    epsilon: f64,
+    count: usize,
+    rng: &mut impl RngCore,
+) -> Result<(Vec<State>, u64)> {
+    let grid = case.grid();
+    let lik = look.likelihood();
+    let initial = InitialHits::of(case);
+    let (slots, n) = (look.slots(), look.input_len());
+    let mut x = vec![0.0f32; slots * n];
+    let mut p = vec![0.0f64; slots];
+    let mut acts = Activations::default();
+    let mut scratch = Scratch::default();
+    let mut visited = Vec::with_capacity(count);
+    let mut ended = 0;
+    for _ in 0..count {
+        let state = match search.state.take() {
+            Some(state) => state,
+            None => {
+                let h0 = initial.sample(uniform(rng));
+                let mut storage = vec![0.0f64; grid.cells()];
+                let b0 = initial_belief(case, lik, h0, &mut storage)
+                    .map_err(|e| anyhow::anyhow!("initial belief: {e}"))?;
+                search.steps = 0;
+                State {
+                    agent: b0.agent(),
+                    probs: storage,
+                }
+            }
+        };
+        let k = (rng.next_u64() % group.copies() as u64) as usize;
+        let state = state.transformed(grid, group, k);
+        let m = if uniform(rng) < epsilon {
+            (rng.next_u64() % 4) as usize
+        } else {
+            look.write_successors(&state, &mut x, &mut p, &mut scratch)?;
+            let v = net.forward(&x, slots, &mut acts);
+            best_move(&look.q_values(&p, v))
+        };
+        let cell = grid.step_or_stay(state.agent, Action::ALL[m]);
+        let mut probs = state.probs.clone();
+        visited.push(state);
+        let agent = visited.last().expect("just pushed").agent;
+        let mut belief = Belief::from_storage_checked(grid, agent, &mut probs)
+            .map_err(|e| anyhow::anyhow!("experience: {e}"))?;
+        let joint = belief
+            .joint_probabilities(lik, cell)
+            .map_err(|e| anyhow::anyhow!("experience: {e}"))?;
+        let outcomes =
+            std::iter::once(belief.p_end(cell)).chain(joint[..case.hit_values()].iter().copied());
+        let outcome = pick(outcomes, uniform(rng));
+        search.steps += 1;
+        if outcome == 0 || search.steps >= case.t_max() {
+            ended += 1;
+            continue;
+        }
+        belief
+            .observe(lik, cell, outcome - 1)
+            .map_err(|e| anyhow::anyhow!("experience: {e}"))?;
+        search.state = Some(State { probs, agent: cell });
+    }
+    Ok((visited, ended))
+}
+
+/// The gradient (scaled by `weight`) and summed squared error of one part of a minibatch.
+fn part_gradient(
+    net: &Mlp,
+    target: &Mlp,
+    look: &Lookahead<'_>,
+    memory: &[State],
+    indices: &[usize],
+    weight: f32,
+) -> Result<(Vec<f32>, f64)> {
+    let (slots, n) = (look.slots(), look.input_len());
+    let mut x = vec![0.0f32; indices.len() * slots * n];
+    let mut p = vec![0.0f64; indices.len() * slots];
+    let mut scratch = Scratch::default();
+    for (k, &i) in indices.iter().enumerate() {
+        look.write_successors(
+            &memory[i],
+            &mut x[k * slots * n..(k + 1) * slots * n],
+            &mut p[k * slots..(k + 1) * slots],
+            &mut scratch,
+        )?;
+    }
+    let mut acts = Activations::default();
+    let v = target.forward(&x, indices.len() * slots, &mut acts);
+    let targets: Vec<f32> = (0..indices.len())
+        .map(|k| {
+            let q = look.q_values(
+                &p[k * slots..(k + 1) * slots],
+                &v[k * slots..(k + 1) * slots],
+            );
+            q.iter().copied().fold(f64::INFINITY, f64::min) as f32
+        })
+        .collect();
+    let inputs = &mut x[..indices.len() * n];
+    for (k, &i) in indices.iter().enumerate() {
+        look.write_input(&memory[i], &mut inputs[k * n..(k + 1) * n]);
+    }
+    let mut grad = vec![0.0f32; net.parameters()];
+    let squared = net.mse_gradient(inputs, &targets, weight, &mut acts, &mut grad);
+    // The part's mean, weighted by its share: the parts add up to the minibatch's mean.
+    Ok((grad, squared * f64::from(weight)))
+}
+
+/// A training run's settings besides the hyperparameters.
+#[derive(Clone, Debug)]
+pub struct Schedule {
+    /// Train until this many iterations are done.
+    pub iterations: u64,
+    /// Evaluate (and checkpoint) every this many iterations, and after the last.
+    pub eval_every: u64,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// Trains `trainer` to `schedule.iterations`, evaluating with `evaluator`; `on_eval` sees the
+/// trainer after every evaluation and whether its network is the best so far (to write the
+/// best policy and a checkpoint as the run goes).
+pub fn train(
+    trainer: &mut Trainer,
+    look: &Lookahead<'_>,
+    evaluator: &FileEvaluator,
+    schedule: &Schedule,
+    mut on_eval: impl FnMut(&Trainer, bool) -> Result<()>,
+) -> Result<()> {
+    let mut clock = Clock::start();
+    let bar = if schedule.progress {
+        let bar = ProgressBar::new(schedule.iterations);
+        bar.set_style(
+            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] it {pos}/{len} {msg}")
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar.set_position(trainer.iteration());
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let mut last_eval = String::from("-");
+    while trainer.iteration() < schedule.iterations {
+        let record = trainer.iterate(look, &clock)?;
+        let done = trainer.iteration() == schedule.iterations;
+        if trainer
+            .iteration()
+            .is_multiple_of(schedule.eval_every.max(1))
+            || done
+        {
+            let (e, improved) = trainer.evaluate(evaluator)?;
+            last_eval = format!("{:.3} (P(fail) {:.1e})", e.mean_t, e.p_fail);
+            trainer.close_session(&mut clock);
+            on_eval(trainer, improved)?;
+        }
+        bar.set_position(trainer.iteration());
+        bar.set_message(format!(
+            "loss {:.4} eps {:.3} Mean T {last_eval}",
+            record.loss, record.epsilon
+        ));
+    }
+    bar.finish_and_clear();
+    Ok(())
+}
+
+/// Writes every record as CSV: `iteration,loss,epsilon,episodes,elapsed_s,mean_t,
+/// mean_t_stderr,p_fail` (the last three empty where the network was not evaluated).
+pub fn write_log(path: &Path, records: &[Record]) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+    );
+    writeln!(
+        out,
+        "iteration,loss,epsilon,episodes,elapsed_s,mean_t,mean_t_stderr,p_fail"
+    )?;
+    for r in records {
+        write!(
+            out,
+            "{},{:.6e},{:.6},{},{:.2}",
+            r.iteration, r.loss, r.epsilon, r.episodes, r.elapsed_s
+        )?;
+        match r.evaluation {
+            Some(e) => writeln!(
+                out,
+                ",{:.4},{:.4},{:.3e}",
+                e.mean_t, e.mean_t_stderr, e.p_fail
+            )?,
+            None => writeln!(out, ",,,")?,
+        }
+    }
+    out.flush()
+        .with_context(|| format!("writing {}", path.display()))
+}
+
+/// The learning curve: evaluated Mean T against iterations.
+pub fn plot_curve(path: &Path, case_name: &str, records: &[Record], episodes: u64) -> Result<()> {
+    let points: Vec<(f64, f64)> = records
+        .iter()
+        .filter_map(|r| r.evaluation.map(|e| (r.iteration as f64, e.mean_t)))
+        .collect();
+    let label = format!("Mean T, {episodes} episodes (marginal, fixed seed)");
+    crate::plot::learning_curve(
+        path,
+        &format!("DQN on {case_name}"),
+        "iteration",
+        "Mean T (steps)",
+        &[crate::plot::Series {
+            label: &label,
+            points: &points,
+        }],
+    )
+}
