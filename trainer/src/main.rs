@@ -53,9 +53,36 @@ enum Command {
     /// Compute a policy with a solver.
     #[command(subcommand)]
     Train(Box<TrainCommand>),
+    /// Measure how fast things run on this machine (prints figures).
+    #[command(subcommand)]
+    Bench(BenchCommand),
     /// Shrink an alpha-vector policy file to a vector budget (greedy coverage of beliefs its
     /// own searches visit).
     Prune(PruneArgs),
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// DQN training speed (GD steps/s, transitions/s, s/iteration) per network size, with
+    /// epsilon at its floor, against a plain gemm product measured in the same process.
+    Train(BenchTrainArgs),
+}
+
+#[derive(Args)]
+struct BenchTrainArgs {
+    /// Case (as for `eval`).
+    #[arg(long, default_value = "isotropic-small")]
+    case: String,
+    /// Hidden widths of a network to time (repeatable; default: the paper's 512,512,512 and
+    /// the compact 64,64).
+    #[arg(long = "hidden", value_parser = parse_widths)]
+    hidden: Vec<Widths>,
+    /// Iterations timed per network.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    iterations: u64,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    threads: Option<usize>,
 }
 
 #[derive(Subcommand)]
@@ -442,6 +469,7 @@ fn main() -> Result<()> {
         Command::Import(ImportCommand::Sarsop(args)) => run_import_sarsop(args),
         Command::Export(ExportCommand::Pomdp(args)) => run_export_pomdp(args),
         Command::Inspect(args) => run_inspect(args),
+        Command::Bench(BenchCommand::Train(args)) => run_bench_train(args),
         Command::Train(train) => match *train {
             TrainCommand::Perseus(args) => run_perseus(args),
             TrainCommand::Dqn(args) => run_dqn(args),
@@ -691,6 +719,66 @@ fn run_perseus(args: PerseusArgs) -> Result<()> {
         log_path.display(),
         plot_path.display()
     );
+    Ok(())
+}
+
+/// Layer widths written `512,512,512`.
+#[derive(Clone, Debug)]
+struct Widths(Vec<usize>);
+
+fn parse_widths(s: &str) -> Result<Widths, String> {
+    s.split(',')
+        .map(|w| w.trim().parse::<usize>().map_err(|e| format!("{w:?}: {e}")))
+        .collect::<Result<Vec<_>, _>>()
+        .map(Widths)
+}
+
+fn run_bench_train(args: BenchTrainArgs) -> Result<()> {
+    let case = case_by_name(&args.case)?;
+    let tables = plume_trainer::policies::Tables::<f64>::new(&case)?;
+    let look = Lookahead::new(case, tables.likelihood()?);
+    let sizes = if args.hidden.is_empty() {
+        vec![vec![512, 512, 512], vec![64, 64]]
+    } else {
+        args.hidden.iter().map(|w| w.0.clone()).collect()
+    };
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(n) = args.threads {
+        builder = builder.num_threads(n);
+    }
+    let pool = builder.build()?;
+    let hidden = Hyperparameters::paper(&args.case, &case).hidden[0];
+    let rows = 64 * look.slots();
+    let baseline = dqn::bench::gemm_baseline(rows, look.input_len(), hidden, 5);
+    println!(
+        "case {}, {} thread(s); baseline: one-thread gemm ({rows}x{}) . ({}x{hidden}) at {baseline:.1} GFLOP/s",
+        args.case,
+        pool.current_num_threads(),
+        look.input_len(),
+        look.input_len()
+    );
+    println!(
+        "{:<16} {:>10} {:>10} {:>10} {:>14} {:>9} {:>12}",
+        "hidden", "params", "s/iter", "GD steps/s", "transitions/s", "GFLOP/s", "x baseline"
+    );
+    for hidden in &sizes {
+        let s = pool
+            .install(|| dqn::bench::measure(&args.case, &case, &look, hidden, args.iterations))?;
+        let name = hidden
+            .iter()
+            .map(|w| w.to_string())
+            .collect::<Vec<_>>()
+            .join(",");
+        println!(
+            "{name:<16} {:>10} {:>10.4} {:>10.1} {:>14.0} {:>9.1} {:>12.2}",
+            s.parameters,
+            s.s_per_iteration,
+            s.gd_steps_per_s,
+            s.transitions_per_s,
+            s.gflops,
+            s.gflops / baseline
+        );
+    }
     Ok(())
 }
 

@@ -407,3 +407,116 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("is not an alpha-vector policy"));
 }
+
+#[test]
+fn dqn_train_resume_and_export_through_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("net.plume");
+    let ck = dir.path().join("ck");
+    let common = [
+        "train",
+        "dqn",
+        "--case",
+        "isotropic-7x7",
+        "--eval-every",
+        "10",
+        "--eval-episodes",
+        "100",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let first: Vec<&str> = common
+        .iter()
+        .copied()
+        .chain([
+            "--hidden",
+            "16,16",
+            "--iterations",
+            "10",
+            "--checkpoint-dir",
+            ck.to_str().unwrap(),
+        ])
+        .collect();
+    let run = plume_ok(&first);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("f32: 3009 parameters"), "{stderr}");
+    assert!(ck.join("checkpoint.bin").exists());
+
+    // Resuming continues the same run to 20 iterations; hyperparameter flags are refused.
+    let refused = plume(
+        &common
+            .iter()
+            .copied()
+            .chain(["--resume", ck.to_str().unwrap(), "--seed", "4"])
+            .collect::<Vec<_>>(),
+    );
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("checkpoint's hyperparameters"));
+    let resumed: Vec<&str> = common
+        .iter()
+        .copied()
+        .chain(["--resume", ck.to_str().unwrap(), "--iterations", "20"])
+        .collect();
+    plume_ok(&resumed);
+    let log = std::fs::read_to_string(out.with_extension("csv")).unwrap();
+    assert_eq!(log.lines().count(), 21, "{log}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["iterations"], 20);
+    assert!(summary["i8"]["bytes"].as_u64().unwrap() < summary["f32"]["bytes"].as_u64().unwrap());
+
+    // Both files load and evaluate; inspect reports the network.
+    let i8_file = dir.path().join("net-i8.plume");
+    for file in [&out, &i8_file] {
+        let eval = plume_ok(&[
+            "eval",
+            "--case",
+            "isotropic-7x7",
+            "--policy-file",
+            file.to_str().unwrap(),
+            "--episodes",
+            "50",
+            "--json",
+        ]);
+        let report: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+        assert!(report["mean_t"].as_f64().unwrap() > 0.0);
+    }
+    let inspect = plume_ok(&["inspect", i8_file.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&inspect.stdout).contains("i8"));
+
+    // A damaged checkpoint is a clear error.
+    let bytes = std::fs::read(ck.join("checkpoint.bin")).unwrap();
+    std::fs::write(ck.join("checkpoint.bin"), &bytes[..bytes.len() / 3]).unwrap();
+    let broken = plume(&resumed);
+    assert!(!broken.status.success());
+    assert!(
+        String::from_utf8_lossy(&broken.stderr).contains("truncated or corrupt"),
+        "{}",
+        String::from_utf8_lossy(&broken.stderr)
+    );
+}
+
+#[test]
+fn bench_train_prints_figures() {
+    let out = plume_ok(&[
+        "bench",
+        "train",
+        "--case",
+        "isotropic-7x7",
+        "--hidden",
+        "16,16",
+        "--iterations",
+        "2",
+        "--threads",
+        "1",
+    ]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("GD steps/s") && text.contains("baseline"),
+        "{text}"
+    );
+    let row = text.lines().find(|l| l.starts_with("16,16")).expect(&text);
+    assert_eq!(row.split_whitespace().count(), 7, "{row}");
+}

@@ -164,6 +164,10 @@ pub struct Record {
     pub episodes: u64,
     /// Seconds of training so far (over every session of a resumed run).
     pub elapsed_s: f64,
+    /// Seconds this iteration spent generating experience.
+    pub experience_s: f64,
+    /// Seconds this iteration spent on gradient steps.
+    pub learning_s: f64,
     /// The network's evaluation after this iteration, if it was evaluated.
     pub evaluation: Option<Evaluation>,
 }
@@ -274,6 +278,7 @@ impl Trainer {
     /// One iteration of Algorithm 1; returns its record (also appended to the log).
     pub fn iterate(&mut self, look: &Lookahead<'_>, clock: &Clock) -> Result<Record> {
         let it = self.iteration;
+        let phase = Instant::now();
         let epsilon = self.hyper.epsilon(it);
         let case = *look.case();
         let (seed, group, transitions) =
@@ -306,6 +311,8 @@ impl Trainer {
             }
         }
 
+        let experience_s = phase.elapsed().as_secs_f64();
+        let phase = Instant::now();
         let mut rng = stream(seed, it + 1, Stream::Training);
         let mut loss = 0.0;
         for _ in 0..self.hyper.gd_steps {
@@ -339,6 +346,8 @@ impl Trainer {
             epsilon,
             episodes: self.episodes,
             elapsed_s: self.elapsed_s + clock.seconds(),
+            experience_s,
+            learning_s: phase.elapsed().as_secs_f64(),
             evaluation: None,
         };
         self.records.push(record);

@@ -1,0 +1,142 @@
+//! The DQN trainer on the 7x7 test case: it learns, it resumes bit for bit, its result does not
+//! depend on the number of threads, and what it exports is what the runtime executes.
+
+use plume_runtime::belief::Belief;
+use plume_runtime::file::{PolicyFile, WeightType};
+use plume_runtime::grid::Symmetry;
+use plume_runtime::policy::ValueNetwork;
+use plume_runtime::prior::initial_belief;
+use plume_trainer::cases::{TINY_CASE, case_by_name};
+use plume_trainer::dqn::lookahead::{Lookahead, Scratch, State};
+use plume_trainer::dqn::mlp::Activations;
+use plume_trainer::dqn::train::{Clock, Hyperparameters, Trainer};
+use plume_trainer::io::policy_file::write_network;
+use plume_trainer::policies::Tables;
+
+/// Small and fast: a 32-32 network, half the paper's data per iteration.
+fn hyperparameters() -> Hyperparameters {
+    let case = case_by_name(TINY_CASE).unwrap();
+    let mut h = Hyperparameters::paper(TINY_CASE, &case);
+    h.hidden = vec![32, 32];
+    h.transitions = 96;
+    h.gd_steps = 6;
+    h.memory = 500;
+    h.seed = 3;
+    h
+}
+
+fn run(trainer: &mut Trainer, look: &Lookahead<'_>, iterations: u64) {
+    let clock = Clock::start();
+    for _ in 0..iterations {
+        trainer.iterate(look, &clock).unwrap();
+    }
+}
+
+fn pool(threads: usize) -> rayon::ThreadPool {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+}
+
+/// What must match between two runs: everything but wall-clock times.
+fn trajectory(t: &Trainer) -> (Vec<f32>, Vec<(u64, u64, u64)>) {
+    let records = t
+        .records()
+        .iter()
+        .map(|r| (r.iteration, r.loss.to_bits(), r.episodes))
+        .collect();
+    (t.net().params().to_vec(), records)
+}
+
+#[test]
+fn loss_falls_and_resume_is_bit_exact_whatever_the_threads() {
+    let case = case_by_name(TINY_CASE).unwrap();
+    let tables = Tables::<f64>::new(&case).unwrap();
+    let look = Lookahead::new(case, tables.likelihood().unwrap());
+
+    let mut straight = Trainer::new(TINY_CASE, &case, hyperparameters()).unwrap();
+    pool(2).install(|| run(&mut straight, &look, 120));
+    let losses: Vec<f64> = straight.records().iter().map(|r| r.loss).collect();
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let (first, last) = (mean(&losses[..10]), mean(&losses[110..]));
+    assert!(
+        last < 0.6 * first,
+        "the loss should fall: {first:.4} over the first 10 iterations, {last:.4} over the last"
+    );
+
+    // 70 iterations, a checkpoint through bytes, 50 more on one thread.
+    let mut resumed = Trainer::new(TINY_CASE, &case, hyperparameters()).unwrap();
+    pool(2).install(|| run(&mut resumed, &look, 70));
+    let bytes = resumed.to_bytes().unwrap();
+    let mut resumed = Trainer::from_bytes(&bytes).unwrap();
+    pool(1).install(|| run(&mut resumed, &look, 50));
+    assert_eq!(resumed.iteration(), 120);
+    assert_eq!(trajectory(&resumed), trajectory(&straight));
+}
+
+#[test]
+fn corrupt_checkpoints_are_refused() {
+    let case = case_by_name(TINY_CASE).unwrap();
+    let trainer = Trainer::new(TINY_CASE, &case, hyperparameters()).unwrap();
+    let bytes = trainer.to_bytes().unwrap();
+    let truncated = Trainer::from_bytes(&bytes[..bytes.len() / 2]).unwrap_err();
+    assert!(
+        format!("{truncated:#}").contains("truncated or corrupt"),
+        "{truncated:#}"
+    );
+    let foreign = Trainer::from_bytes(b"not a checkpoint").unwrap_err();
+    assert!(format!("{foreign:#}").contains("not a plume DQN checkpoint"));
+    assert!(Trainer::from_bytes(&bytes).is_ok());
+}
+
+#[test]
+fn exported_network_decides_as_trained() {
+    let case = case_by_name(TINY_CASE).unwrap();
+    let tables = Tables::<f64>::new(&case).unwrap();
+    let lik = tables.likelihood().unwrap();
+    let look = Lookahead::new(case, lik);
+    let mut trainer = Trainer::new(TINY_CASE, &case, hyperparameters()).unwrap();
+    pool(2).install(|| run(&mut trainer, &look, 30));
+    let net = trainer.net();
+
+    // A belief some steps into a search.
+    let mut storage = vec![0.0; case.grid().cells()];
+    let mut belief = initial_belief(&case, &lik, 1, &mut storage).unwrap();
+    let path = [(3u16, 2u16, 0usize), (3, 1, 1), (4, 1, 0)];
+    for &(x, y, h) in &path {
+        belief
+            .observe(&lik, plume_runtime::grid::Cell::new(x, y), h)
+            .unwrap();
+    }
+    let state = State {
+        probs: belief.probabilities().to_vec(),
+        agent: belief.agent(),
+    };
+    let (slots, n) = (look.slots(), look.input_len());
+    let mut x = vec![0.0f32; slots * n];
+    let mut p = vec![0.0; slots];
+    look.write_successors(&state, &mut x, &mut p, &mut Scratch::default())
+        .unwrap();
+    let trained_q = look.q_values(&p, net.forward(&x, slots, &mut Activations::default()));
+
+    for (weights, tolerance) in [(WeightType::F32, 1e-4), (WeightType::I8, 0.05)] {
+        let bytes = write_network(&case, &net.to_network(Symmetry::None), weights).unwrap();
+        let file = PolicyFile::parse(&bytes).unwrap();
+        let mut scratch = vec![0.0f32; ValueNetwork::<f64>::scratch_len(&file).unwrap()];
+        let mut policy = ValueNetwork::new(&file, lik, &mut scratch).unwrap();
+        let mut copy = state.probs.clone();
+        let view = Belief::from_storage_checked(case.grid(), state.agent, &mut copy).unwrap();
+        let runtime_q = policy.q_values(&view).unwrap();
+        for (a, b) in trained_q.iter().zip(&runtime_q) {
+            assert!(
+                (a - b).abs() <= tolerance * a.abs().max(1.0),
+                "{weights:?}: trainer Q {trained_q:?}, runtime Q {runtime_q:?}"
+            );
+        }
+    }
+    // The file the trainer writes averages over the square's group, as the paper evaluates.
+    let bytes = Trainer::policy_file(net, &case, WeightType::F32).unwrap();
+    let file = PolicyFile::parse(&bytes).unwrap();
+    assert_eq!(file.network().unwrap().symmetry(), Symmetry::D4);
+}
