@@ -8,7 +8,7 @@ use plume_runtime::policy::ValueNetwork;
 use plume_runtime::prior::initial_belief;
 use plume_trainer::cases::{TINY_CASE, case_by_name};
 use plume_trainer::dqn::lookahead::{Lookahead, Scratch, State};
-use plume_trainer::dqn::mlp::Activations;
+use plume_trainer::dqn::mlp::{Activations, Inputs};
 use plume_trainer::dqn::train::{Clock, Hyperparameters, Trainer};
 use plume_trainer::io::policy_file::write_network;
 use plume_trainer::policies::Tables;
@@ -113,12 +113,18 @@ fn exported_network_decides_as_trained() {
         probs: belief.probabilities().to_vec(),
         agent: belief.agent(),
     };
-    let (slots, n) = (look.slots(), look.input_len());
+    let (slots, n) = (look.slots(), look.window_len());
     let mut x = vec![0.0f32; slots * n];
+    let mut starts = vec![0; slots];
     let mut p = vec![0.0; slots];
-    look.write_successors(&state, &mut x, &mut p, &mut Scratch::default())
+    look.write_successors(&state, &mut x, &mut starts, &mut p, &mut Scratch::default())
         .unwrap();
-    let trained_q = look.q_values(&p, net.forward(&x, slots, &mut Activations::default()));
+    let inputs = Inputs {
+        values: &x,
+        width: n,
+        starts: &starts,
+    };
+    let trained_q = look.q_values(&p, net.forward(inputs, &mut Activations::default()));
 
     for (weights, tolerance) in [(WeightType::F32, 1e-4), (WeightType::I8, 0.05)] {
         let bytes = write_network(&case, &net.to_network(Symmetry::None), weights).unwrap();

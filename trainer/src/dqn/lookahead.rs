@@ -14,7 +14,8 @@
 //! `P` and `b'` come from the runtime (`Belief::joint_probabilities`,
 //! `Belief::write_scaled_successor`) with the runtime's floor of `1e-10` on `P`, so a network
 //! is trained on exactly the inputs it sees on a robot. Inputs are agent-centred,
-//! `(2nx-1)(2ny-1)` wide, entry `(nx-1 + sx-ax)(2ny-1) + (ny-1 + sy-ay)` (MODEL.md).
+//! `(2nx-1)(2ny-1)` wide, entry `(nx-1 + sx-ax)(2ny-1) + (ny-1 + sy-ay)` (MODEL.md), and are
+//! written as the window of `nx (2ny-1)` entries that the grid can fill ([`Inputs`]).
 
 use anyhow::{Result, anyhow};
 use plume_runtime::belief::{Belief, PROBABILITY_FLOOR};
@@ -23,6 +24,9 @@ use plume_runtime::grid::{Action, Cell, Grid, Symmetry};
 use plume_runtime::model::Likelihood;
 use plume_runtime::policy::{VALUE_TIE_TOLERANCE, first_within};
 use serde::{Deserialize, Serialize};
+
+#[cfg(doc)]
+use super::mlp::Inputs;
 
 /// A belief the trainer holds: probabilities over the grid cells (grid layout, `f64`) and the
 /// agent's cell.
@@ -92,29 +96,44 @@ impl<'t> Lookahead<'t> {
         self.case.grid().offsets()
     }
 
+    /// Width of the window of an input that a belief can fill: `nx` blocks of `2ny-1`
+    /// (see [`Inputs`]).
+    pub fn window_len(&self) -> usize {
+        let grid = self.case.grid();
+        usize::from(grid.nx()) * (2 * usize::from(grid.ny()) - 1)
+    }
+
+    /// Where the window of an agent at `agent` starts in the input.
+    pub fn window_start(&self, agent: Cell) -> usize {
+        let grid = self.case.grid();
+        (usize::from(grid.nx()) - 1 - usize::from(agent.x)) * (2 * usize::from(grid.ny()) - 1)
+    }
+
     /// Successors of one belief: 4 moves × hit values.
     pub fn slots(&self) -> usize {
         4 * self.case.hit_values()
     }
 
-    /// Writes the grid-layout values `grid_values`, seen from `agent`, as an agent-centred
-    /// input into `x` (which must be zero outside the window it writes).
-    fn scatter(&self, agent: Cell, grid_values: impl Iterator<Item = f32>, x: &mut [f32]) {
+    /// Writes the grid-layout values `grid_values`, seen from `agent`, into the window `x`;
+    /// returns the window's start.
+    fn scatter(&self, agent: Cell, grid_values: impl Iterator<Item = f32>, x: &mut [f32]) -> usize {
         let grid = self.case.grid();
-        let (nx, ny) = (usize::from(grid.nx()), usize::from(grid.ny()));
+        let ny = usize::from(grid.ny());
         let wy = 2 * ny - 1;
-        // Source (sx, sy) goes to row (nx-1 + sx - ax), column (ny-1 + sy - ay).
-        let origin = (nx - 1 - usize::from(agent.x)) * wy + (ny - 1 - usize::from(agent.y));
+        x.fill(0.0);
+        // Source (sx, sy) is at input (nx-1 + sx - ax)·wy + (ny-1 + sy - ay): window row sx.
+        let column = ny - 1 - usize::from(agent.y);
         for (i, v) in grid_values.enumerate() {
             let (sx, sy) = (i / ny, i % ny);
-            x[origin + sx * wy + sy] = v;
+            x[sx * wy + column + sy] = v;
         }
+        self.window_start(agent)
     }
 
-    /// The network input of `state` (its own value `V(b)`), into `x` (`input_len` wide).
-    pub fn write_input(&self, state: &State, x: &mut [f32]) {
-        x.fill(0.0);
-        self.scatter(state.agent, state.probs.iter().map(|&p| p as f32), x);
+    /// The network input of `state` (its own value `V(b)`) as a window (`window_len` wide)
+    /// into `x`; returns its start.
+    pub fn write_input(&self, state: &State, x: &mut [f32]) -> usize {
+        self.scatter(state.agent, state.probs.iter().map(|&p| p as f32), x)
     }
 
     /// The runtime's view of `state`, in `scratch`.
@@ -125,18 +144,19 @@ impl<'t> Lookahead<'t> {
             .map_err(|e| anyhow!("invalid belief: {e}"))
     }
 
-    /// The inputs of the `slots()` successors of `state` into `x` (`slots × input_len`, slot
-    /// `m · hit_values + h`) and their probabilities `P(m, h)` (floored) into `p`.
+    /// The inputs of the `slots()` successors of `state`: windows into `x`
+    /// (`slots × window_len`, slot `m · hit_values + h`), their starts into `starts` and their
+    /// probabilities `P(m, h)` (floored) into `p`.
     pub fn write_successors(
         &self,
         state: &State,
         x: &mut [f32],
+        starts: &mut [usize],
         p: &mut [f64],
         scratch: &mut Scratch,
     ) -> Result<()> {
-        let (input_len, hits) = (self.input_len(), self.case.hit_values());
+        let (window, hits) = (self.window_len(), self.case.hit_values());
         let grid = self.case.grid();
-        x.fill(0.0);
         scratch.grid.resize(grid.cells(), 0.0);
         let belief = self.belief(state, &mut scratch.belief)?;
         for (m, action) in Action::ALL.into_iter().enumerate() {
@@ -151,8 +171,8 @@ impl<'t> Lookahead<'t> {
                 belief
                     .write_scaled_successor(&self.lik, cell, h, 1.0 / floored, &mut scratch.grid)
                     .map_err(|e| anyhow!("lookahead: {e}"))?;
-                let row = &mut x[slot * input_len..(slot + 1) * input_len];
-                self.scatter(cell, scratch.grid.iter().copied(), row);
+                let row = &mut x[slot * window..(slot + 1) * window];
+                starts[slot] = self.scatter(cell, scratch.grid.iter().copied(), row);
             }
         }
         Ok(())
@@ -196,10 +216,11 @@ mod tests {
             probs: b0.probabilities().to_vec(),
             agent: b0.agent(),
         };
-        let (n, slots) = (look.input_len(), look.slots());
+        let (n, slots) = (look.window_len(), look.slots());
         let mut x = vec![0.0f32; slots * n];
+        let mut starts = vec![0; slots];
         let mut p = vec![0.0; slots];
-        look.write_successors(&state, &mut x, &mut p, &mut Scratch::default())
+        look.write_successors(&state, &mut x, &mut starts, &mut p, &mut Scratch::default())
             .unwrap();
         let hits = case.hit_values();
         for (m, action) in Action::ALL.into_iter().enumerate() {
@@ -214,13 +235,14 @@ mod tests {
                     Belief::from_storage_checked(case.grid(), state.agent, &mut copy).unwrap();
                 next.observe(&lik, cell, h).unwrap();
                 let mut expected = vec![0.0f32; n];
-                look.write_input(
+                let start = look.write_input(
                     &State {
                         probs: next.probabilities().to_vec(),
                         agent: cell,
                     },
                     &mut expected,
                 );
+                assert_eq!(starts[m * hits + h], start);
                 let row = &x[(m * hits + h) * n..(m * hits + h + 1) * n];
                 for (a, b) in row.iter().zip(&expected) {
                     assert!((a - b).abs() <= 1e-6, "{a} vs {b}");

@@ -21,6 +21,29 @@ use crate::linalg::{MatRef, matmul};
 use crate::rng::uniform;
 use plume_runtime::grid::Symmetry;
 
+/// A batch of network inputs, row `r` zero outside the `width` consecutive input positions
+/// that start at `starts[r]`; `values` holds each row's window (`rows × width`).
+///
+/// An agent-centred belief of a `nx × ny` grid fills `nx` of the `2nx - 1` blocks of its input,
+/// so the first layer needs only the kernel rows under that window: about half the work of the
+/// dense product, in one `gemm` per group of rows that share a window.
+#[derive(Clone, Copy, Debug)]
+pub struct Inputs<'a> {
+    /// Each row's window, row-major.
+    pub values: &'a [f32],
+    /// Width of a window.
+    pub width: usize,
+    /// Where each row's window starts in the full input.
+    pub starts: &'a [usize],
+}
+
+impl Inputs<'_> {
+    /// Rows in the batch.
+    pub fn rows(&self) -> usize {
+        self.starts.len()
+    }
+}
+
 /// Network shape and parameters.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Mlp {
@@ -107,37 +130,42 @@ impl Mlp {
         }
     }
 
-    /// Runs the network on `batch` rows of `inputs` (row-major, `widths[0]` wide) and returns
-    /// the outputs (`batch × widths[last]`), keeping every layer's activations in `acts`.
-    pub fn forward<'a>(
-        &self,
-        inputs: &[f32],
-        batch: usize,
-        acts: &'a mut Activations,
-    ) -> &'a [f32] {
+    /// Runs the network on `inputs` and returns the outputs (`rows × widths[last]`), keeping
+    /// every layer's activations in `acts`.
+    pub fn forward<'a>(&self, inputs: Inputs<'_>, acts: &'a mut Activations) -> &'a [f32] {
+        let batch = inputs.rows();
         assert_eq!(
-            inputs.len(),
-            batch * self.widths[0],
+            inputs.values.len(),
+            batch * inputs.width,
             "inputs do not fit the batch"
+        );
+        assert!(
+            inputs
+                .starts
+                .iter()
+                .all(|&s| s + inputs.width <= self.widths[0]),
+            "an input window reaches past the input"
         );
         acts.layers.resize_with(self.layers(), Vec::new);
         for l in 0..self.layers() {
             let at = self.at(l);
             let (before, rest) = acts.layers.split_at_mut(l);
-            let x = if l == 0 { inputs } else { &before[l - 1] };
             let out = &mut rest[0];
             out.resize(batch * at.outputs, 0.0);
-            let kernel = &self.params[at.kernel..at.bias];
             let bias = &self.params[at.bias..at.bias + at.outputs];
             for row in out.chunks_exact_mut(at.outputs) {
                 row.copy_from_slice(bias);
             }
-            matmul(
-                MatRef::row_major(x, batch, at.inputs),
-                MatRef::row_major(kernel, at.inputs, at.outputs),
-                out,
-                true,
-            );
+            if l == 0 {
+                self.first_layer(inputs, out, &mut acts.gathered);
+            } else {
+                matmul(
+                    MatRef::row_major(&before[l - 1], batch, at.inputs),
+                    MatRef::row_major(&self.params[at.kernel..at.bias], at.inputs, at.outputs),
+                    out,
+                    true,
+                );
+            }
             if l + 1 < self.layers() {
                 for z in out.iter_mut() {
                     *z = z.max(0.0);
@@ -147,21 +175,47 @@ impl Mlp {
         &acts.layers[self.layers() - 1]
     }
 
-    /// The mean squared error of a scalar-output network on `batch` rows against `targets`,
-    /// and its gradient, added into `grad` scaled by `weight` (so that the gradients of a batch
-    /// split into parts sum to the whole batch's: each part passes `part / batch`).
+    /// `out += x · K_0` over each group of rows sharing a window, against the kernel rows
+    /// under that window.
+    fn first_layer(&self, inputs: Inputs<'_>, out: &mut [f32], gathered: &mut Gathered) {
+        let at = self.at(0);
+        let (width, outputs) = (inputs.width, at.outputs);
+        for group in window_groups(inputs.starts) {
+            let start = inputs.starts[group[0]];
+            gathered.rows(inputs, &group);
+            gathered.product.resize(group.len() * outputs, 0.0);
+            let kernel =
+                &self.params[at.kernel + start * outputs..at.kernel + (start + width) * outputs];
+            matmul(
+                MatRef::row_major(&gathered.inputs, group.len(), width),
+                MatRef::row_major(kernel, width, outputs),
+                &mut gathered.product,
+                false,
+            );
+            for (&r, z) in group.iter().zip(gathered.product.chunks_exact(outputs)) {
+                for (o, &v) in out[r * outputs..(r + 1) * outputs].iter_mut().zip(z) {
+                    *o += v;
+                }
+            }
+        }
+    }
+
+    /// The mean squared error of a scalar-output network on `inputs` against `targets`, and its
+    /// gradient, added into `grad` scaled by `weight` (so that the gradients of a batch split
+    /// into parts sum to the whole batch's: each part passes `part / batch`).
     pub fn mse_gradient(
         &self,
-        inputs: &[f32],
+        inputs: Inputs<'_>,
         targets: &[f32],
         weight: f32,
         work: &mut Activations,
         grad: &mut [f32],
     ) -> f64 {
         let batch = targets.len();
+        assert_eq!(inputs.rows(), batch, "one target per input row");
         assert_eq!(*self.widths.last().expect("layers"), 1, "scalar output");
         assert_eq!(grad.len(), self.params.len(), "gradient of the wrong size");
-        self.forward(inputs, batch, work);
+        self.forward(inputs, work);
         let last = self.layers() - 1;
         let mut loss = 0.0f64;
         // δ_L = 2 (v - y) / B · weight: the part's share of the whole batch's mean.
@@ -177,27 +231,41 @@ impl Mlp {
         let mut next = Vec::new();
         for l in (0..self.layers()).rev() {
             let at = self.at(l);
-            let x = if l == 0 {
-                inputs
-            } else {
-                &work.layers[l - 1][..]
-            };
             let (kernel_grad, bias_grad) =
                 grad[at.kernel..at.bias + at.outputs].split_at_mut(at.bias - at.kernel);
-            matmul(
-                MatRef::row_major(x, batch, at.inputs).t(),
-                MatRef::row_major(&delta, batch, at.outputs),
-                kernel_grad,
-                true,
-            );
             for row in delta.chunks_exact(at.outputs) {
                 for (g, &d) in bias_grad.iter_mut().zip(row) {
                     *g += d;
                 }
             }
             if l == 0 {
+                // ∂K_0 = xᵀ δ_0, group by group, into the kernel rows under each window.
+                let gathered = &mut work.gathered;
+                for group in window_groups(inputs.starts) {
+                    let start = inputs.starts[group[0]];
+                    gathered.rows(inputs, &group);
+                    gathered.product.clear();
+                    for &r in &group {
+                        gathered
+                            .product
+                            .extend_from_slice(&delta[r * at.outputs..(r + 1) * at.outputs]);
+                    }
+                    matmul(
+                        MatRef::row_major(&gathered.inputs, group.len(), inputs.width).t(),
+                        MatRef::row_major(&gathered.product, group.len(), at.outputs),
+                        &mut kernel_grad[start * at.outputs..(start + inputs.width) * at.outputs],
+                        true,
+                    );
+                }
                 break;
             }
+            let x = &work.layers[l - 1];
+            matmul(
+                MatRef::row_major(x, batch, at.inputs).t(),
+                MatRef::row_major(&delta, batch, at.outputs),
+                kernel_grad,
+                true,
+            );
             next.resize(batch * at.inputs, 0.0);
             matmul(
                 MatRef::row_major(&delta, batch, at.outputs),
@@ -205,7 +273,7 @@ impl Mlp {
                 &mut next,
                 false,
             );
-            for (d, &a) in next.iter_mut().zip(&work.layers[l - 1]) {
+            for (d, &a) in next.iter_mut().zip(x) {
                 if a <= 0.0 {
                     *d = 0.0;
                 }
@@ -254,6 +322,35 @@ pub fn parameter_count(widths: &[usize]) -> usize {
 #[derive(Clone, Debug, Default)]
 pub struct Activations {
     layers: Vec<Vec<f32>>,
+    gathered: Gathered,
+}
+
+/// The rows of one window group, copied together for one product.
+#[derive(Clone, Debug, Default)]
+struct Gathered {
+    inputs: Vec<f32>,
+    product: Vec<f32>,
+}
+
+impl Gathered {
+    /// Copies the windows of rows `group` of `inputs`.
+    fn rows(&mut self, inputs: Inputs<'_>, group: &[usize]) {
+        self.inputs.clear();
+        for &r in group {
+            self.inputs
+                .extend_from_slice(&inputs.values[r * inputs.width..(r + 1) * inputs.width]);
+        }
+    }
+}
+
+/// The rows of a batch grouped by window start, in order of start, rows in batch order.
+fn window_groups(starts: &[usize]) -> Vec<Vec<usize>> {
+    let mut order: Vec<usize> = (0..starts.len()).collect();
+    order.sort_by_key(|&r| starts[r]);
+    order
+        .chunk_by(|&a, &b| starts[a] == starts[b])
+        .map(<[usize]>::to_vec)
+        .collect()
 }
 
 /// Adam (Kingma & Ba), in Keras's form: `m ← β1 m + (1-β1) g`, `v ← β2 v + (1-β2) g²`,
@@ -325,10 +422,21 @@ mod tests {
         net
     }
 
+    /// Six rows of 5 inputs, each zero outside a window of 3 (starting at 0, 1 or 2).
     fn batch() -> (Vec<f32>, Vec<f32>) {
-        let x: Vec<f32> = (0..6 * 5).map(|i| ((i * 7) % 11) as f32 / 11.0).collect();
+        let x: Vec<f32> = (0..6 * 3).map(|i| ((i * 7) % 11) as f32 / 11.0).collect();
         let y: Vec<f32> = (0..6).map(|i| i as f32 * 0.3).collect();
         (x, y)
+    }
+
+    const STARTS: [usize; 6] = [2, 0, 1, 0, 2, 2];
+
+    fn inputs(x: &[f32]) -> Inputs<'_> {
+        Inputs {
+            values: x,
+            width: 3,
+            starts: &STARTS[..x.len() / 3],
+        }
     }
 
     #[test]
@@ -336,10 +444,11 @@ mod tests {
         let net = tiny();
         let (x, _) = batch();
         let mut acts = Activations::default();
-        let v = net.forward(&x, 6, &mut acts).to_vec();
+        let v = net.forward(inputs(&x), &mut acts).to_vec();
         let layers = net.to_network(Symmetry::None).layers;
-        for (row, &got) in x.chunks_exact(5).zip(&v) {
-            let mut a = row.to_vec();
+        for ((window, &start), &got) in x.chunks_exact(3).zip(&STARTS).zip(&v) {
+            let mut a = vec![0.0f32; 5];
+            a[start..start + 3].copy_from_slice(window);
             for (l, d) in layers.iter().enumerate() {
                 let mut z = d.bias.clone();
                 for (i, &ai) in a.iter().enumerate() {
@@ -362,11 +471,11 @@ mod tests {
         let (x, y) = batch();
         let mut work = Activations::default();
         let mut grad = vec![0.0; net.parameters()];
-        net.mse_gradient(&x, &y, 1.0, &mut work, &mut grad);
+        net.mse_gradient(inputs(&x), &y, 1.0, &mut work, &mut grad);
         let loss = |n: &Mlp| {
             let mut w = Activations::default();
             let mut g = vec![0.0; n.parameters()];
-            n.mse_gradient(&x, &y, 1.0, &mut w, &mut g)
+            n.mse_gradient(inputs(&x), &y, 1.0, &mut w, &mut g)
         };
         let h = 1e-3f32;
         for (i, &analytic) in grad.iter().enumerate() {
@@ -388,10 +497,15 @@ mod tests {
         let (x, y) = batch();
         let mut work = Activations::default();
         let mut whole = vec![0.0; net.parameters()];
-        net.mse_gradient(&x, &y, 1.0, &mut work, &mut whole);
+        net.mse_gradient(inputs(&x), &y, 1.0, &mut work, &mut whole);
         let mut parts = vec![0.0; net.parameters()];
-        net.mse_gradient(&x[..15], &y[..3], 0.5, &mut work, &mut parts);
-        net.mse_gradient(&x[15..], &y[3..], 0.5, &mut work, &mut parts);
+        net.mse_gradient(inputs(&x[..9]), &y[..3], 0.5, &mut work, &mut parts);
+        let second = Inputs {
+            values: &x[9..],
+            width: 3,
+            starts: &STARTS[3..],
+        };
+        net.mse_gradient(second, &y[3..], 0.5, &mut work, &mut parts);
         for (a, b) in whole.iter().zip(&parts) {
             assert!((a - b).abs() < 1e-5 * a.abs().max(1.0), "{a} vs {b}");
         }
@@ -407,7 +521,7 @@ mod tests {
         let mut last = 0.0;
         for _ in 0..300 {
             let mut grad = vec![0.0; net.parameters()];
-            last = net.mse_gradient(&x, &y, 1.0, &mut work, &mut grad);
+            last = net.mse_gradient(inputs(&x), &y, 1.0, &mut work, &mut grad);
             first.get_or_insert(last);
             adam.step(&mut net, &grad);
         }

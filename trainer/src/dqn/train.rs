@@ -32,7 +32,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::lookahead::{Lookahead, Scratch, State, best_move};
-use super::mlp::{Activations, Adam, Mlp};
+use super::mlp::{Activations, Adam, Inputs, Mlp};
 use crate::eval::selection::{Evaluation, FileEvaluator};
 use crate::io::policy_file::{default_symmetry, write_network};
 use crate::rng::{Stream, pick, stream, uniform};
@@ -474,8 +474,9 @@ fn experience(
     let grid = case.grid();
     let lik = look.likelihood();
     let initial = InitialHits::of(case);
-    let (slots, n) = (look.slots(), look.input_len());
+    let (slots, n) = (look.slots(), look.window_len());
     let mut x = vec![0.0f32; slots * n];
+    let mut starts = vec![0usize; slots];
     let mut p = vec![0.0f64; slots];
     let mut acts = Activations::default();
     let mut scratch = Scratch::default();
@@ -501,8 +502,13 @@ fn experience(
         let m = if uniform(rng) < epsilon {
             (rng.next_u64() % 4) as usize
         } else {
-            look.write_successors(&state, &mut x, &mut p, &mut scratch)?;
-            let v = net.forward(&x, slots, &mut acts);
+            look.write_successors(&state, &mut x, &mut starts, &mut p, &mut scratch)?;
+            let inputs = Inputs {
+                values: &x,
+                width: n,
+                starts: &starts,
+            };
+            let v = net.forward(inputs, &mut acts);
             best_move(&look.q_values(&p, v))
         };
         let cell = grid.step_or_stay(state.agent, Action::ALL[m]);
@@ -539,20 +545,28 @@ fn part_gradient(
     indices: &[usize],
     weight: f32,
 ) -> Result<(Vec<f32>, f64)> {
-    let (slots, n) = (look.slots(), look.input_len());
-    let mut x = vec![0.0f32; indices.len() * slots * n];
-    let mut p = vec![0.0f64; indices.len() * slots];
+    let (slots, n) = (look.slots(), look.window_len());
+    let rows = indices.len() * slots;
+    let mut x = vec![0.0f32; rows * n];
+    let mut starts = vec![0usize; rows];
+    let mut p = vec![0.0f64; rows];
     let mut scratch = Scratch::default();
     for (k, &i) in indices.iter().enumerate() {
         look.write_successors(
             &memory[i],
             &mut x[k * slots * n..(k + 1) * slots * n],
+            &mut starts[k * slots..(k + 1) * slots],
             &mut p[k * slots..(k + 1) * slots],
             &mut scratch,
         )?;
     }
     let mut acts = Activations::default();
-    let v = target.forward(&x, indices.len() * slots, &mut acts);
+    let successors = Inputs {
+        values: &x,
+        width: n,
+        starts: &starts,
+    };
+    let v = target.forward(successors, &mut acts);
     let targets: Vec<f32> = (0..indices.len())
         .map(|k| {
             let q = look.q_values(
@@ -562,10 +576,17 @@ fn part_gradient(
             q.iter().copied().fold(f64::INFINITY, f64::min) as f32
         })
         .collect();
-    let inputs = &mut x[..indices.len() * n];
-    for (k, &i) in indices.iter().enumerate() {
-        look.write_input(&memory[i], &mut inputs[k * n..(k + 1) * n]);
-    }
+    let own = &mut x[..indices.len() * n];
+    let own_starts: Vec<usize> = indices
+        .iter()
+        .enumerate()
+        .map(|(k, &i)| look.write_input(&memory[i], &mut own[k * n..(k + 1) * n]))
+        .collect();
+    let inputs = Inputs {
+        values: own,
+        width: n,
+        starts: &own_starts,
+    };
     let mut grad = vec![0.0f32; net.parameters()];
     let squared = net.mse_gradient(inputs, &targets, weight, &mut acts, &mut grad);
     // The part's mean, weighted by its share: the parts add up to the minibatch's mean.
