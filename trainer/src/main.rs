@@ -132,6 +132,9 @@ struct DqnArgs {
     /// 20000 on isotropic-large and windy-detections, 40000 on windy-rare).
     #[arg(long)]
     epsilon_decay: Option<f64>,
+    /// Epsilon at iteration 0 [default: 1].
+    #[arg(long)]
+    epsilon_init: Option<f64>,
     /// The lowest epsilon [default: 0.1].
     #[arg(long)]
     epsilon_floor: Option<f64>,
@@ -796,6 +799,7 @@ fn dqn_hyperparameters(args: &DqnArgs, case: &Case) -> Hyperparameters {
     h.memory = args.memory.unwrap_or(h.memory);
     h.target_sync = args.target_sync.unwrap_or(h.target_sync);
     h.epsilon_decay = args.epsilon_decay.unwrap_or(h.epsilon_decay);
+    h.epsilon_init = args.epsilon_init.unwrap_or(h.epsilon_init);
     h.epsilon_floor = args.epsilon_floor.unwrap_or(h.epsilon_floor);
     h
 }
@@ -812,6 +816,7 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
                 || args.memory.is_some()
                 || args.target_sync.is_some()
                 || args.epsilon_decay.is_some()
+                || args.epsilon_init.is_some()
                 || args.epsilon_floor.is_some();
             if overridden {
                 bail!("--resume continues with the checkpoint's hyperparameters; drop the others");

@@ -511,10 +511,9 @@ fn experience(
             let v = net.forward(inputs, &mut acts);
             best_move(&look.q_values(&p, v))
         };
-        let cell = grid.step_or_stay(state.agent, Action::ALL[m]);
+        let (agent, cell) = (state.agent, grid.step_or_stay(state.agent, Action::ALL[m]));
         let mut probs = state.probs.clone();
         visited.push(state);
-        let agent = visited.last().expect("just pushed").agent;
         let mut belief = Belief::from_storage_checked(grid, agent, &mut probs)
             .map_err(|e| anyhow::anyhow!("experience: {e}"))?;
         let joint = belief
