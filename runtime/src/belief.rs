@@ -418,7 +418,7 @@ impl<'a, T: Real> Belief<'a, T> {
 
     /// Writes `b(s) Pr(hit | s; cell) · scale` for every source cell `s` into `out` (grid
     /// layout, `f32`): with `scale = 1 / P(hit)` from [`Self::joint_probabilities`], the
-    /// successor belief `b'_hit` of a move to `cell`, left in place of the belief it came from.
+    /// successor belief `b'_hit` of a move to `cell`. The belief itself is unchanged.
     ///
     /// This is the input a value network sees for each successor; the runtime's policy and the
     /// trainer's targets both build it here, so that they see the same numbers.

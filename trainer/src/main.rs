@@ -73,8 +73,8 @@ struct BenchTrainArgs {
     /// Case (as for `eval`).
     #[arg(long, default_value = "isotropic-small")]
     case: String,
-    /// Hidden widths of a network to time (repeatable; default: the paper's 512,512,512 and
-    /// the compact 64,64).
+    /// Hidden widths of a network to time (repeatable; default: 512,512,512, the paper's on
+    /// isotropic-small, and the compact 64,64).
     #[arg(long = "hidden", value_parser = parse_widths)]
     hidden: Vec<Widths>,
     /// Iterations timed per network.
@@ -821,7 +821,7 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
             if overridden {
                 bail!("--resume continues with the checkpoint's hyperparameters; drop the others");
             }
-            let trainer = Trainer::load(dir)?;
+            let trainer = Trainer::load(dir, &case)?;
             if trainer.case_name() != args.case {
                 bail!(
                     "{} holds a run on {}, not {}",

@@ -453,6 +453,20 @@ fn dqn_train_resume_and_export_through_the_command_line() {
     );
     assert!(!refused.status.success());
     assert!(String::from_utf8_lossy(&refused.stderr).contains("checkpoint's hyperparameters"));
+    // ... and so is evaluating the resumed run on other searches than its best so far.
+    let mut other_evaluator: Vec<&str> = common
+        .iter()
+        .copied()
+        .chain(["--resume", ck.to_str().unwrap(), "--iterations", "20"])
+        .collect();
+    other_evaluator[7] = "50";
+    let refused = plume(&other_evaluator);
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("--eval-episodes 100"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
     let resumed: Vec<&str> = common
         .iter()
         .copied()

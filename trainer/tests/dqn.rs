@@ -69,7 +69,7 @@ fn loss_falls_and_resume_is_bit_exact_whatever_the_threads() {
     let mut resumed = Trainer::new(TINY_CASE, &case, hyperparameters()).unwrap();
     pool(2).install(|| run(&mut resumed, &look, 70));
     let bytes = resumed.to_bytes().unwrap();
-    let mut resumed = Trainer::from_bytes(&bytes).unwrap();
+    let mut resumed = Trainer::from_bytes(&bytes, &case).unwrap();
     pool(1).install(|| run(&mut resumed, &look, 50));
     assert_eq!(resumed.iteration(), 120);
     assert_eq!(trajectory(&resumed), trajectory(&straight));
@@ -80,14 +80,20 @@ fn corrupt_checkpoints_are_refused() {
     let case = case_by_name(TINY_CASE).unwrap();
     let trainer = Trainer::new(TINY_CASE, &case, hyperparameters()).unwrap();
     let bytes = trainer.to_bytes().unwrap();
-    let truncated = Trainer::from_bytes(&bytes[..bytes.len() / 2]).unwrap_err();
+    let truncated = Trainer::from_bytes(&bytes[..bytes.len() / 2], &case).unwrap_err();
     assert!(
         format!("{truncated:#}").contains("truncated or corrupt"),
         "{truncated:#}"
     );
-    let foreign = Trainer::from_bytes(b"not a checkpoint").unwrap_err();
+    let foreign = Trainer::from_bytes(b"not a checkpoint", &case).unwrap_err();
     assert!(format!("{foreign:#}").contains("not a plume DQN checkpoint"));
-    assert!(Trainer::from_bytes(&bytes).is_ok());
+    let other = case_by_name("isotropic-small").unwrap();
+    let wrong_case = Trainer::from_bytes(&bytes, &other).unwrap_err();
+    assert!(
+        format!("{wrong_case:#}").contains("different case"),
+        "{wrong_case:#}"
+    );
+    assert!(Trainer::from_bytes(&bytes, &case).is_ok());
 }
 
 #[test]

@@ -32,18 +32,32 @@ pub struct TrainSpeed {
     pub gd_steps_per_s: f64,
     /// Transitions per second of the experience phase.
     pub transitions_per_s: f64,
-    /// Floating-point operations per second over whole iterations (dense products only).
+    /// Floating-point operations per second of the products, over whole iterations.
     pub gflops: f64,
 }
 
-/// Dense-product flops of one iteration: the target network on every successor of a
-/// minibatch, forward and backward on the minibatch (3 products per layer), and the network on
-/// the successors of the `1 - ε` moves it decides.
-fn iteration_flops(h: &Hyperparameters, parameters: usize, slots: usize, epsilon: f64) -> f64 {
-    let per_row = 2.0 * parameters as f64;
-    let learning = h.gd_steps as f64 * per_row * (h.minibatch * slots) as f64
-        + h.gd_steps as f64 * 3.0 * per_row * h.minibatch as f64;
-    let experience = (1.0 - epsilon) * h.transitions as f64 * slots as f64 * per_row;
+/// Flops of one iteration's products, as computed: the target network on every successor of
+/// a minibatch, forward and backward on the minibatch, and the network on the successors of the
+/// `1 - ε` moves it decides. The first layer counts only its window of `window` inputs, and
+/// its backward pass is one product (no gradient flows into the input); other layers take
+/// three products per row (forward, weight gradient, input gradient).
+fn iteration_flops(
+    h: &Hyperparameters,
+    widths: &[usize],
+    window: usize,
+    slots: usize,
+    epsilon: f64,
+) -> f64 {
+    let first = 2.0 * (window * widths[1]) as f64;
+    let rest: f64 = widths[1..]
+        .windows(2)
+        .map(|w| 2.0 * (w[0] * w[1]) as f64)
+        .sum();
+    let forward = first + rest;
+    let train = 2.0 * first + 3.0 * rest;
+    let (steps, batch) = (h.gd_steps as f64, h.minibatch as f64);
+    let learning = steps * (forward * batch * slots as f64 + train * batch);
+    let experience = (1.0 - epsilon) * h.transitions as f64 * slots as f64 * forward;
     learning + experience
 }
 
@@ -76,7 +90,13 @@ pub fn measure(
     widths.extend_from_slice(hidden);
     widths.push(1);
     let parameters = parameter_count(&widths);
-    let flops = iteration_flops(&h, parameters, look.slots(), h.epsilon_floor);
+    let flops = iteration_flops(
+        &h,
+        &widths,
+        look.window_len(),
+        look.slots(),
+        h.epsilon_floor,
+    );
     let n = iterations as f64;
     Ok(TrainSpeed {
         hidden: hidden.to_vec(),

@@ -12,8 +12,8 @@
 //! `y = -1 + max_a Σ Pr(b'|b,a) v⁻(b')` counted in steps instead of rewards.
 //!
 //! `P` and `b'` come from the runtime (`Belief::joint_probabilities`,
-//! `Belief::write_scaled_successor`) with the runtime's floor of `1e-10` on `P`, so a network
-//! is trained on exactly the inputs it sees on a robot. Inputs are agent-centred,
+//! `Belief::write_scaled_successor`) with the runtime's floor of `1e-10` on `P`: the network is
+//! trained on inputs built by the same code as those it decides on in the runtime. Inputs are agent-centred,
 //! `(2nx-1)(2ny-1)` wide, entry `(nx-1 + sx-ax)(2ny-1) + (ny-1 + sy-ay)` (MODEL.md), and are
 //! written as the window of `nx (2ny-1)` entries that the grid can fill ([`Inputs`]).
 

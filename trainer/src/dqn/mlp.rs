@@ -385,9 +385,23 @@ impl Adam {
         }
     }
 
+    /// Length of the moment vectors (the parameters this optimiser was made for).
+    pub fn moments_len(&self) -> usize {
+        if self.m.len() == self.v.len() {
+            self.m.len()
+        } else {
+            usize::MAX
+        }
+    }
+
     /// One update of `net` with the gradient `grad`, then the output-layer projection.
     pub fn step(&mut self, net: &mut Mlp, grad: &[f32]) {
         assert_eq!(grad.len(), net.params.len(), "gradient of the wrong size");
+        assert_eq!(
+            self.moments_len(),
+            net.params.len(),
+            "optimiser of another network"
+        );
         self.steps += 1;
         let t = self.steps as f64;
         let rate = (f64::from(self.learning_rate) * (1.0 - f64::from(self.beta2).powf(t)).sqrt()

@@ -17,7 +17,11 @@
 //! split into parts that do not depend on the number of threads (two experience streams, two
 //! halves of each minibatch, whose gradients are added in a fixed order), so a run is
 //! reproducible for a seed whatever the threads, and a run resumed from a checkpoint continues
-//! exactly as if it had never stopped.
+//! exactly as if it had never stopped, given the same binary on the same kind of CPU (`gemm`
+//! picks its kernels by CPU features at run time).
+//!
+//! The experience streams decide with the raw network; the policy files written for
+//! evaluation average `V` over the case's symmetry group, as the paper evaluates its networks.
 
 use std::path::Path;
 use std::time::Instant;
@@ -32,12 +36,12 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::lookahead::{Lookahead, Scratch, State, best_move};
-use super::mlp::{Activations, Adam, Inputs, Mlp};
+use super::mlp::{Activations, Adam, Inputs, Mlp, parameter_count};
 use crate::eval::selection::{Evaluation, FileEvaluator};
 use crate::io::policy_file::{default_symmetry, write_network};
 use crate::rng::{Stream, pick, stream, uniform};
 use plume_runtime::belief::Belief;
-use plume_runtime::file::WeightType;
+use plume_runtime::file::{CaseSpec, WeightType};
 
 /// Independent streams of searches that generate experience.
 const ENV_STREAMS: usize = 2;
@@ -196,7 +200,12 @@ pub struct Best {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Trainer {
     case_name: String,
+    /// The case itself, so that a checkpoint is refused for a case defined differently.
+    case: CaseSpec,
     hyper: Hyperparameters,
+    /// Episodes and seed of the evaluations so far: every evaluation of a run is on the same
+    /// searches, or "the best so far" would compare different things.
+    evaluated_on: Option<(u64, u64)>,
     iteration: u64,
     net: Mlp,
     target: Mlp,
@@ -224,11 +233,13 @@ impl Trainer {
         let net = Mlp::glorot(&widths, &mut stream(hyper.seed, 0, Stream::Training))?;
         Ok(Trainer {
             case_name: case_name.to_string(),
+            case: CaseSpec::of(case),
+            evaluated_on: None,
             iteration: 0,
             target: net.clone(),
             adam: Adam::new(net.parameters(), hyper.learning_rate),
             net,
-            memory: Vec::with_capacity(hyper.memory),
+            memory: Vec::new(),
             memory_next: 0,
             searches: vec![
                 Search {
@@ -336,6 +347,11 @@ impl Trainer {
             }
             self.adam.step(&mut self.net, &grad);
         }
+        ensure!(
+            loss.is_finite() && self.net.params().iter().all(|w| w.is_finite()),
+            "training diverged at iteration {} (loss {loss}); try a lower --learning-rate",
+            it + 1
+        );
         self.iteration += 1;
         if self.iteration.is_multiple_of(self.hyper.target_sync) {
             self.target.clone_from(&self.net);
@@ -363,6 +379,16 @@ impl Trainer {
     /// Evaluates the current network with `evaluator`, records it on the last iteration's
     /// line and keeps it if it is the best; returns the evaluation and whether it is the best.
     pub fn evaluate(&mut self, evaluator: &FileEvaluator) -> Result<(Evaluation, bool)> {
+        let on = (evaluator.episodes, evaluator.seed);
+        if let Some((episodes, seed)) = self.evaluated_on
+            && (episodes, seed) != on
+        {
+            bail!(
+                "this run was evaluated on {episodes} episodes with seed {seed}; \
+                 evaluate it the same way (--eval-episodes {episodes} --eval-seed {seed})"
+            );
+        }
+        self.evaluated_on = Some(on);
         let bytes = Self::policy_file(&self.net, &evaluator.case, WeightType::F32)?;
         let e = evaluator.evaluate(&bytes, &format!("dqn iteration {}", self.iteration))?;
         if let Some(last) = self.records.last_mut() {
@@ -395,21 +421,63 @@ impl Trainer {
         Ok(bytes)
     }
 
-    /// A run from a checkpoint's bytes.
-    pub fn from_bytes(bytes: &[u8]) -> Result<Self> {
+    /// A run from a checkpoint's bytes, checked against `case`.
+    pub fn from_bytes(bytes: &[u8], case: &Case) -> Result<Self> {
         let body = bytes
             .strip_prefix(CHECKPOINT_MAGIC.as_slice())
             .context("not a plume DQN checkpoint (or one of another format version)")?;
         let trainer: Trainer =
             postcard::from_bytes(body).context("the checkpoint is truncated or corrupt")?;
-        trainer.hyper.validate()?;
-        ensure!(
-            trainer.net.parameters() == trainer.target.parameters()
-                && trainer.memory.len() <= trainer.hyper.memory
-                && trainer.searches.len() == ENV_STREAMS,
-            "the checkpoint is inconsistent"
-        );
+        trainer.check(case)?;
         Ok(trainer)
+    }
+
+    /// Refuses a state that this code could not go on training on `case`: a checkpoint is
+    /// data, and a damaged or foreign one must give an error, not a panic or a silently wrong
+    /// run.
+    fn check(&self, case: &Case) -> Result<()> {
+        ensure!(
+            self.case == CaseSpec::of(case),
+            "the checkpoint is of a different case ({:?})",
+            self.case
+        );
+        self.hyper.validate()?;
+        let mut widths = vec![case.grid().offsets()];
+        widths.extend_from_slice(&self.hyper.hidden);
+        widths.push(1);
+        for net in [&self.net, &self.target]
+            .into_iter()
+            .chain(self.best.as_ref().map(|b| &b.net))
+        {
+            ensure!(
+                net.widths() == widths && net.params().len() == parameter_count(&widths),
+                "the checkpoint's networks do not have the shape of its hyperparameters"
+            );
+        }
+        ensure!(
+            self.adam.moments_len() == self.net.parameters(),
+            "the checkpoint's optimiser does not fit its network"
+        );
+        ensure!(
+            self.memory.len() <= self.hyper.memory
+                && (self.memory_next < self.memory.len().max(1))
+                && self.searches.len() == ENV_STREAMS,
+            "the checkpoint's replay memory or searches are inconsistent"
+        );
+        let grid = case.grid();
+        let states = self
+            .memory
+            .iter()
+            .chain(self.searches.iter().filter_map(|s| s.state.as_ref()));
+        for state in states {
+            ensure!(
+                state.probs.len() == grid.cells()
+                    && grid.contains(state.agent)
+                    && state.probs.iter().all(|p| p.is_finite() && *p >= 0.0),
+                "the checkpoint holds a belief that is not one of this case"
+            );
+        }
+        Ok(())
     }
 
     /// Writes the checkpoint to `dir/checkpoint.bin`, atomically.
@@ -422,11 +490,11 @@ impl Trainer {
         std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))
     }
 
-    /// The run saved in `dir`.
-    pub fn load(dir: &Path) -> Result<Self> {
+    /// The run saved in `dir`, checked against `case`.
+    pub fn load(dir: &Path, case: &Case) -> Result<Self> {
         let path = dir.join(CHECKPOINT_FILE);
         let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-        Self::from_bytes(&bytes).with_context(|| format!("loading {}", path.display()))
+        Self::from_bytes(&bytes, case).with_context(|| format!("loading {}", path.display()))
     }
 }
 
