@@ -4,6 +4,7 @@ mod alpha_vectors;
 mod belief_invariants;
 mod bessel;
 mod bridge_sessions;
+mod bundled_policies;
 mod evaluator;
 mod policy_files;
 mod pomdp_export;

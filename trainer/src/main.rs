@@ -163,15 +163,8 @@ struct DqnArgs {
     /// The i8 (post-training quantised) copy; default: the output's name with `-i8`.
     #[arg(long)]
     out_i8: Option<PathBuf>,
-    /// The per-iteration log (CSV); default: the output with extension `.csv`.
-    #[arg(long)]
-    log: Option<PathBuf>,
-    /// The learning curve (PNG); default: the output with extension `.png`.
-    #[arg(long)]
-    plot: Option<PathBuf>,
-    /// No progress bar.
-    #[arg(long)]
-    quiet: bool,
+    #[command(flatten)]
+    report: SolverReport,
 }
 
 #[derive(Args)]
@@ -233,7 +226,14 @@ struct PerseusArgs {
     /// Output policy file.
     #[arg(long)]
     out: PathBuf,
-    /// The per-stage log (CSV); default: the output with extension `.csv`.
+    #[command(flatten)]
+    report: SolverReport,
+}
+
+/// Where a solver reports as it goes.
+#[derive(Args)]
+struct SolverReport {
+    /// The log (CSV, a line per stage or iteration); default: the output with extension `.csv`.
     #[arg(long)]
     log: Option<PathBuf>,
     /// The learning curve (PNG); default: the output with extension `.png`.
@@ -242,6 +242,20 @@ struct PerseusArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+}
+
+impl SolverReport {
+    /// The log's and the curve's paths for the output `out`.
+    fn paths(&self, out: &Path) -> (PathBuf, PathBuf) {
+        (
+            self.log
+                .clone()
+                .unwrap_or_else(|| out.with_extension("csv")),
+            self.plot
+                .clone()
+                .unwrap_or_else(|| out.with_extension("png")),
+        )
+    }
 }
 
 #[derive(Args)]
@@ -661,11 +675,10 @@ fn run_perseus(args: PerseusArgs) -> Result<()> {
         lookahead: args.lookahead,
         tolerance: args.tolerance,
         threads: args.threads,
-        progress: !args.quiet,
+        progress: !args.report.quiet,
     };
     config.validate()?;
-    let log_path = args.log.unwrap_or_else(|| args.out.with_extension("csv"));
-    let plot_path = args.plot.unwrap_or_else(|| args.out.with_extension("png"));
+    let (log_path, plot_path) = args.report.paths(&args.out);
     let mut log = std::io::BufWriter::new(
         std::fs::File::create(&log_path)
             .with_context(|| format!("creating {}", log_path.display()))?,
@@ -845,14 +858,7 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
             stem.unwrap_or_else(|| "policy".into())
         ))
     });
-    let log_path = args
-        .log
-        .clone()
-        .unwrap_or_else(|| args.out.with_extension("csv"));
-    let plot_path = args
-        .plot
-        .clone()
-        .unwrap_or_else(|| args.out.with_extension("png"));
+    let (log_path, plot_path) = args.report.paths(&args.out);
     let evaluator = FileEvaluator {
         case_name: args.case.clone(),
         case,
@@ -865,7 +871,7 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
     let schedule = Schedule {
         iterations: args.iterations,
         eval_every: args.eval_every,
-        progress: !args.quiet,
+        progress: !args.report.quiet,
     };
     let pool = {
         let mut builder = rayon::ThreadPoolBuilder::new();

@@ -1,0 +1,74 @@
+//! The DQN policies bundled in `fixtures/policies/` (listed, with the command that trained each
+//! and its 20,000-episode figures, in `fixtures/policies/dqn-isotropic-small.json`): each loads
+//! for its case, has the shape the list states, fits the 5 MB bundle limit, and a shorter
+//! evaluation on the same seed agrees with the recorded Mean T.
+//!
+//! Tolerance: the first `episodes` searches of seed 0 are a subset of the recorded 20,000, so
+//! their Mean T may differ from the recorded one by sampling noise only; the test allows
+//! 4 standard errors of the shorter run (its own estimate), and P(failure) within 4 standard
+//! errors of a binomial over the shorter run (at least one failure's worth).
+
+use plume_runtime::case::Preset;
+use plume_runtime::file::PolicyFile;
+use plume_tests::{fixtures_dir, load_json};
+use plume_trainer::eval::{EvalConfig, Mode, Precision, evaluate};
+use plume_trainer::policies::{LoadedFile, PolicySpec};
+
+/// Bundled policy files must stay below this (the limit for the repository).
+const MAX_BYTES: usize = 5 * 1024 * 1024;
+
+#[test]
+fn bundled_dqn_policies_load_and_evaluate_as_recorded() {
+    let list = load_json("policies/dqn-isotropic-small.json");
+    let case = Preset::IsotropicSmall.case();
+    for entry in list["policies"].as_array().unwrap() {
+        let name = entry["file"].as_str().unwrap();
+        let bytes = std::fs::read(fixtures_dir().join("policies").join(name)).unwrap();
+        assert!(bytes.len() <= MAX_BYTES, "{name}: {} bytes", bytes.len());
+        let file = PolicyFile::load(&bytes, &case).unwrap();
+        let net = file.network().unwrap();
+        let widths: Vec<u64> = net.layers().iter().map(|l| l.outputs() as u64).collect();
+        let listed: Vec<u64> = entry["widths"].as_array().unwrap()[1..]
+            .iter()
+            .map(|w| w.as_u64().unwrap())
+            .collect();
+        assert_eq!(widths, listed, "{name}");
+
+        let episodes = entry["check_episodes"].as_u64().unwrap();
+        let loaded = LoadedFile::new(&bytes, name.to_string(), &case).unwrap();
+        let report = evaluate(&EvalConfig {
+            case_name: "isotropic-small".into(),
+            case,
+            policy: PolicySpec::File(&loaded),
+            compare: None,
+            episodes,
+            seed: 0,
+            mode: Mode::Marginal,
+            precision: Precision::F64,
+            threads: None,
+            progress: false,
+        })
+        .unwrap();
+        let recorded = &entry["evaluation"];
+        assert_eq!(recorded["episodes"], 20000);
+        assert_eq!(recorded["seed"], 0);
+        let (mean, p_fail) = (
+            recorded["mean_t"].as_f64().unwrap(),
+            recorded["p_fail"].as_f64().unwrap(),
+        );
+        let s = &report.summary;
+        assert!(
+            (s.mean_t - mean).abs() <= 4.0 * s.mean_t_stderr,
+            "{name}: Mean T {:.3} ± {:.3} over {episodes} episodes, recorded {mean:.3}",
+            s.mean_t,
+            s.mean_t_stderr
+        );
+        let n = episodes as f64;
+        let p_sigma = (p_fail.max(1.0 / n) * (1.0 - p_fail) / n).sqrt();
+        assert!(
+            (s.p_fail - p_fail).abs() <= 4.0 * p_sigma + 1.0 / n,
+            "{name}: P(failure) {:.2e} over {episodes} episodes, recorded {p_fail:.2e}",
+            s.p_fail
+        );
+    }
+}
