@@ -8,7 +8,7 @@
 //! - [`mlp`]: the network, its gradient and Adam, over `gemm`.
 //! - [`lookahead`]: successor beliefs and their probabilities, from the runtime.
 //! - [`train`]: the training loop, its schedule and resumable checkpoints.
-//! - [`bench`]: training speed on this machine (`plume bench train`).
+//! - [`bench`](mod@bench): training speed on this machine (`plume bench train`).
 
 pub mod bench;
 pub mod lookahead;
