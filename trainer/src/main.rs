@@ -15,7 +15,7 @@ use plume_trainer::dqn::{
     lookahead::Lookahead,
     train::{Hyperparameters, Schedule, Trainer},
 };
-use plume_trainer::eval::selection::FileEvaluator;
+use plume_trainer::eval::selection::{Evaluation, FileEvaluator};
 use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::io::{otto_keras, policy_file, pomdp_export, sarsop_policy};
 use plume_trainer::pbvi::solve::{Evaluator, PerseusConfig, write_log};
@@ -197,6 +197,14 @@ struct PerseusArgs {
     /// that the stage is not chosen on the searches it is reported on.
     #[arg(long, default_value_t = 1)]
     eval_seed: u64,
+    /// How evaluation episodes are simulated: marginal (the paper's estimator) or physical
+    /// (a true source; far cheaper where searches are long and still often fail).
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    eval_mode: Mode,
+    /// Step budget of those evaluations, below the case's Tmax (searches still going count
+    /// as failures): caps what a poor early stage costs to evaluate on the windy cases.
+    #[arg(long)]
+    eval_t_max: Option<u32>,
     /// The heuristic whose searches collect the beliefs.
     #[arg(long, default_value = "infotaxis")]
     collect_policy: String,
@@ -207,6 +215,11 @@ struct PerseusArgs {
     /// spans more episodes).
     #[arg(long, default_value_t = 1.0)]
     keep: f64,
+    /// How the collecting searches are simulated: physical (a true source, the beliefs a
+    /// robot meets) or marginal (as the evaluator, through the late beliefs of searches that
+    /// have not found the source yet).
+    #[arg(long, value_enum, default_value_t = Mode::Physical)]
+    collect_mode: Mode,
     /// Seed of the collection.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -279,23 +292,33 @@ struct PruneArgs {
     #[arg(long)]
     lookahead: bool,
     /// Rounds of sampling as many beliefs again along the pruned policy's own searches and
-    /// pruning anew on every sample so far.
-    #[arg(long, default_value_t = 2)]
+    /// pruning anew on every sample so far; every round's set is evaluated and the best kept.
+    #[arg(long, default_value_t = 8)]
     resample_rounds: usize,
-    /// Then run this many Perseus stages restricted to the budget (each backs the pruned set
-    /// up and prunes old and new vectors back to the budget), evaluate every set, and write
-    /// the best.
+    /// How the resampling searches are simulated: marginal (as the evaluator: they go on
+    /// through the late beliefs where a pruned policy gets stuck) or physical.
+    #[arg(long, value_enum, default_value_t = Mode::Physical)]
+    resample_mode: Mode,
+    /// Then run this many Perseus stages restricted to the budget from the best round (each
+    /// backs the pruned set up and prunes old and new vectors back to the budget); every set
+    /// is evaluated and the best written.
     #[arg(long, default_value_t = 0)]
     refine_stages: usize,
     /// Discount of the refining stages (that of the solve which made the file).
     #[arg(long, default_value_t = 0.95)]
     gamma: f64,
-    /// Episodes per evaluation of a refined set.
+    /// Episodes per evaluation of a candidate set (a round's or a refinement's).
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
     eval_episodes: u64,
-    /// Seed of those evaluations.
+    /// Seed of those evaluations; keep it apart from that of the final `plume eval`.
     #[arg(long, default_value_t = 1)]
     eval_seed: u64,
+    /// How those evaluations are simulated.
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    eval_mode: Mode,
+    /// Step budget of those evaluations, below the case's Tmax (as for `train perseus`).
+    #[arg(long)]
+    eval_t_max: Option<u32>,
     /// Worker threads (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
@@ -665,12 +688,15 @@ fn run_perseus(args: PerseusArgs) -> Result<()> {
             epsilon: args.epsilon,
             keep: args.keep,
             seed: args.seed,
+            mode: args.collect_mode,
         },
         stages: args.stages,
         patience: args.patience,
         eval_every: usize::try_from(args.eval_every)?,
         eval_episodes: args.eval_episodes,
         eval_seed: args.eval_seed,
+        eval_mode: args.eval_mode,
+        eval_t_max: args.eval_t_max,
         max_vectors: args.max_vectors,
         lookahead: args.lookahead,
         tolerance: args.tolerance,
@@ -864,6 +890,8 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
         case,
         episodes: args.eval_episodes,
         seed: args.eval_seed,
+        mode: Mode::Marginal,
+        t_max: None,
         threads: args.threads,
     };
     let tables = plume_trainer::policies::Tables::<f64>::new(&case)?;
@@ -973,6 +1001,7 @@ fn run_prune(args: PruneArgs) -> Result<()> {
         epsilon: args.epsilon,
         keep: 1.0,
         seed: args.seed,
+        mode: Mode::Physical,
     };
     let budget = usize::try_from(args.budget)?;
     let pool = {
@@ -984,56 +1013,96 @@ fn run_prune(args: PruneArgs) -> Result<()> {
     };
     let lookahead = lookahead || args.lookahead;
     let evaluator = Evaluator {
-        case_name: args.file.display().to_string(),
-        case,
+        file: FileEvaluator {
+            case_name: args.file.display().to_string(),
+            case,
+            episodes: args.eval_episodes,
+            seed: args.eval_seed,
+            mode: args.eval_mode,
+            t_max: args.eval_t_max,
+            threads: args.threads,
+        },
         lookahead,
-        episodes: args.eval_episodes,
-        seed: args.eval_seed,
-        threads: args.threads,
     };
     let kept = pool.install(|| -> Result<AlphaSet> {
-        let (pruned, beliefs) = pbvi::prune::prune_on_policy(
+        let (rounds, beliefs) = pbvi::prune::prune_on_policy(
             &case,
             &set,
             lookahead,
             &collection,
             budget,
-            args.resample_rounds,
+            &pbvi::prune::Resampling {
+                rounds: args.resample_rounds,
+                mode: args.resample_mode,
+            },
         )?;
-        let kept = set.select(&pruned.chosen);
-        eprintln!(
-            "greedy coverage kept {} of {} vectors; over {} sampled beliefs their value is \
-             {:.4} lower on average than with every vector",
-            kept.len(),
-            set.len(),
-            beliefs.len(),
-            pruned.mean_loss
-        );
-        if args.refine_stages == 0 {
-            return Ok(kept);
-        }
-        let model = RelativeModel::new(&case, args.gamma, 0.0)?;
-        let mut best = (evaluator.evaluate(&kept, "pruned")?, kept.clone());
-        eprintln!(
-            "refinement 0: Mean T {:.3} ± {:.3}, P(failure) {:.2e}",
-            best.0.mean_t, best.0.mean_t_stderr, best.0.p_fail
-        );
-        let refined = pbvi::prune::refine(&model, &kept, &beliefs, budget, args.refine_stages);
-        for (r, candidate) in refined.into_iter().enumerate() {
-            let e = evaluator.evaluate(&candidate, "refined")?;
+        let only = rounds.len() == 1 && args.refine_stages == 0;
+        // The best candidate so far: its evaluation (none when there is nothing to choose
+        // from), its set, and what it is.
+        let mut best: Option<(Option<Evaluation>, AlphaSet, String)> = None;
+        let consider = |best: &mut Option<(Option<Evaluation>, AlphaSet, String)>,
+                        candidate: AlphaSet,
+                        what: String|
+         -> Result<()> {
+            let evaluation = if only {
+                None
+            } else {
+                Some(evaluator.evaluate(&candidate, &what)?)
+            };
+            if let Some(e) = evaluation {
+                eprintln!(
+                    "{what}: {} vectors, Mean T {:.3} ± {:.3}, P(failure) {:.2e}",
+                    candidate.len(),
+                    e.mean_t,
+                    e.mean_t_stderr,
+                    e.p_fail
+                );
+            }
+            let better = match (&*best, evaluation) {
+                (None, _) => true,
+                (Some((Some(b), _, _)), Some(e)) => e.better_than(b),
+                _ => false,
+            };
+            if better {
+                *best = Some((evaluation, candidate, what));
+            }
+            Ok(())
+        };
+        for (round, pruned) in rounds.iter().enumerate() {
             eprintln!(
-                "refinement {}: {} vectors, Mean T {:.3} ± {:.3}, P(failure) {:.2e}",
-                r + 1,
-                candidate.len(),
-                e.mean_t,
-                e.mean_t_stderr,
-                e.p_fail
+                "round {round}: greedy coverage kept {} of {} vectors; their value is {:.4} \
+                 lower on average than with every vector",
+                pruned.chosen.len(),
+                set.len(),
+                pruned.mean_loss
             );
-            if e.better_than(&best.0) {
-                best = (e, candidate);
+            consider(
+                &mut best,
+                set.select(&pruned.chosen),
+                format!("round {round}"),
+            )?;
+        }
+        if args.refine_stages > 0 {
+            let model = RelativeModel::new(&case, args.gamma, 0.0)?;
+            let start = best.as_ref().expect("a round").1.clone();
+            let refined = pbvi::prune::refine(&model, &start, &beliefs, budget, args.refine_stages);
+            for (r, candidate) in refined.into_iter().enumerate() {
+                consider(&mut best, candidate, format!("refinement {}", r + 1))?;
             }
         }
-        Ok(best.1)
+        let (evaluation, kept, what) = best.expect("a candidate");
+        if let Some(e) = evaluation {
+            eprintln!(
+                "kept {what} (Mean T {:.3}, P(failure) {:.2e}; {} episodes, seed {}), over {} \
+                 sampled beliefs",
+                e.mean_t,
+                e.p_fail,
+                args.eval_episodes,
+                args.eval_seed,
+                beliefs.len()
+            );
+        }
+        Ok(kept)
     })?;
     let out = kept.to_file(&case, lookahead)?;
     write_file(&args.out, &out)?;

@@ -350,11 +350,19 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
         "1",
         "--eval-episodes",
         "100",
+        "--eval-mode",
+        "physical",
+        "--eval-t-max",
+        "60",
         "--out",
         small.to_str().unwrap(),
     ]);
+    // Both rounds and the refinement are evaluated, and the best is kept.
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("refinement 1: "), "{stderr}");
+    for line in ["round 0: 5 vectors", "round 1: 5 vectors", "refinement 1: "] {
+        assert!(stderr.contains(line), "{stderr}");
+    }
+    assert!(stderr.contains("kept "), "{stderr}");
     let inspect = plume_ok(&["inspect", small.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&inspect.stdout);
     assert!(

@@ -21,6 +21,7 @@ fn tiny_beliefs(count: usize, seed: u64) -> (RelativeModel, BeliefSet) {
             epsilon: 0.2,
             keep: 1.0,
             seed,
+            mode: Mode::Physical,
         },
     )
     .unwrap();
@@ -114,12 +115,15 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
             epsilon: 0.1,
             keep: 1.0,
             seed: 0,
+            mode: Mode::Physical,
         },
         stages: 40,
         patience: 100,
         eval_every: 10,
         eval_episodes: 500,
         eval_seed: 1,
+        eval_mode: Mode::Marginal,
+        eval_t_max: None,
         max_vectors: None,
         lookahead: false,
         tolerance: 0.0,
@@ -160,6 +164,19 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
         infotaxis.summary.mean_t
     );
     assert!(p_fail < 5e-3, "P(failure) {p_fail}");
+
+    // A capped physical evaluation (the cheap one for long cases) counts every search still
+    // going at the cap as a failure, and times only those that end before it.
+    let capped = PerseusConfig {
+        eval_mode: Mode::Physical,
+        eval_t_max: Some(3),
+        ..config.clone()
+    }
+    .evaluator()
+    .evaluate(&set, "capped")
+    .unwrap();
+    assert!(capped.mean_t <= 3.0, "{capped:?}");
+    assert!(capped.p_fail > 0.5 && capped.p_fail < 1.0, "{capped:?}");
 
     // The budgeted solve ("Sarsop-Light") stops before its set outgrows the budget.
     let budgeted = solve(

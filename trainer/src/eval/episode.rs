@@ -134,20 +134,21 @@ pub struct Setup<'a, T: Real> {
 
 /// Detects the reference's "stuck" condition: the position two steps ago equals the current
 /// one for more than `STUCK_STEPS` consecutive steps.
-struct StuckDetector {
+pub(crate) struct StuckDetector {
     previous: [Option<Cell>; 2],
     repeats: u32,
 }
 
 impl StuckDetector {
-    fn new(start: Cell) -> Self {
+    pub(crate) fn new(start: Cell) -> Self {
         StuckDetector {
             previous: [None, Some(start)],
             repeats: 0,
         }
     }
 
-    fn push(&mut self, cell: Cell) -> bool {
+    /// Records a move to `cell`; true once the agent is stuck.
+    pub(crate) fn push(&mut self, cell: Cell) -> bool {
         if self.previous[0] == Some(cell) {
             self.repeats += 1;
         } else {

@@ -39,8 +39,11 @@ impl Evaluation {
     }
 }
 
-/// Evaluates policy files on fixed searches: the marginal estimator in `f64`, so that two
-/// candidates are compared on the same episodes.
+/// Evaluates policy files on fixed searches in `f64`, so that two candidates are compared on
+/// the same episodes: by default the paper's marginal estimator. Physical searches end at the
+/// source, while marginal ones go on until the source is almost surely found; where searches
+/// are long and policies still fail often (`windy-rare` early in a solve), physical ones
+/// cost far less per episode.
 #[derive(Clone, Debug)]
 pub struct FileEvaluator {
     /// Name of the case, for reports.
@@ -51,6 +54,13 @@ pub struct FileEvaluator {
     pub episodes: u64,
     /// Seed of every evaluation.
     pub seed: u64,
+    /// How episodes are simulated.
+    pub mode: Mode,
+    /// A step budget below the case's `Tmax` (`None`: the case's): searches still going at
+    /// it count as failures. It caps what a poor early candidate costs to evaluate where
+    /// `Tmax` is long (10,000 steps on the windy cases); the reported figures of the chosen
+    /// policy come from `plume eval`, with the case's own `Tmax`.
+    pub t_max: Option<u32>,
     /// Worker threads (`None`: one per core).
     pub threads: Option<usize>,
 }
@@ -59,14 +69,27 @@ impl FileEvaluator {
     /// Evaluates the policy file `bytes` (called `name` in errors), as the runtime loads it.
     pub fn evaluate(&self, bytes: &[u8], name: &str) -> Result<Evaluation> {
         let loaded = LoadedFile::new(bytes, name.to_string(), &self.case)?;
+        let case = match self.t_max {
+            Some(t_max) => {
+                let c = &self.case;
+                Case::new(
+                    c.grid(),
+                    c.start(),
+                    *c.hit_model(),
+                    c.hit_values() as u8,
+                    t_max.min(c.t_max()),
+                )?
+            }
+            None => self.case,
+        };
         let report = evaluate(&EvalConfig {
             case_name: self.case_name.clone(),
-            case: self.case,
+            case,
             policy: PolicySpec::File(&loaded),
             compare: None,
             episodes: self.episodes,
             seed: self.seed,
-            mode: Mode::Marginal,
+            mode: self.mode,
             precision: Precision::F64,
             threads: self.threads,
             progress: false,

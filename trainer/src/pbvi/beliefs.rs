@@ -2,10 +2,19 @@
 //!
 //! The paper (appendix C.2) collects Perseus's beliefs along episodes of a good heuristic,
 //! infotaxis, made epsilon-greedy so that the set also holds beliefs just off its path. An
-//! episode here is a physical search: `h0` is drawn from `Pr(h0)`, the source from `b0`, hits
-//! from the runtime's likelihood, and every belief the agent decides on (from `b0` on) is kept
-//! with probability `keep`, in the relative layout of [`super::RelativeModel`]. Episodes are simulated
-//! in parallel and kept in episode order, so a set depends only on its parameters and seed.
+//! episode is simulated in one of the evaluator's two modes ([`Mode`]), and every belief the
+//! agent decides on (from `b0` on) is kept with probability `keep`, in the relative layout of
+//! [`super::RelativeModel`]:
+//!
+//! - **physical**: `h0` from `Pr(h0)`, the source from `b0`, hits from the runtime's
+//!   likelihood, until the agent reaches the source: the beliefs a robot meets;
+//! - **marginal**: no source; hits from the belief's own `Pr(h)`, until the evaluator would
+//!   stop (the source almost surely found, `Tmax`, or stuck). These episodes go on through
+//!   the unlikely late beliefs, the source still not found after many steps, that decide
+//!   whether a policy ever fails, and that physical searches seldom reach.
+//!
+//! Episodes are simulated in parallel and kept in episode order, so a set depends only on its
+//! parameters and seed.
 
 use anyhow::{Result, ensure};
 use plume_runtime::grid::Action;
@@ -15,6 +24,7 @@ use rayon::prelude::*;
 use plume_runtime::case::Case;
 use plume_runtime::grid::{Cell, Grid};
 
+use crate::eval::episode::{Mode, NEAR_CERTAIN, STOP_P_NOT_FOUND, StuckDetector};
 use crate::policies::{PolicySpec, Tables};
 use crate::rng::{Stream, pick, stream, uniform};
 
@@ -83,6 +93,8 @@ pub struct Collection<'f> {
     pub keep: f64,
     /// Seed of the episodes.
     pub seed: u64,
+    /// How the episodes are simulated.
+    pub mode: Mode,
 }
 
 /// Episodes simulated per parallel batch.
@@ -177,6 +189,12 @@ fn episode(
         &mut scratch_f32,
         stream(collection.seed, index, Stream::Policy),
     )?;
+    let source = match collection.mode {
+        Mode::Physical => Some(source),
+        Mode::Marginal => None,
+    };
+    let mut stuck = StuckDetector::new(case.start());
+    let mut p_not_found = 1.0f64;
     let mut kept = Vec::new();
     for _ in 0..case.t_max() {
         if uniform(&mut exploration) < collection.keep {
@@ -199,17 +217,29 @@ fn episode(
             policy.choose(&belief)?
         };
         let cell = grid.step_or_stay(belief.agent(), action);
-        if cell == source {
-            break;
-        }
-        let pr = lik
-            .hit_probabilities(cell, source)
-            .expect("both cells are on the grid");
+        let pr = match source {
+            Some(source) if cell == source => break,
+            Some(source) => lik
+                .hit_probabilities(cell, source)
+                .expect("both cells are on the grid"),
+            None => {
+                // The evaluator's stopping rule, so that these are the beliefs it meets.
+                let p_end = belief.p_end(cell);
+                p_not_found *= 1.0 - p_end;
+                if p_not_found < STOP_P_NOT_FOUND || p_end > 1.0 - NEAR_CERTAIN {
+                    break;
+                }
+                belief.hit_probabilities(&lik, cell)?
+            }
+        };
         let hit = pick(
             pr.iter().take(case.hit_values()).copied(),
             uniform(&mut env),
         );
         belief.observe(&lik, cell, hit)?;
+        if source.is_none() && case.detects_stuck() && stuck.push(cell) {
+            break;
+        }
     }
     Ok(kept)
 }
@@ -229,6 +259,7 @@ mod tests {
             epsilon: 0.2,
             keep: 1.0,
             seed: 3,
+            mode: Mode::Physical,
         };
         let a = collect(&case, &collection).unwrap();
         assert_eq!(a.len(), 100);
@@ -248,5 +279,35 @@ mod tests {
         )
         .unwrap();
         assert_ne!(a, other);
+    }
+
+    #[test]
+    fn marginal_collection_follows_the_evaluators_searches() {
+        let case = Preset::IsotropicSmall.case();
+        let collection = Collection {
+            beliefs: 300,
+            policy: PolicySpec::from_name("infotaxis").unwrap(),
+            epsilon: 0.0,
+            keep: 1.0,
+            seed: 5,
+            mode: Mode::Marginal,
+        };
+        let a = collect(&case, &collection).unwrap();
+        assert_eq!(a, collect(&case, &collection).unwrap());
+        for i in 0..a.len() {
+            let total: f32 = a.row(i).iter().sum();
+            assert!((total - 1.0).abs() < 1e-4);
+        }
+        // Same b0, then other searches: hits come from the belief, not from a source.
+        let physical = collect(
+            &case,
+            &Collection {
+                mode: Mode::Physical,
+                ..collection
+            },
+        )
+        .unwrap();
+        assert_eq!(a.row(0), physical.row(0), "both start from b0");
+        assert_ne!(a, physical);
     }
 }

@@ -28,6 +28,7 @@ use super::alpha_set::AlphaSet;
 use super::beliefs::{BeliefSet, Collection, collect};
 use super::model::RelativeModel;
 use super::perseus::{ValueFunction, stage};
+use crate::eval::episode::Mode;
 use crate::policies::{LoadedFile, PolicySpec};
 
 /// What pruning did.
@@ -133,35 +134,50 @@ pub fn greedy_coverage(set: &AlphaSet, beliefs: &BeliefSet, budget: usize) -> Pr
     }
 }
 
+/// How a pruned policy is resampled along its own searches.
+#[derive(Clone, Copy, Debug)]
+pub struct Resampling {
+    /// Rounds of resampling and pruning anew.
+    pub rounds: usize,
+    /// How the resampling searches are simulated.
+    pub mode: Mode,
+}
+
 /// Greedy coverage of beliefs sampled along `collection` (whose policy is normally `set`'s
-/// own), then `rounds` times: sample as many beliefs again along the searches of the pruned
-/// policy (seeds `collection.seed + round`) and prune `set` anew on every sample so far.
-/// Returns the pruning and the beliefs it was made on.
+/// own), then `resampling.rounds` times: sample as many beliefs again along the searches of
+/// the last pruned policy (seeds `collection.seed + round`) and prune `set` anew on every
+/// sample so far.
+///
+/// Returns every round's pruning, the first on the input policy's sample alone, and the
+/// final sample. Rounds do not improve monotonically (a set that repairs the beliefs where
+/// the last one went wrong can go wrong elsewhere), so the caller evaluates them all.
 pub fn prune_on_policy(
     case: &Case,
     set: &AlphaSet,
     lookahead: bool,
     collection: &Collection<'_>,
     budget: usize,
-    rounds: usize,
-) -> Result<(Pruned, BeliefSet)> {
+    resampling: &Resampling,
+) -> Result<(Vec<Pruned>, BeliefSet)> {
     let mut beliefs = collect(case, collection)?;
-    let mut pruned = greedy_coverage(set, &beliefs, budget);
-    for round in 1..=rounds {
-        let bytes = set.select(&pruned.chosen).to_file(case, lookahead)?;
+    let mut rounds = vec![greedy_coverage(set, &beliefs, budget)];
+    for round in 1..=resampling.rounds {
+        let last = rounds.last().expect("the first round");
+        let bytes = set.select(&last.chosen).to_file(case, lookahead)?;
         let loaded = LoadedFile::new(&bytes, format!("pruned, round {round}"), case)?;
         let more = collect(
             case,
             &Collection {
                 policy: PolicySpec::File(&loaded),
                 seed: collection.seed.wrapping_add(round as u64),
+                mode: resampling.mode,
                 ..*collection
             },
         )?;
         beliefs.extend(&more)?;
-        pruned = greedy_coverage(set, &beliefs, budget);
+        rounds.push(greedy_coverage(set, &beliefs, budget));
     }
-    Ok((pruned, beliefs))
+    Ok((rounds, beliefs))
 }
 
 /// `stages` Perseus stages of `set` on `beliefs`, each pruned back to `budget` vectors by

@@ -20,6 +20,7 @@ use super::alpha_set::AlphaSet;
 use super::beliefs::{BeliefSet, Collection, collect};
 use super::model::RelativeModel;
 use super::perseus::{StageStats, ValueFunction, stage};
+use crate::eval::Mode;
 use crate::eval::selection::FileEvaluator;
 pub use crate::eval::selection::{ACCEPTABLE_P_FAIL, Evaluation};
 use crate::plot::{Series, learning_curve};
@@ -47,6 +48,10 @@ pub struct PerseusConfig<'f> {
     pub eval_episodes: u64,
     /// Seed of every evaluation (the same one, so stages are compared on the same searches).
     pub eval_seed: u64,
+    /// How evaluation episodes are simulated.
+    pub eval_mode: Mode,
+    /// Step budget of the evaluations (`None`: the case's `Tmax`).
+    pub eval_t_max: Option<u32>,
     /// Stop before a stage whose set exceeds this many vectors.
     pub max_vectors: Option<usize>,
     /// Whether the written policy decides by one-step lookahead.
@@ -122,36 +127,22 @@ pub struct PerseusRun {
     pub total_s: f64,
 }
 
-/// How a solver evaluates its policies: always on the same searches.
+/// How a solver evaluates its alpha-vector sets: written as policy files (deciding by
+/// lookahead or not), always on the same searches.
 #[derive(Clone, Debug)]
 pub struct Evaluator {
-    /// Name of the case, for reports.
-    pub case_name: String,
-    /// The case.
-    pub case: Case,
+    /// The searches and how they are run.
+    pub file: FileEvaluator,
     /// Whether the policy decides by one-step lookahead.
     pub lookahead: bool,
-    /// Episodes per evaluation (marginal estimator, `f64` runtime).
-    pub episodes: u64,
-    /// Seed of every evaluation.
-    pub seed: u64,
-    /// Worker threads (`None`: one per core).
-    pub threads: Option<usize>,
 }
 
 impl Evaluator {
     /// Evaluates the policy of `set` (values of the unshaped problem), loaded by the runtime
     /// from its policy file.
     pub fn evaluate(&self, set: &AlphaSet, name: &str) -> Result<Evaluation> {
-        let bytes = set.to_file(&self.case, self.lookahead)?;
-        FileEvaluator {
-            case_name: self.case_name.clone(),
-            case: self.case,
-            episodes: self.episodes,
-            seed: self.seed,
-            threads: self.threads,
-        }
-        .evaluate(&bytes, name)
+        let bytes = set.to_file(&self.file.case, self.lookahead)?;
+        self.file.evaluate(&bytes, name)
     }
 }
 
@@ -159,12 +150,16 @@ impl PerseusConfig<'_> {
     /// The evaluator of this solve's stages.
     pub fn evaluator(&self) -> Evaluator {
         Evaluator {
-            case_name: self.case_name.clone(),
-            case: self.case,
+            file: FileEvaluator {
+                case_name: self.case_name.clone(),
+                case: self.case,
+                episodes: self.eval_episodes,
+                seed: self.eval_seed,
+                mode: self.eval_mode,
+                t_max: self.eval_t_max,
+                threads: self.threads,
+            },
             lookahead: self.lookahead,
-            episodes: self.eval_episodes,
-            seed: self.eval_seed,
-            threads: self.threads,
         }
     }
 }
@@ -340,8 +335,13 @@ pub fn plot_run(path: &Path, config: &PerseusConfig<'_>, run: &PerseusRun) -> Re
         config.case_name, run.beliefs, config.gamma, config.shaping
     );
     let label = format!(
-        "Mean T, {} episodes (seed {})",
-        config.eval_episodes, config.eval_seed
+        "Mean T, {} {} episodes (seed {})",
+        config.eval_episodes,
+        match config.eval_mode {
+            Mode::Marginal => "marginal",
+            Mode::Physical => "physical",
+        },
+        config.eval_seed
     );
     learning_curve(
         path,
