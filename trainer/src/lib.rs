@@ -15,3 +15,13 @@ pub mod pbvi;
 pub mod plot;
 pub mod policies;
 pub mod rng;
+
+/// The worker pool of a command: `threads` workers, or one per core when `None`. Results do
+/// not depend on the count; every parallel loop is made deterministic in its own right.
+pub fn thread_pool(threads: Option<usize>) -> anyhow::Result<rayon::ThreadPool> {
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(n) = threads {
+        builder = builder.num_threads(n);
+    }
+    Ok(builder.build()?)
+}

@@ -784,11 +784,7 @@ fn run_bench_train(args: BenchTrainArgs) -> Result<()> {
     } else {
         args.hidden.iter().map(|w| w.0.clone()).collect()
     };
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if let Some(n) = args.threads {
-        builder = builder.num_threads(n);
-    }
-    let pool = builder.build()?;
+    let pool = plume_trainer::thread_pool(args.threads)?;
     let hidden = Hyperparameters::paper(&args.case, &case).hidden[0];
     let rows = 64 * look.slots();
     let baseline = dqn::bench::gemm_baseline(rows, look.input_len(), hidden, 5);
@@ -901,13 +897,7 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
         eval_every: args.eval_every,
         progress: !args.report.quiet,
     };
-    let pool = {
-        let mut builder = rayon::ThreadPoolBuilder::new();
-        if let Some(n) = args.threads {
-            builder = builder.num_threads(n);
-        }
-        builder.build()?
-    };
+    let pool = plume_trainer::thread_pool(args.threads)?;
     let start = std::time::Instant::now();
     pool.install(|| {
         dqn::train::train(&mut trainer, &look, &evaluator, &schedule, |t, improved| {
@@ -1004,13 +994,7 @@ fn run_prune(args: PruneArgs) -> Result<()> {
         mode: Mode::Physical,
     };
     let budget = usize::try_from(args.budget)?;
-    let pool = {
-        let mut builder = rayon::ThreadPoolBuilder::new();
-        if let Some(n) = args.threads {
-            builder = builder.num_threads(n);
-        }
-        builder.build()?
-    };
+    let pool = plume_trainer::thread_pool(args.threads)?;
     let lookahead = lookahead || args.lookahead;
     let evaluator = Evaluator {
         file: FileEvaluator {

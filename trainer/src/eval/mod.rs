@@ -159,13 +159,7 @@ const BATCH: u64 = 512;
 
 /// Runs the evaluation.
 pub fn evaluate<'f>(config: &EvalConfig<'f>) -> Result<EvalReport<'f>> {
-    let pool = {
-        let mut builder = rayon::ThreadPoolBuilder::new();
-        if let Some(n) = config.threads {
-            builder = builder.num_threads(n);
-        }
-        builder.build()?
-    };
+    let pool = crate::thread_pool(config.threads)?;
     let start = Instant::now();
     let summary = pool.install(|| match config.precision {
         Precision::F32 => run_all::<f32>(config),

@@ -170,13 +170,7 @@ pub fn solve(
     config: &PerseusConfig<'_>,
     mut on_stage: impl FnMut(&StageRecord, Option<&AlphaSet>) + Send,
 ) -> Result<PerseusRun> {
-    let pool = {
-        let mut builder = rayon::ThreadPoolBuilder::new();
-        if let Some(n) = config.threads {
-            builder = builder.num_threads(n);
-        }
-        builder.build()?
-    };
+    let pool = crate::thread_pool(config.threads)?;
     pool.install(|| solve_in_pool(config, &mut on_stage))
 }
 
