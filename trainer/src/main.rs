@@ -15,11 +15,11 @@ use plume_trainer::dqn::{
     lookahead::Lookahead,
     train::{Hyperparameters, Schedule, Trainer},
 };
-use plume_trainer::eval::selection::{Evaluation, FileEvaluator};
+use plume_trainer::eval::selection::FileEvaluator;
 use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::io::{otto_keras, policy_file, pomdp_export, sarsop_policy};
 use plume_trainer::pbvi::solve::{Evaluator, PerseusConfig, write_log};
-use plume_trainer::pbvi::{self, AlphaSet, Collection, RelativeModel};
+use plume_trainer::pbvi::{self, AlphaSet, Collection};
 use plume_trainer::plot;
 use plume_trainer::policies::LoadedFile;
 use plume_trainer::policies::PolicySpec;
@@ -285,6 +285,10 @@ struct PruneArgs {
     /// Probability of a random move while sampling.
     #[arg(long, default_value_t = 0.1)]
     epsilon: f64,
+    /// Probability that a visited belief is kept (below 1 for long searches, so that a sample
+    /// spans more of them).
+    #[arg(long, default_value_t = 1.0)]
+    keep: f64,
     /// Seed of the sampling.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -989,11 +993,10 @@ fn run_prune(args: PruneArgs) -> Result<()> {
         beliefs: usize::try_from(args.beliefs)?,
         policy: PolicySpec::File(&loaded),
         epsilon: args.epsilon,
-        keep: 1.0,
+        keep: args.keep,
         seed: args.seed,
         mode: Mode::Physical,
     };
-    let budget = usize::try_from(args.budget)?;
     let pool = plume_trainer::thread_pool(args.threads)?;
     let lookahead = lookahead || args.lookahead;
     let evaluator = Evaluator {
@@ -1008,86 +1011,53 @@ fn run_prune(args: PruneArgs) -> Result<()> {
         },
         lookahead,
     };
-    let kept = pool.install(|| -> Result<AlphaSet> {
-        let (rounds, beliefs) = pbvi::prune::prune_on_policy(
+    let (kept, beliefs) = pool.install(|| {
+        pbvi::prune::prune_and_select(
             &case,
             &set,
-            lookahead,
             &collection,
-            budget,
-            &pbvi::prune::Resampling {
-                rounds: args.resample_rounds,
-                mode: args.resample_mode,
+            &pbvi::prune::Plan {
+                budget: usize::try_from(args.budget)?,
+                resampling: pbvi::prune::Resampling {
+                    rounds: args.resample_rounds,
+                    mode: args.resample_mode,
+                },
+                refine_stages: args.refine_stages,
+                gamma: args.gamma,
             },
-        )?;
-        let only = rounds.len() == 1 && args.refine_stages == 0;
-        // The best candidate so far: its evaluation (none when there is nothing to choose
-        // from), its set, and what it is.
-        let mut best: Option<(Option<Evaluation>, AlphaSet, String)> = None;
-        let consider = |best: &mut Option<(Option<Evaluation>, AlphaSet, String)>,
-                        candidate: AlphaSet,
-                        what: String|
-         -> Result<()> {
-            let evaluation = if only {
-                None
-            } else {
-                Some(evaluator.evaluate(&candidate, &what)?)
-            };
-            if let Some(e) = evaluation {
-                eprintln!(
-                    "{what}: {} vectors, Mean T {:.3} ± {:.3}, P(failure) {:.2e}",
-                    candidate.len(),
-                    e.mean_t,
-                    e.mean_t_stderr,
-                    e.p_fail
-                );
-            }
-            let better = match (&*best, evaluation) {
-                (None, _) => true,
-                (Some((Some(b), _, _)), Some(e)) => e.better_than(b),
-                _ => false,
-            };
-            if better {
-                *best = Some((evaluation, candidate, what));
-            }
-            Ok(())
-        };
-        for (round, pruned) in rounds.iter().enumerate() {
-            eprintln!(
-                "round {round}: greedy coverage kept {} of {} vectors; their value is {:.4} \
-                 lower on average than with every vector",
-                pruned.chosen.len(),
-                set.len(),
-                pruned.mean_loss
-            );
-            consider(
-                &mut best,
-                set.select(&pruned.chosen),
-                format!("round {round}"),
-            )?;
-        }
-        if args.refine_stages > 0 {
-            let model = RelativeModel::new(&case, args.gamma, 0.0)?;
-            let start = best.as_ref().expect("a round").1.clone();
-            let refined = pbvi::prune::refine(&model, &start, &beliefs, budget, args.refine_stages);
-            for (r, candidate) in refined.into_iter().enumerate() {
-                consider(&mut best, candidate, format!("refinement {}", r + 1))?;
-            }
-        }
-        let (evaluation, kept, what) = best.expect("a candidate");
-        if let Some(e) = evaluation {
-            eprintln!(
-                "kept {what} (Mean T {:.3}, P(failure) {:.2e}; {} episodes, seed {}), over {} \
-                 sampled beliefs",
-                e.mean_t,
-                e.p_fail,
-                args.eval_episodes,
-                args.eval_seed,
-                beliefs.len()
-            );
-        }
-        Ok(kept)
+            &evaluator,
+            |choice, pruned| {
+                if let Some(p) = pruned {
+                    eprintln!(
+                        "{}: greedy coverage kept {} of {} vectors; their value is {:.4} lower \
+                         on average than with every vector",
+                        choice.name,
+                        p.chosen.len(),
+                        set.len(),
+                        p.mean_loss
+                    );
+                }
+                if let Some(e) = choice.evaluation {
+                    eprintln!(
+                        "{}: {} vectors, Mean T {:.3} ± {:.3}, P(failure) {:.2e}",
+                        choice.name,
+                        choice.set.len(),
+                        e.mean_t,
+                        e.mean_t_stderr,
+                        e.p_fail
+                    );
+                }
+            },
+        )
     })?;
+    if let Some(e) = kept.evaluation {
+        eprintln!(
+            "kept {} (Mean T {:.3}, P(failure) {:.2e}; {} episodes, seed {}), over {beliefs} \
+             sampled beliefs",
+            kept.name, e.mean_t, e.p_fail, args.eval_episodes, args.eval_seed
+        );
+    }
+    let kept = kept.set;
     let out = kept.to_file(&case, lookahead)?;
     write_file(&args.out, &out)?;
     eprintln!(

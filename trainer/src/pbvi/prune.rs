@@ -28,6 +28,7 @@ use super::alpha_set::AlphaSet;
 use super::beliefs::{BeliefSet, Collection, collect};
 use super::model::RelativeModel;
 use super::perseus::{ValueFunction, stage};
+use super::solve::{Evaluation, Evaluator};
 use crate::eval::episode::Mode;
 use crate::policies::{LoadedFile, PolicySpec};
 
@@ -206,6 +207,112 @@ pub fn refine(
         out.push(current.clone());
     }
     out
+}
+
+/// A pruned set offered for selection.
+#[derive(Clone, Debug)]
+pub struct Choice {
+    /// What it is: `round R` or `refinement R`.
+    pub name: String,
+    /// The set.
+    pub set: AlphaSet,
+    /// Its evaluation (`None` when it was the only candidate, so there was nothing to choose).
+    pub evaluation: Option<Evaluation>,
+}
+
+/// How [`prune_and_select`] prunes.
+#[derive(Clone, Copy, Debug)]
+pub struct Plan {
+    /// At most this many vectors.
+    pub budget: usize,
+    /// The rounds along the pruned policies' own searches.
+    pub resampling: Resampling,
+    /// Perseus stages restricted to the budget, from the best round.
+    pub refine_stages: usize,
+    /// Their discount (that of the solve which made the set).
+    pub gamma: f64,
+}
+
+/// [`prune_on_policy`], then [`refine`] from the best round; every candidate is evaluated by
+/// `evaluator` unless there is only one, and the best is returned with the number of beliefs
+/// sampled. `on_choice` sees every candidate as it is judged, with its pruning for a round.
+pub fn prune_and_select(
+    case: &Case,
+    set: &AlphaSet,
+    collection: &Collection<'_>,
+    plan: &Plan,
+    evaluator: &Evaluator,
+    mut on_choice: impl FnMut(&Choice, Option<&Pruned>),
+) -> Result<(Choice, usize)> {
+    let Plan {
+        budget,
+        resampling,
+        refine_stages,
+        gamma,
+    } = *plan;
+    let (rounds, beliefs) = prune_on_policy(
+        case,
+        set,
+        evaluator.lookahead,
+        collection,
+        budget,
+        &resampling,
+    )?;
+    let only = rounds.len() == 1 && refine_stages == 0;
+    let mut offer =
+        |name: String, candidate: AlphaSet, pruned: Option<&Pruned>| -> Result<Choice> {
+            let evaluation = if only {
+                None
+            } else {
+                Some(evaluator.evaluate(&candidate, &name)?)
+            };
+            let choice = Choice {
+                name,
+                set: candidate,
+                evaluation,
+            };
+            on_choice(&choice, pruned);
+            Ok(choice)
+        };
+    let mut best: Option<Choice> = None;
+    for (round, pruned) in rounds.iter().enumerate() {
+        let choice = offer(
+            format!("round {round}"),
+            set.select(&pruned.chosen),
+            Some(pruned),
+        )?;
+        keep_better(&mut best, choice);
+    }
+    if refine_stages > 0 {
+        let model = RelativeModel::new(case, gamma, 0.0)?;
+        let start = best.as_ref().expect("at least one round").set.clone();
+        for (r, candidate) in refine(&model, &start, &beliefs, budget, refine_stages)
+            .into_iter()
+            .enumerate()
+        {
+            let choice = offer(format!("refinement {}", r + 1), candidate, None)?;
+            keep_better(&mut best, choice);
+        }
+    }
+    Ok((best.expect("at least one candidate"), beliefs.len()))
+}
+
+/// Keeps `choice` if it is the first or evaluates better than the best so far.
+fn keep_better(best: &mut Option<Choice>, choice: Choice) {
+    let better = match (&*best, choice.evaluation) {
+        (None, _) => true,
+        (
+            Some(Choice {
+                evaluation: Some(b),
+                ..
+            }),
+            Some(e),
+        ) => e.better_than(b),
+        _ => false,
+    };
+    if better {
+        *best = Some(choice);
+    }
 }
 
 #[cfg(test)]
