@@ -1,7 +1,7 @@
-//! The DQN policies bundled in `fixtures/policies/` (listed, with the command that trained each
-//! and its 20,000-episode figures, in `fixtures/policies/dqn-isotropic-small.json`): each loads
-//! for its case, has the shape the list states, fits the 5 MB bundle limit, and a shorter
-//! evaluation on the same seed agrees with the recorded Mean T.
+//! The policies bundled in `fixtures/policies/` (listed, with the command that made each and
+//! its 20,000-episode figures, in `dqn-isotropic-small.json` and `perseus-isotropic-small.json`
+//! there): each loads for its case, has the shape the list states, fits the 5 MB bundle limit,
+//! and a shorter evaluation on the same seed agrees with the recorded figures.
 //!
 //! Tolerance: the first `episodes` searches of seed 0 are a subset of the recorded 20,000, so
 //! their Mean T may differ from the recorded one by sampling noise only; the test allows
@@ -34,41 +34,75 @@ fn bundled_dqn_policies_load_and_evaluate_as_recorded() {
             .collect();
         assert_eq!(widths, listed, "{name}");
 
-        let episodes = entry["check_episodes"].as_u64().unwrap();
-        let loaded = LoadedFile::new(&bytes, name.to_string(), &case).unwrap();
-        let report = evaluate(&EvalConfig {
-            case_name: "isotropic-small".into(),
-            case,
-            policy: PolicySpec::File(&loaded),
-            compare: None,
-            episodes,
-            seed: 0,
-            mode: Mode::Marginal,
-            precision: Precision::F64,
-            threads: None,
-            progress: false,
-        })
-        .unwrap();
-        let recorded = &entry["evaluation"];
-        assert_eq!(recorded["episodes"], 20000);
-        assert_eq!(recorded["seed"], 0);
-        let (mean, p_fail) = (
-            recorded["mean_t"].as_f64().unwrap(),
-            recorded["p_fail"].as_f64().unwrap(),
+        check_recorded(entry, &bytes, name);
+    }
+}
+
+#[test]
+fn bundled_pruned_alpha_vectors_load_and_evaluate_as_recorded() {
+    let list = load_json("policies/perseus-isotropic-small.json");
+    let case = Preset::IsotropicSmall.case();
+    let full = list["full"]["evaluation"]["mean_t"].as_f64().unwrap();
+    for entry in list["policies"].as_array().unwrap() {
+        let name = entry["file"].as_str().unwrap();
+        let bytes = std::fs::read(fixtures_dir().join("policies").join(name)).unwrap();
+        assert!(bytes.len() <= MAX_BYTES, "{name}: {} bytes", bytes.len());
+        let file = PolicyFile::load(&bytes, &case).unwrap();
+        let set = file.alpha_vectors().unwrap();
+        assert_eq!(
+            set.count() as u64,
+            entry["vectors"].as_u64().unwrap(),
+            "{name}"
         );
-        let s = &report.summary;
+        assert_eq!(set.lookahead(), entry["lookahead"].as_bool().unwrap());
+        check_recorded(entry, &bytes, name);
+        // The target, on the recorded figures: within 3 % of the full policy.
+        let mean = entry["evaluation"]["mean_t"].as_f64().unwrap();
         assert!(
-            (s.mean_t - mean).abs() <= 4.0 * s.mean_t_stderr,
-            "{name}: Mean T {:.3} ± {:.3} over {episodes} episodes, recorded {mean:.3}",
-            s.mean_t,
-            s.mean_t_stderr
-        );
-        let n = episodes as f64;
-        let p_sigma = (p_fail.max(1.0 / n) * (1.0 - p_fail) / n).sqrt();
-        assert!(
-            (s.p_fail - p_fail).abs() <= 4.0 * p_sigma + 1.0 / n,
-            "{name}: P(failure) {:.2e} over {episodes} episodes, recorded {p_fail:.2e}",
-            s.p_fail
+            mean <= 1.03 * full,
+            "{name}: {mean} against the full set's {full}"
         );
     }
+}
+
+/// Evaluates the bundled file `bytes` on the first `check_episodes` searches of seed 0 and
+/// compares with the entry's recorded 20,000-episode figures (tolerances in the module docs).
+fn check_recorded(entry: &serde_json::Value, bytes: &[u8], name: &str) {
+    let case = Preset::IsotropicSmall.case();
+    let episodes = entry["check_episodes"].as_u64().unwrap();
+    let loaded = LoadedFile::new(bytes, name.to_string(), &case).unwrap();
+    let report = evaluate(&EvalConfig {
+        case_name: "isotropic-small".into(),
+        case,
+        policy: PolicySpec::File(&loaded),
+        compare: None,
+        episodes,
+        seed: 0,
+        mode: Mode::Marginal,
+        precision: Precision::F64,
+        threads: None,
+        progress: false,
+    })
+    .unwrap();
+    let recorded = &entry["evaluation"];
+    assert_eq!(recorded["episodes"], 20000);
+    assert_eq!(recorded["seed"], 0);
+    let (mean, p_fail) = (
+        recorded["mean_t"].as_f64().unwrap(),
+        recorded["p_fail"].as_f64().unwrap(),
+    );
+    let s = &report.summary;
+    assert!(
+        (s.mean_t - mean).abs() <= 4.0 * s.mean_t_stderr,
+        "{name}: Mean T {:.3} ± {:.3} over {episodes} episodes, recorded {mean:.3}",
+        s.mean_t,
+        s.mean_t_stderr
+    );
+    let n = episodes as f64;
+    let p_sigma = (p_fail.max(1.0 / n) * (1.0 - p_fail) / n).sqrt();
+    assert!(
+        (s.p_fail - p_fail).abs() <= 4.0 * p_sigma + 1.0 / n,
+        "{name}: P(failure) {:.2e} over {episodes} episodes, recorded {p_fail:.2e}",
+        s.p_fail
+    );
 }
