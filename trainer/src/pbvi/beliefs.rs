@@ -250,64 +250,41 @@ mod tests {
     use plume_runtime::case::Preset;
 
     #[test]
-    fn collection_is_reproducible_and_normalised() {
+    fn collection_is_reproducible_and_normalised_in_both_modes() {
         let case = Preset::IsotropicSmall.case();
         let centre = 18 * 37 + 18;
-        let collection = Collection {
-            beliefs: 100,
-            policy: PolicySpec::from_name("infotaxis").unwrap(),
-            epsilon: 0.2,
-            keep: 1.0,
-            seed: 3,
-            mode: Mode::Physical,
-        };
-        let a = collect(&case, &collection).unwrap();
-        assert_eq!(a.len(), 100);
-        assert_eq!(a, collect(&case, &collection).unwrap());
-        for i in 0..a.len() {
-            let row = a.row(i);
-            let total: f32 = row.iter().sum();
-            assert!((total - 1.0).abs() < 1e-4);
-            assert_eq!(row[centre], 0.0, "the agent's own cell is excluded");
+        let mut sets = Vec::new();
+        for mode in [Mode::Physical, Mode::Marginal] {
+            let collection = Collection {
+                beliefs: 200,
+                policy: PolicySpec::from_name("infotaxis").unwrap(),
+                epsilon: 0.2,
+                keep: 1.0,
+                seed: 3,
+                mode,
+            };
+            let a = collect(&case, &collection).unwrap();
+            assert_eq!(a.len(), 200);
+            assert_eq!(a, collect(&case, &collection).unwrap());
+            for i in 0..a.len() {
+                let row = a.row(i);
+                let total: f32 = row.iter().sum();
+                assert!((total - 1.0).abs() < 1e-4);
+                assert_eq!(row[centre], 0.0, "the agent's own cell is excluded");
+            }
+            let other = collect(
+                &case,
+                &Collection {
+                    seed: 4,
+                    ..collection
+                },
+            )
+            .unwrap();
+            assert_ne!(a, other);
+            sets.push(a);
         }
-        let other = collect(
-            &case,
-            &Collection {
-                seed: 4,
-                ..collection
-            },
-        )
-        .unwrap();
-        assert_ne!(a, other);
-    }
-
-    #[test]
-    fn marginal_collection_follows_the_evaluators_searches() {
-        let case = Preset::IsotropicSmall.case();
-        let collection = Collection {
-            beliefs: 300,
-            policy: PolicySpec::from_name("infotaxis").unwrap(),
-            epsilon: 0.0,
-            keep: 1.0,
-            seed: 5,
-            mode: Mode::Marginal,
-        };
-        let a = collect(&case, &collection).unwrap();
-        assert_eq!(a, collect(&case, &collection).unwrap());
-        for i in 0..a.len() {
-            let total: f32 = a.row(i).iter().sum();
-            assert!((total - 1.0).abs() < 1e-4);
-        }
-        // Same b0, then other searches: hits come from the belief, not from a source.
-        let physical = collect(
-            &case,
-            &Collection {
-                mode: Mode::Physical,
-                ..collection
-            },
-        )
-        .unwrap();
-        assert_eq!(a.row(0), physical.row(0), "both start from b0");
-        assert_ne!(a, physical);
+        // Same b0, then other searches: marginal hits come from the belief, not a source.
+        assert_eq!(sets[0].row(0), sets[1].row(0), "both start from b0");
+        assert_ne!(sets[0], sets[1]);
     }
 }

@@ -336,4 +336,27 @@ mod tests {
         assert_eq!(all.mean_loss, 0.0);
         assert!((one.mean_loss - 1.0 / 3.0 * 2.0).abs() < 1e-6);
     }
+
+    #[test]
+    fn selection_keeps_the_first_then_only_a_better_candidate() {
+        let choice = |name: &str, mean_t: f64, p_fail: f64| Choice {
+            name: name.into(),
+            set: AlphaSet::new(1),
+            evaluation: Some(Evaluation {
+                mean_t,
+                mean_t_stderr: 0.1,
+                p_fail,
+            }),
+        };
+        let mut best = None;
+        keep_better(&mut best, choice("round 0", 12.0, 2e-2));
+        // Fewer failures win while either fails too often, even if slower.
+        keep_better(&mut best, choice("round 1", 13.5, 1e-3));
+        keep_better(&mut best, choice("round 2", 11.0, 5e-3));
+        assert_eq!(best.as_ref().unwrap().name, "round 1");
+        // Among acceptable ones, the faster.
+        keep_better(&mut best, choice("round 3", 13.2, 5e-4));
+        keep_better(&mut best, choice("round 4", 13.4, 0.0));
+        assert_eq!(best.unwrap().name, "round 3");
+    }
 }
