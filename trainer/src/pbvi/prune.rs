@@ -11,7 +11,12 @@
 //!
 //! A pruned policy leaves the searches of the full one, into beliefs the sample may lack;
 //! [`prune_on_policy`] therefore samples again along the pruned policy's own searches and
-//! prunes the full set anew on both samples (the idea of DAgger, Ross et al. 2011).
+//! prunes the full set anew on both samples (the idea of DAgger, Ross et al. 2011). What a
+//! small set gets wrong is mostly late in a search, where the source is still not found and
+//! beliefs are rare: a set that gets stuck there fails, and Mean T (conditional on success)
+//! does not show it. Rounds mend some of those beliefs and spoil others, so
+//! [`prune_and_select`] evaluates every round's set as the runtime loads it and keeps the
+//! best (fewest failures while any fails too often, then the shortest Mean T).
 //!
 //! [`refine`] then runs Perseus stages restricted to the budget: a stage backs the pruned set
 //! up on the sampled beliefs, and greedy coverage chooses the budget again among the old and
