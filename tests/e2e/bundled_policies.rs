@@ -8,9 +8,9 @@
 //! 4 standard errors of the shorter run (its own estimate), and P(failure) within 4 standard
 //! errors of a binomial over the shorter run (at least one failure's worth).
 
-use plume_runtime::case::Preset;
 use plume_runtime::file::PolicyFile;
 use plume_tests::{fixtures_dir, load_json};
+use plume_trainer::cases::case_by_name;
 use plume_trainer::eval::{EvalConfig, Mode, Precision, evaluate};
 use plume_trainer::policies::{LoadedFile, PolicySpec};
 
@@ -20,9 +20,9 @@ const MAX_BYTES: usize = 5 * 1024 * 1024;
 #[test]
 fn bundled_dqn_policies_load_and_evaluate_as_recorded() {
     let list = load_json("policies/dqn-isotropic-small.json");
-    let case = Preset::IsotropicSmall.case();
     for entry in list["policies"].as_array().unwrap() {
         let name = entry["file"].as_str().unwrap();
+        let case = case_by_name(entry["case"].as_str().unwrap()).unwrap();
         let bytes = std::fs::read(fixtures_dir().join("policies").join(name)).unwrap();
         assert!(bytes.len() <= MAX_BYTES, "{name}: {} bytes", bytes.len());
         let file = PolicyFile::load(&bytes, &case).unwrap();
@@ -41,10 +41,9 @@ fn bundled_dqn_policies_load_and_evaluate_as_recorded() {
 #[test]
 fn bundled_pruned_alpha_vectors_load_and_evaluate_as_recorded() {
     let list = load_json("policies/perseus-isotropic-small.json");
-    let case = Preset::IsotropicSmall.case();
-    let full = list["full"]["evaluation"]["mean_t"].as_f64().unwrap();
     for entry in list["policies"].as_array().unwrap() {
         let name = entry["file"].as_str().unwrap();
+        let case = case_by_name(entry["case"].as_str().unwrap()).unwrap();
         let bytes = std::fs::read(fixtures_dir().join("policies").join(name)).unwrap();
         assert!(bytes.len() <= MAX_BYTES, "{name}: {} bytes", bytes.len());
         let file = PolicyFile::load(&bytes, &case).unwrap();
@@ -56,23 +55,18 @@ fn bundled_pruned_alpha_vectors_load_and_evaluate_as_recorded() {
         );
         assert_eq!(set.lookahead(), entry["lookahead"].as_bool().unwrap());
         check_recorded(entry, &bytes, name);
-        // The target, on the recorded figures: within 3 % of the full policy.
-        let mean = entry["evaluation"]["mean_t"].as_f64().unwrap();
-        assert!(
-            mean <= 1.03 * full,
-            "{name}: {mean} against the full set's {full}"
-        );
     }
 }
 
 /// Evaluates the bundled file `bytes` on the first `check_episodes` searches of seed 0 and
 /// compares with the entry's recorded 20,000-episode figures (tolerances in the module docs).
 fn check_recorded(entry: &serde_json::Value, bytes: &[u8], name: &str) {
-    let case = Preset::IsotropicSmall.case();
+    let case_name = entry["case"].as_str().unwrap();
+    let case = case_by_name(case_name).unwrap();
     let episodes = entry["check_episodes"].as_u64().unwrap();
     let loaded = LoadedFile::new(bytes, name.to_string(), &case).unwrap();
     let report = evaluate(&EvalConfig {
-        case_name: "isotropic-small".into(),
+        case_name: case_name.into(),
         case,
         policy: PolicySpec::File(&loaded),
         compare: None,

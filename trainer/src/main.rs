@@ -190,7 +190,7 @@ struct PerseusArgs {
     /// Evaluate the policy every this many stages.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     eval_every: u64,
-    /// Episodes per evaluation (marginal estimator).
+    /// Episodes per evaluation.
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
     eval_episodes: u64,
     /// Seed of every evaluation; keep it apart from the seed of the final `plume eval`, so
@@ -299,8 +299,10 @@ struct PruneArgs {
     /// pruning anew on every sample so far; every round's set is evaluated and the best kept.
     #[arg(long, default_value_t = 8)]
     resample_rounds: usize,
-    /// How the resampling searches are simulated: marginal (as the evaluator: they go on
-    /// through the late beliefs where a pruned policy gets stuck) or physical.
+    /// How the resampling searches are simulated: physical (a true source; a search stuck
+    /// going back and forth keeps adding those beliefs until a random move breaks the loop)
+    /// or marginal (the evaluator's stopping rule: searches go on where a physical one would
+    /// have found the source, through the late beliefs).
     #[arg(long, value_enum, default_value_t = Mode::Physical)]
     resample_mode: Mode,
     /// Then run this many Perseus stages restricted to the budget from the best round (each
@@ -1000,7 +1002,7 @@ fn run_prune(args: PruneArgs) -> Result<()> {
     let pool = plume_trainer::thread_pool(args.threads)?;
     let lookahead = lookahead || args.lookahead;
     let evaluator = Evaluator {
-        file: FileEvaluator {
+        searches: FileEvaluator {
             case_name: args.file.display().to_string(),
             case,
             episodes: args.eval_episodes,
@@ -1016,7 +1018,7 @@ fn run_prune(args: PruneArgs) -> Result<()> {
             &case,
             &set,
             &collection,
-            &pbvi::prune::Plan {
+            &pbvi::prune::PrunePlan {
                 budget: usize::try_from(args.budget)?,
                 resampling: pbvi::prune::Resampling {
                     rounds: args.resample_rounds,

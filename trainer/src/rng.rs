@@ -28,6 +28,12 @@ const fn mix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
+/// Seed `k` of a family `tag` derived from `seed`: far from `seed` and from small seeds, so
+/// that derived runs never replay the searches of a run seeded by hand (an evaluation's).
+pub const fn derived_seed(seed: u64, tag: u64, k: u64) -> u64 {
+    mix(mix(seed ^ tag) ^ k)
+}
+
 /// The stream for `purpose` in episode `episode` of a run seeded with `seed`.
 pub fn stream(seed: u64, episode: u64, purpose: Stream) -> SimRng {
     SimRng::seed_from_u64(mix(mix(mix(seed) ^ episode) ^ purpose as u64))

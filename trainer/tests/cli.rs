@@ -362,7 +362,10 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     for line in ["round 0: 5 vectors", "round 1: 5 vectors", "refinement 1: "] {
         assert!(stderr.contains(line), "{stderr}");
     }
-    assert!(stderr.contains("kept "), "{stderr}");
+    assert!(
+        stderr.contains("\nkept round ") || stderr.contains("\nkept refinement "),
+        "{stderr}"
+    );
     let inspect = plume_ok(&["inspect", small.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&inspect.stdout);
     assert!(

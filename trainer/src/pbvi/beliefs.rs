@@ -7,9 +7,13 @@
 //! [`super::RelativeModel`]:
 //!
 //! - **physical**: `h0` from `Pr(h0)`, the source from `b0`, hits from the runtime's
-//!   likelihood, until the agent reaches the source: the beliefs a robot meets;
-//! - **marginal**: no source; hits from the belief's own `Pr(h)`, until the evaluator would
-//!   stop (the source almost surely found, `Tmax`, or stuck). These episodes go on through
+//!   likelihood, until the agent reaches the source: the beliefs a robot meets. Unlike the
+//!   evaluator these searches do not stop when stuck: a policy going back and forth keeps
+//!   adding those beliefs until a random move breaks the loop, which weighs a pruned
+//!   policy's sample toward where it goes wrong;
+//! - **marginal**: no source (one is drawn all the same, so that both modes share `h0` and
+//!   the order of draws); hits from the belief's own `Pr(h)`, until the evaluator's stopping
+//!   rule (the source almost surely found, `Tmax`, or stuck). These episodes go on through
 //!   the unlikely late beliefs, the source still not found after many steps, that decide
 //!   whether a policy ever fails, and that physical searches seldom reach.
 //!
@@ -223,7 +227,7 @@ fn episode(
                 .hit_probabilities(cell, source)
                 .expect("both cells are on the grid"),
             None => {
-                // The evaluator's stopping rule, so that these are the beliefs it meets.
+                // The evaluator's stopping rule.
                 let p_end = belief.p_end(cell);
                 p_not_found *= 1.0 - p_end;
                 if p_not_found < STOP_P_NOT_FOUND || p_end > 1.0 - NEAR_CERTAIN {

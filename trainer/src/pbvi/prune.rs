@@ -11,7 +11,7 @@
 //!
 //! A pruned policy leaves the searches of the full one, into beliefs the sample may lack;
 //! [`prune_on_policy`] therefore samples again along the pruned policy's own searches and
-//! prunes the full set anew on both samples (the idea of DAgger, Ross et al. 2011). What a
+//! prunes the full set anew on every sample so far (the idea of DAgger, Ross et al. 2011). What a
 //! small set gets wrong is mostly late in a search, where the source is still not found and
 //! beliefs are rare: a set that gets stuck there fails, and Mean T (conditional on success)
 //! does not show it. Rounds mend some of those beliefs and spoil others, so
@@ -36,6 +36,7 @@ use super::perseus::{ValueFunction, stage};
 use super::solve::{Evaluation, Evaluator};
 use crate::eval::episode::Mode;
 use crate::policies::{LoadedFile, PolicySpec};
+use crate::rng::derived_seed;
 
 /// What pruning did.
 #[derive(Clone, Debug, PartialEq)]
@@ -149,10 +150,14 @@ pub struct Resampling {
     pub mode: Mode,
 }
 
+/// The family of the resampling rounds' seeds ([`derived_seed`]): a round's searches are
+/// never those of an evaluation with a small seed, such as the selection's.
+const RESAMPLE_SEEDS: u64 = 0x7265_7361_6d70_6c65;
+
 /// Greedy coverage of beliefs sampled along `collection` (whose policy is normally `set`'s
 /// own), then `resampling.rounds` times: sample as many beliefs again along the searches of
-/// the last pruned policy (seeds `collection.seed + round`) and prune `set` anew on every
-/// sample so far.
+/// the last pruned policy (seeds derived from `collection.seed` and the round) and prune `set`
+/// anew on every sample so far.
 ///
 /// Returns every round's pruning, the first on the input policy's sample alone, and the
 /// final sample. Rounds do not improve monotonically (a set that repairs the beliefs where
@@ -175,7 +180,7 @@ pub fn prune_on_policy(
             case,
             &Collection {
                 policy: PolicySpec::File(&loaded),
-                seed: collection.seed.wrapping_add(round as u64),
+                seed: derived_seed(collection.seed, RESAMPLE_SEEDS, round as u64),
                 mode: resampling.mode,
                 ..*collection
             },
@@ -227,7 +232,7 @@ pub struct Choice {
 
 /// How [`prune_and_select`] prunes.
 #[derive(Clone, Copy, Debug)]
-pub struct Plan {
+pub struct PrunePlan {
     /// At most this many vectors.
     pub budget: usize,
     /// The rounds along the pruned policies' own searches.
@@ -245,11 +250,11 @@ pub fn prune_and_select(
     case: &Case,
     set: &AlphaSet,
     collection: &Collection<'_>,
-    plan: &Plan,
+    plan: &PrunePlan,
     evaluator: &Evaluator,
     mut on_choice: impl FnMut(&Choice, Option<&Pruned>),
 ) -> Result<(Choice, usize)> {
-    let Plan {
+    let PrunePlan {
         budget,
         resampling,
         refine_stages,
@@ -302,7 +307,9 @@ pub fn prune_and_select(
     Ok((best.expect("at least one candidate"), beliefs.len()))
 }
 
-/// Keeps `choice` if it is the first or evaluates better than the best so far.
+/// Keeps `choice` if it is the first or evaluates better than the best so far. Candidates
+/// come in a fixed order (rounds, then refinements), so the choice is reproducible even
+/// though [`Evaluation::better_than`] is not transitive across the 1e-3 failure threshold.
 fn keep_better(best: &mut Option<Choice>, choice: Choice) {
     let better = match (&*best, choice.evaluation) {
         (None, _) => true,
@@ -363,5 +370,13 @@ mod tests {
         keep_better(&mut best, choice("round 3", 13.2, 5e-4));
         keep_better(&mut best, choice("round 4", 13.4, 0.0));
         assert_eq!(best.unwrap().name, "round 3");
+        // A lone candidate is not evaluated, and is kept.
+        let mut best = None;
+        let lone = Choice {
+            evaluation: None,
+            ..choice("round 0", 0.0, 0.0)
+        };
+        keep_better(&mut best, lone);
+        assert_eq!(best.unwrap().name, "round 0");
     }
 }

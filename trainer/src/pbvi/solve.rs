@@ -132,7 +132,7 @@ pub struct PerseusRun {
 #[derive(Clone, Debug)]
 pub struct Evaluator {
     /// The searches and how they are run.
-    pub file: FileEvaluator,
+    pub searches: FileEvaluator,
     /// Whether the policy decides by one-step lookahead.
     pub lookahead: bool,
 }
@@ -141,8 +141,8 @@ impl Evaluator {
     /// Evaluates the policy of `set` (values of the unshaped problem), loaded by the runtime
     /// from its policy file.
     pub fn evaluate(&self, set: &AlphaSet, name: &str) -> Result<Evaluation> {
-        let bytes = set.to_file(&self.file.case, self.lookahead)?;
-        self.file.evaluate(&bytes, name)
+        let bytes = set.to_file(&self.searches.case, self.lookahead)?;
+        self.searches.evaluate(&bytes, name)
     }
 }
 
@@ -150,7 +150,7 @@ impl PerseusConfig<'_> {
     /// The evaluator of this solve's stages.
     pub fn evaluator(&self) -> Evaluator {
         Evaluator {
-            file: FileEvaluator {
+            searches: FileEvaluator {
                 case_name: self.case_name.clone(),
                 case: self.case,
                 episodes: self.eval_episodes,
@@ -329,13 +329,16 @@ pub fn plot_run(path: &Path, config: &PerseusConfig<'_>, run: &PerseusRun) -> Re
         config.case_name, run.beliefs, config.gamma, config.shaping
     );
     let label = format!(
-        "Mean T, {} {} episodes (seed {})",
+        "Mean T, {} {} episodes (seed {}){}",
         config.eval_episodes,
         match config.eval_mode {
             Mode::Marginal => "marginal",
             Mode::Physical => "physical",
         },
-        config.eval_seed
+        config.eval_seed,
+        config
+            .eval_t_max
+            .map_or(String::new(), |t| format!(", capped at {t} steps"))
     );
     learning_curve(
         path,
