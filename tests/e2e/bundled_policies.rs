@@ -19,13 +19,8 @@ const MAX_BYTES: usize = 5 * 1024 * 1024;
 
 #[test]
 fn bundled_dqn_policies_load_and_evaluate_as_recorded() {
-    let list = load_json("policies/dqn-isotropic-small.json");
-    for entry in list["policies"].as_array().unwrap() {
-        let name = entry["file"].as_str().unwrap();
-        let case = case_by_name(entry["case"].as_str().unwrap()).unwrap();
-        let bytes = std::fs::read(fixtures_dir().join("policies").join(name)).unwrap();
-        assert!(bytes.len() <= MAX_BYTES, "{name}: {} bytes", bytes.len());
-        let file = PolicyFile::load(&bytes, &case).unwrap();
+    for (entry, name, bytes) in bundled("policies/dqn-isotropic-small.json") {
+        let file = load(&entry, &bytes);
         let net = file.network().unwrap();
         let widths: Vec<u64> = net.layers().iter().map(|l| l.outputs() as u64).collect();
         let listed: Vec<u64> = entry["widths"].as_array().unwrap()[1..]
@@ -34,19 +29,14 @@ fn bundled_dqn_policies_load_and_evaluate_as_recorded() {
             .collect();
         assert_eq!(widths, listed, "{name}");
 
-        check_recorded(entry, &bytes, name);
+        check_recorded(&entry, &bytes, &name);
     }
 }
 
 #[test]
 fn bundled_pruned_alpha_vectors_load_and_evaluate_as_recorded() {
-    let list = load_json("policies/perseus-isotropic-small.json");
-    for entry in list["policies"].as_array().unwrap() {
-        let name = entry["file"].as_str().unwrap();
-        let case = case_by_name(entry["case"].as_str().unwrap()).unwrap();
-        let bytes = std::fs::read(fixtures_dir().join("policies").join(name)).unwrap();
-        assert!(bytes.len() <= MAX_BYTES, "{name}: {} bytes", bytes.len());
-        let file = PolicyFile::load(&bytes, &case).unwrap();
+    for (entry, name, bytes) in bundled("policies/perseus-isotropic-small.json") {
+        let file = load(&entry, &bytes);
         let set = file.alpha_vectors().unwrap();
         assert_eq!(
             set.count() as u64,
@@ -54,8 +44,30 @@ fn bundled_pruned_alpha_vectors_load_and_evaluate_as_recorded() {
             "{name}"
         );
         assert_eq!(set.lookahead(), entry["lookahead"].as_bool().unwrap());
-        check_recorded(entry, &bytes, name);
+        check_recorded(&entry, &bytes, &name);
     }
+}
+
+/// The entries of the list `path` (under `fixtures/`), each with its file's name and bytes,
+/// checked against the bundle limit.
+fn bundled(path: &str) -> Vec<(serde_json::Value, String, Vec<u8>)> {
+    let list = load_json(path);
+    let entries = list["policies"].as_array().unwrap();
+    entries
+        .iter()
+        .map(|entry| {
+            let name = entry["file"].as_str().unwrap().to_string();
+            let bytes = std::fs::read(fixtures_dir().join("policies").join(&name)).unwrap();
+            assert!(bytes.len() <= MAX_BYTES, "{name}: {} bytes", bytes.len());
+            (entry.clone(), name, bytes)
+        })
+        .collect()
+}
+
+/// The entry's file, validated for the entry's case.
+fn load<'b>(entry: &serde_json::Value, bytes: &'b [u8]) -> PolicyFile<'b> {
+    let case = case_by_name(entry["case"].as_str().unwrap()).unwrap();
+    PolicyFile::load(bytes, &case).unwrap()
 }
 
 /// Evaluates the bundled file `bytes` on the first `check_episodes` searches of seed 0 and
