@@ -65,6 +65,15 @@ impl Case {
         })
     }
 
+    /// The same case with another step budget (a trainer caps its own evaluations below
+    /// `Tmax`, and a policy file made for one budget is valid for any).
+    pub fn with_t_max(self, t_max: u32) -> Result<Case, ModelError> {
+        if t_max == 0 {
+            return Err(ModelError::BadParameter("t_max"));
+        }
+        Ok(Case { t_max, ..self })
+    }
+
     /// The number of hit values the reference derives for an isotropic model:
     /// `ceil(mu(1) + sqrt(mu(1))) + 1`, clamped to 2..=[`MAX_HIT_VALUES`].
     pub fn default_hit_values(hit_model: &HitModel) -> u8 {
@@ -235,6 +244,21 @@ mod tests {
             );
         }
         assert_eq!(Preset::from_name("isotropic"), None);
+    }
+
+    #[test]
+    fn with_t_max_changes_only_the_budget() {
+        let c = Preset::WindyRare.case();
+        let capped = c.with_t_max(2000).unwrap();
+        assert_eq!(capped.t_max(), 2000);
+        assert_eq!(
+            Case {
+                t_max: c.t_max,
+                ..capped
+            },
+            c
+        );
+        assert_eq!(c.with_t_max(0), Err(ModelError::BadParameter("t_max")));
     }
 
     #[test]

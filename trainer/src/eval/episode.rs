@@ -159,6 +159,13 @@ impl StuckDetector {
     }
 }
 
+/// Whether a marginal search is over after a move whose cell holds the source with
+/// probability `p_end`, `p_not_found` being the probability of not having found it, this
+/// move included: the source is almost surely found, or it is in that cell.
+pub(crate) fn found_almost_surely(p_not_found: f64, p_end: f64) -> bool {
+    p_not_found < STOP_P_NOT_FOUND || p_end > 1.0 - NEAR_CERTAIN
+}
+
 fn add_at(v: &mut Vec<f64>, index: usize, value: f64) {
     if v.len() <= index {
         v.resize(index + 1, 0.0);
@@ -265,7 +272,7 @@ pub fn run_recorded<T: Real>(
                 add_at(&mut outcome.pdf_t, t as usize, p_not_found * p_end);
                 add_at(&mut outcome.pdf_hits, hits, p_not_found * p_end);
                 p_not_found *= 1.0 - p_end;
-                if p_not_found < STOP_P_NOT_FOUND || p_end > 1.0 - NEAR_CERTAIN {
+                if found_almost_surely(p_not_found, p_end) {
                     outcome.end = End::Success;
                     return outcome;
                 }

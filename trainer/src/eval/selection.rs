@@ -70,16 +70,7 @@ impl FileEvaluator {
     pub fn evaluate(&self, bytes: &[u8], name: &str) -> Result<Evaluation> {
         let loaded = LoadedFile::new(bytes, name.to_string(), &self.case)?;
         let case = match self.t_max {
-            Some(t_max) => {
-                let c = &self.case;
-                Case::new(
-                    c.grid(),
-                    c.start(),
-                    *c.hit_model(),
-                    c.hit_values() as u8,
-                    t_max.min(c.t_max()),
-                )?
-            }
+            Some(t_max) => self.case.with_t_max(t_max.min(self.case.t_max()))?,
             None => self.case,
         };
         let report = evaluate(&EvalConfig {

@@ -28,7 +28,7 @@ use rayon::prelude::*;
 use plume_runtime::case::Case;
 use plume_runtime::grid::{Cell, Grid};
 
-use crate::eval::episode::{Mode, NEAR_CERTAIN, STOP_P_NOT_FOUND, StuckDetector};
+use crate::eval::episode::{Mode, StuckDetector, found_almost_surely};
 use crate::policies::{PolicySpec, Tables};
 use crate::rng::{Stream, pick, stream, uniform};
 
@@ -230,7 +230,7 @@ fn episode(
                 // The evaluator's stopping rule.
                 let p_end = belief.p_end(cell);
                 p_not_found *= 1.0 - p_end;
-                if p_not_found < STOP_P_NOT_FOUND || p_end > 1.0 - NEAR_CERTAIN {
+                if found_almost_surely(p_not_found, p_end) {
                     break;
                 }
                 belief.hit_probabilities(&lik, cell)?

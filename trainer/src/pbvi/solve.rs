@@ -331,10 +331,7 @@ pub fn plot_run(path: &Path, config: &PerseusConfig<'_>, run: &PerseusRun) -> Re
     let label = format!(
         "Mean T, {} {} episodes (seed {}){}",
         config.eval_episodes,
-        match config.eval_mode {
-            Mode::Marginal => "marginal",
-            Mode::Physical => "physical",
-        },
+        format!("{:?}", config.eval_mode).to_lowercase(),
         config.eval_seed,
         config
             .eval_t_max
