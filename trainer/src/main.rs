@@ -93,6 +93,84 @@ enum TrainCommand {
     /// Model-based DQN (the paper's Algorithm 1): a value network trained on its own
     /// searches; writes the best evaluated network in f32 and i8.
     Dqn(DqnArgs),
+    /// Approximate policy iteration seeded by a heuristic: a value network fitted to the
+    /// heuristic's own measured steps to go, then to its own lookahead policy's, round after
+    /// round; writes the best evaluated network in f32 and i8 (none if no round beats the
+    /// heuristic).
+    Api(ApiArgs),
+}
+
+#[derive(Args)]
+struct ApiArgs {
+    /// Case (as for `eval`).
+    #[arg(long)]
+    case: String,
+    /// The heuristic whose searches the first round fits.
+    #[arg(long, default_value = "space-aware-infotaxis")]
+    base: String,
+    /// Hidden layer widths, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [64, 64])]
+    hidden: Vec<usize>,
+    /// Rounds of collection and fitting.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
+    rounds: u64,
+    /// Searches collected per round.
+    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u64).range(1..))]
+    episodes: u64,
+    /// Share of the visited beliefs kept for fitting.
+    #[arg(long, default_value_t = 0.25)]
+    keep: f64,
+    /// Beliefs whose probability of not having found the source is below this are left out
+    /// (their measured steps to go are truncated by the end of the search).
+    #[arg(long, default_value_t = 1e-4)]
+    min_p_not_found: f64,
+    /// How the collected searches are simulated (marginal: lower-variance targets).
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    collect_mode: Mode,
+    /// Gradient steps per round on the measured steps to go.
+    #[arg(long, default_value_t = 5000)]
+    measured_steps: usize,
+    /// Then gradient steps per round on Bellman targets over the same beliefs.
+    #[arg(long, default_value_t = 5000)]
+    bellman_steps: usize,
+    /// Copy the network to the Bellman targets' delayed network every this many steps.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
+    target_sync: u64,
+    /// Minibatch size.
+    #[arg(long, default_value_t = 64)]
+    minibatch: usize,
+    /// Adam's learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    learning_rate: f32,
+    /// Seed of the collection, the initial weights and the minibatches.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Episodes per evaluation (the base heuristic is evaluated on the same ones).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
+    eval_episodes: u64,
+    /// Seed of every evaluation; keep it apart from the seed of the final `plume eval`.
+    #[arg(long, default_value_t = 1)]
+    eval_seed: u64,
+    /// How evaluation episodes are simulated.
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    eval_mode: Mode,
+    /// Step budget of those evaluations, below the case's Tmax (searches still going count
+    /// as failures).
+    #[arg(long)]
+    eval_t_max: Option<u32>,
+    /// Do not measure the base policy from the successors of the kept beliefs (rollouts); fit
+    /// the base policy's own searches in round 0 only, then Bellman targets.
+    #[arg(long)]
+    no_rollouts: bool,
+    /// Worker threads (default: one per core). The result does not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Output policy file (f32 weights); also OUT.json (every round) and the i8 copy.
+    #[arg(long)]
+    out: PathBuf,
+    /// The i8 (post-training quantised) copy; default: the output's name with `-i8`.
+    #[arg(long)]
+    out_i8: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -519,6 +597,7 @@ fn main() -> Result<()> {
         Command::Train(train) => match *train {
             TrainCommand::Perseus(args) => run_perseus(args),
             TrainCommand::Dqn(args) => run_dqn(args),
+            TrainCommand::Api(args) => run_api(args),
         },
         Command::Prune(args) => run_prune(args),
     }
@@ -978,6 +1057,144 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
         summary_path.display(),
         log_path.display(),
         plot_path.display()
+    );
+    Ok(())
+}
+
+/// The i8 copy's path: `--out-i8`, or the output's name with `-i8`.
+fn i8_path(out: &Path, out_i8: Option<&PathBuf>) -> PathBuf {
+    out_i8.cloned().unwrap_or_else(|| {
+        let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned());
+        out.with_file_name(format!(
+            "{}-i8.plume",
+            stem.unwrap_or_else(|| "policy".into())
+        ))
+    })
+}
+
+fn run_api(args: ApiArgs) -> Result<()> {
+    use plume_trainer::dqn::api;
+    let case = case_by_name(&args.case)?;
+    let base = PolicySpec::from_name(&args.base)?;
+    if matches!(base, PolicySpec::File(_)) {
+        bail!("--base takes a heuristic's name");
+    }
+    if !(args.keep > 0.0 && args.keep <= 1.0) {
+        bail!("--keep must be in (0, 1]");
+    }
+    let out_i8 = i8_path(&args.out, args.out_i8.as_ref());
+    let evaluator = FileEvaluator {
+        case_name: args.case.clone(),
+        case,
+        episodes: args.eval_episodes,
+        seed: args.eval_seed,
+        mode: args.eval_mode,
+        t_max: args.eval_t_max,
+        threads: args.threads,
+    };
+    let plan = api::Plan {
+        hidden: args.hidden.clone(),
+        rounds: usize::try_from(args.rounds)?,
+        collection: api::Collection {
+            episodes: args.episodes,
+            keep: args.keep,
+            min_p_not_found: args.min_p_not_found,
+            mode: args.collect_mode,
+            seed: args.seed,
+        },
+        fit: api::Fit {
+            measured_steps: args.measured_steps,
+            bellman_steps: args.bellman_steps,
+            target_sync: usize::try_from(args.target_sync)?,
+            minibatch: args.minibatch,
+            learning_rate: args.learning_rate,
+        },
+        rollouts: !args.no_rollouts,
+    };
+    let pool = plume_trainer::thread_pool(args.threads)?;
+    let start = std::time::Instant::now();
+    let outcome = pool.install(|| {
+        api::iterate(&case, base, &plan, &evaluator, |round, best| {
+            let e = round.evaluation;
+            eprintln!(
+                "round {} (along {}: {} searches, Mean T {:.3} on them, {} beliefs, {} measured; loss \
+                 {:.2} -> {:.2}, Bellman {:.3} -> {:.3}): Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} \
+                 [{:.0} s]",
+                round.round,
+                round.collected_along,
+                round.collected.episodes,
+                round.collected.mean_t,
+                round.samples,
+                round.measured,
+                round.losses.measured.first().copied().unwrap_or(f64::NAN),
+                round.losses.measured.last().copied().unwrap_or(f64::NAN),
+                round.losses.bellman.first().copied().unwrap_or(f64::NAN),
+                round.losses.bellman.last().copied().unwrap_or(f64::NAN),
+                e.mean_t,
+                e.mean_t_stderr,
+                e.p_fail,
+                if round.kept { ", kept" } else { "" },
+                round.seconds
+            );
+            // The best network is on disk as the run goes.
+            if let Some(net) = best {
+                let bytes = Trainer::policy_file(net, &case, WeightType::F32)?;
+                write_file_atomic(&args.out, &bytes)?;
+            }
+            Ok(())
+        })
+    })?;
+    let b = outcome.base;
+    eprintln!(
+        "{}: Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
+        args.base, b.mean_t, b.mean_t_stderr, b.p_fail, args.eval_episodes, args.eval_seed
+    );
+    let training_s = start.elapsed().as_secs_f64();
+    let mut summary = serde_json::json!({
+        "case": args.case,
+        "base": args.base,
+        "base_evaluation": outcome.base,
+        "widths": plan.hidden,
+        "rounds": outcome.rounds,
+        "seed": args.seed,
+        "eval_episodes": args.eval_episodes,
+        "eval_seed": args.eval_seed,
+        "eval_mode": args.eval_mode,
+        "training_s": training_s,
+    });
+    let summary_path = args.out.with_extension("json");
+    let Some((round, net)) = outcome.best else {
+        write_file_atomic(&summary_path, format!("{summary:#}\n").as_bytes())?;
+        bail!(
+            "no round beat {} on the evaluation searches; nothing written but {}",
+            args.base,
+            summary_path.display()
+        );
+    };
+    let f32_bytes = Trainer::policy_file(&net, &case, WeightType::F32)?;
+    write_file_atomic(&args.out, &f32_bytes)?;
+    let i8_bytes = Trainer::policy_file(&net, &case, WeightType::I8)?;
+    let i8_eval = pool.install(|| evaluator.evaluate(&i8_bytes, "api i8"))?;
+    write_file_atomic(&out_i8, &i8_bytes)?;
+    summary["best_round"] = serde_json::json!(round);
+    summary["parameters"] = serde_json::json!(net.parameters());
+    summary["f32"] = serde_json::json!({
+        "file": args.out, "bytes": f32_bytes.len(),
+        "evaluation": outcome.rounds[round].evaluation,
+    });
+    summary["i8"] =
+        serde_json::json!({"file": out_i8, "bytes": i8_bytes.len(), "evaluation": i8_eval});
+    write_file_atomic(&summary_path, format!("{summary:#}\n").as_bytes())?;
+    eprintln!(
+        "best: round {round}, {} parameters; i8 copy Mean T {:.3} ± {:.3}, P(failure) {:.2e}; \
+         {training_s:.0} s; wrote {}, {}, {}",
+        net.parameters(),
+        i8_eval.mean_t,
+        i8_eval.mean_t_stderr,
+        i8_eval.p_fail,
+        args.out.display(),
+        out_i8.display(),
+        summary_path.display()
     );
     Ok(())
 }

@@ -130,6 +130,14 @@ impl Mlp {
         }
     }
 
+    /// Sets the output layer's bias to `value` (for a regression, the targets' mean: starting
+    /// there saves the many small Adam steps a bias of 0 would need to reach a scale of
+    /// hundreds of steps).
+    pub fn set_output_bias(&mut self, value: f32) {
+        let at = self.at(self.layers() - 1);
+        self.params[at.bias..at.bias + at.outputs].fill(value);
+    }
+
     /// Runs the network on `inputs` and returns the outputs (`rows × widths[last]`), keeping
     /// every layer's activations in `acts`.
     pub fn forward<'a>(&self, inputs: Inputs<'_>, acts: &'a mut Activations) -> &'a [f32] {

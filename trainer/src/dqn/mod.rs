@@ -8,8 +8,11 @@
 //! - [`mlp`]: the network, its gradient and Adam, over `gemm`.
 //! - [`lookahead`]: successor beliefs and their probabilities, from the runtime.
 //! - [`train`]: the training loop, its schedule and resumable checkpoints.
+//! - [`api`]: approximate policy iteration seeded by a heuristic (fit `V` to a policy's own
+//!   measured steps to go, act by lookahead on it, repeat).
 //! - [`bench`](mod@bench): training speed on this machine (`plume bench train`).
 
+pub mod api;
 pub mod bench;
 pub mod lookahead;
 pub mod mlp;

@@ -515,7 +515,7 @@ impl Clock {
 }
 
 /// `count` distinct indices below `len` (all of them if fewer), by a partial Fisher-Yates.
-fn sample_indices(len: usize, count: usize, rng: &mut impl RngCore) -> Vec<usize> {
+pub(crate) fn sample_indices(len: usize, count: usize, rng: &mut impl RngCore) -> Vec<usize> {
     let mut all: Vec<usize> = (0..len).collect();
     let count = count.min(len);
     for i in 0..count {
@@ -604,7 +604,7 @@ fn experience(
 }
 
 /// The gradient (scaled by `weight`) and summed squared error of one part of a minibatch.
-fn part_gradient(
+pub(crate) fn part_gradient(
     net: &Mlp,
     target: &Mlp,
     look: &Lookahead<'_>,

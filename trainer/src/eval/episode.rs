@@ -12,6 +12,7 @@
 //! is not counted.
 
 use plume_runtime::Real;
+use plume_runtime::belief::Belief;
 use plume_runtime::case::{Case, STUCK_STEPS};
 use plume_runtime::grid::Cell;
 use plume_runtime::model::Likelihood;
@@ -190,7 +191,29 @@ pub fn run_recorded<T: Real>(
     index: u64,
     mode: Mode,
     buffers: &mut Buffers<T>,
+    record: Option<&mut Trajectory>,
+) -> Outcome {
+    run_visiting(setup, index, mode, buffers, None, record, &mut |_, _| {})
+}
+
+/// A search that starts from a belief of its own rather than from `b0`: the probabilities
+/// (grid layout, normalised again by the runtime) and the agent's cell.
+pub type StartBelief<'a> = (&'a [f64], Cell);
+
+/// Episode `index` of the run, in `mode`, calling `visit` with every belief the policy decides
+/// on and the probability of not having found the source before that move (always 1 in a
+/// physical episode): what a learner that fits the policy's own steps-to-go needs. Without
+/// `start` the episode is the same, draw for draw, as [`run`]'s; with it, the search goes on
+/// from that belief (the initial hit is still drawn, so that the streams stay aligned, but not
+/// used), a physical one with a source drawn from it.
+pub fn run_visiting<T: Real>(
+    setup: &Setup<'_, T>,
+    index: u64,
+    mode: Mode,
+    buffers: &mut Buffers<T>,
+    start: Option<StartBelief<'_>>,
     mut record: Option<&mut Trajectory>,
+    visit: &mut dyn FnMut(&Belief<'_, T>, f64),
 ) -> Outcome {
     let Setup {
         case,
@@ -212,9 +235,19 @@ pub fn run_recorded<T: Real>(
         h0,
         compared: (0, 0),
     };
-    let Ok(mut belief) = initial_belief(case, &lik, h0, &mut buffers.belief) else {
+    let belief = match start {
+        None => initial_belief(case, &lik, h0, &mut buffers.belief),
+        Some((probs, agent)) => {
+            for (b, &p) in buffers.belief.iter_mut().zip(probs) {
+                *b = T::from_f64(p);
+            }
+            Belief::from_storage_checked(grid, agent, &mut buffers.belief)
+        }
+    };
+    let Ok(mut belief) = belief else {
         return outcome;
     };
+    let start_cell = belief.agent();
     // A physical episode hides a true source, drawn from b0, before the search starts.
     let source = match mode {
         Mode::Marginal => None,
@@ -226,7 +259,7 @@ pub fn run_recorded<T: Real>(
     if let (Some(r), Some(source)) = (record.as_deref_mut(), source) {
         *r = Trajectory {
             source,
-            start: case.start(),
+            start: start_cell,
             h0,
             steps: Vec::new(),
             found: false,
@@ -252,9 +285,10 @@ pub fn run_recorded<T: Real>(
         },
         None => None,
     };
-    let mut stuck = StuckDetector::new(case.start());
+    let mut stuck = StuckDetector::new(start_cell);
     let (mut p_not_found, mut hits) = (1.0f64, 0usize);
     for t in 1..=case.t_max() {
+        visit(&belief, p_not_found);
         let Ok(action) = policy.choose(&belief) else {
             return outcome;
         };

@@ -69,6 +69,11 @@ impl FileEvaluator {
     /// Evaluates the policy file `bytes` (called `name` in errors), as the runtime loads it.
     pub fn evaluate(&self, bytes: &[u8], name: &str) -> Result<Evaluation> {
         let loaded = LoadedFile::new(bytes, name.to_string(), &self.case)?;
+        self.evaluate_policy(PolicySpec::File(&loaded))
+    }
+
+    /// Evaluates `policy` (a heuristic, or a file already loaded) on the same searches.
+    pub fn evaluate_policy(&self, policy: PolicySpec<'_>) -> Result<Evaluation> {
         let case = match self.t_max {
             Some(t_max) => self.case.with_t_max(t_max.min(self.case.t_max()))?,
             None => self.case,
@@ -76,7 +81,7 @@ impl FileEvaluator {
         let report = evaluate(&EvalConfig {
             case_name: self.case_name.clone(),
             case,
-            policy: PolicySpec::File(&loaded),
+            policy,
             compare: None,
             episodes: self.episodes,
             seed: self.seed,

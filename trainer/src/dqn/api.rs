@@ -1,0 +1,628 @@
+//! Approximate policy iteration seeded by a heuristic.
+//!
+//! Where DQN's own ε-greedy searches rarely reach the source (the windy cases: 81×41 cells,
+//! searches of hundreds of steps), a value network can instead start from a policy that
+//! already finds it. Round `r` runs policy `π_r` (round 0: a heuristic such as space-aware
+//! infotaxis) on searches simulated as the evaluator does, and fits `V` to what `π_r` itself
+//! measured from each belief it stood on:
+//!
+//! `y(b_t) = Σ_{t' ≥ t} p_nf(t') / p_nf(t)`,
+//!
+//! with `p_nf(t)` the probability of not having found the source before move `t` (marginal
+//! searches, where the source is marginalised and hits are drawn from the belief, so that the
+//! future of `b_t` is drawn from its own law: `y` is an unbiased sample of `V^{π_r}(b_t)`; in
+//! a physical search `p_nf = 1` and `y` counts the steps left). The next policy is the
+//! runtime's one-step lookahead on that `V`, `argmin_m 1 + Σ_h P(m, h) V(b'_{m,h})`: policy
+//! improvement, exact if `V` were. A round's network is kept only if its evaluated Mean T is
+//! better than the best so far (fewer failures first, as every solver here selects); when it
+//! is not, the next round collects more searches of the same policy and fits on them all.
+//!
+//! Beliefs are kept with probability `keep` (consecutive beliefs of a search are alike) and
+//! only while `p_nf(t) >= min_p_not_found`: a marginal search stops once `p_nf < 1e-6`, which
+//! truncates `y` by at most `1e-6 / p_nf(t)` of the remaining time. Each minibatch sees every
+//! belief through a random element of the case's symmetry group, as DQN's experience does.
+
+use anyhow::{Context, Result, bail, ensure};
+use plume_runtime::belief::{Belief, PROBABILITY_FLOOR};
+use plume_runtime::case::Case;
+use plume_runtime::file::WeightType;
+use plume_runtime::grid::{Action, Symmetry};
+use plume_runtime::prior::InitialHits;
+use rand_core::RngCore;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::lookahead::{Lookahead, State, transform_cell};
+use super::mlp::{Activations, Adam, Inputs, Mlp};
+use super::train::{Trainer, part_gradient, sample_indices};
+use crate::eval::episode::{self, Buffers, End, Mode, NEAR_CERTAIN, Setup};
+use crate::eval::selection::{Evaluation, FileEvaluator};
+use crate::io::policy_file::default_symmetry;
+use crate::policies::{LoadedFile, PolicySpec, Tables};
+use crate::rng::{SimRng, Stream, derived_seed, stream, uniform};
+
+/// Parts each minibatch is split into (one per core of the machines this is made for).
+const PARTS: usize = 2;
+/// Family tag of the collection seeds (apart from evaluation seeds, which are small).
+const COLLECTION_TAG: u64 = 0x4150_495f_434f_4c4c; // "API_COLL"
+/// Family tag of the rollout seeds.
+const ROLLOUT_TAG: u64 = 0x4150_495f_524f_4c4c; // "API_ROLL"
+
+/// Beliefs a policy stood on and the steps it then took to find the source.
+#[derive(Clone, Debug, Default)]
+pub struct Samples {
+    /// The beliefs.
+    pub states: Vec<State>,
+    /// For each, `Σ_{t' >= t} p_nf(t') / p_nf(t)`: the policy's measured steps to go.
+    pub targets: Vec<f32>,
+}
+
+impl Samples {
+    /// Number of beliefs.
+    pub fn len(&self) -> usize {
+        self.states.len()
+    }
+
+    /// True if there are none.
+    pub fn is_empty(&self) -> bool {
+        self.states.is_empty()
+    }
+
+    /// Appends `other`.
+    pub fn extend(&mut self, other: Samples) {
+        self.states.extend(other.states);
+        self.targets.extend(other.targets);
+    }
+
+    /// The targets' mean.
+    pub fn mean_target(&self) -> f64 {
+        self.targets.iter().map(|&t| f64::from(t)).sum::<f64>() / self.len().max(1) as f64
+    }
+}
+
+/// How beliefs are collected along a policy's searches.
+#[derive(Clone, Debug)]
+pub struct Collection {
+    /// Searches per round.
+    pub episodes: u64,
+    /// Probability of keeping each visited belief.
+    pub keep: f64,
+    /// Beliefs with a lower probability of not having found the source are left out.
+    pub min_p_not_found: f64,
+    /// How searches are simulated.
+    pub mode: Mode,
+    /// Seed of the run (each round derives its searches' seed from it).
+    pub seed: u64,
+}
+
+/// What one collection measured.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Collected {
+    /// Searches run.
+    pub episodes: u64,
+    /// Of which ended without success (their beliefs' targets are lower bounds).
+    pub failed: u64,
+    /// Beliefs visited.
+    pub visited: u64,
+    /// Beliefs kept.
+    pub kept: u64,
+    /// Mean of the first belief's target: the policy's Mean T on these searches.
+    pub mean_t: f64,
+}
+
+/// The seed of round `round`'s searches in a run seeded with `seed` (episode `i` of the
+/// collection is episode `i` of an evaluation with this seed).
+pub const fn collection_seed(seed: u64, round: u64) -> u64 {
+    derived_seed(seed, COLLECTION_TAG, round)
+}
+
+/// Beliefs along `collection.episodes` searches of `policy` on `case`, with their targets;
+/// round `round` of a run draws its own searches. The result depends on the seed and round
+/// only, not on the threads.
+pub fn collect(
+    case: &Case,
+    policy: PolicySpec<'_>,
+    collection: &Collection,
+    round: u64,
+) -> Result<(Samples, Collected)> {
+    ensure!(
+        collection.keep > 0.0 && collection.keep <= 1.0,
+        "the share of beliefs kept must be in (0, 1]"
+    );
+    let tables = Tables::<f64>::new(case)?;
+    let initial_hits = InitialHits::of(case);
+    let seed = collection_seed(collection.seed, round);
+    let setup = Setup {
+        case,
+        lik: tables.likelihood()?,
+        initial_hits: &initial_hits,
+        policy,
+        compare: None,
+        seed,
+    };
+    let per_episode: Vec<(Samples, u64, bool, f64)> = (0..collection.episodes)
+        .into_par_iter()
+        .map_init(
+            || Buffers::<f64>::new(case, &policy, None),
+            |buffers, i| {
+                let mut keep_rng = stream(seed, i, Stream::Exploration);
+                // (p_nf, the belief if kept) for every decision.
+                let mut visits: Vec<(f64, Option<State>)> = Vec::new();
+                let outcome = episode::run_visiting(
+                    &setup,
+                    i,
+                    collection.mode,
+                    buffers,
+                    None,
+                    None,
+                    &mut |belief, p_not_found| {
+                        let kept = uniform(&mut keep_rng) < collection.keep
+                            && p_not_found >= collection.min_p_not_found;
+                        let state = kept.then(|| State {
+                            probs: belief.probabilities().to_vec(),
+                            agent: belief.agent(),
+                        });
+                        visits.push((p_not_found, state));
+                    },
+                );
+                let visited = visits.len() as u64;
+                if outcome.end == End::RuntimeError {
+                    return (Samples::default(), visited, true, 0.0);
+                }
+                // Suffix sums of p_nf: the expected steps left from each belief, times its p_nf.
+                let mut to_go = 0.0;
+                let mut samples = Samples::default();
+                for (p_nf, state) in visits.into_iter().rev() {
+                    to_go += p_nf;
+                    if let Some(state) = state {
+                        samples.states.push(state);
+                        samples.targets.push((to_go / p_nf) as f32);
+                    }
+                }
+                samples.states.reverse();
+                samples.targets.reverse();
+                (samples, visited, outcome.end != End::Success, to_go)
+            },
+        )
+        .collect();
+    let mut stats = Collected {
+        episodes: collection.episodes,
+        ..Collected::default()
+    };
+    let mut samples = Samples::default();
+    for (s, visited, failed, t_mean) in per_episode {
+        stats.visited += visited;
+        stats.failed += u64::from(failed);
+        stats.mean_t += t_mean / collection.episodes as f64;
+        samples.extend(s);
+    }
+    stats.kept = samples.len() as u64;
+    Ok((samples, stats))
+}
+
+/// The successors `b'_{m,h}` of every belief of `from`, each with the steps `policy` then took
+/// to find the source in one search from it (a rollout): samples of `V^policy` exactly where
+/// the one-step lookahead of a network queries it. Successors of probability at most the
+/// runtime's floor, or where the move surely finds the source, are left out. Round `round` of
+/// a run seeded with `seed` draws its own rollouts; threads do not change the result.
+pub fn rollouts(
+    case: &Case,
+    policy: PolicySpec<'_>,
+    from: &[State],
+    mode: Mode,
+    seed: u64,
+    round: u64,
+) -> Result<Samples> {
+    let tables = Tables::<f64>::new(case)?;
+    let lik = tables.likelihood()?;
+    let initial_hits = InitialHits::of(case);
+    let setup = Setup {
+        case,
+        lik,
+        initial_hits: &initial_hits,
+        policy,
+        compare: None,
+        seed: derived_seed(seed, ROLLOUT_TAG, round),
+    };
+    let grid = case.grid();
+    let hits = case.hit_values();
+    let slots = 4 * hits as u64;
+    let per_state: Vec<Result<Samples>> = from
+        .par_iter()
+        .enumerate()
+        .map_init(
+            || (Buffers::<f64>::new(case, &policy, None), Vec::new()),
+            |(buffers, storage), (j, state)| {
+                let mut out = Samples::default();
+                for (m, action) in Action::ALL.into_iter().enumerate() {
+                    let cell = grid.step_or_stay(state.agent, action);
+                    for h in 0..hits {
+                        storage.clear();
+                        storage.extend_from_slice(&state.probs);
+                        let mut belief = Belief::from_storage_checked(grid, state.agent, storage)
+                            .map_err(|e| anyhow::anyhow!("rollout: {e}"))?;
+                        if belief.p_end(cell) > 1.0 - NEAR_CERTAIN {
+                            continue;
+                        }
+                        match belief.observe(&lik, cell, h) {
+                            Ok(z) if z > PROBABILITY_FLOOR => {}
+                            // Impossible or negligible: the lookahead gives it no weight.
+                            _ => continue,
+                        }
+                        let index = j as u64 * slots + (m * hits + h) as u64;
+                        let outcome = episode::run_visiting(
+                            &setup,
+                            index,
+                            mode,
+                            buffers,
+                            Some((belief.probabilities(), cell)),
+                            None,
+                            &mut |_, _| {},
+                        );
+                        if outcome.end == End::RuntimeError {
+                            continue;
+                        }
+                        out.states.push(State {
+                            probs: belief.probabilities().to_vec(),
+                            agent: cell,
+                        });
+                        out.targets.push(outcome.t_mean as f32);
+                    }
+                }
+                Ok(out)
+            },
+        )
+        .collect();
+    let mut samples = Samples::default();
+    for s in per_state {
+        samples.extend(s?);
+    }
+    Ok(samples)
+}
+
+/// How a network is fitted to collected beliefs.
+#[derive(Clone, Debug)]
+pub struct Fit {
+    /// Gradient steps on the measured steps to go (Monte Carlo targets).
+    pub measured_steps: usize,
+    /// Then gradient steps on Bellman targets `min_m 1 + Σ_h P(m, h) V⁻(b'_{m,h})` over the
+    /// same beliefs, `V⁻` a delayed copy of the network (DQN's target, on a fixed set).
+    pub bellman_steps: usize,
+    /// Copy the network to `V⁻` every this many Bellman steps.
+    pub target_sync: usize,
+    /// Minibatch size.
+    pub minibatch: usize,
+    /// Adam's learning rate.
+    pub learning_rate: f32,
+}
+
+/// What fitting measured: the mean loss over each tenth of each phase.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Losses {
+    /// On measured targets.
+    pub measured: Vec<f64>,
+    /// On Bellman targets.
+    pub bellman: Vec<f64>,
+}
+
+/// For each element of `group`, where it takes each cell index of `case`'s grid.
+fn symmetry_maps(case: &Case, group: Symmetry) -> Vec<Vec<usize>> {
+    let grid = case.grid();
+    (0..group.copies())
+        .map(|k| {
+            (0..grid.cells())
+                .map(|i| grid.index(transform_cell(grid, group, k, grid.cell(i))))
+                .collect()
+        })
+        .collect()
+}
+
+/// The gradient (scaled by `weight`) and weighted loss of one part of a minibatch on the
+/// measured targets, each belief seen through element `k` of the group.
+fn measured_part_gradient(
+    net: &Mlp,
+    look: &Lookahead<'_>,
+    maps: &[Vec<usize>],
+    group: Symmetry,
+    samples: &Samples,
+    part: &[(usize, usize)],
+    weight: f32,
+) -> (Vec<f32>, f64) {
+    let grid = look.case().grid();
+    let n = look.window_len();
+    let mut x = vec![0.0f32; part.len() * n];
+    let mut starts = Vec::with_capacity(part.len());
+    let mut seen = vec![0.0f32; grid.cells()];
+    let mut targets = Vec::with_capacity(part.len());
+    for (row, &(i, k)) in part.iter().enumerate() {
+        let state = &samples.states[i];
+        for (cell, &p) in state.probs.iter().enumerate() {
+            seen[maps[k][cell]] = p as f32;
+        }
+        let agent = transform_cell(grid, group, k, state.agent);
+        starts.push(look.write_grid_input(agent, &seen, &mut x[row * n..(row + 1) * n]));
+        targets.push(samples.targets[i]);
+    }
+    let inputs = Inputs {
+        values: &x,
+        width: n,
+        starts: &starts,
+    };
+    let mut grad = vec![0.0f32; net.parameters()];
+    let mut acts = Activations::default();
+    let loss = net.mse_gradient(inputs, &targets, weight, &mut acts, &mut grad);
+    (grad, loss * f64::from(weight))
+}
+
+/// Sums the parts' gradients and losses.
+fn sum_parts(
+    parameters: usize,
+    parts: impl IntoIterator<Item = (Vec<f32>, f64)>,
+) -> (Vec<f32>, f64) {
+    let mut grad = vec![0.0f32; parameters];
+    let mut loss = 0.0;
+    for (g, l) in parts {
+        for (a, b) in grad.iter_mut().zip(&g) {
+            *a += b;
+        }
+        loss += l;
+    }
+    (grad, loss)
+}
+
+/// Means over ten equal spans of `losses` (fewer if there are fewer losses).
+fn tenths(losses: &[f64]) -> Vec<f64> {
+    let span = losses.len().div_ceil(10).max(1);
+    losses
+        .chunks(span)
+        .map(|c| c.iter().sum::<f64>() / c.len() as f64)
+        .collect()
+}
+
+/// Fits `net` by minibatch Adam on the mean squared error: first to the measured steps to go
+/// of `measured` (each belief seen through a random element of `group`), then to Bellman
+/// targets over the beliefs of `samples`.
+pub fn fit(
+    net: &mut Mlp,
+    look: &Lookahead<'_>,
+    group: Symmetry,
+    measured: &Samples,
+    samples: &Samples,
+    settings: &Fit,
+    rng: &mut SimRng,
+) -> Result<Losses> {
+    ensure!(
+        (settings.measured_steps == 0 || !measured.is_empty())
+            && (settings.bellman_steps == 0 || !samples.is_empty()),
+        "no beliefs to fit on"
+    );
+    ensure!(
+        settings.minibatch >= PARTS && settings.target_sync >= 1,
+        "a minibatch of at least {PARTS} and a target sync of at least 1"
+    );
+    let maps = symmetry_maps(look.case(), group);
+    let mut adam = Adam::new(net.parameters(), settings.learning_rate);
+    let check = |net: &Mlp, loss: f64, phase: &str, step: usize| {
+        ensure!(
+            loss.is_finite() && net.params().iter().all(|w| w.is_finite()),
+            "fitting diverged at {phase} step {step} (loss {loss}); try a lower --learning-rate"
+        );
+        Ok(())
+    };
+    let mut measured_losses = Vec::with_capacity(settings.measured_steps);
+    for step in 0..settings.measured_steps {
+        let batch: Vec<(usize, usize)> = sample_indices(measured.len(), settings.minibatch, rng)
+            .into_iter()
+            .map(|i| (i, (rng.next_u64() % group.copies() as u64) as usize))
+            .collect();
+        let part_len = batch.len().div_ceil(PARTS);
+        let parts: Vec<(Vec<f32>, f64)> = batch
+            .par_chunks(part_len)
+            .map(|part| {
+                let weight = part.len() as f32 / batch.len() as f32;
+                measured_part_gradient(net, look, &maps, group, measured, part, weight)
+            })
+            .collect();
+        let (grad, loss) = sum_parts(net.parameters(), parts);
+        adam.step(net, &grad);
+        check(net, loss, "measured", step + 1)?;
+        measured_losses.push(loss);
+    }
+    let mut bellman = Vec::with_capacity(settings.bellman_steps);
+    let mut target = net.clone();
+    for step in 0..settings.bellman_steps {
+        if step % settings.target_sync == 0 {
+            target.clone_from(net);
+        }
+        let batch = sample_indices(samples.len(), settings.minibatch, rng);
+        let part_len = batch.len().div_ceil(PARTS);
+        let parts: Vec<Result<(Vec<f32>, f64)>> = batch
+            .par_chunks(part_len)
+            .map(|indices| {
+                let weight = indices.len() as f32 / batch.len() as f32;
+                part_gradient(net, &target, look, &samples.states, indices, weight)
+            })
+            .collect();
+        let parts = parts.into_iter().collect::<Result<Vec<_>>>()?;
+        let (grad, loss) = sum_parts(net.parameters(), parts);
+        adam.step(net, &grad);
+        check(net, loss, "Bellman", step + 1)?;
+        bellman.push(loss);
+    }
+    Ok(Losses {
+        measured: tenths(&measured_losses),
+        bellman: tenths(&bellman),
+    })
+}
+
+/// What a run of approximate policy iteration does.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// Hidden layer widths of the value network.
+    pub hidden: Vec<usize>,
+    /// Rounds of collection and fitting.
+    pub rounds: usize,
+    /// Collection along each round's policy.
+    pub collection: Collection,
+    /// Fitting of each round's network.
+    pub fit: Fit,
+    /// Measure the base policy from the successors of every kept belief (rollouts), so that
+    /// `V` approaches `V^base` where the lookahead queries it, and the policy the run
+    /// converges to is the base policy's one-step improvement.
+    pub rollouts: bool,
+}
+
+/// One round's record.
+#[derive(Clone, Debug, Serialize)]
+pub struct Round {
+    /// Its index (0: fitted to the base policy's searches).
+    pub round: usize,
+    /// The policy whose searches it collected beliefs along.
+    pub collected_along: String,
+    /// What the collection measured (this round's searches only).
+    pub collected: Collected,
+    /// Beliefs with measured steps to go of the base policy (every round's so far).
+    pub measured: usize,
+    /// Beliefs its Bellman targets were fitted on (this round's and every earlier round's).
+    pub samples: usize,
+    /// The fit's losses.
+    pub losses: Losses,
+    /// The network's evaluation.
+    pub evaluation: Evaluation,
+    /// Whether it became the best policy.
+    pub kept: bool,
+    /// Seconds the round took, evaluation included.
+    pub seconds: f64,
+}
+
+/// The outcome of a run.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// The base policy's evaluation, on the evaluator's searches.
+    pub base: Evaluation,
+    /// Every round.
+    pub rounds: Vec<Round>,
+    /// The best network, if any round beat the base policy.
+    pub best: Option<(usize, Mlp)>,
+}
+
+/// Runs `plan` from `base` on `case`, evaluating every round's network with `evaluator`;
+/// `on_round` sees each round, and the network when it is the new best (to write it as the
+/// run goes).
+pub fn iterate(
+    case: &Case,
+    base: PolicySpec<'_>,
+    plan: &Plan,
+    evaluator: &FileEvaluator,
+    mut on_round: impl FnMut(&Round, Option<&Mlp>) -> Result<()>,
+) -> Result<Outcome> {
+    if plan.hidden.is_empty() || plan.hidden.contains(&0) {
+        bail!("at least one hidden layer, all of positive width");
+    }
+    let tables = Tables::<f64>::new(case)?;
+    let look = Lookahead::new(*case, tables.likelihood()?);
+    let group = default_symmetry(case);
+    let mut widths = vec![look.input_len()];
+    widths.extend(&plan.hidden);
+    widths.push(1);
+    let mut rng = stream(plan.collection.seed, 0, Stream::Training);
+    let base_eval = evaluator.evaluate_policy(base)?;
+    let mut best: Option<(usize, Mlp)> = None;
+    let mut best_eval = base_eval;
+    // The base policy's beliefs with their measured steps to go, and every belief so far.
+    let (mut measured, mut samples) = (Samples::default(), Samples::default());
+    // The last round's network and its policy file.
+    let mut last: Option<(Mlp, Vec<u8>)> = None;
+    let mut rounds = Vec::with_capacity(plan.rounds);
+    for round in 0..plan.rounds {
+        let clock = std::time::Instant::now();
+        // Round 0 collects along the base policy; every later round along the last round's
+        // network, kept or not: its own mistakes are where the lookahead needs better values.
+        let loaded = match &last {
+            Some((_, bytes)) => Some(LoadedFile::new(
+                bytes,
+                format!("api round {} policy", round - 1),
+                case,
+            )?),
+            None => None,
+        };
+        let (policy, collected_along) = match &loaded {
+            Some(file) => (PolicySpec::File(file), format!("round {}", round - 1)),
+            None => (base, base.name().to_string()),
+        };
+        let (new, collected) = collect(case, policy, &plan.collection, round as u64)
+            .with_context(|| format!("round {round}: collecting beliefs"))?;
+        if plan.rollouts {
+            let successors = rollouts(
+                case,
+                base,
+                &new.states,
+                plan.collection.mode,
+                plan.collection.seed,
+                round as u64,
+            )
+            .with_context(|| format!("round {round}: rollouts"))?;
+            measured.extend(successors);
+        }
+        // The beliefs' own steps to go are the base policy's values only in round 0.
+        if round == 0 {
+            measured.extend(new.clone());
+        }
+        samples.extend(new);
+        let mut fitted = match last.take() {
+            // Warm start: later rounds refine the value on every belief collected so far.
+            Some((n, _)) => n,
+            None => {
+                let mut n = Mlp::glorot(&widths, &mut rng)?;
+                n.set_output_bias(measured.mean_target() as f32);
+                n
+            }
+        };
+        let settings = Fit {
+            // Without rollouts, measured steps to go are the base policy's values in round 0
+            // only; later rounds refine with Bellman targets.
+            measured_steps: if round == 0 || plan.rollouts {
+                plan.fit.measured_steps
+            } else {
+                0
+            },
+            ..plan.fit.clone()
+        };
+        let losses = fit(
+            &mut fitted,
+            &look,
+            group,
+            &measured,
+            &samples,
+            &settings,
+            &mut rng,
+        )
+        .with_context(|| format!("round {round}: fitting"))?;
+        let bytes = Trainer::policy_file(&fitted, case, WeightType::F32)?;
+        let evaluation = evaluator.evaluate(&bytes, &format!("api round {round}"))?;
+        let kept = evaluation.better_than(&best_eval);
+        let record = Round {
+            round,
+            collected_along,
+            collected,
+            measured: measured.len(),
+            samples: samples.len(),
+            losses,
+            evaluation,
+            kept,
+            seconds: clock.elapsed().as_secs_f64(),
+        };
+        on_round(&record, kept.then_some(&fitted))?;
+        rounds.push(record);
+        if kept {
+            best_eval = evaluation;
+            best = Some((round, fitted.clone()));
+        }
+        last = Some((fitted, bytes));
+    }
+    Ok(Outcome {
+        base: base_eval,
+        rounds,
+        best,
+    })
+}

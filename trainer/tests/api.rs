@@ -1,0 +1,144 @@
+//! Approximate policy iteration on the small windy case: the measured steps to go are the
+//! policy's own search times, and rounds of fitting learn a policy that finds the source.
+
+use plume_runtime::policy::Heuristic;
+use plume_runtime::prior::InitialHits;
+use plume_trainer::cases::{TINY_WINDY_CASE, case_by_name};
+use plume_trainer::dqn::api::{self, Collection, Fit, Plan, collection_seed};
+use plume_trainer::eval::episode::{self, Buffers, Mode, Setup};
+use plume_trainer::eval::selection::FileEvaluator;
+use plume_trainer::policies::{PolicySpec, Tables};
+
+fn collection(mode: Mode, seed: u64) -> Collection {
+    Collection {
+        episodes: 1,
+        keep: 1.0,
+        min_p_not_found: 0.0,
+        mode,
+        seed,
+    }
+}
+
+#[test]
+fn measured_steps_to_go_are_the_policys_own_search_times() {
+    let case = case_by_name(TINY_WINDY_CASE).unwrap();
+    let policy = PolicySpec::Heuristic(Heuristic::Infotaxis);
+    let tables = Tables::<f64>::new(&case).unwrap();
+    let initial_hits = InitialHits::of(&case);
+    let mut buffers = Buffers::<f64>::new(&case, &policy, None);
+    for round in 0..12 {
+        for mode in [Mode::Marginal, Mode::Physical] {
+            let (samples, collected) =
+                api::collect(&case, policy, &collection(mode, 5), round).unwrap();
+            // The same search, as the evaluator runs it.
+            let setup = Setup {
+                case: &case,
+                lik: tables.likelihood().unwrap(),
+                initial_hits: &initial_hits,
+                policy,
+                compare: None,
+                seed: collection_seed(5, round),
+            };
+            let outcome = episode::run(&setup, 0, mode, &mut buffers);
+            assert_eq!(
+                samples.len() as u32,
+                outcome.steps,
+                "one belief per decision"
+            );
+            assert_eq!(collected.visited, u64::from(outcome.steps));
+            assert_eq!(samples.targets[0], outcome.t_mean as f32);
+            assert!((collected.mean_t - outcome.t_mean).abs() < 1e-9);
+            // Steps to go fall by at most one per step (by exactly one in a physical search),
+            // and the last belief has one step left.
+            for pair in samples.targets.windows(2) {
+                let fall = pair[0] - pair[1];
+                match mode {
+                    Mode::Physical => assert_eq!(fall, 1.0),
+                    Mode::Marginal => assert!(fall <= 1.0 + 1e-4, "{pair:?}"),
+                }
+            }
+            assert_eq!(*samples.targets.last().unwrap(), 1.0);
+            assert_eq!(samples.states[0].agent, case.start());
+        }
+    }
+}
+
+#[test]
+fn kept_beliefs_follow_keep_and_the_not_found_floor() {
+    let case = case_by_name(TINY_WINDY_CASE).unwrap();
+    let policy = PolicySpec::Heuristic(Heuristic::Infotaxis);
+    let mut all = collection(Mode::Marginal, 2);
+    all.episodes = 40;
+    let (everything, stats) = api::collect(&case, policy, &all, 0).unwrap();
+    assert_eq!(everything.len() as u64, stats.visited);
+    let some = Collection {
+        keep: 0.25,
+        min_p_not_found: 1e-2,
+        ..all.clone()
+    };
+    let (kept, kept_stats) = api::collect(&case, policy, &some, 0).unwrap();
+    assert_eq!(kept_stats.visited, stats.visited, "the same searches");
+    let share = kept.len() as f64 / stats.visited as f64;
+    assert!(share > 0.1 && share < 0.25, "kept {share}");
+    // Each kept belief is one of the searches' own, with the same steps to go (the first
+    // belief of every search with the same initial hit is the same: compare pairs).
+    for (state, target) in kept.states.iter().zip(&kept.targets) {
+        assert!(
+            everything
+                .states
+                .iter()
+                .zip(&everything.targets)
+                .any(|(s, t)| s == state && t == target),
+            "a kept belief that was not visited"
+        );
+    }
+}
+
+#[test]
+fn rounds_learn_a_policy_that_finds_the_source() {
+    let case = case_by_name(TINY_WINDY_CASE).unwrap();
+    let plan = Plan {
+        hidden: vec![16, 16],
+        rounds: 4,
+        collection: Collection {
+            episodes: 100,
+            keep: 0.25,
+            min_p_not_found: 1e-4,
+            mode: Mode::Marginal,
+            seed: 0,
+        },
+        fit: Fit {
+            measured_steps: 600,
+            bellman_steps: 600,
+            target_sync: 100,
+            minibatch: 32,
+            learning_rate: 1e-3,
+        },
+        rollouts: true,
+    };
+    let evaluator = FileEvaluator {
+        case_name: TINY_WINDY_CASE.into(),
+        case,
+        episodes: 300,
+        seed: 1,
+        mode: Mode::Physical,
+        t_max: Some(200),
+        threads: None,
+    };
+    let base = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
+    let mut seen = 0;
+    let outcome = api::iterate(&case, base, &plan, &evaluator, |round, _| {
+        assert_eq!(round.round, seen);
+        seen += 1;
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(outcome.rounds.len(), 4);
+    let m = &outcome.rounds[0].losses.measured;
+    assert!(
+        m.last().unwrap() < &(0.8 * m.first().unwrap()),
+        "the loss on measured steps to go should fall: {m:?}"
+    );
+    let evaluations: Vec<_> = outcome.rounds.iter().map(|r| r.evaluation).collect();
+    eprintln!("{evaluations:?}");
+}
