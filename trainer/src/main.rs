@@ -95,8 +95,8 @@ enum TrainCommand {
     Dqn(DqnArgs),
     /// Approximate policy iteration seeded by a heuristic: a value network fitted to the
     /// heuristic's own measured steps to go, then to its own lookahead policy's, round after
-    /// round; writes the best evaluated network in f32 and i8 (none if no round beats the
-    /// heuristic).
+    /// round; writes the best evaluated round's network in f32 and i8, and says whether it
+    /// beats the heuristic.
     Api(ApiArgs),
 }
 
@@ -158,6 +158,10 @@ struct ApiArgs {
     /// as failures).
     #[arg(long)]
     eval_t_max: Option<u32>,
+    /// Start from this value-network policy file (e.g. an earlier run's output, to go on
+    /// with it; its hidden widths replace --hidden) instead of a random network.
+    #[arg(long, conflicts_with = "hidden")]
+    init: Option<PathBuf>,
     /// Do not measure the base policy from the successors of the kept beliefs (rollouts); fit
     /// the base policy's own searches in round 0 only, then Bellman targets.
     #[arg(long)]
@@ -232,6 +236,10 @@ struct DqnArgs {
     /// checkpointing there unless --checkpoint-dir says otherwise).
     #[arg(long, conflicts_with = "hidden")]
     resume: Option<PathBuf>,
+    /// Start from this value-network policy file (e.g. `train api`'s output) instead of a
+    /// random network; its hidden widths replace --hidden.
+    #[arg(long, conflicts_with_all = ["hidden", "resume"])]
+    init: Option<PathBuf>,
     /// Worker threads (default: one per core). The result does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -952,7 +960,15 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
             }
             trainer
         }
-        None => Trainer::new(&args.case, &case, dqn_hyperparameters(&args, &case))?,
+        None => match &args.init {
+            Some(path) => {
+                let net = read_value_network(path, &args.case, &case)?;
+                let mut hyper = dqn_hyperparameters(&args, &case);
+                hyper.hidden = net.widths()[1..net.widths().len() - 1].to_vec();
+                Trainer::starting_from(&args.case, &case, hyper, net)?
+            }
+            None => Trainer::new(&args.case, &case, dqn_hyperparameters(&args, &case))?,
+        },
     };
     let checkpoint_dir = args.checkpoint_dir.clone().or_else(|| args.resume.clone());
     let out_i8 = args.out_i8.clone().unwrap_or_else(|| {
@@ -1072,6 +1088,25 @@ fn i8_path(out: &Path, out_i8: Option<&PathBuf>) -> PathBuf {
     })
 }
 
+/// The network of the value-network policy file at `path`, which must be made for `case`.
+fn read_value_network(
+    path: &Path,
+    case_name: &str,
+    case: &Case,
+) -> Result<plume_trainer::dqn::mlp::Mlp> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let file = parse_policy_file(path, &bytes)?;
+    if !file.header().case.matches(case) {
+        bail!(
+            "{} was made for another case than {case_name}",
+            path.display()
+        );
+    }
+    let (network, _) = policy_file::read_network(&file)
+        .with_context(|| format!("{} is not a value network", path.display()))?;
+    plume_trainer::dqn::mlp::Mlp::from_network(&network)
+}
+
 fn run_api(args: ApiArgs) -> Result<()> {
     use plume_trainer::dqn::api;
     let case = case_by_name(&args.case)?;
@@ -1110,6 +1145,10 @@ fn run_api(args: ApiArgs) -> Result<()> {
             learning_rate: args.learning_rate,
         },
         rollouts: !args.no_rollouts,
+        init: match &args.init {
+            Some(path) => Some(read_value_network(path, &args.case, &case)?),
+            None => None,
+        },
     };
     let pool = plume_trainer::thread_pool(args.threads)?;
     let start = std::time::Instant::now();
@@ -1154,7 +1193,6 @@ fn run_api(args: ApiArgs) -> Result<()> {
         "case": args.case,
         "base": args.base,
         "base_evaluation": outcome.base,
-        "widths": plan.hidden,
         "rounds": outcome.rounds,
         "seed": args.seed,
         "eval_episodes": args.eval_episodes,
@@ -1163,13 +1201,16 @@ fn run_api(args: ApiArgs) -> Result<()> {
         "training_s": training_s,
     });
     let summary_path = args.out.with_extension("json");
+    let widths = outcome
+        .best
+        .as_ref()
+        .map(|(_, n)| n.widths().to_vec())
+        .unwrap_or_default();
+    summary["widths"] = serde_json::json!(widths);
+    let beats_base = outcome.beats_base();
+    summary["beats_base"] = serde_json::json!(beats_base);
     let Some((round, net)) = outcome.best else {
-        write_file_atomic(&summary_path, format!("{summary:#}\n").as_bytes())?;
-        bail!(
-            "no round beat {} on the evaluation searches; nothing written but {}",
-            args.base,
-            summary_path.display()
-        );
+        bail!("no round was run");
     };
     let f32_bytes = Trainer::policy_file(&net, &case, WeightType::F32)?;
     write_file_atomic(&args.out, &f32_bytes)?;
@@ -1186,8 +1227,14 @@ fn run_api(args: ApiArgs) -> Result<()> {
         serde_json::json!({"file": out_i8, "bytes": i8_bytes.len(), "evaluation": i8_eval});
     write_file_atomic(&summary_path, format!("{summary:#}\n").as_bytes())?;
     eprintln!(
-        "best: round {round}, {} parameters; i8 copy Mean T {:.3} ± {:.3}, P(failure) {:.2e}; \
+        "best: round {round} ({} {}), {} parameters; i8 copy Mean T {:.3} ± {:.3}, P(failure) {:.2e}; \
          {training_s:.0} s; wrote {}, {}, {}",
+        if beats_base {
+            "better than"
+        } else {
+            "not better than"
+        },
+        args.base,
         net.parameters(),
         i8_eval.mean_t,
         i8_eval.mean_t_stderr,

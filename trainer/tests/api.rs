@@ -115,6 +115,7 @@ fn rounds_learn_a_policy_that_finds_the_source() {
             learning_rate: 1e-3,
         },
         rollouts: true,
+        init: None,
     };
     let evaluator = FileEvaluator {
         case_name: TINY_WINDY_CASE.into(),

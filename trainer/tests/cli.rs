@@ -524,6 +524,83 @@ fn dqn_train_resume_and_export_through_the_command_line() {
 }
 
 #[test]
+fn api_then_dqn_from_its_network_through_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let api = dir.path().join("api.plume");
+    let run = plume_ok(&[
+        "train",
+        "api",
+        "--case",
+        "windy-21x11",
+        "--hidden",
+        "8,8",
+        "--rounds",
+        "2",
+        "--episodes",
+        "20",
+        "--measured-steps",
+        "50",
+        "--bellman-steps",
+        "50",
+        "--no-rollouts",
+        "--eval-episodes",
+        "50",
+        "--eval-mode",
+        "physical",
+        "--out",
+        api.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("round 1 (along round 0"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(api.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["rounds"].as_array().unwrap().len(), 2);
+    assert_eq!(summary["widths"], serde_json::json!([861, 8, 8, 1]));
+    assert!(summary["beats_base"].is_boolean());
+    assert!(dir.path().join("api-i8.plume").exists());
+
+    // DQN goes on from that network (its widths), and refuses another case's file.
+    let dqn = dir.path().join("dqn.plume");
+    let from = |case: &str| {
+        plume(&[
+            "train",
+            "dqn",
+            "--case",
+            case,
+            "--init",
+            api.to_str().unwrap(),
+            "--iterations",
+            "4",
+            "--eval-every",
+            "4",
+            "--eval-episodes",
+            "20",
+            "--quiet",
+            "--out",
+            dqn.to_str().unwrap(),
+        ])
+    };
+    let ok = from("windy-21x11");
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dqn.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["widths"], serde_json::json!([861, 8, 8, 1]));
+    let refused = from("isotropic-7x7");
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("made for another case"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+}
+
+#[test]
 fn bench_train_prints_figures() {
     let out = plume_ok(&[
         "bench",

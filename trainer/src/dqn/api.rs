@@ -13,9 +13,9 @@
 //! future of `b_t` is drawn from its own law: `y` is an unbiased sample of `V^{π_r}(b_t)`; in
 //! a physical search `p_nf = 1` and `y` counts the steps left). The next policy is the
 //! runtime's one-step lookahead on that `V`, `argmin_m 1 + Σ_h P(m, h) V(b'_{m,h})`: policy
-//! improvement, exact if `V` were. A round's network is kept only if its evaluated Mean T is
-//! better than the best so far (fewer failures first, as every solver here selects); when it
-//! is not, the next round collects more searches of the same policy and fits on them all.
+//! improvement, exact if `V` were. Every round's network is evaluated on the same searches as
+//! the base policy, and the best round is the output (fewer failures first, then the shorter
+//! Mean T, as every solver here selects).
 //!
 //! Beliefs are kept with probability `keep` (consecutive beliefs of a search are alike) and
 //! only while `p_nf(t) >= min_p_not_found`: a marginal search stops once `p_nf < 1e-6`, which
@@ -470,6 +470,9 @@ pub struct Plan {
     /// `V` approaches `V^base` where the lookahead queries it, and the policy the run
     /// converges to is the base policy's one-step improvement.
     pub rollouts: bool,
+    /// A network to start from (an earlier run's output, to go on with it) instead of one
+    /// initialised at random; round 0 then collects along its policy.
+    pub init: Option<Mlp>,
 }
 
 /// One round's record.
@@ -489,7 +492,7 @@ pub struct Round {
     pub losses: Losses,
     /// The network's evaluation.
     pub evaluation: Evaluation,
-    /// Whether it became the best policy.
+    /// Whether it is the best round so far.
     pub kept: bool,
     /// Seconds the round took, evaluation included.
     pub seconds: f64,
@@ -502,8 +505,17 @@ pub struct Outcome {
     pub base: Evaluation,
     /// Every round.
     pub rounds: Vec<Round>,
-    /// The best network, if any round beat the base policy.
+    /// The best round's network (the output, whether or not it beats the base policy).
     pub best: Option<(usize, Mlp)>,
+}
+
+impl Outcome {
+    /// Whether the best round's network evaluated better than the base policy.
+    pub fn beats_base(&self) -> bool {
+        self.best
+            .as_ref()
+            .is_some_and(|&(r, _)| self.rounds[r].evaluation.better_than(&self.base))
+    }
 }
 
 /// Runs `plan` from `base` on `case`, evaluating every round's network with `evaluator`;
@@ -528,25 +540,35 @@ pub fn iterate(
     let mut rng = stream(plan.collection.seed, 0, Stream::Training);
     let base_eval = evaluator.evaluate_policy(base)?;
     let mut best: Option<(usize, Mlp)> = None;
-    let mut best_eval = base_eval;
+    let mut best_eval: Option<Evaluation> = None;
     // The base policy's beliefs with their measured steps to go, and every belief so far.
     let (mut measured, mut samples) = (Samples::default(), Samples::default());
     // The last round's network and its policy file.
-    let mut last: Option<(Mlp, Vec<u8>)> = None;
+    let mut last: Option<(Mlp, Vec<u8>)> = match &plan.init {
+        Some(net) => {
+            ensure!(
+                net.widths().first() == Some(&look.input_len()) && net.widths().last() == Some(&1),
+                "the initial network does not take this case's input"
+            );
+            Some((
+                net.clone(),
+                Trainer::policy_file(net, case, WeightType::F32)?,
+            ))
+        }
+        None => None,
+    };
     let mut rounds = Vec::with_capacity(plan.rounds);
     for round in 0..plan.rounds {
         let clock = std::time::Instant::now();
-        // Round 0 collects along the base policy; every later round along the last round's
-        // network, kept or not: its own mistakes are where the lookahead needs better values.
+        // Round 0 collects along the base policy (or the initial network's); every later
+        // round along the last round's network, kept or not: its own mistakes are where the
+        // lookahead needs better values.
         let loaded = match &last {
-            Some((_, bytes)) => Some(LoadedFile::new(
-                bytes,
-                format!("api round {} policy", round - 1),
-                case,
-            )?),
+            Some((_, bytes)) => Some(LoadedFile::new(bytes, "api policy".into(), case)?),
             None => None,
         };
         let (policy, collected_along) = match &loaded {
+            Some(file) if round == 0 => (PolicySpec::File(file), "the initial network".into()),
             Some(file) => (PolicySpec::File(file), format!("round {}", round - 1)),
             None => (base, base.name().to_string()),
         };
@@ -564,8 +586,8 @@ pub fn iterate(
             .with_context(|| format!("round {round}: rollouts"))?;
             measured.extend(successors);
         }
-        // The beliefs' own steps to go are the base policy's values only in round 0.
-        if round == 0 {
+        // The beliefs' own steps to go are the base policy's values only along its own searches.
+        if round == 0 && plan.init.is_none() {
             measured.extend(new.clone());
         }
         samples.extend(new);
@@ -581,7 +603,7 @@ pub fn iterate(
         let settings = Fit {
             // Without rollouts, measured steps to go are the base policy's values in round 0
             // only; later rounds refine with Bellman targets.
-            measured_steps: if round == 0 || plan.rollouts {
+            measured_steps: if (round == 0 && plan.init.is_none()) || plan.rollouts {
                 plan.fit.measured_steps
             } else {
                 0
@@ -600,7 +622,7 @@ pub fn iterate(
         .with_context(|| format!("round {round}: fitting"))?;
         let bytes = Trainer::policy_file(&fitted, case, WeightType::F32)?;
         let evaluation = evaluator.evaluate(&bytes, &format!("api round {round}"))?;
-        let kept = evaluation.better_than(&best_eval);
+        let kept = best_eval.is_none_or(|b| evaluation.better_than(&b));
         let record = Round {
             round,
             collected_along,
@@ -615,7 +637,7 @@ pub fn iterate(
         on_round(&record, kept.then_some(&fitted))?;
         rounds.push(record);
         if kept {
-            best_eval = evaluation;
+            best_eval = Some(evaluation);
             best = Some((round, fitted.clone()));
         }
         last = Some((fitted, bytes));

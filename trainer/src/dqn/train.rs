@@ -256,6 +256,26 @@ impl Trainer {
         })
     }
 
+    /// A new run that starts from `net` (for instance a network fitted to a heuristic's
+    /// searches by `train api`) instead of a random one; `hyper.hidden` must be its widths.
+    pub fn starting_from(
+        case_name: &str,
+        case: &Case,
+        hyper: Hyperparameters,
+        net: Mlp,
+    ) -> Result<Self> {
+        let mut trainer = Self::new(case_name, case, hyper)?;
+        ensure!(
+            net.widths() == trainer.net.widths(),
+            "the initial network's widths {:?} are not those of the run {:?}",
+            net.widths(),
+            trainer.net.widths()
+        );
+        trainer.target = net.clone();
+        trainer.net = net;
+        Ok(trainer)
+    }
+
     /// The case's name.
     pub fn case_name(&self) -> &str {
         &self.case_name
