@@ -236,6 +236,15 @@ struct DqnArgs {
     /// checkpointing there unless --checkpoint-dir says otherwise).
     #[arg(long, conflicts_with = "hidden")]
     resume: Option<PathBuf>,
+    /// Stop after this many minutes of this session, with the network evaluated and the run
+    /// checkpointed just before the budget runs out (resume it with --resume).
+    #[arg(long)]
+    max_minutes: Option<f64>,
+    /// Write checkpoints without the replay memory (small enough to commit; resuming from one
+    /// refills the memory and is no longer bit-exact). With --resume and --iterations at or
+    /// below the run's, rewrites its checkpoint so.
+    #[arg(long)]
+    compact_checkpoint: bool,
     /// Start from this value-network policy file (e.g. `train api`'s output) instead of a
     /// random network; its hidden widths replace --hidden.
     #[arg(long, conflicts_with_all = ["hidden", "resume"])]
@@ -993,10 +1002,23 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
     };
     let tables = plume_trainer::policies::Tables::<f64>::new(&case)?;
     let look = Lookahead::new(case, tables.likelihood()?);
+    let budget = match args.max_minutes {
+        Some(m) if m.is_finite() && m > 0.0 => Some(std::time::Duration::from_secs_f64(m * 60.0)),
+        Some(m) => bail!("--max-minutes must be positive, not {m}"),
+        None => None,
+    };
     let schedule = Schedule {
         iterations: args.iterations,
         eval_every: args.eval_every,
         progress: !args.report.quiet,
+        budget,
+    };
+    let save = |t: &Trainer, dir: &Path| {
+        if args.compact_checkpoint {
+            t.compact().save(dir)
+        } else {
+            t.save(dir)
+        }
     };
     let pool = plume_trainer::thread_pool(args.threads)?;
     let start = std::time::Instant::now();
@@ -1009,11 +1031,24 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
                 write_file_atomic(&args.out, &bytes)?;
             }
             if let Some(dir) = &checkpoint_dir {
-                t.save(dir)?;
+                save(t, dir)?;
             }
             dqn::train::write_log(&log_path, t.records())
         })
     })?;
+    if trainer.iteration() >= args.iterations
+        && let Some(dir) = &checkpoint_dir
+    {
+        // Also when nothing was left to train: --compact-checkpoint rewrites a full one.
+        save(&trainer, dir)?;
+    }
+    if trainer.iteration() < args.iterations {
+        eprintln!(
+            "stopped at iteration {} of {} (--max-minutes); go on with --resume",
+            trainer.iteration(),
+            args.iterations
+        );
+    }
     dqn::train::plot_curve(
         &plot_path,
         &args.case,

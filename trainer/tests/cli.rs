@@ -601,6 +601,75 @@ fn api_then_dqn_from_its_network_through_the_command_line() {
 }
 
 #[test]
+fn dqn_stops_within_its_budget_and_checkpoints_compactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("net.plume");
+    let ck = dir.path().join("ck");
+    let args = |extra: &[&str]| -> Vec<String> {
+        [
+            "train",
+            "dqn",
+            "--case",
+            "isotropic-7x7",
+            "--eval-every",
+            "1000",
+            "--eval-episodes",
+            "50",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+            "--checkpoint-dir",
+            ck.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(extra.iter().map(|s| s.to_string()))
+        .collect()
+    };
+    let run = |extra: &[&str]| {
+        let a = args(extra);
+        plume_ok(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    // A budget of 1.2 s stops a run of a million iterations, evaluated and checkpointed.
+    let started = std::time::Instant::now();
+    let stopped = run(&[
+        "--hidden",
+        "16,16",
+        "--iterations",
+        "1000000",
+        "--max-minutes",
+        "0.02",
+    ]);
+    assert!(started.elapsed().as_secs_f64() < 30.0);
+    let stderr = String::from_utf8_lossy(&stopped.stderr);
+    assert!(stderr.contains("go on with --resume"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    let done = summary["iterations"].as_u64().unwrap();
+    assert!(done > 0 && done < 1_000_000, "{done}");
+    let full = std::fs::metadata(ck.join("checkpoint.bin")).unwrap().len();
+
+    // Rewritten without the replay memory, it is smaller and resumes.
+    let done_s = done.to_string();
+    run(&[
+        "--resume",
+        ck.to_str().unwrap(),
+        "--iterations",
+        &done_s,
+        "--compact-checkpoint",
+    ]);
+    let compact = std::fs::metadata(ck.join("checkpoint.bin")).unwrap().len();
+    assert!(compact < full / 2, "compact {compact} bytes, full {full}");
+    let more = (done + 3).to_string();
+    run(&["--resume", ck.to_str().unwrap(), "--iterations", &more]);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["iterations"].as_u64().unwrap(), done + 3);
+}
+
+#[test]
 fn bench_train_prints_figures() {
     let out = plume_ok(&[
         "bench",

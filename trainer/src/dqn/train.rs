@@ -500,6 +500,18 @@ impl Trainer {
         Ok(())
     }
 
+    /// The run without its replay memory: a checkpoint small enough to commit (the memory is
+    /// most of a full one: `memory` beliefs of `8 · cells` bytes each). A run resumed from it
+    /// refills the memory from its searches within `memory / transitions` iterations, so it is
+    /// no longer bit-exact with one that never stopped.
+    pub fn compact(&self) -> Trainer {
+        Trainer {
+            memory: Vec::new(),
+            memory_next: 0,
+            ..self.clone()
+        }
+    }
+
     /// Writes the checkpoint to `dir/checkpoint.bin`, atomically.
     pub fn save(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -689,6 +701,10 @@ pub struct Schedule {
     pub eval_every: u64,
     /// Show a progress bar.
     pub progress: bool,
+    /// Wall-clock budget of this session: the run evaluates (and checkpoints) and stops early
+    /// enough that the evaluation ends within it, judged by the last iteration's and the last
+    /// evaluation's durations.
+    pub budget: Option<std::time::Duration>,
 }
 
 /// Trains `trainer` to `schedule.iterations`, evaluating with `evaluator`; `on_eval` sees the
@@ -715,15 +731,25 @@ pub fn train(
         ProgressBar::hidden()
     };
     let mut last_eval = String::from("-");
+    let session = Instant::now();
+    // What the last evaluation took: the budget keeps room for one more.
+    let mut eval_s = 0.0f64;
     while trainer.iteration() < schedule.iterations {
+        let step = Instant::now();
         let record = trainer.iterate(look, &clock)?;
-        let done = trainer.iteration() == schedule.iterations;
+        let step_s = step.elapsed().as_secs_f64();
+        let out_of_time = schedule.budget.is_some_and(|budget| {
+            session.elapsed().as_secs_f64() + step_s + eval_s >= budget.as_secs_f64()
+        });
+        let done = trainer.iteration() == schedule.iterations || out_of_time;
         if trainer
             .iteration()
             .is_multiple_of(schedule.eval_every.max(1))
             || done
         {
+            let started = Instant::now();
             let (e, improved) = trainer.evaluate(evaluator)?;
+            eval_s = started.elapsed().as_secs_f64();
             last_eval = format!("{:.3} (P(fail) {:.1e})", e.mean_t, e.p_fail);
             trainer.close_session(&mut clock);
             on_eval(trainer, improved)?;
@@ -733,6 +759,9 @@ pub fn train(
             "loss {:.4} eps {:.3} Mean T {last_eval}",
             record.loss, record.epsilon
         ));
+        if out_of_time {
+            break;
+        }
     }
     bar.finish_and_clear();
     Ok(())
