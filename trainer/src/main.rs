@@ -162,10 +162,11 @@ struct ApiArgs {
     /// with it; its hidden widths replace --hidden) instead of a random network.
     #[arg(long, conflicts_with = "hidden")]
     init: Option<PathBuf>,
-    /// Do not measure the base policy from the successors of the kept beliefs (rollouts); fit
-    /// the base policy's own searches in round 0 only, then Bellman targets.
+    /// Also measure the base policy from every successor of every kept belief (rollouts), so
+    /// that `V` approaches `V^base` where the lookahead queries it (4 x hit values searches
+    /// per kept belief).
     #[arg(long)]
-    no_rollouts: bool,
+    rollouts: bool,
     /// Worker threads (default: one per core). The result does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -1179,7 +1180,7 @@ fn run_api(args: ApiArgs) -> Result<()> {
             minibatch: args.minibatch,
             learning_rate: args.learning_rate,
         },
-        rollouts: !args.no_rollouts,
+        rollouts: args.rollouts,
         init: match &args.init {
             Some(path) => Some(read_value_network(path, &args.case, &case)?),
             None => None,

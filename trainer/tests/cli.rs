@@ -542,7 +542,6 @@ fn api_then_dqn_from_its_network_through_the_command_line() {
         "50",
         "--bellman-steps",
         "50",
-        "--no-rollouts",
         "--eval-episodes",
         "50",
         "--eval-mode",

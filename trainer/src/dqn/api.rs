@@ -2,20 +2,29 @@
 //!
 //! Where DQN's own ε-greedy searches rarely reach the source (the windy cases: 81×41 cells,
 //! searches of hundreds of steps), a value network can instead start from a policy that
-//! already finds it. Round `r` runs policy `π_r` (round 0: a heuristic such as space-aware
-//! infotaxis) on searches simulated as the evaluator does, and fits `V` to what `π_r` itself
-//! measured from each belief it stood on:
+//! already finds it. Round 0 runs the base policy `π_0` (a heuristic such as space-aware
+//! infotaxis) on searches simulated as the evaluator does, and fits `V` to what it measured
+//! from each belief it stood on:
 //!
 //! `y(b_t) = Σ_{t' ≥ t} p_nf(t') / p_nf(t)`,
 //!
 //! with `p_nf(t)` the probability of not having found the source before move `t` (marginal
 //! searches, where the source is marginalised and hits are drawn from the belief, so that the
-//! future of `b_t` is drawn from its own law: `y` is an unbiased sample of `V^{π_r}(b_t)`; in
-//! a physical search `p_nf = 1` and `y` counts the steps left). The next policy is the
-//! runtime's one-step lookahead on that `V`, `argmin_m 1 + Σ_h P(m, h) V(b'_{m,h})`: policy
-//! improvement, exact if `V` were. Every round's network is evaluated on the same searches as
-//! the base policy, and the best round is the output (fewer failures first, then the shorter
-//! Mean T, as every solver here selects).
+//! future of `b_t` is drawn from its own law: `y` is an unbiased sample of `V^{π_0}(b_t)`; in
+//! a physical search `p_nf = 1` and `y` counts the steps left). Optionally (`rollouts`) the base
+//! policy is also run from every successor `b'_{m,h}` of every kept belief, where the lookahead
+//! queries `V`. The fit then goes on with Bellman targets `min_m 1 + Σ_h P(m, h) V⁻(b'_{m,h})`
+//! over the beliefs. The next policy is the runtime's one-step lookahead on `V`: policy
+//! improvement, exact if `V` were. Each later round collects along the last round's network,
+//! kept or not (its own mistakes are where its values are wrong), and refits on every belief
+//! so far. Every round's network is evaluated on the same searches as the base policy, and the
+//! best round is the output (fewer failures first, then the shorter Mean T, as every solver
+//! here selects).
+//!
+//! Measured (README): on `windy-21x11` the rounds come back to the heuristic's level but not
+//! below it, the noise of single search times being too large for a lookahead that compares
+//! moves a fraction of a step apart; the output is a network that finds the source, from which
+//! DQN (`Trainer::starting_from`) with a low ε goes below the heuristic quickly.
 //!
 //! Beliefs are kept with probability `keep` (consecutive beliefs of a search are alike) and
 //! only while `p_nf(t) >= min_p_not_found`: a marginal search stops once `p_nf < 1e-6`, which
