@@ -125,12 +125,20 @@ impl<'t> Lookahead<'t> {
         let grid = self.case.grid();
         let ny = usize::from(grid.ny());
         let wy = 2 * ny - 1;
-        x.fill(0.0);
-        // Source (sx, sy) is at input (nx-1 + sx - ax)·wy + (ny-1 + sy - ay): window row sx.
+        // Source (sx, sy) is at input (nx-1 + sx - ax)·wy + (ny-1 + sy - ay): window row sx,
+        // the belief's row in columns `column..column + ny`, zeros around it.
         let column = ny - 1 - usize::from(agent.y);
-        for (i, v) in grid_values.enumerate() {
-            let (sx, sy) = (i / ny, i % ny);
-            x[sx * wy + column + sy] = v;
+        let mut values = grid_values;
+        let window = usize::from(grid.nx()) * wy;
+        x[window..].fill(0.0);
+        for row in x[..window].chunks_exact_mut(wy) {
+            let (before, rest) = row.split_at_mut(column);
+            let (belief, after) = rest.split_at_mut(ny);
+            before.fill(0.0);
+            after.fill(0.0);
+            for (x, v) in belief.iter_mut().zip(&mut values) {
+                *x = v;
+            }
         }
         self.window_start(agent)
     }
