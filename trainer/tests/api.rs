@@ -1,5 +1,5 @@
 //! Approximate policy iteration on the small windy case: the measured steps to go are the
-//! policy's own search times, and rounds of fitting learn a policy that finds the source.
+//! policy's own search times, and rounds on the network's own searches mend its failures.
 
 use plume_runtime::policy::Heuristic;
 use plume_runtime::prior::InitialHits;
@@ -95,7 +95,7 @@ fn kept_beliefs_follow_keep_and_the_not_found_floor() {
 }
 
 #[test]
-fn rounds_learn_a_policy_that_finds_the_source() {
+fn rounds_mend_the_first_lookahead_policy() {
     let case = case_by_name(TINY_WINDY_CASE).unwrap();
     let plan = Plan {
         hidden: vec![16, 16],
@@ -140,6 +140,14 @@ fn rounds_learn_a_policy_that_finds_the_source() {
         m.last().unwrap() < &(0.8 * m.first().unwrap()),
         "the loss on measured steps to go should fall: {m:?}"
     );
-    let evaluations: Vec<_> = outcome.rounds.iter().map(|r| r.evaluation).collect();
-    eprintln!("{evaluations:?}");
+    // The first lookahead policy, on values fitted to noisy search times, often loops; the
+    // rounds on its own searches mend it (measured: 34 % of searches failed, then 6, 5, 12):
+    // the best round, the output, fails far less.
+    let fails: Vec<f64> = outcome.rounds.iter().map(|r| r.evaluation.p_fail).collect();
+    let (best, _) = outcome.best.as_ref().unwrap();
+    assert!(
+        fails[*best] < 0.1 && fails[*best] < 0.5 * fails[0],
+        "the best round should fail far less than the first: {fails:?}"
+    );
+    assert!(outcome.rounds[*best].kept);
 }
