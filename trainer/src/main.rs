@@ -237,8 +237,9 @@ struct DqnArgs {
     /// checkpointing there unless --checkpoint-dir says otherwise).
     #[arg(long, conflicts_with = "hidden")]
     resume: Option<PathBuf>,
-    /// Stop after this many minutes of this session, with the network evaluated and the run
-    /// checkpointed just before the budget runs out (resume it with --resume).
+    /// Stop after about this many minutes of this session: the network is evaluated and the
+    /// run checkpointed early enough for that and the final evaluation of the i8 copy to fit,
+    /// judged by the session's last evaluation (resume it with --resume).
     #[arg(long)]
     max_minutes: Option<f64>,
     /// Write checkpoints without the replay memory (small enough to commit; resuming from one
@@ -981,6 +982,9 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
         },
     };
     let checkpoint_dir = args.checkpoint_dir.clone().or_else(|| args.resume.clone());
+    if args.compact_checkpoint && checkpoint_dir.is_none() {
+        bail!("--compact-checkpoint needs --checkpoint-dir (or --resume)");
+    }
     let out_i8 = args.out_i8.clone().unwrap_or_else(|| {
         let stem = args
             .out

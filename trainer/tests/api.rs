@@ -2,7 +2,7 @@
 //! policy's own search times, and rounds on the network's own searches mend its failures.
 
 use plume_runtime::policy::Heuristic;
-use plume_runtime::prior::InitialHits;
+use plume_runtime::prior::{InitialHits, initial_belief};
 use plume_trainer::cases::{TINY_WINDY_CASE, case_by_name};
 use plume_trainer::dqn::api::{self, Collection, Fit, Plan, collection_seed};
 use plume_trainer::eval::episode::{self, Buffers, Mode, Setup};
@@ -59,6 +59,45 @@ fn measured_steps_to_go_are_the_policys_own_search_times() {
             }
             assert_eq!(*samples.targets.last().unwrap(), 1.0);
             assert_eq!(samples.states[0].agent, case.start());
+        }
+    }
+}
+
+#[test]
+fn a_search_started_from_b0_is_the_search_itself() {
+    let case = case_by_name(TINY_WINDY_CASE).unwrap();
+    let policy = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
+    let tables = Tables::<f64>::new(&case).unwrap();
+    let lik = tables.likelihood().unwrap();
+    let initial_hits = InitialHits::of(&case);
+    let setup = Setup {
+        case: &case,
+        lik,
+        initial_hits: &initial_hits,
+        policy,
+        compare: None,
+        seed: 9,
+    };
+    let mut buffers = Buffers::<f64>::new(&case, &policy, None);
+    let mut storage = vec![0.0f64; case.grid().cells()];
+    for mode in [Mode::Marginal, Mode::Physical] {
+        for i in 0..20 {
+            let own = episode::run(&setup, i, mode, &mut buffers);
+            let b0 = initial_belief(&case, &lik, own.h0, &mut storage).unwrap();
+            let start = (b0.probabilities().to_vec(), b0.agent());
+            let mut visits = 0;
+            let from = episode::run_visiting(
+                &setup,
+                i,
+                mode,
+                &mut buffers,
+                Some((&start.0, start.1)),
+                None,
+                &mut |_, _| visits += 1,
+            );
+            assert_eq!((from.steps, from.end), (own.steps, own.end), "episode {i}");
+            assert_eq!(visits, own.steps);
+            assert!((from.t_mean - own.t_mean).abs() <= 1e-9 * own.t_mean);
         }
     }
 }

@@ -660,6 +660,20 @@ fn dqn_stops_within_its_budget_and_checkpoints_compactly() {
     ]);
     let compact = std::fs::metadata(ck.join("checkpoint.bin")).unwrap().len();
     assert!(compact < full / 2, "compact {compact} bytes, full {full}");
+    // Without a directory to write it to, the flag is refused rather than ignored.
+    let refused = plume(&[
+        "train",
+        "dqn",
+        "--case",
+        "isotropic-7x7",
+        "--iterations",
+        "1",
+        "--compact-checkpoint",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("needs --checkpoint-dir"));
     let more = (done + 3).to_string();
     run(&["--resume", ck.to_str().unwrap(), "--iterations", &more]);
     let summary: serde_json::Value =

@@ -28,7 +28,9 @@
 //!
 //! Beliefs are kept with probability `keep` (consecutive beliefs of a search are alike) and
 //! only while `p_nf(t) >= min_p_not_found`: a marginal search stops once `p_nf < 1e-6`, which
-//! truncates `y` by at most `1e-6 / p_nf(t)` of the remaining time. Each minibatch sees every
+//! leaves out `(p_nf(end) / p_nf(t)) V(b_end)` of `y`, small for beliefs far from the end.
+//! Searches that fail (`Tmax`, stuck) give no measured targets, only beliefs for the Bellman
+//! targets, and neither do rollouts that fail. Each minibatch sees every
 //! belief through a random element of the case's symmetry group, as DQN's experience does.
 
 use anyhow::{Context, Result, bail, ensure};
@@ -64,15 +66,18 @@ pub struct Samples {
     pub states: Vec<State>,
     /// For each, `Σ_{t' >= t} p_nf(t') / p_nf(t)`: the policy's measured steps to go.
     pub targets: Vec<f32>,
+    /// Beliefs of searches that did not succeed (`Tmax` or stuck): their sums are cut short,
+    /// so they carry no measured target, but Bellman targets can be fitted on them.
+    pub unmeasured: Vec<State>,
 }
 
 impl Samples {
-    /// Number of beliefs.
+    /// Number of beliefs with a measured target.
     pub fn len(&self) -> usize {
         self.states.len()
     }
 
-    /// True if there are none.
+    /// True if there are none with a measured target.
     pub fn is_empty(&self) -> bool {
         self.states.is_empty()
     }
@@ -81,6 +86,7 @@ impl Samples {
     pub fn extend(&mut self, other: Samples) {
         self.states.extend(other.states);
         self.targets.extend(other.targets);
+        self.unmeasured.extend(other.unmeasured);
     }
 
     /// The targets' mean.
@@ -109,13 +115,14 @@ pub struct Collection {
 pub struct Collected {
     /// Searches run.
     pub episodes: u64,
-    /// Of which ended without success (their beliefs' targets are lower bounds).
+    /// Of which ended without success (their beliefs have no measured target).
     pub failed: u64,
     /// Beliefs visited.
     pub visited: u64,
-    /// Beliefs kept.
+    /// Beliefs kept (with or without a measured target).
     pub kept: u64,
-    /// Mean of the first belief's target: the policy's Mean T on these searches.
+    /// The searches' mean `Σ_t p_nf(t)` (failed ones cut at their end): the policy's Mean T
+    /// on them, failures included.
     pub mean_t: f64,
 }
 
@@ -149,7 +156,7 @@ pub fn collect(
         compare: None,
         seed,
     };
-    let per_episode: Vec<(Samples, u64, bool, f64)> = (0..collection.episodes)
+    let per_episode: Vec<(Samples, u64, bool, Option<f64>)> = (0..collection.episodes)
         .into_par_iter()
         .map_init(
             || Buffers::<f64>::new(case, &policy, None),
@@ -175,12 +182,17 @@ pub fn collect(
                     },
                 );
                 let visited = visits.len() as u64;
-                if outcome.end == End::RuntimeError {
-                    return (Samples::default(), visited, true, 0.0);
+                let mut samples = Samples::default();
+                match outcome.end {
+                    End::RuntimeError => return (samples, visited, true, None),
+                    End::Success => {}
+                    End::MaxSteps | End::Stuck => {
+                        samples.unmeasured = visits.into_iter().filter_map(|(_, s)| s).collect();
+                        return (samples, visited, true, Some(outcome.t_mean));
+                    }
                 }
                 // Suffix sums of p_nf: the expected steps left from each belief, times its p_nf.
                 let mut to_go = 0.0;
-                let mut samples = Samples::default();
                 for (p_nf, state) in visits.into_iter().rev() {
                     to_go += p_nf;
                     if let Some(state) = state {
@@ -190,7 +202,7 @@ pub fn collect(
                 }
                 samples.states.reverse();
                 samples.targets.reverse();
-                (samples, visited, outcome.end != End::Success, to_go)
+                (samples, visited, false, Some(to_go))
             },
         )
         .collect();
@@ -199,13 +211,19 @@ pub fn collect(
         ..Collected::default()
     };
     let mut samples = Samples::default();
+    let (mut t_sum, mut simulated) = (0.0, 0u64);
     for (s, visited, failed, t_mean) in per_episode {
         stats.visited += visited;
         stats.failed += u64::from(failed);
-        stats.mean_t += t_mean / collection.episodes as f64;
+        // A search the runtime refused has no search time.
+        if let Some(t) = t_mean {
+            t_sum += t;
+            simulated += 1;
+        }
         samples.extend(s);
     }
-    stats.kept = samples.len() as u64;
+    stats.mean_t = t_sum / simulated.max(1) as f64;
+    stats.kept = (samples.len() + samples.unmeasured.len()) as u64;
     Ok((samples, stats))
 }
 
@@ -268,7 +286,8 @@ pub fn rollouts(
                             None,
                             &mut |_, _| {},
                         );
-                        if outcome.end == End::RuntimeError {
+                        // A rollout that did not succeed has no search time to learn from.
+                        if outcome.end != End::Success {
                             continue;
                         }
                         out.states.push(State {
@@ -390,19 +409,19 @@ fn tenths(losses: &[f64]) -> Vec<f64> {
 
 /// Fits `net` by minibatch Adam on the mean squared error: first to the measured steps to go
 /// of `measured` (each belief seen through a random element of `group`), then to Bellman
-/// targets over the beliefs of `samples`.
+/// targets over `states`.
 pub fn fit(
     net: &mut Mlp,
     look: &Lookahead<'_>,
     group: Symmetry,
     measured: &Samples,
-    samples: &Samples,
+    states: &[State],
     settings: &Fit,
     rng: &mut SimRng,
 ) -> Result<Losses> {
     ensure!(
         (settings.measured_steps == 0 || !measured.is_empty())
-            && (settings.bellman_steps == 0 || !samples.is_empty()),
+            && (settings.bellman_steps == 0 || !states.is_empty()),
         "no beliefs to fit on"
     );
     ensure!(
@@ -443,13 +462,13 @@ pub fn fit(
         if step % settings.target_sync == 0 {
             target.clone_from(net);
         }
-        let batch = sample_indices(samples.len(), settings.minibatch, rng);
+        let batch = sample_indices(states.len(), settings.minibatch, rng);
         let part_len = batch.len().div_ceil(PARTS);
         let parts: Vec<Result<(Vec<f32>, f64)>> = batch
             .par_chunks(part_len)
             .map(|indices| {
                 let weight = indices.len() as f32 / batch.len() as f32;
-                part_gradient(net, &target, look, &samples.states, indices, weight)
+                part_gradient(net, &target, look, states, indices, weight)
             })
             .collect();
         let parts = parts.into_iter().collect::<Result<Vec<_>>>()?;
@@ -551,7 +570,7 @@ pub fn iterate(
     let mut best: Option<(usize, Mlp)> = None;
     let mut best_eval: Option<Evaluation> = None;
     // The base policy's beliefs with their measured steps to go, and every belief so far.
-    let (mut measured, mut samples) = (Samples::default(), Samples::default());
+    let (mut measured, mut states) = (Samples::default(), Vec::<State>::new());
     // The last round's network and its policy file.
     let mut last: Option<(Mlp, Vec<u8>)> = match &plan.init {
         Some(net) => {
@@ -597,9 +616,13 @@ pub fn iterate(
         }
         // The beliefs' own steps to go are the base policy's values only along its own searches.
         if round == 0 && plan.init.is_none() {
-            measured.extend(new.clone());
+            measured.extend(Samples {
+                unmeasured: Vec::new(),
+                ..new.clone()
+            });
         }
-        samples.extend(new);
+        states.extend(new.states.iter().cloned());
+        states.extend(new.unmeasured);
         let mut fitted = match last.take() {
             // Warm start: later rounds refine the value on every belief collected so far.
             Some((n, _)) => n,
@@ -624,7 +647,7 @@ pub fn iterate(
             &look,
             group,
             &measured,
-            &samples,
+            &states,
             &settings,
             &mut rng,
         )
@@ -637,7 +660,7 @@ pub fn iterate(
             collected_along,
             collected,
             measured: measured.len(),
-            samples: samples.len(),
+            samples: states.len(),
             losses,
             evaluation,
             kept,

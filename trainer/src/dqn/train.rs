@@ -503,7 +503,8 @@ impl Trainer {
     /// The run without its replay memory: a checkpoint small enough to commit (the memory is
     /// most of a full one: `memory` beliefs of `8 · cells` bytes each). A run resumed from it
     /// refills the memory from its searches within `memory / transitions` iterations, so it is
-    /// no longer bit-exact with one that never stopped.
+    /// no longer bit-exact with one that never stopped; until then its minibatches are drawn
+    /// from the few beliefs collected since the resume.
     pub fn compact(&self) -> Trainer {
         Trainer {
             memory: Vec::new(),
@@ -702,8 +703,9 @@ pub struct Schedule {
     /// Show a progress bar.
     pub progress: bool,
     /// Wall-clock budget of this session: the run evaluates (and checkpoints) and stops early
-    /// enough that the evaluation ends within it, judged by the last iteration's and the last
-    /// evaluation's durations.
+    /// enough for that evaluation and one more (the caller's final one of the `i8` copy) to
+    /// end within it, judged by the last iteration's and the last evaluation's durations (so
+    /// before the session's first evaluation, none is reserved).
     pub budget: Option<std::time::Duration>,
 }
 
@@ -739,7 +741,7 @@ pub fn train(
         let record = trainer.iterate(look, &clock)?;
         let step_s = step.elapsed().as_secs_f64();
         let out_of_time = schedule.budget.is_some_and(|budget| {
-            session.elapsed().as_secs_f64() + step_s + eval_s >= budget.as_secs_f64()
+            session.elapsed().as_secs_f64() + step_s + 2.0 * eval_s >= budget.as_secs_f64()
         });
         let done = trainer.iteration() == schedule.iterations || out_of_time;
         if trainer
