@@ -985,16 +985,7 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
     if args.compact_checkpoint && checkpoint_dir.is_none() {
         bail!("--compact-checkpoint needs --checkpoint-dir (or --resume)");
     }
-    let out_i8 = args.out_i8.clone().unwrap_or_else(|| {
-        let stem = args
-            .out
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned());
-        args.out.with_file_name(format!(
-            "{}-i8.plume",
-            stem.unwrap_or_else(|| "policy".into())
-        ))
-    });
+    let out_i8 = i8_path(&args.out, args.out_i8.as_ref());
     let (log_path, plot_path) = args.report.paths(&args.out);
     let evaluator = FileEvaluator {
         case_name: args.case.clone(),

@@ -43,7 +43,7 @@ use rand_core::RngCore;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::lookahead::{Lookahead, State, transform_cell};
+use super::lookahead::{Lookahead, State};
 use super::mlp::{Activations, Adam, Inputs, Mlp};
 use super::train::{Trainer, part_gradient, sample_indices};
 use crate::eval::episode::{self, Buffers, End, Mode, NEAR_CERTAIN, Setup};
@@ -333,24 +333,11 @@ pub struct Losses {
     pub bellman: Vec<f64>,
 }
 
-/// For each element of `group`, where it takes each cell index of `case`'s grid.
-fn symmetry_maps(case: &Case, group: Symmetry) -> Vec<Vec<usize>> {
-    let grid = case.grid();
-    (0..group.copies())
-        .map(|k| {
-            (0..grid.cells())
-                .map(|i| grid.index(transform_cell(grid, group, k, grid.cell(i))))
-                .collect()
-        })
-        .collect()
-}
-
 /// The gradient (scaled by `weight`) and weighted loss of one part of a minibatch on the
 /// measured targets, each belief seen through element `k` of the group.
 fn measured_part_gradient(
     net: &Mlp,
     look: &Lookahead<'_>,
-    maps: &[Vec<usize>],
     group: Symmetry,
     samples: &Samples,
     part: &[(usize, usize)],
@@ -360,15 +347,10 @@ fn measured_part_gradient(
     let n = look.window_len();
     let mut x = vec![0.0f32; part.len() * n];
     let mut starts = Vec::with_capacity(part.len());
-    let mut seen = vec![0.0f32; grid.cells()];
     let mut targets = Vec::with_capacity(part.len());
     for (row, &(i, k)) in part.iter().enumerate() {
-        let state = &samples.states[i];
-        for (cell, &p) in state.probs.iter().enumerate() {
-            seen[maps[k][cell]] = p as f32;
-        }
-        let agent = transform_cell(grid, group, k, state.agent);
-        starts.push(look.write_grid_input(agent, &seen, &mut x[row * n..(row + 1) * n]));
+        let seen = samples.states[i].transformed(grid, group, k);
+        starts.push(look.write_input(&seen, &mut x[row * n..(row + 1) * n]));
         targets.push(samples.targets[i]);
     }
     let inputs = Inputs {
@@ -428,7 +410,6 @@ pub fn fit(
         settings.minibatch >= PARTS && settings.target_sync >= 1,
         "a minibatch of at least {PARTS} and a target sync of at least 1"
     );
-    let maps = symmetry_maps(look.case(), group);
     let mut adam = Adam::new(net.parameters(), settings.learning_rate);
     let check = |net: &Mlp, loss: f64, phase: &str, step: usize| {
         ensure!(
@@ -448,7 +429,7 @@ pub fn fit(
             .par_chunks(part_len)
             .map(|part| {
                 let weight = part.len() as f32 / batch.len() as f32;
-                measured_part_gradient(net, look, &maps, group, measured, part, weight)
+                measured_part_gradient(net, look, group, measured, part, weight)
             })
             .collect();
         let (grad, loss) = sum_parts(net.parameters(), parts);

@@ -43,27 +43,22 @@ impl State {
     /// the grid's centre (agent and belief alike). The model is invariant under the group, so
     /// this is the same search, seen rotated or mirrored.
     pub fn transformed(&self, grid: Grid, group: Symmetry, k: usize) -> State {
+        let (nx, ny) = (i32::from(grid.nx()), i32::from(grid.ny()));
+        // Doubled coordinates about the centre are integers whatever the parity of the sides.
+        let map = |x: u16, y: u16| {
+            let (dx, dy) = group.apply(k, 2 * i32::from(x) - (nx - 1), 2 * i32::from(y) - (ny - 1));
+            Cell::new(((dx + nx - 1) / 2) as u16, ((dy + ny - 1) / 2) as u16)
+        };
         let mut probs = vec![0.0; self.probs.len()];
         for (i, &p) in self.probs.iter().enumerate() {
-            probs[grid.index(transform_cell(grid, group, k, grid.cell(i)))] = p;
+            let c = grid.cell(i);
+            probs[grid.index(map(c.x, c.y))] = p;
         }
         State {
             probs,
-            agent: transform_cell(grid, group, k, self.agent),
+            agent: map(self.agent.x, self.agent.y),
         }
     }
-}
-
-/// Where element `k` of `group`, applied about the grid's centre, takes `cell`.
-pub fn transform_cell(grid: Grid, group: Symmetry, k: usize, cell: Cell) -> Cell {
-    let (nx, ny) = (i32::from(grid.nx()), i32::from(grid.ny()));
-    // Doubled coordinates about the centre are integers whatever the parity of the sides.
-    let (dx, dy) = group.apply(
-        k,
-        2 * i32::from(cell.x) - (nx - 1),
-        2 * i32::from(cell.y) - (ny - 1),
-    );
-    Cell::new(((dx + nx - 1) / 2) as u16, ((dy + ny - 1) / 2) as u16)
 }
 
 /// Builds network inputs and lookahead probabilities for one case.
@@ -147,12 +142,6 @@ impl<'t> Lookahead<'t> {
     /// into `x`; returns its start.
     pub fn write_input(&self, state: &State, x: &mut [f32]) -> usize {
         self.scatter(state.agent, state.probs.iter().map(|&p| p as f32), x)
-    }
-
-    /// The network input of a belief held as `f32` probabilities `probs` (grid layout) with
-    /// the agent at `agent`, as a window into `x`; returns its start.
-    pub fn write_grid_input(&self, agent: Cell, probs: &[f32], x: &mut [f32]) -> usize {
-        self.scatter(agent, probs.iter().copied(), x)
     }
 
     /// The runtime's view of `state`, in `scratch`.
