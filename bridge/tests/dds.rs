@@ -129,19 +129,24 @@ fn interop_with_a_cyclone_dds_peer_gas_sensor_in_twist_out() {
     let py = python();
     let dir = tempfile::tempdir().unwrap();
     let state = dir.path().join("search.state");
+    // Both outputs go to the test's own directory: whatever ends the script, nothing is left
+    // in the workspace (a failed run once left them at its root).
+    let (peer_out, bridge_log) = (dir.path().join("peer.out"), dir.path().join("bridge.out"));
     let out = in_namespace(&format!(
-        "timeout 60 {py} bridge/peers/cyclone_peer.py --domain 7 --timeout 40 --max-twists 400 --max-moves 3 --hit-probability 0.1 > peer.out.$$ &
+        "timeout 60 {py} bridge/peers/cyclone_peer.py --domain 7 --timeout 40 --max-twists 400 --max-moves 3 --hit-probability 0.1 > {peer_out} &
          peer=$!
          timeout 60 {bridge} run --network loopback --domain 7 --case isotropic-small \
              --window-s 0.2 --speed-m-s 10 --sensor-frame pid_link --max-seconds 45 \
-             --state {state} > bridge.out.$$ 2>&1 &
+             --state {state} > {bridge_log} 2>&1 &
          node=$!
          status=0; wait $peer || status=$?
-         kill -INT $node; wait $node || true
-         cat peer.out.$$; echo ---; cat bridge.out.$$; rm -f peer.out.$$ bridge.out.$$
+         kill -INT $node || true; wait $node || true
+         cat {peer_out}; echo ---; cat {bridge_log}
          exit $status",
         py = py.display(),
-        state = state.display()
+        state = state.display(),
+        peer_out = peer_out.display(),
+        bridge_log = bridge_log.display()
     ));
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
