@@ -7,6 +7,7 @@
 //!   with the policy's time beside it, as a ratio.
 //! - **Replay speed**: recorded duration over replay wall time (a multiple of real time).
 
+use plume_runtime::case::Preset;
 use std::path::Path;
 use std::time::Instant;
 
@@ -35,7 +36,7 @@ pub fn run(path: &Path, repeat: u32) -> Result<std::process::ExitCode> {
     let mut replay_s = Vec::new();
     for _ in 0..repeat.max(1) {
         let policy = resolve_policy(
-            &info.config.case,
+            info.config.case,
             &info.config.policy,
             session.attachments.get(POLICY_ATTACHMENT).cloned(),
         )?;
@@ -119,12 +120,12 @@ pub fn run_dds(samples: u32, domain: u16) -> Result<()> {
     use crate::msgs::{GasSensor, Twist};
     use crate::node::{LiveOptions, Network, advertise_with, new_node, run_live, subscribe_with};
 
-    let mut config = BridgeConfig::new("isotropic-small", "greedy");
+    let mut config = BridgeConfig::new(Preset::IsotropicSmall.into(), "greedy");
     config.hits.window_s = 0.0;
     // Moves take a millisecond: the next sample waits for the stop, not for a robot.
     config.speed_m_s = 1000.0;
     config.stall_timeout_s = 60.0;
-    let policy = resolve_policy(&config.case, &config.policy, None)?;
+    let policy = resolve_policy(config.case, &config.policy, None)?;
     let bridge = Bridge::new(config, policy, None)?;
     let stop = Arc::new(AtomicBool::new(false));
     let opts = LiveOptions {

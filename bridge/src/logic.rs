@@ -18,13 +18,12 @@
 //! `cmd_vel` goes quiet, and a lost stop must not leave the robot driving).
 
 use anyhow::{Context as _, Result, bail};
-use plume_runtime::belief::{Belief, BeliefError};
-use plume_runtime::case::Case;
+use plume_host::policy::{Decider, PolicySpec};
+use plume_host::rng::{Stream, stream};
+use plume_runtime::belief::{BeliefError, KeptBelief};
+use plume_runtime::case::{Case, NamedCase, Preset};
 use plume_runtime::file::CaseSpec;
 use plume_runtime::grid::{Action, Cell};
-use plume_runtime::prior;
-use plume_trainer::policies::{PolicySpec, Tables};
-use plume_trainer::rng::{Stream, stream};
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::GridFrame;
@@ -64,8 +63,9 @@ pub enum SensorInput {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct BridgeConfig {
-    /// Case name (`plume eval`'s names).
-    pub case: String,
+    /// The case (recorded by its name, `plume eval`'s names).
+    #[serde(with = "case_by_name")]
+    pub case: NamedCase,
     /// Heuristic name, or the policy file's name when a file's bytes are given.
     pub policy: String,
     /// Seed of randomised policies (random walk).
@@ -117,15 +117,15 @@ const MAX_TIME_NS: u64 = 1 << 62;
 
 impl Default for BridgeConfig {
     fn default() -> Self {
-        BridgeConfig::new("isotropic-small", "infotaxis")
+        BridgeConfig::new(Preset::IsotropicSmall.into(), "infotaxis")
     }
 }
 
 impl BridgeConfig {
     /// The defaults for `case` and `policy`.
-    pub fn new(case: &str, policy: &str) -> BridgeConfig {
+    pub fn new(case: NamedCase, policy: &str) -> BridgeConfig {
         BridgeConfig {
-            case: case.to_owned(),
+            case,
             policy: policy.to_owned(),
             seed: 0,
             sensor: SensorInput::GasSensor,
@@ -146,7 +146,7 @@ impl BridgeConfig {
 
     /// The defaults for a search with the virtual robot of [`crate::sim`], which runs faster
     /// than a real one: 0.2 s windows, 10 m/s moves, a 0.5 s stall timeout, its sensor frame.
-    pub fn simulated(case: &str, policy: &str, seed: u64) -> BridgeConfig {
+    pub fn simulated(case: NamedCase, policy: &str, seed: u64) -> BridgeConfig {
         let mut config = BridgeConfig::new(case, policy);
         config.seed = seed;
         config.hits.window_s = SIM_WINDOW_S;
@@ -377,16 +377,11 @@ enum Severity {
 pub struct Bridge {
     config: BridgeConfig,
     case: Case,
-    policy: PolicySpec<'static>,
-    tables: Tables<f64>,
-    scratch: Vec<f64>,
-    scratch_f32: Vec<f32>,
-    /// A copy of the belief for the status (its figures come from the runtime's `Belief`).
-    status_scratch: Vec<f64>,
-    /// `None` until the first window (which gives `b0(h0)`).
-    belief: Option<Vec<f64>>,
-    /// Where the belief was last updated (its zero).
-    belief_cell: Option<Cell>,
+    /// The policy with its tables and memory, made once.
+    decider: Decider<f64>,
+    /// `None` until the first window (which gives `b0(h0)`); its agent is where it was last
+    /// updated (its zero).
+    belief: Option<KeptBelief<f64, Vec<f64>>>,
     agent: Option<Cell>,
     step: u32,
     total_hits: u64,
@@ -458,24 +453,17 @@ impl Bridge {
         resume: Option<SavedState>,
     ) -> Result<Bridge> {
         config.validate()?;
-        let case = plume_trainer::cases::case_by_name(&config.case)?;
-        let tables = Tables::<f64>::new(&case)?;
-        let scratch = vec![0.0; policy.scratch_len(&case)];
-        let scratch_f32 = vec![0.0; policy.scratch_f32_len()];
+        let case = config.case.case();
+        let decider = Decider::new(policy, &case)?;
         let mut bridge = Bridge {
             agent: match config.position {
                 PositionSource::DeadReckoning => Some(case.start()),
                 PositionSource::Pose | PositionSource::Odometry => None,
             },
-            status_scratch: vec![0.0; case.grid().cells()],
             config,
             case,
-            policy,
-            tables,
-            scratch,
-            scratch_f32,
+            decider,
             belief: None,
-            belief_cell: None,
             step: 0,
             total_hits: 0,
             last_hits: None,
@@ -516,11 +504,11 @@ impl Bridge {
                 self.case.grid().ny()
             );
         }
-        if saved.policy != self.policy.name() {
+        if saved.policy != self.decider.policy().name() {
             bail!(
                 "the saved state was made with policy {:?}, not {:?}",
                 saved.policy,
-                self.policy.name()
+                self.decider.policy().name()
             );
         }
         let grid = self.case.grid();
@@ -538,18 +526,16 @@ impl Bridge {
                 self.case.t_max()
             );
         }
-        let mut storage = saved.belief;
-        if storage.len() != grid.cells() {
+        if saved.belief.len() != grid.cells() {
             bail!(
                 "the saved belief has {} cells, the grid {}",
-                storage.len(),
+                saved.belief.len(),
                 grid.cells()
             );
         }
-        Belief::from_storage_checked(grid, saved.belief_cell, &mut storage)
+        let belief = KeptBelief::from_storage_checked(grid, saved.belief_cell, saved.belief)
             .map_err(|e| anyhow::anyhow!("the saved belief is invalid: {e}"))?;
-        self.belief = Some(storage);
-        self.belief_cell = Some(saved.belief_cell);
+        self.belief = Some(belief);
         self.agent = Some(saved.agent);
         self.step = saved.step;
         self.total_hits = saved.total_hits;
@@ -595,7 +581,7 @@ impl Bridge {
 
     /// The belief, once the first window is in.
     pub fn belief(&self) -> Option<&[f64]> {
-        self.belief.as_deref()
+        self.belief.as_ref().map(KeptBelief::probabilities)
     }
 
     /// How long the last policy decision took (wall time; it does not influence the search).
@@ -1045,25 +1031,23 @@ impl Bridge {
     /// very cell, it restarts from the uniform prior.
     fn update(&mut self, cell: Cell, h: usize) -> Result<VisitOutcome, String> {
         let grid = self.case.grid();
-        let lik = self.tables.likelihood().map_err(|e| e.to_string())?;
+        let lik = self.decider.tables().likelihood();
         let first = self.belief.is_none();
-        let mut storage = self
-            .belief
-            .take()
-            .unwrap_or_else(|| vec![0.0; grid.cells()]);
+        let mut belief = match self.belief.take() {
+            Some(belief) => belief,
+            None => KeptBelief::uniform(grid, cell, vec![0.0; grid.cells()])
+                .map_err(|e| e.to_string())?,
+        };
         let result = if first {
-            if cell == self.case.start() {
-                prior::initial_belief(&self.case, &lik, h, &mut storage).map(|_| ())
-            } else {
-                Belief::uniform(grid, cell, &mut storage)
-                    .and_then(|mut b| b.observe(&lik, cell, h).map(|_| ()))
-            }
+            // The uniform prior updated on the first sniff: `b0(h0)` when it is the start.
+            belief.observe(&lik, cell, h).map(|_| ())
         } else {
-            // Viewed at the new cell, the belief has b(cell) zeroed and is renormalised: the
-            // "not found here" factor `observe` applies anyway, so the update is unchanged.
-            // On error `observe` leaves that excluded belief in place.
-            Belief::from_storage_checked(grid, cell, &mut storage)
-                .and_then(|mut b| b.observe(&lik, cell, h).map(|_| ()))
+            // Moved to `cell`, the belief has b(cell) zeroed and is renormalised: the "not
+            // found here" factor `observe` applies anyway, so the update is unchanged. On
+            // error `observe` leaves that excluded belief in place.
+            belief
+                .move_to(cell)
+                .and_then(|()| belief.observe(&lik, cell, h).map(|_| ()))
         };
         let outcome = match result {
             Ok(()) => {
@@ -1088,7 +1072,7 @@ impl Bridge {
                 // The belief was certain of this very cell, and the source is not here: the
                 // model is wrong about this place. Start over from the uniform prior.
                 self.counters.impossible += 1;
-                Belief::uniform(grid, cell, &mut storage).map_err(|e| e.to_string())?;
+                belief.reset_uniform(cell).map_err(|e| e.to_string())?;
                 self.note(
                     Severity::Warn,
                     format!(
@@ -1099,27 +1083,26 @@ impl Bridge {
                 VisitOutcome::Impossible(h)
             }
             Err(e) => {
-                self.belief = (!first).then_some(storage);
+                self.belief = (!first).then_some(belief);
                 return Err(format!("belief update at {cell} refused: {e}"));
             }
         };
-        self.belief = Some(storage);
-        self.belief_cell = Some(cell);
+        self.belief = Some(belief);
         self.snapshot(cell, false);
         Ok(outcome)
     }
 
     /// Keeps the state to persist as it is now.
     fn snapshot(&mut self, cell: Cell, sniff_pending: bool) {
-        if let (Some(belief), Some(belief_cell)) = (&self.belief, self.belief_cell) {
+        if let Some(belief) = &self.belief {
             self.saved = Some(SavedState {
                 case: CaseSpec::of(&self.case),
-                policy: self.policy.name().to_owned(),
+                policy: self.decider.policy().name().to_owned(),
                 step: self.step,
                 agent: cell,
                 sniff_pending,
-                belief_cell,
-                belief: belief.clone(),
+                belief_cell: belief.agent(),
+                belief: belief.probabilities().to_vec(),
                 total_hits: self.total_hits,
                 counters: self.counters,
                 end: self.end.clone(),
@@ -1192,18 +1175,17 @@ impl Bridge {
     /// The policy's move from `cell`, and the probability that it finds the source.
     fn choose(&mut self, cell: Cell) -> Result<(Action, f64), String> {
         let grid = self.case.grid();
-        let lik = self.tables.likelihood().map_err(|e| e.to_string())?;
-        let storage = self.belief.as_mut().ok_or("no belief yet")?;
-        let belief = Belief::from_storage_checked(grid, cell, storage)
+        let belief = self.belief.as_mut().ok_or("no belief yet")?;
+        // The robot stands at `cell`, and the source is not there.
+        belief
+            .move_to(cell)
             .map_err(|e| format!("belief refused: {e}"))?;
+        let belief = belief.view();
         let rng = stream(self.config.seed, u64::from(self.step), Stream::Policy);
         let clock = std::time::Instant::now();
-        let mut policy = self
-            .policy
-            .instantiate(lik, &mut self.scratch, &mut self.scratch_f32, rng)
-            .map_err(|e| format!("policy: {e}"))?;
-        let action = policy
-            .choose(&belief)
+        let action = self
+            .decider
+            .choose(&belief, rng)
             .map_err(|e| format!("policy refused to decide: {e}"))?;
         self.last_decision = clock.elapsed();
         let p_next = belief.p_end(grid.step_or_stay(cell, action));
@@ -1248,15 +1230,11 @@ impl Bridge {
 
     /// Entropy (bits) and the largest probability of the belief, from the runtime.
     fn belief_figures(&mut self) -> (f64, f64) {
-        let (Some(b), Some(cell)) = (&self.belief, self.belief_cell) else {
+        let Some(belief) = self.belief.as_mut() else {
             return (f64::NAN, f64::NAN);
         };
-        // A copy: viewing the belief renormalises it, which the status must not do.
-        self.status_scratch.copy_from_slice(b);
-        match Belief::from_storage_checked(self.case.grid(), cell, &mut self.status_scratch) {
-            Ok(view) => (view.entropy_bits(), view.p_end(view.most_likely_cell())),
-            Err(_) => (f64::NAN, f64::NAN),
-        }
+        let view = belief.view();
+        (view.entropy_bits(), view.p_end(view.most_likely_cell()))
     }
 
     fn push_status(&mut self, t: u64, out: &mut Vec<Emitted>) {
@@ -1324,7 +1302,9 @@ impl Bridge {
     }
 
     fn push_belief(&self, t: u64, out: &mut Vec<Emitted>) {
-        let Some(b) = &self.belief else { return };
+        let Some(b) = self.belief.as_ref().map(KeptBelief::probabilities) else {
+            return;
+        };
         let grid = self.case.grid();
         let (nx, ny) = (usize::from(grid.nx()), usize::from(grid.ny()));
         let max = b.iter().copied().fold(0.0, f64::max);
@@ -1360,15 +1340,30 @@ fn emit(out: &mut Vec<Emitted>, time_ns: u64, output: Output) {
 }
 
 /// The policy called `name` (a heuristic), or the policy file `bytes` named `name`, for
-/// `case_name`.
+/// `case`.
 pub fn resolve_policy(
-    case_name: &str,
+    case: NamedCase,
     name: &str,
     bytes: Option<Vec<u8>>,
 ) -> Result<PolicySpec<'static>> {
-    let case = plume_trainer::cases::case_by_name(case_name)?;
-    match bytes {
-        Some(bytes) => PolicySpec::from_bytes(bytes, name.to_owned(), &case),
-        None => PolicySpec::from_name(name),
+    Ok(match bytes {
+        Some(bytes) => PolicySpec::from_bytes(bytes, name.to_owned(), &case.case())?,
+        None => PolicySpec::from_name(name)?,
+    })
+}
+
+/// A [`NamedCase`] in configurations and recordings: its name, as a string (the format a
+/// recording had when the case was a free string).
+mod case_by_name {
+    use plume_runtime::case::NamedCase;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(case: &NamedCase, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(case.name())
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<NamedCase, D::Error> {
+        let name = String::deserialize(d)?;
+        plume_host::case::parse_case(&name).map_err(serde::de::Error::custom)
     }
 }

@@ -17,6 +17,9 @@ use plume_bridge::mcap_io::{Session, Topics};
 use plume_bridge::node::{LiveOptions, LiveReport, Network, domain_from_env, run_live};
 use plume_bridge::replay::{Fallback, replay};
 use plume_bridge::sim::{ClosedLoopReport, Faults, RobotOptions, run_closed_loop};
+use plume_host::cli::{HeuristicParser, NamedCaseParser};
+use plume_runtime::case::NamedCase;
+use plume_runtime::policy::Heuristic;
 
 /// `println!` that tolerates a closed stdout (`plume-bridge replay F | head` must not panic).
 macro_rules! out {
@@ -52,12 +55,17 @@ enum Command {
 /// The search: case, policy and the bridge's parameters.
 #[derive(Args, Clone)]
 struct SearchArgs {
-    /// Case name (as in `plume eval`).
-    #[arg(long, default_value = "isotropic-small")]
-    case: String,
+    /// Case (as in `plume eval`).
+    #[arg(long, default_value = "isotropic-small", value_parser = NamedCaseParser)]
+    case: NamedCase,
     /// Heuristic policy.
-    #[arg(long, default_value = "infotaxis", conflicts_with = "policy_file")]
-    policy: String,
+    #[arg(
+        long,
+        default_value = "infotaxis",
+        conflicts_with = "policy_file",
+        value_parser = HeuristicParser
+    )]
+    policy: Heuristic,
     /// Policy file (value network or alpha vectors).
     #[arg(long)]
     policy_file: Option<PathBuf>,
@@ -214,10 +222,10 @@ impl SearchArgs {
                 );
                 (name, Some(bytes))
             }
-            None => (self.policy.clone(), None),
+            None => (self.policy.name().to_owned(), None),
         };
         let config = BridgeConfig {
-            case: self.case.clone(),
+            case: self.case,
             policy,
             seed: self.seed,
             sensor: self.sensor,
@@ -406,7 +414,7 @@ fn seconds(name: &str, s: f64) -> Result<Duration> {
 
 fn cmd_run(args: RunArgs) -> Result<ExitCode> {
     let (config, policy_bytes) = args.search.config(&ROBOT_PACE)?;
-    let policy = resolve_policy(&config.case, &config.policy, policy_bytes.clone())?;
+    let policy = resolve_policy(config.case, &config.policy, policy_bytes.clone())?;
     let mut resume_bytes = None;
     if let Some(path) = &args.state {
         if args.resume {
@@ -531,8 +539,8 @@ fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
         args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 10_000.0,
         "sensor rate must be in (0, 10000] Hz"
     );
-    let policy = resolve_policy(&config.case, &config.policy, policy_bytes.clone())?;
-    let case = plume_trainer::cases::case_by_name(&config.case)?;
+    let policy = resolve_policy(config.case, &config.policy, policy_bytes.clone())?;
+    let case = config.case.case();
     let topics = args.search.topics.topics();
     let base_robot = RobotOptions::for_bridge(&config, args.rate_hz, Faults::parse(&args.faults)?)?;
     let robot = RobotOptions {

@@ -12,7 +12,7 @@
 //! (transient local, depth 1).
 
 use std::net::{IpAddr, Ipv4Addr};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -253,30 +253,6 @@ impl Outputs {
     }
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file beside it, synced, then renamed over
-/// it (and the directory synced), so a crash leaves the old state or the new, never half.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    use std::io::Write as _;
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let mut tmp_name = path.file_name().unwrap_or_default().to_owned();
-    tmp_name.push(".tmp");
-    let tmp = path.with_file_name(tmp_name);
-    let mut f =
-        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(bytes)?;
-    f.sync_all()?;
-    drop(f);
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
-    if let Ok(d) = std::fs::File::open(dir) {
-        // Not every platform can sync a directory; the rename is what matters.
-        let _ = d.sync_all();
-    }
-    Ok(())
-}
-
 enum Event {
     Message(Result<Input, String>),
     Timer,
@@ -401,7 +377,7 @@ pub fn run_live(
                 }
             }
             if let (Some(path), Some(state)) = (&opts.state_file, bridge.take_saved_state()) {
-                write_atomic(path, &state.encode()?)?;
+                plume_host::fs::write_atomic(path, &state.encode()?)?;
             }
             // After every sniff: the recording is flushed, so a crash loses at most one step.
             if bridge.history().len() > shown {
@@ -484,30 +460,4 @@ pub fn run_live(
     report.history = bridge.history().to_vec();
     report.wall_s = started.elapsed().as_secs_f64();
     Ok(report)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn atomic_writes_replace_the_file_and_leave_no_temporary() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("search.state");
-        write_atomic(&path, b"first").unwrap();
-        write_atomic(&path, b"second").unwrap();
-        assert_eq!(std::fs::read(&path).unwrap(), b"second");
-        let names: Vec<_> = std::fs::read_dir(dir.path())
-            .unwrap()
-            .map(|e| e.unwrap().file_name())
-            .collect();
-        assert_eq!(names, ["search.state"]);
-        // The temporary name extends the whole file name, so even a state file called
-        // `*.tmp` is replaced atomically rather than written in place.
-        let tmp_named = dir.path().join("b.tmp");
-        write_atomic(&tmp_named, b"one").unwrap();
-        write_atomic(&tmp_named, b"two").unwrap();
-        assert_eq!(std::fs::read(&tmp_named).unwrap(), b"two");
-        assert!(!dir.path().join("b.tmp.tmp").exists());
-    }
 }

@@ -134,7 +134,7 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
     };
     let compare = session.info.is_some();
     let damaged = session.damage.is_some();
-    let policy = resolve_policy(&config.case, &config.policy, policy_bytes)
+    let policy = resolve_policy(config.case, &config.policy, policy_bytes)
         .context("the recording's policy")?;
     let resume = match session.attachments.get(RESUME_ATTACHMENT) {
         Some(bytes) => Some(SavedState::decode(bytes).context("the recording's resume state")?),

@@ -21,11 +21,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::{Context as _, Result};
+use plume_host::policy::Tables;
+use plume_host::rng::{SimRng, Stream, pick, stream, uniform};
 use plume_runtime::case::Case;
 use plume_runtime::grid::Cell;
 use plume_runtime::prior::{InitialHits, initial_belief};
-use plume_trainer::policies::Tables;
-use plume_trainer::rng::{SimRng, Stream, pick, stream, uniform};
 use ros2_client::qos::{History, QosProfile};
 use smol::LocalExecutor;
 
@@ -115,7 +115,7 @@ impl RobotOptions {
     pub fn for_bridge(config: &BridgeConfig, rate_hz: f64, faults: Faults) -> Result<RobotOptions> {
         let topics = crate::mcap_io::Topics::default();
         Ok(RobotOptions {
-            case: plume_trainer::cases::case_by_name(&config.case)?,
+            case: config.case.case(),
             seed: config.seed,
             frame: config.frame,
             rate_hz,
@@ -160,7 +160,7 @@ pub struct RobotReport {
 /// `b0(h0)` (the evaluator's physical mode draws it the same way).
 pub fn draw_source(case: &Case, seed: u64) -> Result<Cell> {
     let tables = Tables::<f64>::new(case)?;
-    let lik = tables.likelihood()?;
+    let lik = tables.likelihood();
     let mut env = stream(seed, 0, Stream::Environment);
     let h0 = InitialHits::of(case).sample(uniform(&mut env));
     let mut storage = vec![0.0; case.grid().cells()];

@@ -8,6 +8,7 @@
 //! reach or be reached from another interface or another test. Each is bounded in time and in
 //! messages.
 
+use plume_runtime::case::Preset;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
@@ -49,9 +50,9 @@ fn live_search(position: PositionSource) {
     let record = dir.path().join("live.mcap");
     let config = BridgeConfig {
         position,
-        ..BridgeConfig::simulated("isotropic-small", "infotaxis", 3)
+        ..BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 3)
     };
-    let policy = resolve_policy(&config.case, &config.policy, None).unwrap();
+    let policy = resolve_policy(config.case, &config.policy, None).unwrap();
     let bridge = Bridge::new(config.clone(), policy, None).unwrap();
     let robot = RobotOptions {
         domain: 101,

@@ -12,6 +12,7 @@ use plume_bridge::msgs::{
 };
 use plume_bridge::replay::{Fallback, replay};
 use plume_bridge::sim::{Faults, Logged, OfflineRun, RobotOptions, run_offline};
+use plume_runtime::case::Preset;
 use plume_runtime::grid::Cell;
 
 /// An arbitrary epoch time (2025-12) for the simulated clock.
@@ -19,7 +20,7 @@ const T0: u64 = 1_765_000_000_000_000_000;
 const RATE_HZ: f64 = 100.0;
 
 fn bridge(config: &BridgeConfig, resume: Option<SavedState>) -> Bridge {
-    let policy = resolve_policy(&config.case, &config.policy, None).unwrap();
+    let policy = resolve_policy(config.case, &config.policy, None).unwrap();
     Bridge::new(config.clone(), policy, resume).unwrap()
 }
 
@@ -61,7 +62,7 @@ fn moves(run: &OfflineRun) -> Vec<Twist> {
 fn offline_searches_find_the_hidden_source() {
     let mut steps = Vec::new();
     for seed in 0..6 {
-        let c = BridgeConfig::simulated("isotropic-small", "infotaxis", seed);
+        let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", seed);
         let (b, run) = offline(&c, Faults::default(), 120.0);
         match b.end() {
             Some(End::Found { cell, steps: n }) => {
@@ -88,7 +89,7 @@ fn offline_searches_find_the_hidden_source() {
 #[test]
 fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
     let dir = tempfile::tempdir().unwrap();
-    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 5);
     let (b, run) = offline(&c, Faults::default(), 120.0);
     let path = dir.path().join("run.mcap");
     run.record(&path, &info(&c), None, None).unwrap();
@@ -137,7 +138,7 @@ fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
 #[test]
 fn truncated_recordings_replay_what_is_readable_then_fail_clearly() {
     let dir = tempfile::tempdir().unwrap();
-    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 1);
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 1);
     let (_, run) = offline(&c, Faults::default(), 120.0);
     let path = dir.path().join("run.mcap");
     run.record(&path, &info(&c), None, None).unwrap();
@@ -171,7 +172,7 @@ fn truncated_recordings_replay_what_is_readable_then_fail_clearly() {
 
 #[test]
 fn faulty_readings_are_rejected_counted_and_a_dropout_stops_the_robot() {
-    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 6);
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 6);
     let all = Faults::parse("all").unwrap();
     let (b, run) = offline(&c, all, 120.0);
     let counters = *b.counters();
@@ -223,7 +224,7 @@ fn faulty_readings_are_rejected_counted_and_a_dropout_stops_the_robot() {
 
 #[test]
 fn a_saved_search_resumes_where_it_stopped() {
-    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 5);
     let (mut first, run) = offline(&c, Faults::default(), 1.2);
     assert!(
         first.end().is_none() && first.step() >= 2,
@@ -281,7 +282,7 @@ fn a_saved_search_resumes_where_it_stopped() {
     assert!(SavedState::decode(&bytes[..bytes.len() / 2]).is_err());
     let mut late = restored.clone();
     late.step = u32::MAX;
-    let policy = resolve_policy(&c.case, &c.policy, None).unwrap();
+    let policy = resolve_policy(c.case, &c.policy, None).unwrap();
     let err = Bridge::new(c.clone(), policy, Some(late)).err().unwrap();
     assert!(
         format!("{err:#}").contains("past the case's Tmax"),
@@ -289,11 +290,11 @@ fn a_saved_search_resumes_where_it_stopped() {
     );
     let mut nan = restored.clone();
     nan.belief[3] = f64::NAN;
-    let policy = resolve_policy(&c.case, &c.policy, None).unwrap();
+    let policy = resolve_policy(c.case, &c.policy, None).unwrap();
     let err = Bridge::new(c.clone(), policy, Some(nan)).err().unwrap();
     assert!(format!("{err:#}").contains("invalid"), "{err:#}");
-    let other = BridgeConfig::simulated("windy-detections", "infotaxis", 0);
-    let policy = resolve_policy(&other.case, &other.policy, None).unwrap();
+    let other = BridgeConfig::simulated(Preset::WindyDetections.into(), "infotaxis", 0);
+    let policy = resolve_policy(other.case, &other.policy, None).unwrap();
     let err = Bridge::new(other, policy, Some(restored)).err().unwrap();
     assert!(format!("{err:#}").contains("another case"), "{err:#}");
 }
@@ -302,7 +303,7 @@ fn a_saved_search_resumes_where_it_stopped() {
 fn an_impossible_observation_is_reported_and_the_search_goes_on() {
     // A belief certain that the source is at (9, 10), next to the robot; the source is not
     // there, so the robot reaches (9, 10) and reads nothing like a source.
-    let c = BridgeConfig::simulated("isotropic-small", "greedy", 5);
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "greedy", 5);
     let mut belief = vec![0.0; 19 * 19];
     belief[9 * 19 + 10] = 1.0;
     let saved = SavedState {
@@ -365,7 +366,7 @@ fn pose(t_ns: u64, x: f64, y: f64, frame: &str) -> Input {
 fn with_poses_the_robot_sniffs_only_once_it_has_arrived() {
     let c = BridgeConfig {
         position: PositionSource::Pose,
-        ..BridgeConfig::simulated("isotropic-small", "infotaxis", 0)
+        ..BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 0)
     };
     let mut b = bridge(&c, None);
     let ms = 1_000_000;
@@ -415,7 +416,7 @@ fn a_recording_from_another_tool_replays_with_the_parameters_given() {
     // robot holds.
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bag.mcap");
-    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 5);
     let (_, run) = offline(&c, Faults::default(), 120.0);
     {
         let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
@@ -492,7 +493,7 @@ fn a_recording_from_another_tool_replays_with_the_parameters_given() {
 
 #[test]
 fn moves_are_re_sent_every_period_and_stops_a_bounded_number_of_times() {
-    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 5);
     let (b, run) = offline(&c, Faults::default(), 120.0);
     assert!(matches!(b.end(), Some(End::Found { .. })));
     let cmds: Vec<(u64, Twist)> = run
@@ -529,7 +530,7 @@ fn moves_are_re_sent_every_period_and_stops_a_bounded_number_of_times() {
 #[test]
 fn a_run_halted_before_its_end_replays_with_exactly_its_halt_commands() {
     let dir = tempfile::tempdir().unwrap();
-    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 5);
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 5);
     let (mut b, mut run) = offline(&c, Faults::default(), 1.0);
     assert!(b.end().is_none());
     // What the node does when a bound stops it: the bridge's halt commands, recorded last.
@@ -548,7 +549,7 @@ fn a_run_halted_before_its_end_replays_with_exactly_its_halt_commands() {
 
 #[test]
 fn a_sensor_clock_reset_is_followed_after_a_run_of_past_stamps() {
-    let c = BridgeConfig::simulated("isotropic-small", "infotaxis", 0);
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 0);
     let mut b = bridge(&c, None);
     let ms = 1_000_000;
     b.start(T0);
@@ -569,7 +570,7 @@ fn odometry_places_the_robot_and_poses_are_then_not_used() {
     let c = BridgeConfig {
         position: PositionSource::Odometry,
         map_frame: "odom".into(),
-        ..BridgeConfig::simulated("isotropic-small", "infotaxis", 0)
+        ..BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 0)
     };
     let mut b = bridge(&c, None);
     let ms = 1_000_000;
@@ -596,7 +597,7 @@ fn odometry_places_the_robot_and_poses_are_then_not_used() {
 fn a_recorded_configuration_missing_newer_fields_takes_their_defaults() {
     let c: BridgeConfig =
         serde_json::from_str(r#"{"case": "windy-detections", "hits": {"window_s": 0.5}}"#).unwrap();
-    assert_eq!(c.case, "windy-detections");
+    assert_eq!(c.case.name(), "windy-detections");
     assert_eq!(c.hits.window_s, 0.5);
     assert_eq!(c.hits.threshold_ppm, HitConfig::default().threshold_ppm);
     assert_eq!(c.command_period_s, BridgeConfig::default().command_period_s);

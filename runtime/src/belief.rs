@@ -284,11 +284,25 @@ impl<'a, T: Real> Belief<'a, T> {
         if p.iter().any(|&v| !v.is_finite() || v < T::ZERO) {
             return Err(BeliefError::NonFinite);
         }
-        let agent_index = grid.index(agent);
-        let total: T = p
+        let mut belief = Belief { grid, agent, p };
+        belief.move_to(agent)?;
+        Ok(belief)
+    }
+
+    /// The agent stands at `cell` and the source is not there: `b(cell) = 0`, the rest
+    /// renormalised, and `cell` becomes the agent's. (At the agent's own cell this only
+    /// renormalises.) Refused with [`BeliefError::Empty`] if the belief is certain of `cell`,
+    /// and with [`BeliefError::CellOffGrid`] off the grid; the belief is then unchanged.
+    pub fn move_to(&mut self, cell: Cell) -> Result<(), BeliefError> {
+        if !self.grid.contains(cell) {
+            return Err(BeliefError::CellOffGrid);
+        }
+        let index = self.grid.index(cell);
+        let total: T = self
+            .p
             .iter()
             .enumerate()
-            .filter(|&(i, _)| i != agent_index)
+            .filter(|&(i, _)| i != index)
             .fold(T::ZERO, |acc, (_, &v)| acc + v);
         if !total.is_finite() {
             return Err(BeliefError::NonFinite);
@@ -296,11 +310,12 @@ impl<'a, T: Real> Belief<'a, T> {
         if total < T::MIN_POSITIVE {
             return Err(BeliefError::Empty);
         }
-        p[agent_index] = T::ZERO;
-        for v in p.iter_mut() {
+        self.p[index] = T::ZERO;
+        for v in self.p.iter_mut() {
             *v /= total;
         }
-        Ok(Belief { grid, agent, p })
+        self.agent = cell;
+        Ok(())
     }
 
     /// Copies `other` (same grid) into this belief's storage.
@@ -599,6 +614,152 @@ impl<'a, T: Real> Belief<'a, T> {
     }
 }
 
+/// A belief that keeps its storage `S` (a `Vec` on a host, an array or a `&mut [T]` in
+/// firmware) for as long as the caller keeps it: validated once, when it is made, and from
+/// then on changed only by Bayes' rule ([`Self::observe`]) and by moves ([`Self::move_to`]),
+/// which keep it a probability distribution. A robot holds one for a whole search, instead of
+/// re-checking its storage at every step.
+///
+/// ```
+/// use plume_runtime::{belief::KeptBelief, case::Preset, grid::Cell, model::Likelihood};
+/// let case = Preset::IsotropicSmall.case();
+/// let mut table = vec![0.0f64; Likelihood::<f64>::table_len(&case)];
+/// let lik = Likelihood::build(&case, &mut table).unwrap();
+/// let storage = vec![0.0f64; case.grid().cells()];
+/// let mut belief = KeptBelief::initial(&case, &lik, 1, storage).unwrap();
+/// belief.observe(&lik, Cell::new(10, 9), 0).unwrap();
+/// assert_eq!(belief.agent(), Cell::new(10, 9));
+/// assert!(belief.view().entropy_bits() > 0.0);
+/// ```
+#[derive(Clone, Debug)]
+pub struct KeptBelief<T: Real, S: AsRef<[T]> + AsMut<[T]>> {
+    grid: Grid,
+    agent: Cell,
+    storage: S,
+    _values: core::marker::PhantomData<T>,
+}
+
+/// A read-only view of a [`KeptBelief`]: everything a policy or a status report reads, and
+/// no way to change the belief behind its keeper's back.
+#[derive(Debug)]
+pub struct BeliefView<'b, T: Real>(Belief<'b, T>);
+
+impl<'b, T: Real> core::ops::Deref for BeliefView<'b, T> {
+    type Target = Belief<'b, T>;
+
+    fn deref(&self) -> &Belief<'b, T> {
+        &self.0
+    }
+}
+
+impl<T: Real, S: AsRef<[T]> + AsMut<[T]>> KeptBelief<T, S> {
+    /// The uniform prior in `storage` (see [`Belief::uniform`]).
+    pub fn uniform(grid: Grid, agent: Cell, mut storage: S) -> Result<Self, BeliefError> {
+        Belief::uniform(grid, agent, storage.as_mut())?;
+        Ok(Self::kept(grid, agent, storage))
+    }
+
+    /// `b0(h0)`, the belief after the initial hits `h0` at the case's start (see
+    /// [`crate::prior::initial_belief`]).
+    pub fn initial(
+        case: &crate::case::Case,
+        lik: &Likelihood<'_, T>,
+        h0: usize,
+        mut storage: S,
+    ) -> Result<Self, BeliefError> {
+        crate::prior::initial_belief(case, lik, h0, storage.as_mut())?;
+        Ok(Self::kept(case.grid(), case.start(), storage))
+    }
+
+    /// Probabilities already in `storage` (e.g. restored after a restart), checked and
+    /// renormalised as by [`Belief::from_storage_checked`].
+    pub fn from_storage_checked(
+        grid: Grid,
+        agent: Cell,
+        mut storage: S,
+    ) -> Result<Self, BeliefError> {
+        Belief::from_storage_checked(grid, agent, storage.as_mut())?;
+        Ok(Self::kept(grid, agent, storage))
+    }
+
+    fn kept(grid: Grid, agent: Cell, storage: S) -> Self {
+        KeptBelief {
+            grid,
+            agent,
+            storage,
+            _values: core::marker::PhantomData,
+        }
+    }
+
+    /// The belief, to decide on or report. No check and no copy: the belief is valid since
+    /// it was made.
+    pub fn view(&mut self) -> BeliefView<'_, T> {
+        let cells = self.grid.cells();
+        BeliefView(Belief {
+            grid: self.grid,
+            agent: self.agent,
+            p: &mut self.storage.as_mut()[..cells],
+        })
+    }
+
+    /// Bayes' rule in place (see [`Belief::observe`]); unchanged on error.
+    pub fn observe(
+        &mut self,
+        lik: &Likelihood<'_, T>,
+        cell: Cell,
+        hit: usize,
+    ) -> Result<T, BeliefError> {
+        let mut belief = self.belief_mut();
+        let z = belief.observe(lik, cell, hit)?;
+        self.agent = cell;
+        Ok(z)
+    }
+
+    /// The agent stands at `cell`, where the source is not (see [`Belief::move_to`]);
+    /// unchanged on error.
+    pub fn move_to(&mut self, cell: Cell) -> Result<(), BeliefError> {
+        self.belief_mut().move_to(cell)?;
+        self.agent = cell;
+        Ok(())
+    }
+
+    /// Starts over from the uniform prior with the agent at `agent`.
+    pub fn reset_uniform(&mut self, agent: Cell) -> Result<(), BeliefError> {
+        Belief::uniform(self.grid, agent, self.storage.as_mut())?;
+        self.agent = agent;
+        Ok(())
+    }
+
+    fn belief_mut(&mut self) -> Belief<'_, T> {
+        let cells = self.grid.cells();
+        Belief {
+            grid: self.grid,
+            agent: self.agent,
+            p: &mut self.storage.as_mut()[..cells],
+        }
+    }
+
+    /// The grid.
+    pub const fn grid(&self) -> Grid {
+        self.grid
+    }
+
+    /// The agent's cell: where the belief was last updated, its zero.
+    pub const fn agent(&self) -> Cell {
+        self.agent
+    }
+
+    /// The probabilities, x-major (`index = x * ny + y`).
+    pub fn probabilities(&self) -> &[T] {
+        &self.storage.as_ref()[..self.grid.cells()]
+    }
+
+    /// The storage back.
+    pub fn into_storage(self) -> S {
+        self.storage
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -630,6 +791,63 @@ mod tests {
             b.observe(&lik, Cell::new(19, 0), 0),
             Err(BeliefError::CellOffGrid)
         );
+    }
+
+    #[test]
+    fn a_kept_belief_updates_as_a_borrowed_one() {
+        let case = Preset::IsotropicSmall.case();
+        let mut table = [0.0f64; 3 * 37 * 37];
+        let lik = Likelihood::build(&case, &mut table).unwrap();
+        let mut storage = [0.0f64; 361];
+        let mut borrowed = crate::prior::initial_belief(&case, &lik, 1, &mut storage).unwrap();
+        // The keeper owns an array here; a `Vec` or a `&mut [T]` work the same way.
+        let mut kept = KeptBelief::initial(&case, &lik, 1, [0.0f64; 361]).unwrap();
+        let path = [
+            (Cell::new(10, 9), 0),
+            (Cell::new(10, 10), 2),
+            (Cell::new(11, 10), 1),
+        ];
+        for (cell, h) in path {
+            assert_eq!(kept.observe(&lik, cell, h), borrowed.observe(&lik, cell, h));
+            assert_eq!(kept.agent(), borrowed.agent());
+            assert_eq!(kept.probabilities(), borrowed.probabilities());
+            assert_eq!(kept.view().entropy_bits(), borrowed.entropy_bits());
+        }
+        // Moving excludes the cell moved to, as viewing restored storage there does.
+        let cell = Cell::new(12, 10);
+        kept.move_to(cell).unwrap();
+        let mut copy = [0.0f64; 361];
+        copy.copy_from_slice(borrowed.probabilities());
+        let viewed = Belief::from_storage_checked(case.grid(), cell, &mut copy).unwrap();
+        assert_eq!(kept.probabilities(), viewed.probabilities());
+        assert_eq!(kept.agent(), cell);
+        // An impossible observation is refused and changes nothing.
+        let before = kept.clone();
+        assert_eq!(kept.observe(&lik, cell, 3), Err(BeliefError::HitOutOfRange));
+        assert_eq!(kept.probabilities(), before.probabilities());
+        assert_eq!(kept.agent(), before.agent());
+    }
+
+    #[test]
+    fn moving_onto_a_certain_cell_is_refused_and_changes_nothing() {
+        let grid = Grid::new(3, 3).unwrap();
+        let mut only = [0.0f64; 9];
+        only[grid.index(Cell::new(2, 2))] = 1.0;
+        let mut kept = KeptBelief::from_storage_checked(grid, Cell::new(0, 0), only).unwrap();
+        assert_eq!(kept.move_to(Cell::new(2, 2)), Err(BeliefError::Empty));
+        assert_eq!(kept.move_to(Cell::new(3, 0)), Err(BeliefError::CellOffGrid));
+        assert_eq!(kept.probabilities(), &only[..]);
+        assert_eq!(kept.agent(), Cell::new(0, 0));
+        kept.reset_uniform(Cell::new(2, 2)).unwrap();
+        assert_eq!(kept.view().p_end(Cell::new(2, 2)), 0.0);
+        assert_eq!(kept.view().p_end(Cell::new(0, 0)), 1.0 / 8.0);
+        assert!(matches!(
+            KeptBelief::<f64, _>::uniform(grid, Cell::new(0, 0), [0.0; 8]),
+            Err(BeliefError::StorageTooSmall {
+                needed: 9,
+                given: 8
+            })
+        ));
     }
 
     #[test]

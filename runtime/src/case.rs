@@ -1,7 +1,8 @@
 //! A search case: grid, agent start, hit model, number of hit values, `Tmax`.
 //!
-//! The paper's four benchmark cases are [`Preset`]s with stable names; any other case is built
-//! with [`Case::new`], which validates it once so that everything downstream can rely on it.
+//! The paper's four benchmark cases are [`Preset`]s with stable names; they and three small
+//! cases for tests and trials are the [`NamedCase`]s. Any other case is built with
+//! [`Case::new`], which validates it once so that everything downstream can rely on it.
 //!
 //! ```
 //! use plume_runtime::case::Preset;
@@ -229,6 +230,116 @@ impl fmt::Display for Preset {
     }
 }
 
+/// Every case plume knows by name: the paper's four [`Preset`]s, and three small cases for
+/// tests, trials and the OTTO zoo network. Command lines, configuration files and recordings
+/// name a case through this enum, so that a name means the same case everywhere.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum NamedCase {
+    /// One of the paper's four benchmark cases.
+    Paper(Preset),
+    /// `isotropic-zoo-r4`, the custom case of OTTO's pretrained network `zoo_model_2_1_4`:
+    /// 19x19, `λ/Δx = 1`, `RΔt = 4`, 5 hit values, start at the centre, `Tmax = 642`.
+    IsotropicZooR4,
+    /// `isotropic-7x7`: 7x7, `λ/Δx = 1`, `RΔt = 1` (as `isotropic-small`), 3 hit values,
+    /// start at the centre, `Tmax = 100`. Its relative POMDP has 169 states, so a point-based
+    /// solver converges on it in seconds.
+    Isotropic7x7,
+    /// `windy-21x11`: 21x11, the hit model of `windy-detections` (`R̄ = 2.5`, `V̄ = 2`,
+    /// `τ̄ = 150`, 2 hit values), start at (16, 5) (downwind, as the presets' (65, 20) on
+    /// 81x41), `Tmax = 400`. Searches take about 15 steps, so a learner trains and is
+    /// evaluated on it in seconds.
+    Windy21x11,
+}
+
+const GRID_7X7: Grid = preset_grid(7, 7);
+const GRID_21X11: Grid = preset_grid(21, 11);
+
+impl NamedCase {
+    /// Every named case: the presets in the paper's order, then the small ones.
+    pub const ALL: [NamedCase; 7] = [
+        NamedCase::Paper(Preset::IsotropicSmall),
+        NamedCase::Paper(Preset::IsotropicLarge),
+        NamedCase::Paper(Preset::WindyDetections),
+        NamedCase::Paper(Preset::WindyRare),
+        NamedCase::IsotropicZooR4,
+        NamedCase::Isotropic7x7,
+        NamedCase::Windy21x11,
+    ];
+
+    /// The stable name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            NamedCase::Paper(preset) => preset.name(),
+            NamedCase::IsotropicZooR4 => "isotropic-zoo-r4",
+            NamedCase::Isotropic7x7 => "isotropic-7x7",
+            NamedCase::Windy21x11 => "windy-21x11",
+        }
+    }
+
+    /// The named case called `name`.
+    pub fn from_name(name: &str) -> Option<NamedCase> {
+        NamedCase::ALL.into_iter().find(|c| c.name() == name)
+    }
+
+    /// The case.
+    pub fn case(self) -> Case {
+        let (grid, start, hit_model, hit_values, t_max) = match self {
+            NamedCase::Paper(preset) => return preset.case(),
+            NamedCase::IsotropicZooR4 => (
+                GRID_19X19,
+                Cell::new(9, 9),
+                HitModel::Isotropic {
+                    lambda_over_dx: 1.0,
+                    r_dt: 4.0,
+                },
+                5,
+                642,
+            ),
+            NamedCase::Isotropic7x7 => (
+                GRID_7X7,
+                Cell::new(3, 3),
+                HitModel::Isotropic {
+                    lambda_over_dx: 1.0,
+                    r_dt: 1.0,
+                },
+                3,
+                100,
+            ),
+            NamedCase::Windy21x11 => (
+                GRID_21X11,
+                Cell::new(16, 5),
+                HitModel::Windy {
+                    r_bar: 2.5,
+                    v_bar: 2.0,
+                    tau_bar: 150.0,
+                },
+                2,
+                400,
+            ),
+        };
+        Case {
+            grid,
+            start,
+            hit_model,
+            hit_values,
+            t_max,
+        }
+    }
+}
+
+impl From<Preset> for NamedCase {
+    fn from(preset: Preset) -> Self {
+        NamedCase::Paper(preset)
+    }
+}
+
+impl fmt::Display for NamedCase {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -244,6 +355,31 @@ mod tests {
             );
         }
         assert_eq!(Preset::from_name("isotropic"), None);
+    }
+
+    #[test]
+    fn named_cases_are_valid_and_round_trip() {
+        for named in NamedCase::ALL {
+            assert_eq!(NamedCase::from_name(named.name()), Some(named));
+            let c = named.case();
+            assert_eq!(
+                Case::new(c.grid, c.start, c.hit_model, c.hit_values, c.t_max),
+                Ok(c)
+            );
+        }
+        for preset in Preset::ALL {
+            assert_eq!(NamedCase::from(preset).case(), preset.case());
+        }
+        // The zoo network's case has the hit values the model's rates call for, and its
+        // start is the centre of its grid.
+        let zoo = NamedCase::IsotropicZooR4.case();
+        assert_eq!(
+            usize::from(Case::default_hit_values(zoo.hit_model())),
+            zoo.hit_values()
+        );
+        assert_eq!(zoo.start(), zoo.grid().centre());
+        assert_eq!(NamedCase::Isotropic7x7.case().start(), GRID_7X7.centre());
+        assert_eq!(NamedCase::from_name("windy"), None);
     }
 
     #[test]

@@ -4,6 +4,7 @@
 use plume_bridge::logic::End;
 use plume_bridge::mcap_io::Session;
 use plume_bridge::replay::{ReplayReport, replay};
+use plume_runtime::case::Preset;
 use plume_tests::fixtures_dir;
 
 fn replayed(name: &str) -> (Session, ReplayReport) {
@@ -46,7 +47,7 @@ fn every_fixture_session_is_covered_here() {
 fn the_isotropic_simulation_replays_identically() {
     let (session, report) = replayed("sim-isotropic-small.mcap");
     assert_eq!(
-        session.info.as_ref().unwrap().config.case,
+        session.info.as_ref().unwrap().config.case.name(),
         "isotropic-small"
     );
     assert_eq!(report.counters.rejected_readings(), 0);
@@ -68,7 +69,7 @@ fn the_simulation_positioned_by_poses_replays_identically() {
 fn the_windy_simulation_replays_identically() {
     let (session, report) = replayed("sim-windy-detections.mcap");
     assert_eq!(
-        session.info.as_ref().unwrap().config.case,
+        session.info.as_ref().unwrap().config.case.name(),
         "windy-detections"
     );
     assert!(report.steps > 10);
@@ -139,7 +140,7 @@ fn a_rosbag2_bag_written_by_rosbags_replays_with_the_parameters_given() {
                 ..HitConfig::default()
             },
             speed_m_s: 10.0,
-            ..BridgeConfig::new("isotropic-small", "infotaxis")
+            ..BridgeConfig::new(Preset::IsotropicSmall.into(), "infotaxis")
         },
         topics: Topics::default(),
         policy_file: None,

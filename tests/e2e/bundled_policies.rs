@@ -8,11 +8,11 @@
 //! 4 standard errors of the shorter run (its own estimate), and P(failure) within 4 standard
 //! errors of a binomial over the shorter run (at least one failure's worth).
 
+use plume_host::case::{parse_case, parse_given_case};
+use plume_host::policy::{LoadedFile, PolicySpec};
 use plume_runtime::file::PolicyFile;
 use plume_tests::{fixtures_dir, load_json};
-use plume_trainer::cases::case_by_name;
 use plume_trainer::eval::{EvalConfig, Mode, Precision, evaluate};
-use plume_trainer::policies::{LoadedFile, PolicySpec};
 
 /// Bundled policy files must stay below this (the limit for the repository).
 const MAX_BYTES: usize = 5 * 1024 * 1024;
@@ -66,20 +66,19 @@ fn bundled(path: &str) -> Vec<(serde_json::Value, String, Vec<u8>)> {
 
 /// The entry's file, validated for the entry's case.
 fn load<'b>(entry: &serde_json::Value, bytes: &'b [u8]) -> PolicyFile<'b> {
-    let case = case_by_name(entry["case"].as_str().unwrap()).unwrap();
+    let case = parse_case(entry["case"].as_str().unwrap()).unwrap().case();
     PolicyFile::load(bytes, &case).unwrap()
 }
 
 /// Evaluates the bundled file `bytes` on the first `check_episodes` searches of seed 0 and
 /// compares with the entry's recorded 20,000-episode figures (tolerances in the module docs).
 fn check_recorded(entry: &serde_json::Value, bytes: &[u8], name: &str) {
-    let case_name = entry["case"].as_str().unwrap();
-    let case = case_by_name(case_name).unwrap();
+    let given = parse_given_case(entry["case"].as_str().unwrap()).unwrap();
+    let case = *given.case();
     let episodes = entry["check_episodes"].as_u64().unwrap();
     let loaded = LoadedFile::new(bytes, name.to_string(), &case).unwrap();
     let report = evaluate(&EvalConfig {
-        case_name: case_name.into(),
-        case,
+        case: given,
         policy: PolicySpec::File(&loaded),
         compare: None,
         episodes,

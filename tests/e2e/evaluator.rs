@@ -1,9 +1,9 @@
 //! The evaluator: thread-count independence, and agreement of the marginal estimator (the
 //! paper's) with physical simulation (a drawn source, as a robot lives it).
 
+use plume_host::policy::PolicySpec;
 use plume_runtime::case::Preset;
 use plume_trainer::eval::{EvalConfig, Mode, Precision, evaluate};
-use plume_trainer::policies::PolicySpec;
 
 fn config(
     preset: Preset,
@@ -13,8 +13,7 @@ fn config(
     threads: usize,
 ) -> EvalConfig<'static> {
     EvalConfig {
-        case_name: preset.name().to_string(),
-        case: preset.case(),
+        case: preset.into(),
         policy: PolicySpec::from_name(policy).unwrap(),
         compare: None,
         episodes,

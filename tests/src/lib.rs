@@ -1,8 +1,7 @@
 //! Shared helpers of plume's end-to-end tests: where the fixtures are and how to read them.
 
-use plume_runtime::case::{Case, Preset};
-use plume_runtime::grid::{Cell, Grid};
-use plume_runtime::model::HitModel;
+use plume_runtime::case::{Case, NamedCase, Preset};
+use plume_runtime::grid::Cell;
 use serde_json::Value;
 use std::path::PathBuf;
 
@@ -37,21 +36,10 @@ pub fn reference_case(key: &str) -> Case {
     }
 }
 
-/// The case of OTTO's pretrained `zoo_model_2_1_4`: 19x19, `λ/Δx = 1`, `RΔt = 4`, 5 hit values.
+/// The case of OTTO's pretrained `zoo_model_2_1_4`: 19x19, `λ/Δx = 1`, `RΔt = 4`, 5 hit values
+/// (the runtime's [`NamedCase::IsotropicZooR4`], which the reference vectors pin down).
 pub fn zoo_case() -> Case {
-    let model = HitModel::Isotropic {
-        lambda_over_dx: 1.0,
-        r_dt: 4.0,
-    };
-    let grid = Grid::new(19, 19).expect("19x19 grid");
-    Case::new(
-        grid,
-        grid.centre(),
-        model,
-        Case::default_hit_values(&model),
-        642,
-    )
-    .expect("zoo case")
+    NamedCase::IsotropicZooR4.case()
 }
 
 /// The numbers of a JSON array.

@@ -3,9 +3,9 @@
 //! Run: `cargo bench -p plume-trainer --bench eval`.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use plume_host::policy::PolicySpec;
 use plume_runtime::case::Preset;
 use plume_trainer::eval::{EvalConfig, Mode, Precision, evaluate};
-use plume_trainer::policies::PolicySpec;
 
 fn eval(c: &mut Criterion) {
     let mut group = c.benchmark_group("eval_infotaxis_1thread");
@@ -17,8 +17,7 @@ fn eval(c: &mut Criterion) {
             Preset::WindyDetections | Preset::WindyRare => 4,
         };
         let config = EvalConfig {
-            case_name: preset.name().into(),
-            case: preset.case(),
+            case: preset.into(),
             policy: PolicySpec::from_name("infotaxis").unwrap(),
             compare: None,
             episodes,

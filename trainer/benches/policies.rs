@@ -16,13 +16,12 @@ use std::hint::black_box;
 use std::path::PathBuf;
 
 use criterion::{Criterion, criterion_group};
-use plume_runtime::case::{Case, Preset};
+use plume_runtime::case::{Case, NamedCase, Preset};
 use plume_runtime::file::{PolicyFile, WeightType};
 use plume_runtime::grid::{Action, Symmetry};
 use plume_runtime::model::Likelihood;
 use plume_runtime::policy::{FilePolicy, Policy};
 use plume_runtime::prior::initial_belief;
-use plume_trainer::cases::case_by_name;
 use plume_trainer::io::otto_keras;
 use plume_trainer::io::policy_file::{self, Dense, Network};
 use rand_core::{RngCore, SeedableRng};
@@ -100,7 +99,7 @@ fn network_macs(case: &Case, file: &PolicyFile<'_>) -> usize {
 
 fn entries() -> Vec<Entry> {
     let small = Preset::IsotropicSmall.case();
-    let zoo = case_by_name("isotropic-zoo-r4").unwrap();
+    let zoo = NamedCase::IsotropicZooR4.case();
     let inputs = small.grid().offsets();
     let mut out = Vec::new();
     for (name, case, net) in [

@@ -5,17 +5,17 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use plume_host::policy::Tables;
 use plume_runtime::Real;
 use plume_runtime::case::Preset;
 use plume_runtime::grid::Action;
 use plume_runtime::policy::{Infotaxis, Policy, SpaceAwareInfotaxis};
 use plume_runtime::prior::initial_belief;
-use plume_trainer::policies::Tables;
 
 fn bench_preset<T: Real>(c: &mut Criterion, preset: Preset) {
     let case = preset.case();
     let tables = Tables::<T>::new(&case).unwrap();
-    let lik = tables.likelihood().unwrap();
+    let lik = tables.likelihood();
     let mut storage = vec![T::ZERO; case.grid().cells()];
     let mut belief = initial_belief(&case, &lik, 1, &mut storage).unwrap();
     // A few steps upwind / sideways with no hits: a typical early-search belief.

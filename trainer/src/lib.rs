@@ -6,15 +6,12 @@
 //! `plume-runtime`; this crate adds what a robot does not need: many episodes in parallel, the
 //! statistics the paper reports, plots and a command line (`plume`, in `main.rs`).
 
-pub mod cases;
 pub mod dqn;
 pub mod eval;
 pub mod io;
 pub mod linalg;
 pub mod pbvi;
 pub mod plot;
-pub mod policies;
-pub mod rng;
 
 /// The worker pool of a command: `threads` workers, or one per core when `None`. Results do
 /// not depend on the count; every parallel loop is made deterministic in its own right.

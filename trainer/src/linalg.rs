@@ -5,6 +5,10 @@
 //! `matrixmultiply` and on par with PyTorch. Every call here is single-threaded: the solvers
 //! split their work into independent blocks over rayon, so that a result never depends on the
 //! number of threads.
+//!
+//! The one place in the trainer allowed `unsafe`: `gemm` takes raw pointers and strides, and
+//! every call checks the slices' lengths against the shapes before handing them over.
+#![allow(unsafe_code)]
 
 use gemm::{Parallelism, gemm};
 

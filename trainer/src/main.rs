@@ -6,10 +6,14 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use plume_host::case::GivenCase;
+use plume_host::cli::{CaseParser, HeuristicParser};
+use plume_host::policy::LoadedFile;
+use plume_host::policy::PolicySpec;
 use plume_runtime::case::Case;
 use plume_runtime::file::{PolicyFile, WeightType};
 use plume_runtime::grid::Symmetry;
-use plume_trainer::cases::{case_by_name, case_names};
+use plume_runtime::policy::Heuristic;
 use plume_trainer::dqn::{
     self,
     lookahead::Lookahead,
@@ -21,8 +25,6 @@ use plume_trainer::io::{otto_keras, policy_file, pomdp_export, sarsop_policy};
 use plume_trainer::pbvi::solve::{Evaluator, PerseusConfig, write_log};
 use plume_trainer::pbvi::{self, AlphaSet, Collection};
 use plume_trainer::plot;
-use plume_trainer::policies::LoadedFile;
-use plume_trainer::policies::PolicySpec;
 
 #[derive(Parser)]
 #[command(
@@ -71,8 +73,8 @@ enum BenchCommand {
 #[derive(Args)]
 struct BenchTrainArgs {
     /// Case (as for `eval`).
-    #[arg(long, default_value = "isotropic-small")]
-    case: String,
+    #[arg(long, default_value = "isotropic-small", value_parser = CaseParser)]
+    case: GivenCase,
     /// Hidden widths of a network to time (repeatable; default: 512,512,512, the paper's on
     /// isotropic-small, and the compact 64,64).
     #[arg(long = "hidden", value_parser = parse_widths)]
@@ -103,11 +105,11 @@ enum TrainCommand {
 #[derive(Args)]
 struct ApiArgs {
     /// Case (as for `eval`).
-    #[arg(long)]
-    case: String,
+    #[arg(long, value_parser = CaseParser)]
+    case: GivenCase,
     /// The heuristic whose searches the first round fits.
-    #[arg(long, default_value = "space-aware-infotaxis")]
-    base: String,
+    #[arg(long, default_value = "space-aware-infotaxis", value_parser = HeuristicParser)]
+    base: Heuristic,
     /// Hidden layer widths, comma-separated.
     #[arg(long, value_delimiter = ',', default_values_t = [64, 64])]
     hidden: Vec<usize>,
@@ -181,8 +183,8 @@ struct ApiArgs {
 #[derive(Args)]
 struct DqnArgs {
     /// Case (as for `eval`).
-    #[arg(long)]
-    case: String,
+    #[arg(long, value_parser = CaseParser)]
+    case: GivenCase,
     /// Hidden layer widths, comma-separated (default: the paper's, 512,512,512 on
     /// isotropic-small, 1024,1024,1024 on the other presets).
     #[arg(long, value_delimiter = ',')]
@@ -267,8 +269,8 @@ struct DqnArgs {
 #[derive(Args)]
 struct PerseusArgs {
     /// Case (as for `eval`).
-    #[arg(long)]
-    case: String,
+    #[arg(long, value_parser = CaseParser)]
+    case: GivenCase,
     /// Beliefs in the fixed set the stages back up.
     #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..))]
     beliefs: u64,
@@ -303,8 +305,8 @@ struct PerseusArgs {
     #[arg(long)]
     eval_t_max: Option<u32>,
     /// The heuristic whose searches collect the beliefs.
-    #[arg(long, default_value = "infotaxis")]
-    collect_policy: String,
+    #[arg(long, default_value = "infotaxis", value_parser = HeuristicParser)]
+    collect_policy: Heuristic,
     /// Probability of a random move during collection.
     #[arg(long, default_value_t = 0.1)]
     epsilon: f64,
@@ -467,8 +469,8 @@ struct ImportKerasArgs {
     /// The `.h5` weight file.
     file: PathBuf,
     /// The case the network was trained for.
-    #[arg(long)]
-    case: String,
+    #[arg(long, value_parser = CaseParser)]
+    case: GivenCase,
     /// Output policy file.
     #[arg(long)]
     out: PathBuf,
@@ -485,8 +487,8 @@ struct ImportSarsopArgs {
     /// The `.policy` XML file.
     file: PathBuf,
     /// The case the `.pomdp` was exported for.
-    #[arg(long)]
-    case: String,
+    #[arg(long, value_parser = CaseParser)]
+    case: GivenCase,
     /// Output policy file.
     #[arg(long)]
     out: PathBuf,
@@ -498,8 +500,8 @@ struct ImportSarsopArgs {
 #[derive(Args)]
 struct ExportPomdpArgs {
     /// The case.
-    #[arg(long)]
-    case: String,
+    #[arg(long, value_parser = CaseParser)]
+    case: GivenCase,
     /// Output `.pomdp` file.
     #[arg(long)]
     out: PathBuf,
@@ -523,14 +525,14 @@ enum PlotCommand {
 /// The policy to run: a heuristic by name, or a policy file.
 #[derive(Args)]
 struct PolicyChoice {
-    /// Policy: infotaxis, space-aware-infotaxis, greedy, mean-distance, most-likely-state,
-    /// random-walk.
+    /// Policy: a heuristic.
     #[arg(
         long,
         required_unless_present = "policy_file",
-        conflicts_with = "policy_file"
+        conflicts_with = "policy_file",
+        value_parser = HeuristicParser
     )]
-    policy: Option<String>,
+    policy: Option<Heuristic>,
     /// A policy file (value network or alpha vectors) made for the case.
     #[arg(long)]
     policy_file: Option<PathBuf>,
@@ -540,8 +542,8 @@ impl PolicyChoice {
     /// The chosen policy, for `case` (a policy file must have been made for it).
     fn resolve(&self, case: &Case) -> Result<PolicySpec<'static>> {
         match (&self.policy, &self.policy_file) {
-            (_, Some(path)) => PolicySpec::from_file(path, case),
-            (Some(name), None) => PolicySpec::from_name(name),
+            (_, Some(path)) => Ok(PolicySpec::from_file(path, case)?),
+            (Some(heuristic), None) => Ok(PolicySpec::Heuristic(*heuristic)),
             (None, None) => bail!("give --policy or --policy-file"),
         }
     }
@@ -549,10 +551,9 @@ impl PolicyChoice {
 
 #[derive(Args)]
 struct EvalArgs {
-    /// Case: isotropic-small, isotropic-large, windy-detections, windy-rare (or the custom
-    /// isotropic-zoo-r4 and isotropic-7x7).
-    #[arg(long)]
-    case: String,
+    /// Case: one of the paper's four, or a small one for tests and trials.
+    #[arg(long, value_parser = CaseParser)]
+    case: GivenCase,
     #[command(flatten)]
     policy: PolicyChoice,
     /// Also ask this policy file on every belief, and report how often it chooses the same
@@ -589,8 +590,8 @@ struct EvalArgs {
 #[derive(Args)]
 struct TrajectoryArgs {
     /// Case (as for `eval`).
-    #[arg(long)]
-    case: String,
+    #[arg(long, value_parser = CaseParser)]
+    case: GivenCase,
     #[command(flatten)]
     policy: PolicyChoice,
     /// Seed: draws the initial hit, the true source and the hits.
@@ -622,23 +623,14 @@ fn main() -> Result<()> {
     }
 }
 
+/// Every file a command writes goes through the one atomic, synced write: a reader (or a
+/// crash, or a full disk) sees the old file or the new one, never half of one.
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    std::fs::write(path, bytes).with_context(|| format!("writing {}", path.display()))
-}
-
-/// Writes `bytes` to a temporary file beside `path`, then renames it over `path`, so that a
-/// reader never sees a half-written policy.
-fn write_file_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    write_file(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))
+    Ok(plume_host::fs::write_atomic(path, bytes)?)
 }
 
 fn run_import_keras(args: ImportKerasArgs) -> Result<()> {
-    let case = case_by_name(&args.case)?;
+    let case = *args.case.case();
     let symmetry = match args.symmetry {
         SymmetryArg::Auto => policy_file::default_symmetry(&case),
         SymmetryArg::None => Symmetry::None,
@@ -671,7 +663,7 @@ fn run_import_keras(args: ImportKerasArgs) -> Result<()> {
 }
 
 fn run_import_sarsop(args: ImportSarsopArgs) -> Result<()> {
-    let case = case_by_name(&args.case)?;
+    let case = *args.case.case();
     let xml = std::fs::read_to_string(&args.file)
         .with_context(|| format!("reading {}", args.file.display()))?;
     let set = sarsop_policy::read_sarsop_policy(&xml, &case)
@@ -689,13 +681,11 @@ fn run_import_sarsop(args: ImportSarsopArgs) -> Result<()> {
 }
 
 fn run_export_pomdp(args: ExportPomdpArgs) -> Result<()> {
-    let case = case_by_name(&args.case)?;
-    let file = std::fs::File::create(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
-    let mut out = std::io::BufWriter::new(file);
-    pomdp_export::write_pomdp(&case, args.discount, &mut out)?;
-    std::io::Write::flush(&mut out).with_context(|| format!("writing {}", args.out.display()))?;
-    Ok(())
+    let case = *args.case.case();
+    let mut out = plume_host::fs::AtomicFile::create(&args.out)?;
+    pomdp_export::write_pomdp(&case, args.discount, &mut out)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    Ok(out.commit()?)
 }
 
 /// The validated policy file in `bytes`, read from `path` (named in the error).
@@ -714,10 +704,9 @@ fn run_inspect(args: InspectArgs) -> Result<()> {
 }
 
 fn run_eval(args: EvalArgs) -> Result<()> {
-    let case = case_by_name(&args.case)?;
+    let case = *args.case.case();
     let config = EvalConfig {
-        case_name: args.case.clone(),
-        case,
+        case: args.case.clone(),
         policy: args.policy.resolve(&case)?,
         compare: args
             .compare_file
@@ -742,7 +731,7 @@ fn run_eval(args: EvalArgs) -> Result<()> {
         let title = format!(
             "{} on {}: {} episodes",
             config.policy.name(),
-            config.case_name,
+            config.case.name(),
             s.episodes
         );
         plot::search_time_distribution(&path, &title, &s.pdf_t, s.mean_t, s.p99_t)
@@ -752,8 +741,7 @@ fn run_eval(args: EvalArgs) -> Result<()> {
 }
 
 fn run_trajectory(args: TrajectoryArgs) -> Result<()> {
-    let case = case_by_name(&args.case)
-        .with_context(|| format!("known cases: {}", case_names().join(", ")))?;
+    let case = *args.case.case();
     let policy = args.policy.resolve(&case)?;
     let (trajectory, _) = match args.precision {
         Precision::F32 => eval::record_trajectory::<f32>(&case, policy, args.seed)?,
@@ -780,15 +768,14 @@ fn run_trajectory(args: TrajectoryArgs) -> Result<()> {
 }
 
 fn run_perseus(args: PerseusArgs) -> Result<()> {
-    let case = case_by_name(&args.case)?;
+    let case = *args.case.case();
     let config = PerseusConfig {
-        case_name: args.case.clone(),
-        case,
+        case: args.case.clone(),
         gamma: args.gamma,
         shaping: args.shaping,
         collection: Collection {
             beliefs: usize::try_from(args.beliefs)?,
-            policy: PolicySpec::from_name(&args.collect_policy)?,
+            policy: PolicySpec::Heuristic(args.collect_policy),
             epsilon: args.epsilon,
             keep: args.keep,
             seed: args.seed,
@@ -824,7 +811,7 @@ fn run_perseus(args: PerseusArgs) -> Result<()> {
         // The best policy so far is on disk at every moment, so an interrupted solve keeps it.
         let saved = best.map_or(Ok(()), |set| {
             set.to_file(&case, args.lookahead)
-                .and_then(|bytes| write_file_atomic(&args.out, &bytes))
+                .and_then(|bytes| write_file(&args.out, &bytes))
         });
         failure = logged.and(saved).err();
     })?;
@@ -840,7 +827,7 @@ fn run_perseus(args: PerseusArgs) -> Result<()> {
         );
     };
     let bytes = set.to_file(&case, args.lookahead)?;
-    write_file_atomic(&args.out, &bytes)?;
+    write_file(&args.out, &bytes)?;
     eprintln!(
         "{} beliefs collected in {:.1} s; {} stages in {:.1} s (stopped: {:?})",
         run.beliefs,
@@ -880,16 +867,16 @@ fn parse_widths(s: &str) -> Result<Widths, String> {
 }
 
 fn run_bench_train(args: BenchTrainArgs) -> Result<()> {
-    let case = case_by_name(&args.case)?;
-    let tables = plume_trainer::policies::Tables::<f64>::new(&case)?;
-    let look = Lookahead::new(case, tables.likelihood()?);
+    let case = *args.case.case();
+    let tables = plume_host::policy::Tables::<f64>::new(&case)?;
+    let look = Lookahead::new(case, tables.likelihood());
     let sizes = if args.hidden.is_empty() {
         vec![vec![512, 512, 512], vec![64, 64]]
     } else {
         args.hidden.iter().map(|w| w.0.clone()).collect()
     };
     let pool = plume_trainer::thread_pool(args.threads)?;
-    let hidden = Hyperparameters::paper(&args.case, &case).hidden[0];
+    let hidden = Hyperparameters::paper(&args.case).hidden[0];
     let rows = 64 * look.slots();
     let baseline = dqn::bench::gemm_baseline(rows, look.input_len(), hidden, 5);
     println!(
@@ -904,8 +891,7 @@ fn run_bench_train(args: BenchTrainArgs) -> Result<()> {
         "hidden", "params", "s/iter", "GD steps/s", "transitions/s", "GFLOP/s", "x baseline"
     );
     for hidden in &sizes {
-        let s = pool
-            .install(|| dqn::bench::measure(&args.case, &case, &look, hidden, args.iterations))?;
+        let s = pool.install(|| dqn::bench::measure(&args.case, &look, hidden, args.iterations))?;
         let name = hidden
             .iter()
             .map(|w| w.to_string())
@@ -925,8 +911,8 @@ fn run_bench_train(args: BenchTrainArgs) -> Result<()> {
 }
 
 /// The hyperparameters of a new DQN run: the paper's for the case, overridden by the flags.
-fn dqn_hyperparameters(args: &DqnArgs, case: &Case) -> Hyperparameters {
-    let mut h = Hyperparameters::paper(&args.case, case);
+fn dqn_hyperparameters(args: &DqnArgs) -> Hyperparameters {
+    let mut h = Hyperparameters::paper(&args.case);
     if let Some(hidden) = &args.hidden {
         h.hidden.clone_from(hidden);
     }
@@ -944,7 +930,7 @@ fn dqn_hyperparameters(args: &DqnArgs, case: &Case) -> Hyperparameters {
 }
 
 fn run_dqn(args: DqnArgs) -> Result<()> {
-    let case = case_by_name(&args.case)?;
+    let case = *args.case.case();
     let mut trainer = match &args.resume {
         Some(dir) => {
             let overridden = args.seed.is_some()
@@ -961,7 +947,7 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
                 bail!("--resume continues with the checkpoint's hyperparameters; drop the others");
             }
             let trainer = Trainer::load(dir, &case)?;
-            if trainer.case_name() != args.case {
+            if trainer.case_name() != args.case.name() {
                 bail!(
                     "{} holds a run on {}, not {}",
                     dir.display(),
@@ -973,12 +959,12 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
         }
         None => match &args.init {
             Some(path) => {
-                let net = read_value_network(path, &args.case, &case)?;
-                let mut hyper = dqn_hyperparameters(&args, &case);
+                let net = read_value_network(path, &args.case)?;
+                let mut hyper = dqn_hyperparameters(&args);
                 hyper.hidden = net.widths()[1..net.widths().len() - 1].to_vec();
-                Trainer::starting_from(&args.case, &case, hyper, net)?
+                Trainer::starting_from(&args.case, hyper, net)?
             }
-            None => Trainer::new(&args.case, &case, dqn_hyperparameters(&args, &case))?,
+            None => Trainer::new(&args.case, dqn_hyperparameters(&args))?,
         },
     };
     let checkpoint_dir = args.checkpoint_dir.clone().or_else(|| args.resume.clone());
@@ -988,16 +974,15 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
     let out_i8 = i8_path(&args.out, args.out_i8.as_ref());
     let (log_path, plot_path) = args.report.paths(&args.out);
     let evaluator = FileEvaluator {
-        case_name: args.case.clone(),
-        case,
+        case: args.case.clone(),
         episodes: args.eval_episodes,
         seed: args.eval_seed,
         mode: Mode::Marginal,
         t_max: None,
         threads: args.threads,
     };
-    let tables = plume_trainer::policies::Tables::<f64>::new(&case)?;
-    let look = Lookahead::new(case, tables.likelihood()?);
+    let tables = plume_host::policy::Tables::<f64>::new(&case)?;
+    let look = Lookahead::new(case, tables.likelihood());
     let budget = match args.max_minutes {
         Some(m) if m.is_finite() && m > 0.0 => Some(std::time::Duration::from_secs_f64(m * 60.0)),
         Some(m) => bail!("--max-minutes must be positive, not {m}"),
@@ -1024,7 +1009,7 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
             // interrupted run loses at most `eval_every` iterations.
             if improved && let Some(best) = t.best() {
                 let bytes = Trainer::policy_file(&best.net, &case, WeightType::F32)?;
-                write_file_atomic(&args.out, &bytes)?;
+                write_file(&args.out, &bytes)?;
             }
             if let Some(dir) = &checkpoint_dir {
                 save(t, dir)?;
@@ -1047,7 +1032,7 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
     }
     dqn::train::plot_curve(
         &plot_path,
-        &args.case,
+        args.case.name(),
         trainer.records(),
         args.eval_episodes,
     )
@@ -1056,13 +1041,13 @@ fn run_dqn(args: DqnArgs) -> Result<()> {
         bail!("no network was evaluated; nothing written");
     };
     let f32_bytes = Trainer::policy_file(&best.net, &case, WeightType::F32)?;
-    write_file_atomic(&args.out, &f32_bytes)?;
+    write_file(&args.out, &f32_bytes)?;
     let i8_bytes = Trainer::policy_file(&best.net, &case, WeightType::I8)?;
     let i8_eval = pool.install(|| evaluator.evaluate(&i8_bytes, "dqn i8"))?;
-    write_file_atomic(&out_i8, &i8_bytes)?;
+    write_file(&out_i8, &i8_bytes)?;
     let training_s = trainer.records().last().map_or(0.0, |r| r.elapsed_s);
     let summary = serde_json::json!({
-        "case": args.case,
+        "case": args.case.name(),
         "widths": best.net.widths(),
         "parameters": best.net.parameters(),
         "hyperparameters": trainer.hyperparameters(),
@@ -1120,18 +1105,11 @@ fn i8_path(out: &Path, out_i8: Option<&PathBuf>) -> PathBuf {
 }
 
 /// The network of the value-network policy file at `path`, which must be made for `case`.
-fn read_value_network(
-    path: &Path,
-    case_name: &str,
-    case: &Case,
-) -> Result<plume_trainer::dqn::mlp::Mlp> {
+fn read_value_network(path: &Path, case: &GivenCase) -> Result<plume_trainer::dqn::mlp::Mlp> {
     let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
     let file = parse_policy_file(path, &bytes)?;
-    if !file.header().case.matches(case) {
-        bail!(
-            "{} was made for another case than {case_name}",
-            path.display()
-        );
+    if !file.header().case.matches(case.case()) {
+        bail!("{} was made for another case than {case}", path.display());
     }
     let (network, _) = policy_file::read_network(&file)
         .with_context(|| format!("{} is not a value network", path.display()))?;
@@ -1140,8 +1118,8 @@ fn read_value_network(
 
 fn run_api(args: ApiArgs) -> Result<()> {
     use plume_trainer::dqn::api;
-    let case = case_by_name(&args.case)?;
-    let base = PolicySpec::from_name(&args.base)?;
+    let case = *args.case.case();
+    let base = PolicySpec::Heuristic(args.base);
     if matches!(base, PolicySpec::File(_)) {
         bail!("--base takes a heuristic's name");
     }
@@ -1150,8 +1128,7 @@ fn run_api(args: ApiArgs) -> Result<()> {
     }
     let out_i8 = i8_path(&args.out, args.out_i8.as_ref());
     let evaluator = FileEvaluator {
-        case_name: args.case.clone(),
-        case,
+        case: args.case.clone(),
         episodes: args.eval_episodes,
         seed: args.eval_seed,
         mode: args.eval_mode,
@@ -1177,7 +1154,7 @@ fn run_api(args: ApiArgs) -> Result<()> {
         },
         rollouts: args.rollouts,
         init: match &args.init {
-            Some(path) => Some(read_value_network(path, &args.case, &case)?),
+            Some(path) => Some(read_value_network(path, &args.case)?),
             None => None,
         },
     };
@@ -1209,7 +1186,7 @@ fn run_api(args: ApiArgs) -> Result<()> {
             // The best network is on disk as the run goes.
             if let Some(net) = best {
                 let bytes = Trainer::policy_file(net, &case, WeightType::F32)?;
-                write_file_atomic(&args.out, &bytes)?;
+                write_file(&args.out, &bytes)?;
             }
             Ok(())
         })
@@ -1221,8 +1198,8 @@ fn run_api(args: ApiArgs) -> Result<()> {
     );
     let training_s = start.elapsed().as_secs_f64();
     let mut summary = serde_json::json!({
-        "case": args.case,
-        "base": args.base,
+        "case": args.case.name(),
+        "base": args.base.name(),
         "base_evaluation": outcome.base,
         "rounds": outcome.rounds,
         "seed": args.seed,
@@ -1244,10 +1221,10 @@ fn run_api(args: ApiArgs) -> Result<()> {
         bail!("no round was run");
     };
     let f32_bytes = Trainer::policy_file(&net, &case, WeightType::F32)?;
-    write_file_atomic(&args.out, &f32_bytes)?;
+    write_file(&args.out, &f32_bytes)?;
     let i8_bytes = Trainer::policy_file(&net, &case, WeightType::I8)?;
     let i8_eval = pool.install(|| evaluator.evaluate(&i8_bytes, "api i8"))?;
-    write_file_atomic(&out_i8, &i8_bytes)?;
+    write_file(&out_i8, &i8_bytes)?;
     summary["best_round"] = serde_json::json!(round);
     summary["parameters"] = serde_json::json!(net.parameters());
     summary["f32"] = serde_json::json!({
@@ -1256,7 +1233,7 @@ fn run_api(args: ApiArgs) -> Result<()> {
     });
     summary["i8"] =
         serde_json::json!({"file": out_i8, "bytes": i8_bytes.len(), "evaluation": i8_eval});
-    write_file_atomic(&summary_path, format!("{summary:#}\n").as_bytes())?;
+    write_file(&summary_path, format!("{summary:#}\n").as_bytes())?;
     eprintln!(
         "best: round {round} ({} {}), {} parameters; i8 copy Mean T {:.3} ± {:.3}, P(failure) {:.2e}; \
          {training_s:.0} s; wrote {}, {}, {}",
@@ -1298,8 +1275,7 @@ fn run_prune(args: PruneArgs) -> Result<()> {
     let lookahead = lookahead || args.lookahead;
     let evaluator = Evaluator {
         searches: FileEvaluator {
-            case_name: args.file.display().to_string(),
-            case,
+            case: GivenCase::unnamed(args.file.display().to_string(), case),
             episodes: args.eval_episodes,
             seed: args.eval_seed,
             mode: args.eval_mode,

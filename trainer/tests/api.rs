@@ -1,13 +1,14 @@
 //! Approximate policy iteration on the small windy case: the measured steps to go are the
 //! policy's own search times, and rounds on the network's own searches mend its failures.
 
+use plume_host::case::GivenCase;
+use plume_host::policy::{PolicySpec, Tables};
+use plume_runtime::case::NamedCase;
 use plume_runtime::policy::Heuristic;
 use plume_runtime::prior::{InitialHits, initial_belief};
-use plume_trainer::cases::{TINY_WINDY_CASE, case_by_name};
 use plume_trainer::dqn::api::{self, Collection, Fit, Plan, collection_seed};
 use plume_trainer::eval::episode::{self, Buffers, Mode, Setup};
 use plume_trainer::eval::selection::FileEvaluator;
-use plume_trainer::policies::{PolicySpec, Tables};
 
 fn collection(mode: Mode, seed: u64) -> Collection {
     Collection {
@@ -21,7 +22,7 @@ fn collection(mode: Mode, seed: u64) -> Collection {
 
 #[test]
 fn measured_steps_to_go_are_the_policys_own_search_times() {
-    let case = case_by_name(TINY_WINDY_CASE).unwrap();
+    let case = NamedCase::Windy21x11.case();
     let policy = PolicySpec::Heuristic(Heuristic::Infotaxis);
     let tables = Tables::<f64>::new(&case).unwrap();
     let initial_hits = InitialHits::of(&case);
@@ -33,7 +34,7 @@ fn measured_steps_to_go_are_the_policys_own_search_times() {
             // The same search, as the evaluator runs it.
             let setup = Setup {
                 case: &case,
-                lik: tables.likelihood().unwrap(),
+                lik: tables.likelihood(),
                 initial_hits: &initial_hits,
                 policy,
                 compare: None,
@@ -65,10 +66,10 @@ fn measured_steps_to_go_are_the_policys_own_search_times() {
 
 #[test]
 fn a_search_started_from_b0_is_the_search_itself() {
-    let case = case_by_name(TINY_WINDY_CASE).unwrap();
+    let case = NamedCase::Windy21x11.case();
     let policy = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
     let tables = Tables::<f64>::new(&case).unwrap();
-    let lik = tables.likelihood().unwrap();
+    let lik = tables.likelihood();
     let initial_hits = InitialHits::of(&case);
     let setup = Setup {
         case: &case,
@@ -104,7 +105,7 @@ fn a_search_started_from_b0_is_the_search_itself() {
 
 #[test]
 fn kept_beliefs_follow_keep_and_the_not_found_floor() {
-    let case = case_by_name(TINY_WINDY_CASE).unwrap();
+    let case = NamedCase::Windy21x11.case();
     let policy = PolicySpec::Heuristic(Heuristic::Infotaxis);
     let mut all = collection(Mode::Marginal, 2);
     all.episodes = 40;
@@ -135,7 +136,7 @@ fn kept_beliefs_follow_keep_and_the_not_found_floor() {
 
 #[test]
 fn rounds_mend_the_first_lookahead_policy() {
-    let case = case_by_name(TINY_WINDY_CASE).unwrap();
+    let case = NamedCase::Windy21x11.case();
     let plan = Plan {
         hidden: vec![16, 16],
         rounds: 4,
@@ -157,8 +158,7 @@ fn rounds_mend_the_first_lookahead_policy() {
         init: None,
     };
     let evaluator = FileEvaluator {
-        case_name: TINY_WINDY_CASE.into(),
-        case,
+        case: GivenCase::named(NamedCase::Windy21x11),
         episodes: 300,
         seed: 1,
         mode: Mode::Physical,

@@ -1,22 +1,22 @@
 //! The DQN trainer on the 7x7 test case: it learns, it resumes bit for bit, its result does not
 //! depend on the number of threads, and what it exports is what the runtime executes.
 
+use plume_host::case::GivenCase;
+use plume_host::policy::Tables;
 use plume_runtime::belief::Belief;
+use plume_runtime::case::{NamedCase, Preset};
 use plume_runtime::file::{PolicyFile, WeightType};
 use plume_runtime::grid::Symmetry;
 use plume_runtime::policy::ValueNetwork;
 use plume_runtime::prior::initial_belief;
-use plume_trainer::cases::{TINY_CASE, case_by_name};
 use plume_trainer::dqn::lookahead::{Lookahead, Scratch, State};
 use plume_trainer::dqn::mlp::{Activations, Inputs};
 use plume_trainer::dqn::train::{Clock, Hyperparameters, Trainer};
 use plume_trainer::io::policy_file::write_network;
-use plume_trainer::policies::Tables;
 
 /// Small and fast: a 32-32 network, half the paper's data per iteration.
 fn hyperparameters() -> Hyperparameters {
-    let case = case_by_name(TINY_CASE).unwrap();
-    let mut h = Hyperparameters::paper(TINY_CASE, &case);
+    let mut h = Hyperparameters::paper(&GivenCase::named(NamedCase::Isotropic7x7));
     h.hidden = vec![32, 32];
     h.transitions = 96;
     h.gd_steps = 6;
@@ -51,11 +51,15 @@ fn trajectory(t: &Trainer) -> (Vec<f32>, Vec<(u64, u64, u64)>) {
 
 #[test]
 fn loss_falls_and_resume_is_bit_exact_whatever_the_threads() {
-    let case = case_by_name(TINY_CASE).unwrap();
+    let case = NamedCase::Isotropic7x7.case();
     let tables = Tables::<f64>::new(&case).unwrap();
-    let look = Lookahead::new(case, tables.likelihood().unwrap());
+    let look = Lookahead::new(case, tables.likelihood());
 
-    let mut straight = Trainer::new(TINY_CASE, &case, hyperparameters()).unwrap();
+    let mut straight = Trainer::new(
+        &GivenCase::named(NamedCase::Isotropic7x7),
+        hyperparameters(),
+    )
+    .unwrap();
     pool(2).install(|| run(&mut straight, &look, 120));
     let losses: Vec<f64> = straight.records().iter().map(|r| r.loss).collect();
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
@@ -66,7 +70,11 @@ fn loss_falls_and_resume_is_bit_exact_whatever_the_threads() {
     );
 
     // 70 iterations, a checkpoint through bytes, 50 more on one thread.
-    let mut resumed = Trainer::new(TINY_CASE, &case, hyperparameters()).unwrap();
+    let mut resumed = Trainer::new(
+        &GivenCase::named(NamedCase::Isotropic7x7),
+        hyperparameters(),
+    )
+    .unwrap();
     pool(2).install(|| run(&mut resumed, &look, 70));
     let bytes = resumed.to_bytes().unwrap();
     let mut resumed = Trainer::from_bytes(&bytes, &case).unwrap();
@@ -77,8 +85,12 @@ fn loss_falls_and_resume_is_bit_exact_whatever_the_threads() {
 
 #[test]
 fn corrupt_checkpoints_are_refused() {
-    let case = case_by_name(TINY_CASE).unwrap();
-    let trainer = Trainer::new(TINY_CASE, &case, hyperparameters()).unwrap();
+    let case = NamedCase::Isotropic7x7.case();
+    let trainer = Trainer::new(
+        &GivenCase::named(NamedCase::Isotropic7x7),
+        hyperparameters(),
+    )
+    .unwrap();
     let bytes = trainer.to_bytes().unwrap();
     let truncated = Trainer::from_bytes(&bytes[..bytes.len() / 2], &case).unwrap_err();
     assert!(
@@ -87,7 +99,7 @@ fn corrupt_checkpoints_are_refused() {
     );
     let foreign = Trainer::from_bytes(b"not a checkpoint", &case).unwrap_err();
     assert!(format!("{foreign:#}").contains("not a plume DQN checkpoint"));
-    let other = case_by_name("isotropic-small").unwrap();
+    let other = NamedCase::Paper(Preset::IsotropicSmall).case();
     let wrong_case = Trainer::from_bytes(&bytes, &other).unwrap_err();
     assert!(
         format!("{wrong_case:#}").contains("different case"),
@@ -98,11 +110,15 @@ fn corrupt_checkpoints_are_refused() {
 
 #[test]
 fn exported_network_decides_as_trained() {
-    let case = case_by_name(TINY_CASE).unwrap();
+    let case = NamedCase::Isotropic7x7.case();
     let tables = Tables::<f64>::new(&case).unwrap();
-    let lik = tables.likelihood().unwrap();
+    let lik = tables.likelihood();
     let look = Lookahead::new(case, lik);
-    let mut trainer = Trainer::new(TINY_CASE, &case, hyperparameters()).unwrap();
+    let mut trainer = Trainer::new(
+        &GivenCase::named(NamedCase::Isotropic7x7),
+        hyperparameters(),
+    )
+    .unwrap();
     pool(2).install(|| run(&mut trainer, &look, 30));
     let net = trainer.net();
 
@@ -161,7 +177,7 @@ fn committed_checkpoint_loads() {
         env!("CARGO_MANIFEST_DIR"),
         "/../fixtures/checkpoints/dqn-windy-detections-16x2/checkpoint.bin"
     );
-    let case = case_by_name("windy-detections").unwrap();
+    let case = NamedCase::Paper(Preset::WindyDetections).case();
     let bytes = std::fs::read(path).unwrap();
     let trainer = Trainer::from_bytes(&bytes, &case).unwrap();
     assert_eq!(trainer.case_name(), "windy-detections");

@@ -1,17 +1,18 @@
 //! Perseus and pruning on the 7x7 test case: backups, stages, the solve, pruned files.
 
+use plume_host::case::GivenCase;
+use plume_host::policy::{LoadedFile, PolicySpec};
+use plume_runtime::case::NamedCase;
 use plume_runtime::file::PolicyFile;
-use plume_trainer::cases::{TINY_CASE, case_by_name};
 use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::pbvi::beliefs::{self, BeliefSet, Collection};
 use plume_trainer::pbvi::perseus::{ValueFunction, backup_all, backup_vector, stage};
 use plume_trainer::pbvi::prune::greedy_coverage;
 use plume_trainer::pbvi::solve::{PerseusConfig, StopReason, solve};
 use plume_trainer::pbvi::{AlphaSet, RelativeModel};
-use plume_trainer::policies::{LoadedFile, PolicySpec};
 
 fn tiny_beliefs(count: usize, seed: u64) -> (RelativeModel, BeliefSet) {
-    let case = case_by_name(TINY_CASE).unwrap();
+    let case = NamedCase::Isotropic7x7.case();
     let model = RelativeModel::new(&case, 0.95, 0.5).unwrap();
     let set = beliefs::collect(
         &case,
@@ -29,12 +30,11 @@ fn tiny_beliefs(count: usize, seed: u64) -> (RelativeModel, BeliefSet) {
 }
 
 fn evaluate(set: &AlphaSet, episodes: u64) -> (f64, f64) {
-    let case = case_by_name(TINY_CASE).unwrap();
+    let case = NamedCase::Isotropic7x7.case();
     let bytes = set.to_file(&case, false).unwrap();
     let loaded = LoadedFile::new(&bytes, "test".into(), &case).unwrap();
     let report = eval::evaluate(&EvalConfig {
-        case_name: TINY_CASE.into(),
-        case,
+        case: GivenCase::named(NamedCase::Isotropic7x7),
         policy: PolicySpec::File(&loaded),
         compare: None,
         episodes,
@@ -103,10 +103,8 @@ fn stages_never_lower_a_belief_value_and_the_bellman_error_falls() {
 
 #[test]
 fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
-    let case = case_by_name(TINY_CASE).unwrap();
     let config = PerseusConfig {
-        case_name: TINY_CASE.into(),
-        case,
+        case: GivenCase::named(NamedCase::Isotropic7x7),
         gamma: 0.95,
         shaping: 0.5,
         collection: Collection {
@@ -146,8 +144,7 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
     // standard error near 0.08.
     let (mean_t, p_fail) = evaluate(&set, 3000);
     let infotaxis = eval::evaluate(&EvalConfig {
-        case_name: TINY_CASE.into(),
-        case,
+        case: GivenCase::named(NamedCase::Isotropic7x7),
         policy: PolicySpec::from_name("infotaxis").unwrap(),
         compare: None,
         episodes: 3000,
@@ -219,7 +216,7 @@ fn pruning_keeps_every_belief_best_value_when_the_budget_allows() {
     // A tight budget loses value, but the pruned file still loads and searches.
     let small = full.select(&greedy_coverage(full, &beliefs, 5).chosen);
     assert_eq!(small.len(), 5);
-    let case = case_by_name(TINY_CASE).unwrap();
+    let case = NamedCase::Isotropic7x7.case();
     let bytes = small.to_file(&case, true).unwrap();
     let file = PolicyFile::parse(&bytes).unwrap();
     let (read, lookahead) = AlphaSet::from_file(&file).unwrap();

@@ -19,11 +19,13 @@
 //! ```
 
 mod alpha;
+mod any;
 mod infotaxis;
 mod simple;
 mod value_net;
 
 pub use alpha::{ALPHA_TIE_TOLERANCE, AlphaVectors};
+pub use any::AnyPolicy;
 pub use infotaxis::{Infotaxis, SpaceAwareInfotaxis};
 pub use simple::{Greedy, MeanDistance, MostLikelyState, RandomWalk};
 pub use value_net::{VALUE_TIE_TOLERANCE, ValueNetwork};

@@ -49,8 +49,8 @@ use super::train::{Trainer, part_gradient, sample_indices};
 use crate::eval::episode::{self, Buffers, End, Mode, NEAR_CERTAIN, Setup};
 use crate::eval::selection::{Evaluation, FileEvaluator};
 use crate::io::policy_file::default_symmetry;
-use crate::policies::{LoadedFile, PolicySpec, Tables};
-use crate::rng::{SimRng, Stream, derived_seed, stream, uniform};
+use plume_host::policy::{LoadedFile, PolicySpec, Tables};
+use plume_host::rng::{SimRng, Stream, derived_seed, stream, uniform};
 
 /// Parts each minibatch is split into (one per core of the machines this is made for).
 const PARTS: usize = 2;
@@ -150,7 +150,7 @@ pub fn collect(
     let seed = collection_seed(collection.seed, round);
     let setup = Setup {
         case,
-        lik: tables.likelihood()?,
+        lik: tables.likelihood(),
         initial_hits: &initial_hits,
         policy,
         compare: None,
@@ -241,7 +241,7 @@ pub fn rollouts(
     round: u64,
 ) -> Result<Samples> {
     let tables = Tables::<f64>::new(case)?;
-    let lik = tables.likelihood()?;
+    let lik = tables.likelihood();
     let initial_hits = InitialHits::of(case);
     let setup = Setup {
         case,
@@ -541,7 +541,7 @@ pub fn iterate(
         bail!("at least one hidden layer, all of positive width");
     }
     let tables = Tables::<f64>::new(case)?;
-    let look = Lookahead::new(*case, tables.likelihood()?);
+    let look = Lookahead::new(*case, tables.likelihood());
     let group = default_symmetry(case);
     let mut widths = vec![look.input_len()];
     widths.extend(&plan.hidden);

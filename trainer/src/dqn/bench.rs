@@ -10,7 +10,7 @@
 use std::time::Instant;
 
 use anyhow::Result;
-use plume_runtime::case::Case;
+use plume_host::case::GivenCase;
 
 use super::lookahead::Lookahead;
 use super::mlp::parameter_count;
@@ -64,16 +64,15 @@ fn iteration_flops(
 /// Times `iterations` iterations of a network of `hidden` on `case` (paper hyperparameters
 /// otherwise).
 pub fn measure(
-    case_name: &str,
-    case: &Case,
+    case: &GivenCase,
     look: &Lookahead<'_>,
     hidden: &[usize],
     iterations: u64,
 ) -> Result<TrainSpeed> {
-    let mut h = Hyperparameters::paper(case_name, case);
+    let mut h = Hyperparameters::paper(case);
     h.hidden = hidden.to_vec();
     h.epsilon_init = h.epsilon_floor;
-    let mut trainer = Trainer::new(case_name, case, h.clone())?;
+    let mut trainer = Trainer::new(case, h.clone())?;
     let clock = Clock::start();
     for _ in 0..2 {
         trainer.iterate(look, &clock)?;
@@ -86,7 +85,7 @@ pub fn measure(
         learning_s += r.learning_s;
     }
     let total = start.elapsed().as_secs_f64();
-    let mut widths = vec![case.grid().offsets()];
+    let mut widths = vec![case.case().grid().offsets()];
     widths.extend_from_slice(hidden);
     widths.push(1);
     let parameters = parameter_count(&widths);

@@ -208,15 +208,15 @@ pub fn best_move(q: &[f64; 4]) -> usize {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cases::{TINY_CASE, case_by_name};
-    use crate::policies::Tables;
+    use plume_host::policy::Tables;
+    use plume_runtime::case::NamedCase;
     use plume_runtime::prior::initial_belief;
 
     #[test]
     fn successor_probabilities_and_inputs_are_the_runtimes() {
-        let case = case_by_name(TINY_CASE).unwrap();
+        let case = NamedCase::Isotropic7x7.case();
         let tables = Tables::<f64>::new(&case).unwrap();
-        let lik = tables.likelihood().unwrap();
+        let lik = tables.likelihood();
         let look = Lookahead::new(case, lik);
         let mut storage = vec![0.0; case.grid().cells()];
         let b0 = initial_belief(&case, &lik, 1, &mut storage).unwrap();
@@ -262,7 +262,7 @@ mod tests {
 
     #[test]
     fn transforms_are_symmetries_of_the_grid() {
-        let case = case_by_name(TINY_CASE).unwrap();
+        let case = NamedCase::Isotropic7x7.case();
         let grid = case.grid();
         let probs: Vec<f64> = (0..grid.cells()).map(|i| i as f64).collect();
         let state = State {

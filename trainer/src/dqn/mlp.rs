@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::io::policy_file::{Dense, Network};
 use crate::linalg::{MatRef, matmul};
-use crate::rng::uniform;
+use plume_host::rng::uniform;
 use plume_runtime::grid::Symmetry;
 
 /// A batch of network inputs, row `r` zero outside the `width` consecutive input positions
@@ -433,7 +433,7 @@ impl Adam {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rng::{Stream, stream};
+    use plume_host::rng::{Stream, stream};
 
     fn tiny() -> Mlp {
         let mut net = Mlp::glorot(&[5, 4, 3, 1], &mut stream(7, 0, Stream::Training)).unwrap();

@@ -28,6 +28,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail, ensure};
 use indicatif::{ProgressBar, ProgressStyle};
+use plume_host::case::GivenCase;
 use plume_runtime::case::{Case, Preset};
 use plume_runtime::grid::{Action, Symmetry};
 use plume_runtime::prior::{InitialHits, initial_belief};
@@ -39,7 +40,7 @@ use super::lookahead::{Lookahead, Scratch, State, best_move};
 use super::mlp::{Activations, Adam, Inputs, Mlp, parameter_count};
 use crate::eval::selection::{Evaluation, FileEvaluator};
 use crate::io::policy_file::{default_symmetry, write_network};
-use crate::rng::{Stream, pick, stream, uniform};
+use plume_host::rng::{Stream, pick, stream, uniform};
 use plume_runtime::belief::Belief;
 use plume_runtime::file::{CaseSpec, WeightType};
 
@@ -82,12 +83,12 @@ pub struct Hyperparameters {
 }
 
 impl Hyperparameters {
-    /// The paper's values for case `case_name` (MODEL.md; Table 3 of the paper): 3 hidden
+    /// The paper's values for `case` (MODEL.md; Table 3 of the paper): 3 hidden
     /// layers of 512 on `isotropic-small`, 1024 on the others; `ε` decay 10,000, 20,000 or
     /// 40,000 iterations; learning rate 5e-4 on windy cases; memory 2,000 on `windy-rare`.
     /// Custom cases get `isotropic-small`'s values.
-    pub fn paper(case_name: &str, case: &Case) -> Self {
-        let (width, decay, learning_rate, memory) = match Preset::from_name(case_name) {
+    pub fn paper(case: &GivenCase) -> Self {
+        let (width, decay, learning_rate, memory) = match case.preset() {
             Some(Preset::IsotropicSmall) | None => (512, 10_000.0, 1e-3, 1000),
             Some(Preset::IsotropicLarge) => (1024, 20_000.0, 1e-3, 1000),
             Some(Preset::WindyDetections) => (1024, 20_000.0, 5e-4, 1000),
@@ -104,7 +105,7 @@ impl Hyperparameters {
             epsilon_init: 1.0,
             epsilon_floor: 0.1,
             epsilon_decay: decay,
-            symmetry: default_symmetry(case),
+            symmetry: default_symmetry(case.case()),
             seed: 0,
         }
     }
@@ -222,8 +223,9 @@ pub struct Trainer {
 
 impl Trainer {
     /// A new run: Glorot-initialised network (target equal to it), empty memory.
-    pub fn new(case_name: &str, case: &Case, hyper: Hyperparameters) -> Result<Self> {
+    pub fn new(given: &GivenCase, hyper: Hyperparameters) -> Result<Self> {
         hyper.validate()?;
+        let case = given.case();
         if hyper.symmetry == Symmetry::D4 && case.grid().nx() != case.grid().ny() {
             bail!("the square's symmetries do not map a non-square grid onto itself");
         }
@@ -232,7 +234,7 @@ impl Trainer {
         widths.push(1);
         let net = Mlp::glorot(&widths, &mut stream(hyper.seed, 0, Stream::Training))?;
         Ok(Trainer {
-            case_name: case_name.to_string(),
+            case_name: given.name().to_owned(),
             case: CaseSpec::of(case),
             evaluated_on: None,
             iteration: 0,
@@ -258,13 +260,8 @@ impl Trainer {
 
     /// A new run that starts from `net` (for instance a network fitted to a heuristic's
     /// searches by `train api`) instead of a random one; `hyper.hidden` must be its widths.
-    pub fn starting_from(
-        case_name: &str,
-        case: &Case,
-        hyper: Hyperparameters,
-        net: Mlp,
-    ) -> Result<Self> {
-        let mut trainer = Self::new(case_name, case, hyper)?;
+    pub fn starting_from(case: &GivenCase, hyper: Hyperparameters, net: Mlp) -> Result<Self> {
+        let mut trainer = Self::new(case, hyper)?;
         ensure!(
             net.widths() == trainer.net.widths(),
             "the initial network's widths {:?} are not those of the run {:?}",
@@ -409,7 +406,7 @@ impl Trainer {
             );
         }
         self.evaluated_on = Some(on);
-        let bytes = Self::policy_file(&self.net, &evaluator.case, WeightType::F32)?;
+        let bytes = Self::policy_file(&self.net, evaluator.case.case(), WeightType::F32)?;
         let e = evaluator.evaluate(&bytes, &format!("dqn iteration {}", self.iteration))?;
         if let Some(last) = self.records.last_mut() {
             last.evaluation = Some(e);
@@ -516,11 +513,10 @@ impl Trainer {
     /// Writes the checkpoint to `dir/checkpoint.bin`, atomically.
     pub fn save(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let path = dir.join(CHECKPOINT_FILE);
-        let tmp = dir.join(format!("{CHECKPOINT_FILE}.tmp"));
-        std::fs::write(&tmp, self.to_bytes()?)
-            .with_context(|| format!("writing {}", tmp.display()))?;
-        std::fs::rename(&tmp, &path).with_context(|| format!("writing {}", path.display()))
+        Ok(plume_host::fs::write_atomic(
+            &dir.join(CHECKPOINT_FILE),
+            &self.to_bytes()?,
+        )?)
     }
 
     /// The run saved in `dir`, checked against `case`.

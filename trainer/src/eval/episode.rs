@@ -18,8 +18,9 @@ use plume_runtime::grid::Cell;
 use plume_runtime::model::Likelihood;
 use plume_runtime::prior::{InitialHits, initial_belief};
 
-use crate::policies::PolicySpec;
-use crate::rng::{Stream, pick, stream, uniform};
+use plume_host::policy::PolicySpec;
+use plume_host::rng::{Stream, pick, stream, uniform};
+use plume_runtime::policy::Policy;
 
 /// The episode ends with success once the probability of not having found the source is
 /// below this.

@@ -12,6 +12,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
+use plume_host::case::GivenCase;
 use plume_runtime::Real;
 use plume_runtime::case::Case;
 use plume_runtime::prior::InitialHits;
@@ -22,7 +23,7 @@ use episode::{Buffers, Setup};
 pub use episode::{Mode, Trajectory};
 use stats::{Accumulator, Summary};
 
-use crate::policies::{PolicySpec, Tables};
+use plume_host::policy::{PolicySpec, Tables};
 
 /// Floating-point type the runtime computes in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -36,10 +37,8 @@ pub enum Precision {
 /// What to evaluate.
 #[derive(Clone, Debug)]
 pub struct EvalConfig<'f> {
-    /// Name of the case, for the report.
-    pub case_name: String,
-    /// The case.
-    pub case: Case,
+    /// The case, and its name for the report.
+    pub case: GivenCase,
     /// The policy.
     pub policy: PolicySpec<'f>,
     /// A second policy asked on the same beliefs, to report how often it agrees (every
@@ -81,7 +80,7 @@ impl EvalReport<'_> {
     pub fn to_json(&self) -> serde_json::Value {
         let s = &self.summary;
         let mut report = json!({
-            "case": self.config.case_name,
+            "case": self.config.case.name(),
             "policy": self.config.policy.name(),
             "episodes": s.episodes,
             "seed": self.config.seed,
@@ -111,7 +110,7 @@ impl EvalReport<'_> {
         let c = &self.config;
         let opt = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.2}"));
         let rows = [
-            ("case", c.case_name.clone()),
+            ("case", c.case.name().to_owned()),
             ("policy", c.policy.name().to_string()),
             (
                 "mode / precision",
@@ -173,25 +172,25 @@ pub fn evaluate<'f>(config: &EvalConfig<'f>) -> Result<EvalReport<'f>> {
 }
 
 fn run_all<T: Real>(config: &EvalConfig<'_>) -> Result<Summary> {
-    let tables = Tables::<T>::new(&config.case)?;
+    let tables = Tables::<T>::new(config.case.case())?;
     // An episode that cannot build its policy counts as a failure; say why before the run
     // rather than report a policy that never moved.
     for policy in std::iter::once(&config.policy).chain(&config.compare) {
-        let mut scratch = vec![T::ZERO; policy.scratch_len(&config.case)];
+        let mut scratch = vec![T::ZERO; policy.scratch_len(config.case.case())];
         let mut scratch_f32 = vec![0.0f32; policy.scratch_f32_len()];
         policy
             .instantiate(
-                tables.likelihood()?,
+                tables.likelihood(),
                 &mut scratch,
                 &mut scratch_f32,
-                crate::rng::stream(config.seed, 0, crate::rng::Stream::Policy),
+                plume_host::rng::stream(config.seed, 0, plume_host::rng::Stream::Policy),
             )
             .map(drop)?;
     }
-    let initial_hits = InitialHits::of(&config.case);
+    let initial_hits = InitialHits::of(config.case.case());
     let setup = Setup {
-        case: &config.case,
-        lik: tables.likelihood()?,
+        case: config.case.case(),
+        lik: tables.likelihood(),
         initial_hits: &initial_hits,
         policy: config.policy,
         compare: config.compare,
@@ -217,7 +216,7 @@ fn run_all<T: Real>(config: &EvalConfig<'_>) -> Result<Summary> {
         let outcomes: Vec<_> = (next..end)
             .into_par_iter()
             .map_init(
-                || Buffers::<T>::new(&config.case, &config.policy, config.compare.as_ref()),
+                || Buffers::<T>::new(config.case.case(), &config.policy, config.compare.as_ref()),
                 |buffers, i| episode::run(&setup, i, config.mode, buffers),
             )
             .collect();
@@ -241,7 +240,7 @@ pub fn record_trajectory<T: Real>(
     let initial_hits = InitialHits::of(case);
     let setup = Setup {
         case,
-        lik: tables.likelihood()?,
+        lik: tables.likelihood(),
         initial_hits: &initial_hits,
         policy,
         compare: None,

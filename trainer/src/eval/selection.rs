@@ -6,11 +6,11 @@
 //! selected is exactly what a robot would run.
 
 use anyhow::Result;
-use plume_runtime::case::Case;
+use plume_host::case::GivenCase;
 use serde::{Deserialize, Serialize};
 
 use super::{EvalConfig, Mode, Precision, evaluate};
-use crate::policies::{LoadedFile, PolicySpec};
+use plume_host::policy::{LoadedFile, PolicySpec};
 
 /// A policy whose failure probability is at most this is judged on its Mean T alone.
 pub const ACCEPTABLE_P_FAIL: f64 = 1e-3;
@@ -46,10 +46,8 @@ impl Evaluation {
 /// cost far less per episode.
 #[derive(Clone, Debug)]
 pub struct FileEvaluator {
-    /// Name of the case, for reports.
-    pub case_name: String,
-    /// The case.
-    pub case: Case,
+    /// The case, and its name for reports.
+    pub case: GivenCase,
     /// Episodes per evaluation.
     pub episodes: u64,
     /// Seed of every evaluation.
@@ -68,18 +66,17 @@ pub struct FileEvaluator {
 impl FileEvaluator {
     /// Evaluates the policy file `bytes` (called `name` in errors), as the runtime loads it.
     pub fn evaluate(&self, bytes: &[u8], name: &str) -> Result<Evaluation> {
-        let loaded = LoadedFile::new(bytes, name.to_string(), &self.case)?;
+        let loaded = LoadedFile::new(bytes, name.to_string(), self.case.case())?;
         self.evaluate_policy(PolicySpec::File(&loaded))
     }
 
     /// Evaluates `policy` (a heuristic, or a file already loaded) on the same searches.
     pub fn evaluate_policy(&self, policy: PolicySpec<'_>) -> Result<Evaluation> {
         let case = match self.t_max {
-            Some(t_max) => self.case.with_t_max(t_max.min(self.case.t_max()))?,
-            None => self.case,
+            Some(t_max) => self.case.with_t_max(t_max.min(self.case.case().t_max()))?,
+            None => self.case.clone(),
         };
         let report = evaluate(&EvalConfig {
-            case_name: self.case_name.clone(),
             case,
             policy,
             compare: None,

@@ -29,8 +29,9 @@ use plume_runtime::case::Case;
 use plume_runtime::grid::{Cell, Grid};
 
 use crate::eval::episode::{Mode, StuckDetector, found_almost_surely};
-use crate::policies::{PolicySpec, Tables};
-use crate::rng::{Stream, pick, stream, uniform};
+use plume_host::policy::{PolicySpec, Tables};
+use plume_host::rng::{Stream, pick, stream, uniform};
+use plume_runtime::policy::Policy;
 
 /// Beliefs over the relative states, one row of `(2nx-1)(2ny-1)` `f32` each.
 #[derive(Clone, Debug, PartialEq)]
@@ -175,7 +176,7 @@ fn episode(
 ) -> Result<Vec<f32>> {
     let grid = case.grid();
     let states = grid.offsets();
-    let lik = tables.likelihood()?;
+    let lik = tables.likelihood();
     let mut env = stream(collection.seed, index, Stream::Environment);
     let mut exploration = stream(collection.seed, index, Stream::Exploration);
     let mut storage = vec![0.0f64; grid.cells()];

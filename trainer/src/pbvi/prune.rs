@@ -35,8 +35,8 @@ use super::model::RelativeModel;
 use super::perseus::{ValueFunction, stage};
 use super::solve::{Evaluation, Evaluator};
 use crate::eval::episode::Mode;
-use crate::policies::{LoadedFile, PolicySpec};
-use crate::rng::derived_seed;
+use plume_host::policy::{LoadedFile, PolicySpec};
+use plume_host::rng::derived_seed;
 
 /// What pruning did.
 #[derive(Clone, Debug, PartialEq)]

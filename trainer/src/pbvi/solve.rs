@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
-use plume_runtime::case::Case;
+use plume_host::case::GivenCase;
 
 use super::alpha_set::AlphaSet;
 use super::beliefs::{BeliefSet, Collection, collect};
@@ -28,10 +28,8 @@ use crate::plot::{Series, learning_curve};
 /// What to solve and how.
 #[derive(Clone, Debug)]
 pub struct PerseusConfig<'f> {
-    /// Name of the case, for reports.
-    pub case_name: String,
-    /// The case.
-    pub case: Case,
+    /// The case, and its name for reports.
+    pub case: GivenCase,
     /// Discount, in (0, 1).
     pub gamma: f64,
     /// Shaping constant `c` of `φ = -c |u|₁`.
@@ -67,7 +65,7 @@ pub struct PerseusConfig<'f> {
 impl PerseusConfig<'_> {
     /// Refuses parameters a solve cannot run with, before anything is computed or written.
     pub fn validate(&self) -> Result<()> {
-        RelativeModel::new(&self.case, self.gamma, self.shaping)?;
+        RelativeModel::new(self.case.case(), self.gamma, self.shaping)?;
         anyhow::ensure!(self.stages >= 1, "at least one stage");
         anyhow::ensure!(
             (0.0..=1.0).contains(&self.collection.epsilon),
@@ -141,7 +139,7 @@ impl Evaluator {
     /// Evaluates the policy of `set` (values of the unshaped problem), loaded by the runtime
     /// from its policy file.
     pub fn evaluate(&self, set: &AlphaSet, name: &str) -> Result<Evaluation> {
-        let bytes = set.to_file(&self.searches.case, self.lookahead)?;
+        let bytes = set.to_file(self.searches.case.case(), self.lookahead)?;
         self.searches.evaluate(&bytes, name)
     }
 }
@@ -151,8 +149,7 @@ impl PerseusConfig<'_> {
     pub fn evaluator(&self) -> Evaluator {
         Evaluator {
             searches: FileEvaluator {
-                case_name: self.case_name.clone(),
-                case: self.case,
+                case: self.case.clone(),
                 episodes: self.eval_episodes,
                 seed: self.eval_seed,
                 mode: self.eval_mode,
@@ -180,7 +177,7 @@ fn solve_in_pool(
 ) -> Result<PerseusRun> {
     let start = Instant::now();
     config.validate()?;
-    let model = RelativeModel::new(&config.case, config.gamma, config.shaping)?;
+    let model = RelativeModel::new(config.case.case(), config.gamma, config.shaping)?;
     let bar = if config.progress {
         ProgressBar::new_spinner()
     } else {
@@ -191,7 +188,7 @@ fn solve_in_pool(
         config.collection.beliefs,
         config.collection.policy.name()
     ));
-    let beliefs: BeliefSet = collect(&config.case, &config.collection)?;
+    let beliefs: BeliefSet = collect(config.case.case(), &config.collection)?;
     let collection_s = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let bar = if config.progress {
@@ -326,7 +323,10 @@ pub fn plot_run(path: &Path, config: &PerseusConfig<'_>, run: &PerseusRun) -> Re
         .collect();
     let title = format!(
         "Perseus on {}: {} beliefs, gamma {}, shaping {}",
-        config.case_name, run.beliefs, config.gamma, config.shaping
+        config.case.name(),
+        run.beliefs,
+        config.gamma,
+        config.shaping
     );
     let label = format!(
         "Mean T, {} {} episodes (seed {}){}",

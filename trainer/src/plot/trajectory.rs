@@ -14,7 +14,7 @@ use plume_runtime::grid::Cell;
 
 use super::{TickedAxis, ensure_font, fit_text, font, nice_step, oranges};
 use crate::eval::Trajectory;
-use crate::policies::Tables;
+use plume_host::policy::Tables;
 
 const MARGIN: u32 = 14;
 const TITLE_H: u32 = 44;
@@ -125,7 +125,7 @@ struct Shading {
 impl Shading {
     fn new(case: &Case, source: Cell) -> Result<Shading> {
         let tables = Tables::<f64>::new(case)?;
-        let lik = tables.likelihood()?;
+        let lik = tables.likelihood();
         let grid = case.grid();
         let mut p_hit = Vec::with_capacity(grid.cells());
         let mut p_max: f64 = 0.0;

@@ -1,0 +1,166 @@
+//! Atomic file writes: every file plume writes (policies, checkpoints, reports, saved states)
+//! goes through [`write_atomic`], so a crash or a full disk leaves the old file or the new,
+//! never half of one.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Why a file could not be written; the file at the path is as it was.
+#[derive(Debug, thiserror::Error)]
+#[error("writing {}", path.display())]
+pub struct WriteError {
+    /// The file that was to be written.
+    pub path: PathBuf,
+    /// What failed.
+    #[source]
+    pub source: std::io::Error,
+}
+
+/// Writes `bytes` to `path`: into a temporary file beside it, synced to disk, then renamed
+/// over it, and the directory synced. On error the temporary file is removed and `path` is
+/// untouched.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
+    let mut file = AtomicFile::create(path)?;
+    file.write_all(bytes).map_err(|e| file.error(e))?;
+    file.commit()
+}
+
+/// A file written in pieces (a large export) that appears at its path, whole, only on
+/// [`Self::commit`]; dropped without it, it leaves nothing behind and the old file as it was.
+#[derive(Debug)]
+pub struct AtomicFile {
+    path: PathBuf,
+    tmp: PathBuf,
+    file: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl AtomicFile {
+    /// Starts writing `path` (into `path` with `.tmp` appended to its name).
+    pub fn create(path: &Path) -> Result<AtomicFile, WriteError> {
+        let mut tmp_name = path.file_name().unwrap_or_default().to_owned();
+        tmp_name.push(".tmp");
+        let tmp = path.with_file_name(tmp_name);
+        let file = std::fs::File::create(&tmp).map_err(|source| WriteError {
+            path: path.to_owned(),
+            source,
+        })?;
+        Ok(AtomicFile {
+            path: path.to_owned(),
+            tmp,
+            file: Some(std::io::BufWriter::new(file)),
+        })
+    }
+
+    /// The error of a failed write to this file.
+    pub fn error(&self, source: std::io::Error) -> WriteError {
+        WriteError {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    /// Syncs the file, renames it over the path and syncs the directory.
+    pub fn commit(mut self) -> Result<(), WriteError> {
+        let Some(file) = self.file.take() else {
+            return Ok(());
+        };
+        let done = file
+            .into_inner()
+            .map_err(std::io::IntoInnerError::into_error)
+            .and_then(|f| f.sync_all())
+            .and_then(|()| std::fs::rename(&self.tmp, &self.path));
+        if let Err(e) = done {
+            // A full disk leaves a partial temporary file: remove it, keep the old file.
+            let _ = std::fs::remove_file(&self.tmp);
+            return Err(self.error(e));
+        }
+        let dir = self
+            .path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        if let Ok(d) = std::fs::File::open(dir) {
+            // Not every platform can sync a directory; the rename is what matters.
+            let _ = d.sync_all();
+        }
+        Ok(())
+    }
+}
+
+impl std::io::Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match self.file.as_mut() {
+            Some(f) => f.write(buf),
+            None => Err(std::io::ErrorKind::BrokenPipe.into()),
+        }
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.as_mut().map_or(Ok(()), std::io::Write::flush)
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.file.take().is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn replaces_the_file_and_leaves_no_temporary() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("state.bin");
+        write_atomic(&path, b"first").unwrap();
+        write_atomic(&path, b"second").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"second");
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, ["state.bin"]);
+        // The temporary name extends the whole file name, so even a file called `*.tmp` is
+        // replaced atomically rather than written in place.
+        let tmp_named = dir.path().join("b.tmp");
+        write_atomic(&tmp_named, b"one").unwrap();
+        write_atomic(&tmp_named, b"two").unwrap();
+        assert_eq!(std::fs::read(&tmp_named).unwrap(), b"two");
+        assert!(!dir.path().join("b.tmp.tmp").exists());
+    }
+
+    #[test]
+    fn a_failed_write_keeps_the_old_file_and_says_which() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("missing").join("out.json");
+        let e = write_atomic(&path, b"x").unwrap_err();
+        assert!(e.to_string().contains("out.json"), "{e}");
+        // A directory in the way of the rename: the temporary is cleaned up.
+        let blocked = dir.path().join("blocked");
+        std::fs::create_dir(&blocked).unwrap();
+        std::fs::write(blocked.join("inside"), b"kept").unwrap();
+        assert!(write_atomic(&blocked, b"x").is_err());
+        assert!(!dir.path().join("blocked.tmp").exists());
+        assert_eq!(std::fs::read(blocked.join("inside")).unwrap(), b"kept");
+    }
+
+    #[test]
+    fn a_file_dropped_before_its_commit_leaves_the_old_one() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("model.pomdp");
+        write_atomic(&path, b"old").unwrap();
+        let mut file = AtomicFile::create(&path).unwrap();
+        file.write_all(b"half of a new").unwrap();
+        drop(file);
+        assert_eq!(std::fs::read(&path).unwrap(), b"old");
+        assert!(!dir.path().join("model.pomdp.tmp").exists());
+        let mut file = AtomicFile::create(&path).unwrap();
+        file.write_all(b"new").unwrap();
+        file.commit().unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+    }
+}
