@@ -4,6 +4,8 @@
 //! - [`logic`]: the search as a pure state machine, messages in and commands out, shared by the
 //!   live node and replays (no DDS, no clock of its own);
 //! - [`hits`]: readings to hit counts, and what is rejected;
+//! - [`inputs`]: the one table of input messages (type, topic, role) that decoding,
+//!   recording, subscribing and the state machine read;
 //! - [`geometry`]: the grid in the map frame;
 //! - [`msgs`]: the ROS 2 messages, their CDR encoding and `ros2msg` definitions;
 //! - [`mcap_io`]: recording and reading MCAP sessions; [`replay`]: replaying them;
@@ -16,6 +18,7 @@
 pub mod bench;
 pub mod geometry;
 pub mod hits;
+pub mod inputs;
 pub mod logic;
 pub mod mcap_io;
 pub mod msgs;

@@ -27,12 +27,12 @@ use plume_runtime::grid::{Action, Cell};
 use serde::{Deserialize, Serialize};
 
 use crate::geometry::GridFrame;
-use crate::hits::{
-    Counters, HitConfig, Rejection, Sniff, StampGuard, Window, float_ppm, gas_sensor_ppm,
-};
+use crate::hits::{Counters, HitConfig, Rejection, Sniff, StampGuard, Window};
+/// The state machine's input messages ([`crate::inputs`]).
+pub use crate::inputs::Input;
+use crate::inputs::Role;
 use crate::msgs::{
-    DiagnosticStatus, Float32, GasSensor, Header, KeyValue, MapMetaData, OccupancyGrid, Odometry,
-    Pose, PoseStamped, Time, Twist,
+    DiagnosticStatus, Header, KeyValue, MapMetaData, OccupancyGrid, Pose, PoseStamped, Time, Twist,
 };
 
 /// Where the robot's cell comes from.
@@ -221,19 +221,6 @@ pub const STOP_RESENDS: u32 = 10;
 
 fn seconds_to_ns(s: f64) -> u64 {
     (s * 1e9).round().clamp(0.0, MAX_TIME_NS as f64) as u64
-}
-
-/// An input message.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Input {
-    /// A gas sensor reading.
-    Gas(GasSensor),
-    /// A concentration in ppm.
-    Concentration(Float32),
-    /// The robot's pose.
-    Pose(PoseStamped),
-    /// The robot's odometry (boxed: its covariances make it ten times larger than the rest).
-    Odometry(Box<Odometry>),
 }
 
 /// An output message.
@@ -695,36 +682,26 @@ impl Bridge {
         }
         let now_ns = self.clock(now_ns);
         self.advance_into(now_ns, &mut out);
-        match input {
-            Input::Gas(msg) if self.config.sensor == SensorInput::GasSensor => {
-                let ppm = self
-                    .sensor_guard
-                    .check(&msg.header, &self.config.hits.sensor_frame)
-                    .and_then(|()| gas_sensor_ppm(&msg, &self.config.hits));
-                if ppm.is_ok() {
-                    self.sensor_guard.accept(&msg.header);
-                }
+        if let Some(reading) = input.reading(&self.config.hits) {
+            if input.kind().role() == Role::Sensor(self.config.sensor) {
+                let ppm = match reading.header {
+                    Some(header) => {
+                        let ppm = self
+                            .sensor_guard
+                            .check(header, &self.config.hits.sensor_frame)
+                            .and(reading.ppm);
+                        if ppm.is_ok() {
+                            self.sensor_guard.accept(header);
+                        }
+                        ppm
+                    }
+                    None => reading.ppm,
+                };
                 self.reading(now_ns, ppm, &mut out);
             }
-            Input::Concentration(msg) if self.config.sensor == SensorInput::Float32 => {
-                self.reading(now_ns, float_ppm(msg.data, &self.config.hits), &mut out);
-            }
-            Input::Pose(msg) => self.pose(
-                now_ns,
-                &msg.header,
-                &msg.pose,
-                PositionSource::Pose,
-                &mut out,
-            ),
-            Input::Odometry(msg) => self.pose(
-                now_ns,
-                &msg.header,
-                &msg.pose.pose,
-                PositionSource::Odometry,
-                &mut out,
-            ),
-            // Readings of the sensor not configured: not used.
-            Input::Gas(_) | Input::Concentration(_) => {}
+            // Readings of a sensor not configured: not used.
+        } else if let Some((header, pose, source)) = input.pose() {
+            self.pose(now_ns, header, pose, source, &mut out);
         }
         out
     }

@@ -21,7 +21,8 @@ use mcap::records::{MessageHeader, Metadata, Record};
 use mcap::sans_io::{LinearReadEvent, LinearReader as SansIoReader, LinearReaderOptions};
 use serde::{Deserialize, Serialize};
 
-use crate::logic::{BridgeConfig, Emitted, Input, Output};
+use crate::inputs::{Input, InputKind, InputMessage, MessageVisitor};
+use crate::logic::{BridgeConfig, Emitted, Output};
 use crate::msgs::RosMessage;
 
 /// The ROS topics the bridge uses (a missing field takes its default).
@@ -182,12 +183,23 @@ impl Recorder {
 
     /// Records a bridge input on its topic.
     pub fn record_input(&mut self, topics: &Topics, time_ns: u64, input: &Input) -> Result<()> {
-        match input {
-            Input::Gas(m) => self.record(&topics.gas, time_ns, m),
-            Input::Concentration(m) => self.record(&topics.concentration, time_ns, m),
-            Input::Pose(m) => self.record(&topics.pose, time_ns, m),
-            Input::Odometry(m) => self.record(&topics.odometry, time_ns, m.as_ref()),
+        struct RecordOn<'r> {
+            recorder: &'r mut Recorder,
+            topics: &'r Topics,
+            time_ns: u64,
         }
+        impl MessageVisitor for RecordOn<'_> {
+            type Output = Result<()>;
+            fn visit<M: InputMessage>(self, kind: InputKind, message: &M) -> Result<()> {
+                self.recorder
+                    .record(kind.topic(self.topics), self.time_ns, message)
+            }
+        }
+        input.visit_message(RecordOn {
+            recorder: self,
+            topics,
+            time_ns,
+        })
     }
 
     /// Records a bridge output on its topic, at its logical time.
@@ -343,18 +355,15 @@ fn read_up_to(input: &mut impl Read, buf: &mut [u8]) -> Result<usize> {
 
 /// Whether the bridge reads messages of the schema `name` (an empty name: no schema, kept).
 fn known_schema(name: &str) -> bool {
-    use crate::msgs::*;
-    fn named<M: RosMessage>(name: &str) -> bool {
-        name == M::schema_name() || name == format!("{}/{}", M::PACKAGE, M::NAME)
-    }
+    use crate::inputs::is_schema_of;
+    use crate::msgs::{DiagnosticStatus, OccupancyGrid, PoseStamped, Twist};
+    // The inputs, and the outputs (which a replay compares).
     name.is_empty()
-        || named::<GasSensor>(name)
-        || named::<Float32>(name)
-        || named::<PoseStamped>(name)
-        || named::<Odometry>(name)
-        || named::<Twist>(name)
-        || named::<DiagnosticStatus>(name)
-        || named::<OccupancyGrid>(name)
+        || InputKind::ALL.iter().any(|kind| kind.is_schema(name))
+        || is_schema_of::<Twist>(name)
+        || is_schema_of::<PoseStamped>(name)
+        || is_schema_of::<DiagnosticStatus>(name)
+        || is_schema_of::<OccupancyGrid>(name)
 }
 
 #[derive(Default)]

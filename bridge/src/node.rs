@@ -27,11 +27,11 @@ use rustdds::DomainParticipantBuilder;
 use serde::de::DeserializeOwned;
 use smol::LocalExecutor;
 
-use crate::logic::{Bridge, Emitted, End, Input, Output, PositionSource, SensorInput};
+use crate::inputs::{Input, InputKind, InputMessage, InputVisitor};
+use crate::logic::{Bridge, Emitted, End, Output};
 use crate::mcap_io::{Recorder, SessionInfo, Topics};
 use crate::msgs::{
-    DiagnosticArray, DiagnosticStatus, Float32, GasSensor, Header, OccupancyGrid, Odometry,
-    PoseStamped, RosMessage, Time, Twist,
+    DiagnosticArray, DiagnosticStatus, Header, OccupancyGrid, PoseStamped, RosMessage, Time, Twist,
 };
 
 /// Which interfaces DDS uses.
@@ -274,34 +274,27 @@ pub fn run_live(
     let executor = LocalExecutor::new();
     let (tx, rx) = smol::channel::unbounded();
     // Only what the configuration uses is subscribed.
-    match config.sensor {
-        SensorInput::GasSensor => {
-            let sub = subscribe::<GasSensor>(&mut node, &topics.gas)?;
-            executor
-                .spawn(forward(sub, Input::Gas, tx.clone()))
-                .detach();
-        }
-        SensorInput::Float32 => {
-            let sub = subscribe::<Float32>(&mut node, &topics.concentration)?;
-            executor
-                .spawn(forward(sub, Input::Concentration, tx.clone()))
-                .detach();
+    struct Subscribe<'n, 'e> {
+        node: &'n mut Node,
+        topics: &'n Topics,
+        executor: &'n LocalExecutor<'e>,
+        tx: smol::channel::Sender<Result<Input, String>>,
+    }
+    impl InputVisitor for Subscribe<'_, '_> {
+        type Output = Result<()>;
+        fn visit<M: InputMessage>(self, kind: InputKind, wrap: fn(M) -> Input) -> Result<()> {
+            let sub = subscribe::<M>(self.node, kind.topic(self.topics))?;
+            self.executor.spawn(forward(sub, wrap, self.tx)).detach();
+            Ok(())
         }
     }
-    match config.position {
-        PositionSource::DeadReckoning => {}
-        PositionSource::Pose => {
-            let sub = subscribe::<PoseStamped>(&mut node, &topics.pose)?;
-            executor
-                .spawn(forward(sub, Input::Pose, tx.clone()))
-                .detach();
-        }
-        PositionSource::Odometry => {
-            let sub = subscribe::<Odometry>(&mut node, &topics.odometry)?;
-            executor
-                .spawn(forward(sub, |m| Input::Odometry(Box::new(m)), tx.clone()))
-                .detach();
-        }
+    for kind in InputKind::ALL.iter().filter(|k| k.is_used(&config)) {
+        kind.visit(Subscribe {
+            node: &mut node,
+            topics,
+            executor: &executor,
+            tx: tx.clone(),
+        })?;
     }
     drop(tx);
     // The belief is latched (transient local, depth 1), as rviz's map display expects.

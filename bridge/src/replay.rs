@@ -7,9 +7,10 @@
 
 use anyhow::{Context as _, Result, bail};
 
-use crate::logic::{Bridge, BridgeConfig, End, Input, Output, SavedState, resolve_policy};
+use crate::inputs::InputKind;
+use crate::logic::{Bridge, BridgeConfig, End, Output, SavedState, resolve_policy};
 use crate::mcap_io::{POLICY_ATTACHMENT, RESUME_ATTACHMENT, RecordedMessage, Session, Topics};
-use crate::msgs::{self, RosMessage};
+use crate::msgs;
 
 /// What a replay found.
 #[derive(Clone, Debug)]
@@ -104,12 +105,6 @@ impl std::fmt::Display for Command {
             ),
         }
     }
-}
-
-fn is_type<M: RosMessage>(m: &RecordedMessage) -> bool {
-    m.schema.is_empty()
-        || m.schema == M::schema_name()
-        || m.schema == format!("{}/{}", M::PACKAGE, M::NAME)
 }
 
 /// Replays `session`; `fallback` runs a recording without plume metadata (nothing to compare).
@@ -240,18 +235,13 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
             report.skipped += 1;
             continue;
         }
-        let input = if m.topic == topics.gas && is_type::<msgs::GasSensor>(m) {
-            msgs::decode(&m.payload).map(Input::Gas)
-        } else if m.topic == topics.concentration && is_type::<msgs::Float32>(m) {
-            msgs::decode(&m.payload).map(Input::Concentration)
-        } else if m.topic == topics.pose && is_type::<msgs::PoseStamped>(m) {
-            msgs::decode(&m.payload).map(Input::Pose)
-        } else if m.topic == topics.odometry && is_type::<msgs::Odometry>(m) {
-            msgs::decode(&m.payload).map(|o| Input::Odometry(Box::new(o)))
-        } else {
+        let Some(kind) = InputKind::ALL.iter().copied().find(|k| {
+            m.topic == k.topic(&topics) && (m.schema.is_empty() || k.is_schema(&m.schema))
+        }) else {
             report.skipped += 1;
             continue;
         };
+        let input = kind.decode(&m.payload);
         match input {
             Ok(input) => {
                 let out = bridge.handle(m.log_time, input);
