@@ -24,9 +24,7 @@
 
 use super::{Policy, PolicyError, check_grid, check_scratch};
 use crate::belief::{Belief, PROBABILITY_FLOOR};
-use crate::file::{
-    DenseView, F32Codec, FileError, I8Codec, KernelCodec, NetworkView, PolicyFile, WeightType,
-};
+use crate::file::{DenseView, FileError, NetworkView, PolicyFile, WeightType};
 use crate::grid::{Action, Cell, Symmetry};
 use crate::model::{Likelihood, MAX_HIT_VALUES};
 use crate::real::Real;
@@ -43,6 +41,59 @@ const MAX_SLOTS: usize = 4 * MAX_HIT_VALUES;
 /// its rounding leaves `Q`s about `1e-7` apart relative to their size (measured up to `2e-4`
 /// steps on values of 2000), and such moves must not be told apart by rounding noise.
 pub const VALUE_TIE_TOLERANCE: f64 = 1e-6;
+
+/// Decoding of kernel entries, one implementation per [`WeightType`], so that the decision
+/// kernels are compiled once for each with the conversion inlined (and no branch per weight).
+trait KernelCodec {
+    /// Entries `at..at + N` (not scaled).
+    fn block<const N: usize>(kernel: &[u8], at: usize) -> [f32; N];
+    /// Entries `at..at + out.len()` (not scaled).
+    fn partial(kernel: &[u8], at: usize, out: &mut [f32]);
+}
+
+/// `f32` little-endian kernels.
+struct F32Codec;
+/// `i8` kernels (scaled per output by the caller).
+struct I8Codec;
+
+impl KernelCodec for F32Codec {
+    #[inline(always)]
+    fn block<const N: usize>(kernel: &[u8], at: usize) -> [f32; N] {
+        let bytes = &kernel[4 * at..4 * (at + N)];
+        core::array::from_fn(|j| {
+            f32::from_le_bytes([
+                bytes[4 * j],
+                bytes[4 * j + 1],
+                bytes[4 * j + 2],
+                bytes[4 * j + 3],
+            ])
+        })
+    }
+
+    #[inline(always)]
+    fn partial(kernel: &[u8], at: usize, out: &mut [f32]) {
+        let bytes = &kernel[4 * at..4 * (at + out.len())];
+        for (o, b) in out.iter_mut().zip(bytes.chunks_exact(4)) {
+            *o = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        }
+    }
+}
+
+impl KernelCodec for I8Codec {
+    #[inline(always)]
+    fn block<const N: usize>(kernel: &[u8], at: usize) -> [f32; N] {
+        let bytes = &kernel[at..at + N];
+        core::array::from_fn(|j| f32::from(bytes[j] as i8))
+    }
+
+    #[inline(always)]
+    fn partial(kernel: &[u8], at: usize, out: &mut [f32]) {
+        let bytes = &kernel[at..at + out.len()];
+        for (o, &b) in out.iter_mut().zip(bytes) {
+            *o = f32::from(b as i8);
+        }
+    }
+}
 
 /// A value-network policy over a validated [`PolicyFile`].
 #[derive(Debug)]

@@ -1,0 +1,183 @@
+//! The header: the case a policy was made for and the policy's shape, `postcard`-encoded
+//! after the prefix.
+
+use super::*;
+
+/// The case a policy was made for, as stored in the header.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct CaseSpec {
+    /// Grid cells along x.
+    pub nx: u16,
+    /// Grid cells along y.
+    pub ny: u16,
+    /// The agent's start cell.
+    pub start: Cell,
+    /// The hit model and its parameters.
+    pub hit_model: HitModel,
+    /// Number of hit values, `hmax + 1`.
+    pub hit_values: u8,
+    /// The step budget the policy was evaluated with (informative: not compared).
+    pub t_max: u32,
+}
+
+impl CaseSpec {
+    /// The description of `case`.
+    pub fn of(case: &Case) -> CaseSpec {
+        CaseSpec {
+            nx: case.grid().nx(),
+            ny: case.grid().ny(),
+            start: case.start(),
+            hit_model: *case.hit_model(),
+            hit_values: case.hit_values() as u8,
+            t_max: case.t_max(),
+        }
+    }
+
+    /// The validated case.
+    pub fn to_case(&self) -> Result<Case, ModelError> {
+        let grid = Grid::new(self.nx, self.ny).ok_or(ModelError::BadParameter("grid size"))?;
+        Case::new(
+            grid,
+            self.start,
+            self.hit_model,
+            self.hit_values,
+            self.t_max,
+        )
+    }
+
+    /// True if a policy made for this case is valid on `case`: same grid, start, hit model
+    /// (bit for bit) and hit values. `t_max` may differ.
+    pub fn matches(&self, case: &Case) -> bool {
+        let other = CaseSpec::of(case);
+        self.nx == other.nx
+            && self.ny == other.ny
+            && self.start == other.start
+            && self.hit_values == other.hit_values
+            && same_model(&self.hit_model, &other.hit_model)
+    }
+}
+
+fn same_model(a: &HitModel, b: &HitModel) -> bool {
+    let bits = |m: &HitModel| match *m {
+        HitModel::Isotropic {
+            lambda_over_dx,
+            r_dt,
+        } => (0u8, [lambda_over_dx.to_bits(), r_dt.to_bits(), 0]),
+        HitModel::Windy {
+            r_bar,
+            v_bar,
+            tau_bar,
+        } => (1u8, [r_bar.to_bits(), v_bar.to_bits(), tau_bar.to_bits()]),
+    };
+    bits(a) == bits(b)
+}
+
+/// How weights are stored.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum WeightType {
+    /// IEEE `f32`.
+    F32,
+    /// `i8`, with one `f32` scale per output channel.
+    I8,
+}
+
+impl WeightType {
+    /// Bytes per kernel weight.
+    pub const fn bytes(self) -> usize {
+        match self {
+            WeightType::F32 => 4,
+            WeightType::I8 => 1,
+        }
+    }
+
+    /// The stable name (`f32`, `i8`).
+    pub const fn name(self) -> &'static str {
+        match self {
+            WeightType::F32 => "f32",
+            WeightType::I8 => "i8",
+        }
+    }
+}
+
+/// A dense ReLU network estimating the expected number of remaining steps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct NetworkSpec {
+    /// Layer widths, input first: `[(2nx-1)(2ny-1), hidden…, 1]`.
+    pub widths: heapless::Vec<u32, { MAX_LAYERS + 1 }>,
+    /// Kernel storage.
+    pub weights: WeightType,
+    /// The group the value is averaged over at decision time.
+    pub symmetry: Symmetry,
+}
+
+impl NetworkSpec {
+    /// Number of dense layers.
+    pub fn layers(&self) -> usize {
+        self.widths.len().saturating_sub(1)
+    }
+
+    /// The widest hidden layer (0 without hidden layers).
+    pub fn max_hidden_width(&self) -> usize {
+        let n = self.widths.len();
+        if n < 3 {
+            return 0;
+        }
+        self.widths[1..n - 1]
+            .iter()
+            .map(|&w| w as usize)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Number of parameters (weights, scales excluded, and biases).
+    pub fn parameters(&self) -> usize {
+        self.widths
+            .windows(2)
+            .map(|w| (w[0] as usize) * (w[1] as usize) + w[1] as usize)
+            .sum()
+    }
+}
+
+/// A set of alpha vectors over the agent-centred offsets, each with its action.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct AlphaSpec {
+    /// Number of vectors (at least 1).
+    pub count: u32,
+    /// Decide by one-step lookahead over the successor beliefs instead of the action of the
+    /// best vector.
+    pub lookahead: bool,
+}
+
+/// What the file holds.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub enum PolicySpec {
+    /// A value network.
+    ValueNetwork(NetworkSpec),
+    /// An alpha-vector set.
+    AlphaVectors(AlphaSpec),
+}
+
+impl PolicySpec {
+    /// The stable name of the kind (`value-network`, `alpha-vectors`).
+    pub fn kind_name(&self) -> &'static str {
+        match self {
+            PolicySpec::ValueNetwork(_) => "value-network",
+            PolicySpec::AlphaVectors(_) => "alpha-vectors",
+        }
+    }
+}
+
+/// The header: the case and the policy's shape.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct Header {
+    /// The case the policy was made for.
+    pub case: CaseSpec,
+    /// The policy.
+    pub policy: PolicySpec,
+}

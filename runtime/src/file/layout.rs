@@ -1,0 +1,267 @@
+//! Where a file's payload sections go, computed from the header alone, and the writer that
+//! lays a file out.
+
+use super::*;
+
+/// Where one dense layer's sections are.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub(super) struct LayerLayout {
+    pub(super) inputs: usize,
+    pub(super) outputs: usize,
+    pub(super) kernel: usize,
+    /// 0 for `f32` weights.
+    pub(super) scales: usize,
+    pub(super) bias: usize,
+}
+
+/// Where every payload section is, computed from the header alone.
+// No heap to box the large variant into; one layout exists per loaded file.
+#[allow(clippy::large_enum_variant)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Sections {
+    Network {
+        layers: [LayerLayout; MAX_LAYERS],
+        count: usize,
+        weights: WeightType,
+    },
+    Alpha {
+        count: usize,
+        len: usize,
+        actions: usize,
+        vectors: usize,
+    },
+}
+
+/// The byte layout of a file: where its sections go and its total length.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FileLayout {
+    pub(super) sections: Sections,
+    pub(super) payload_start: usize,
+    pub(super) total_len: usize,
+}
+
+/// Writes a policy file for `header` into `out`, which must hold at least
+/// [`FileLayout::for_header`]`(header)?.total_len()` bytes, and returns its length. `fill` is
+/// given each payload section (see [`FileLayout::section`]) to write, little-endian; the
+/// prefix, the padding and the CRC are written here. The values are not checked: a writer
+/// should [`PolicyFile::parse`] what it wrote (a NaN weight, say, is refused there).
+pub fn write_file(
+    header: &Header,
+    out: &mut [u8],
+    mut fill: impl FnMut(Section, &mut [u8]),
+) -> Result<usize, FileError> {
+    let layout = FileLayout::for_header(header)?;
+    let total = layout.total_len();
+    if out.len() < total {
+        return Err(FileError::Truncated {
+            needed: total,
+            given: out.len(),
+        });
+    }
+    let out = &mut out[..total];
+    out.fill(0);
+    let header_len = postcard::to_slice(header, &mut out[PREFIX_LEN..])
+        .map_err(|_| FileError::BadHeader)?
+        .len();
+    out[..8].copy_from_slice(&MAGIC);
+    out[8..10].copy_from_slice(&VERSION.to_le_bytes());
+    out[12..16].copy_from_slice(&(header_len as u32).to_le_bytes());
+    out[16..20].copy_from_slice(&(total as u32).to_le_bytes());
+    let mut sections = [Section::Actions; 2 + 3 * MAX_LAYERS];
+    sections[1] = Section::Vectors;
+    for l in 0..MAX_LAYERS {
+        sections[2 + 3 * l] = Section::Kernel(l);
+        sections[3 + 3 * l] = Section::Scales(l);
+        sections[4 + 3 * l] = Section::Bias(l);
+    }
+    for section in sections {
+        if let Some(range) = layout.section(section) {
+            fill(section, &mut out[range]);
+        }
+    }
+    let end = total - CRC_LEN;
+    let crc = crc32(&out[..end]);
+    out[end..].copy_from_slice(&crc.to_le_bytes());
+    Ok(total)
+}
+
+/// A section of the payload, for writers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Section {
+    /// Layer `l`'s kernel (`inputs · outputs` weights).
+    Kernel(usize),
+    /// Layer `l`'s per-output scales (`i8` weights only).
+    Scales(usize),
+    /// Layer `l`'s bias.
+    Bias(usize),
+    /// The alpha vectors' action bytes.
+    Actions,
+    /// The alpha vectors.
+    Vectors,
+}
+
+fn align_up(n: usize) -> Option<usize> {
+    n.checked_add(ALIGN - 1).map(|m| m / ALIGN * ALIGN)
+}
+
+/// `base + count * size`, `None` on overflow.
+fn extent(base: usize, count: usize, size: usize) -> Option<usize> {
+    count.checked_mul(size).and_then(|n| base.checked_add(n))
+}
+
+impl FileLayout {
+    /// The layout of a file with `header`, whose postcard encoding is `header_len` bytes.
+    pub fn new(header: &Header, header_len: usize) -> Result<FileLayout, FileError> {
+        const OVERFLOW: FileError = FileError::InconsistentShapes("sizes overflow");
+        let case = header.case.to_case().map_err(FileError::BadCase)?;
+        let offsets = case.grid().offsets();
+        let payload_start = PREFIX_LEN
+            .checked_add(header_len)
+            .and_then(align_up)
+            .ok_or(OVERFLOW)?;
+        let mut at = payload_start;
+        let mut place = |count: usize, size: usize| -> Result<usize, FileError> {
+            let start = align_up(at).ok_or(OVERFLOW)?;
+            at = extent(start, count, size).ok_or(OVERFLOW)?;
+            Ok(start)
+        };
+        let sections = match &header.policy {
+            PolicySpec::ValueNetwork(net) => {
+                let count = net.layers();
+                if count == 0 || count > MAX_LAYERS {
+                    return Err(FileError::InconsistentShapes("1 to 8 dense layers"));
+                }
+                if net.widths[1..].iter().any(|&w| w == 0 || w > MAX_WIDTH) {
+                    return Err(FileError::InconsistentShapes("layer width 0 or too wide"));
+                }
+                if net.widths[0] as usize != offsets {
+                    return Err(FileError::InconsistentShapes(
+                        "input width is not (2nx-1)(2ny-1)",
+                    ));
+                }
+                if net.widths[count] != 1 {
+                    return Err(FileError::InconsistentShapes("output width is not 1"));
+                }
+                check_symmetry(net.symmetry, &case)?;
+                let mut layers = [LayerLayout::default(); MAX_LAYERS];
+                for (l, layer) in layers.iter_mut().enumerate().take(count) {
+                    let (inputs, outputs) = (net.widths[l] as usize, net.widths[l + 1] as usize);
+                    let weights = inputs.checked_mul(outputs).ok_or(OVERFLOW)?;
+                    let kernel = place(weights, net.weights.bytes())?;
+                    let scales = match net.weights {
+                        WeightType::F32 => 0,
+                        WeightType::I8 => place(outputs, 4)?,
+                    };
+                    let bias = place(outputs, 4)?;
+                    *layer = LayerLayout {
+                        inputs,
+                        outputs,
+                        kernel,
+                        scales,
+                        bias,
+                    };
+                }
+                Sections::Network {
+                    layers,
+                    count,
+                    weights: net.weights,
+                }
+            }
+            PolicySpec::AlphaVectors(alpha) => {
+                let count = alpha.count as usize;
+                if count == 0 {
+                    return Err(FileError::InconsistentShapes("no alpha vectors"));
+                }
+                let actions = place(count, 1)?;
+                let len = offsets;
+                let vectors = place(count.checked_mul(len).ok_or(OVERFLOW)?, 4)?;
+                Sections::Alpha {
+                    count,
+                    len,
+                    actions,
+                    vectors,
+                }
+            }
+        };
+        let total_len = at.checked_add(CRC_LEN).ok_or(OVERFLOW)?;
+        if total_len > u32::MAX as usize {
+            return Err(OVERFLOW);
+        }
+        Ok(FileLayout {
+            sections,
+            payload_start,
+            total_len,
+        })
+    }
+
+    /// The layout of a file with `header` (its postcard encoding computed here).
+    pub fn for_header(header: &Header) -> Result<FileLayout, FileError> {
+        let mut encoded = [0u8; MAX_HEADER_LEN];
+        let header_len = postcard::to_slice(header, &mut encoded)
+            .map_err(|_| FileError::BadHeader)?
+            .len();
+        FileLayout::new(header, header_len)
+    }
+
+    /// The file's length in bytes, CRC included.
+    pub const fn total_len(&self) -> usize {
+        self.total_len
+    }
+
+    /// Where the payload starts.
+    pub const fn payload_start(&self) -> usize {
+        self.payload_start
+    }
+
+    /// The byte range of a section; `None` if this file has no such section.
+    pub fn section(&self, section: Section) -> Option<core::ops::Range<usize>> {
+        match (self.sections, section) {
+            (
+                Sections::Network {
+                    layers,
+                    count,
+                    weights,
+                },
+                Section::Kernel(l) | Section::Scales(l) | Section::Bias(l),
+            ) if l < count => {
+                let layer = layers[l];
+                Some(match section {
+                    Section::Kernel(_) => {
+                        layer.kernel..layer.kernel + layer.inputs * layer.outputs * weights.bytes()
+                    }
+                    Section::Scales(_) if weights == WeightType::I8 => {
+                        layer.scales..layer.scales + 4 * layer.outputs
+                    }
+                    Section::Scales(_) => return None,
+                    _ => layer.bias..layer.bias + 4 * layer.outputs,
+                })
+            }
+            (
+                Sections::Alpha {
+                    count,
+                    actions,
+                    vectors,
+                    len,
+                },
+                Section::Actions | Section::Vectors,
+            ) => Some(if section == Section::Actions {
+                actions..actions + count
+            } else {
+                vectors..vectors + 4 * count * len
+            }),
+            _ => None,
+        }
+    }
+}
+
+pub(super) fn check_symmetry(symmetry: Symmetry, case: &Case) -> Result<(), FileError> {
+    if symmetry == Symmetry::D4
+        && (!case.hit_model().is_isotropic() || case.grid().nx() != case.grid().ny())
+    {
+        return Err(FileError::InconsistentShapes(
+            "D4 averaging needs an isotropic model on a square grid",
+        ));
+    }
+    Ok(())
+}

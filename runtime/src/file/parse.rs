@@ -1,0 +1,362 @@
+//! [`PolicyFile::parse`]: everything a file says checked once, so that its views never fail.
+
+use super::*;
+
+/// Reads `f32` `i` of a little-endian section (callers index within the section).
+#[inline(always)]
+pub(crate) fn f32_at(bytes: &[u8], i: usize) -> f32 {
+    let b = &bytes[4 * i..4 * i + 4];
+    f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+}
+
+pub(super) fn u16_at(bytes: &[u8], at: usize) -> u16 {
+    u16::from_le_bytes([bytes[at], bytes[at + 1]])
+}
+
+pub(super) fn u32_at(bytes: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([bytes[at], bytes[at + 1], bytes[at + 2], bytes[at + 3]])
+}
+
+/// A validated policy file, borrowing its bytes.
+#[derive(Clone, Debug)]
+pub struct PolicyFile<'a> {
+    header: Header,
+    case: Case,
+    layout: FileLayout,
+    bytes: &'a [u8],
+}
+
+impl<'a> PolicyFile<'a> {
+    /// Validates `bytes` (see the module docs) without checking which case it is for.
+    pub fn parse(bytes: &'a [u8]) -> Result<PolicyFile<'a>, FileError> {
+        if bytes.len() < PREFIX_LEN {
+            return Err(FileError::Truncated {
+                needed: PREFIX_LEN,
+                given: bytes.len(),
+            });
+        }
+        if bytes[..8] != MAGIC {
+            return Err(FileError::BadMagic);
+        }
+        let version = u16_at(bytes, 8);
+        if version != VERSION {
+            return Err(FileError::UnsupportedVersion(version));
+        }
+        let flags = u16_at(bytes, 10);
+        if flags != 0 {
+            return Err(FileError::UnsupportedFlags(flags));
+        }
+        let header_len = u32_at(bytes, 12) as usize;
+        let total_len = u32_at(bytes, 16) as usize;
+        let framing_min = PREFIX_LEN
+            .checked_add(header_len)
+            .and_then(|n| n.checked_add(CRC_LEN));
+        if framing_min.is_none_or(|min| total_len < min) {
+            return Err(FileError::InconsistentShapes(
+                "total length shorter than the header",
+            ));
+        }
+        if bytes.len() < total_len {
+            return Err(FileError::Truncated {
+                needed: total_len,
+                given: bytes.len(),
+            });
+        }
+        let bytes = &bytes[..total_len];
+        let stored = u32_at(bytes, total_len - CRC_LEN);
+        let computed = crc32(&bytes[..total_len - CRC_LEN]);
+        if stored != computed {
+            return Err(FileError::CrcMismatch { stored, computed });
+        }
+        let (header, rest): (Header, &[u8]) =
+            postcard::take_from_bytes(&bytes[PREFIX_LEN..PREFIX_LEN + header_len])
+                .map_err(|_| FileError::BadHeader)?;
+        if !rest.is_empty() {
+            return Err(FileError::BadHeader);
+        }
+        // One file, one byte string: the header must be postcard's own encoding of itself
+        // (no overlong varints), so that a file read and written back is the same bytes.
+        let mut canonical = [0u8; MAX_HEADER_LEN];
+        match postcard::to_slice(&header, &mut canonical) {
+            Ok(encoded) if *encoded == bytes[PREFIX_LEN..PREFIX_LEN + header_len] => {}
+            _ => return Err(FileError::BadHeader),
+        }
+        let layout = FileLayout::new(&header, header_len)?;
+        if layout.total_len != total_len {
+            return Err(FileError::InconsistentShapes(
+                "payload length differs from what the header implies",
+            ));
+        }
+        let case = header.case.to_case().map_err(FileError::BadCase)?;
+        let file = PolicyFile {
+            header,
+            case,
+            layout,
+            bytes,
+        };
+        file.check_values()?;
+        Ok(file)
+    }
+
+    /// [`PolicyFile::parse`], then checks that the file was made for `case`.
+    ///
+    /// ```
+    /// use plume_runtime::case::NamedCase;
+    /// use plume_runtime::file::{
+    ///     AlphaSpec, CaseSpec, FileError, FileLayout, Header, PolicyFile, PolicySpec, Section,
+    ///     write_file,
+    /// };
+    /// // One alpha vector on the 7x7 case, written as a trainer would write it.
+    /// let case = NamedCase::Isotropic7x7.case();
+    /// let header = Header {
+    ///     case: CaseSpec::of(&case),
+    ///     policy: PolicySpec::AlphaVectors(AlphaSpec { count: 1, lookahead: false }),
+    /// };
+    /// let mut bytes = vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
+    /// write_file(&header, &mut bytes, |section, out| match section {
+    ///     Section::Actions => out[0] = 2,
+    ///     _ => out.fill(0), // every entry 0.0
+    /// })
+    /// .unwrap();
+    /// let file = PolicyFile::load(&bytes, &case).unwrap();
+    /// assert_eq!(file.alpha_vectors().unwrap().action(0), 2);
+    /// // A file is refused for another case, and when a byte is changed.
+    /// let other = NamedCase::Windy21x11.case();
+    /// assert_eq!(PolicyFile::load(&bytes, &other).unwrap_err(), FileError::CaseMismatch);
+    /// bytes[30] ^= 1;
+    /// assert!(PolicyFile::load(&bytes, &case).is_err());
+    /// ```
+    pub fn load(bytes: &'a [u8], case: &Case) -> Result<PolicyFile<'a>, FileError> {
+        let file = PolicyFile::parse(bytes)?;
+        if !file.header.case.matches(case) {
+            return Err(FileError::CaseMismatch);
+        }
+        Ok(file)
+    }
+
+    /// Every byte outside the header and the sections (alignment padding) must be zero.
+    fn check_padding(&self) -> Result<(), FileError> {
+        let header_end = PREFIX_LEN + (u32_at(self.bytes, 12) as usize);
+        let mut at = header_end;
+        let mut sections = [Section::Actions; 2 + 3 * MAX_LAYERS];
+        let count = match self.layout.sections {
+            Sections::Network { count, .. } => {
+                for l in 0..count {
+                    sections[3 * l] = Section::Kernel(l);
+                    sections[3 * l + 1] = Section::Scales(l);
+                    sections[3 * l + 2] = Section::Bias(l);
+                }
+                3 * count
+            }
+            Sections::Alpha { .. } => {
+                sections[1] = Section::Vectors;
+                2
+            }
+        };
+        let end = self.bytes.len() - CRC_LEN;
+        for section in &sections[..count] {
+            if let Some(range) = self.layout.section(*section) {
+                if self.bytes[at..range.start].iter().any(|&b| b != 0) {
+                    return Err(FileError::InconsistentShapes("non-zero padding"));
+                }
+                at = range.end;
+            }
+        }
+        if self.bytes[at..end].iter().any(|&b| b != 0) {
+            return Err(FileError::InconsistentShapes("non-zero padding"));
+        }
+        Ok(())
+    }
+
+    fn check_values(&self) -> Result<(), FileError> {
+        self.check_padding()?;
+        let finite = |section: &'static str, layer: usize, data: &[u8], positive: bool| {
+            for (index, chunk) in data.chunks_exact(4).enumerate() {
+                let v = f32::from_le_bytes([chunk[0], chunk[1], chunk[2], chunk[3]]);
+                if !v.is_finite() || (positive && v < 0.0) {
+                    return Err(FileError::NonFinite {
+                        section,
+                        layer,
+                        index,
+                    });
+                }
+            }
+            Ok(())
+        };
+        match self.layout.sections {
+            Sections::Network { count, weights, .. } => {
+                for l in 0..count {
+                    if weights == WeightType::F32 {
+                        finite("kernel", l, self.section(Section::Kernel(l)), false)?;
+                    } else {
+                        finite("scale", l, self.section(Section::Scales(l)), true)?;
+                    }
+                    finite("bias", l, self.section(Section::Bias(l)), false)?;
+                }
+            }
+            Sections::Alpha { .. } => {
+                for (vector, &action) in self.section(Section::Actions).iter().enumerate() {
+                    if action >= 4 {
+                        return Err(FileError::BadAction { vector, action });
+                    }
+                }
+                finite("vectors", 0, self.section(Section::Vectors), false)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The bytes of a section (empty if the file has none).
+    fn section(&self, section: Section) -> &'a [u8] {
+        match self.layout.section(section) {
+            Some(range) => &self.bytes[range],
+            None => &[],
+        }
+    }
+
+    /// The header.
+    pub fn header(&self) -> &Header {
+        &self.header
+    }
+
+    /// The validated case the policy was made for.
+    pub const fn case(&self) -> &Case {
+        &self.case
+    }
+
+    /// The file's bytes (its length, CRC included, is what the policy takes in flash).
+    pub fn bytes(&self) -> &'a [u8] {
+        self.bytes
+    }
+
+    /// The value network, if the file holds one.
+    pub fn network(&self) -> Result<NetworkView<'a>, FileError> {
+        let (PolicySpec::ValueNetwork(spec), Sections::Network { count, weights, .. }) =
+            (&self.header.policy, self.layout.sections)
+        else {
+            return Err(FileError::WrongKind);
+        };
+        let mut layers = [DenseView::EMPTY; MAX_LAYERS];
+        for (l, layer) in layers.iter_mut().enumerate().take(count) {
+            *layer = DenseView {
+                inputs: spec.widths[l] as usize,
+                outputs: spec.widths[l + 1] as usize,
+                weights,
+                kernel: self.section(Section::Kernel(l)),
+                scales: self.section(Section::Scales(l)),
+                bias: self.section(Section::Bias(l)),
+            };
+        }
+        Ok(NetworkView {
+            layers,
+            count,
+            symmetry: spec.symmetry,
+        })
+    }
+
+    /// The alpha vectors, if the file holds them.
+    pub fn alpha_vectors(&self) -> Result<AlphaView<'a>, FileError> {
+        match (&self.header.policy, self.layout.sections) {
+            (PolicySpec::AlphaVectors(spec), Sections::Alpha { count, len, .. }) => Ok(AlphaView {
+                count,
+                len,
+                lookahead: spec.lookahead,
+                actions: self.section(Section::Actions),
+                vectors: self.section(Section::Vectors),
+            }),
+            _ => Err(FileError::WrongKind),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::case::NamedCase;
+
+    /// An alpha-vector file on the 7x7 case whose vector `k` has entries `k + i / 1000`.
+    fn alpha_file(count: u32) -> (Case, std::vec::Vec<u8>) {
+        let case = NamedCase::Isotropic7x7.case();
+        let header = Header {
+            case: CaseSpec::of(&case),
+            policy: PolicySpec::AlphaVectors(AlphaSpec {
+                count,
+                lookahead: true,
+            }),
+        };
+        let mut bytes = std::vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
+        let len = case.grid().offsets();
+        write_file(&header, &mut bytes, |section, out| match section {
+            Section::Actions => {
+                for (k, a) in out.iter_mut().enumerate() {
+                    *a = (k % 4) as u8;
+                }
+            }
+            Section::Vectors => {
+                for (j, v) in out.chunks_exact_mut(4).enumerate() {
+                    let value = (j / len) as f32 + (j % len) as f32 / 1000.0;
+                    v.copy_from_slice(&value.to_le_bytes());
+                }
+            }
+            _ => unreachable!("an alpha-vector file has no layers"),
+        })
+        .unwrap();
+        (case, bytes)
+    }
+
+    #[test]
+    fn a_written_file_reads_back_in_place() {
+        let (case, bytes) = alpha_file(3);
+        let file = PolicyFile::load(&bytes, &case).unwrap();
+        assert_eq!(file.bytes().len(), bytes.len());
+        let set = file.alpha_vectors().unwrap();
+        assert_eq!((set.count(), set.len()), (3, case.grid().offsets()));
+        assert!(set.lookahead());
+        assert_eq!(set.action(2), 2);
+        assert_eq!(set.entry(1, 5), 1.005);
+        assert!(file.network().is_err());
+        // Bytes past the file's length (an erased flash partition) are ignored.
+        let mut padded = bytes.clone();
+        padded.extend_from_slice(&[0xff; 100]);
+        assert!(PolicyFile::load(&padded, &case).is_ok());
+    }
+
+    #[test]
+    fn every_truncation_and_every_flipped_bit_is_refused() {
+        let (case, bytes) = alpha_file(2);
+        for len in 0..bytes.len() {
+            assert!(PolicyFile::parse(&bytes[..len]).is_err(), "{len} bytes");
+        }
+        let mut flipped = bytes.clone();
+        for at in 0..bytes.len() {
+            for bit in 0..8 {
+                flipped[at] ^= 1 << bit;
+                assert!(
+                    PolicyFile::load(&flipped, &case).is_err(),
+                    "bit {bit} of byte {at}"
+                );
+                flipped[at] ^= 1 << bit;
+            }
+        }
+    }
+
+    #[test]
+    fn a_non_finite_entry_is_refused_even_with_a_valid_crc() {
+        let case = NamedCase::Isotropic7x7.case();
+        let header = Header {
+            case: CaseSpec::of(&case),
+            policy: PolicySpec::AlphaVectors(AlphaSpec {
+                count: 1,
+                lookahead: false,
+            }),
+        };
+        let mut bytes = std::vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
+        write_file(&header, &mut bytes, |section, out| {
+            if section == Section::Vectors {
+                out[..4].copy_from_slice(&f32::NAN.to_le_bytes());
+            }
+        })
+        .unwrap();
+        assert!(PolicyFile::parse(&bytes).is_err());
+    }
+}
