@@ -17,198 +17,33 @@
 //! The current motion command is re-sent every `command_period_s` (robot bases stop when
 //! `cmd_vel` goes quiet, and a lost stop must not leave the robot driving).
 
-use anyhow::{Context as _, Result, bail};
+use anyhow::{Result, bail};
 use plume_host::policy::{Decider, PolicySpec};
 use plume_host::rng::{Stream, stream};
 use plume_runtime::belief::{BeliefError, KeptBelief};
-use plume_runtime::case::{Case, NamedCase, Preset};
+use plume_runtime::case::Case;
 use plume_runtime::file::CaseSpec;
 use plume_runtime::grid::{Action, Cell};
 use serde::{Deserialize, Serialize};
 
-use crate::geometry::GridFrame;
-use crate::hits::{Counters, HitConfig, Rejection, Sniff, StampGuard, Window};
+use crate::hits::{Counters, Rejection, Sniff, StampGuard, Window};
 /// The state machine's input messages ([`crate::inputs`]).
 pub use crate::inputs::Input;
+
+mod config;
+mod state;
+mod status;
+
 use crate::inputs::Role;
 use crate::msgs::{
     DiagnosticStatus, Header, KeyValue, MapMetaData, OccupancyGrid, Pose, PoseStamped, Time, Twist,
 };
-
-/// Where the robot's cell comes from.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum PositionSource {
-    /// The bridge's own executed commands: a move lasts `cell_size / speed`.
-    DeadReckoning,
-    /// `geometry_msgs/PoseStamped` in the map frame.
-    Pose,
-    /// `nav_msgs/Odometry` in the map frame.
-    Odometry,
-}
-
-/// Which reading topic feeds the windows.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum SensorInput {
-    /// `olfaction_msgs/GasSensor` (units converted, header checked).
-    GasSensor,
-    /// `std_msgs/Float32`, taken as ppm (no header: no stamp or frame check).
-    Float32,
-}
-
-/// Everything that decides the bridge's behaviour (recorded with every session, so that a
-/// replay runs with exactly the parameters of the live run). A field missing from a recorded
-/// configuration (one written before the field existed) takes its default.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct BridgeConfig {
-    /// The case (recorded by its name, `plume eval`'s names).
-    #[serde(with = "case_by_name")]
-    pub case: NamedCase,
-    /// Heuristic name, or the policy file's name when a file's bytes are given.
-    pub policy: String,
-    /// Seed of randomised policies (random walk).
-    pub seed: u64,
-    /// Which readings are used.
-    pub sensor: SensorInput,
-    /// Readings to hits.
-    pub hits: HitConfig,
-    /// The grid in the map frame.
-    pub frame: GridFrame,
-    /// The frame poses must be in and goals and the belief are stamped with.
-    pub map_frame: String,
-    /// Where the robot's cell comes from.
-    pub position: PositionSource,
-    /// Speed of a move, m/s.
-    pub speed_m_s: f64,
-    /// With poses: the twist of a move stops after this many times the move's nominal
-    /// duration, and the move is declared blocked (the robot sniffs where it stands) after
-    /// `move_timeout_factor` times it, unless the pose reached the target cell before.
-    pub coast_factor: f64,
-    /// See `coast_factor`.
-    pub move_timeout_factor: f64,
-    /// No valid reading for this long (s) stops the robot until data returns.
-    pub stall_timeout_s: f64,
-    /// The current twist is re-sent this often, s (bases stop when `cmd_vel` goes quiet).
-    pub command_period_s: f64,
-    /// Status heartbeat period, s.
-    pub status_period_s: f64,
-    /// Publish twists on `cmd_vel` (off: goals only, for a navigation stack that drives).
-    pub publish_twist: bool,
-    /// Publish each target cell as a goal pose (nav2 style).
-    pub publish_goal: bool,
-}
-
-/// The simulation's pace (see [`BridgeConfig::simulated`]).
-pub const SIM_WINDOW_S: f64 = 0.2;
-/// See [`SIM_WINDOW_S`].
-pub const SIM_SPEED_M_S: f64 = 10.0;
-/// See [`SIM_WINDOW_S`].
-pub const SIM_STALL_TIMEOUT_S: f64 = 0.5;
-/// The virtual sensor's frame.
-pub const SIM_SENSOR_FRAME: &str = "pid_link";
-
-/// The shortest and longest durations a parameter may have, s.
-const MIN_DURATION_S: f64 = 1e-3;
-const MAX_DURATION_S: f64 = 86_400.0;
-/// Logical times are clamped below this (about year 2116), so that deadlines never overflow.
-const MAX_TIME_NS: u64 = 1 << 62;
-
-impl Default for BridgeConfig {
-    fn default() -> Self {
-        BridgeConfig::new(Preset::IsotropicSmall.into(), "infotaxis")
-    }
-}
-
-impl BridgeConfig {
-    /// The defaults for `case` and `policy`.
-    pub fn new(case: NamedCase, policy: &str) -> BridgeConfig {
-        BridgeConfig {
-            case,
-            policy: policy.to_owned(),
-            seed: 0,
-            sensor: SensorInput::GasSensor,
-            hits: HitConfig::default(),
-            frame: GridFrame::default(),
-            map_frame: "map".to_owned(),
-            position: PositionSource::DeadReckoning,
-            speed_m_s: 0.5,
-            coast_factor: 1.5,
-            move_timeout_factor: 4.0,
-            stall_timeout_s: 5.0,
-            command_period_s: 0.1,
-            status_period_s: 1.0,
-            publish_twist: true,
-            publish_goal: true,
-        }
-    }
-
-    /// The defaults for a search with the virtual robot of [`crate::sim`], which runs faster
-    /// than a real one: 0.2 s windows, 10 m/s moves, a 0.5 s stall timeout, its sensor frame.
-    pub fn simulated(case: NamedCase, policy: &str, seed: u64) -> BridgeConfig {
-        let mut config = BridgeConfig::new(case, policy);
-        config.seed = seed;
-        config.hits.window_s = SIM_WINDOW_S;
-        config.hits.sensor_frame = SIM_SENSOR_FRAME.to_owned();
-        config.speed_m_s = SIM_SPEED_M_S;
-        config.stall_timeout_s = SIM_STALL_TIMEOUT_S;
-        config
-    }
-
-    /// Checks the parameters: durations between 1 ms and one day, factors ordered.
-    pub fn validate(&self) -> Result<()> {
-        self.hits.validate()?;
-        self.frame.validate()?;
-        let duration = |name: &str, v: f64| {
-            anyhow::ensure!(
-                (MIN_DURATION_S..=MAX_DURATION_S).contains(&v),
-                "{name} must be between {MIN_DURATION_S} s and {MAX_DURATION_S} s, got {v}"
-            );
-            Ok(())
-        };
-        anyhow::ensure!(
-            self.hits.window_s <= MAX_DURATION_S,
-            "sniff window must be at most {MAX_DURATION_S} s"
-        );
-        anyhow::ensure!(
-            self.speed_m_s.is_finite() && self.speed_m_s > 0.0,
-            "speed must be > 0 m/s"
-        );
-        duration(
-            "a move (cell size / speed)",
-            self.frame.cell_size_m / self.speed_m_s,
-        )?;
-        duration("the stall timeout", self.stall_timeout_s)?;
-        duration("the command period", self.command_period_s)?;
-        duration("the status period", self.status_period_s)?;
-        anyhow::ensure!(
-            self.coast_factor >= 1.0 && self.move_timeout_factor >= self.coast_factor,
-            "need 1 <= coast factor <= move timeout factor"
-        );
-        duration(
-            "a move's timeout",
-            self.frame.cell_size_m / self.speed_m_s * self.move_timeout_factor,
-        )?;
-        anyhow::ensure!(
-            self.publish_twist || self.position != PositionSource::DeadReckoning,
-            "dead reckoning needs the bridge's own twists: publish twists or use poses"
-        );
-        anyhow::ensure!(
-            self.publish_twist || self.publish_goal,
-            "the bridge must publish twists, goals or both"
-        );
-        Ok(())
-    }
-
-    fn nominal_move_ns(&self) -> u64 {
-        seconds_to_ns(self.frame.cell_size_m / self.speed_m_s)
-    }
-
-    fn scaled_move_ns(&self, factor: f64) -> u64 {
-        seconds_to_ns(self.frame.cell_size_m / self.speed_m_s * factor)
-    }
-}
+pub use config::{
+    BridgeConfig, PositionSource, SIM_SENSOR_FRAME, SIM_SPEED_M_S, SIM_STALL_TIMEOUT_S,
+    SIM_WINDOW_S, SensorInput, resolve_policy,
+};
+use config::{MAX_TIME_NS, seconds_to_ns};
+pub use state::SavedState;
 
 /// Heartbeats a clock jump may skip before they are coalesced into one.
 const MAX_MISSED_HEARTBEATS: u64 = 10;
@@ -218,10 +53,6 @@ const MAX_MISSED_HEARTBEATS: u64 = 10;
 const STAMP_RESYNC_AFTER: u32 = 50;
 /// How often a stop is re-sent before the bridge goes quiet on `cmd_vel`.
 pub const STOP_RESENDS: u32 = 10;
-
-fn seconds_to_ns(s: f64) -> u64 {
-    (s * 1e9).round().clamp(0.0, MAX_TIME_NS as f64) as u64
-}
 
 /// An output message.
 #[derive(Clone, Debug, PartialEq)]
@@ -279,52 +110,6 @@ impl std::fmt::Display for End {
         }
     }
 }
-
-/// What is persisted after every step, to continue a search after a restart.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SavedState {
-    /// The case the belief is over.
-    pub case: CaseSpec,
-    /// The policy's name.
-    pub policy: String,
-    /// Moves made.
-    pub step: u32,
-    /// The robot's cell after them.
-    pub agent: Cell,
-    /// Whether the robot had arrived at `agent` but not sniffed there yet (a restart sniffs
-    /// first); otherwise the belief includes `agent`'s sniff and a restart decides the next
-    /// move.
-    pub sniff_pending: bool,
-    /// The cell of the belief's last update (where it is 0: the robot was there).
-    pub belief_cell: Cell,
-    /// `b(s)`, x-major (the runtime's order).
-    pub belief: Vec<f64>,
-    /// Hits counted since the start (not counting `h0`).
-    pub total_hits: u64,
-    /// Rejection counters.
-    pub counters: Counters,
-    /// Set once the search ended.
-    pub end: Option<End>,
-}
-
-impl SavedState {
-    /// The postcard encoding, with a format tag.
-    pub fn encode(&self) -> Result<Vec<u8>> {
-        let mut out = SAVED_STATE_MAGIC.to_vec();
-        out.extend(postcard::to_stdvec(self)?);
-        Ok(out)
-    }
-
-    /// Decodes [`Self::encode`]'s bytes.
-    pub fn decode(bytes: &[u8]) -> Result<SavedState> {
-        let body = bytes
-            .strip_prefix(SAVED_STATE_MAGIC.as_slice())
-            .context("not a plume-bridge state file (bad magic)")?;
-        postcard::from_bytes(body).context("corrupt plume-bridge state file")
-    }
-}
-
-const SAVED_STATE_MAGIC: [u8; 8] = *b"PLUMEST2";
 
 #[derive(Clone, Debug)]
 enum Phase {
@@ -1184,163 +969,8 @@ impl Bridge {
         }
         self.push_status(t, out);
     }
-
-    fn header(&self, t: u64) -> Header {
-        Header {
-            stamp: Time::from_nanos(t),
-            frame_id: self.config.map_frame.clone(),
-        }
-    }
-
-    fn state_name(&self) -> &'static str {
-        match (&self.end, self.stalled_since, &self.phase) {
-            (Some(End::Found { .. }), ..) => "found",
-            (Some(End::GaveUp { .. }), ..) => "gave_up",
-            (None, Some(_), _) => "stalled",
-            (None, None, Phase::Moving(_)) => "moving",
-            (None, None, _) if self.agent.is_none() => "waiting_for_pose",
-            (None, None, _) if self.last_sensor_ns.is_none() => "waiting_for_sensor",
-            (None, None, _) if self.belief.is_none() => "waiting_for_detection",
-            _ => "sniffing",
-        }
-    }
-
-    /// Entropy (bits) and the largest probability of the belief, from the runtime.
-    fn belief_figures(&mut self) -> (f64, f64) {
-        let Some(belief) = self.belief.as_mut() else {
-            return (f64::NAN, f64::NAN);
-        };
-        let view = belief.view();
-        (view.entropy_bits(), view.p_end(view.most_likely_cell()))
-    }
-
-    fn push_status(&mut self, t: u64, out: &mut Vec<Emitted>) {
-        let state = self.state_name();
-        let (entropy, p_max) = self.belief_figures();
-        let level = match (state, self.notice.as_ref().map(|n| n.0)) {
-            ("gave_up", _) => DiagnosticStatus::ERROR,
-            ("stalled", _) | (_, Some(Severity::Warn)) => DiagnosticStatus::WARN,
-            _ => DiagnosticStatus::OK,
-        };
-        let c = &self.counters;
-        let cell = self
-            .agent
-            .map_or_else(|| "unknown".to_owned(), |c| c.to_string());
-        let values = [
-            ("state", state.to_owned()),
-            ("step", self.step.to_string()),
-            ("cell", cell),
-            (
-                "last_hits",
-                self.last_hits.map_or_else(String::new, |h| h.to_string()),
-            ),
-            ("total_hits", self.total_hits.to_string()),
-            ("entropy_bits", format!("{entropy:.6}")),
-            ("p_max", format!("{p_max:.6}")),
-            ("p_found_next_step", format!("{:.6}", self.p_next)),
-            ("readings_accepted", c.accepted.to_string()),
-            ("readings_ignored", c.ignored.to_string()),
-            ("rejected_non_finite", c.non_finite.to_string()),
-            ("rejected_negative", c.negative.to_string()),
-            ("rejected_units", c.units.to_string()),
-            ("rejected_calibration", c.calibration.to_string()),
-            ("rejected_stamp_backwards", c.stamp_backwards.to_string()),
-            ("rejected_wrong_frame", c.wrong_frame.to_string()),
-            ("rejected_pose", c.pose_rejected.to_string()),
-            ("malformed", c.malformed.to_string()),
-            ("impossible_observations", c.impossible.to_string()),
-            ("stalls", c.stalls.to_string()),
-            (
-                "windows_without_detection",
-                self.windows_without_detection.to_string(),
-            ),
-        ];
-        let message = self
-            .notice
-            .take()
-            .map_or_else(|| state.replace('_', " "), |(_, text)| text);
-        emit(
-            out,
-            t,
-            Output::Status(DiagnosticStatus {
-                level,
-                name: "plume".to_owned(),
-                message,
-                hardware_id: String::new(),
-                values: values
-                    .into_iter()
-                    .map(|(k, v)| KeyValue {
-                        key: k.to_owned(),
-                        value: v,
-                    })
-                    .collect(),
-            }),
-        );
-    }
-
-    fn push_belief(&self, t: u64, out: &mut Vec<Emitted>) {
-        let Some(b) = self.belief.as_ref().map(KeptBelief::probabilities) else {
-            return;
-        };
-        let grid = self.case.grid();
-        let (nx, ny) = (usize::from(grid.nx()), usize::from(grid.ny()));
-        let max = b.iter().copied().fold(0.0, f64::max);
-        let scale = if max > 0.0 { 100.0 / max } else { 0.0 };
-        // OccupancyGrid is row-major with x fastest; the runtime stores x-major.
-        let mut data = vec![0i8; nx * ny];
-        for x in 0..nx {
-            for y in 0..ny {
-                data[y * nx + x] = (b[x * ny + y] * scale).round().clamp(0.0, 100.0) as i8;
-            }
-        }
-        let frame = &self.config.frame;
-        emit(
-            out,
-            t,
-            Output::Belief(OccupancyGrid {
-                header: self.header(t),
-                info: MapMetaData {
-                    map_load_time: Time::from_nanos(t),
-                    resolution: frame.cell_size_m as f32,
-                    width: nx as u32,
-                    height: ny as u32,
-                    origin: frame.corner_pose(),
-                },
-                data,
-            }),
-        );
-    }
 }
 
 fn emit(out: &mut Vec<Emitted>, time_ns: u64, output: Output) {
     out.push(Emitted { time_ns, output });
-}
-
-/// The policy called `name` (a heuristic), or the policy file `bytes` named `name`, for
-/// `case`.
-pub fn resolve_policy(
-    case: NamedCase,
-    name: &str,
-    bytes: Option<Vec<u8>>,
-) -> Result<PolicySpec<'static>> {
-    Ok(match bytes {
-        Some(bytes) => PolicySpec::from_bytes(bytes, name.to_owned(), &case.case())?,
-        None => PolicySpec::from_name(name)?,
-    })
-}
-
-/// A [`NamedCase`] in configurations and recordings: its name, as a string (the format a
-/// recording had when the case was a free string).
-mod case_by_name {
-    use plume_runtime::case::NamedCase;
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(case: &NamedCase, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(case.name())
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<NamedCase, D::Error> {
-        let name = String::deserialize(d)?;
-        plume_host::case::parse_case(&name).map_err(serde::de::Error::custom)
-    }
 }
