@@ -4,7 +4,7 @@
 //!
 //! Everything about the model (likelihood, belief update, B0, policy decisions) comes from
 //! `plume-runtime`; this crate adds what a robot does not need: many episodes in parallel, the
-//! statistics the paper reports, plots and a command line (`plume`, in `main.rs`).
+//! statistics the paper reports, plots and a command line (`plume`, in `src/bin/plume/`: the flags in `cli.rs`, one module per command).
 
 pub mod dqn;
 pub mod eval;

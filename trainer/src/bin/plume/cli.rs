@@ -1,0 +1,603 @@
+//! The command line: every subcommand's flags, parsed and resolved by clap (`--case` and
+//! `--policy` become values here, not in the handlers).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Result, bail};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use plume_host::case::GivenCase;
+use plume_host::cli::{CaseParser, HeuristicParser};
+use plume_host::policy::PolicySpec;
+use plume_runtime::case::Case;
+use plume_runtime::policy::Heuristic;
+use plume_trainer::eval::{Mode, Precision};
+
+#[derive(Parser)]
+#[command(
+    name = "plume",
+    version,
+    about = "Olfactory search: evaluate policies, plot searches"
+)]
+pub(crate) struct Cli {
+    #[command(subcommand)]
+    pub(crate) command: Command,
+}
+
+#[derive(Subcommand)]
+pub(crate) enum Command {
+    /// Evaluate a policy: Mean T, P(failure), percentiles, over many episodes.
+    Eval(EvalArgs),
+    /// Draw things.
+    #[command(subcommand)]
+    Plot(PlotCommand),
+    /// Bring a policy made by another tool in, as a plume policy file.
+    #[command(subcommand)]
+    Import(ImportCommand),
+    /// Write a case in another tool's format.
+    #[command(subcommand)]
+    Export(ExportCommand),
+    /// Print a policy file's header, size, and the flash and RAM it needs on a robot.
+    Inspect(InspectArgs),
+    /// Compute a policy with a solver.
+    #[command(subcommand)]
+    Train(Box<TrainCommand>),
+    /// Measure how fast things run on this machine (prints figures).
+    #[command(subcommand)]
+    Bench(BenchCommand),
+    /// Shrink an alpha-vector policy file to a vector budget (greedy coverage of beliefs its
+    /// own searches visit).
+    Prune(PruneArgs),
+}
+
+#[derive(Subcommand)]
+pub(crate) enum BenchCommand {
+    /// DQN training speed (GD steps/s, transitions/s, s/iteration) per network size, with
+    /// epsilon at its floor, against a plain gemm product measured in the same process.
+    Train(BenchTrainArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct BenchTrainArgs {
+    /// Case (as for `eval`).
+    #[arg(long, default_value = "isotropic-small", value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    /// Hidden widths of a network to time (repeatable; default: 512,512,512, the paper's on
+    /// isotropic-small, and the compact 64,64).
+    #[arg(long = "hidden", value_parser = parse_widths)]
+    pub(crate) hidden: Vec<Widths>,
+    /// Iterations timed per network.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) iterations: u64,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+}
+
+#[derive(Subcommand)]
+pub(crate) enum TrainCommand {
+    /// Point-based value iteration (Perseus) over beliefs collected by a heuristic, with
+    /// reward shaping; writes the alpha-vector policy of the best evaluated stage.
+    Perseus(PerseusArgs),
+    /// Model-based DQN (the paper's Algorithm 1): a value network trained on its own
+    /// searches; writes the best evaluated network in f32 and i8.
+    Dqn(DqnArgs),
+    /// Approximate policy iteration seeded by a heuristic: a value network fitted to the
+    /// heuristic's own measured steps to go, then to its own lookahead policy's, round after
+    /// round; writes the best evaluated round's network in f32 and i8, and says whether it
+    /// beats the heuristic.
+    Api(ApiArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct ApiArgs {
+    /// Case (as for `eval`).
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    /// The heuristic whose searches the first round fits.
+    #[arg(long, default_value = "space-aware-infotaxis", value_parser = HeuristicParser)]
+    pub(crate) base: Heuristic,
+    /// Hidden layer widths, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [64, 64])]
+    pub(crate) hidden: Vec<usize>,
+    /// Rounds of collection and fitting.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) rounds: u64,
+    /// Searches collected per round.
+    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) episodes: u64,
+    /// Share of the visited beliefs kept for fitting.
+    #[arg(long, default_value_t = 0.25)]
+    pub(crate) keep: f64,
+    /// Beliefs whose probability of not having found the source is below this are left out
+    /// (their measured steps to go are truncated by the end of the search).
+    #[arg(long, default_value_t = 1e-4)]
+    pub(crate) min_p_not_found: f64,
+    /// How the collected searches are simulated (marginal: lower-variance targets).
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    pub(crate) collect_mode: Mode,
+    /// Gradient steps per round on the measured steps to go.
+    #[arg(long, default_value_t = 5000)]
+    pub(crate) measured_steps: usize,
+    /// Then gradient steps per round on Bellman targets over the same beliefs.
+    #[arg(long, default_value_t = 5000)]
+    pub(crate) bellman_steps: usize,
+    /// Copy the network to the Bellman targets' delayed network every this many steps.
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) target_sync: u64,
+    /// Minibatch size.
+    #[arg(long, default_value_t = 64)]
+    pub(crate) minibatch: usize,
+    /// Adam's learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub(crate) learning_rate: f32,
+    /// Seed of the collection, the initial weights and the minibatches.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Episodes per evaluation (the base heuristic is evaluated on the same ones).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) eval_episodes: u64,
+    /// Seed of every evaluation; keep it apart from the seed of the final `plume eval`.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) eval_seed: u64,
+    /// How evaluation episodes are simulated.
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    pub(crate) eval_mode: Mode,
+    /// Step budget of those evaluations, below the case's Tmax (searches still going count
+    /// as failures).
+    #[arg(long)]
+    pub(crate) eval_t_max: Option<u32>,
+    /// Start from this value-network policy file (e.g. an earlier run's output, to go on
+    /// with it; its hidden widths replace --hidden) instead of a random network.
+    #[arg(long, conflicts_with = "hidden")]
+    pub(crate) init: Option<PathBuf>,
+    /// Also measure the base policy from every successor of every kept belief (rollouts), so
+    /// that `V` approaches `V^base` where the lookahead queries it (4 x hit values searches
+    /// per kept belief).
+    #[arg(long)]
+    pub(crate) rollouts: bool,
+    /// Worker threads (default: one per core). The result does not depend on it.
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+    /// Output policy file (f32 weights); also OUT.json (every round) and the i8 copy.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+    /// The i8 (post-training quantised) copy; default: the output's name with `-i8`.
+    #[arg(long)]
+    pub(crate) out_i8: Option<PathBuf>,
+}
+
+#[derive(Args)]
+pub(crate) struct DqnArgs {
+    /// Case (as for `eval`).
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    /// Hidden layer widths, comma-separated (default: the paper's, 512,512,512 on
+    /// isotropic-small, 1024,1024,1024 on the other presets).
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) hidden: Option<Vec<usize>>,
+    /// Train until this many iterations are done (a resumed run continues to it).
+    #[arg(long, default_value_t = 20_000)]
+    pub(crate) iterations: u64,
+    /// Seed of the initial weights, the searches and the minibatches.
+    #[arg(long)]
+    pub(crate) seed: Option<u64>,
+    /// Adam's learning rate (default: 1e-3, 5e-4 on windy cases).
+    #[arg(long)]
+    pub(crate) learning_rate: Option<f32>,
+    /// Minibatch size [default: 64].
+    #[arg(long)]
+    pub(crate) minibatch: Option<usize>,
+    /// Gradient steps per iteration [default: 12].
+    #[arg(long)]
+    pub(crate) gd_steps: Option<usize>,
+    /// New transitions per iteration [default: 192].
+    #[arg(long)]
+    pub(crate) transitions: Option<usize>,
+    /// Replay memory, in beliefs (default: 1000, 2000 on windy-rare).
+    #[arg(long)]
+    pub(crate) memory: Option<usize>,
+    /// Copy the network to the target network every this many iterations [default: 1].
+    #[arg(long)]
+    pub(crate) target_sync: Option<u64>,
+    /// Time scale of epsilon's decay, in iterations (default: 10000 on isotropic-small,
+    /// 20000 on isotropic-large and windy-detections, 40000 on windy-rare).
+    #[arg(long)]
+    pub(crate) epsilon_decay: Option<f64>,
+    /// Epsilon at iteration 0 [default: 1].
+    #[arg(long)]
+    pub(crate) epsilon_init: Option<f64>,
+    /// The lowest epsilon [default: 0.1].
+    #[arg(long)]
+    pub(crate) epsilon_floor: Option<f64>,
+    /// Evaluate the network (and checkpoint) every this many iterations, and after the last.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) eval_every: u64,
+    /// Episodes per evaluation (marginal estimator).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) eval_episodes: u64,
+    /// Seed of every evaluation; keep it apart from the seed of the final `plume eval`.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) eval_seed: u64,
+    /// Write a checkpoint here at every evaluation.
+    #[arg(long)]
+    pub(crate) checkpoint_dir: Option<PathBuf>,
+    /// Continue the run checkpointed in this directory, with its hyperparameters (and keep
+    /// checkpointing there unless --checkpoint-dir says otherwise).
+    #[arg(long, conflicts_with = "hidden")]
+    pub(crate) resume: Option<PathBuf>,
+    /// Stop after about this many minutes of this session: the network is evaluated and the
+    /// run checkpointed early enough for that and the final evaluation of the i8 copy to fit,
+    /// judged by the session's last evaluation (resume it with --resume).
+    #[arg(long)]
+    pub(crate) max_minutes: Option<f64>,
+    /// Write checkpoints without the replay memory (small enough to commit; resuming from one
+    /// refills the memory and is no longer bit-exact). With --resume and --iterations at or
+    /// below the run's, rewrites its checkpoint so.
+    #[arg(long)]
+    pub(crate) compact_checkpoint: bool,
+    /// Start from this value-network policy file (e.g. `train api`'s output) instead of a
+    /// random network; its hidden widths replace --hidden.
+    #[arg(long, conflicts_with_all = ["hidden", "resume"])]
+    pub(crate) init: Option<PathBuf>,
+    /// Worker threads (default: one per core). The result does not depend on it.
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+    /// Output policy file (f32 weights).
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+    /// The i8 (post-training quantised) copy; default: the output's name with `-i8`.
+    #[arg(long)]
+    pub(crate) out_i8: Option<PathBuf>,
+    #[command(flatten)]
+    pub(crate) report: SolverReport,
+}
+
+#[derive(Args)]
+pub(crate) struct PerseusArgs {
+    /// Case (as for `eval`).
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    /// Beliefs in the fixed set the stages back up.
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) beliefs: u64,
+    /// Discount in (0, 1) (the paper used 0.95 to 0.98 for Perseus).
+    #[arg(long, default_value_t = 0.95)]
+    pub(crate) gamma: f64,
+    /// Shaping constant c of the potential phi = -c |source - agent|_1 (0: no shaping).
+    #[arg(long, default_value_t = 0.5)]
+    pub(crate) shaping: f64,
+    /// At most this many stages.
+    #[arg(long, default_value_t = 300)]
+    pub(crate) stages: usize,
+    /// Stop after this many evaluations without a better Mean T.
+    #[arg(long, default_value_t = 15)]
+    pub(crate) patience: usize,
+    /// Evaluate the policy every this many stages.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) eval_every: u64,
+    /// Episodes per evaluation.
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) eval_episodes: u64,
+    /// Seed of every evaluation; keep it apart from the seed of the final `plume eval`, so
+    /// that the stage is not chosen on the searches it is reported on.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) eval_seed: u64,
+    /// How evaluation episodes are simulated: marginal (the paper's estimator) or physical
+    /// (a true source; far cheaper where searches are long and still often fail).
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    pub(crate) eval_mode: Mode,
+    /// Step budget of those evaluations, below the case's Tmax (searches still going count
+    /// as failures): caps what a poor early stage costs to evaluate on the windy cases.
+    #[arg(long)]
+    pub(crate) eval_t_max: Option<u32>,
+    /// The heuristic whose searches collect the beliefs.
+    #[arg(long, default_value = "infotaxis", value_parser = HeuristicParser)]
+    pub(crate) collect_policy: Heuristic,
+    /// Probability of a random move during collection.
+    #[arg(long, default_value_t = 0.1)]
+    pub(crate) epsilon: f64,
+    /// Probability that a visited belief is kept (below 1 for long searches, so that the set
+    /// spans more episodes).
+    #[arg(long, default_value_t = 1.0)]
+    pub(crate) keep: f64,
+    /// How the collecting searches are simulated: physical (a true source, the beliefs a
+    /// robot meets) or marginal (as the evaluator, through the late beliefs of searches that
+    /// have not found the source yet).
+    #[arg(long, value_enum, default_value_t = Mode::Physical)]
+    pub(crate) collect_mode: Mode,
+    /// Seed of the collection.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Stop before the first stage with more vectors than this (the paper's "Sarsop-Light":
+    /// a solver stopped early to fit a size).
+    #[arg(long)]
+    pub(crate) max_vectors: Option<usize>,
+    /// Write a policy that decides by one-step lookahead over the successor beliefs.
+    #[arg(long)]
+    pub(crate) lookahead: bool,
+    /// Stop when the largest Bellman error on the beliefs falls below this.
+    #[arg(long, default_value_t = 1e-4)]
+    pub(crate) tolerance: f64,
+    /// Worker threads (default: one per core). The result does not depend on it.
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+    /// Output policy file.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+    #[command(flatten)]
+    pub(crate) report: SolverReport,
+}
+
+/// Where a solver reports as it goes.
+#[derive(Args)]
+pub(crate) struct SolverReport {
+    /// The log (CSV, a line per stage or iteration); default: the output with extension `.csv`.
+    #[arg(long)]
+    pub(crate) log: Option<PathBuf>,
+    /// The learning curve (PNG); default: the output with extension `.png`.
+    #[arg(long)]
+    pub(crate) plot: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub(crate) quiet: bool,
+}
+
+impl SolverReport {
+    /// The log's and the curve's paths for the output `out`.
+    pub(crate) fn paths(&self, out: &Path) -> (PathBuf, PathBuf) {
+        (
+            self.log
+                .clone()
+                .unwrap_or_else(|| out.with_extension("csv")),
+            self.plot
+                .clone()
+                .unwrap_or_else(|| out.with_extension("png")),
+        )
+    }
+}
+
+#[derive(Args)]
+pub(crate) struct PruneArgs {
+    /// The alpha-vector policy file.
+    pub(crate) file: PathBuf,
+    /// At most this many vectors.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) budget: u64,
+    /// Beliefs sampled along the input policy's own searches (and as many per resampling
+    /// round).
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) beliefs: u64,
+    /// Probability of a random move while sampling.
+    #[arg(long, default_value_t = 0.1)]
+    pub(crate) epsilon: f64,
+    /// Probability that a visited belief is kept (below 1 for long searches, so that a sample
+    /// spans more of them).
+    #[arg(long, default_value_t = 1.0)]
+    pub(crate) keep: f64,
+    /// Seed of the sampling.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Write a policy that decides by one-step lookahead (default: as the input file).
+    #[arg(long)]
+    pub(crate) lookahead: bool,
+    /// Rounds of sampling as many beliefs again along the pruned policy's own searches and
+    /// pruning anew on every sample so far; every round's set is evaluated and the best kept.
+    #[arg(long, default_value_t = 8)]
+    pub(crate) resample_rounds: usize,
+    /// How the resampling searches are simulated: physical (a true source; a search stuck
+    /// going back and forth keeps adding those beliefs until a random move breaks the loop)
+    /// or marginal (the evaluator's stopping rule: searches go on where a physical one would
+    /// have found the source, through the late beliefs).
+    #[arg(long, value_enum, default_value_t = Mode::Physical)]
+    pub(crate) resample_mode: Mode,
+    /// Then run this many Perseus stages restricted to the budget from the best round (each
+    /// backs the pruned set up and prunes old and new vectors back to the budget); every set
+    /// is evaluated and the best written.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) refine_stages: usize,
+    /// Discount of the refining stages (that of the solve which made the file).
+    #[arg(long, default_value_t = 0.95)]
+    pub(crate) gamma: f64,
+    /// Episodes per evaluation of a candidate set (a round's or a refinement's).
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) eval_episodes: u64,
+    /// Seed of those evaluations; keep it apart from that of the final `plume eval`.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) eval_seed: u64,
+    /// How those evaluations are simulated.
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    pub(crate) eval_mode: Mode,
+    /// Step budget of those evaluations, below the case's Tmax (as for `train perseus`).
+    #[arg(long)]
+    pub(crate) eval_t_max: Option<u32>,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+    /// Output policy file.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+}
+
+#[derive(Subcommand)]
+pub(crate) enum ImportCommand {
+    /// An OTTO Keras HDF5 weight file (`save_weights`) as a value-network policy file.
+    OttoKeras(ImportKerasArgs),
+    /// An APPL SARSOP `.policy` (for the state ordering of `plume export pomdp`) as an
+    /// alpha-vector policy file.
+    Sarsop(ImportSarsopArgs),
+}
+
+#[derive(Subcommand)]
+pub(crate) enum ExportCommand {
+    /// The case as a Cassandra `.pomdp` file, as APPL SARSOP reads it.
+    Pomdp(ExportPomdpArgs),
+}
+
+/// Kernel storage in a written file.
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum WeightsArg {
+    F32,
+    I8,
+}
+
+/// The group a network's value is averaged over.
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum SymmetryArg {
+    /// Per case, as the reference evaluates: d4 on isotropic square cases, y-flip otherwise.
+    Auto,
+    None,
+    YFlip,
+    D4,
+}
+
+#[derive(Args)]
+pub(crate) struct ImportKerasArgs {
+    /// The `.h5` weight file.
+    pub(crate) file: PathBuf,
+    /// The case the network was trained for.
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    /// Output policy file.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+    /// Kernel storage: f32, or i8 with one scale per output channel.
+    #[arg(long, value_enum, default_value_t = WeightsArg::F32)]
+    pub(crate) weights: WeightsArg,
+    /// Symmetry averaging at decision time.
+    #[arg(long, value_enum, default_value_t = SymmetryArg::Auto)]
+    pub(crate) symmetry: SymmetryArg,
+}
+
+#[derive(Args)]
+pub(crate) struct ImportSarsopArgs {
+    /// The `.policy` XML file.
+    pub(crate) file: PathBuf,
+    /// The case the `.pomdp` was exported for.
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    /// Output policy file.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+    /// Decide by one-step lookahead over the successor beliefs, not by the best vector.
+    #[arg(long)]
+    pub(crate) lookahead: bool,
+}
+
+#[derive(Args)]
+pub(crate) struct ExportPomdpArgs {
+    /// The case.
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    /// Output `.pomdp` file.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+    /// Discount factor in (0, 1] (the paper solved with 0.98).
+    #[arg(long, default_value_t = 0.98)]
+    pub(crate) discount: f64,
+}
+
+#[derive(Args)]
+pub(crate) struct InspectArgs {
+    /// The policy file.
+    pub(crate) file: PathBuf,
+}
+
+#[derive(Subcommand)]
+pub(crate) enum PlotCommand {
+    /// One search drawn on the grid: hit-likelihood shading, path, hits, start and source.
+    Trajectory(TrajectoryArgs),
+}
+
+/// The policy to run: a heuristic by name, or a policy file.
+#[derive(Args)]
+pub(crate) struct PolicyChoice {
+    /// Policy: a heuristic.
+    #[arg(
+        long,
+        required_unless_present = "policy_file",
+        conflicts_with = "policy_file",
+        value_parser = HeuristicParser
+    )]
+    pub(crate) policy: Option<Heuristic>,
+    /// A policy file (value network or alpha vectors) made for the case.
+    #[arg(long)]
+    pub(crate) policy_file: Option<PathBuf>,
+}
+
+impl PolicyChoice {
+    /// The chosen policy, for `case` (a policy file must have been made for it).
+    pub(crate) fn resolve(&self, case: &Case) -> Result<PolicySpec<'static>> {
+        match (&self.policy, &self.policy_file) {
+            (_, Some(path)) => Ok(PolicySpec::from_file(path, case)?),
+            (Some(heuristic), None) => Ok(PolicySpec::Heuristic(*heuristic)),
+            (None, None) => bail!("give --policy or --policy-file"),
+        }
+    }
+}
+
+#[derive(Args)]
+pub(crate) struct EvalArgs {
+    /// Case: one of the paper's four, or a small one for tests and trials.
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    #[command(flatten)]
+    pub(crate) policy: PolicyChoice,
+    /// Also ask this policy file on every belief, and report how often it chooses the same
+    /// move (it does not steer; e.g. an i8 copy of an f32 network).
+    #[arg(long)]
+    pub(crate) compare_file: Option<PathBuf>,
+    /// Number of episodes (at least 1).
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) episodes: u64,
+    /// Seed of the run (episode i draws from streams seeded by (seed, i)).
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Worker threads (default: one per core). The result does not depend on it.
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+    /// marginal: the paper's estimator (source marginalised, hits drawn from the belief);
+    /// physical: a true source drawn from b0, hits drawn from it.
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    pub(crate) mode: Mode,
+    /// Precision of the runtime: f64 (reference agreement) or f32 (what a Cortex-M4F runs).
+    #[arg(long, value_enum, default_value_t = Precision::F64)]
+    pub(crate) precision: Precision,
+    /// Print one JSON object on stdout instead of a table.
+    #[arg(long)]
+    pub(crate) json: bool,
+    /// Write the search-time distribution to this PNG.
+    #[arg(long)]
+    pub(crate) plot: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub(crate) quiet: bool,
+}
+
+#[derive(Args)]
+pub(crate) struct TrajectoryArgs {
+    /// Case (as for `eval`).
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    #[command(flatten)]
+    pub(crate) policy: PolicyChoice,
+    /// Seed: draws the initial hit, the true source and the hits.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Precision of the runtime.
+    #[arg(long, value_enum, default_value_t = Precision::F64)]
+    pub(crate) precision: Precision,
+    /// Output PNG.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+}
+
+/// Layer widths written `512,512,512`.
+#[derive(Clone, Debug)]
+pub(crate) struct Widths(pub(crate) Vec<usize>);
+
+pub(crate) fn parse_widths(s: &str) -> Result<Widths, String> {
+    s.split(',')
+        .map(|w| w.trim().parse::<usize>().map_err(|e| format!("{w:?}: {e}")))
+        .collect::<Result<Vec<_>, _>>()
+        .map(Widths)
+}

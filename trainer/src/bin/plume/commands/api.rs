@@ -1,0 +1,148 @@
+//! `plume train api`: approximate policy iteration seeded by a heuristic's searches.
+
+use anyhow::{Result, bail};
+use plume_host::policy::PolicySpec;
+use plume_runtime::file::WeightType;
+use plume_trainer::dqn::train::Trainer;
+use plume_trainer::eval::selection::FileEvaluator;
+
+use crate::cli::*;
+use crate::{i8_path, read_value_network, write_file};
+
+pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
+    use plume_trainer::dqn::api;
+    let case = *args.case.case();
+    let base = PolicySpec::Heuristic(args.base);
+    if matches!(base, PolicySpec::File(_)) {
+        bail!("--base takes a heuristic's name");
+    }
+    if !(args.keep > 0.0 && args.keep <= 1.0) {
+        bail!("--keep must be in (0, 1]");
+    }
+    let out_i8 = i8_path(&args.out, args.out_i8.as_ref());
+    let evaluator = FileEvaluator {
+        case: args.case.clone(),
+        episodes: args.eval_episodes,
+        seed: args.eval_seed,
+        mode: args.eval_mode,
+        t_max: args.eval_t_max,
+        threads: args.threads,
+    };
+    let plan = api::Plan {
+        hidden: args.hidden.clone(),
+        rounds: usize::try_from(args.rounds)?,
+        collection: api::Collection {
+            episodes: args.episodes,
+            keep: args.keep,
+            min_p_not_found: args.min_p_not_found,
+            mode: args.collect_mode,
+            seed: args.seed,
+        },
+        fit: api::Fit {
+            measured_steps: args.measured_steps,
+            bellman_steps: args.bellman_steps,
+            target_sync: usize::try_from(args.target_sync)?,
+            minibatch: args.minibatch,
+            learning_rate: args.learning_rate,
+        },
+        rollouts: args.rollouts,
+        init: match &args.init {
+            Some(path) => Some(read_value_network(path, &args.case)?),
+            None => None,
+        },
+    };
+    let pool = plume_trainer::thread_pool(args.threads)?;
+    let start = std::time::Instant::now();
+    let outcome = pool.install(|| {
+        api::iterate(&case, base, &plan, &evaluator, |round, best| {
+            let e = round.evaluation;
+            eprintln!(
+                "round {} (along {}: {} searches, Mean T {:.3} on them, {} beliefs, {} measured; loss \
+                 {:.2} -> {:.2}, Bellman {:.3} -> {:.3}): Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} \
+                 [{:.0} s]",
+                round.round,
+                round.collected_along,
+                round.collected.episodes,
+                round.collected.mean_t,
+                round.samples,
+                round.measured,
+                round.losses.measured.first().copied().unwrap_or(f64::NAN),
+                round.losses.measured.last().copied().unwrap_or(f64::NAN),
+                round.losses.bellman.first().copied().unwrap_or(f64::NAN),
+                round.losses.bellman.last().copied().unwrap_or(f64::NAN),
+                e.mean_t,
+                e.mean_t_stderr,
+                e.p_fail,
+                if round.kept { ", kept" } else { "" },
+                round.seconds
+            );
+            // The best network is on disk as the run goes.
+            if let Some(net) = best {
+                let bytes = Trainer::policy_file(net, &case, WeightType::F32)?;
+                write_file(&args.out, &bytes)?;
+            }
+            Ok(())
+        })
+    })?;
+    let b = outcome.base;
+    eprintln!(
+        "{}: Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
+        args.base, b.mean_t, b.mean_t_stderr, b.p_fail, args.eval_episodes, args.eval_seed
+    );
+    let training_s = start.elapsed().as_secs_f64();
+    let mut summary = serde_json::json!({
+        "case": args.case.name(),
+        "base": args.base.name(),
+        "base_evaluation": outcome.base,
+        "rounds": outcome.rounds,
+        "seed": args.seed,
+        "eval_episodes": args.eval_episodes,
+        "eval_seed": args.eval_seed,
+        "eval_mode": args.eval_mode,
+        "training_s": training_s,
+    });
+    let summary_path = args.out.with_extension("json");
+    let widths = outcome
+        .best
+        .as_ref()
+        .map(|(_, n)| n.widths().to_vec())
+        .unwrap_or_default();
+    summary["widths"] = serde_json::json!(widths);
+    let beats_base = outcome.beats_base();
+    summary["beats_base"] = serde_json::json!(beats_base);
+    let Some((round, net)) = outcome.best else {
+        bail!("no round was run");
+    };
+    let f32_bytes = Trainer::policy_file(&net, &case, WeightType::F32)?;
+    write_file(&args.out, &f32_bytes)?;
+    let i8_bytes = Trainer::policy_file(&net, &case, WeightType::I8)?;
+    let i8_eval = pool.install(|| evaluator.evaluate(&i8_bytes, "api i8"))?;
+    write_file(&out_i8, &i8_bytes)?;
+    summary["best_round"] = serde_json::json!(round);
+    summary["parameters"] = serde_json::json!(net.parameters());
+    summary["f32"] = serde_json::json!({
+        "file": args.out, "bytes": f32_bytes.len(),
+        "evaluation": outcome.rounds[round].evaluation,
+    });
+    summary["i8"] =
+        serde_json::json!({"file": out_i8, "bytes": i8_bytes.len(), "evaluation": i8_eval});
+    write_file(&summary_path, format!("{summary:#}\n").as_bytes())?;
+    eprintln!(
+        "best: round {round} ({} {}), {} parameters; i8 copy Mean T {:.3} ± {:.3}, P(failure) {:.2e}; \
+         {training_s:.0} s; wrote {}, {}, {}",
+        if beats_base {
+            "better than"
+        } else {
+            "not better than"
+        },
+        args.base,
+        net.parameters(),
+        i8_eval.mean_t,
+        i8_eval.mean_t_stderr,
+        i8_eval.p_fail,
+        args.out.display(),
+        out_i8.display(),
+        summary_path.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,99 @@
+//! `plume train perseus`: an alpha-vector policy by point-based value iteration.
+
+use std::io::Write;
+
+use anyhow::{Context, Result, bail};
+use plume_host::policy::PolicySpec;
+use plume_trainer::pbvi::solve::{PerseusConfig, write_log};
+use plume_trainer::pbvi::{self, Collection};
+
+use crate::cli::*;
+use crate::write_file;
+
+pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
+    let case = *args.case.case();
+    let config = PerseusConfig {
+        case: args.case.clone(),
+        gamma: args.gamma,
+        shaping: args.shaping,
+        collection: Collection {
+            beliefs: usize::try_from(args.beliefs)?,
+            policy: PolicySpec::Heuristic(args.collect_policy),
+            epsilon: args.epsilon,
+            keep: args.keep,
+            seed: args.seed,
+            mode: args.collect_mode,
+        },
+        stages: args.stages,
+        patience: args.patience,
+        eval_every: usize::try_from(args.eval_every)?,
+        eval_episodes: args.eval_episodes,
+        eval_seed: args.eval_seed,
+        eval_mode: args.eval_mode,
+        eval_t_max: args.eval_t_max,
+        max_vectors: args.max_vectors,
+        lookahead: args.lookahead,
+        tolerance: args.tolerance,
+        threads: args.threads,
+        progress: !args.report.quiet,
+    };
+    config.validate()?;
+    let (log_path, plot_path) = args.report.paths(&args.out);
+    let mut log = std::io::BufWriter::new(
+        std::fs::File::create(&log_path)
+            .with_context(|| format!("creating {}", log_path.display()))?,
+    );
+    let mut failure = None;
+    let run = pbvi::solve::solve(&config, |record, best| {
+        if failure.is_some() {
+            return;
+        }
+        let logged = write_log(&mut log, record)
+            .and_then(|()| Ok(log.flush()?))
+            .with_context(|| format!("writing {}", log_path.display()));
+        // The best policy so far is on disk at every moment, so an interrupted solve keeps it.
+        let saved = best.map_or(Ok(()), |set| {
+            set.to_file(&case, args.lookahead)
+                .and_then(|bytes| write_file(&args.out, &bytes))
+        });
+        failure = logged.and(saved).err();
+    })?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    pbvi::solve::plot_run(&plot_path, &config, &run)
+        .with_context(|| format!("writing {}", plot_path.display()))?;
+    let Some((stage, set, evaluation)) = &run.best else {
+        bail!(
+            "no stage was evaluated before the solve stopped ({:?}); nothing written",
+            run.stop
+        );
+    };
+    let bytes = set.to_file(&case, args.lookahead)?;
+    write_file(&args.out, &bytes)?;
+    eprintln!(
+        "{} beliefs collected in {:.1} s; {} stages in {:.1} s (stopped: {:?})",
+        run.beliefs,
+        run.collection_s,
+        run.records.len(),
+        run.total_s,
+        run.stop
+    );
+    eprintln!(
+        "best: stage {stage}, {} vectors, Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
+        set.len(),
+        evaluation.mean_t,
+        evaluation.mean_t_stderr,
+        evaluation.p_fail,
+        args.eval_episodes,
+        args.eval_seed
+    );
+    eprintln!(
+        "wrote {} ({} bytes), {}, {}",
+        args.out.display(),
+        bytes.len(),
+        log_path.display(),
+        plot_path.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,101 @@
+//! `plume prune`: an alpha-vector policy shrunk to a vector budget.
+
+use anyhow::{Context, Result};
+use plume_host::case::GivenCase;
+use plume_host::policy::LoadedFile;
+use plume_host::policy::PolicySpec;
+use plume_trainer::eval::Mode;
+use plume_trainer::eval::selection::FileEvaluator;
+use plume_trainer::pbvi::solve::Evaluator;
+use plume_trainer::pbvi::{self, AlphaSet, Collection};
+
+use crate::cli::*;
+use crate::{parse_policy_file, write_file};
+
+pub(crate) fn run_prune(args: PruneArgs) -> Result<()> {
+    let bytes =
+        std::fs::read(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
+    let file = parse_policy_file(&args.file, &bytes)?;
+    let case = *file.case();
+    let (set, lookahead) = AlphaSet::from_file(&file)
+        .with_context(|| format!("{} is not an alpha-vector policy", args.file.display()))?;
+    let name = args.file.display().to_string();
+    let loaded = LoadedFile::new(&bytes, name, &case)?;
+    let collection = Collection {
+        beliefs: usize::try_from(args.beliefs)?,
+        policy: PolicySpec::File(&loaded),
+        epsilon: args.epsilon,
+        keep: args.keep,
+        seed: args.seed,
+        mode: Mode::Physical,
+    };
+    let pool = plume_trainer::thread_pool(args.threads)?;
+    let lookahead = lookahead || args.lookahead;
+    let evaluator = Evaluator {
+        searches: FileEvaluator {
+            case: GivenCase::unnamed(args.file.display().to_string(), case),
+            episodes: args.eval_episodes,
+            seed: args.eval_seed,
+            mode: args.eval_mode,
+            t_max: args.eval_t_max,
+            threads: args.threads,
+        },
+        lookahead,
+    };
+    let (kept, beliefs) = pool.install(|| {
+        pbvi::prune::prune_and_select(
+            &case,
+            &set,
+            &collection,
+            &pbvi::prune::PrunePlan {
+                budget: usize::try_from(args.budget)?,
+                resampling: pbvi::prune::Resampling {
+                    rounds: args.resample_rounds,
+                    mode: args.resample_mode,
+                },
+                refine_stages: args.refine_stages,
+                gamma: args.gamma,
+            },
+            &evaluator,
+            |choice, pruned| {
+                if let Some(p) = pruned {
+                    eprintln!(
+                        "{}: greedy coverage kept {} of {} vectors; their value is {:.4} lower \
+                         on average than with every vector",
+                        choice.name,
+                        p.chosen.len(),
+                        set.len(),
+                        p.mean_loss
+                    );
+                }
+                if let Some(e) = choice.evaluation {
+                    eprintln!(
+                        "{}: {} vectors, Mean T {:.3} ± {:.3}, P(failure) {:.2e}",
+                        choice.name,
+                        choice.set.len(),
+                        e.mean_t,
+                        e.mean_t_stderr,
+                        e.p_fail
+                    );
+                }
+            },
+        )
+    })?;
+    if let Some(e) = kept.evaluation {
+        eprintln!(
+            "kept {} (Mean T {:.3}, P(failure) {:.2e}; {} episodes, seed {}), over {beliefs} \
+             sampled beliefs",
+            kept.name, e.mean_t, e.p_fail, args.eval_episodes, args.eval_seed
+        );
+    }
+    let kept = kept.set;
+    let out = kept.to_file(&case, lookahead)?;
+    write_file(&args.out, &out)?;
+    eprintln!(
+        "wrote {} ({} vectors, {} bytes)",
+        args.out.display(),
+        kept.len(),
+        out.len()
+    );
+    Ok(())
+}
