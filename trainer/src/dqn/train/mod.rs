@@ -36,6 +36,14 @@ use rand_core::RngCore;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+mod checkpoint;
+mod hyperparameters;
+mod report;
+
+pub use checkpoint::CHECKPOINT_FILE;
+pub use hyperparameters::Hyperparameters;
+pub use report::{plot_curve, write_log};
+
 use super::lookahead::{Lookahead, Scratch, State, best_move};
 use super::mlp::{Activations, Adam, Inputs, Mlp, parameter_count};
 use crate::eval::selection::{Evaluation, FileEvaluator};
@@ -48,113 +56,6 @@ use plume_runtime::file::{CaseSpec, WeightType};
 const ENV_STREAMS: usize = 2;
 /// Parts each minibatch is split into (one per core of the machines this is made for).
 const PARTS: usize = 2;
-/// The first bytes of a checkpoint, with its format version.
-const CHECKPOINT_MAGIC: &[u8; 8] = b"PLUMEDQ1";
-/// The checkpoint's file name inside its directory.
-pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
-
-/// What is trained and how; everything a checkpoint must agree on to be resumed.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Hyperparameters {
-    /// Hidden layer widths.
-    pub hidden: Vec<usize>,
-    /// Adam's learning rate.
-    pub learning_rate: f32,
-    /// Minibatch size.
-    pub minibatch: usize,
-    /// Gradient steps per iteration.
-    pub gd_steps: usize,
-    /// New transitions (beliefs) per iteration.
-    pub transitions: usize,
-    /// Replay memory capacity, in beliefs.
-    pub memory: usize,
-    /// Copy the network to the target network every this many iterations.
-    pub target_sync: u64,
-    /// `ε` at iteration 0.
-    pub epsilon_init: f64,
-    /// The lowest `ε`.
-    pub epsilon_floor: f64,
-    /// Time scale of `ε`'s decay, in iterations.
-    pub epsilon_decay: f64,
-    /// The group whose random element turns the environment before each step.
-    pub symmetry: Symmetry,
-    /// Seed of every random draw.
-    pub seed: u64,
-}
-
-impl Hyperparameters {
-    /// The paper's values for `case` (MODEL.md; Table 3 of the paper): 3 hidden
-    /// layers of 512 on `isotropic-small`, 1024 on the others; `ε` decay 10,000, 20,000 or
-    /// 40,000 iterations; learning rate 5e-4 on windy cases; memory 2,000 on `windy-rare`.
-    /// Custom cases get `isotropic-small`'s values.
-    pub fn paper(case: &GivenCase) -> Self {
-        let (width, decay, learning_rate, memory) = match case.preset() {
-            Some(Preset::IsotropicSmall) | None => (512, 10_000.0, 1e-3, 1000),
-            Some(Preset::IsotropicLarge) => (1024, 20_000.0, 1e-3, 1000),
-            Some(Preset::WindyDetections) => (1024, 20_000.0, 5e-4, 1000),
-            Some(Preset::WindyRare) => (1024, 40_000.0, 5e-4, 2000),
-        };
-        Hyperparameters {
-            hidden: vec![width; 3],
-            learning_rate,
-            minibatch: 64,
-            gd_steps: 12,
-            transitions: 192,
-            memory,
-            target_sync: 1,
-            epsilon_init: 1.0,
-            epsilon_floor: 0.1,
-            epsilon_decay: decay,
-            symmetry: default_symmetry(case.case()),
-            seed: 0,
-        }
-    }
-
-    /// Refuses values a run cannot train with.
-    pub fn validate(&self) -> Result<()> {
-        ensure!(
-            !self.hidden.is_empty() && !self.hidden.contains(&0),
-            "at least one hidden layer, all of positive width"
-        );
-        ensure!(
-            self.learning_rate > 0.0 && self.learning_rate.is_finite(),
-            "the learning rate must be positive"
-        );
-        ensure!(self.minibatch >= PARTS, "a minibatch of at least {PARTS}");
-        ensure!(
-            self.gd_steps >= 1,
-            "at least one gradient step per iteration"
-        );
-        ensure!(
-            self.transitions >= ENV_STREAMS,
-            "at least {ENV_STREAMS} transitions per iteration"
-        );
-        ensure!(
-            self.memory >= self.minibatch,
-            "the replay memory ({}) must hold a minibatch ({})",
-            self.memory,
-            self.minibatch
-        );
-        ensure!(
-            self.target_sync >= 1,
-            "target sync every 1 or more iterations"
-        );
-        ensure!(
-            (0.0..=1.0).contains(&self.epsilon_init) && (0.0..=1.0).contains(&self.epsilon_floor),
-            "epsilon values must be in [0, 1]"
-        );
-        ensure!(
-            self.epsilon_decay > 0.0,
-            "the epsilon decay must be positive"
-        );
-        Ok(())
-    }
-
-    /// `ε` at iteration `it`.
-    pub fn epsilon(&self, it: u64) -> f64 {
-        (self.epsilon_init * (-(it as f64) / self.epsilon_decay).exp()).max(self.epsilon_floor)
-    }
-}
 
 /// One iteration's line of the log.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -430,101 +331,6 @@ impl Trainer {
         self.elapsed_s += clock.seconds();
         *clock = Clock::start();
     }
-
-    /// The checkpoint's bytes.
-    pub fn to_bytes(&self) -> Result<Vec<u8>> {
-        let mut bytes = CHECKPOINT_MAGIC.to_vec();
-        bytes.extend(postcard::to_allocvec(self).context("encoding the checkpoint")?);
-        Ok(bytes)
-    }
-
-    /// A run from a checkpoint's bytes, checked against `case`.
-    pub fn from_bytes(bytes: &[u8], case: &Case) -> Result<Self> {
-        let body = bytes
-            .strip_prefix(CHECKPOINT_MAGIC.as_slice())
-            .context("not a plume DQN checkpoint (or one of another format version)")?;
-        let trainer: Trainer =
-            postcard::from_bytes(body).context("the checkpoint is truncated or corrupt")?;
-        trainer.check(case)?;
-        Ok(trainer)
-    }
-
-    /// Refuses a state that this code could not go on training on `case`: a checkpoint is
-    /// data, and a damaged or foreign one must give an error, not a panic or a silently wrong
-    /// run.
-    fn check(&self, case: &Case) -> Result<()> {
-        ensure!(
-            self.case == CaseSpec::of(case),
-            "the checkpoint is of a different case ({:?})",
-            self.case
-        );
-        self.hyper.validate()?;
-        let mut widths = vec![case.grid().offsets()];
-        widths.extend_from_slice(&self.hyper.hidden);
-        widths.push(1);
-        for net in [&self.net, &self.target]
-            .into_iter()
-            .chain(self.best.as_ref().map(|b| &b.net))
-        {
-            ensure!(
-                net.widths() == widths && net.params().len() == parameter_count(&widths),
-                "the checkpoint's networks do not have the shape of its hyperparameters"
-            );
-        }
-        ensure!(
-            self.adam.moments_len() == self.net.parameters(),
-            "the checkpoint's optimiser does not fit its network"
-        );
-        ensure!(
-            self.memory.len() <= self.hyper.memory
-                && (self.memory_next < self.memory.len().max(1))
-                && self.searches.len() == ENV_STREAMS,
-            "the checkpoint's replay memory or searches are inconsistent"
-        );
-        let grid = case.grid();
-        let states = self
-            .memory
-            .iter()
-            .chain(self.searches.iter().filter_map(|s| s.state.as_ref()));
-        for state in states {
-            ensure!(
-                state.probs.len() == grid.cells()
-                    && grid.contains(state.agent)
-                    && state.probs.iter().all(|p| p.is_finite() && *p >= 0.0),
-                "the checkpoint holds a belief that is not one of this case"
-            );
-        }
-        Ok(())
-    }
-
-    /// The run without its replay memory: a checkpoint small enough to commit (the memory is
-    /// most of a full one: `memory` beliefs of `8 · cells` bytes each). A run resumed from it
-    /// refills the memory from its searches within `memory / transitions` iterations, so it is
-    /// no longer bit-exact with one that never stopped; until then its minibatches are drawn
-    /// from the few beliefs collected since the resume.
-    pub fn compact(&self) -> Trainer {
-        Trainer {
-            memory: Vec::new(),
-            memory_next: 0,
-            ..self.clone()
-        }
-    }
-
-    /// Writes the checkpoint to `dir/checkpoint.bin`, atomically.
-    pub fn save(&self, dir: &Path) -> Result<()> {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        Ok(plume_host::fs::write_atomic(
-            &dir.join(CHECKPOINT_FILE),
-            &self.to_bytes()?,
-        )?)
-    }
-
-    /// The run saved in `dir`, checked against `case`.
-    pub fn load(dir: &Path, case: &Case) -> Result<Self> {
-        let path = dir.join(CHECKPOINT_FILE);
-        let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
-        Self::from_bytes(&bytes, case).with_context(|| format!("loading {}", path.display()))
-    }
 }
 
 /// Wall-clock time of a training session.
@@ -763,53 +569,4 @@ pub fn train(
     }
     bar.finish_and_clear();
     Ok(())
-}
-
-/// Writes every record as CSV: `iteration,loss,epsilon,episodes,elapsed_s,mean_t,
-/// mean_t_stderr,p_fail` (the last three empty where the network was not evaluated).
-pub fn write_log(path: &Path, records: &[Record]) -> Result<()> {
-    use std::io::Write;
-    let mut out = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-    );
-    writeln!(
-        out,
-        "iteration,loss,epsilon,episodes,elapsed_s,mean_t,mean_t_stderr,p_fail"
-    )?;
-    for r in records {
-        write!(
-            out,
-            "{},{:.6e},{:.6},{},{:.2}",
-            r.iteration, r.loss, r.epsilon, r.episodes, r.elapsed_s
-        )?;
-        match r.evaluation {
-            Some(e) => writeln!(
-                out,
-                ",{:.4},{:.4},{:.3e}",
-                e.mean_t, e.mean_t_stderr, e.p_fail
-            )?,
-            None => writeln!(out, ",,,")?,
-        }
-    }
-    out.flush()
-        .with_context(|| format!("writing {}", path.display()))
-}
-
-/// The learning curve: evaluated Mean T against iterations.
-pub fn plot_curve(path: &Path, case_name: &str, records: &[Record], episodes: u64) -> Result<()> {
-    let points: Vec<(f64, f64)> = records
-        .iter()
-        .filter_map(|r| r.evaluation.map(|e| (r.iteration as f64, e.mean_t)))
-        .collect();
-    let label = format!("Mean T, {episodes} episodes (marginal, fixed seed)");
-    crate::plot::learning_curve(
-        path,
-        &format!("DQN on {case_name}"),
-        "iteration",
-        "Mean T (steps)",
-        &[crate::plot::Series {
-            label: &label,
-            points: &points,
-        }],
-    )
 }

@@ -1,0 +1,106 @@
+//! The checkpoint: a run's whole state, `postcard`-encoded after a magic with the format
+//! version, written atomically; the compact form leaves the replay memory out.
+
+use super::*;
+
+/// The first bytes of a checkpoint, with its format version.
+const CHECKPOINT_MAGIC: &[u8; 8] = b"PLUMEDQ1";
+/// The checkpoint's file name inside its directory.
+pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
+
+impl Trainer {
+    /// The checkpoint's bytes.
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        let mut bytes = CHECKPOINT_MAGIC.to_vec();
+        bytes.extend(postcard::to_allocvec(self).context("encoding the checkpoint")?);
+        Ok(bytes)
+    }
+
+    /// A run from a checkpoint's bytes, checked against `case`.
+    pub fn from_bytes(bytes: &[u8], case: &Case) -> Result<Self> {
+        let body = bytes
+            .strip_prefix(CHECKPOINT_MAGIC.as_slice())
+            .context("not a plume DQN checkpoint (or one of another format version)")?;
+        let trainer: Trainer =
+            postcard::from_bytes(body).context("the checkpoint is truncated or corrupt")?;
+        trainer.check(case)?;
+        Ok(trainer)
+    }
+
+    /// Refuses a state that this code could not go on training on `case`: a checkpoint is
+    /// data, and a damaged or foreign one must give an error, not a panic or a silently wrong
+    /// run.
+    fn check(&self, case: &Case) -> Result<()> {
+        ensure!(
+            self.case == CaseSpec::of(case),
+            "the checkpoint is of a different case ({:?})",
+            self.case
+        );
+        self.hyper.validate()?;
+        let mut widths = vec![case.grid().offsets()];
+        widths.extend_from_slice(&self.hyper.hidden);
+        widths.push(1);
+        for net in [&self.net, &self.target]
+            .into_iter()
+            .chain(self.best.as_ref().map(|b| &b.net))
+        {
+            ensure!(
+                net.widths() == widths && net.params().len() == parameter_count(&widths),
+                "the checkpoint's networks do not have the shape of its hyperparameters"
+            );
+        }
+        ensure!(
+            self.adam.moments_len() == self.net.parameters(),
+            "the checkpoint's optimiser does not fit its network"
+        );
+        ensure!(
+            self.memory.len() <= self.hyper.memory
+                && (self.memory_next < self.memory.len().max(1))
+                && self.searches.len() == ENV_STREAMS,
+            "the checkpoint's replay memory or searches are inconsistent"
+        );
+        let grid = case.grid();
+        let states = self
+            .memory
+            .iter()
+            .chain(self.searches.iter().filter_map(|s| s.state.as_ref()));
+        for state in states {
+            ensure!(
+                state.probs.len() == grid.cells()
+                    && grid.contains(state.agent)
+                    && state.probs.iter().all(|p| p.is_finite() && *p >= 0.0),
+                "the checkpoint holds a belief that is not one of this case"
+            );
+        }
+        Ok(())
+    }
+
+    /// The run without its replay memory: a checkpoint small enough to commit (the memory is
+    /// most of a full one: `memory` beliefs of `8 · cells` bytes each). A run resumed from it
+    /// refills the memory from its searches within `memory / transitions` iterations, so it is
+    /// no longer bit-exact with one that never stopped; until then its minibatches are drawn
+    /// from the few beliefs collected since the resume.
+    pub fn compact(&self) -> Trainer {
+        Trainer {
+            memory: Vec::new(),
+            memory_next: 0,
+            ..self.clone()
+        }
+    }
+
+    /// Writes the checkpoint to `dir/checkpoint.bin`, atomically.
+    pub fn save(&self, dir: &Path) -> Result<()> {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        Ok(plume_host::fs::write_atomic(
+            &dir.join(CHECKPOINT_FILE),
+            &self.to_bytes()?,
+        )?)
+    }
+
+    /// The run saved in `dir`, checked against `case`.
+    pub fn load(dir: &Path, case: &Case) -> Result<Self> {
+        let path = dir.join(CHECKPOINT_FILE);
+        let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        Self::from_bytes(&bytes, case).with_context(|| format!("loading {}", path.display()))
+    }
+}
