@@ -7,6 +7,7 @@
 //! statistics the paper reports, plots and a command line (`plume`, in `src/bin/plume/`: the flags in `cli.rs`, one module per command).
 
 pub mod dqn;
+pub mod error;
 pub mod eval;
 pub mod io;
 pub mod linalg;
@@ -15,7 +16,7 @@ pub mod plot;
 
 /// The worker pool of a command: `threads` workers, or one per core when `None`. Results do
 /// not depend on the count; every parallel loop is made deterministic in its own right.
-pub fn thread_pool(threads: Option<usize>) -> anyhow::Result<rayon::ThreadPool> {
+pub fn thread_pool(threads: Option<usize>) -> error::Result<rayon::ThreadPool> {
     let mut builder = rayon::ThreadPoolBuilder::new();
     if let Some(n) = threads {
         builder = builder.num_threads(n);

@@ -248,6 +248,24 @@ fn corrupt_policy_file_is_a_clear_error() {
     );
 }
 
+#[test]
+fn an_error_is_one_line_even_with_backtraces_asked_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("junk.plume");
+    std::fs::write(&file, b"PLUMEPOL\x01\x00\x00\x00garbage").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_plume"))
+        .args(["inspect", file.to_str().unwrap()])
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .expect("plume runs");
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    // The chain, outermost first: which file, then what is wrong with it.
+    assert!(err.starts_with("plume: error: loading "), "{err}");
+    assert!(err.contains("junk.plume: "), "{err}");
+}
+
 /// OTTO's Keras file -> plume policy file -> inspect -> eval, as the README shows it.
 #[test]
 fn otto_keras_import_inspect_and_eval() {

@@ -33,7 +33,7 @@
 //! targets, and neither do rollouts that fail. Each minibatch sees every
 //! belief through a random element of the case's symmetry group, as DQN's experience does.
 
-use anyhow::{Context, Result, bail, ensure};
+use crate::error::{Context, Result, bail, ensure};
 use plume_runtime::belief::{Belief, PROBABILITY_FLOOR};
 use plume_runtime::case::Case;
 use plume_runtime::file::WeightType;
@@ -267,7 +267,7 @@ pub fn rollouts(
                         storage.clear();
                         storage.extend_from_slice(&state.probs);
                         let mut belief = Belief::from_storage_checked(grid, state.agent, storage)
-                            .map_err(|e| anyhow::anyhow!("rollout: {e}"))?;
+                            .map_err(|e| crate::error::invalid!("rollout: {e}"))?;
                         if belief.p_end(cell) > 1.0 - NEAR_CERTAIN {
                             continue;
                         }

@@ -9,7 +9,7 @@
 
 use std::time::Instant;
 
-use anyhow::Result;
+use crate::error::Result;
 use plume_host::case::GivenCase;
 
 use super::lookahead::Lookahead;

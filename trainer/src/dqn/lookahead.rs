@@ -17,7 +17,7 @@
 //! `(2nx-1)(2ny-1)` wide, entry `(nx-1 + sx-ax)(2ny-1) + (ny-1 + sy-ay)` (MODEL.md), and are
 //! written as the window of `nx (2ny-1)` entries that the grid can fill ([`Inputs`]).
 
-use anyhow::{Result, anyhow};
+use crate::error::{Result, invalid};
 use plume_runtime::belief::{Belief, PROBABILITY_FLOOR};
 use plume_runtime::case::Case;
 use plume_runtime::grid::{Action, Cell, Grid, Symmetry};
@@ -149,7 +149,7 @@ impl<'t> Lookahead<'t> {
         scratch.clear();
         scratch.extend_from_slice(&state.probs);
         Belief::from_storage_checked(self.case.grid(), state.agent, scratch)
-            .map_err(|e| anyhow!("invalid belief: {e}"))
+            .map_err(|e| invalid!("invalid belief: {e}"))
     }
 
     /// The inputs of the `slots()` successors of `state`: windows into `x`
@@ -171,14 +171,14 @@ impl<'t> Lookahead<'t> {
             let cell = grid.step_or_stay(state.agent, action);
             let joint = belief
                 .joint_probabilities(&self.lik, cell)
-                .map_err(|e| anyhow!("lookahead: {e}"))?;
+                .map_err(|e| invalid!("lookahead: {e}"))?;
             for (h, &z) in joint[..hits].iter().enumerate() {
                 let slot = m * hits + h;
                 let floored = z.max(PROBABILITY_FLOOR);
                 p[slot] = floored;
                 belief
                     .write_scaled_successor(&self.lik, cell, h, 1.0 / floored, &mut scratch.grid)
-                    .map_err(|e| anyhow!("lookahead: {e}"))?;
+                    .map_err(|e| invalid!("lookahead: {e}"))?;
                 let row = &mut x[slot * window..(slot + 1) * window];
                 starts[slot] = self.scatter(cell, scratch.grid.iter().copied(), row);
             }

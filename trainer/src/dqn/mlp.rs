@@ -12,7 +12,7 @@
 //! row-major `(inputs, outputs)` as in [`crate::io::policy_file::Dense`], so that the optimiser,
 //! the gradient sums and checkpoints are plain loops over one slice.
 
-use anyhow::{Result, bail};
+use crate::error::{Result, bail};
 use rand_core::RngCore;
 use serde::{Deserialize, Serialize};
 

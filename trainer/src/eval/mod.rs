@@ -10,7 +10,7 @@ pub mod stats;
 
 use std::time::Instant;
 
-use anyhow::Result;
+use crate::error::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use plume_host::case::GivenCase;
 use plume_runtime::Real;

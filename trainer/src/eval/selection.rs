@@ -5,7 +5,7 @@
 //! Both solvers (`train perseus`, `train dqn`) select their output this way, so that what is
 //! selected is exactly what a robot would run.
 
-use anyhow::Result;
+use crate::error::Result;
 use plume_host::case::GivenCase;
 use serde::{Deserialize, Serialize};
 

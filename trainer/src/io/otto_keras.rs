@@ -23,7 +23,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Context, Result, bail_format};
 use hdf5_reader::{Datatype, Hdf5File, OpenOptions, group::Group};
 
 /// One dense layer, y = x · kernel + bias: the policy writer's own type, so that what is read
@@ -63,10 +63,10 @@ const MAX_WEIGHT_DEPTH: usize = 4;
 
 fn read_dense_layers_from_bytes(bytes: Vec<u8>) -> Result<Vec<DenseLayer>> {
     if bytes.is_empty() {
-        bail!("not an HDF5 file: the file is empty");
+        bail_format!("not an HDF5 file: the file is empty");
     }
     if !has_hdf5_signature(&bytes) {
-        bail!("not an HDF5 file: no HDF5 signature at offset 0 or at a user-block boundary");
+        bail_format!("not an HDF5 file: no HDF5 signature at offset 0 or at a user-block boundary");
     }
     let len = bytes.len() as u64;
     let options = OpenOptions::default().with_max_read_bytes(MAX_TENSOR_BYTES);
@@ -78,7 +78,7 @@ fn read_dense_layers_from_bytes(bytes: Vec<u8>) -> Result<Vec<DenseLayer>> {
         .base_address
         .saturating_add(superblock.eof_address);
     if end > len {
-        bail!("truncated HDF5 file: its superblock gives {end} bytes, the file has {len}");
+        bail_format!("truncated HDF5 file: its superblock gives {end} bytes, the file has {len}");
     }
     let root = file
         .root_group()
@@ -146,7 +146,7 @@ fn order_by_suffix<T>(mut layers: Vec<(String, T)>) -> Result<Vec<(String, T)>> 
             .iter()
             .any(|(n, _)| split_suffix(n).0 != split_suffix(first).0)
     {
-        bail!(
+        bail_format!(
             "no root attribute `layer_names`, and the layers {:?} are not named after one kind: \
              their order in the network is unknown",
             layers.iter().map(|(n, _)| n).collect::<Vec<_>>()
@@ -157,7 +157,7 @@ fn order_by_suffix<T>(mut layers: Vec<(String, T)>) -> Result<Vec<(String, T)>> 
         .windows(2)
         .any(|w| split_suffix(&w[0].0).1 == split_suffix(&w[1].0).1)
     {
-        bail!(
+        bail_format!(
             "no root attribute `layer_names`, and two of the layers {:?} have the same number: \
              their order in the network is unknown",
             layers.iter().map(|(n, _)| n).collect::<Vec<_>>()
@@ -261,13 +261,13 @@ fn kernel_and_bias<'a>(name: &str, weights: &'a [String]) -> Result<(&'a str, &'
         let slot = match weight_kind(weight) {
             "kernel" => &mut kernel,
             "bias" => &mut bias,
-            _ => bail!(
+            _ => bail_format!(
                 "layer {name}: weight {weight} is neither a kernel nor a bias; only Dense layers \
                  are supported (its weights: {weights:?})"
             ),
         };
         if slot.replace(weight.as_str()).is_some() {
-            bail!(
+            bail_format!(
                 "layer {name}: more than one weight of the kind of {weight} (its weights: {weights:?})"
             );
         }
@@ -286,12 +286,12 @@ fn float_size(dtype: &Datatype) -> Result<u8> {
             ..
         } => Ok(*size),
         Datatype::FloatingPoint { size, .. } => {
-            bail!(
+            bail_format!(
                 "{}-bit floats are not supported (f32 or f64 only)",
                 u32::from(*size) * 8
             )
         }
-        other => bail!("the values are not floating point (f32 or f64) but {other:?}"),
+        other => bail_format!("the values are not floating point (f32 or f64) but {other:?}"),
     }
 }
 
@@ -332,7 +332,7 @@ fn read_tensor(file: &Hdf5File, path: &str) -> Result<Tensor> {
 fn check_finite(values: impl Iterator<Item = f64>) -> Result<()> {
     let mut bad = values.enumerate().filter(|(_, v)| !v.is_finite());
     if let Some((index, value)) = bad.next() {
-        bail!(
+        bail_format!(
             "non-finite value {value} at flat index {index} ({} non-finite in all)",
             1 + bad.count()
         );
@@ -343,7 +343,7 @@ fn check_finite(values: impl Iterator<Item = f64>) -> Result<()> {
 /// Checks the layers' shapes against each other and builds the dense layers.
 fn assemble(raw: Vec<RawLayer>) -> Result<Vec<DenseLayer>> {
     if raw.is_empty() {
-        bail!(
+        bail_format!(
             "no dense layers: no layer has a kernel and a bias (expected a Keras 2 `save_weights` \
              file: layer groups holding `kernel:0` and `bias:0`)"
         );
@@ -352,16 +352,16 @@ fn assemble(raw: Vec<RawLayer>) -> Result<Vec<DenseLayer>> {
     let mut previous: Option<(String, usize)> = None;
     for RawLayer { name, kernel, bias } in raw {
         let [inputs, outputs] = kernel.shape[..] else {
-            bail!(
+            bail_format!(
                 "layer {name}: the kernel has shape {:?}, not (inputs, outputs)",
                 kernel.shape
             );
         };
         if inputs == 0 || outputs == 0 {
-            bail!("layer {name}: the kernel is empty ({inputs}x{outputs})");
+            bail_format!("layer {name}: the kernel is empty ({inputs}x{outputs})");
         }
         if bias.shape != [outputs] {
-            bail!(
+            bail_format!(
                 "layer {name}: the bias has shape {:?} but the kernel ({inputs}x{outputs}) has \
                  {outputs} outputs",
                 bias.shape
@@ -369,12 +369,12 @@ fn assemble(raw: Vec<RawLayer>) -> Result<Vec<DenseLayer>> {
         }
         if inputs.checked_mul(outputs) != Some(kernel.values.len()) || bias.values.len() != outputs
         {
-            bail!("layer {name}: the stored values do not fill the declared shapes");
+            bail_format!("layer {name}: the stored values do not fill the declared shapes");
         }
         if let Some((previous_name, previous_outputs)) = &previous
             && *previous_outputs != inputs
         {
-            bail!(
+            bail_format!(
                 "layer {name}: the kernel takes {inputs} inputs but the layer before it, \
                  {previous_name}, has {previous_outputs} outputs"
             );
@@ -427,7 +427,7 @@ mod tests {
         let (_dir, path) = temp_file(bytes);
         match read_dense_layers(&path) {
             Ok(layers) => panic!("read {} layers from a broken file", layers.len()),
-            Err(e) => format!("{e:#}"),
+            Err(e) => e.report().to_string(),
         }
     }
 
@@ -627,7 +627,12 @@ mod tests {
             kernel_and_bias("d", &dense).unwrap(),
             ("d/kernel:0", "d/bias:0")
         );
-        let err = |list: &[&str]| format!("{:#}", kernel_and_bias("d", &names(list)).unwrap_err());
+        let err = |list: &[&str]| {
+            kernel_and_bias("d", &names(list))
+                .unwrap_err()
+                .report()
+                .to_string()
+        };
         assert!(err(&["d/kernel:0"]).contains("layer d: no bias"));
         assert!(err(&["d/bias:0"]).contains("layer d: no kernel"));
         assert!(err(&["d/kernel:0", "d/kernel:1", "d/bias:0"]).contains("more than one"));
@@ -653,7 +658,7 @@ mod tests {
     fn shapes_are_checked() {
         let ok = assemble(vec![raw("a", &[3, 2], &[2]), raw("b", &[2, 1], &[1])]).unwrap();
         assert_eq!((ok[1].inputs, ok[1].outputs, ok[1].kernel.len()), (2, 1, 2));
-        let err = |layers: Vec<RawLayer>| format!("{:#}", assemble(layers).unwrap_err());
+        let err = |layers: Vec<RawLayer>| assemble(layers).unwrap_err().report().to_string();
         assert!(err(vec![]).contains("no dense layers"));
         let chain = err(vec![raw("a", &[3, 2], &[2]), raw("b", &[3, 1], &[1])]);
         assert!(

@@ -4,7 +4,7 @@
 //! by construction what the runtime reads; [`read_network`] and [`read_alpha_vectors`] go back
 //! to owned weights, and a written file read back and written again is bit-identical.
 
-use anyhow::{Context, Result, bail};
+use crate::error::{Context, Result, bail};
 use plume_runtime::case::Case;
 use plume_runtime::file::{
     AlphaSpec, CaseSpec, FileLayout, Header, NetworkSpec, PolicyFile, PolicySpec, Section, VERSION,
@@ -117,11 +117,12 @@ pub fn quantise(layer: &Dense) -> (Vec<i8>, Vec<f32>) {
 /// The file of `header` with the payload that `fill` writes into each section, laid out,
 /// framed and checked by the runtime's own writer.
 fn assemble(header: &Header, fill: impl FnMut(Section, &mut [u8])) -> Result<Vec<u8>> {
-    let layout = FileLayout::for_header(header).map_err(anyhow::Error::msg)?;
+    let layout = FileLayout::for_header(header)?;
     let mut bytes = vec![0u8; layout.total_len()];
-    write_file(header, &mut bytes, fill).map_err(anyhow::Error::msg)?;
+    write_file(header, &mut bytes, fill)?;
     // What the runtime accepts is the definition of a valid file.
-    PolicyFile::parse(&bytes).map_err(|e| anyhow::anyhow!("written file does not load: {e}"))?;
+    PolicyFile::parse(&bytes)
+        .map_err(|e| crate::error::invalid!("written file does not load: {e}"))?;
     Ok(bytes)
 }
 
@@ -137,11 +138,11 @@ pub fn write_network(case: &Case, net: &Network, weights: WeightType) -> Result<
     let mut widths = heapless::Vec::new();
     widths
         .push(net.layers[0].inputs as u32)
-        .map_err(|_| anyhow::anyhow!("too many layers"))?;
+        .map_err(|_| crate::error::invalid!("too many layers"))?;
     for layer in &net.layers {
         widths
             .push(layer.outputs as u32)
-            .map_err(|_| anyhow::anyhow!("at most 8 layers"))?;
+            .map_err(|_| crate::error::invalid!("at most 8 layers"))?;
     }
     let header = Header {
         case: CaseSpec::of(case),
@@ -308,7 +309,7 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
 
 /// The network in a validated file, dequantised to `f32`, and the kernels' storage type.
 pub fn read_network(file: &PolicyFile<'_>) -> Result<(Network, WeightType)> {
-    let view = file.network().map_err(anyhow::Error::msg)?;
+    let view = file.network()?;
     let layers = view
         .layers()
         .iter()
@@ -333,7 +334,7 @@ pub fn read_network(file: &PolicyFile<'_>) -> Result<(Network, WeightType)> {
 
 /// The actions and vectors of a validated alpha-vector file.
 pub fn read_alpha_vectors(file: &PolicyFile<'_>) -> Result<(Vec<u8>, Vec<f32>)> {
-    let set = file.alpha_vectors().map_err(anyhow::Error::msg)?;
+    let set = file.alpha_vectors()?;
     let actions = (0..set.count()).map(|k| set.action(k)).collect();
     let vectors = (0..set.count())
         .flat_map(|k| (0..set.len()).map(move |i| set.entry(k, i)))

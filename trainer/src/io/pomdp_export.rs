@@ -62,7 +62,7 @@
 
 use std::io::{BufWriter, Write};
 
-use anyhow::{Context, Result, bail, ensure};
+use crate::error::{Context, Result, bail, ensure};
 use plume_runtime::case::Case;
 use plume_runtime::grid::{Action, Cell, Grid};
 use plume_runtime::model::Likelihood;

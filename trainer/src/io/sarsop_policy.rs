@@ -28,7 +28,7 @@
 //! length, a value that is not a finite number in `f32` range) is an error naming what and
 //! where, never a panic or a silently partial policy.
 
-use anyhow::{Context, Result, anyhow, bail, ensure};
+use crate::error::{Context, Result, bail_format, ensure_format, format_error};
 use plume_runtime::case::Case;
 use plume_runtime::grid::Action;
 use quick_xml::events::{BytesStart, Event};
@@ -80,7 +80,9 @@ pub fn read_sarsop_policy(xml: &str, case: &Case) -> Result<AlphaVectorSet> {
     if let Some(kind) = attribute(&policy, "type")?
         && kind != "value"
     {
-        bail!("<Policy type=\"{kind}\">: only value-function policies (type=\"value\") are read");
+        bail_format!(
+            "<Policy type=\"{kind}\">: only value-function policies (type=\"value\") are read"
+        );
     }
 
     let (header, header_is_empty) = parser.alpha_vector_header()?;
@@ -89,12 +91,12 @@ pub fn read_sarsop_policy(xml: &str, case: &Case) -> Result<AlphaVectorSet> {
     if let Some(obs_values) = attribute(&header, "numObsValue")? {
         // More than one observed-state value is a MOMDP with fully observed variables, which
         // the olfactory-search POMDP does not have.
-        ensure!(
+        ensure_format!(
             obs_values == "1",
             "<AlphaVector numObsValue=\"{obs_values}\">: expected 1 (no observed state variables)"
         );
     }
-    ensure!(
+    ensure_format!(
         vector_len == expected_len,
         "<AlphaVector vectorLength=\"{vector_len}\">: the case has {expected_len} relative \
          positions ((2nx-1)(2ny-1) for a {}x{} grid)",
@@ -125,12 +127,12 @@ pub fn read_sarsop_policy(xml: &str, case: &Case) -> Result<AlphaVectorSet> {
     }
     parser.finish()?;
 
-    ensure!(
+    ensure_format!(
         actions.len() == declared,
         "<AlphaVector numVectors=\"{declared}\"> but {} vectors follow",
         actions.len()
     );
-    ensure!(!actions.is_empty(), "the policy holds no alpha vector");
+    ensure_format!(!actions.is_empty(), "the policy holds no alpha vector");
     Ok(AlphaVectorSet {
         vector_len,
         actions,
@@ -160,19 +162,19 @@ fn required_number<N: std::str::FromStr>(
     key: &str,
 ) -> Result<N> {
     let value =
-        attribute(element, key)?.ok_or_else(|| anyhow!("<{name}> has no attribute {key}"))?;
-    value
-        .parse()
-        .map_err(|_| anyhow!("<{name} {key}=\"{value}\">: not a non-negative integer in range"))
+        attribute(element, key)?.ok_or_else(|| format_error!("<{name}> has no attribute {key}"))?;
+    value.parse().map_err(|_| {
+        format_error!("<{name} {key}=\"{value}\">: not a non-negative integer in range")
+    })
 }
 
 /// A vector value: a decimal number that is finite in `f32`.
 fn parse_value(token: &str) -> Result<f32> {
     let value: f64 = token
         .parse()
-        .map_err(|_| anyhow!("value {token:?} is not a number"))?;
+        .map_err(|_| format_error!("value {token:?} is not a number"))?;
     let narrowed = value as f32;
-    ensure!(
+    ensure_format!(
         value.is_finite() && narrowed.is_finite(),
         "value {token:?} is not a finite f32"
     );
@@ -185,7 +187,7 @@ fn dense_values(text: &str, vector_len: usize) -> Result<Vec<f32>> {
         .split_ascii_whitespace()
         .map(parse_value)
         .collect::<Result<Vec<f32>>>()?;
-    ensure!(
+    ensure_format!(
         values.len() == vector_len,
         "{} values, vectorLength is {vector_len}",
         values.len()
@@ -200,16 +202,16 @@ fn sparse_values(entries: &[String], vector_len: usize) -> Result<Vec<f32>> {
     for (number, entry) in entries.iter().enumerate() {
         let mut tokens = entry.split_ascii_whitespace();
         let (Some(index), Some(value), None) = (tokens.next(), tokens.next(), tokens.next()) else {
-            bail!("<Entry> number {number} is {entry:?}, not \"index value\"");
+            bail_format!("<Entry> number {number} is {entry:?}, not \"index value\"");
         };
-        let index: usize = index
-            .parse()
-            .map_err(|_| anyhow!("<Entry> number {number}: index {index:?} is not an integer"))?;
-        ensure!(
+        let index: usize = index.parse().map_err(|_| {
+            format_error!("<Entry> number {number}: index {index:?} is not an integer")
+        })?;
+        ensure_format!(
             index < vector_len,
             "<Entry> number {number}: index {index} past vectorLength {vector_len}"
         );
-        ensure!(
+        ensure_format!(
             !seen[index],
             "<Entry> number {number}: index {index} given twice"
         );
@@ -238,12 +240,12 @@ impl<'a> PolicyParser<'a> {
             match self.next()? {
                 Event::Comment(_) | Event::PI(_) | Event::Decl(_) | Event::DocType(_) => {}
                 Event::Text(text) if text.xml10_content().trim().is_empty() => {}
-                Event::Text(text) => bail!(
+                Event::Text(text) => bail_format!(
                     "unexpected text {:?} {context}",
                     text.xml10_content().trim()
                 ),
                 Event::CData(_) | Event::GeneralRef(_) => {
-                    bail!("unexpected character data {context}")
+                    bail_format!("unexpected character data {context}")
                 }
                 other => return Ok(other),
             }
@@ -255,14 +257,14 @@ impl<'a> PolicyParser<'a> {
         match self.next_structural("before <Policy>")? {
             Event::Start(e) if e.name().into_inner() == "Policy" => Ok(e),
             Event::Empty(e) if e.name().into_inner() == "Policy" => {
-                bail!("<Policy> is empty: no <AlphaVector>")
+                bail_format!("<Policy> is empty: no <AlphaVector>")
             }
-            Event::Start(e) | Event::Empty(e) => bail!(
+            Event::Start(e) | Event::Empty(e) => bail_format!(
                 "the root element is <{}>, not <Policy>",
                 e.name().into_inner()
             ),
-            Event::Eof => bail!("no <Policy> element: empty document"),
-            other => bail!("unexpected {other:?} before <Policy>"),
+            Event::Eof => bail_format!("no <Policy> element: empty document"),
+            other => bail_format!("unexpected {other:?} before <Policy>"),
         }
     }
 
@@ -271,13 +273,13 @@ impl<'a> PolicyParser<'a> {
         match self.next_structural("in <Policy>")? {
             Event::Start(e) if e.name().into_inner() == "AlphaVector" => Ok((e, false)),
             Event::Empty(e) if e.name().into_inner() == "AlphaVector" => Ok((e, true)),
-            Event::Start(e) | Event::Empty(e) => bail!(
+            Event::Start(e) | Event::Empty(e) => bail_format!(
                 "unexpected <{}> in <Policy>, expected <AlphaVector>",
                 e.name().into_inner()
             ),
-            Event::End(_) => bail!("<Policy> holds no <AlphaVector>"),
-            Event::Eof => bail!("the document ends inside <Policy>"),
-            other => bail!("unexpected {other:?} in <Policy>"),
+            Event::End(_) => bail_format!("<Policy> holds no <AlphaVector>"),
+            Event::Eof => bail_format!("the document ends inside <Policy>"),
+            other => bail_format!("unexpected {other:?} in <Policy>"),
         }
     }
 
@@ -288,7 +290,7 @@ impl<'a> PolicyParser<'a> {
             Event::Start(e) | Event::Empty(e)
                 if !matches!(e.name().into_inner(), "Vector" | "SparseVector") =>
             {
-                bail!(
+                bail_format!(
                     "unexpected <{}> in <AlphaVector>, expected <Vector> or <SparseVector>",
                     e.name().into_inner()
                 )
@@ -296,8 +298,8 @@ impl<'a> PolicyParser<'a> {
             Event::Start(e) => Ok(Some((e, false))),
             Event::Empty(e) => Ok(Some((e, true))),
             Event::End(_) => Ok(None),
-            Event::Eof => bail!("the document ends inside <AlphaVector>"),
-            other => bail!("unexpected {other:?} in <AlphaVector>"),
+            Event::Eof => bail_format!("the document ends inside <AlphaVector>"),
+            other => bail_format!("unexpected {other:?} in <AlphaVector>"),
         }
     }
 
@@ -310,12 +312,12 @@ impl<'a> PolicyParser<'a> {
     ) -> Result<(u8, Vec<f32>)> {
         let name = element.name().into_inner().to_owned();
         let action: u8 = required_number(element, &name, "action")?;
-        ensure!(
+        ensure_format!(
             Action::from_index(action).is_some(),
             "action {action} is not one of plume's 4 moves (0..4)"
         );
         let obs_value: usize = required_number(element, &name, "obsValue")?;
-        ensure!(
+        ensure_format!(
             obs_value == 0,
             "obsValue {obs_value}, but the policy has a single observed-state value, 0"
         );
@@ -349,11 +351,11 @@ impl<'a> PolicyParser<'a> {
                 // End names are checked by the reader: this is `</name>`.
                 Event::End(_) => return Ok(text),
                 Event::Start(e) | Event::Empty(e) => {
-                    bail!("unexpected <{}> inside <{name}>", e.name().into_inner())
+                    bail_format!("unexpected <{}> inside <{name}>", e.name().into_inner())
                 }
-                Event::GeneralRef(r) => bail!("entity reference &{}; inside <{name}>", &*r),
-                Event::Eof => bail!("the document ends inside <{name}>"),
-                other => bail!("unexpected {other:?} inside <{name}>"),
+                Event::GeneralRef(r) => bail_format!("entity reference &{}; inside <{name}>", &*r),
+                Event::Eof => bail_format!("the document ends inside <{name}>"),
+                other => bail_format!("unexpected {other:?} inside <{name}>"),
             }
         }
     }
@@ -365,15 +367,15 @@ impl<'a> PolicyParser<'a> {
                 self.text_until_end("Entry").map(Some)
             }
             Event::Empty(e) if e.name().into_inner() == "Entry" => {
-                bail!("empty <Entry/>: expected \"index value\"")
+                bail_format!("empty <Entry/>: expected \"index value\"")
             }
-            Event::Start(e) | Event::Empty(e) => bail!(
+            Event::Start(e) | Event::Empty(e) => bail_format!(
                 "unexpected <{}> in <SparseVector>, expected <Entry>",
                 e.name().into_inner()
             ),
             Event::End(_) => Ok(None),
-            Event::Eof => bail!("the document ends inside <SparseVector>"),
-            other => bail!("unexpected {other:?} in <SparseVector>"),
+            Event::Eof => bail_format!("the document ends inside <SparseVector>"),
+            other => bail_format!("unexpected {other:?} in <SparseVector>"),
         }
     }
 
@@ -381,19 +383,19 @@ impl<'a> PolicyParser<'a> {
     fn finish(&mut self) -> Result<()> {
         match self.next_structural("after </AlphaVector>")? {
             Event::End(_) => {}
-            Event::Start(e) | Event::Empty(e) => bail!(
+            Event::Start(e) | Event::Empty(e) => bail_format!(
                 "unexpected <{}> after </AlphaVector>: a policy holds one <AlphaVector>",
                 e.name().into_inner()
             ),
-            Event::Eof => bail!("the document ends inside <Policy>"),
-            other => bail!("unexpected {other:?} after </AlphaVector>"),
+            Event::Eof => bail_format!("the document ends inside <Policy>"),
+            other => bail_format!("unexpected {other:?} after </AlphaVector>"),
         }
         match self.next_structural("after </Policy>")? {
             Event::Eof => Ok(()),
             Event::Start(e) | Event::Empty(e) => {
-                bail!("unexpected <{}> after </Policy>", e.name().into_inner())
+                bail_format!("unexpected <{}> after </Policy>", e.name().into_inner())
             }
-            other => bail!("unexpected {other:?} after </Policy>"),
+            other => bail_format!("unexpected {other:?} after </Policy>"),
         }
     }
 }

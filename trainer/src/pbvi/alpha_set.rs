@@ -1,6 +1,6 @@
 //! An alpha-vector set in memory, its values on a belief set, and its policy file.
 
-use anyhow::{Result, ensure};
+use crate::error::{Result, ensure};
 use plume_runtime::case::Case;
 use plume_runtime::file::PolicyFile;
 use rayon::prelude::*;

@@ -20,7 +20,7 @@
 //! Episodes are simulated in parallel and kept in episode order, so a set depends only on its
 //! parameters and seed.
 
-use anyhow::{Result, ensure};
+use crate::error::{Result, ensure};
 use plume_runtime::grid::Action;
 use plume_runtime::prior::{InitialHits, initial_belief};
 use rayon::prelude::*;

@@ -18,7 +18,7 @@
 //! unchanged; the shaped value is `V' = V - φ`, and [`RelativeModel::unshape`] turns shaped
 //! vectors back into values of the original problem.
 
-use anyhow::{Result, ensure};
+use crate::error::{Result, ensure};
 use plume_runtime::case::Case;
 use plume_runtime::grid::{Action, Cell};
 use plume_runtime::model::Likelihood;

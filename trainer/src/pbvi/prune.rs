@@ -26,7 +26,7 @@
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use anyhow::Result;
+use crate::error::Result;
 use plume_runtime::case::Case;
 
 use super::alpha_set::AlphaSet;

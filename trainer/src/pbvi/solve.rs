@@ -12,7 +12,7 @@ use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::Result;
+use crate::error::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use plume_host::case::GivenCase;
 
@@ -66,13 +66,13 @@ impl PerseusConfig<'_> {
     /// Refuses parameters a solve cannot run with, before anything is computed or written.
     pub fn validate(&self) -> Result<()> {
         RelativeModel::new(self.case.case(), self.gamma, self.shaping)?;
-        anyhow::ensure!(self.stages >= 1, "at least one stage");
-        anyhow::ensure!(
+        crate::error::ensure!(self.stages >= 1, "at least one stage");
+        crate::error::ensure!(
             (0.0..=1.0).contains(&self.collection.epsilon),
             "epsilon must be in [0, 1], not {}",
             self.collection.epsilon
         );
-        anyhow::ensure!(
+        crate::error::ensure!(
             self.collection.keep > 0.0 && self.collection.keep <= 1.0,
             "the keep probability must be in (0, 1], not {}",
             self.collection.keep

@@ -16,7 +16,7 @@ pub use trajectory::trajectory;
 
 use std::sync::OnceLock;
 
-use anyhow::Result;
+use crate::error::Result;
 use plotters::coord::Shift;
 use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint};
 use plotters::coord::types::RangedCoordf64;
@@ -52,7 +52,7 @@ fn ensure_font() -> Result<()> {
             })
         })
         .clone()
-        .map_err(anyhow::Error::msg)
+        .map_err(crate::error::Error::Plot)
 }
 
 /// A text style in the plots' font.

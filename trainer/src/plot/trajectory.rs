@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use anyhow::{Result, ensure};
+use crate::error::{Result, ensure};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
@@ -412,7 +412,7 @@ where
         root.draw(&Text::new(text.to_string(), (x, line2), legend.clone()))?;
         let (w, _) = root.estimate_text_size(text, &legend)?;
         x += w as i32 + 22;
-        Ok::<(), anyhow::Error>(())
+        Ok::<(), crate::error::Error>(())
     };
     item(
         &|cx, cy| Ok(root.draw(&start_marker((cx, cy), 6.0))?),

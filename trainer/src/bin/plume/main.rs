@@ -16,8 +16,20 @@ use plume_trainer::io::policy_file;
 
 use crate::cli::*;
 
-fn main() -> Result<()> {
-    match Cli::parse().command {
+/// Runs the command; an error is one line on stderr (the chain of what failed, outermost
+/// first) and exit status 1, whatever `RUST_BACKTRACE` says.
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse().command) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("plume: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(command: Command) -> Result<()> {
+    match command {
         Command::Eval(args) => commands::eval::run_eval(args),
         Command::Plot(PlotCommand::Trajectory(args)) => commands::plot::run_trajectory(args),
         Command::Import(ImportCommand::OttoKeras(args)) => commands::import::run_import_keras(args),
@@ -36,15 +48,13 @@ fn main() -> Result<()> {
 
 /// Every file a command writes goes through the one atomic, synced write: a reader (or a
 /// crash, or a full disk) sees the old file or the new one, never half of one.
-pub(crate) fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
+pub(crate) fn write_file(path: &Path, bytes: &[u8]) -> plume_trainer::error::Result<()> {
     Ok(plume_host::fs::write_atomic(path, bytes)?)
 }
 
 /// The validated policy file in `bytes`, read from `path` (named in the error).
 pub(crate) fn parse_policy_file<'b>(path: &Path, bytes: &'b [u8]) -> Result<PolicyFile<'b>> {
-    PolicyFile::parse(bytes)
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("loading {}", path.display()))
+    PolicyFile::parse(bytes).with_context(|| format!("loading {}", path.display()))
 }
 
 /// The i8 copy's path: `--out-i8`, or the output's name with `-i8`.
@@ -70,5 +80,5 @@ pub(crate) fn read_value_network(
     }
     let (network, _) = policy_file::read_network(&file)
         .with_context(|| format!("{} is not a value network", path.display()))?;
-    plume_trainer::dqn::mlp::Mlp::from_network(&network)
+    Ok(plume_trainer::dqn::mlp::Mlp::from_network(&network)?)
 }

@@ -26,7 +26,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail, ensure};
+use crate::error::{Context, Result, bail, ensure};
 use indicatif::{ProgressBar, ProgressStyle};
 use plume_host::case::GivenCase;
 use plume_runtime::case::{Case, Preset};
@@ -392,7 +392,7 @@ fn experience(
                 let h0 = initial.sample(uniform(rng));
                 let mut storage = vec![0.0f64; grid.cells()];
                 let b0 = initial_belief(case, lik, h0, &mut storage)
-                    .map_err(|e| anyhow::anyhow!("initial belief: {e}"))?;
+                    .map_err(|e| crate::error::invalid!("initial belief: {e}"))?;
                 search.steps = 0;
                 State {
                     agent: b0.agent(),
@@ -418,10 +418,10 @@ fn experience(
         let mut probs = state.probs.clone();
         visited.push(state);
         let mut belief = Belief::from_storage_checked(grid, agent, &mut probs)
-            .map_err(|e| anyhow::anyhow!("experience: {e}"))?;
+            .map_err(|e| crate::error::invalid!("experience: {e}"))?;
         let joint = belief
             .joint_probabilities(lik, cell)
-            .map_err(|e| anyhow::anyhow!("experience: {e}"))?;
+            .map_err(|e| crate::error::invalid!("experience: {e}"))?;
         let outcomes =
             std::iter::once(belief.p_end(cell)).chain(joint[..case.hit_values()].iter().copied());
         let outcome = pick(outcomes, uniform(rng));
@@ -432,7 +432,7 @@ fn experience(
         }
         belief
             .observe(lik, cell, outcome - 1)
-            .map_err(|e| anyhow::anyhow!("experience: {e}"))?;
+            .map_err(|e| crate::error::invalid!("experience: {e}"))?;
         search.state = Some(State { probs, agent: cell });
     }
     Ok((visited, ended))

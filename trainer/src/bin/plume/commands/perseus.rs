@@ -55,6 +55,7 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         let saved = best.map_or(Ok(()), |set| {
             set.to_file(&case, args.lookahead)
                 .and_then(|bytes| write_file(&args.out, &bytes))
+                .map_err(anyhow::Error::from)
         });
         failure = logged.and(saved).err();
     })?;
