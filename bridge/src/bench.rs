@@ -11,7 +11,7 @@ use plume_runtime::case::Preset;
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{Context as _, Result};
+use crate::error::{Context as _, Result};
 
 use crate::logic::{Bridge, Input, Output, resolve_policy};
 use crate::mcap_io::{POLICY_ATTACHMENT, Session};
@@ -152,7 +152,7 @@ pub fn run_dds(samples: u32, domain: u16) -> Result<()> {
     let main = async {
         let deadline = Instant::now() + Duration::from_secs(30);
         while gas.get_subscription_count(&node) == 0 || cmd.get_publisher_count(&node) == 0 {
-            anyhow::ensure!(Instant::now() < deadline, "the bridge was not discovered");
+            crate::error::ensure!(Instant::now() < deadline, "the bridge was not discovered");
             smol::Timer::after(Duration::from_millis(10)).await;
         }
         // Let discovery settle both ways before timing anything.
@@ -165,7 +165,7 @@ pub fn run_dds(samples: u32, domain: u16) -> Result<()> {
         for _ in 0..samples + 1 {
             let sent = Instant::now();
             gas.publish(reading.clone())
-                .map_err(|e| anyhow::anyhow!("publishing: {e:?}"))?;
+                .map_err(|e| crate::error::invalid!("publishing: {e:?}"))?;
             // The move, then its stop.
             let mut moved = None;
             while moved.is_none() {
@@ -187,7 +187,7 @@ pub fn run_dds(samples: u32, domain: u16) -> Result<()> {
             }
             latencies.push(moved.unwrap_or_default().as_secs_f64() * 1e6);
         }
-        anyhow::Ok(())
+        Ok::<(), crate::error::Error>(())
     };
     let result = smol::block_on(executor.run(main));
     stop.store(true, Ordering::Relaxed);

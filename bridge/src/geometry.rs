@@ -35,12 +35,12 @@ impl Default for GridFrame {
 
 impl GridFrame {
     /// Checks the parameters.
-    pub fn validate(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(
+    pub fn validate(&self) -> crate::error::Result<()> {
+        crate::error::ensure!(
             self.cell_size_m.is_finite() && self.cell_size_m > 0.0,
             "cell size must be > 0 m"
         );
-        anyhow::ensure!(
+        crate::error::ensure!(
             self.origin_x_m.is_finite() && self.origin_y_m.is_finite() && self.yaw_rad.is_finite(),
             "grid origin and yaw must be finite"
         );

@@ -73,24 +73,24 @@ impl Default for HitConfig {
 
 impl HitConfig {
     /// Checks the parameters.
-    pub fn validate(&self) -> anyhow::Result<()> {
+    pub fn validate(&self) -> crate::error::Result<()> {
         let positive = |v: f64| v.is_finite() && v > 0.0;
-        anyhow::ensure!(
+        crate::error::ensure!(
             self.window_s.is_finite() && self.window_s >= 0.0,
             "sniff window must be >= 0 s, got {}",
             self.window_s
         );
-        anyhow::ensure!(self.min_readings >= 1, "min_readings must be >= 1");
-        anyhow::ensure!(
+        crate::error::ensure!(self.min_readings >= 1, "min_readings must be >= 1");
+        crate::error::ensure!(
             self.threshold_ppm.is_finite() && self.threshold_ppm >= 0.0,
             "threshold must be a finite, non-negative ppm value"
         );
-        anyhow::ensure!(positive(self.quantum_ppm), "quantum must be > 0 ppm");
-        anyhow::ensure!(
+        crate::error::ensure!(positive(self.quantum_ppm), "quantum must be > 0 ppm");
+        crate::error::ensure!(
             self.negative_tolerance_ppm.is_finite() && self.negative_tolerance_ppm >= 0.0,
             "negative tolerance must be a finite, non-negative ppm value"
         );
-        anyhow::ensure!(
+        crate::error::ensure!(
             self.found_ppm > self.threshold_ppm && !self.found_ppm.is_nan(),
             "found concentration ({} ppm) must exceed the hit threshold ({} ppm)",
             self.found_ppm,

@@ -7,7 +7,7 @@
 
 use std::borrow::Borrow;
 
-use anyhow::Result;
+use crate::error::Result;
 
 use crate::hits::{HitConfig, Rejection, float_ppm, gas_sensor_ppm};
 use crate::logic::{BridgeConfig, PositionSource, SensorInput};

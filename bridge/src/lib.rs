@@ -16,6 +16,7 @@
 //! defaults unless told `--network loopback`.
 
 pub mod bench;
+pub mod error;
 pub mod geometry;
 pub mod hits;
 pub mod inputs;

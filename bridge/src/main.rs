@@ -350,14 +350,14 @@ fn main() -> ExitCode {
         Command::Run(args) => cmd_run(args),
         Command::Replay(args) => cmd_replay(args),
         Command::Sim(args) => cmd_sim(args),
-        Command::Bench(args) => {
-            plume_bridge::bench::run(&args.session, args.repeat).and_then(|code| {
+        Command::Bench(args) => plume_bridge::bench::run(&args.session, args.repeat)
+            .and_then(|code| {
                 if args.dds_samples > 0 {
                     plume_bridge::bench::run_dds(args.dds_samples, args.domain)?;
                 }
                 Ok(code)
             })
-        }
+            .map_err(anyhow::Error::from),
     };
     match result {
         Ok(code) => code,

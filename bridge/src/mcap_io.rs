@@ -14,7 +14,7 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
 
-use anyhow::{Context as _, Result};
+use crate::error::{Context as _, Result};
 use std::io::Read;
 
 use mcap::records::{MessageHeader, Metadata, Record};
@@ -280,7 +280,7 @@ impl Session {
     pub fn read_from(mut input: impl Read, len: usize) -> Result<Session> {
         let mut magic = [0u8; 8];
         let got = read_up_to(&mut input, &mut magic)?;
-        anyhow::ensure!(
+        crate::error::ensure_format!(
             got == magic.len() && magic == *mcap::MAGIC,
             "not an MCAP file (no magic at the start)"
         );

@@ -7,7 +7,7 @@
 //! `rosbags` and `mcap-ros2-support` read. Comments and constants are kept where they matter to
 //! a reader of the recording.
 
-use anyhow::{Context as _, Result};
+use crate::error::{Context as _, Result};
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 /// `builtin_interfaces/msg/Time`.
@@ -520,7 +520,7 @@ const CDR_BE: [u8; 4] = [0x00, 0x00, 0x00, 0x00];
 /// A message as a DDS/MCAP payload: the encapsulation header, then little-endian CDR.
 pub fn encode<M: Serialize>(message: &M) -> Result<Vec<u8>> {
     let body = cdr_encoding::to_vec::<M, byteorder::LittleEndian>(message)
-        .map_err(|e| anyhow::anyhow!("CDR encoding failed: {e}"))?;
+        .map_err(|e| crate::error::format_error!("CDR encoding failed: {e}"))?;
     let mut out = Vec::with_capacity(4 + body.len());
     out.extend_from_slice(&CDR_LE);
     out.extend_from_slice(&body);
@@ -529,7 +529,7 @@ pub fn encode<M: Serialize>(message: &M) -> Result<Vec<u8>> {
 
 /// A message from a payload in either byte order.
 pub fn decode<M: DeserializeOwned>(payload: &[u8]) -> Result<M> {
-    anyhow::ensure!(
+    crate::error::ensure_format!(
         payload.len() >= 4,
         "payload of {} bytes has no CDR encapsulation header",
         payload.len()
@@ -540,7 +540,7 @@ pub fn decode<M: DeserializeOwned>(payload: &[u8]) -> Result<M> {
     } else if header[..2] == CDR_BE[..2] {
         cdr_encoding::from_bytes::<M, byteorder::BigEndian>(body)
     } else {
-        anyhow::bail!(
+        crate::error::bail!(
             "unsupported CDR encapsulation {:02x}{:02x} (only plain CDR)",
             header[0],
             header[1]
@@ -548,7 +548,7 @@ pub fn decode<M: DeserializeOwned>(payload: &[u8]) -> Result<M> {
     };
     decoded
         .map(|(m, _)| m)
-        .map_err(|e| anyhow::anyhow!("{e}"))
+        .map_err(|e| crate::error::format_error!("{e}"))
         .context("CDR decoding failed")
 }
 

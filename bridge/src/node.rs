@@ -17,7 +17,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use anyhow::{Context as _, Result};
+use crate::error::{Context as _, Result};
 use futures::FutureExt as _;
 use ros2_client::{
     Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, Subscription,
@@ -63,7 +63,7 @@ pub fn domain_from_env() -> Result<u16> {
                 .trim()
                 .parse()
                 .with_context(|| format!("ROS_DOMAIN_ID={v:?} is not a number"))?;
-            anyhow::ensure!(d <= 232, "ROS_DOMAIN_ID {d} is out of range (0..=232)");
+            crate::error::ensure!(d <= 232, "ROS_DOMAIN_ID {d} is out of range (0..=232)");
             Ok(d)
         }
         _ => Ok(0),
@@ -148,7 +148,7 @@ impl Clock {
 pub(crate) fn new_node(domain: u16, network: Network, name: &str) -> Result<(Context, Node)> {
     let context = Context::from_domain_participant(participant(domain, network)?)?;
     let node = context.new_node(
-        NodeName::new("/", name).map_err(|e| anyhow::anyhow!("{e:?}"))?,
+        NodeName::new("/", name).map_err(|e| crate::error::invalid!("{e:?}"))?,
         NodeOptions::new().enable_rosout(false),
     )?;
     Ok((context, node))
@@ -156,8 +156,8 @@ pub(crate) fn new_node(domain: u16, network: Network, name: &str) -> Result<(Con
 
 /// The topic `topic` of message type `M`, with `qos`.
 fn topic<M: RosMessage>(node: &mut Node, topic: &str, qos: &QosProfile) -> Result<rustdds::Topic> {
-    let name =
-        Name::parse(topic).map_err(|e| anyhow::anyhow!("bad topic name {topic:?}: {e:?}"))?;
+    let name = Name::parse(topic)
+        .map_err(|e| crate::error::invalid!("bad topic name {topic:?}: {e:?}"))?;
     Ok(node.create_topic(&name, MessageTypeName::new(M::PACKAGE, M::NAME), qos)?)
 }
 
@@ -342,7 +342,7 @@ pub fn run_live(
         if let Some(limit) = opts.wait_for_subscriber {
             let until = Instant::now() + limit;
             while outputs.cmd.get_subscription_count(&node) == 0 {
-                anyhow::ensure!(
+                crate::error::ensure!(
                     Instant::now() < until,
                     "no subscriber on {} within {limit:?}",
                     topics.cmd_vel
@@ -418,7 +418,7 @@ pub fn run_live(
                 Event::Closed => break,
             }
         }
-        anyhow::Ok(())
+        Ok::<(), crate::error::Error>(())
     };
     // A panic in the loop must not skip the stop below: it is caught, and re-raised after.
     let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {

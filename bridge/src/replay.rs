@@ -5,7 +5,7 @@
 //! live loop; after the last message the clock runs on to the recording's last log time, so
 //! commands a live timer produced after the last input are replayed too.
 
-use anyhow::{Context as _, Result, bail};
+use crate::error::{Context as _, Result, bail};
 
 use crate::inputs::InputKind;
 use crate::logic::{Bridge, BridgeConfig, End, Output, SavedState, resolve_policy};

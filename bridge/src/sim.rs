@@ -20,7 +20,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use anyhow::{Context as _, Result};
+use crate::error::{Context as _, Result};
 use plume_host::policy::Tables;
 use plume_host::rng::{SimRng, Stream, pick, stream, uniform};
 use plume_runtime::case::Case;
@@ -70,7 +70,7 @@ impl Faults {
                         dropout: true,
                     }
                 }
-                other => anyhow::bail!(
+                other => crate::error::bail!(
                     "unknown fault {other:?}; known: nan, negative, out-of-order, wrong-frame, dropout, all"
                 ),
             }
@@ -164,8 +164,8 @@ pub fn draw_source(case: &Case, seed: u64) -> Result<Cell> {
     let mut env = stream(seed, 0, Stream::Environment);
     let h0 = InitialHits::of(case).sample(uniform(&mut env));
     let mut storage = vec![0.0; case.grid().cells()];
-    let belief =
-        initial_belief(case, &lik, h0, &mut storage).map_err(|e| anyhow::anyhow!("b0: {e}"))?;
+    let belief = initial_belief(case, &lik, h0, &mut storage)
+        .map_err(|e| crate::error::invalid!("b0: {e}"))?;
     let weights = belief.probabilities().iter().copied();
     Ok(case.grid().cell(pick(weights, uniform(&mut env))))
 }
@@ -381,7 +381,7 @@ pub fn run_robot(
     let main = async {
         // Publish only once the bridge listens, or the first readings are lost to discovery.
         while gas_pub.get_subscription_count(&node) == 0 {
-            anyhow::ensure!(
+            crate::error::ensure!(
                 started.elapsed() < limit && !stop.load(Ordering::Relaxed),
                 "the bridge never subscribed to {}",
                 opts.gas_topic
@@ -422,17 +422,17 @@ pub fn run_robot(
                     }
                     _ => Ok(()),
                 };
-                sent.map_err(|e| anyhow::anyhow!("publishing the pose: {e}"))?;
+                sent.map_err(|e| crate::error::invalid!("publishing the pose: {e}"))?;
             }
             let Some(msg) = sensor.reading(cell, now - first, wall_ns()) else {
                 continue;
             };
             gas_pub
                 .publish(msg)
-                .map_err(|e| anyhow::anyhow!("publishing a reading: {e:?}"))?;
+                .map_err(|e| crate::error::invalid!("publishing a reading: {e:?}"))?;
             published += 1;
         }
-        anyhow::Ok(())
+        Ok::<(), crate::error::Error>(())
     };
     smol::block_on(executor.run(main)).context("virtual robot")?;
     let b = body.borrow();
@@ -583,7 +583,7 @@ pub fn run_closed_loop(
     stop.store(true, Ordering::Relaxed);
     let robot = robot_thread
         .join()
-        .map_err(|_| anyhow::anyhow!("the virtual robot panicked"))??;
+        .map_err(|_| crate::error::invalid!("the virtual robot panicked"))??;
     Ok(ClosedLoopReport {
         bridge: report?,
         robot,

@@ -127,9 +127,9 @@ fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
     let path = dir.path().join("changed.mcap");
     changed.record(&path, &info(&c), None, None).unwrap();
     let err = replay(&Session::read_file(&path).unwrap(), None).unwrap_err();
-    let divergence = err
-        .downcast_ref::<plume_bridge::replay::Divergence>()
-        .unwrap_or_else(|| panic!("{err:#}"));
+    let plume_bridge::error::Error::Divergence(divergence) = &err else {
+        panic!("{err:?}")
+    };
     assert_eq!(Some(divergence.index), index, "{err}");
     assert_eq!(divergence.topic, "/cmd_vel");
     assert!(err.to_string().contains("divergence at command"), "{err}");

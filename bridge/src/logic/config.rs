@@ -1,7 +1,7 @@
 //! The bridge's configuration: everything that decides its behaviour, recorded with every
 //! session so that a replay runs with exactly the parameters of the live run.
 
-use anyhow::Result;
+use crate::error::Result;
 use plume_host::policy::PolicySpec;
 use plume_runtime::case::{NamedCase, Preset};
 use serde::{Deserialize, Serialize};
@@ -135,17 +135,17 @@ impl BridgeConfig {
         self.hits.validate()?;
         self.frame.validate()?;
         let duration = |name: &str, v: f64| {
-            anyhow::ensure!(
+            crate::error::ensure!(
                 (MIN_DURATION_S..=MAX_DURATION_S).contains(&v),
                 "{name} must be between {MIN_DURATION_S} s and {MAX_DURATION_S} s, got {v}"
             );
             Ok(())
         };
-        anyhow::ensure!(
+        crate::error::ensure!(
             self.hits.window_s <= MAX_DURATION_S,
             "sniff window must be at most {MAX_DURATION_S} s"
         );
-        anyhow::ensure!(
+        crate::error::ensure!(
             self.speed_m_s.is_finite() && self.speed_m_s > 0.0,
             "speed must be > 0 m/s"
         );
@@ -156,7 +156,7 @@ impl BridgeConfig {
         duration("the stall timeout", self.stall_timeout_s)?;
         duration("the command period", self.command_period_s)?;
         duration("the status period", self.status_period_s)?;
-        anyhow::ensure!(
+        crate::error::ensure!(
             self.coast_factor >= 1.0 && self.move_timeout_factor >= self.coast_factor,
             "need 1 <= coast factor <= move timeout factor"
         );
@@ -164,11 +164,11 @@ impl BridgeConfig {
             "a move's timeout",
             self.frame.cell_size_m / self.speed_m_s * self.move_timeout_factor,
         )?;
-        anyhow::ensure!(
+        crate::error::ensure!(
             self.publish_twist || self.position != PositionSource::DeadReckoning,
             "dead reckoning needs the bridge's own twists: publish twists or use poses"
         );
-        anyhow::ensure!(
+        crate::error::ensure!(
             self.publish_twist || self.publish_goal,
             "the bridge must publish twists, goals or both"
         );

@@ -17,7 +17,7 @@
 //! The current motion command is re-sent every `command_period_s` (robot bases stop when
 //! `cmd_vel` goes quiet, and a lost stop must not leave the robot driving).
 
-use anyhow::{Result, bail};
+use crate::error::{Result, bail};
 use plume_host::policy::{Decider, PolicySpec};
 use plume_host::rng::{Stream, stream};
 use plume_runtime::belief::{BeliefError, KeptBelief};
@@ -306,7 +306,7 @@ impl Bridge {
             );
         }
         let belief = KeptBelief::from_storage_checked(grid, saved.belief_cell, saved.belief)
-            .map_err(|e| anyhow::anyhow!("the saved belief is invalid: {e}"))?;
+            .map_err(|e| crate::error::invalid!("the saved belief is invalid: {e}"))?;
         self.belief = Some(belief);
         self.agent = Some(saved.agent);
         self.step = saved.step;

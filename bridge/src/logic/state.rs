@@ -1,6 +1,6 @@
 //! The state persisted after every step, to continue a search after a restart.
 
-use anyhow::{Context as _, Result};
+use crate::error::{Context as _, Result};
 use plume_runtime::file::CaseSpec;
 use plume_runtime::grid::Cell;
 use serde::{Deserialize, Serialize};
