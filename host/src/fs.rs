@@ -25,6 +25,51 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
     file.commit()
 }
 
+/// Writes `path` atomically through `write`, which is given a temporary path beside it to
+/// write (named `.STEM.tmp.EXT`, with `path`'s extension, for writers such as image encoders
+/// that choose their format by it): the file is then synced and renamed over `path`. On any
+/// error the temporary file is removed and `path` is untouched.
+pub fn write_atomic_with<E: From<WriteError>>(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), E>,
+) -> Result<(), E> {
+    let stem = path.file_stem().unwrap_or_default().to_string_lossy();
+    let tmp_name = match path.extension() {
+        Some(ext) => format!(".{stem}.tmp.{}", ext.to_string_lossy()),
+        None => format!(".{stem}.tmp"),
+    };
+    let tmp = path.with_file_name(tmp_name);
+    let fail = |source| WriteError {
+        path: path.to_owned(),
+        source,
+    };
+    let written = write(&tmp);
+    let done = written.and_then(|()| {
+        std::fs::File::open(&tmp)
+            .and_then(|f| f.sync_all())
+            .and_then(|()| std::fs::rename(&tmp, path))
+            .map_err(|e| E::from(fail(e)))
+    });
+    if done.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+        return done;
+    }
+    sync_dir(path);
+    Ok(())
+}
+
+/// Syncs `path`'s directory, so that a rename into it survives a crash. Not every platform
+/// can sync a directory; the rename is what matters.
+fn sync_dir(path: &Path) {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if let Ok(d) = std::fs::File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
 /// A file written in pieces (a large export) that appears at its path, whole, only on
 /// [`Self::commit`]; dropped without it, it leaves nothing behind and the old file as it was.
 #[derive(Debug)]
@@ -74,15 +119,7 @@ impl AtomicFile {
             let _ = std::fs::remove_file(&self.tmp);
             return Err(self.error(e));
         }
-        let dir = self
-            .path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        if let Ok(d) = std::fs::File::open(dir) {
-            // Not every platform can sync a directory; the rename is what matters.
-            let _ = d.sync_all();
-        }
+        sync_dir(&self.path);
         Ok(())
     }
 }
@@ -146,6 +183,39 @@ mod tests {
         assert!(write_atomic(&blocked, b"x").is_err());
         assert!(!dir.path().join("blocked.tmp").exists());
         assert_eq!(std::fs::read(blocked.join("inside")).unwrap(), b"kept");
+    }
+
+    #[test]
+    fn a_writer_given_a_path_writes_atomically_and_fails_cleanly() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("curve.png");
+        write_atomic(&path, b"old").unwrap();
+        // The writer sees a temporary name with the same extension.
+        write_atomic_with(&path, |tmp: &Path| {
+            assert_eq!(tmp.extension().unwrap(), "png");
+            assert_ne!(tmp, path);
+            std::fs::write(tmp, b"new").map_err(|source| WriteError {
+                path: tmp.to_owned(),
+                source,
+            })
+        })
+        .unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+        // A writer that fails half-way leaves the old file and no temporary.
+        let failed = write_atomic_with(&path, |tmp: &Path| {
+            std::fs::write(tmp, b"half").unwrap();
+            Err(WriteError {
+                path: tmp.to_owned(),
+                source: std::io::ErrorKind::StorageFull.into(),
+            })
+        });
+        assert!(failed.is_err());
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, ["curve.png"]);
     }
 
     #[test]

@@ -38,7 +38,7 @@ pub enum SensorInput {
 #[serde(default)]
 pub struct BridgeConfig {
     /// The case (recorded by its name, `plume eval`'s names).
-    #[serde(with = "case_by_name")]
+    #[serde(with = "case_name_format")]
     pub case: NamedCase,
     /// Heuristic name, or the policy file's name when a file's bytes are given.
     pub policy: String,
@@ -204,7 +204,7 @@ pub fn resolve_policy(
 
 /// A [`NamedCase`] in configurations and recordings: its name, as a string (the format a
 /// recording had when the case was a free string).
-mod case_by_name {
+mod case_name_format {
     use plume_runtime::case::NamedCase;
     use serde::{Deserialize, Deserializer, Serializer};
 

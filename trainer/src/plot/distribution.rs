@@ -43,6 +43,19 @@ pub fn search_time_distribution(
     mean_t: f64,
     p99_t: Option<f64>,
 ) -> Result<()> {
+    // Drawn into a temporary file, then renamed: a failed plot leaves the old one.
+    plume_host::fs::write_atomic_with(path, |tmp: &Path| {
+        draw_search_time_distribution(tmp, title, pdf_t, mean_t, p99_t)
+    })
+}
+
+fn draw_search_time_distribution(
+    path: &Path,
+    title: &str,
+    pdf_t: &[f64],
+    mean_t: f64,
+    p99_t: Option<f64>,
+) -> Result<()> {
     ensure_font()?;
     let pdf: Vec<f64> = pdf_t
         .iter()

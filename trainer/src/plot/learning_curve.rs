@@ -98,6 +98,19 @@ pub fn learning_curve(
     y_label: &str,
     series: &[Series<'_>],
 ) -> Result<()> {
+    // Drawn into a temporary file, then renamed: a failed plot leaves the old one.
+    plume_host::fs::write_atomic_with(path, |tmp: &Path| {
+        draw_learning_curve(tmp, title, x_label, y_label, series)
+    })
+}
+
+fn draw_learning_curve(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series<'_>],
+) -> Result<()> {
     ensure_font()?;
     let clean: Vec<Vec<(f64, f64)>> = series
         .iter()

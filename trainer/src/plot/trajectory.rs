@@ -82,6 +82,13 @@ fn image_size(nx: u16, ny: u16) -> (u32, u32) {
 /// agent's path runs through the cell centres from the start; cells with hits carry a star
 /// whose size grows with the count. Fails if a cell of the trajectory is off the grid.
 pub fn trajectory(path: &Path, title: &str, case: &Case, trajectory: &Trajectory) -> Result<()> {
+    // Drawn into a temporary file, then renamed: a failed plot leaves the old one.
+    plume_host::fs::write_atomic_with(path, |tmp: &Path| {
+        draw_trajectory(tmp, title, case, trajectory)
+    })
+}
+
+fn draw_trajectory(path: &Path, title: &str, case: &Case, trajectory: &Trajectory) -> Result<()> {
     ensure_font()?;
     let grid = case.grid();
     let (nx, ny) = (grid.nx(), grid.ny());
