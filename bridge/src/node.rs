@@ -17,7 +17,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use crate::error::{Context as _, Result};
+use crate::error::{Context as _, Error, Result};
 use futures::FutureExt as _;
 use ros2_client::{
     Context, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, Subscription,
@@ -200,14 +200,14 @@ pub(crate) fn advertise_with<M: RosMessage>(
 async fn forward<M: DeserializeOwned + 'static>(
     sub: Subscription<M>,
     wrap: fn(M) -> Input,
-    tx: smol::channel::Sender<Result<Input, String>>,
+    tx: smol::channel::Sender<Result<Input>>,
 ) {
     loop {
         let item = sub
             .async_take()
             .await
             .map(|(m, _)| wrap(m))
-            .map_err(|e| format!("{e:?}"));
+            .map_err(Error::from);
         let failed = item.is_err();
         if tx.send(item).await.is_err() {
             return;
@@ -229,10 +229,10 @@ struct Outputs {
 
 impl Outputs {
     /// Publishes `e`; a failure (a slow reliable reader, say) is returned, not fatal.
-    fn publish(&self, e: &Emitted) -> Result<(), String> {
+    fn publish(&self, e: &Emitted) -> Result<()> {
         match &e.output {
-            Output::Cmd(m) => self.cmd.publish(*m).map_err(|e| format!("{e:?}")),
-            Output::Goal(m) => self.goal.publish(m.clone()).map_err(|e| format!("{e:?}")),
+            Output::Cmd(m) => self.cmd.publish(*m).map_err(Error::dds),
+            Output::Goal(m) => self.goal.publish(m.clone()).map_err(Error::dds),
             Output::Status(m) => {
                 // Also as the standard diagnostics array, for rqt_robot_monitor and the
                 // diagnostic aggregator.
@@ -243,18 +243,16 @@ impl Outputs {
                     },
                     status: vec![m.clone()],
                 };
-                self.diagnostics
-                    .publish(array)
-                    .map_err(|e| format!("{e:?}"))?;
-                self.status.publish(m.clone()).map_err(|e| format!("{e:?}"))
+                self.diagnostics.publish(array).map_err(Error::dds)?;
+                self.status.publish(m.clone()).map_err(Error::dds)
             }
-            Output::Belief(m) => self.belief.publish(m.clone()).map_err(|e| format!("{e:?}")),
+            Output::Belief(m) => self.belief.publish(m.clone()).map_err(Error::dds),
         }
     }
 }
 
 enum Event {
-    Message(Result<Input, String>),
+    Message(Result<Input>),
     Timer,
     Closed,
 }
@@ -278,7 +276,7 @@ pub fn run_live(
         node: &'n mut Node,
         topics: &'n Topics,
         executor: &'n LocalExecutor<'e>,
-        tx: smol::channel::Sender<Result<Input, String>>,
+        tx: smol::channel::Sender<Result<Input>>,
     }
     impl InputVisitor for Subscribe<'_, '_> {
         type Output = Result<()>;

@@ -20,7 +20,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use crate::error::{Context as _, Result};
+use crate::error::{Context as _, Error, Result};
 use plume_host::policy::Tables;
 use plume_host::rng::{SimRng, Stream, pick, stream, uniform};
 use plume_runtime::case::Case;
@@ -408,9 +408,7 @@ pub fn run_robot(
                     orientation: crate::msgs::Quaternion::from_yaw(opts.frame.yaw_rad),
                 };
                 let sent = match (&pose_pub, &odom_pub) {
-                    (Some(p), _) => p
-                        .publish(PoseStamped { header, pose })
-                        .map_err(|e| format!("{e:?}")),
+                    (Some(p), _) => p.publish(PoseStamped { header, pose }).map_err(Error::dds),
                     (_, Some(p)) => {
                         let mut odom = Odometry {
                             header,
@@ -418,18 +416,19 @@ pub fn run_robot(
                             ..Default::default()
                         };
                         odom.pose.pose = pose;
-                        p.publish(odom).map_err(|e| format!("{e:?}"))
+                        p.publish(odom).map_err(Error::dds)
                     }
                     _ => Ok(()),
                 };
-                sent.map_err(|e| crate::error::invalid!("publishing the pose: {e}"))?;
+                sent.context("publishing the pose")?;
             }
             let Some(msg) = sensor.reading(cell, now - first, wall_ns()) else {
                 continue;
             };
             gas_pub
                 .publish(msg)
-                .map_err(|e| crate::error::invalid!("publishing a reading: {e:?}"))?;
+                .map_err(Error::dds)
+                .context("publishing a reading")?;
             published += 1;
         }
         Ok::<(), crate::error::Error>(())
