@@ -149,7 +149,7 @@ fn truncated_recordings_replay_what_is_readable_then_fail_clearly() {
         let result = Session::read(&bytes[..cut]).and_then(|s| replay(&s, None).map(|_| s));
         let err = match result {
             Ok(_) => panic!("a file cut at {cut} of {} replayed as whole", bytes.len()),
-            Err(e) => format!("{e:#}"),
+            Err(e) => e.report().to_string(),
         };
         assert!(
             err.contains("not an MCAP file")
@@ -285,18 +285,27 @@ fn a_saved_search_resumes_where_it_stopped() {
     let policy = resolve_policy(c.case, &c.policy, None).unwrap();
     let err = Bridge::new(c.clone(), policy, Some(late)).err().unwrap();
     assert!(
-        format!("{err:#}").contains("past the case's Tmax"),
-        "{err:#}"
+        err.report().to_string().contains("past the case's Tmax"),
+        "{}",
+        err.report()
     );
     let mut nan = restored.clone();
     nan.belief[3] = f64::NAN;
     let policy = resolve_policy(c.case, &c.policy, None).unwrap();
     let err = Bridge::new(c.clone(), policy, Some(nan)).err().unwrap();
-    assert!(format!("{err:#}").contains("invalid"), "{err:#}");
+    assert!(
+        err.report().to_string().contains("invalid"),
+        "{}",
+        err.report()
+    );
     let other = BridgeConfig::simulated(Preset::WindyDetections.into(), "infotaxis", 0);
     let policy = resolve_policy(other.case, &other.policy, None).unwrap();
     let err = Bridge::new(other, policy, Some(restored)).err().unwrap();
-    assert!(format!("{err:#}").contains("another case"), "{err:#}");
+    assert!(
+        err.report().to_string().contains("another case"),
+        "{}",
+        err.report()
+    );
 }
 
 #[test]

@@ -11,7 +11,7 @@ fn replayed(name: &str) -> (Session, ReplayReport) {
     let path = fixtures_dir().join("sessions").join(name);
     let session = Session::read_file(&path).unwrap();
     assert!(session.damage.is_none(), "{name}: {:?}", session.damage);
-    let report = replay(&session, None).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+    let report = replay(&session, None).unwrap_or_else(|e| panic!("{name}: {}", e.report()));
     assert!(report.compared, "{name} has no plume metadata");
     assert!(report.commands_compared >= 3, "{name}: {report:?}");
     assert!(

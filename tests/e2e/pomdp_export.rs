@@ -773,7 +773,7 @@ fn malformed_policies_are_errors() {
         match read_sarsop_policy(&xml, &case) {
             Ok(set) => panic!("{what}: accepted ({} vectors)", set.len()),
             Err(e) => {
-                let message = format!("{e:#}");
+                let message = e.report().to_string();
                 assert!(
                     message.contains(needle),
                     "{what}: {message:?} lacks {needle:?}"
