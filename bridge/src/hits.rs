@@ -10,8 +10,14 @@
 //!   localisation counts detections (its default threshold is 0.1 ppm);
 //! - `mean`: `floor(mean / quantum_ppm)`, the window's mean concentration quantised;
 //!
-//! either clipped to `H-1`. A window whose mean reaches `found_ppm` means the robot stands at
-//! the source: the search ends there.
+//! either clipped to `H-1`.
+//!
+//! "Source found" ends the search, so it never rests on one reading (a spike, a glitch): a
+//! window says so when at least [`FOUND_READINGS`] of its readings, and at least half of
+//! them (its median), are at or above `found_ppm`. A window whose readings so far would say
+//! so but are fewer than that is kept open until it has them, whatever `window_s` says. A
+//! reading above [`MAX_PLAUSIBLE_PPM`] (one million ppm is the pure gas) is no concentration
+//! at all: it is rejected and counted.
 //!
 //! Readings are converted to ppm as MAPIRlab does: `UNITS_PPM` as is, `UNITS_PPB / 1000`,
 //! `UNITS_OHM` (metal-oxide) as `(raw / 50000 / calib_a)^(1 / calib_b)`. `std_msgs/Float32`
@@ -21,6 +27,13 @@
 use serde::{Deserialize, Serialize};
 
 use crate::msgs::{GasSensor, Header, Time, units};
+
+/// Readings at or above `found_ppm` that "source found" needs, at least half of a window's.
+pub const FOUND_READINGS: usize = 3;
+
+/// The largest concentration a reading can be: 10⁶ ppm is 100 % of the gas. A reading above
+/// it is a sensor or driver fault, rejected ([`Rejection::Implausible`]).
+pub const MAX_PLAUSIBLE_PPM: f64 = 1e6;
 
 /// How a window's readings become a hit count.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, clap::ValueEnum)]
@@ -47,7 +60,8 @@ pub struct HitConfig {
     pub threshold_ppm: f64,
     /// `mean`: ppm per hit.
     pub quantum_ppm: f64,
-    /// A window mean at or above this many ppm means the source is here.
+    /// Readings at or above this many ppm say the source is here (see the module docs for
+    /// how many must).
     pub found_ppm: f64,
     /// If not empty, GasSensor readings must carry this `header.frame_id`.
     pub sensor_frame: String,
@@ -91,6 +105,11 @@ impl HitConfig {
             "negative tolerance must be a finite, non-negative ppm value"
         );
         crate::error::ensure!(
+            self.found_ppm <= MAX_PLAUSIBLE_PPM,
+            "found concentration ({} ppm) must be at most {MAX_PLAUSIBLE_PPM} ppm",
+            self.found_ppm
+        );
+        crate::error::ensure!(
             self.found_ppm > self.threshold_ppm && !self.found_ppm.is_nan(),
             "found concentration ({} ppm) must exceed the hit threshold ({} ppm)",
             self.found_ppm,
@@ -115,6 +134,8 @@ pub enum Rejection {
     StampBackwards,
     /// Another frame than the configured sensor frame.
     WrongFrame,
+    /// Above [`MAX_PLAUSIBLE_PPM`]: no concentration.
+    Implausible,
 }
 
 /// Counts of rejected inputs, by reason (published in the status, persisted across restarts).
@@ -144,6 +165,8 @@ pub struct Counters {
     pub impossible: u64,
     /// Times the sensor went silent for longer than the stall timeout.
     pub stalls: u64,
+    /// Readings above [`MAX_PLAUSIBLE_PPM`].
+    pub implausible: u64,
 }
 
 impl Counters {
@@ -156,6 +179,7 @@ impl Counters {
             Rejection::Calibration => &mut self.calibration,
             Rejection::StampBackwards => &mut self.stamp_backwards,
             Rejection::WrongFrame => &mut self.wrong_frame,
+            Rejection::Implausible => &mut self.implausible,
         };
         *slot += 1;
     }
@@ -168,6 +192,7 @@ impl Counters {
             + self.calibration
             + self.stamp_backwards
             + self.wrong_frame
+            + self.implausible
     }
 }
 
@@ -202,6 +227,9 @@ fn checked_ppm(ppm: f64, config: &HitConfig) -> Result<f64, Rejection> {
     }
     if ppm < -config.negative_tolerance_ppm {
         return Err(Rejection::Negative);
+    }
+    if ppm > MAX_PLAUSIBLE_PPM {
+        return Err(Rejection::Implausible);
     }
     Ok(ppm.max(0.0))
 }
@@ -252,7 +280,7 @@ impl StampGuard {
 pub enum Sniff {
     /// No source here: this many hits (already clipped to the model's range).
     Hits(usize),
-    /// The window's mean reached `found_ppm`.
+    /// At least [`FOUND_READINGS`] readings, and half of the window's, reached `found_ppm`.
     Found,
 }
 
@@ -289,19 +317,43 @@ impl Window {
         self.readings.iter().sum::<f64>() / self.readings.len() as f64
     }
 
+    /// Readings at or above `found_ppm` so far.
+    fn at_source(&self, config: &HitConfig) -> usize {
+        self.readings
+            .iter()
+            .filter(|&&c| c >= config.found_ppm)
+            .count()
+    }
+
+    /// Whether the readings so far say "source here": half of them at least at `found_ppm`.
+    fn looks_found(&self, config: &HitConfig) -> bool {
+        !self.readings.is_empty() && 2 * self.at_source(config) >= self.readings.len()
+    }
+
+    /// Readings the window needs before it may close: `min_readings`, and [`FOUND_READINGS`]
+    /// while its readings say "source here", so that one reading never ends a search.
+    pub fn readings_needed(&self, config: &HitConfig) -> usize {
+        let min = config.min_readings as usize;
+        if self.looks_found(config) {
+            min.max(FOUND_READINGS)
+        } else {
+            min
+        }
+    }
+
     /// The window's observation under `config`, for a model with `hit_values` hit values.
     pub fn sniff(&self, config: &HitConfig, hit_values: usize) -> Sniff {
-        let mean = self.mean_ppm();
-        if mean >= config.found_ppm {
+        if self.looks_found(config) && self.at_source(config) >= FOUND_READINGS {
             return Sniff::Found;
         }
+        let mean = self.mean_ppm();
         let raw = match config.rule {
             HitRule::Count => self
                 .readings
                 .iter()
                 .filter(|&&c| c > config.threshold_ppm)
                 .count(),
-            // The mean is finite and non-negative (every reading is), and below found_ppm.
+            // The mean is finite and non-negative (every reading is at most MAX_PLAUSIBLE_PPM).
             HitRule::Mean => (mean / config.quantum_ppm).floor().min(usize::MAX as f64) as usize,
         };
         Sniff::Hits(raw.min(hit_values.saturating_sub(1)))
@@ -401,8 +453,42 @@ mod tests {
         };
         // mean 0.35 ppm -> 3 quanta
         assert_eq!(w.sniff(&mean, 8), Sniff::Hits(3));
+        // One reading at the source's level among five is a spike: hits, not the source.
         w.push(9, 1000.0);
+        assert_eq!(w.sniff(&config, 3), Sniff::Hits(2));
+        assert_eq!(w.readings_needed(&config), 1);
+        // Half of the readings and at least three of them: the source (6 of 11 here).
+        for t in 10..15 {
+            w.push(t, 1000.0);
+        }
         assert_eq!(w.sniff(&config, 3), Sniff::Found);
+    }
+
+    #[test]
+    fn one_reading_is_never_the_source_and_implausible_ones_are_rejected() {
+        let config = HitConfig::default();
+        let mut w = Window::default();
+        w.push(0, 1000.0);
+        assert_eq!(w.sniff(&config, 3), Sniff::Hits(1));
+        assert_eq!(
+            w.readings_needed(&config),
+            FOUND_READINGS,
+            "kept open to confirm"
+        );
+        w.push(1, 1000.0);
+        assert_eq!(w.readings_needed(&config), FOUND_READINGS);
+        w.push(2, 1000.0);
+        assert_eq!(w.sniff(&config, 3), Sniff::Found);
+        assert_eq!(float_ppm(1e30, &config), Err(Rejection::Implausible));
+        assert_eq!(float_ppm(f32::MAX, &config), Err(Rejection::Implausible));
+        assert_eq!(
+            gas_sensor_ppm(&gas(2e6, units::PPM), &config),
+            Err(Rejection::Implausible)
+        );
+        assert_eq!(gas_sensor_ppm(&gas(1e6, units::PPM), &config), Ok(1e6));
+        let mut counters = Counters::default();
+        counters.reject(Rejection::Implausible);
+        assert_eq!((counters.implausible, counters.rejected_readings()), (1, 1));
     }
 
     #[test]
@@ -418,5 +504,10 @@ mod tests {
             ..Default::default()
         };
         assert!(bad.validate().is_err());
+        let bad = HitConfig {
+            found_ppm: 2e6,
+            ..Default::default()
+        };
+        assert!(bad.validate().is_err(), "above any concentration");
     }
 }

@@ -387,7 +387,7 @@ fn print_end(report: &LiveReport) -> ExitCode {
 
 fn print_counters(c: &plume_bridge::hits::Counters) {
     out!(
-        "readings: {} accepted, {} ignored while moving; rejected: {} non-finite, {} negative, {} units, {} calibration, {} stamp backwards, {} wrong frame; {} poses rejected; {} malformed; {} impossible observations; {} stalls",
+        "readings: {} accepted, {} ignored while moving; rejected: {} non-finite, {} negative, {} units, {} calibration, {} stamp backwards, {} wrong frame, {} implausible; {} poses rejected; {} malformed; {} impossible observations; {} stalls",
         c.accepted,
         c.ignored,
         c.non_finite,
@@ -396,6 +396,7 @@ fn print_counters(c: &plume_bridge::hits::Counters) {
         c.calibration,
         c.stamp_backwards,
         c.wrong_frame,
+        c.implausible,
         c.pose_rejected,
         c.malformed,
         c.impossible,

@@ -64,7 +64,7 @@ fn replay_of_a_truncated_file_says_so_after_replaying_it() {
 fn a_corrupt_state_file_is_refused_and_kept() {
     let dir = tempfile::tempdir().unwrap();
     let state = dir.path().join("search.state");
-    std::fs::write(&state, b"PLUMEST2 and then garbage").unwrap();
+    std::fs::write(&state, b"PLUMEST3 and then garbage").unwrap();
     let out = bridge(&[
         "run",
         "--network",
@@ -74,7 +74,7 @@ fn a_corrupt_state_file_is_refused_and_kept() {
         "--resume",
     ]);
     fails_with(&out, "corrupt plume-bridge state file");
-    assert_eq!(std::fs::read(&state).unwrap(), b"PLUMEST2 and then garbage");
+    assert_eq!(std::fs::read(&state).unwrap(), b"PLUMEST3 and then garbage");
     // Without --resume an existing state is not overwritten either.
     let out = bridge(&[
         "run",
@@ -84,7 +84,19 @@ fn a_corrupt_state_file_is_refused_and_kept() {
         state.to_str().unwrap(),
     ]);
     fails_with(&out, "pass --resume");
-    assert_eq!(std::fs::read(&state).unwrap(), b"PLUMEST2 and then garbage");
+    assert_eq!(std::fs::read(&state).unwrap(), b"PLUMEST3 and then garbage");
+    // A state of the previous format is refused as such, and kept.
+    std::fs::write(&state, b"PLUMEST2 of an older bridge").unwrap();
+    let out = bridge(&[
+        "run",
+        "--network",
+        "loopback",
+        "--state",
+        state.to_str().unwrap(),
+        "--resume",
+    ]);
+    fails_with(&out, "older plume-bridge (format 2");
+    assert_eq!(std::fs::read(&state).unwrap(), b"PLUMEST2 of an older bridge");
 }
 
 #[test]

@@ -557,6 +557,55 @@ fn a_run_halted_before_its_end_replays_with_exactly_its_halt_commands() {
 }
 
 #[test]
+fn one_spike_never_ends_a_search_and_an_implausible_reading_is_rejected() {
+    let ms = 1_000_000;
+    // A 0.2 s window at the start: clean air, one reading of 1e30 ppm (no concentration) and
+    // one of 500 ppm (above found_ppm: a spike) among 20.
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 0);
+    assert!(c.hits.found_ppm < 500.0);
+    let mut b = bridge(&c, None);
+    b.start(T0);
+    for k in 0..20u64 {
+        let t = T0 + (1 + k) * 10 * ms;
+        let ppm = match k {
+            3 => 1e30,
+            7 => 500.0,
+            _ => 0.0,
+        };
+        b.handle(t, reading(t, ppm));
+    }
+    b.advance(T0 + 1000 * ms);
+    assert_eq!(b.counters().implausible, 1);
+    assert_eq!(b.counters().accepted, 19);
+    assert!(b.end().is_none(), "{:?}", b.end());
+    // The spike was one hit, the first detection: the search started and the robot moved.
+    assert_eq!(b.history().len(), 1);
+    assert!(b.step() >= 1);
+
+    // One reading per sniff (window_s = 0): a reading at the source's level keeps the window
+    // open; three of them are the source.
+    let mut c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 0);
+    c.hits.window_s = 0.0;
+    let mut b = bridge(&c, None);
+    b.start(T0);
+    for k in 1..=2u64 {
+        b.handle(T0 + k * ms, reading(T0 + k * ms, 500.0));
+        assert!(b.end().is_none(), "after {k} readings: {:?}", b.end());
+    }
+    b.handle(T0 + 3 * ms, reading(T0 + 3 * ms, 500.0));
+    assert!(matches!(b.end(), Some(End::Found { .. })), "{:?}", b.end());
+
+    // A spike followed by clean air closes as hits once the readings no longer say "source".
+    let mut b = bridge(&c, None);
+    b.start(T0);
+    for (k, ppm) in [(1u64, 500.0), (2, 0.0), (3, 0.0)] {
+        b.handle(T0 + k * ms, reading(T0 + k * ms, ppm));
+    }
+    assert!(b.end().is_none(), "{:?}", b.end());
+    assert_eq!(b.history().len(), 1, "one sniff of three readings");
+}
+
+#[test]
 fn a_sensor_clock_reset_is_followed_after_a_run_of_past_stamps() {
     let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 0);
     let mut b = bridge(&c, None);

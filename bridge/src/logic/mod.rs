@@ -408,7 +408,7 @@ impl Bridge {
     fn phase_deadline(&self) -> Option<u64> {
         match &self.phase {
             Phase::Moving(m) => [m.end_ns, m.coast_ns].into_iter().flatten().min(),
-            Phase::Sniffing(w) if w.len() >= self.config.hits.min_readings as usize => w
+            Phase::Sniffing(w) if w.len() >= w.readings_needed(&self.config.hits) => w
                 .opened_ns
                 .map(|t| t + seconds_to_ns(self.config.hits.window_s)),
             _ => None,

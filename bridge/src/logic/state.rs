@@ -45,6 +45,11 @@ impl SavedState {
 
     /// Decodes [`Self::encode`]'s bytes.
     pub fn decode(bytes: &[u8]) -> Result<SavedState> {
+        if bytes.starts_with(b"PLUMEST2") {
+            return Err(crate::error::format_error!(
+                "a state file of an older plume-bridge (format 2, before the implausible-reading counter): finish that search with it, or start a new one"
+            ));
+        }
         let body = bytes
             .strip_prefix(SAVED_STATE_MAGIC.as_slice())
             .context("not a plume-bridge state file (bad magic)")?;
@@ -52,4 +57,5 @@ impl SavedState {
     }
 }
 
-const SAVED_STATE_MAGIC: [u8; 8] = *b"PLUMEST2";
+/// Format 3: the rejection counters count implausible readings.
+const SAVED_STATE_MAGIC: [u8; 8] = *b"PLUMEST3";

@@ -60,6 +60,7 @@ impl Bridge {
             ("readings_accepted", c.accepted.to_string()),
             ("readings_ignored", c.ignored.to_string()),
             ("rejected_non_finite", c.non_finite.to_string()),
+            ("rejected_implausible", c.implausible.to_string()),
             ("rejected_negative", c.negative.to_string()),
             ("rejected_units", c.units.to_string()),
             ("rejected_calibration", c.calibration.to_string()),
