@@ -96,7 +96,10 @@ fn a_corrupt_state_file_is_refused_and_kept() {
         "--resume",
     ]);
     fails_with(&out, "older plume-bridge (format 2");
-    assert_eq!(std::fs::read(&state).unwrap(), b"PLUMEST2 of an older bridge");
+    assert_eq!(
+        std::fs::read(&state).unwrap(),
+        b"PLUMEST2 of an older bridge"
+    );
 }
 
 #[test]

@@ -6,9 +6,8 @@ use super::*;
 /// mean_t_stderr,p_fail` (the last three empty where the network was not evaluated).
 pub fn write_log(path: &Path, records: &[Record]) -> Result<()> {
     use std::io::Write;
-    let mut out = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-    );
+    // Rewritten whole at every checkpoint: atomically, so a crash keeps the previous log.
+    let mut out = plume_host::fs::AtomicFile::create(path)?;
     writeln!(
         out,
         "iteration,loss,epsilon,episodes,elapsed_s,mean_t,mean_t_stderr,p_fail"
@@ -28,8 +27,7 @@ pub fn write_log(path: &Path, records: &[Record]) -> Result<()> {
             None => writeln!(out, ",,,")?,
         }
     }
-    out.flush()
-        .with_context(|| format!("writing {}", path.display()))
+    Ok(out.commit()?)
 }
 
 /// The learning curve: evaluated Mean T against iterations.
