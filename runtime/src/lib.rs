@@ -10,12 +10,15 @@
 //!
 //! # Layers
 //! - [`real`]: the `f32` / `f64` abstraction (everything is generic over [`Real`]);
-//! - [`grid`]: cells, actions, moves; [`case`]: a validated case and the paper's four presets;
+//! - [`grid`]: cells, actions, moves; [`case`]: a validated case, the paper's four presets and
+//!   the other named cases;
 //! - [`model`]: `mu(r)`, the `no_std` Bessel `K0`, the lumped Poisson likelihood table;
-//! - [`belief`]: the belief in caller storage, its in-place update, successor statistics;
+//! - [`belief`]: the belief in caller storage (borrowed per call, or kept for a whole search:
+//!   [`belief::KeptBelief`]), its in-place update, successor statistics;
 //! - [`prior`]: the initial beliefs `B0` and their probabilities;
 //! - [`policy`]: the [`Policy`](policy::Policy) trait, the heuristics, value networks and
-//!   alpha-vector sets;
+//!   alpha-vector sets, and [`AnyPolicy`](policy::AnyPolicy), whichever of them a
+//!   configuration names, without a heap;
 //! - [`file`](mod@file): the policy file that carries a value network or alpha vectors, validated once.
 //!
 //! The runtime is the only home of the model: simulators, trainers and the ROS 2 bridge call

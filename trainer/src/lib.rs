@@ -4,7 +4,10 @@
 //!
 //! Everything about the model (likelihood, belief update, B0, policy decisions) comes from
 //! `plume-runtime`; this crate adds what a robot does not need: many episodes in parallel, the
-//! statistics the paper reports, plots and a command line (`plume`, in `src/bin/plume/`: the flags in `cli.rs`, one module per command).
+//! statistics the paper reports, plots and a command line (`plume`, in `src/bin/plume/`: the
+//! flags in `cli.rs`, one module per command). What it shares with the ROS node (named cases,
+//! policies resolved once, likelihood tables, random streams, atomic writes) is in
+//! `plume-host`; its errors are typed ([`error`]).
 
 pub mod dqn;
 pub mod error;

@@ -17,7 +17,18 @@
 //! The current motion command is re-sent every `command_period_s` (robot bases stop when
 //! `cmd_vel` goes quiet, and a lost stop must not leave the robot driving).
 
-use crate::error::{Result, bail};
+mod config;
+mod state;
+mod status;
+
+/// The state machine's input messages ([`crate::inputs`]).
+pub use crate::inputs::Input;
+pub use config::{
+    BridgeConfig, PositionSource, SIM_SENSOR_FRAME, SIM_SPEED_M_S, SIM_STALL_TIMEOUT_S,
+    SIM_WINDOW_S, SensorInput, resolve_policy,
+};
+pub use state::SavedState;
+
 use plume_host::policy::{Decider, PolicySpec};
 use plume_host::rng::{Stream, stream};
 use plume_runtime::belief::{BeliefError, KeptBelief};
@@ -26,24 +37,13 @@ use plume_runtime::file::CaseSpec;
 use plume_runtime::grid::{Action, Cell};
 use serde::{Deserialize, Serialize};
 
+use crate::error::{Result, bail};
 use crate::hits::{Counters, Rejection, Sniff, StampGuard, Window};
-/// The state machine's input messages ([`crate::inputs`]).
-pub use crate::inputs::Input;
-
-mod config;
-mod state;
-mod status;
-
 use crate::inputs::Role;
 use crate::msgs::{
     DiagnosticStatus, Header, KeyValue, MapMetaData, OccupancyGrid, Pose, PoseStamped, Time, Twist,
 };
-pub use config::{
-    BridgeConfig, PositionSource, SIM_SENSOR_FRAME, SIM_SPEED_M_S, SIM_STALL_TIMEOUT_S,
-    SIM_WINDOW_S, SensorInput, resolve_policy,
-};
 use config::{MAX_TIME_NS, seconds_to_ns};
-pub use state::SavedState;
 
 /// Heartbeats a clock jump may skip before they are coalesced into one.
 const MAX_MISSED_HEARTBEATS: u64 = 10;
