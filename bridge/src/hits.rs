@@ -330,12 +330,16 @@ impl Window {
         !self.readings.is_empty() && 2 * self.at_source(config) >= self.readings.len()
     }
 
-    /// Readings the window needs before it may close: `min_readings`, and [`FOUND_READINGS`]
-    /// while its readings say "source here", so that one reading never ends a search.
+    /// Readings the window needs before it may close: `min_readings`, and, while its readings
+    /// say "source here" with fewer than [`FOUND_READINGS`] at `found_ppm`, enough more for
+    /// those to come: one reading never ends a search, and a window at the source is never
+    /// closed as mere hits (which would rule the source's cell out) before it could confirm.
+    /// Each reading then either confirms or outweighs, so the window closes.
     pub fn readings_needed(&self, config: &HitConfig) -> usize {
         let min = config.min_readings as usize;
-        if self.looks_found(config) {
-            min.max(FOUND_READINGS)
+        let at_source = self.at_source(config);
+        if self.looks_found(config) && at_source < FOUND_READINGS {
+            min.max(self.readings.len() + FOUND_READINGS - at_source)
         } else {
             min
         }
@@ -462,6 +466,30 @@ mod tests {
             w.push(t, 1000.0);
         }
         assert_eq!(w.sniff(&config, 3), Sniff::Found);
+    }
+
+    #[test]
+    fn a_window_that_looks_like_the_source_stays_open_until_it_confirms_or_not() {
+        let config = HitConfig::default();
+        // Readings that say "source" but too few at its level: never closed as hits early.
+        for pattern in [&[1000.0, 1000.0, 0.0][..], &[1000.0, 0.0, 1000.0, 0.0]] {
+            let mut w = Window::default();
+            for (t, &ppm) in pattern.iter().enumerate() {
+                w.push(t as u64, ppm);
+            }
+            assert!(w.readings_needed(&config) > w.len(), "{pattern:?}");
+            // The next reading at the source's level confirms it.
+            w.push(99, 1000.0);
+            assert!(w.readings_needed(&config) <= w.len(), "{pattern:?}");
+            assert_eq!(w.sniff(&config, 3), Sniff::Found, "{pattern:?}");
+        }
+        // Clean readings outweigh a spike, and the window closes as hits.
+        let mut w = Window::default();
+        for (t, ppm) in [1000.0, 0.0, 0.0].into_iter().enumerate() {
+            w.push(t as u64, ppm);
+        }
+        assert_eq!(w.readings_needed(&config), 1);
+        assert_eq!(w.sniff(&config, 3), Sniff::Hits(1));
     }
 
     #[test]

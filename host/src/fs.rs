@@ -45,7 +45,10 @@ pub fn write_atomic_with<E: From<WriteError>>(
     };
     let written = write(&tmp);
     let done = written.and_then(|()| {
-        std::fs::File::open(&tmp)
+        // Opened for writing: some platforms sync only a writable handle.
+        std::fs::OpenOptions::new()
+            .write(true)
+            .open(&tmp)
             .and_then(|f| f.sync_all())
             .and_then(|()| std::fs::rename(&tmp, path))
             .map_err(|e| E::from(fail(e)))

@@ -228,6 +228,8 @@ impl<T: Real> Tables<T> {
         let n = Likelihood::<T>::table_len(case);
         let (mut table, mut log_table) = (vec![T::ZERO; n], vec![T::ZERO; n]);
         Likelihood::build_with_log(case, &mut table, &mut log_table)?;
+        // The checks `likelihood` relies on, once: a table that fails them is refused here.
+        Likelihood::from_filled(case, &table, Some(&log_table))?;
         Ok(Tables {
             case: *case,
             table,
@@ -243,7 +245,7 @@ impl<T: Real> Tables<T> {
     /// The runtime's view of the tables.
     pub fn likelihood(&self) -> Likelihood<'_, T> {
         Likelihood::from_filled(&self.case, &self.table, Some(&self.log_table))
-            .expect("tables built by Tables::new fit their own case")
+            .expect("Tables::new checked these very tables with from_filled")
     }
 }
 
