@@ -11,7 +11,8 @@ use clap::{Args, Parser, Subcommand};
 use plume_bridge::geometry::GridFrame;
 use plume_bridge::hits::{HitConfig, HitRule};
 use plume_bridge::logic::{
-    self, Bridge, BridgeConfig, End, PositionSource, SavedState, SensorInput, resolve_policy,
+    self, Bridge, BridgeConfig, End, PositionSource, SavedState, SensorInput, StateFile,
+    resolve_policy,
 };
 use plume_bridge::mcap_io::{Session, Topics};
 use plume_bridge::node::{LiveOptions, LiveReport, Network, domain_from_env, run_live};
@@ -417,6 +418,9 @@ fn cmd_run(args: RunArgs) -> Result<ExitCode> {
     let (config, policy_bytes) = args.search.config(&ROBOT_PACE)?;
     let policy = resolve_policy(config.case, &config.policy, policy_bytes.clone())?;
     let mut resume_bytes = None;
+    // Held for the whole run, checked before the robot moves: its directory is writable, and
+    // no other bridge drives from it.
+    let _state_file = args.state.as_deref().map(StateFile::hold).transpose()?;
     if let Some(path) = &args.state {
         if args.resume {
             let bytes =

@@ -103,6 +103,38 @@ fn a_corrupt_state_file_is_refused_and_kept() {
 }
 
 #[test]
+fn a_state_file_in_use_or_unwritable_is_refused_before_the_robot_moves() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("search.state");
+    // Another bridge holds the search (this test, standing in for it).
+    let held = plume_bridge::logic::StateFile::hold(&state).unwrap();
+    // Bounded anyway (loopback, 2 s) should a check fail and the node start.
+    let run = |state: &std::path::Path| {
+        bridge(&[
+            "run",
+            "--network",
+            "loopback",
+            "--max-seconds",
+            "2",
+            "--state",
+            state.to_str().unwrap(),
+        ])
+    };
+    fails_with(
+        &run(&state),
+        &format!(
+            "in use by another plume-bridge (PID {})",
+            std::process::id()
+        ),
+    );
+    drop(held);
+    // A state path whose directory does not exist: refused at start, not at the first save.
+    let nowhere = dir.path().join("missing").join("search.state");
+    fails_with(&run(&nowhere), "cannot be written here");
+    assert!(!nowhere.parent().unwrap().exists());
+}
+
+#[test]
 fn bad_parameters_are_refused_before_anything_starts() {
     fails_with(&bridge(&["sim", "--window-s=-1"]), "sniff window");
     fails_with(

@@ -27,7 +27,7 @@ pub use config::{
     BridgeConfig, PositionSource, SIM_SENSOR_FRAME, SIM_SPEED_M_S, SIM_STALL_TIMEOUT_S,
     SIM_WINDOW_S, SensorInput, resolve_policy,
 };
-pub use state::SavedState;
+pub use state::{SavedState, StateFile};
 
 use plume_host::policy::{Decider, PolicySpec};
 use plume_host::rng::{Stream, stream};
@@ -304,6 +304,11 @@ impl Bridge {
                 saved.belief.len(),
                 grid.cells()
             );
+        }
+        // A saved belief is normalised: a far other total is damage, not rounding.
+        let total: f64 = saved.belief.iter().sum();
+        if total.is_finite() && (total - 1.0).abs() > 1e-6 {
+            bail!("the saved belief sums to {total}, not 1: the state is damaged");
         }
         let belief = KeptBelief::from_storage_checked(grid, saved.belief_cell, saved.belief)
             .map_err(|e| crate::error::invalid!("the saved belief is invalid: {e}"))?;
