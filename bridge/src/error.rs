@@ -3,8 +3,6 @@
 //! the runtime's and the host crate's errors kept as sources. `plume-bridge` prints the chain
 //! on one line.
 
-use std::path::PathBuf;
-
 use plume_host::fs::WriteError;
 use plume_host::policy::{DeciderError, PolicyLoadError};
 use plume_runtime::belief::BeliefError;
@@ -20,15 +18,9 @@ pub enum Error {
     /// A recording, a saved state or a message is damaged or not of a known format.
     #[error("{0}")]
     Format(String),
-    /// A file could not be read.
-    #[error("reading {}", path.display())]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// What failed.
-        #[source]
-        source: std::io::Error,
-    },
+    /// A file could not be read (or is larger than plume reads).
+    #[error(transparent)]
+    Read(#[from] plume_host::fs::ReadError),
     /// An output could not be written (atomically: the old file is intact).
     #[error(transparent)]
     Write(#[from] WriteError),

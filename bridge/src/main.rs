@@ -215,8 +215,7 @@ impl SearchArgs {
     fn config(&self, pace: &Pace) -> Result<(BridgeConfig, Option<Vec<u8>>)> {
         let (policy, bytes) = match &self.policy_file {
             Some(path) => {
-                let bytes =
-                    std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+                let bytes = plume_host::fs::read_bounded(path)?;
                 let name = path.file_name().map_or_else(
                     || path.display().to_string(),
                     |n| n.to_string_lossy().into_owned(),
@@ -423,8 +422,7 @@ fn cmd_run(args: RunArgs) -> Result<ExitCode> {
     let _state_file = args.state.as_deref().map(StateFile::hold).transpose()?;
     if let Some(path) = &args.state {
         if args.resume {
-            let bytes =
-                std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+            let bytes = plume_host::fs::read_bounded(path)?;
             SavedState::decode(&bytes).with_context(|| format!("loading {}", path.display()))?;
             resume_bytes = Some(bytes);
         } else if path.exists() {

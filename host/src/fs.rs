@@ -1,6 +1,9 @@
-//! Atomic file writes: every file plume writes (policies, checkpoints, reports, saved states)
-//! goes through [`write_atomic`], so a crash or a full disk leaves the old file or the new,
-//! never half of one.
+//! Files in and out. Every file plume writes (policies, checkpoints, reports, plots, saved
+//! states) goes through [`write_atomic`] or its two variants, so a crash or a full disk
+//! leaves the old file or the new, never half of one. Every file it reads whole goes through
+//! [`read_bounded`], so that `/dev/zero` or a runaway file is an error, not an exhausted
+//! memory; [`check_output`] lets a long run refuse an output it could not write before it
+//! starts rather than after.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -14,6 +17,73 @@ pub struct WriteError {
     /// What failed.
     #[source]
     pub source: std::io::Error,
+}
+
+/// The largest file [`read_bounded`] reads (the largest policy plume makes, 670 alpha vectors of
+/// the windy cases, is 35 MB; a DQN checkpoint with its replay memory about 60 MB).
+pub const MAX_INPUT_BYTES: u64 = 512 << 20;
+
+/// Why a file could not be read.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ReadError {
+    /// Opening or reading failed.
+    #[error("reading {}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is larger than plume reads.
+    #[error("{} is larger than {limit} bytes: not a file plume reads", path.display())]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// The limit.
+        limit: u64,
+    },
+}
+
+/// The whole file at `path`, if it is at most [`MAX_INPUT_BYTES`] long (a device or a pipe is
+/// read up to that and refused past it).
+pub fn read_bounded(path: &Path) -> Result<Vec<u8>, ReadError> {
+    use std::io::Read as _;
+    let io = |source| ReadError::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let too_large = || ReadError::TooLarge {
+        path: path.to_owned(),
+        limit: MAX_INPUT_BYTES,
+    };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let meta = file.metadata().map_err(io)?;
+    if meta.is_file() && meta.len() > MAX_INPUT_BYTES {
+        return Err(too_large());
+    }
+    let mut bytes = Vec::new();
+    file.take(MAX_INPUT_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
+    if bytes.len() as u64 > MAX_INPUT_BYTES {
+        return Err(too_large());
+    }
+    Ok(bytes)
+}
+
+/// Checks, before a long run, that `path` can be written: its directory exists and takes a
+/// new file (a probe, removed at once).
+pub fn check_output(path: &Path) -> Result<(), WriteError> {
+    let stem = path.file_name().unwrap_or_default().to_string_lossy();
+    let probe = path.with_file_name(format!(".{stem}.probe"));
+    std::fs::File::create(&probe).map_err(|source| WriteError {
+        path: path.to_owned(),
+        source,
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
 }
 
 /// Writes `bytes` to `path`: into a temporary file beside it, synced to disk, then renamed
@@ -219,6 +289,37 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, ["curve.png"]);
+    }
+
+    #[test]
+    fn reads_are_bounded_and_outputs_checked_before_a_run() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("policy.plume");
+        std::fs::write(&path, b"bytes").unwrap();
+        assert_eq!(read_bounded(&path).unwrap(), b"bytes");
+        // A device that never ends is refused at the limit, not read until memory runs out.
+        if Path::new("/dev/zero").exists() {
+            let e = read_bounded(Path::new("/dev/zero")).unwrap_err();
+            assert!(matches!(e, ReadError::TooLarge { .. }), "{e}");
+        }
+        // A file past the limit is refused from its size alone (a sparse file: no disk used).
+        let big = dir.path().join("big.plume");
+        std::fs::File::create(&big)
+            .unwrap()
+            .set_len(MAX_INPUT_BYTES + 1)
+            .unwrap();
+        assert!(matches!(
+            read_bounded(&big),
+            Err(ReadError::TooLarge { .. })
+        ));
+        assert!(matches!(
+            read_bounded(&dir.path().join("absent")),
+            Err(ReadError::Io { .. })
+        ));
+        assert!(check_output(&dir.path().join("out.png")).is_ok());
+        assert!(!dir.path().join(".out.png.probe").exists());
+        let e = check_output(&dir.path().join("missing").join("out.png")).unwrap_err();
+        assert!(e.to_string().contains("out.png"), "{e}");
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! [`PolicySpec::instantiate`], which only borrows: a runtime [`AnyPolicy`], no box. A robot
 //! keeps one [`Decider`], which owns the tables and the scratch memory.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use plume_runtime::Real;
 use plume_runtime::belief::Belief;
@@ -27,14 +27,8 @@ pub const MAX_SCRATCH_BYTES: usize = 1 << 30;
 #[non_exhaustive]
 pub enum PolicyLoadError {
     /// The file could not be read.
-    #[error("reading {}", path.display())]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// What failed.
-        #[source]
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Read(#[from] crate::fs::ReadError),
     /// The file is not a valid policy file.
     #[error("loading policy file {name}")]
     Invalid {
@@ -137,10 +131,7 @@ pub enum PolicySpec<'f> {
 impl PolicySpec<'static> {
     /// The policy in the file at `path`, which must have been made for `case`.
     pub fn from_file(path: &Path, case: &Case) -> Result<PolicySpec<'static>, PolicyLoadError> {
-        let bytes = std::fs::read(path).map_err(|source| PolicyLoadError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
+        let bytes = crate::fs::read_bounded(path)?;
         let name = path.file_name().map_or_else(
             || path.display().to_string(),
             |n| n.to_string_lossy().into_owned(),

@@ -2,8 +2,6 @@
 //! thing failed (a file, a foreign format, a parameter, the runtime), with the runtime's and
 //! the host crate's own errors kept as sources. The `plume` binary prints the chain on one line.
 
-use std::path::PathBuf;
-
 use plume_host::fs::WriteError;
 use plume_host::policy::{DeciderError, PolicyLoadError};
 use plume_runtime::belief::BeliefError;
@@ -21,15 +19,9 @@ pub enum Error {
     /// A file made by another tool (SARSOP, Keras, a checkpoint) does not follow its format.
     #[error("{0}")]
     Format(String),
-    /// A file could not be read.
-    #[error("reading {}", path.display())]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// What failed.
-        #[source]
-        source: std::io::Error,
-    },
+    /// A file could not be read (or is larger than plume reads).
+    #[error(transparent)]
+    Read(#[from] plume_host::fs::ReadError),
     /// An output could not be written (atomically: the old file is intact).
     #[error(transparent)]
     Write(#[from] WriteError),

@@ -249,6 +249,48 @@ fn corrupt_policy_file_is_a_clear_error() {
 }
 
 #[test]
+fn unbounded_inputs_are_refused_with_a_clear_error() {
+    // A device that never ends is read up to the limit and refused, not until memory runs out.
+    let out = plume(&["inspect", "/dev/zero"]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/dev/zero is larger than"), "{err}");
+    // Thread counts far past the machine's cores.
+    let out = plume(&[
+        "eval",
+        "--case",
+        "isotropic-7x7",
+        "--policy",
+        "greedy",
+        "--episodes",
+        "5",
+        "--threads",
+        "100000",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("100000 threads: give 1 to"), "{err}");
+    // A plot that cannot be written is refused before the episodes run.
+    let dir = tempfile::tempdir().unwrap();
+    let plot = dir.path().join("missing").join("t.png");
+    let out = plume(&[
+        "eval",
+        "--case",
+        "isotropic-small",
+        "--policy",
+        "infotaxis",
+        "--episodes",
+        "100000",
+        "--plot",
+        plot.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("t.png") && !err.contains("Mean T"), "{err}");
+    assert!(String::from_utf8_lossy(&out.stdout).is_empty());
+}
+
+#[test]
 fn an_error_is_one_line_even_with_backtraces_asked_for() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("junk.plume");

@@ -44,7 +44,7 @@ pub fn read_network(
 /// The dense layers of a Keras `save_weights` HDF5 file, in network order.
 pub fn read_dense_layers(path: &Path) -> Result<Vec<DenseLayer>> {
     let shown = path.display();
-    let bytes = std::fs::read(path).with_context(|| format!("reading {shown}"))?;
+    let bytes = plume_host::fs::read_bounded(path)?;
     read_dense_layers_from_bytes(bytes)
         .with_context(|| format!("reading Keras weights from {shown}"))
 }

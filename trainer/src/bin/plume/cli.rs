@@ -69,7 +69,7 @@ pub(crate) struct BenchTrainArgs {
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) iterations: u64,
     /// Worker threads (default: one per core).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,
 }
 
@@ -156,7 +156,7 @@ pub(crate) struct ApiArgs {
     #[arg(long)]
     pub(crate) rollouts: bool,
     /// Worker threads (default: one per core). The result does not depend on it.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,
     /// Output policy file (f32 weights); also OUT.json (every round) and the i8 copy.
     #[arg(long)]
@@ -240,7 +240,7 @@ pub(crate) struct DqnArgs {
     #[arg(long, conflicts_with_all = ["hidden", "resume"])]
     pub(crate) init: Option<PathBuf>,
     /// Worker threads (default: one per core). The result does not depend on it.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,
     /// Output policy file (f32 weights).
     #[arg(long)]
@@ -319,7 +319,7 @@ pub(crate) struct PerseusArgs {
     #[arg(long, default_value_t = 1e-4)]
     pub(crate) tolerance: f64,
     /// Worker threads (default: one per core). The result does not depend on it.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,
     /// Output policy file.
     #[arg(long)]
@@ -411,7 +411,7 @@ pub(crate) struct PruneArgs {
     #[arg(long)]
     pub(crate) eval_t_max: Option<u32>,
     /// Worker threads (default: one per core).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,
     /// Output policy file.
     #[arg(long)]
@@ -553,7 +553,7 @@ pub(crate) struct EvalArgs {
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
     /// Worker threads (default: one per core). The result does not depend on it.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,
     /// marginal: the paper's estimator (source marginalised, hits drawn from the belief);
     /// physical: a true source drawn from b0, hits drawn from it.
@@ -600,4 +600,19 @@ pub(crate) fn parse_widths(s: &str) -> Result<Widths, String> {
         .map(|w| w.trim().parse::<usize>().map_err(|e| format!("{w:?}: {e}")))
         .collect::<Result<Vec<_>, _>>()
         .map(Widths)
+}
+
+/// `--threads N`: 1 to 4 per core of this machine (more only adds overhead: no result depends
+/// on the count).
+pub(crate) fn parse_threads(s: &str) -> Result<usize, String> {
+    let n: usize = s.parse().map_err(|e| format!("{s:?}: {e}"))?;
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+    let max = 4 * cores;
+    if (1..=max).contains(&n) {
+        Ok(n)
+    } else {
+        Err(format!(
+            "{n} threads: give 1 to {max} (4 per core of this machine)"
+        ))
+    }
 }

@@ -73,7 +73,7 @@ pub(crate) fn read_value_network(
     path: &Path,
     case: &GivenCase,
 ) -> Result<plume_trainer::dqn::mlp::Mlp> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let bytes = plume_host::fs::read_bounded(path)?;
     let file = parse_policy_file(path, &bytes)?;
     if !file.header().case.matches(case.case()) {
         bail!("{} was made for another case than {case}", path.display());

@@ -100,7 +100,7 @@ impl Trainer {
     /// The run saved in `dir`, checked against `case`.
     pub fn load(dir: &Path, case: &Case) -> Result<Self> {
         let path = dir.join(CHECKPOINT_FILE);
-        let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        let bytes = plume_host::fs::read_bounded(&path)?;
         Self::from_bytes(&bytes, case).with_context(|| format!("loading {}", path.display()))
     }
 }

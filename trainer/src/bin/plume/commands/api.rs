@@ -10,6 +10,8 @@ use crate::cli::*;
 use crate::{i8_path, read_value_network, write_file};
 
 pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
+    // Refuse an output that cannot be written now, not after the rounds.
+    plume_host::fs::check_output(&args.out)?;
     use plume_trainer::dqn::api;
     let case = *args.case.case();
     let base = PolicySpec::Heuristic(args.base);

@@ -35,6 +35,8 @@ fn dqn_hyperparameters(args: &DqnArgs) -> Hyperparameters {
 }
 
 pub(crate) fn run_dqn(args: DqnArgs) -> Result<()> {
+    // Refuse an output that cannot be written now, not after hours of training.
+    plume_host::fs::check_output(&args.out)?;
     let case = *args.case.case();
     let mut trainer = match &args.resume {
         Some(dir) => {

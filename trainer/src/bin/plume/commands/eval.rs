@@ -8,6 +8,10 @@ use plume_trainer::plot;
 use crate::cli::*;
 
 pub(crate) fn run_eval(args: EvalArgs) -> Result<()> {
+    // A plot that cannot be written is refused before the episodes, not after them.
+    if let Some(path) = &args.plot {
+        plume_host::fs::check_output(path)?;
+    }
     let case = *args.case.case();
     let config = EvalConfig {
         case: args.case.clone(),

@@ -44,8 +44,8 @@ pub(crate) fn run_import_keras(args: ImportKerasArgs) -> Result<()> {
 
 pub(crate) fn run_import_sarsop(args: ImportSarsopArgs) -> Result<()> {
     let case = *args.case.case();
-    let xml = std::fs::read_to_string(&args.file)
-        .with_context(|| format!("reading {}", args.file.display()))?;
+    let xml = String::from_utf8(plume_host::fs::read_bounded(&args.file)?)
+        .with_context(|| format!("{} is not UTF-8 text", args.file.display()))?;
     let set = sarsop_policy::read_sarsop_policy(&xml, &case)
         .with_context(|| format!("parsing {}", args.file.display()))?;
     let bytes =

@@ -11,6 +11,8 @@ use crate::cli::*;
 use crate::write_file;
 
 pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
+    // Refuse an output that cannot be written now, not after the solve.
+    plume_host::fs::check_output(&args.out)?;
     let case = *args.case.case();
     let config = PerseusConfig {
         case: args.case.clone(),

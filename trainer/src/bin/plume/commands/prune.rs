@@ -13,8 +13,9 @@ use crate::cli::*;
 use crate::{parse_policy_file, write_file};
 
 pub(crate) fn run_prune(args: PruneArgs) -> Result<()> {
-    let bytes =
-        std::fs::read(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
+    // Refuse an output that cannot be written now, not after the rounds.
+    plume_host::fs::check_output(&args.out)?;
+    let bytes = plume_host::fs::read_bounded(&args.file)?;
     let file = parse_policy_file(&args.file, &bytes)?;
     let case = *file.case();
     let (set, lookahead) = AlphaSet::from_file(&file)
