@@ -208,7 +208,15 @@ impl Recorder {
         match &e.output {
             Output::Cmd(m) => self.record(&topics.cmd_vel, t, m),
             Output::Goal(m) => self.record(&topics.goal, t, m),
-            Output::Status(m) => self.record(&topics.status, t, m),
+            Output::Status(m) => {
+                // As published: on the status topic and as the diagnostics array.
+                self.record(&topics.status, t, m)?;
+                self.record(
+                    crate::msgs::DIAGNOSTICS_TOPIC,
+                    t,
+                    &crate::msgs::DiagnosticArray::of(m, t),
+                )
+            }
             Output::Belief(m) => self.record(&topics.belief, t, m),
         }
     }
@@ -356,13 +364,14 @@ fn read_up_to(input: &mut impl Read, buf: &mut [u8]) -> Result<usize> {
 /// Whether the bridge reads messages of the schema `name` (an empty name: no schema, kept).
 fn known_schema(name: &str) -> bool {
     use crate::inputs::is_schema_of;
-    use crate::msgs::{DiagnosticStatus, OccupancyGrid, PoseStamped, Twist};
+    use crate::msgs::{DiagnosticArray, DiagnosticStatus, OccupancyGrid, PoseStamped, Twist};
     // The inputs, and the outputs (which a replay compares).
     name.is_empty()
         || InputKind::ALL.iter().any(|kind| kind.is_schema(name))
         || is_schema_of::<Twist>(name)
         || is_schema_of::<PoseStamped>(name)
         || is_schema_of::<DiagnosticStatus>(name)
+        || is_schema_of::<DiagnosticArray>(name)
         || is_schema_of::<OccupancyGrid>(name)
 }
 

@@ -365,6 +365,23 @@ pub struct DiagnosticArray {
     pub status: Vec<DiagnosticStatus>,
 }
 
+/// The topic the standard diagnostics tools (rqt_robot_monitor, the aggregator) read.
+pub const DIAGNOSTICS_TOPIC: &str = "/diagnostics";
+
+impl DiagnosticArray {
+    /// `status` alone, stamped `time_ns`: what the bridge publishes on [`DIAGNOSTICS_TOPIC`]
+    /// with every status.
+    pub fn of(status: &DiagnosticStatus, time_ns: u64) -> DiagnosticArray {
+        DiagnosticArray {
+            header: Header {
+                stamp: Time::from_nanos(time_ns),
+                frame_id: String::new(),
+            },
+            status: vec![status.clone()],
+        }
+    }
+}
+
 /// A message type the bridge knows: its ROS name and full definition.
 pub trait RosMessage: Serialize + DeserializeOwned {
     /// Package, e.g. `geometry_msgs`.

@@ -31,7 +31,8 @@ use crate::inputs::{Input, InputKind, InputMessage, InputVisitor};
 use crate::logic::{Bridge, Emitted, End, Output};
 use crate::mcap_io::{Recorder, SessionInfo, Topics};
 use crate::msgs::{
-    DiagnosticArray, DiagnosticStatus, Header, OccupancyGrid, PoseStamped, RosMessage, Time, Twist,
+    DIAGNOSTICS_TOPIC, DiagnosticArray, DiagnosticStatus, OccupancyGrid, PoseStamped, RosMessage,
+    Twist,
 };
 
 /// Which interfaces DDS uses.
@@ -236,14 +237,9 @@ impl Outputs {
             Output::Status(m) => {
                 // Also as the standard diagnostics array, for rqt_robot_monitor and the
                 // diagnostic aggregator.
-                let array = DiagnosticArray {
-                    header: Header {
-                        stamp: Time::from_nanos(e.time_ns),
-                        frame_id: String::new(),
-                    },
-                    status: vec![m.clone()],
-                };
-                self.diagnostics.publish(array).map_err(Error::dds)?;
+                self.diagnostics
+                    .publish(DiagnosticArray::of(m, e.time_ns))
+                    .map_err(Error::dds)?;
                 self.status.publish(m.clone()).map_err(Error::dds)
             }
             Output::Belief(m) => self.belief.publish(m.clone()).map_err(Error::dds),
@@ -303,7 +299,7 @@ pub fn run_live(
         cmd: advertise(&mut node, &topics.cmd_vel)?,
         goal: advertise(&mut node, &topics.goal)?,
         status: advertise(&mut node, &topics.status)?,
-        diagnostics: advertise(&mut node, "/diagnostics")?,
+        diagnostics: advertise(&mut node, DIAGNOSTICS_TOPIC)?,
         belief: advertise_with(&mut node, &topics.belief, latched)?,
     };
     executor.spawn(node.spinner()?.spin()).detach();

@@ -95,6 +95,10 @@ fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
     run.record(&path, &info(&c), None, None).unwrap();
     let session = Session::read_file(&path).unwrap();
     assert!(session.damage.is_none());
+    // Every status is recorded as published: on the status topic and on /diagnostics.
+    let on = |topic: &str| session.messages.iter().filter(|m| m.topic == topic).count();
+    assert!(on("/plume/status") > 0);
+    assert_eq!(on("/diagnostics"), on("/plume/status"));
     let report = replay(&session, None).unwrap();
     let commands = run.outputs().filter(|e| e.output.is_command()).count();
     assert_eq!(report.commands_compared, commands);
