@@ -285,6 +285,8 @@ impl Session {
     /// [`Session::damage`]. Records are bounded by the file's length (a corrupt length field
     /// cannot make the reader allocate more), chunks are unpacked as they come, and the
     /// payloads of message types the bridge does not know (camera images, say) are not kept.
+    /// The data section's CRC and every chunk's are checked where the writer stored them: a
+    /// flipped bit is damage, reported, not a different recording replayed.
     pub fn read_from(mut input: impl Read, len: usize) -> Result<Session> {
         let mut magic = [0u8; 8];
         let got = read_up_to(&mut input, &mut magic)?;
@@ -294,16 +296,30 @@ impl Session {
         );
         // A record longer than the file is corrupt, except inside compressed chunks, where a
         // large message (an image, a point cloud) may well be: those are allowed up to a cap.
+        // The magic is handed to the reader too: the data section's CRC covers it.
+        let mut input = std::io::Read::chain(&magic[..], input);
         let options = LinearReaderOptions::default()
-            .with_skip_start_magic(true)
             .with_emit_chunks(false)
+            .with_validate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
             .with_record_length_limit(len.max(MAX_CHUNKED_RECORD));
         let mut stream = SansIoReader::new_with_options(options);
         let mut reader = SessionReader::default();
+        let mut consumed = 0;
         while let Some(event) = stream.next_event() {
             match event {
                 Ok(LinearReadEvent::ReadRequest(need)) => {
+                    // The reader asks for what the next record says it holds: more than the
+                    // file has left is a corrupt length, refused before it is allocated.
+                    let left = len.saturating_sub(consumed);
+                    if need > left {
+                        reader.damage(format!(
+                            "a record claims {need} bytes where the file has {left} left (truncated, or a corrupt length)"
+                        ));
+                        break;
+                    }
                     let n = read_up_to(&mut input, stream.insert(need))?;
+                    consumed += n;
                     stream.notify_read(n);
                 }
                 Ok(LinearReadEvent::Record { opcode, data }) => {

@@ -140,6 +140,43 @@ fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
 }
 
 #[test]
+fn a_flipped_bit_or_a_corrupt_length_in_a_recording_is_damage_not_a_replay() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 2);
+    let (_, run) = offline(&c, Faults::default(), 120.0);
+    let path = dir.path().join("run.mcap");
+    run.record(&path, &info(&c), None, None).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let whole = Session::read(&bytes).unwrap();
+    assert!(whole.damage.is_none(), "{:?}", whole.damage);
+    // Any flipped bit in the data section (the first half of the file is all data) is caught
+    // by its CRC: the recording is reported damaged, never replayed as if whole.
+    for at in (8..bytes.len() / 2).step_by(97) {
+        let mut bad = bytes.clone();
+        bad[at] ^= 0x10;
+        let damaged = match Session::read(&bad) {
+            Err(_) => true,
+            Ok(s) => s.damage.is_some() || replay(&s, None).is_err(),
+        };
+        assert!(
+            damaged,
+            "a flipped bit at byte {at} of {} went unnoticed",
+            bytes.len()
+        );
+    }
+    // A record whose length says 250 MB in a file of a few hundred KB: damage, no allocation.
+    let mut huge = bytes.clone();
+    // The first record after the magic is the header: opcode at 8, its u64 length at 9.
+    huge[9..17].copy_from_slice(&(250u64 << 20).to_le_bytes());
+    let s = Session::read(&huge).unwrap();
+    let damage = s.damage.unwrap_or_default();
+    assert!(
+        damage.contains("claims") || damage.contains("unreadable"),
+        "{damage}"
+    );
+}
+
+#[test]
 fn truncated_recordings_replay_what_is_readable_then_fail_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 1);
