@@ -470,7 +470,17 @@ fn cmd_run(args: RunArgs) -> Result<ExitCode> {
 }
 
 fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
-    let session = Session::read_file(&args.file)?;
+    let file = plume_bridge::mcap_io::bag_file(&args.file)?;
+    let session = Session::read_file(&file)?;
+    if let Some(info) = &session.info {
+        eprintln!(
+            "{}: replaying with the recording's own parameters (case {}, policy {}, seed {}); the search flags given here are not used",
+            file.display(),
+            info.config.case,
+            info.config.policy,
+            info.config.seed
+        );
+    }
     let fallback = if session.info.is_none() {
         let (config, policy_file) = args.search.config(&ROBOT_PACE)?;
         eprintln!(
@@ -489,6 +499,11 @@ fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
     };
     let report = replay(&session, fallback.as_ref())
         .with_context(|| format!("replaying {}", args.file.display()))?;
+    for (topic, n) in &report.unused {
+        eprintln!(
+            "plume-bridge: warning: {n} inputs on {topic} are of a kind this search does not use (see --sensor and --position)"
+        );
+    }
     let speed = report.recorded_s / report.wall_s.max(1e-9);
     if args.json {
         let end = report.end.as_ref().map(|e| e.to_string());
@@ -506,6 +521,8 @@ fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
                 "wall_s": report.wall_s,
                 "speed_x_real_time": speed,
                 "skipped": report.skipped,
+                "unused": report.unused,
+                "counters": report.counters,
             })
         );
     } else {

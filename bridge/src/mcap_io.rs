@@ -62,6 +62,32 @@ impl Default for Topics {
     }
 }
 
+/// The MCAP file to read at `path`: the file itself, or, for a rosbag2 bag directory (its
+/// `metadata.yaml` beside the storage files), its one `.mcap` file.
+pub fn bag_file(path: &Path) -> Result<std::path::PathBuf> {
+    if !path.is_dir() {
+        return Ok(path.to_owned());
+    }
+    let mut files: Vec<std::path::PathBuf> = std::fs::read_dir(path)
+        .with_context(|| format!("reading the bag directory {}", path.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    match files.as_slice() {
+        [one] => Ok(one.clone()),
+        [] => Err(crate::error::format_error!(
+            "{} holds no .mcap file (only MCAP-stored bags are read)",
+            path.display()
+        )),
+        many => Err(crate::error::invalid!(
+            "{} holds {} .mcap files: give the one to replay",
+            path.display(),
+            many.len()
+        )),
+    }
+}
+
 /// What a replay needs besides the messages.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SessionInfo {

@@ -35,6 +35,10 @@ pub struct ReplayReport {
     pub wall_s: f64,
     /// Messages skipped: not an input, not cdr, or undecodable.
     pub skipped: usize,
+    /// Inputs of a kind the configuration does not use (GasSensor readings when it reads
+    /// Float32, say), by topic: fed, and ignored by the search. A replay whose readings all
+    /// land here ran with the wrong `--sensor` or `--position`.
+    pub unused: std::collections::BTreeMap<String, usize>,
     /// The replayed bridge's rejection counters.
     pub counters: crate::hits::Counters,
 }
@@ -178,6 +182,7 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
         recorded_s: session.span_ns() as f64 * 1e-9,
         wall_s: 0.0,
         skipped: session.dropped,
+        unused: Default::default(),
         counters: Default::default(),
     };
     let mut check =
@@ -241,6 +246,9 @@ pub fn replay(session: &Session, fallback: Option<&Fallback>) -> Result<ReplayRe
             report.skipped += 1;
             continue;
         };
+        if !kind.is_used(bridge.config()) {
+            *report.unused.entry(m.topic.clone()).or_default() += 1;
+        }
         let input = kind.decode(&m.payload);
         match input {
             Ok(input) => {

@@ -61,6 +61,30 @@ fn replay_of_a_truncated_file_says_so_after_replaying_it() {
 }
 
 #[test]
+fn replay_takes_a_bag_directory_and_says_what_it_did_not_use() {
+    // A rosbag2 directory (metadata.yaml beside its .mcap), replayed with the wrong sensor.
+    let bag = "fixtures/sessions/rosbags-gaden-like";
+    let out = bridge(&["replay", bag, "--sensor", "float32", "--json"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("600 inputs on /PID/Sensor_reading are of a kind this search does not use"),
+        "{stderr}"
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["unused"]["/PID/Sensor_reading"], 600);
+    assert_eq!(report["counters"]["accepted"], 0);
+    // A recording with plume's metadata says that it runs with its own parameters.
+    let out = bridge(&["replay", SESSION, "--case", "windy-rare"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("replaying with the recording's own parameters (case isotropic-small"),
+        "{stderr}"
+    );
+}
+
+#[test]
 fn a_corrupt_state_file_is_refused_and_kept() {
     let dir = tempfile::tempdir().unwrap();
     let state = dir.path().join("search.state");

@@ -155,4 +155,18 @@ fn a_rosbag2_bag_written_by_rosbags_replays_with_the_parameters_given() {
     // The readings (position-independent: a bag, not a closed loop) start a search that moves.
     assert!(report.steps >= 5, "{report:?}");
     assert!(report.commands_emitted > 10);
+    assert!(report.unused.is_empty(), "{:?}", report.unused);
+
+    // With the wrong sensor every reading is of a kind the search does not use: counted by
+    // topic (and warned about by `plume-bridge replay`), not silently nothing.
+    let mut wrong = fallback.clone();
+    wrong.config.sensor = plume_bridge::logic::SensorInput::Float32;
+    let report = replay(&session, Some(&wrong)).unwrap();
+    assert_eq!(report.counters.accepted, 0);
+    assert_eq!(
+        report.unused.get("/PID/Sensor_reading"),
+        Some(&600),
+        "{:?}",
+        report.unused
+    );
 }
