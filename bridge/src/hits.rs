@@ -317,17 +317,15 @@ impl Window {
         self.readings.iter().sum::<f64>() / self.readings.len() as f64
     }
 
-    /// Readings at or above `found_ppm` so far.
-    fn at_source(&self, config: &HitConfig) -> usize {
-        self.readings
+    /// Readings at or above `found_ppm` so far, if they are at least half of the window's (its
+    /// readings say "source here"); `None` otherwise.
+    fn source_readings(&self, config: &HitConfig) -> Option<usize> {
+        let at_source = self
+            .readings
             .iter()
             .filter(|&&c| c >= config.found_ppm)
-            .count()
-    }
-
-    /// Whether the readings so far say "source here": half of them at least at `found_ppm`.
-    fn looks_found(&self, config: &HitConfig) -> bool {
-        !self.readings.is_empty() && 2 * self.at_source(config) >= self.readings.len()
+            .count();
+        (!self.readings.is_empty() && 2 * at_source >= self.readings.len()).then_some(at_source)
     }
 
     /// Readings the window needs before it may close: `min_readings`, and, while its readings
@@ -337,17 +335,20 @@ impl Window {
     /// Each reading then either confirms or outweighs, so the window closes.
     pub fn readings_needed(&self, config: &HitConfig) -> usize {
         let min = config.min_readings as usize;
-        let at_source = self.at_source(config);
-        if self.looks_found(config) && at_source < FOUND_READINGS {
-            min.max(self.readings.len() + FOUND_READINGS - at_source)
-        } else {
-            min
+        match self.source_readings(config) {
+            Some(at_source) if at_source < FOUND_READINGS => {
+                min.max(self.readings.len() + FOUND_READINGS - at_source)
+            }
+            _ => min,
         }
     }
 
     /// The window's observation under `config`, for a model with `hit_values` hit values.
     pub fn sniff(&self, config: &HitConfig, hit_values: usize) -> Sniff {
-        if self.looks_found(config) && self.at_source(config) >= FOUND_READINGS {
+        if self
+            .source_readings(config)
+            .is_some_and(|at_source| at_source >= FOUND_READINGS)
+        {
             return Sniff::Found;
         }
         let mean = self.mean_ppm();
