@@ -113,18 +113,24 @@ pub fn write_atomic_with<E: From<WriteError>>(
         path: path.to_owned(),
         source,
     };
-    let written = write(&tmp);
-    let done = written.and_then(|()| {
-        // Opened for writing: some platforms sync only a writable handle.
-        std::fs::OpenOptions::new()
-            .write(true)
-            .open(&tmp)
-            .and_then(|f| f.sync_all())
-            .and_then(|()| std::fs::rename(&tmp, path))
-            .map_err(|e| E::from(fail(e)))
-    });
-    if done.is_err() {
+    if let Err(e) = write(&tmp) {
         let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
+    // Opened for writing: some platforms sync only a writable handle.
+    let file = std::fs::OpenOptions::new().write(true).open(&tmp);
+    publish(file, &tmp, path).map_err(|e| E::from(fail(e)))
+}
+
+/// The end of every atomic write: syncs `file` (written at `tmp`), renames it over `path` and
+/// syncs the directory; on error removes `tmp`, so the old file stays and nothing is left.
+fn publish(file: std::io::Result<std::fs::File>, tmp: &Path, path: &Path) -> std::io::Result<()> {
+    let done = file
+        .and_then(|f| f.sync_all())
+        .and_then(|()| std::fs::rename(tmp, path));
+    if done.is_err() {
+        // A full disk leaves a partial temporary file: remove it, keep the old file.
+        let _ = std::fs::remove_file(tmp);
         return done;
     }
     sync_dir(path);
@@ -182,18 +188,10 @@ impl AtomicFile {
         let Some(file) = self.file.take() else {
             return Ok(());
         };
-        let done = file
+        let file = file
             .into_inner()
-            .map_err(std::io::IntoInnerError::into_error)
-            .and_then(|f| f.sync_all())
-            .and_then(|()| std::fs::rename(&self.tmp, &self.path));
-        if let Err(e) = done {
-            // A full disk leaves a partial temporary file: remove it, keep the old file.
-            let _ = std::fs::remove_file(&self.tmp);
-            return Err(self.error(e));
-        }
-        sync_dir(&self.path);
-        Ok(())
+            .map_err(std::io::IntoInnerError::into_error);
+        publish(file, &self.tmp, &self.path).map_err(|e| self.error(e))
     }
 }
 
