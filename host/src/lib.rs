@@ -8,6 +8,7 @@
 //!   the likelihood tables a case needs ([`Tables`](policy::Tables)), and a
 //!   [`Decider`](policy::Decider) that owns everything a robot needs to decide;
 //! - [`rng`]: one reproducible random stream per (seed, episode, purpose);
+//! - [`error`]: an error's chain on one line, for the typed errors of both;
 //! - [`fs`]: the one atomic, synced file write that every output goes through;
 //! - `cli` (feature `cli`): clap value parsers that resolve `--case` and `--policy` as the
 //!   arguments are parsed, listing the known names in `--help`.
@@ -20,6 +21,7 @@
 pub mod case;
 #[cfg(feature = "cli")]
 pub mod cli;
+pub mod error;
 pub mod fs;
 pub mod policy;
 pub mod rng;

@@ -88,24 +88,8 @@ impl<E: std::error::Error + Send + Sync> From<plotters::drawing::DrawingAreaErro
 
 impl Error {
     /// The error and its sources, outermost first, joined by `: ` (as `anyhow` prints `{:#}`).
-    pub fn report(&self) -> Report<'_> {
-        Report(self)
-    }
-}
-
-/// See [`Error::report`].
-#[derive(Debug)]
-pub struct Report<'e>(&'e Error);
-
-impl std::fmt::Display for Report<'_> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}", self.0)?;
-        let mut source = std::error::Error::source(self.0);
-        while let Some(e) = source {
-            write!(f, ": {e}")?;
-            source = e.source();
-        }
-        Ok(())
+    pub fn report(&self) -> plume_host::error::ErrorChain<'_> {
+        plume_host::error::ErrorChain(self)
     }
 }
 
