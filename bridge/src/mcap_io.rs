@@ -5,9 +5,14 @@
 //! A plume recording also carries what a replay needs to run exactly as the live run did:
 //! a metadata record `plume.session` (the bridge's parameters and topics, as JSON), the policy
 //! file as attachment `policy.plume` when one was used, and the restored state as attachment
-//! `resume.state` when the run continued a saved search. Messages are written unchunked and
-//! flushed after every step, so that a recording cut short by a crash keeps all but its last
-//! few messages.
+//! `resume.state` when the run continued a saved search.
+//!
+//! Messages go into zstd chunks, each followed by its message indexes, and a finished file
+//! ends with a summary (statistics, chunk indexes), so that indexed readers (Foxglove's
+//! `McapIndexedReader`, Python's `SeekingReader`) find every message without a full read. A
+//! chunk is closed and written whole at the end of every step ([`Recorder::end_step`]) and
+//! held in memory until then, never written half: a recording cut short by a crash (no summary)
+//! still reads, linearly, up to its last completed step.
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
@@ -88,6 +93,9 @@ pub fn bag_file(path: &Path) -> Result<std::path::PathBuf> {
     }
 }
 
+/// The uncompressed size at which a chunk closes even within a step, bytes.
+pub const MAX_CHUNK_BYTES: u64 = 1 << 20;
+
 /// What a replay needs besides the messages.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SessionInfo {
@@ -128,7 +136,17 @@ impl Recorder {
         let mut writer = mcap::WriteOptions::new()
             .profile("ros2")
             .library(format!("plume-bridge {}", env!("CARGO_PKG_VERSION")))
-            .use_chunks(false)
+            .use_chunks(true)
+            // A chunk is built in memory and written in one piece when it closes: the file
+            // never holds half a chunk (with seeking, the writer would stream it out with a
+            // placeholder header and patch that at the end).
+            .disable_seeking(true)
+            .compression(Some(mcap::Compression::Zstd))
+            // No compression worker threads on the robot's computer: a step's chunk is small.
+            .compression_threads(0)
+            // Steps close chunks; this bounds one that a long wait between steps (readings
+            // streaming in, no decision) would grow.
+            .chunk_size(Some(MAX_CHUNK_BYTES))
             .create(BufWriter::new(file))?;
         let mut metadata = BTreeMap::new();
         metadata.insert("session".to_owned(), serde_json::to_string(info)?);
@@ -247,8 +265,9 @@ impl Recorder {
         }
     }
 
-    /// Pushes what is buffered to the file.
-    pub fn flush(&mut self) -> Result<()> {
+    /// Ends a step: closes the current chunk and writes it, with its message indexes, to the
+    /// file, so that a crash after this loses nothing recorded before it.
+    pub fn end_step(&mut self) -> Result<()> {
         self.writer.flush()?;
         Ok(())
     }
@@ -423,6 +442,12 @@ struct SessionReader {
     schemas: HashMap<u16, String>,
     channels: HashMap<u16, (String, String, String)>,
     ended: bool,
+    /// Messages read (kept or not).
+    messages: u64,
+    /// Messages read since the last chunk's message indexes.
+    since_indexes: u64,
+    /// Entries of the message indexes being read (those after one chunk), if any.
+    indexed: Option<u64>,
 }
 
 impl SessionReader {
@@ -432,7 +457,24 @@ impl SessionReader {
     }
 
     /// Takes one record in; `false` when reading must stop (damage).
+    ///
+    /// Beyond the CRCs, the counts are checked: the message indexes written after a chunk list
+    /// its messages, and the summary's statistics count the file's; a chunk whose length field
+    /// was zeroed (no CRC covers it) would otherwise drop its messages without a word.
     fn absorb(&mut self, record: Record<'_>) -> Result<bool> {
+        if let Record::MessageIndex(index) = &record {
+            *self.indexed.get_or_insert(0) += index.records.len() as u64;
+            return Ok(true);
+        }
+        if let Some(indexed) = self.indexed.take() {
+            let read = std::mem::take(&mut self.since_indexes);
+            if indexed != read {
+                self.damage(format!(
+                    "a chunk's message indexes list {indexed} messages, the chunk holds {read}"
+                ));
+                return Ok(false);
+            }
+        }
         match record {
             Record::Schema { header, .. } => {
                 self.schemas.insert(header.id, header.name.clone());
@@ -443,6 +485,8 @@ impl SessionReader {
                     .insert(c.id, (c.topic, schema, c.message_encoding));
             }
             Record::Message { header, data } => {
+                self.messages += 1;
+                self.since_indexes += 1;
                 let Some((topic, schema, encoding)) = self.channels.get(&header.channel_id) else {
                     self.damage(format!(
                         "a message on unknown channel {}",
@@ -479,6 +523,13 @@ impl SessionReader {
                 self.session
                     .attachments
                     .insert(header.name, data.into_owned());
+            }
+            Record::Statistics(stats) if stats.message_count != self.messages => {
+                self.damage(format!(
+                    "the summary counts {} messages, the data section holds {}",
+                    stats.message_count, self.messages
+                ));
+                return Ok(false);
             }
             Record::DataEnd(_) | Record::Footer(_) => self.ended = true,
             _ => {}

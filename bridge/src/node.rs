@@ -369,7 +369,7 @@ pub fn run_live(
             // After every sniff: the recording is flushed, so a crash loses at most one step.
             if bridge.history().len() > shown {
                 if let Some(rec) = recorder.as_mut() {
-                    rec.flush()?;
+                    rec.end_step()?;
                 }
                 for v in &bridge.history()[shown..] {
                     if opts.verbose {

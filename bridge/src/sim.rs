@@ -528,10 +528,21 @@ impl OfflineRun {
         resume_state: Option<&[u8]>,
     ) -> Result<()> {
         let mut rec = crate::mcap_io::Recorder::create(path, info, policy_file, resume_state)?;
+        // Steps end where the live loop ends them: after the outputs of the input that
+        // completed a sniff (the one that published a belief), before the next input.
+        let mut sniffed = false;
         for l in &self.log {
             match l {
-                Logged::Input(t, input) => rec.record_input(&info.topics, *t, input)?,
-                Logged::Output(e) => rec.record_output(&info.topics, e)?,
+                Logged::Input(t, input) => {
+                    if std::mem::take(&mut sniffed) {
+                        rec.end_step()?;
+                    }
+                    rec.record_input(&info.topics, *t, input)?;
+                }
+                Logged::Output(e) => {
+                    sniffed |= matches!(e.output, Output::Belief(_));
+                    rec.record_output(&info.topics, e)?;
+                }
             }
         }
         rec.finish()

@@ -8,8 +8,10 @@
 //! reach or be reached from another interface or another test. Each is bounded in time and in
 //! messages.
 
+mod common;
+
+use common::{in_namespace, python};
 use plume_runtime::case::Preset;
-use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
@@ -17,10 +19,6 @@ use plume_bridge::logic::{Bridge, BridgeConfig, End, PositionSource, resolve_pol
 use plume_bridge::mcap_io::{Session, Topics};
 use plume_bridge::replay::replay;
 use plume_bridge::sim::{Faults, RobotOptions, run_closed_loop};
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 /// Runs the test `name` of this binary again inside a private network namespace (loopback up)
 /// and checks that it passed; `true` in that inner run, which does the work.
@@ -103,25 +101,6 @@ fn a_live_search_positioned_by_poses_finds_the_source_and_replays() {
     if in_private_namespace("a_live_search_positioned_by_poses_finds_the_source_and_replays") {
         live_search(PositionSource::Pose);
     }
-}
-
-fn python() -> PathBuf {
-    let venv = workspace().join(".venv/bin/python");
-    assert!(
-        venv.exists(),
-        "{} is missing: run scripts/setup (it installs bridge/peers/requirements.txt)",
-        venv.display()
-    );
-    venv
-}
-
-fn in_namespace(script: &str) -> std::process::Output {
-    Command::new("timeout")
-        .args(["120", "unshare", "--map-root-user", "--net", "sh", "-c"])
-        .arg(format!("set -e; ip link set lo up; {script}"))
-        .current_dir(workspace())
-        .output()
-        .expect("unshare (util-linux; root, or unprivileged user namespaces) and ip (iproute2)")
 }
 
 #[test]

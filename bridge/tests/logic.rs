@@ -211,6 +211,156 @@ fn truncated_recordings_replay_what_is_readable_then_fail_clearly() {
     }
 }
 
+/// The chunks of a finished recording, from its summary (the `mcap` crate's indexed reading,
+/// not the bridge's linear reader): for each, where its record ends in the file and how many
+/// messages its message indexes list.
+fn chunk_ends(bytes: &[u8]) -> Vec<(usize, usize)> {
+    let summary = mcap::Summary::read(bytes).unwrap().expect("a summary");
+    summary
+        .chunk_indexes
+        .iter()
+        .map(|index| {
+            let listed: usize = summary
+                .read_message_indexes(bytes, index)
+                .unwrap()
+                .values()
+                .map(Vec::len)
+                .sum();
+            let end = (index.chunk_start_offset + index.chunk_length) as usize;
+            (end, listed)
+        })
+        .collect()
+}
+
+#[test]
+fn a_recording_is_chunked_by_step_and_any_cut_reads_up_to_its_last_whole_step() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 1);
+    let (b, run) = offline(&c, Faults::default(), 120.0);
+    let path = dir.path().join("run.mcap");
+    run.record(&path, &info(&c), None, None).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let whole = Session::read(&bytes).unwrap();
+    assert!(whole.damage.is_none(), "{:?}", whole.damage);
+
+    // Indexed: every message is in a chunk its message indexes list, and a chunk closes at
+    // every step (one per belief published, plus the one the search ends in).
+    let chunks = chunk_ends(&bytes);
+    let listed: usize = chunks.iter().map(|&(_, n)| n).sum();
+    assert_eq!(listed, whole.messages.len());
+    let sniffs = run
+        .outputs()
+        .filter(|e| matches!(e.output, Output::Belief(_)))
+        .count();
+    assert!(b.step() >= 3, "{} steps", b.step());
+    assert_eq!(chunks.len(), sniffs + 1, "{chunks:?}");
+
+    // A crash leaves a prefix of the file (the writer only appends, a chunk in one piece). At
+    // any cut, the messages of every whole chunk before it are read, exactly and in order,
+    // nothing of the chunk it cuts, and the rest is reported as damage; the readable part
+    // replays without a divergence.
+    let data_end = chunks.last().unwrap().0;
+    let mut cuts: Vec<usize> = (8..data_end).step_by(53).collect();
+    for &(end, _) in &chunks {
+        cuts.extend([end - 1, end, end + 1]);
+    }
+    for cut in cuts {
+        let s = Session::read(&bytes[..cut]).unwrap();
+        let expected: usize = chunks
+            .iter()
+            .take_while(|&&(end, _)| end <= cut)
+            .map(|&(_, n)| n)
+            .sum();
+        assert_eq!(s.messages.len(), expected, "cut at {cut}");
+        assert!(s.damage.is_some(), "cut at {cut}");
+        for (m, w) in s.messages.iter().zip(&whole.messages) {
+            assert_eq!(
+                (&m.topic, m.log_time, &m.payload),
+                (&w.topic, w.log_time, &w.payload)
+            );
+        }
+        if s.info.is_some() {
+            match replay(&s, None) {
+                Err(plume_bridge::error::Error::Damaged(d)) => {
+                    let recorded = s
+                        .messages
+                        .iter()
+                        .filter(|m| m.topic == "/cmd_vel" || m.topic == "/plume/goal")
+                        .count();
+                    assert_eq!(d.commands, recorded, "cut at {cut}");
+                }
+                other => panic!("cut at {cut}: {other:?}"),
+            }
+        }
+    }
+}
+
+/// `bytes` with every chunk claiming 0 bytes (its compressed and uncompressed sizes set to 0,
+/// the records left in place as padding, which the format allows); with `defeat_crcs`, the
+/// chunk and data-section CRCs zeroed too (0 means "not computed", as in a file written
+/// without them), so that only the counts can tell. The `mcap` crate reads such a chunk as an
+/// empty one.
+fn chunks_claiming_no_bytes(bytes: &[u8], defeat_crcs: bool) -> Vec<u8> {
+    let summary = mcap::Summary::read(bytes).unwrap().expect("a summary");
+    let mut bad = bytes.to_vec();
+    for index in &summary.chunk_indexes {
+        // opcode, record length, start and end times, uncompressed size: then the CRC, the
+        // compression name (u32 length, bytes) and the compressed size.
+        let crc_at = index.chunk_start_offset as usize + 1 + 8 + 8 + 8 + 8;
+        let name_len = u32::from_le_bytes(bad[crc_at + 4..crc_at + 8].try_into().unwrap());
+        let size_at = crc_at + 8 + name_len as usize;
+        let uncompressed_at = crc_at - 8;
+        bad[size_at..size_at + 8].copy_from_slice(&0u64.to_le_bytes());
+        bad[uncompressed_at..uncompressed_at + 8].copy_from_slice(&0u64.to_le_bytes());
+        if defeat_crcs {
+            bad[crc_at..crc_at + 4].copy_from_slice(&[0; 4]);
+        }
+    }
+    if defeat_crcs {
+        // The data-end record (opcode 0x0F, length 4, CRC) ends the data section, where the
+        // footer (29 bytes before the closing magic) says the summary starts.
+        let footer = bytes.len() - 8 - 29;
+        let summary_start = u64::from_le_bytes(bad[footer + 9..footer + 17].try_into().unwrap());
+        let data_end = summary_start as usize - 13;
+        assert_eq!(bad[data_end], 0x0F);
+        bad[data_end + 9..data_end + 13].copy_from_slice(&[0; 4]);
+    }
+    bad
+}
+
+#[test]
+fn a_chunk_claiming_no_bytes_is_damage_not_an_empty_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 2);
+    let (_, run) = offline(&c, Faults::default(), 120.0);
+    let path = dir.path().join("run.mcap");
+    run.record(&path, &info(&c), None, None).unwrap();
+    let ours = std::fs::read(&path).unwrap();
+    // A foreign bag too: rosbags' zstd chunks, 600 GasSensor readings among other messages.
+    let bag = std::fs::read(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../fixtures/sessions/rosbags-gaden-like/rosbags-gaden-like.mcap"),
+    )
+    .unwrap();
+    for (name, bytes) in [("a plume recording", &ours), ("the rosbags bag", &bag)] {
+        let whole = Session::read(bytes).unwrap();
+        assert!(whole.damage.is_none(), "{name}: {:?}", whole.damage);
+        assert!(!whole.messages.is_empty());
+        for defeat_crcs in [false, true] {
+            let bad = chunks_claiming_no_bytes(bytes, defeat_crcs);
+            let s = Session::read(&bad).unwrap();
+            let damage = s.damage.unwrap_or_else(|| {
+                panic!(
+                    "{name} (CRCs defeated: {defeat_crcs}): read {} of {} messages, no damage",
+                    s.messages.len(),
+                    whole.messages.len()
+                )
+            });
+            assert!(s.messages.is_empty(), "{name}: {damage}");
+        }
+    }
+}
+
 #[test]
 fn faulty_readings_are_rejected_counted_and_a_dropout_stops_the_robot() {
     let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 6);
