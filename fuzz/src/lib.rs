@@ -1,5 +1,6 @@
-//! The body both fuzz targets share: parse arbitrary bytes as a policy file and, when they
-//! parse, run the policy they hold for a few decisions, asserting the loader's promises.
+//! The bodies the fuzz targets share. The policy-file targets parse arbitrary bytes as a policy
+//! file and, when they parse, run the policy they hold for a few decisions, asserting the
+//! loader's promises; the `recording` target's body is in [`recording`].
 //!
 //! Promises checked (a broken one panics, which libFuzzer reports as a crash):
 //! - `PolicyFile::parse` returns `Ok` or `Err`, never panics, never loops;
@@ -14,6 +15,8 @@
 //! options (bit 0: also run in `f64`; bit 1: flip an alpha set's lookahead), byte 1 the initial
 //! hit `h0`, bytes 2.. the hits observed after each decision. Without them the run is `f32`
 //! with `h0 = 1` and hits `0, 1, 2, ...`.
+
+pub mod recording;
 
 use plume_runtime::Real;
 use plume_runtime::belief::Belief;
