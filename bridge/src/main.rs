@@ -16,7 +16,7 @@ use plume_bridge::logic::{
 };
 use plume_bridge::mcap_io::{Session, Topics};
 use plume_bridge::node::{LiveOptions, LiveReport, Network, domain_from_env, run_live};
-use plume_bridge::replay::{Fallback, replay};
+use plume_bridge::replay::{Fallback, replay_recording};
 use plume_bridge::sim::{ClosedLoopReport, Faults, RobotOptions, run_closed_loop};
 use plume_host::cli::{HeuristicParser, NamedCaseParser};
 use plume_runtime::case::NamedCase;
@@ -302,9 +302,13 @@ struct ReplayArgs {
     /// replays with its own recorded parameters, and these are ignored).
     #[command(flatten)]
     search: SearchArgs,
-    /// Print the report as JSON.
+    /// Print the report as JSON (with every command the replay emitted).
     #[arg(long)]
     json: bool,
+    /// Record the replayed search, as a live run would have: every input fed and every output
+    /// (a bag from another tool becomes a plume recording, with its commands).
+    #[arg(long)]
+    record: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -497,8 +501,21 @@ fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
     } else {
         None
     };
-    let report = replay(&session, fallback.as_ref())
-        .with_context(|| format!("replaying {}", args.file.display()))?;
+    if let Some(out) = &args.record {
+        plume_host::fs::check_output(out)?;
+    }
+    let result = replay_recording(&session, fallback.as_ref(), args.record.as_deref());
+    // Written on success and on the replay's own verdicts (up to a divergence or the damage).
+    use plume_bridge::error::Error as BridgeError;
+    if let Some(out) = &args.record
+        && matches!(
+            &result,
+            Ok(_) | Err(BridgeError::Divergence(_) | BridgeError::Damaged(_))
+        )
+    {
+        eprintln!("recorded the replayed search to {}", out.display());
+    }
+    let report = result.with_context(|| format!("replaying {}", args.file.display()))?;
     for (topic, n) in &report.unused {
         eprintln!(
             "plume-bridge: warning: {n} inputs on {topic} are of a kind this search does not use (see --sensor and --position)"
@@ -523,6 +540,7 @@ fn cmd_replay(args: ReplayArgs) -> Result<ExitCode> {
                 "skipped": report.skipped,
                 "unused": report.unused,
                 "counters": report.counters,
+                "commands": report.commands,
             })
         );
     } else {

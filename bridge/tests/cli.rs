@@ -85,6 +85,70 @@ fn replay_takes_a_bag_directory_and_says_what_it_did_not_use() {
 }
 
 #[test]
+fn a_foreign_bags_replayed_commands_are_listed_and_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let out_file = dir.path().join("replayed.mcap");
+    let bag = "fixtures/sessions/rosbags-gaden-like";
+    let out = bridge(&[
+        "replay",
+        bag,
+        "--json",
+        "--record",
+        out_file.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // Every command the search emitted, with its time, topic and numbers.
+    let commands = report["commands"].as_array().unwrap();
+    assert_eq!(
+        commands.len() as u64,
+        report["commands_emitted"].as_u64().unwrap()
+    );
+    assert!(!commands.is_empty());
+    let mut last = 0;
+    for c in commands {
+        let t = c["time_ns"].as_u64().unwrap();
+        assert!(t >= last, "{c}");
+        last = t;
+        match c["topic"].as_str().unwrap() {
+            "/cmd_vel" => assert!(c["twist"]["linear"][1].is_f64(), "{c}"),
+            "/plume/goal" => assert!(c["goal"]["frame"].is_string(), "{c}"),
+            other => panic!("{other}"),
+        }
+    }
+    // The recording of the replay is a plume recording: it replays with its own parameters
+    // and reproduces every one of those commands.
+    let again = bridge(&["replay", out_file.to_str().unwrap(), "--json"]);
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(again.status.success(), "{stderr}");
+    let replayed: serde_json::Value = serde_json::from_slice(&again.stdout).unwrap();
+    assert_eq!(replayed["compared"], true);
+    assert_eq!(replayed["commands_compared"], report["commands_emitted"]);
+    assert_eq!(replayed["inputs"], report["inputs"]);
+    assert_eq!(replayed["commands"], report["commands"]);
+    // A replay that fails outright (here: nothing to replay it with) writes nothing.
+    let garbage = dir.path().join("garbage.mcap");
+    std::fs::write(&garbage, b"not an mcap file at all").unwrap();
+    let none = dir.path().join("none.mcap");
+    fails_with(
+        &bridge(&[
+            "replay",
+            garbage.to_str().unwrap(),
+            "--record",
+            none.to_str().unwrap(),
+        ]),
+        "not an MCAP file",
+    );
+    assert!(!none.exists());
+    assert_eq!(
+        std::fs::read_dir(dir.path()).unwrap().count(),
+        2,
+        "a temporary file was left"
+    );
+}
+
+#[test]
 fn a_corrupt_state_file_is_refused_and_kept() {
     let dir = tempfile::tempdir().unwrap();
     let state = dir.path().join("search.state");

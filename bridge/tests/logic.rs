@@ -10,7 +10,7 @@ use plume_bridge::mcap_io::{Session, SessionInfo, Topics};
 use plume_bridge::msgs::{
     DiagnosticStatus, GasSensor, Header, Point, Pose, PoseStamped, Time, Twist, units,
 };
-use plume_bridge::replay::{Fallback, replay};
+use plume_bridge::replay::{Fallback, replay, replay_recording};
 use plume_bridge::sim::{Faults, Logged, OfflineRun, RobotOptions, run_offline};
 use plume_runtime::case::Preset;
 use plume_runtime::grid::Cell;
@@ -130,7 +130,14 @@ fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
     }
     let path = dir.path().join("changed.mcap");
     changed.record(&path, &info(&c), None, None).unwrap();
-    let err = replay(&Session::read_file(&path).unwrap(), None).unwrap_err();
+    // Recorded as it is replayed: the divergence is the verdict, and the recording of what was
+    // replayed up to it is written, whole.
+    let replayed = dir.path().join("replayed.mcap");
+    let err =
+        replay_recording(&Session::read_file(&path).unwrap(), None, Some(&replayed)).unwrap_err();
+    let up_to = Session::read_file(&replayed).unwrap();
+    assert!(up_to.damage.is_none(), "{:?}", up_to.damage);
+    assert!(up_to.messages.iter().any(|m| m.topic == "/cmd_vel"));
     let plume_bridge::error::Error::Divergence(divergence) = &err else {
         panic!("{err:?}")
     };
