@@ -5,6 +5,7 @@
 
 use plume_runtime::Real;
 use plume_runtime::belief::Belief;
+use plume_runtime::case::Preset;
 use plume_runtime::grid::Cell;
 use plume_runtime::model::{Likelihood, lumped_poisson};
 use plume_runtime::prior::{InitialHits, initial_belief};
@@ -167,4 +168,54 @@ fn model_values_f64() {
 #[test]
 fn model_values_f32() {
     check_all::<f32>(F32_TOL);
+}
+
+/// A detection is never impossible where the source could cause it: every `Pr(h | r)` at an
+/// offset with a positive mean is positive in the table, in both precisions, for every paper
+/// case. (Computed by subtraction, as the reference does, the lumped top value was exactly 0 at
+/// 45 % of `windy-rare`'s offsets.)
+fn every_possible_hit_is_possible<T: Real>() {
+    for preset in Preset::ALL {
+        let case = preset.case();
+        let mut table = vec![T::ZERO; Likelihood::<T>::table_len(&case)];
+        let lik = Likelihood::build(&case, &mut table).unwrap();
+        let grid = case.grid();
+        let mut checked = 0;
+        // From the four corners, every offset on the table is seen.
+        let (ex, ey) = (grid.nx() - 1, grid.ny() - 1);
+        for agent in [(0, 0), (ex, 0), (0, ey), (ex, ey)].map(|(x, y)| Cell::new(x, y)) {
+            for x in 0..grid.nx() {
+                for y in 0..grid.ny() {
+                    let source = Cell::new(x, y);
+                    let (rx, ry) = (
+                        i32::from(agent.x) - i32::from(x),
+                        i32::from(agent.y) - i32::from(y),
+                    );
+                    if (rx, ry) == (0, 0) || case.hit_model().mean_hits(rx, ry) == 0.0 {
+                        continue;
+                    }
+                    for h in 0..case.hit_values() {
+                        let p = lik.get(h, agent, source).unwrap();
+                        assert!(
+                            p >= T::MIN_POSITIVE,
+                            "{preset:?} {}: Pr({h} | r = ({rx}, {ry})) = {p:?}",
+                            T::NAME
+                        );
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 0);
+    }
+}
+
+#[test]
+fn every_possible_hit_is_possible_f64() {
+    every_possible_hit_is_possible::<f64>();
+}
+
+#[test]
+fn every_possible_hit_is_possible_f32() {
+    every_possible_hit_is_possible::<f32>();
 }

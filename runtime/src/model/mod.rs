@@ -6,8 +6,17 @@
 //!   `λ̄ = sqrt((τ̄ / V̄²) / (1 + τ̄ / 4))`.
 //!
 //! Hits are Poisson(`mu`) clipped at `hmax`: `Pr(h) = mu^h e^{-mu} / h!` for `h < hmax` and
-//! `Pr(hmax) = 1 - Σ_{h<hmax} Pr(h)` (by subtraction, as the reference). At `r = 0` the agent is
-//! on the source, the "found" event, and every `Pr(h | 0)` is 0.
+//! `Pr(hmax) = Σ_{h>=hmax} mu^h e^{-mu} / h!`. The reference computes the lumped tail by
+//! subtraction, `1 - Σ_{h<hmax} Pr(h)`, which cancels to exactly 0 once the tail is below about
+//! 1e-16 (45 % of `windy-rare`'s offsets): a detection there would be impossible rather than
+//! very unlikely, and a robot's belief would rule out every such source on one hit. So where the
+//! tail is small (`mu < hmax`) it is summed from its own terms; elsewhere the subtraction is
+//! exact enough. The two differ by less than 1e-16, far inside the reference's tolerance. At
+//! `r = 0` the agent is on the source, the "found" event, and every `Pr(h | 0)` is 0.
+//!
+//! A table stores a positive probability too small for its precision (below `f32::MIN_POSITIVE`
+//! in `f32`, about 1e-38) as that smallest normal value, so that a possible event stays possible
+//! on a microcontroller too, and the table holds no subnormal number.
 //!
 //! [`Likelihood`] tabulates `Pr(h | r)` (and optionally `ln Pr(h | r)`) over all
 //! `(2nx-1)(2ny-1)` offsets in caller storage, laid out so that the likelihoods of one row of
@@ -170,7 +179,7 @@ impl HitModel {
 }
 
 /// Poisson probabilities of `0..hit_values` hits with mean `mu`, the last value lumping every
-/// count `>= hmax` (by subtraction). Entries from `hit_values` on are left at 0.
+/// count `>= hmax`: positive whenever `mu` is. Entries from `hit_values` on are left at 0.
 pub fn lumped_poisson(mu: f64, hit_values: usize) -> [f64; MAX_HIT_VALUES] {
     let mut pr = [0.0; MAX_HIT_VALUES];
     let n = hit_values.clamp(1, MAX_HIT_VALUES);
@@ -188,8 +197,26 @@ pub fn lumped_poisson(mu: f64, hit_values: usize) -> [f64; MAX_HIT_VALUES] {
         *p = term;
         below += term;
     }
-    pr[n - 1] = 1.0 - below;
+    let hmax = n - 1;
+    pr[hmax] = if hmax > 0 && mu < hmax as f64 {
+        // `term` is `Pr(hmax - 1)`; the tail's terms fall by `mu / h < 1` each.
+        poisson_tail(term * mu / hmax as f64, mu, hmax)
+    } else {
+        1.0 - below
+    };
     pr
+}
+
+/// `Σ_{h>=from} mu^h e^{-mu} / h!` given its first term, for `mu < from`: summed until the terms
+/// no longer change the sum (they shrink at least geometrically, so a few dozen at most).
+fn poisson_tail(first: f64, mu: f64, from: usize) -> f64 {
+    let (mut sum, mut term, mut h) = (0.0, first, from);
+    while term > sum * (f64::EPSILON / 4.0) && h < from + 200 {
+        sum += term;
+        h += 1;
+        term *= mu / h as f64;
+    }
+    sum
 }
 
 /// `Pr(h | r)` over every offset, in caller storage, with an optional `ln Pr(h | r)` table.
@@ -323,6 +350,12 @@ impl<'a, T: Real> Likelihood<'a, T> {
                 for (h, &p) in pr.iter().enumerate().take(hit_values) {
                     // Rounding in the lumped subtraction can leave -1e-17; a likelihood is >= 0.
                     let p = if p > 0.0 { p } else { 0.0 };
+                    // A possible event stays possible in this precision (see the module doc).
+                    let p = if p > 0.0 {
+                        p.max(T::MIN_POSITIVE.to_f64())
+                    } else {
+                        0.0
+                    };
                     table[h * plane + offset] = T::from_f64(p);
                     if let Some(log) = log_table.as_deref_mut() {
                         log[h * plane + offset] = if p > 0.0 {
@@ -461,6 +494,34 @@ mod tests {
     #[test]
     fn lumped_poisson_saturates_on_infinite_mean() {
         assert_eq!(lumped_poisson(f64::INFINITY, 3)[..3], [0.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn the_lumped_tail_is_positive_and_accurate_where_the_subtraction_cancels() {
+        // hmax = 2: the tail is e^{-mu} (mu^2/2 + mu^3/6 + mu^4/24 + ...), which `1 - Σ`
+        // rounds to exactly 0 below mu of about 1e-8.
+        for &mu in &[1e-150, 1e-40, 1e-17, 1e-9, 1e-4, 0.3, 1.9] {
+            let pr = lumped_poisson(mu, 3);
+            let series = libm::exp(-mu)
+                * (0..60)
+                    .fold((0.0, mu * mu / 2.0), |(sum, t), k| {
+                        (sum + t, t * mu / f64::from(k + 3))
+                    })
+                    .0;
+            assert!(pr[2] > 0.0, "mu {mu}");
+            assert!(
+                (pr[2] - series).abs() <= 1e-14 * series,
+                "mu {mu}: {} against {series}",
+                pr[2]
+            );
+        }
+        // Where the two ways meet (mu = hmax), the sum agrees with the subtraction to rounding.
+        let mu = 2.0 - 1e-12;
+        let summed = lumped_poisson(mu, 3)[2];
+        let subtracted = 1.0 - libm::exp(-mu) * (1.0 + mu);
+        assert!((summed - subtracted).abs() < 1e-15, "{summed} {subtracted}");
+        // A zero mean (a kernel that underflowed) gives no hit, for certain.
+        assert_eq!(lumped_poisson(0.0, 3)[..3], [1.0, 0.0, 0.0]);
     }
 
     #[test]
