@@ -451,17 +451,95 @@ fn isotropic_small_export_is_the_model_and_compact() {
     check_export(&case);
     let (text, _) = export(&case, 0.98);
     eprintln!("isotropic-small .pomdp: {} bytes", text.len());
-    assert!(text.len() < 300_000, "{} bytes", text.len());
+    assert!(text.len() < 1_000_000, "{} bytes", text.len());
     // A known value: Pr(h = 0 | d = (1, 0)) on isotropic-small (the runtime's documented
-    // 0.5447600431114631, to its 1e-12), on the row of state 37 = (1 mod 37) * 37 + 0.
-    let row = text.split_once("O: * : 37\n").expect("row of state 37").1;
-    let first: f64 = row
+    // 0.5447600431114631, to its 1e-12), state 37 = (1 mod 37) * 37 + 0, any action.
+    let entry = text
+        .split_once("O: 2 : 37 : 0 ")
+        .expect("Pr(0 | state 37)")
+        .1;
+    let first: f64 = entry
         .split_ascii_whitespace()
         .next()
         .unwrap()
         .parse()
         .unwrap();
     assert!((first - 0.5447600431114631).abs() < 1e-12, "{first}");
+}
+
+/// Whether `text` keeps to the syntax of APPL's fast parser (`readFromFileFast2` in APPL
+/// SARSOP's `src/Parser/Cassandra/POMDP.cpp`, read there): `#` comments and blank lines; a
+/// preamble of `discount:`, `values: reward` and the three counts, which ends at the third
+/// count; then only `start: ` with all its numbers on the line, `T: a : s : s' p`,
+/// `O: a : s' : o p` and `R: a : s : * : * r`, with integers for every index. The error names
+/// the first line that parser would refuse (it exits on any other statement, and reads a
+/// `start:` only from its own line).
+fn fast_parser_syntax(text: &str) -> Result<(), String> {
+    let mut counts = 0;
+    let mut states = 0usize;
+    let integers = |fields: &[&str]| fields.iter().all(|f| f.parse::<usize>().is_ok());
+    let number = |f: &str| f.parse::<f64>().is_ok();
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        let bad = || Err(format!("line {}: {line:.60}", i + 1));
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let (keyword, rest) = line
+            .split_once(':')
+            .ok_or(format!("line {}: no ':'", i + 1))?;
+        let fields: Vec<&str> = rest.split_whitespace().collect();
+        if counts < 3 {
+            match (keyword, fields.as_slice()) {
+                ("discount", [d]) if number(d) => {}
+                ("values", ["reward"]) => {}
+                ("states" | "actions" | "observations", [n]) if integers(&[n]) => {
+                    counts += 1;
+                    if keyword == "states" {
+                        states = n.parse().unwrap();
+                    }
+                }
+                _ => return bad(),
+            }
+            continue;
+        }
+        let ok = match keyword {
+            // The parser reads the numbers after exactly "start: ".
+            "start" => {
+                line.starts_with("start: ")
+                    && fields.len() == states
+                    && fields.iter().all(|f| number(f))
+            }
+            "T" | "O" => match fields.as_slice() {
+                [a, ":", s, ":", t, p] => integers(&[a, s, t]) && number(p),
+                _ => false,
+            },
+            "R" => match fields.as_slice() {
+                [a, ":", s, ":", "*", ":", "*", r] => integers(&[a, s]) && number(r),
+                _ => false,
+            },
+            _ => false,
+        };
+        if !ok {
+            return bad();
+        }
+    }
+    if counts < 3 {
+        return Err("the preamble does not give the three counts".into());
+    }
+    Ok(())
+}
+
+#[test]
+fn the_export_reads_with_appls_fast_parser_too() {
+    // Before: `start:` over 37 lines and `T: * : 0 : 0 1`, `O: * : s'` rows, which the fast
+    // parser refuses ("not enough entries in initial belief distribution").
+    for case in [Preset::IsotropicSmall.case(), isotropic_5x5()] {
+        let (text, _) = export(&case, 0.98);
+        fast_parser_syntax(&text).unwrap();
+    }
+    assert!(fast_parser_syntax("discount: 0.9\nvalues: reward\nstates: 2\nactions: 1\nobservations: 1\nstart:\n0.5 0.5\n").is_err());
+    assert!(fast_parser_syntax("discount: 0.9\nvalues: reward\nstates: 2\nactions: 1\nobservations: 1\nT: * : 0 : 0 1\n").is_err());
 }
 
 #[test]

@@ -53,19 +53,23 @@
 //!   edge both rules shift `d` even when the agent is against a wall (a relative state does
 //!   not know where the walls are); that approximation is the paper's and is kept.
 //!
-//! # Size
-//! Transitions are single entries (`T: a : s : s' 1`), observations one row per end state
-//! (`O: * : s'` then `H + 1` numbers), rewards two wildcard lines (later lines override
-//! earlier ones, as the format says). Probabilities are printed as the shortest decimal that
-//! reads back as the same `f64`, always with a decimal point (`5.0e-1`), so that Cassandra's
-//! lexer reads them as floats. `isotropic-small` (1369 states) takes 215 kB.
+//! # Syntax and size
+//! Both of APPL's parsers read the file: the full Cassandra one (`pomdpsol F`) and the fast,
+//! "very picky" one (`pomdpsol --fast F`, much less memory and time on large cases), which
+//! takes each statement on one line with explicit numbers: `start:` and its `S` numbers on one
+//! line, `T: a : s : s' p`, `O: a : s' : o p` and `R: a : s : * : * r`, nothing else. So every
+//! transition and every non-zero observation probability is its own line, for each action,
+//! and the reward is one line per action and non-found state. Probabilities are printed as the
+//! shortest decimal that reads back as the same `f64`, always with a decimal point (`5.0e-1`),
+//! so that Cassandra's lexer reads them as floats. `isotropic-small` (1369 states) takes
+//! about 800 kB.
 
 use std::io::{BufWriter, Write};
 
 use crate::error::{Context, Result, bail, ensure};
 use plume_runtime::case::Case;
 use plume_runtime::grid::{Action, Cell, Grid};
-use plume_runtime::model::Likelihood;
+use plume_runtime::model::{Likelihood, MAX_HIT_VALUES};
 use plume_runtime::prior::{self, InitialHits};
 
 /// The terminal state, `d = agent - source = 0`.
@@ -251,47 +255,56 @@ pub fn write_pomdp(case: &Case, discount: f64, out: &mut impl Write) -> Result<(
     writeln!(w, "actions: {}", Action::ALL.len())?;
     writeln!(w, "observations: {}", hit_values + 1)?;
 
-    writeln!(w, "start:")?;
-    // One line per kx, so that the start belief reads as the (2nx-1, 2ny-1) array it is.
-    for row in start.chunks(2 * usize::from(grid.ny()) - 1) {
-        let tokens: Vec<String> = row.iter().map(|&p| probability_token(p)).collect();
-        writeln!(w, "{}", tokens.join(" "))?;
-    }
+    // Every statement on one line and with explicit numbers, no `*` but the reward's
+    // end-state and observation: the restricted syntax of APPL's fast parser (`pomdpsol
+    // --fast`), which the full Cassandra parser reads too.
+    let tokens: Vec<String> = start.iter().map(|&p| probability_token(p)).collect();
+    writeln!(w, "start: {}", tokens.join(" "))?;
 
-    writeln!(w, "T: * : {FOUND_STATE} : {FOUND_STATE} 1")?;
-    for state in (0..states).filter(|&s| s != FOUND_STATE) {
+    for state in 0..states {
         for action in Action::ALL {
             let next = solver_successor(grid, state, action);
             writeln!(w, "T: {} : {state} : {next} 1", action.index())?;
         }
     }
 
-    // The found observation is certain on entering d = 0 and impossible elsewhere.
-    let found_row: Vec<&str> = (0..=hit_values)
-        .map(|o| if o == hit_values { "1" } else { "0" })
-        .collect();
-    writeln!(w, "O: * : {FOUND_STATE}\n{}", found_row.join(" "))?;
-    for state in (0..states).filter(|&s| s != FOUND_STATE) {
-        let (dx, dy) = solver_state_offset(grid, state);
-        // Any agent and source on the grid with agent - source = d.
-        let agent = Cell::new(dx.max(0) as u16, dy.max(0) as u16);
-        let source = Cell::new(
-            (i64::from(agent.x) - dx) as u16,
-            (i64::from(agent.y) - dy) as u16,
-        );
-        let Some(pr) = lik.hit_probabilities(agent, source) else {
-            bail!("no likelihood for d = ({dx}, {dy})");
-        };
-        let mut tokens: Vec<String> = pr[..hit_values]
-            .iter()
-            .map(|&p| probability_token(p))
-            .collect();
-        tokens.push("0".to_owned());
-        writeln!(w, "O: * : {state}\n{}", tokens.join(" "))?;
+    // The found observation is certain on entering d = 0 and impossible elsewhere; the
+    // observation probabilities are the same for every action, so each row is written once
+    // per action. Zero entries are left out (0 is the default).
+    let found = found_observation(case);
+    for state in 0..states {
+        let mut row = [0.0; MAX_HIT_VALUES + 1];
+        if state == FOUND_STATE {
+            row[found] = 1.0;
+        } else {
+            let (dx, dy) = solver_state_offset(grid, state);
+            // Any agent and source on the grid with agent - source = d.
+            let agent = Cell::new(dx.max(0) as u16, dy.max(0) as u16);
+            let source = Cell::new(
+                (i64::from(agent.x) - dx) as u16,
+                (i64::from(agent.y) - dy) as u16,
+            );
+            let Some(pr) = lik.hit_probabilities(agent, source) else {
+                bail!("no likelihood for d = ({dx}, {dy})");
+            };
+            row[..hit_values].copy_from_slice(&pr[..hit_values]);
+        }
+        for action in Action::ALL {
+            for (o, &p) in row[..=hit_values].iter().enumerate() {
+                if p != 0.0 {
+                    let p = probability_token(p);
+                    writeln!(w, "O: {} : {state} : {o} {p}", action.index())?;
+                }
+            }
+        }
     }
 
-    writeln!(w, "R: * : * : * : * -1")?;
-    writeln!(w, "R: * : {FOUND_STATE} : * : * 0")?;
+    // -1 per step from every state but the found one (0 is the default).
+    for state in (0..states).filter(|&s| s != FOUND_STATE) {
+        for action in Action::ALL {
+            writeln!(w, "R: {} : {state} : * : * -1", action.index())?;
+        }
+    }
     w.flush()?;
     Ok(())
 }
