@@ -764,3 +764,100 @@ fn bench_train_prints_figures() {
     let row = text.lines().find(|l| l.starts_with("16,16")).expect(&text);
     assert_eq!(row.split_whitespace().count(), 7, "{row}");
 }
+
+/// A real full disk: a 512 KB tmpfs, filled, in a private mount namespace (`unshare --mount`,
+/// as root or in a user namespace), where every command that writes a file is run over an
+/// existing output. Each must fail with one clear line, keep the old file byte for byte, and
+/// leave no temporary file behind.
+#[test]
+fn a_full_disk_keeps_the_old_outputs_and_leaves_nothing_behind() {
+    let dir = tempfile::tempdir().unwrap();
+    let disk = dir.path().join("disk");
+    let report = dir.path().join("report");
+    std::fs::create_dir_all(&disk).unwrap();
+    std::fs::create_dir_all(&report).unwrap();
+    let policy_xml = dir.path().join("qmdp.policy");
+    std::fs::write(&policy_xml, qmdp_policy_for_isotropic_small()).unwrap();
+    let h5 = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/reference/otto-zoo/zoo_model_2_1_4.h5"
+    );
+    let commands = [
+        (
+            "case.pomdp",
+            "export pomdp --case isotropic-small --discount 0.98 --out",
+        ),
+        (
+            "zoo.plume",
+            &format!("import otto-keras {h5} --case isotropic-zoo-r4 --out") as &str,
+        ),
+        (
+            "qmdp.plume",
+            &format!(
+                "import sarsop {} --case isotropic-small --out",
+                policy_xml.display()
+            ),
+        ),
+        (
+            "eval.png",
+            "eval --case isotropic-7x7 --policy infotaxis --episodes 20 --plot",
+        ),
+    ];
+    let plume = env!("CARGO_BIN_EXE_plume");
+    let mut script = format!(
+        "set -e; D={disk}; R={report}\n\
+         mount -t tmpfs -o size=512k tmpfs \"$D\"\n",
+        disk = disk.display(),
+        report = report.display()
+    );
+    for (file, _) in &commands {
+        script += &format!("printf 'old {file}' > \"$D/{file}\"\n");
+    }
+    // Fill the disk: dd stops at ENOSPC.
+    script += "dd if=/dev/zero of=\"$D/filler\" bs=4k 2>/dev/null || true\n";
+    for (i, (file, args)) in commands.iter().enumerate() {
+        script += &format!(
+            "if {plume} {args} \"$D/{file}\" 2> \"$R/{i}.err\"; then echo 0 > \"$R/{i}.rc\"; \
+             else echo $? > \"$R/{i}.rc\"; fi\n"
+        );
+    }
+    script += "ls -A \"$D\" > \"$R/listing\"\n";
+    for (file, _) in &commands {
+        script += &format!("cp \"$D/{file}\" \"$R/{file}\"\n");
+    }
+    let out = Command::new("timeout")
+        .args(["300", "unshare", "--map-root-user", "--mount", "sh", "-c"])
+        .arg(&script)
+        .output()
+        .expect("unshare (util-linux; root, or unprivileged user namespaces)");
+    assert!(
+        out.status.success(),
+        "the namespace script failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for (i, (file, args)) in commands.iter().enumerate() {
+        let rc = std::fs::read_to_string(report.join(format!("{i}.rc"))).unwrap();
+        let err = std::fs::read_to_string(report.join(format!("{i}.err"))).unwrap();
+        assert_ne!(rc.trim(), "0", "plume {args} succeeded on a full disk");
+        assert_eq!(err.lines().count(), 1, "plume {args}: {err}");
+        assert!(
+            err.starts_with("plume: error: ") && err.contains("No space left on device"),
+            "plume {args}: {err}"
+        );
+        assert_eq!(
+            std::fs::read_to_string(report.join(file)).unwrap(),
+            format!("old {file}"),
+            "plume {args} damaged the file it replaces"
+        );
+    }
+    let mut listing: Vec<String> = std::fs::read_to_string(report.join("listing"))
+        .unwrap()
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    listing.sort();
+    let mut expected: Vec<String> = commands.iter().map(|(f, _)| f.to_string()).collect();
+    expected.push("filler".into());
+    expected.sort();
+    assert_eq!(listing, expected, "a temporary or probe file was left");
+}
