@@ -467,8 +467,10 @@ impl SessionReader {
             return Ok(true);
         }
         if let Some(indexed) = self.indexed.take() {
+            // Fewer messages than listed is a chunk that lost some. More can be legitimate:
+            // messages outside chunks (the format allows them) are counted here too.
             let read = std::mem::take(&mut self.since_indexes);
-            if indexed != read {
+            if read < indexed {
                 self.damage(format!(
                     "a chunk's message indexes list {indexed} messages, the chunk holds {read}"
                 ));
