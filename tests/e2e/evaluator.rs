@@ -107,3 +107,42 @@ fn precision_f32_runs_and_stays_close() {
     // Same seeds, mostly the same decisions: the means differ by far less than their spread.
     assert!((f32_summary.mean_t - f64_summary.mean_t).abs() < 3.0 * f64_summary.mean_t_stderr);
 }
+
+/// A run split into N shards and merged is the run: the same summary bit for bit (every
+/// figure and the whole search-time distribution), for N = 1, 3 and 7, in both modes, and
+/// the shards merged in any order. Shards run with other thread counts than the whole run.
+#[test]
+fn shards_merged_are_the_whole_run_bit_for_bit() {
+    use plume_trainer::eval::evaluate_episodes;
+    use plume_trainer::eval::shard::{Part, Shard, merge};
+    for (policy, mode) in [("infotaxis", Mode::Marginal), ("greedy", Mode::Physical)] {
+        let whole = config(Preset::IsotropicSmall, policy, 50, mode, 2);
+        let expected = evaluate(&whole).unwrap();
+        for count in [1, 3, 7] {
+            let mut parts: Vec<(String, Part)> = (0..count)
+                .map(|index| {
+                    let shard = Shard { index, count };
+                    let config = EvalConfig {
+                        threads: Some(1 + index as usize % 2),
+                        ..whole.clone()
+                    };
+                    let report = evaluate_episodes(&config, shard.episodes(50)).unwrap();
+                    (format!("part {shard}"), Part::of(&report, shard).unwrap())
+                })
+                .collect();
+            parts.reverse();
+            let merged = merge(&parts).unwrap();
+            assert_eq!(
+                merged.summary, expected.summary,
+                "{policy} {mode:?} in {count}"
+            );
+            assert_eq!(merged.labels, expected.labels());
+            let json = |s, w| merged.labels.json(s, w).to_string();
+            assert_eq!(
+                json(&merged.summary, 1.0),
+                json(&expected.summary, 1.0),
+                "{policy} {mode:?} in {count}"
+            );
+        }
+    }
+}

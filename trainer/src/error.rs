@@ -58,6 +58,9 @@ pub enum Error {
     /// An HDF5 file (a Keras model) could not be read.
     #[error("HDF5")]
     Hdf5(#[from] hdf5_reader::error::Error),
+    /// A JSON document (an evaluation part) could not be encoded or decoded.
+    #[error("JSON")]
+    Json(#[from] serde_json::Error),
     /// A checkpoint could not be encoded or decoded.
     #[error("postcard")]
     Postcard(#[from] postcard::Error),

@@ -861,3 +861,93 @@ fn a_full_disk_keeps_the_old_outputs_and_leaves_nothing_behind() {
     expected.sort();
     assert_eq!(listing, expected, "a temporary or probe file was left");
 }
+
+/// `eval --shard I/N --out PART` then `merge`: the whole run's report (all but the timing), and
+/// every way a set of parts can be wrong refused, naming the part.
+#[test]
+fn sharded_eval_merges_into_the_whole_run_and_bad_parts_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let part = |i: usize| dir.path().join(format!("part-{i}.json"));
+    let eval_seed = |seed: &str, extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--case",
+            "isotropic-small",
+            "--policy",
+            "infotaxis",
+            "--episodes",
+            "90",
+            "--seed",
+            seed,
+            "--quiet",
+            "--json",
+        ];
+        args.extend_from_slice(extra);
+        plume(&args)
+    };
+    let eval = |extra: &[&str]| eval_seed("3", extra);
+    let run_shard = |i: usize, seed: &str| {
+        let shard = format!("{i}/3");
+        let out = part(i);
+        let out = out.to_str().unwrap();
+        let status = eval_seed(seed, &["--shard", &shard, "--out", out]);
+        assert!(
+            status.status.success(),
+            "{}",
+            String::from_utf8_lossy(&status.stderr)
+        );
+    };
+    for i in 0..3 {
+        run_shard(i, "3");
+    }
+    let paths: Vec<String> = (0..3).map(|i| part(i).display().to_string()).collect();
+    let merge = |parts: &[&str]| {
+        let mut args = vec!["merge", "--json"];
+        args.extend_from_slice(parts);
+        plume(&args)
+    };
+    let p: Vec<&str> = paths.iter().map(String::as_str).collect();
+    let merged = merge(&[p[2], p[0], p[1]]);
+    assert!(
+        merged.status.success(),
+        "{}",
+        String::from_utf8_lossy(&merged.stderr)
+    );
+    let whole = eval(&[]);
+    let mut merged: serde_json::Value = serde_json::from_slice(&merged.stdout).unwrap();
+    let mut whole: serde_json::Value = serde_json::from_slice(&whole.stdout).unwrap();
+    for report in [&mut merged, &mut whole] {
+        let object = report.as_object_mut().unwrap();
+        object.remove("wall_s").unwrap();
+        object.remove("episodes_per_s").unwrap();
+    }
+    assert_eq!(merged, whole);
+
+    let refused = |parts: &[&str], needle: &str| {
+        let out = merge(parts);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "merged {parts:?}");
+        assert!(stderr.contains(needle), "expected {needle:?} in: {stderr}");
+        assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    };
+    refused(
+        &[p[0], p[2]],
+        "1 of 3 shards missing: 1/3 (episodes 30..60)",
+    );
+    refused(&[p[0], p[1], p[1], p[2]], "are both shard 1/3");
+    // A shard of another run (another seed) is named.
+    std::fs::rename(part(1), dir.path().join("kept.json")).unwrap();
+    run_shard(1, "4");
+    refused(&[p[0], p[1], p[2]], &format!("{}: seed 4 where", p[1]));
+    // A part cut short (as a file copied while written would be) is not taken for one.
+    let bytes = std::fs::read(dir.path().join("kept.json")).unwrap();
+    std::fs::write(part(1), &bytes[..bytes.len() / 2]).unwrap();
+    refused(&[p[0], p[1], p[2]], &format!("{} is not a part file", p[1]));
+    // Rerunning only the failed task completes the merge.
+    run_shard(1, "3");
+    assert!(merge(&[p[0], p[1], p[2]]).status.success());
+    // --shard without --out, and a shard out of range, are refused before any episode.
+    assert!(!eval(&["--shard", "1/3"]).status.success());
+    let out = eval(&["--shard", "3/3", "--out", p[0]]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("index runs from 0 to N-1"));
+}

@@ -29,7 +29,9 @@ pub const STOP_P_NOT_FOUND: f64 = 1e-6;
 pub const NEAR_CERTAIN: f64 = 1e-10;
 
 /// How an episode is simulated.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// Source marginalised exactly, hits drawn from the belief (the paper's estimator).

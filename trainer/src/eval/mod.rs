@@ -6,6 +6,7 @@
 
 pub mod episode;
 pub mod selection;
+pub mod shard;
 pub mod stats;
 
 use std::time::Instant;
@@ -21,12 +22,15 @@ use serde_json::json;
 
 use episode::{Buffers, Setup};
 pub use episode::{Mode, Trajectory};
-use stats::{Accumulator, Summary};
+pub use stats::{Accumulator, Summary};
 
 use plume_host::policy::{PolicySpec, Tables};
 
 /// Floating-point type the runtime computes in.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
 pub enum Precision {
     /// What a Cortex-M4F runs.
     F32,
@@ -65,37 +69,74 @@ pub struct EvalReport<'f> {
     pub config: EvalConfig<'f>,
     /// The statistics.
     pub summary: Summary,
+    /// The exact sums they come from (what a shard's part file keeps).
+    pub sums: Accumulator,
     /// Wall-clock seconds.
     pub wall_s: f64,
 }
 
 impl EvalReport<'_> {
-    /// Episodes per second of wall time.
-    pub fn episodes_per_s(&self) -> f64 {
-        self.summary.episodes as f64 / self.wall_s
+    /// What the report is about, as its tables and JSON name it.
+    pub fn labels(&self) -> RunLabels {
+        RunLabels {
+            case: self.config.case.name().to_owned(),
+            policy: self.config.policy.name().to_owned(),
+            compare: self.config.compare.as_ref().map(|c| c.name().to_owned()),
+            mode: self.config.mode,
+            precision: self.config.precision,
+            seed: self.config.seed,
+        }
     }
 
-    /// The one-object JSON report (`--json`), with exactly the documented keys (and
-    /// `agreement` after them when a comparison policy was given).
+    /// The one-object JSON report (`--json`): see [`RunLabels::json`].
     pub fn to_json(&self) -> serde_json::Value {
-        let s = &self.summary;
+        self.labels().json(&self.summary, self.wall_s)
+    }
+
+    /// A readable table.
+    pub fn to_table(&self) -> String {
+        self.labels().table(&self.summary, self.wall_s)
+    }
+}
+
+/// The names and settings a report shows beside its figures.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunLabels {
+    /// The case's name.
+    pub case: String,
+    /// The policy's name (a heuristic's, or the policy file's name).
+    pub policy: String,
+    /// The comparison policy's name, if one was asked.
+    pub compare: Option<String>,
+    /// The mode.
+    pub mode: Mode,
+    /// The precision.
+    pub precision: Precision,
+    /// The run's seed.
+    pub seed: u64,
+}
+
+impl RunLabels {
+    /// The one-object JSON report (`--json`) of `s`, over `wall_s` seconds, with exactly the
+    /// documented keys (and `agreement` after them when a comparison policy was given).
+    pub fn json(&self, s: &Summary, wall_s: f64) -> serde_json::Value {
         let mut report = json!({
-            "case": self.config.case.name(),
-            "policy": self.config.policy.name(),
+            "case": self.case,
+            "policy": self.policy,
             "episodes": s.episodes,
-            "seed": self.config.seed,
+            "seed": self.seed,
             "mean_t": finite(s.mean_t),
             "mean_t_stderr": finite(s.mean_t_stderr),
             "p_fail": s.p_fail,
             "p50_t": s.p50_t,
             "p99_t": s.p99_t,
             "mean_hits": finite(s.mean_hits),
-            "episodes_per_s": self.episodes_per_s(),
-            "wall_s": self.wall_s,
+            "episodes_per_s": s.episodes as f64 / wall_s,
+            "wall_s": wall_s,
         });
-        if let Some(compare) = &self.config.compare {
+        if let Some(compare) = &self.compare {
             report["agreement"] = json!({
-                "policy": compare.name(),
+                "policy": compare,
                 "decisions": s.compared.0,
                 "agreed": s.compared.1,
                 "fraction": s.agreement(),
@@ -104,14 +145,13 @@ impl EvalReport<'_> {
         report
     }
 
-    /// A readable table.
-    pub fn to_table(&self) -> String {
-        let s = &self.summary;
-        let c = &self.config;
+    /// A readable table of `s`, over `wall_s` seconds.
+    pub fn table(&self, s: &Summary, wall_s: f64) -> String {
+        let c = self;
         let opt = |v: Option<f64>| v.map_or("n/a".to_string(), |v| format!("{v:.2}"));
         let rows = [
-            ("case", c.case.name().to_owned()),
-            ("policy", c.policy.name().to_string()),
+            ("case", c.case.clone()),
+            ("policy", c.policy.clone()),
             (
                 "mode / precision",
                 format!("{:?} / {:?}", c.mode, c.precision).to_lowercase(),
@@ -132,17 +172,16 @@ impl EvalReport<'_> {
                 ),
             ),
             ("steps per episode", format!("{:.1}", s.mean_steps)),
-            ("episodes / s", format!("{:.1}", self.episodes_per_s())),
-            ("wall time", format!("{:.2} s", self.wall_s)),
+            ("episodes / s", format!("{:.1}", s.episodes as f64 / wall_s)),
+            ("wall time", format!("{wall_s:.2} s")),
         ];
         let mut table: String = rows.iter().map(|(k, v)| format!("{k:<22} {v}\n")).collect();
         if let Some(compare) = &c.compare {
             table += &format!(
-                "{:<22} {:.4} of {} decisions ({})\n",
+                "{:<22} {:.4} of {} decisions ({compare})\n",
                 "agreement",
                 s.agreement().unwrap_or(f64::NAN),
                 s.compared.0,
-                compare.name()
             );
         }
         table
@@ -158,20 +197,41 @@ const BATCH: u64 = 512;
 
 /// Runs the evaluation.
 pub fn evaluate<'f>(config: &EvalConfig<'f>) -> Result<EvalReport<'f>> {
+    evaluate_episodes(config, 0..config.episodes)
+}
+
+/// Runs episodes `range` of the evaluation `config` (a shard of it: episode `i` is the same
+/// search as in the whole run); the report's summary is of these episodes only.
+pub fn evaluate_episodes<'f>(
+    config: &EvalConfig<'f>,
+    range: std::ops::Range<u64>,
+) -> Result<EvalReport<'f>> {
+    crate::error::ensure!(
+        config.episodes <= stats::MAX_EPISODES,
+        "at most {} episodes in one evaluation, {} asked",
+        stats::MAX_EPISODES,
+        config.episodes
+    );
+    crate::error::ensure!(
+        range.start <= range.end && range.end <= config.episodes,
+        "episodes {range:?} are not a part of a {}-episode run",
+        config.episodes
+    );
     let pool = crate::thread_pool(config.threads)?;
     let start = Instant::now();
-    let summary = pool.install(|| match config.precision {
-        Precision::F32 => run_all::<f32>(config),
-        Precision::F64 => run_all::<f64>(config),
+    let sums = pool.install(|| match config.precision {
+        Precision::F32 => run_all::<f32>(config, range),
+        Precision::F64 => run_all::<f64>(config, range),
     })?;
     Ok(EvalReport {
         config: config.clone(),
-        summary,
+        summary: sums.summary(config.mode == Mode::Physical),
+        sums,
         wall_s: start.elapsed().as_secs_f64(),
     })
 }
 
-fn run_all<T: Real>(config: &EvalConfig<'_>) -> Result<Summary> {
+fn run_all<T: Real>(config: &EvalConfig<'_>, range: std::ops::Range<u64>) -> Result<Accumulator> {
     let tables = Tables::<T>::new(config.case.case())?;
     // An episode that cannot build its policy counts as a failure; say why before the run
     // rather than report a policy that never moved.
@@ -197,7 +257,7 @@ fn run_all<T: Real>(config: &EvalConfig<'_>) -> Result<Summary> {
         seed: config.seed,
     };
     let progress = if config.progress {
-        let bar = ProgressBar::new(config.episodes);
+        let bar = ProgressBar::new(range.end - range.start);
         bar.set_style(
             ProgressStyle::with_template(
                 "{elapsed_precise} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta})",
@@ -210,9 +270,9 @@ fn run_all<T: Real>(config: &EvalConfig<'_>) -> Result<Summary> {
         ProgressBar::hidden()
     };
     let mut acc = Accumulator::default();
-    let mut next = 0;
-    while next < config.episodes {
-        let end = (next + BATCH).min(config.episodes);
+    let mut next = range.start;
+    while next < range.end {
+        let end = (next + BATCH).min(range.end);
         let outcomes: Vec<_> = (next..end)
             .into_par_iter()
             .map_init(
@@ -227,7 +287,7 @@ fn run_all<T: Real>(config: &EvalConfig<'_>) -> Result<Summary> {
         next = end;
     }
     progress.finish_and_clear();
-    Ok(acc.summary(config.mode == Mode::Physical))
+    Ok(acc)
 }
 
 /// One recorded physical episode (episode 0 of `seed`), for plotting.

@@ -12,13 +12,26 @@ use super::episode::{End, Outcome};
 /// Failure probabilities at or below this are reported as 0 (estimator noise).
 pub const P_FAIL_FLOOR: f64 = 1e-6;
 
-/// Sums of episode outcomes, accumulated in episode order (so that the result does not depend
-/// on how episodes were spread over threads).
-#[derive(Clone, Debug, Default)]
+/// Sums of episode outcomes, kept exact: every probability and search time is added as a
+/// fixed-point integer (units of 2^-64, far below any figure's precision), so the sums do not
+/// depend on the order episodes are added in. A report therefore depends neither on how
+/// episodes were spread over threads nor on how a run was split into shards
+/// ([`Accumulator::merge`] of the shards' sums is the whole run's, bit for bit).
+#[derive(Clone, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct Accumulator {
-    pdf_t: Vec<f64>,
-    pdf_hits: Vec<f64>,
-    t_means: Vec<f64>,
+    /// `Σ f_i(t)` over episodes, per step `t`.
+    pdf_t: Vec<u128>,
+    /// `Σ` of the episodes' hits pdfs, per cumulative hit count.
+    pdf_hits: Vec<u128>,
+    /// Episodes.
+    episodes: u64,
+    /// `Σ t_i` and `Σ t_i²` of the episodes' expected times.
+    t_sum: u128,
+    t_square_sum: u128,
+    /// The same over episodes with a positive time (physical mode's successes).
+    found: u64,
+    found_t_sum: u128,
+    found_t_square_sum: u128,
     successes: u64,
     max_steps: u64,
     stuck: u64,
@@ -27,9 +40,26 @@ pub struct Accumulator {
     compared: (u64, u64),
 }
 
-fn add_into(total: &mut Vec<f64>, part: &[f64]) {
+/// The fixed-point unit, `2^64`: a value `v` is kept as `round(v 2^64)`.
+const UNIT: f64 = 18_446_744_073_709_551_616.0;
+
+/// The most episodes one accumulator counts: the sums of squared times (below `2^92` each)
+/// stay within `u128`.
+pub const MAX_EPISODES: u64 = 1 << 32;
+
+/// `v >= 0` in fixed point (the product with a power of two is exact, the rounding loses only
+/// what is below `2^-65`).
+fn fixed(v: f64) -> u128 {
+    (v * UNIT).round() as u128
+}
+
+fn real(v: u128) -> f64 {
+    v as f64 / UNIT
+}
+
+fn add_into(total: &mut Vec<u128>, part: impl ExactSizeIterator<Item = u128>) {
     if total.len() < part.len() {
-        total.resize(part.len(), 0.0);
+        total.resize(part.len(), 0);
     }
     for (t, p) in total.iter_mut().zip(part) {
         *t += p;
@@ -75,9 +105,20 @@ impl Summary {
 impl Accumulator {
     /// Adds one episode.
     pub fn push(&mut self, outcome: &Outcome) {
-        add_into(&mut self.pdf_t, &outcome.pdf_t);
-        add_into(&mut self.pdf_hits, &outcome.pdf_hits);
-        self.t_means.push(outcome.t_mean);
+        add_into(&mut self.pdf_t, outcome.pdf_t.iter().map(|&p| fixed(p)));
+        add_into(
+            &mut self.pdf_hits,
+            outcome.pdf_hits.iter().map(|&p| fixed(p)),
+        );
+        let t = outcome.t_mean;
+        self.episodes += 1;
+        self.t_sum += fixed(t);
+        self.t_square_sum += fixed(t * t);
+        if t > 0.0 {
+            self.found += 1;
+            self.found_t_sum += fixed(t);
+            self.found_t_square_sum += fixed(t * t);
+        }
         self.steps += u64::from(outcome.steps);
         self.compared.0 += u64::from(outcome.compared.0);
         self.compared.1 += u64::from(outcome.compared.1);
@@ -89,16 +130,35 @@ impl Accumulator {
         }
     }
 
+    /// Adds every episode of `other` (another shard of the same run).
+    pub fn merge(&mut self, other: &Accumulator) {
+        add_into(&mut self.pdf_t, other.pdf_t.iter().copied());
+        add_into(&mut self.pdf_hits, other.pdf_hits.iter().copied());
+        self.episodes += other.episodes;
+        self.t_sum += other.t_sum;
+        self.t_square_sum += other.t_square_sum;
+        self.found += other.found;
+        self.found_t_sum += other.found_t_sum;
+        self.found_t_square_sum += other.found_t_square_sum;
+        self.successes += other.successes;
+        self.max_steps += other.max_steps;
+        self.stuck += other.stuck;
+        self.runtime_errors += other.runtime_errors;
+        self.steps += other.steps;
+        self.compared.0 += other.compared.0;
+        self.compared.1 += other.compared.1;
+    }
+
     /// Episodes so far.
     pub fn episodes(&self) -> u64 {
-        self.t_means.len() as u64
+        self.episodes
     }
 
     /// The statistics. In physical mode each successful episode's `t_mean` is its `T`, and the
     /// standard error is taken over successful episodes only.
     pub fn summary(&self, physical: bool) -> Summary {
         let n = self.episodes().max(1) as f64;
-        let pdf_t: Vec<f64> = self.pdf_t.iter().map(|p| p / n).collect();
+        let pdf_t: Vec<f64> = self.pdf_t.iter().map(|&p| real(p) / n).collect();
         let found: f64 = pdf_t.iter().sum();
         let mean_t = pdf_mean(&pdf_t);
         let raw_fail = 1.0 - found;
@@ -107,19 +167,21 @@ impl Accumulator {
         } else {
             raw_fail
         };
-        let mean_hits = pdf_mean(&self.pdf_hits);
-        let samples: Vec<f64> = if physical {
-            // Failed physical episodes have no search time; t_mean is 0 for them.
-            self.t_means.iter().copied().filter(|&t| t > 0.0).collect()
+        let pdf_hits: Vec<f64> = self.pdf_hits.iter().map(|&p| real(p)).collect();
+        let mean_hits = pdf_mean(&pdf_hits);
+        // Failed physical episodes have no search time; t_mean is 0 for them.
+        let (count, sum, square_sum) = if physical {
+            (self.found, self.found_t_sum, self.found_t_square_sum)
         } else {
-            self.t_means.clone()
+            (self.episodes, self.t_sum, self.t_square_sum)
         };
-        let mean_t_stderr = if samples.is_empty() {
+        let mean_t_stderr = if count == 0 {
             f64::NAN
         } else {
-            let m = samples.iter().sum::<f64>() / samples.len() as f64;
-            let var = samples.iter().map(|t| (t - m) * (t - m)).sum::<f64>() / samples.len() as f64;
-            var.sqrt() / (samples.len() as f64).sqrt()
+            let k = count as f64;
+            let m = real(sum) / k;
+            let var = (real(square_sum) / k - m * m).max(0.0);
+            var.sqrt() / k.sqrt()
         };
         Summary {
             episodes: self.episodes(),

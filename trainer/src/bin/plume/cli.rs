@@ -10,6 +10,7 @@ use plume_host::cli::{CaseParser, HeuristicParser};
 use plume_host::policy::PolicySpec;
 use plume_runtime::case::Case;
 use plume_runtime::policy::Heuristic;
+use plume_trainer::eval::shard::Shard;
 use plume_trainer::eval::{Mode, Precision};
 
 #[derive(Parser)]
@@ -27,6 +28,8 @@ pub(crate) struct Cli {
 pub(crate) enum Command {
     /// Evaluate a policy: Mean T, P(failure), percentiles, over many episodes.
     Eval(EvalArgs),
+    /// Merge the part files of a sharded evaluation into the whole run's report, exactly.
+    Merge(MergeArgs),
     /// Draw things.
     #[command(subcommand)]
     Plot(PlotCommand),
@@ -571,6 +574,27 @@ pub(crate) struct EvalArgs {
     /// No progress bar.
     #[arg(long)]
     pub(crate) quiet: bool,
+    /// Run only shard I of N (from 0/N to N-1/N): the I-th of N disjoint ranges of the
+    /// episodes, each the same search as in the whole run. Needs --out.
+    #[arg(long, value_parser = Shard::parse, requires = "out", conflicts_with = "plot")]
+    pub(crate) shard: Option<Shard>,
+    /// Write what `plume merge` needs (the exact sums, and what the episodes depend on) to
+    /// this part file, atomically.
+    #[arg(long)]
+    pub(crate) out: Option<PathBuf>,
+}
+
+#[derive(Args)]
+pub(crate) struct MergeArgs {
+    /// The part files of every shard of one run (`plume eval --shard I/N --out PART`).
+    #[arg(required = true)]
+    pub(crate) parts: Vec<PathBuf>,
+    /// Print one JSON object on stdout instead of a table (as `eval --json`).
+    #[arg(long)]
+    pub(crate) json: bool,
+    /// Write the search-time distribution to this PNG.
+    #[arg(long)]
+    pub(crate) plot: Option<PathBuf>,
 }
 
 #[derive(Args)]

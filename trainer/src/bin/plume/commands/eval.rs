@@ -1,15 +1,17 @@
-//! `plume eval`: Mean T, P(failure) and percentiles of a policy over many episodes.
+//! `plume eval`: Mean T, P(failure) and percentiles of a policy over many episodes; and
+//! `plume merge`: the report of a sharded evaluation from its parts.
 
 use anyhow::{Context, Result};
 use plume_host::policy::PolicySpec;
-use plume_trainer::eval::{self, EvalConfig};
+use plume_trainer::eval::shard::{self, Part, Shard};
+use plume_trainer::eval::{self, EvalConfig, RunLabels, Summary};
 use plume_trainer::plot;
 
 use crate::cli::*;
 
 pub(crate) fn run_eval(args: EvalArgs) -> Result<()> {
-    // A plot that cannot be written is refused before the episodes, not after them.
-    if let Some(path) = &args.plot {
+    // Outputs that cannot be written are refused before the episodes, not after them.
+    for path in args.plot.iter().chain(&args.out) {
         plume_host::fs::check_output(path)?;
     }
     let case = *args.case.case();
@@ -28,22 +30,54 @@ pub(crate) fn run_eval(args: EvalArgs) -> Result<()> {
         threads: args.threads,
         progress: !args.quiet,
     };
-    let report = eval::evaluate(&config)?;
-    if args.json {
-        println!("{}", report.to_json());
-    } else {
-        print!("{}", report.to_table());
-    }
-    if let Some(path) = args.plot {
-        let s = &report.summary;
-        let title = format!(
-            "{} on {}: {} episodes",
-            config.policy.name(),
-            config.case.name(),
-            s.episodes
+    let shard = args.shard.unwrap_or(Shard::WHOLE);
+    let report = eval::evaluate_episodes(&config, shard.episodes(config.episodes))?;
+    if let Some(path) = &args.out {
+        Part::of(&report, shard)?.write(path)?;
+        eprintln!(
+            "wrote shard {shard} (episodes {:?} of {}) to {}",
+            shard.episodes(config.episodes),
+            config.episodes,
+            path.display()
         );
-        plot::search_time_distribution(&path, &title, &s.pdf_t, s.mean_t, s.p99_t)
-            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    print_report(&report.labels(), &report.summary, report.wall_s, args.json);
+    if let Some(path) = args.plot {
+        plot_report(&path, &report.labels(), &report.summary)?;
     }
     Ok(())
+}
+
+pub(crate) fn run_merge(args: MergeArgs) -> Result<()> {
+    if let Some(path) = &args.plot {
+        plume_host::fs::check_output(path)?;
+    }
+    let parts = args
+        .parts
+        .iter()
+        .map(|path| Ok((path.display().to_string(), Part::read(path)?)))
+        .collect::<Result<Vec<_>>>()?;
+    let merged = shard::merge(&parts)?;
+    print_report(&merged.labels, &merged.summary, merged.wall_s, args.json);
+    if let Some(path) = args.plot {
+        plot_report(&path, &merged.labels, &merged.summary)?;
+    }
+    Ok(())
+}
+
+fn print_report(labels: &RunLabels, summary: &Summary, wall_s: f64, json: bool) {
+    if json {
+        println!("{}", labels.json(summary, wall_s));
+    } else {
+        print!("{}", labels.table(summary, wall_s));
+    }
+}
+
+fn plot_report(path: &std::path::Path, labels: &RunLabels, s: &Summary) -> Result<()> {
+    let title = format!(
+        "{} on {}: {} episodes",
+        labels.policy, labels.case, s.episodes
+    );
+    plot::search_time_distribution(path, &title, &s.pdf_t, s.mean_t, s.p99_t)
+        .with_context(|| format!("writing {}", path.display()))
 }
