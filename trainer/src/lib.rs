@@ -16,6 +16,7 @@ pub mod io;
 pub mod linalg;
 pub mod pbvi;
 pub mod plot;
+pub mod sweep;
 
 /// The worker pool of a command: `threads` workers, or one per core when `None`. Results do
 /// not depend on the count; every parallel loop is made deterministic in its own right.

@@ -951,3 +951,95 @@ fn sharded_eval_merges_into_the_whole_run_and_bad_parts_are_named() {
     let out = eval(&["--shard", "3/3", "--out", p[0]]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("index runs from 0 to N-1"));
 }
+
+/// `sweep plan`, `sweep run` per task, `sweep collect`: a failed task leaves no manifest and is
+/// named, rerunning the others completes the ranking, and the tables rank by Mean T.
+#[test]
+fn a_sweep_runs_task_by_task_and_ranks_what_finished() {
+    let dir = tempfile::tempdir().unwrap();
+    let sweep = dir.path().join("sweep");
+    let sweep_s = sweep.to_str().unwrap();
+    plume_ok(&[
+        "sweep",
+        "plan",
+        "--dir",
+        sweep_s,
+        "--vary",
+        "seed=0,1",
+        "--vary",
+        "eval-episodes=100,0",
+        "--rank-episodes",
+        "200",
+        "--",
+        "train",
+        "perseus",
+        "--case",
+        "isotropic-7x7",
+        "--beliefs",
+        "200",
+        "--stages",
+        "3",
+        "--threads",
+        "1",
+    ]);
+    // Tasks 1 and 3 ask for 0 evaluation episodes, which the trainer refuses.
+    for task in 0..4 {
+        let out = plume(&["sweep", "run", sweep_s, "--task", &task.to_string()]);
+        assert_eq!(out.status.success(), task % 2 == 0, "task {task}");
+        if task % 2 == 1 {
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert!(stderr.contains("train.log"), "{stderr}");
+        }
+    }
+    let missing = plume_ok(&["sweep", "collect", sweep_s, "--missing"]);
+    assert_eq!(String::from_utf8_lossy(&missing.stdout).trim(), "1,3");
+    let out = plume(&["sweep", "collect", sweep_s]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("tasks 1, 3"));
+    let csv = dir.path().join("ranked.csv");
+    let md = dir.path().join("ranked.md");
+    plume_ok(&[
+        "sweep",
+        "collect",
+        sweep_s,
+        "--partial",
+        "--csv",
+        csv.to_str().unwrap(),
+        "--markdown",
+        md.to_str().unwrap(),
+    ]);
+    let csv = std::fs::read_to_string(&csv).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(
+        lines[0],
+        "rank,task,seed,eval-episodes,mean_t,mean_t_stderr,p_fail,training_s,policy"
+    );
+    assert_eq!(lines.len(), 3, "{csv}");
+    let mean = |line: &str| line.split(',').nth(4).unwrap().parse::<f64>().unwrap();
+    assert!(mean(lines[1]) <= mean(lines[2]), "{csv}");
+    assert!(
+        std::fs::read_to_string(&md)
+            .unwrap()
+            .contains("2 of 4 runs finished")
+    );
+    // A task out of range, and a plan over another sweep's directory, are refused.
+    assert!(
+        !plume(&["sweep", "run", sweep_s, "--task", "4"])
+            .status
+            .success()
+    );
+    let again = plume(&[
+        "sweep",
+        "plan",
+        "--dir",
+        sweep_s,
+        "--vary",
+        "seed=5",
+        "--",
+        "train",
+        "perseus",
+        "--case",
+        "isotropic-7x7",
+    ]);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("holds another sweep"));
+}

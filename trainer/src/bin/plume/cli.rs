@@ -12,6 +12,7 @@ use plume_runtime::case::Case;
 use plume_runtime::policy::Heuristic;
 use plume_trainer::eval::shard::Shard;
 use plume_trainer::eval::{Mode, Precision};
+use plume_trainer::sweep::Axis;
 
 #[derive(Parser)]
 #[command(
@@ -30,6 +31,9 @@ pub(crate) enum Command {
     Eval(EvalArgs),
     /// Merge the part files of a sharded evaluation into the whole run's report, exactly.
     Merge(MergeArgs),
+    /// Training sweeps: plan a grid of runs, run one (an array task), rank the finished ones.
+    #[command(subcommand)]
+    Sweep(SweepCommand),
     /// Draw things.
     #[command(subcommand)]
     Plot(PlotCommand),
@@ -582,6 +586,65 @@ pub(crate) struct EvalArgs {
     /// this part file, atomically.
     #[arg(long)]
     pub(crate) out: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+pub(crate) enum SweepCommand {
+    /// Write DIR/sweep.json: the training command after `--`, run once per combination of the
+    /// --vary values (task K is the K-th combination, the first axis slowest).
+    Plan(SweepPlanArgs),
+    /// Run task K of the sweep in DIR (a Slurm array task: --task $SLURM_ARRAY_TASK_ID): train
+    /// into DIR/run-K, evaluate the policy for the ranking, write DIR/run-K/manifest.json.
+    Run(SweepRunArgs),
+    /// Rank the finished runs of the sweep in DIR by evaluated Mean T (Markdown on stdout).
+    Collect(SweepCollectArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct SweepPlanArgs {
+    /// The sweep's directory (created).
+    #[arg(long)]
+    pub(crate) dir: PathBuf,
+    /// A flag of the training command and its values, FLAG=V1,V2,... (repeatable: the grid).
+    #[arg(long, required = true, value_parser = Axis::parse)]
+    pub(crate) vary: Vec<Axis>,
+    /// Searches each run's policy is evaluated on for the ranking.
+    #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) rank_episodes: u64,
+    /// Their seed (keep it apart from the training's --eval-seed).
+    #[arg(long, default_value_t = 100)]
+    pub(crate) rank_seed: u64,
+    /// The training command: `train dqn|perseus|api --case C ...`, without --out.
+    #[arg(last = true, required = true)]
+    pub(crate) command: Vec<String>,
+}
+
+#[derive(Args)]
+pub(crate) struct SweepRunArgs {
+    /// The sweep's directory.
+    pub(crate) dir: PathBuf,
+    /// Which run, from 0.
+    #[arg(long)]
+    pub(crate) task: usize,
+}
+
+#[derive(Args)]
+pub(crate) struct SweepCollectArgs {
+    /// The sweep's directory.
+    pub(crate) dir: PathBuf,
+    /// Also write the table as CSV here.
+    #[arg(long)]
+    pub(crate) csv: Option<PathBuf>,
+    /// Also write the Markdown table here.
+    #[arg(long)]
+    pub(crate) markdown: Option<PathBuf>,
+    /// Rank what finished even if some runs have not (their tasks are still named).
+    #[arg(long)]
+    pub(crate) partial: bool,
+    /// Print only the tasks without a manifest, comma-separated (what to resubmit; empty
+    /// when every run finished).
+    #[arg(long, conflicts_with_all = ["csv", "markdown", "partial"])]
+    pub(crate) missing: bool,
 }
 
 #[derive(Args)]

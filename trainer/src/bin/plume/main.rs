@@ -32,6 +32,7 @@ fn run(command: Command) -> Result<()> {
     match command {
         Command::Eval(args) => commands::eval::run_eval(args),
         Command::Merge(args) => commands::eval::run_merge(args),
+        Command::Sweep(command) => commands::sweep::run_sweep(command),
         Command::Plot(PlotCommand::Trajectory(args)) => commands::plot::run_trajectory(args),
         Command::Import(ImportCommand::OttoKeras(args)) => commands::import::run_import_keras(args),
         Command::Import(ImportCommand::Sarsop(args)) => commands::import::run_import_sarsop(args),

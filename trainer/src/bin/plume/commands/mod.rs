@@ -10,3 +10,4 @@ pub(crate) mod inspect;
 pub(crate) mod perseus;
 pub(crate) mod plot;
 pub(crate) mod prune;
+pub(crate) mod sweep;
