@@ -1,0 +1,139 @@
+//! plume's runtime in a microcontroller image, and the same searches on the host.
+//!
+//! On `thumbv7em-none-eabihf` (a Cortex-M4F): cortex-m-rt's reset handler, every buffer in
+//! static RAM (`cortex_m::singleton!`, sized by the runtime's `const fn`s), the policies in
+//! flash (`include_bytes!`), output and exit through semihosting, a panic handler that reports
+//! and exits non-zero. SysTick counts the core clock; under QEMU with `-icount shift=0` a tick
+//! of mps2-an386's 25 MHz clock is 40 instructions, so the `I` lines are instructions per span,
+//! to 40 instructions.
+//!
+//! On the host: a plain program that runs [`scenario::run_all`] and prints its `R` lines, which
+//! CI compares with the device's, bit for bit.
+
+#![cfg_attr(target_os = "none", no_std)]
+#![cfg_attr(target_os = "none", no_main)]
+
+mod scenario;
+
+#[cfg(target_os = "none")]
+mod device {
+    use core::sync::atomic::{AtomicU32, Ordering};
+
+    use cortex_m::peripheral::SYST;
+    use cortex_m::peripheral::syst::SystClkSource;
+    use cortex_m_rt::{entry, exception};
+    use cortex_m_semihosting::{debug, hprintln};
+
+    use crate::scenario::{self, Board, Buffers, CELLS, SCRATCH, TABLE};
+
+    /// SysTick's counter is 24 bits: full periods so far.
+    static WRAPS: AtomicU32 = AtomicU32::new(0);
+    const PERIOD: u64 = 1 << 24;
+    /// Under QEMU with `-icount shift=0` the core runs one instruction per virtual nanosecond,
+    /// and SysTick counts mps2-an386's 25 MHz core clock: one tick is 40 instructions, which
+    /// is the resolution of every count. (On silicon a tick is a cycle; see the README.)
+    const INSTRUCTIONS_PER_TICK: u64 = 1_000_000_000 / 25_000_000;
+
+    #[exception]
+    fn SysTick() {
+        WRAPS.fetch_add(1, Ordering::Relaxed);
+    }
+
+    struct Device;
+
+    impl Board for Device {
+        fn line(&mut self, text: &str) {
+            hprintln!("{}", text);
+        }
+
+        fn instructions(&mut self) -> Option<u64> {
+            // Read the wraps on both sides of the counter: a wrap in between is retried.
+            loop {
+                let before = WRAPS.load(Ordering::Relaxed);
+                let current = u64::from(SYST::get_current());
+                if WRAPS.load(Ordering::Relaxed) == before {
+                    let ticks = u64::from(before) * PERIOD + (PERIOD - 1 - current);
+                    return Some(ticks * INSTRUCTIONS_PER_TICK);
+                }
+            }
+        }
+    }
+
+    #[entry]
+    fn main() -> ! {
+        let Some(mut core) = cortex_m::Peripherals::take() else {
+            fail("core peripherals taken twice")
+        };
+        core.SYST.set_clock_source(SystClkSource::Core);
+        core.SYST.set_reload((PERIOD - 1) as u32);
+        core.SYST.clear_current();
+        core.SYST.enable_interrupt();
+        core.SYST.enable_counter();
+        let table = cortex_m::singleton!(: [f32; TABLE] = [0.0; TABLE]);
+        let log_table = cortex_m::singleton!(: [f32; TABLE] = [0.0; TABLE]);
+        let belief = cortex_m::singleton!(: [f32; CELLS] = [0.0; CELLS]);
+        let scratch = cortex_m::singleton!(: [f32; SCRATCH] = [0.0; SCRATCH]);
+        let (Some(table), Some(log_table), Some(belief), Some(scratch)) =
+            (table, log_table, belief, scratch)
+        else {
+            fail("static buffers taken twice")
+        };
+        let mut buffers = Buffers {
+            table,
+            log_table,
+            belief,
+            scratch,
+        };
+        scenario::run_all(&mut Device, &mut buffers);
+        debug::exit(debug::EXIT_SUCCESS);
+        loop {
+            cortex_m::asm::wfi();
+        }
+    }
+
+    fn fail(why: &str) -> ! {
+        hprintln!("R error {}", why);
+        debug::exit(debug::EXIT_FAILURE);
+        loop {
+            cortex_m::asm::wfi();
+        }
+    }
+
+    #[panic_handler]
+    fn panic(info: &core::panic::PanicInfo<'_>) -> ! {
+        hprintln!("R panic {}", info);
+        debug::exit(debug::EXIT_FAILURE);
+        loop {
+            cortex_m::asm::wfi();
+        }
+    }
+}
+
+#[cfg(not(target_os = "none"))]
+fn main() {
+    use scenario::{Board, Buffers, CELLS, SCRATCH, TABLE};
+
+    struct Host;
+
+    impl Board for Host {
+        fn line(&mut self, text: &str) {
+            println!("{text}");
+        }
+
+        fn instructions(&mut self) -> Option<u64> {
+            None
+        }
+    }
+
+    let (mut table, mut log_table) = (vec![0.0f32; TABLE], vec![0.0f32; TABLE]);
+    let (mut belief, mut scratch) = (vec![0.0f32; CELLS], vec![0.0f32; SCRATCH]);
+    scenario::run_all(
+        &mut Host,
+        &mut Buffers {
+            table: &mut table,
+            log_table: &mut log_table,
+            belief: &mut belief,
+            scratch: &mut scratch,
+        },
+    );
+}
