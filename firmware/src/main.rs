@@ -31,8 +31,12 @@ mod device {
     const PERIOD: u64 = 1 << 24;
     /// Under QEMU with `-icount shift=0` the core runs one instruction per virtual nanosecond,
     /// and SysTick counts mps2-an386's 25 MHz core clock: one tick is 40 instructions, which
-    /// is the resolution of every count. (On silicon a tick is a cycle; see the README.)
-    const INSTRUCTIONS_PER_TICK: u64 = 1_000_000_000 / 25_000_000;
+    /// is the resolution of every count. On silicon (feature `silicon`) a tick is a cycle.
+    const PER_TICK: u64 = if cfg!(feature = "silicon") {
+        1
+    } else {
+        1_000_000_000 / 25_000_000
+    };
 
     #[exception]
     fn SysTick() {
@@ -46,6 +50,14 @@ mod device {
             hprintln!("{}", text);
         }
 
+        fn unit(&self) -> &'static str {
+            if cfg!(feature = "silicon") {
+                "core clock cycles"
+            } else {
+                "instructions (QEMU -icount shift=0, to 40)"
+            }
+        }
+
         fn instructions(&mut self) -> Option<u64> {
             // Read the wraps on both sides of the counter: a wrap in between is retried.
             loop {
@@ -53,7 +65,7 @@ mod device {
                 let current = u64::from(SYST::get_current());
                 if WRAPS.load(Ordering::Relaxed) == before {
                     let ticks = u64::from(before) * PERIOD + (PERIOD - 1 - current);
-                    return Some(ticks * INSTRUCTIONS_PER_TICK);
+                    return Some(ticks * PER_TICK);
                 }
             }
         }
@@ -118,6 +130,10 @@ fn main() {
     impl Board for Host {
         fn line(&mut self, text: &str) {
             println!("{text}");
+        }
+
+        fn unit(&self) -> &'static str {
+            "none (the host counts nothing)"
         }
 
         fn instructions(&mut self) -> Option<u64> {

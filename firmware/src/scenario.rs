@@ -18,7 +18,9 @@ use plume_runtime::prior::initial_belief;
 pub trait Board {
     /// Writes one line.
     fn line(&mut self, text: &str);
-    /// Instructions retired so far, if the board counts them.
+    /// What [`Board::instructions`] counts.
+    fn unit(&self) -> &'static str;
+    /// Instructions retired so far (or cycles, see [`Board::unit`]), if the board counts them.
     fn instructions(&mut self) -> Option<u64>;
 }
 
@@ -71,6 +73,8 @@ struct Scenario {
 
 /// Runs every search, each line through `board`.
 pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
+    let unit = board.unit();
+    say(board, format_args!("I counts: {unit}"));
     let scenarios = [
         Scenario {
             name: "infotaxis/isotropic-small",
