@@ -2,7 +2,8 @@
 //! the host: a hidden source, hits drawn from the model with a fixed generator, the policy's
 //! moves. Lines starting `R ` are results (moves, hits, a checksum of the belief's bits), which
 //! must be identical on both; lines starting `I ` are the device's instruction counts per span
-//! (table set-up, file validation, decision, belief update), which the host cannot give.
+//! (reading the likelihood tables from flash, policy-file validation, decision, belief
+//! update), which the host cannot give.
 
 use core::fmt::Write;
 
@@ -11,6 +12,7 @@ use plume_runtime::case::{Case, NamedCase, Preset};
 use plume_runtime::file::PolicyFile;
 use plume_runtime::grid::Cell;
 use plume_runtime::model::Likelihood;
+use plume_runtime::model::table_file::read_table_file;
 use plume_runtime::policy::{FilePolicy, Infotaxis, Policy};
 use plume_runtime::prior::initial_belief;
 
@@ -66,10 +68,18 @@ enum Kind {
 struct Scenario {
     name: &'static str,
     case: Case,
+    /// The case's likelihood tables, made by `plume export tables --precision f32 --log`.
+    tables: &'static [u8],
     kind: Kind,
     source: Cell,
     seed: u32,
 }
+
+/// `isotropic-small`'s tables, in flash.
+static ISOTROPIC_SMALL_TABLES: &[u8] =
+    include_bytes!("../../fixtures/tables/isotropic-small-f32.lik");
+/// `windy-21x11`'s tables, in flash.
+static WINDY_21X11_TABLES: &[u8] = include_bytes!("../../fixtures/tables/windy-21x11-f32.lik");
 
 /// Runs every search, each line through `board`.
 pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
@@ -79,6 +89,7 @@ pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
         Scenario {
             name: "infotaxis/isotropic-small",
             case: Preset::IsotropicSmall.case(),
+            tables: ISOTROPIC_SMALL_TABLES,
             kind: Kind::Infotaxis,
             source: Cell::new(11, 8),
             seed: 1,
@@ -86,6 +97,7 @@ pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
         Scenario {
             name: "infotaxis/windy-21x11",
             case: NamedCase::Windy21x11.case(),
+            tables: WINDY_21X11_TABLES,
             kind: Kind::Infotaxis,
             source: Cell::new(5, 6),
             seed: 2,
@@ -93,6 +105,7 @@ pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
         Scenario {
             name: "network-f32/isotropic-small",
             case: Preset::IsotropicSmall.case(),
+            tables: ISOTROPIC_SMALL_TABLES,
             kind: Kind::File(policy_file!(
                 "../../fixtures/policies/dqn-isotropic-small-32x2.plume"
             )),
@@ -102,6 +115,7 @@ pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
         Scenario {
             name: "network-i8/isotropic-small",
             case: Preset::IsotropicSmall.case(),
+            tables: ISOTROPIC_SMALL_TABLES,
             kind: Kind::File(policy_file!(
                 "../../fixtures/policies/dqn-isotropic-small-32x2-i8.plume"
             )),
@@ -111,6 +125,7 @@ pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
         Scenario {
             name: "alpha-90/isotropic-small",
             case: Preset::IsotropicSmall.case(),
+            tables: ISOTROPIC_SMALL_TABLES,
             kind: Kind::File(policy_file!(
                 "../../fixtures/policies/perseus-isotropic-small-90.plume"
             )),
@@ -219,14 +234,13 @@ fn run(
     let name = scenario.name;
     let case = &scenario.case;
     let needs_log = matches!(scenario.kind, Kind::Infotaxis);
+    // The tables come from flash, checked (CRC, case, every distribution), not computed: that
+    // would be software double precision on this FPU.
     let (lik, tables_n) = span(board, || {
-        if needs_log {
-            Likelihood::build_with_log(case, buffers.table, buffers.log_table)
-        } else {
-            Likelihood::build(case, buffers.table)
-        }
+        let log_table = needs_log.then_some(&mut *buffers.log_table);
+        read_table_file(case, scenario.tables, buffers.table, log_table)
     });
-    let lik = lik.map_err(|_| "likelihood")?;
+    let lik = lik.map_err(|_| "likelihood tables")?;
     let (file, validate_n) = match scenario.kind {
         Kind::Infotaxis => (None, None),
         Kind::File(bytes) => {

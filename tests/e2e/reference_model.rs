@@ -219,3 +219,34 @@ fn every_possible_hit_is_possible_f64() {
 fn every_possible_hit_is_possible_f32() {
     every_possible_hit_is_possible::<f32>();
 }
+
+/// The likelihood tables the firmware reads from flash (`fixtures/tables/`) are what
+/// `plume export tables --precision f32 --log` writes from today's model, byte for byte: a
+/// change to the model that leaves them stale fails here (regenerate them as
+/// `fixtures/README.md` says).
+#[test]
+fn the_bundled_table_files_are_todays_model() {
+    use plume_runtime::case::NamedCase;
+    use plume_runtime::model::table_file::{read_table_file, table_file_len, write_table_file};
+    for (case, name) in [
+        (
+            NamedCase::Paper(Preset::IsotropicSmall),
+            "isotropic-small-f32.lik",
+        ),
+        (NamedCase::Windy21x11, "windy-21x11-f32.lik"),
+    ] {
+        let case = case.case();
+        let n = Likelihood::<f32>::table_len(&case);
+        let (mut table, mut log) = (vec![0.0f32; n], vec![0.0f32; n]);
+        let lik = Likelihood::build_with_log(&case, &mut table, &mut log).unwrap();
+        let mut bytes = vec![0; table_file_len(&lik, &case)];
+        write_table_file(&lik, &case, &mut bytes).unwrap();
+        let path = plume_tests::fixtures_dir().join("tables").join(name);
+        let bundled = std::fs::read(&path).unwrap();
+        assert!(bundled == bytes, "{} is stale", path.display());
+        let (mut t, mut l) = (vec![0.0f32; n], vec![0.0f32; n]);
+        read_table_file(&case, &bundled, &mut t, Some(&mut l)).unwrap();
+        assert_eq!(t, table);
+        assert_eq!(l, log);
+    }
+}

@@ -32,6 +32,7 @@
 //! ```
 
 pub mod bessel;
+pub mod table_file;
 
 use crate::case::Case;
 use crate::grid::{Cell, Grid};

@@ -438,6 +438,25 @@ pub(crate) enum ImportCommand {
 pub(crate) enum ExportCommand {
     /// The case as a Cassandra `.pomdp` file, as APPL SARSOP reads it.
     Pomdp(ExportPomdpArgs),
+    /// The case's likelihood tables as a file a robot reads at boot instead of building them
+    /// (on a Cortex-M4F, about 140 M instructions of software double precision).
+    Tables(ExportTablesArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct ExportTablesArgs {
+    /// The case.
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    /// The precision the robot runs (the tables are computed in f64 and stored at it).
+    #[arg(long, value_enum, default_value_t = Precision::F32)]
+    pub(crate) precision: Precision,
+    /// Also store the ln Pr table (infotaxis and space-aware infotaxis need it).
+    #[arg(long)]
+    pub(crate) log: bool,
+    /// Output file.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
 }
 
 /// Kernel storage in a written file.

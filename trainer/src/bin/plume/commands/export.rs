@@ -1,6 +1,12 @@
-//! `plume export pomdp`: a case in the `.pomdp` format of SARSOP and other solvers.
+//! `plume export pomdp`: a case in the `.pomdp` format of SARSOP and other solvers; `plume
+//! export tables`: its likelihood tables, for a robot's flash.
 
 use anyhow::{Context, Result};
+use plume_runtime::Real;
+use plume_runtime::case::Case;
+use plume_runtime::model::Likelihood;
+use plume_runtime::model::table_file::{table_file_len, write_table_file};
+use plume_trainer::eval::Precision;
 use plume_trainer::io::pomdp_export;
 
 use crate::cli::*;
@@ -11,4 +17,29 @@ pub(crate) fn run_export_pomdp(args: ExportPomdpArgs) -> Result<()> {
     pomdp_export::write_pomdp(&case, args.discount, &mut out)
         .with_context(|| format!("writing {}", args.out.display()))?;
     Ok(out.commit()?)
+}
+
+pub(crate) fn run_export_tables(args: ExportTablesArgs) -> Result<()> {
+    let case = *args.case.case();
+    let bytes = match args.precision {
+        Precision::F32 => table_file::<f32>(&case, args.log)?,
+        Precision::F64 => table_file::<f64>(&case, args.log)?,
+    };
+    plume_host::fs::write_atomic(&args.out, &bytes)?;
+    eprintln!("wrote {} ({} bytes)", args.out.display(), bytes.len());
+    Ok(())
+}
+
+fn table_file<T: Real>(case: &Case, log: bool) -> Result<Vec<u8>> {
+    let n = Likelihood::<T>::table_len(case);
+    let (mut table, mut log_table) = (vec![T::ZERO; n], vec![T::ZERO; n]);
+    let lik = if log {
+        Likelihood::build_with_log(case, &mut table, &mut log_table)?
+    } else {
+        Likelihood::build(case, &mut table)?
+    };
+    let mut bytes = vec![0; table_file_len(&lik, case)];
+    let len = write_table_file(&lik, case, &mut bytes)?;
+    bytes.truncate(len);
+    Ok(bytes)
 }
