@@ -456,6 +456,9 @@ impl<'a, T: Real> Belief<'a, T> {
             });
         }
         let ny = usize::from(self.grid.ny());
+        // In the belief's own precision: an `f32` belief is scaled in `f32`, with no software
+        // double precision per cell on a single-precision FPU.
+        let scale = T::from_f64(scale);
         for (sx, (x_row, b_row)) in out
             .chunks_exact_mut(ny)
             .zip(self.p.chunks_exact(ny))
@@ -466,7 +469,7 @@ impl<'a, T: Real> Belief<'a, T> {
                 .zip(b_row)
                 .zip(lik.row(hit, cell, sx as u16))
             {
-                *x = ((b * l).to_f64() * scale) as f32;
+                *x = (b * l * scale).to_f32();
             }
         }
         Ok(())

@@ -52,6 +52,11 @@ pub trait Real:
     fn from_f64(x: f64) -> Self;
     /// Converts to `f64` (exact).
     fn to_f64(self) -> f64;
+    /// Converts to `f32`, rounding to nearest: no conversion for `f32` (through `f64` it
+    /// would be two software calls per value on a single-precision FPU).
+    fn to_f32(self) -> f32;
+    /// Converts from `f32` (exact).
+    fn from_f32(x: f32) -> Self;
     /// Natural logarithm.
     fn ln(self) -> Self;
     /// Natural logarithm of a positive finite value, branch-free so that loops over slices
@@ -88,6 +93,14 @@ impl Real for f32 {
     #[inline]
     fn to_f64(self) -> f64 {
         f64::from(self)
+    }
+    #[inline]
+    fn to_f32(self) -> f32 {
+        self
+    }
+    #[inline]
+    fn from_f32(x: f32) -> Self {
+        x
     }
     #[inline]
     fn ln(self) -> Self {
@@ -129,6 +142,14 @@ impl Real for f64 {
     #[inline]
     fn to_f64(self) -> f64 {
         self
+    }
+    #[inline]
+    fn to_f32(self) -> f32 {
+        self as f32
+    }
+    #[inline]
+    fn from_f32(x: f32) -> Self {
+        f64::from(x)
     }
     #[inline]
     fn ln(self) -> Self {

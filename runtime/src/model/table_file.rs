@@ -142,7 +142,7 @@ pub fn write_table_file<T: Real>(
     for &v in table.iter().chain(log) {
         let n = element_bytes::<T>();
         if n == 4 {
-            out[at..at + 4].copy_from_slice(&(v.to_f64() as f32).to_le_bytes());
+            out[at..at + 4].copy_from_slice(&v.to_f32().to_le_bytes());
         } else {
             out[at..at + 8].copy_from_slice(&v.to_f64().to_le_bytes());
         }
@@ -213,7 +213,7 @@ pub fn read_table_file<'a, T: Real>(
         let elements = bytes[start..start + n * usize::from(size)].chunks_exact(usize::from(size));
         for (slot, b) in out.iter_mut().zip(elements) {
             *slot = if size == 4 {
-                T::from_f64(f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]])))
+                T::from_f32(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
             } else {
                 T::from_f64(f64::from_le_bytes([
                     b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7],

@@ -159,14 +159,14 @@ trait SourceRow<'r, T: Real> {
 impl<'r, T: Real> SourceRow<'r, T> for &'r [T] {
     #[inline]
     fn value(&self, y: usize) -> f32 {
-        self[y].to_f64() as f32
+        self[y].to_f32()
     }
 }
 
 impl<'r, T: Real> SourceRow<'r, T> for (&'r [T], &'r [T]) {
     #[inline]
     fn value(&self, y: usize) -> f32 {
-        (self.0[y] * self.1[y]).to_f64() as f32
+        (self.0[y] * self.1[y]).to_f32()
     }
 }
 

@@ -191,7 +191,7 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
             .iter_mut()
             .zip(belief.probabilities())
         {
-            *x = p.to_f64() as f32;
+            *x = p.to_f32();
         }
         let v = forward(&net, &mut buffers, &[belief.agent()], group, cells, belief)?;
         Ok(v[0])
