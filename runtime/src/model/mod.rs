@@ -16,7 +16,8 @@
 //!
 //! A table stores a positive probability too small for its precision (below `f32::MIN_POSITIVE`
 //! in `f32`, about 1e-38) as that smallest normal value, so that a possible event stays possible
-//! on a microcontroller too, and the table holds no subnormal number.
+//! on a microcontroller too, and the table holds no subnormal number; so too every hit count of
+//! a positive, finite mean whose probability underflows even `f64`.
 //!
 //! [`Likelihood`] tabulates `Pr(h | r)` (and optionally `ln Pr(h | r)`) over all
 //! `(2nx-1)(2ny-1)` offsets in caller storage, laid out so that the likelihoods of one row of
@@ -343,16 +344,24 @@ impl<'a, T: Real> Likelihood<'a, T> {
                 // u = source - agent, r = agent - source = -u.
                 let (ux, uy) = (ix - (nx - 1), iy - (ny - 1));
                 let offset = (ix * wy + iy) as usize;
+                let mu = if ux == 0 && uy == 0 {
+                    0.0
+                } else {
+                    case.hit_model().mean_hits(-ux, -uy)
+                };
                 let pr = if ux == 0 && uy == 0 {
                     [0.0; MAX_HIT_VALUES]
                 } else {
-                    lumped_poisson(case.hit_model().mean_hits(-ux, -uy), hit_values)
+                    lumped_poisson(mu, hit_values)
                 };
+                // With a positive, finite mean every hit count is possible, even where its
+                // probability underflows f64 (a mean below about 1e-300, or above 745 for no
+                // hit): it stays possible in this precision (see the module doc).
+                let possible = mu > 0.0 && mu.is_finite();
                 for (h, &p) in pr.iter().enumerate().take(hit_values) {
                     // Rounding in the lumped subtraction can leave -1e-17; a likelihood is >= 0.
                     let p = if p > 0.0 { p } else { 0.0 };
-                    // A possible event stays possible in this precision (see the module doc).
-                    let p = if p > 0.0 {
+                    let p = if p > 0.0 || possible {
                         p.max(T::MIN_POSITIVE.to_f64())
                     } else {
                         0.0
@@ -523,6 +532,31 @@ mod tests {
         assert!((summed - subtracted).abs() < 1e-15, "{summed} {subtracted}");
         // A zero mean (a kernel that underflowed) gives no hit, for certain.
         assert_eq!(lumped_poisson(0.0, 3)[..3], [1.0, 0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_mean_too_small_for_f64_still_makes_every_hit_possible() {
+        // mu about 1e-300 at distance 1: Pr(2 hits) ~ mu^2 / 2 underflows f64 to 0.
+        let case = Case::new(
+            Grid::new(5, 5).unwrap(),
+            Cell::new(2, 2),
+            HitModel::Isotropic {
+                lambda_over_dx: 1.0,
+                r_dt: 1e-300,
+            },
+            3,
+            100,
+        )
+        .unwrap();
+        assert_eq!(lumped_poisson(case.hit_model().mean_hits(1, 0), 3)[2], 0.0);
+        let mut table = [0.0f64; Likelihood::<f64>::table_len_for(5, 5, 3)];
+        let lik = Likelihood::build(&case, &mut table).unwrap();
+        for h in 0..3 {
+            let p = lik.get(h, Cell::new(3, 2), Cell::new(2, 2)).unwrap();
+            assert!(p >= f64::MIN_POSITIVE, "Pr({h}) = {p}");
+        }
+        // The found offset stays impossible for every hit count.
+        assert_eq!(lik.get(2, Cell::new(2, 2), Cell::new(2, 2)), Some(0.0));
     }
 
     #[test]
