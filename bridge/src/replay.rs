@@ -227,14 +227,16 @@ fn replay_into(
         None => None,
     };
     let mut bridge = Bridge::new(config.clone(), policy, resume)?;
-    let first_time = session.log_times.map(|(first, _)| first);
+    // The search starts at the recorded start, or, for a bag from another tool, at its first
+    // message.
+    let start_ns = start_ns.or(session.log_times.map(|(first, _)| first));
     let mut recorder = match record {
         Some(path) => Some(Recorder::create(
             path,
             &SessionInfo {
                 config,
                 topics: topics.clone(),
-                start_ns: start_ns.or(first_time).unwrap_or(0),
+                start_ns: start_ns.unwrap_or(0),
                 recorder: format!(
                     "plume-bridge {} (replay of another recording)",
                     env!("CARGO_PKG_VERSION")
@@ -372,8 +374,7 @@ fn run(
         Ok(())
     };
 
-    let first_time = session.log_times.map(|(first, _)| first);
-    if let Some(t) = start_ns.or(first_time) {
+    if let Some(t) = start_ns {
         let out = bridge.start(t);
         check(out, &mut report, recorder)?;
     }

@@ -189,24 +189,12 @@ impl Sweep {
             );
         }
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let json = serde_json::to_string_pretty(self)? + "\n";
-        plume_host::fs::write_atomic(&path, json.as_bytes())?;
-        Ok(())
+        crate::io::json::write(&path, self)
     }
 
     /// Reads `DIR/sweep.json`.
     pub fn read(dir: &Path) -> Result<Sweep> {
-        let path = Sweep::file(dir);
-        let bytes = plume_host::fs::read_bounded(&path)?;
-        let sweep: Sweep = serde_json::from_slice(&bytes)
-            .with_context(|| format!("{} is not a sweep file", path.display()))?;
-        ensure!(
-            sweep.format == SWEEP_FORMAT,
-            "{} is format {}, expected {SWEEP_FORMAT}",
-            path.display(),
-            sweep.format
-        );
-        Ok(sweep)
+        crate::io::json::read(&Sweep::file(dir), SWEEP_FORMAT, "sweep file")
     }
 
     /// Run `task`, or why there is none.
@@ -246,9 +234,7 @@ impl Manifest {
 
     /// Writes it, atomically.
     pub fn write(&self, run_dir: &Path) -> Result<()> {
-        let json = serde_json::to_string_pretty(self)? + "\n";
-        plume_host::fs::write_atomic(&Manifest::file(run_dir), json.as_bytes())?;
-        Ok(())
+        crate::io::json::write(&Manifest::file(run_dir), self)
     }
 
     /// Reads a run's manifest; `None` if the run has none (not finished).
@@ -257,16 +243,7 @@ impl Manifest {
         if !path.exists() {
             return Ok(None);
         }
-        let bytes = plume_host::fs::read_bounded(&path)?;
-        let manifest: Manifest = serde_json::from_slice(&bytes)
-            .with_context(|| format!("{} is not a run manifest", path.display()))?;
-        ensure!(
-            manifest.format == MANIFEST_FORMAT,
-            "{} is format {}, expected {MANIFEST_FORMAT}",
-            path.display(),
-            manifest.format
-        );
-        Ok(Some(manifest))
+        crate::io::json::read(&path, MANIFEST_FORMAT, "run manifest").map(Some)
     }
 
     fn figure(&self, key: &str) -> f64 {

@@ -344,15 +344,12 @@ impl<'a, T: Real> Likelihood<'a, T> {
                 // u = source - agent, r = agent - source = -u.
                 let (ux, uy) = (ix - (nx - 1), iy - (ny - 1));
                 let offset = (ix * wy + iy) as usize;
-                let mu = if ux == 0 && uy == 0 {
-                    0.0
+                // At r = 0 (the found event) every likelihood is 0.
+                let (mu, pr) = if ux == 0 && uy == 0 {
+                    (0.0, [0.0; MAX_HIT_VALUES])
                 } else {
-                    case.hit_model().mean_hits(-ux, -uy)
-                };
-                let pr = if ux == 0 && uy == 0 {
-                    [0.0; MAX_HIT_VALUES]
-                } else {
-                    lumped_poisson(mu, hit_values)
+                    let mu = case.hit_model().mean_hits(-ux, -uy);
+                    (mu, lumped_poisson(mu, hit_values))
                 };
                 // With a positive, finite mean every hit count is possible, even where its
                 // probability underflows f64 (a mean below about 1e-300, or above 745 for no

@@ -18,7 +18,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::{Accumulator, EvalReport, RunLabels, Summary};
-use crate::error::{Context, Error, Result, bail, ensure};
+use crate::error::{Error, Result, bail, ensure};
 use plume_host::policy::PolicySpec;
 
 /// The part file's format, first in every part.
@@ -139,33 +139,12 @@ impl Part {
 
     /// Writes the part to `path`, atomically.
     pub fn write(&self, path: &Path) -> Result<()> {
-        let mut json = serde_json::to_vec(self)?;
-        json.push(b'\n');
-        plume_host::fs::write_atomic(path, &json)?;
-        Ok(())
+        crate::io::json::write(path, self)
     }
 
     /// Reads a part file.
     pub fn read(path: &Path) -> Result<Part> {
-        #[derive(Deserialize)]
-        struct Format {
-            format: Option<String>,
-        }
-        let bytes = plume_host::fs::read_bounded(path)?;
-        // The format first, so that another file is named for what it is, not for a field it
-        // lacks. (Parsed straight into `Part`: a `serde_json::Value` would round the sums, which
-        // are 128-bit integers, to floating point.)
-        let format = serde_json::from_slice::<Format>(&bytes)
-            .with_context(|| format!("{} is not a part file (not JSON)", path.display()))?
-            .format;
-        ensure!(
-            format.as_deref() == Some(PART_FORMAT),
-            "{} is not a part file of this plume (format {}, expected {PART_FORMAT})",
-            path.display(),
-            format.as_deref().unwrap_or("missing")
-        );
-        serde_json::from_slice(&bytes)
-            .with_context(|| format!("reading the part {}", path.display()))
+        crate::io::json::read(path, PART_FORMAT, "part file")
     }
 }
 

@@ -33,10 +33,11 @@ pub(crate) fn run_eval(args: EvalArgs) -> Result<()> {
     let shard = args.shard.unwrap_or(Shard::WHOLE);
     let report = eval::evaluate_episodes(&config, shard.episodes(config.episodes))?;
     if let Some(path) = &args.out {
-        Part::of(&report, shard)?.write(path)?;
+        let part = Part::of(&report, shard)?;
+        part.write(path)?;
         eprintln!(
             "wrote shard {shard} (episodes {:?} of {}) to {}",
-            shard.episodes(config.episodes),
+            part.range,
             config.episodes,
             path.display()
         );
