@@ -206,6 +206,58 @@ fn kept_sums_rows<T: Real>(
     (lane_sum(k) + k_tail, lane_sum(kl) + kl_tail)
 }
 
+/// `(Σ b l, Σ b l ln l, Σ b l ln b)` over the whole grid, rows located as in [`dot_rows`]:
+/// the sums of [`Belief::entropy_change_bits`], in one pass.
+#[inline]
+fn entropy_change_sums_rows<T: Real>(
+    b: &[T],
+    lb: &[T],
+    ny: usize,
+    (table, log_table): (&[T], &[T]),
+    origin: usize,
+    stride: usize,
+) -> (T, T, T) {
+    let body = ny - ny % LANES;
+    let (mut z, mut l_log_l, mut l_log_b) = ([T::ZERO; LANES], [T::ZERO; LANES], [T::ZERO; LANES]);
+    let (mut z_tail, mut l_log_l_tail, mut l_log_b_tail) = (T::ZERO, T::ZERO, T::ZERO);
+    for (sx, (b_row, lb_row)) in b.chunks_exact(ny).zip(lb.chunks_exact(ny)).enumerate() {
+        let start = origin + stride * sx;
+        let (Some(l_row), Some(ll_row)) = (
+            table.get(start..start + ny),
+            log_table.get(start..start + ny),
+        ) else {
+            break;
+        };
+        let chunks = b_row[..body]
+            .chunks_exact(LANES)
+            .zip(lb_row[..body].chunks_exact(LANES))
+            .zip(
+                l_row[..body]
+                    .chunks_exact(LANES)
+                    .zip(ll_row[..body].chunks_exact(LANES)),
+            );
+        for ((b, lb), (l, ll)) in chunks {
+            for j in 0..LANES {
+                let bl = b[j] * l[j];
+                z[j] += bl;
+                l_log_l[j] += bl * ll[j];
+                l_log_b[j] += bl * lb[j];
+            }
+        }
+        for i in body..ny {
+            let bl = b_row[i] * l_row[i];
+            z_tail += bl;
+            l_log_l_tail += bl * ll_row[i];
+            l_log_b_tail += bl * lb_row[i];
+        }
+    }
+    (
+        lane_sum(z) + z_tail,
+        lane_sum(l_log_l) + l_log_l_tail,
+        lane_sum(l_log_b) + l_log_b_tail,
+    )
+}
+
 /// `Σ_s b(s) l(s) |s - cell|_1` over the whole grid, rows located as in [`dot_rows`].
 #[inline]
 fn distance_rows<T: Real>(
@@ -442,7 +494,7 @@ impl<'a, T: Real> Belief<'a, T> {
         lik: &Likelihood<'_, T>,
         cell: Cell,
         hit: usize,
-        scale: f64,
+        scale: T,
         out: &mut [f32],
     ) -> Result<(), BeliefError> {
         self.check_model(lik, cell)?;
@@ -458,7 +510,6 @@ impl<'a, T: Real> Belief<'a, T> {
         let ny = usize::from(self.grid.ny());
         // In the belief's own precision: an `f32` belief is scaled in `f32`, with no software
         // double precision per cell on a single-precision FPU.
-        let scale = T::from_f64(scale);
         for (sx, (x_row, b_row)) in out
             .chunks_exact_mut(ny)
             .zip(self.p.chunks_exact(ny))
@@ -516,6 +567,77 @@ impl<'a, T: Real> Belief<'a, T> {
         self.p[self.grid.index(cell)] = T::ZERO;
         self.agent = cell;
         Ok(z)
+    }
+
+    /// Infotaxis' score of a move to `cell`, the expected entropy of the next belief minus the
+    /// current one, `Σ_h Z_h H(b'_h) - H(b)` in bits, summed without taking the difference of
+    /// two entropies; `log_b` is [`Self::log_into`]'s.
+    ///
+    /// That difference is a few bits minus a few bits; a move that teaches almost nothing (far
+    /// from where the source may be, hits almost impossible) changes the entropy by as little
+    /// as `1e-9` bits, below `f32`'s resolution at a few bits, so every such move would tie
+    /// and the first would win. With `L_h = Pr(h | s; cell)`, `Σ_h L_h = 1` off `cell` and
+    /// `L_h = 0` on it, the difference is, in nats,
+    ///
+    /// `b(c) ln b(c) + Σ_{h counts} (Z_h ln Z_h - Σ_s b L_h ln L_h) + Σ_{h does not} Σ_s b L_h ln b`
+    ///
+    /// small terms, each accurate to its own size. A branch counts, as in [`Self::successors`],
+    /// if `Z_h > 1e-10 (1 - b(c))`; the largest takes `ln Z_h = ln(1 - (b(c) + Σ_{k≠h} Z_k))`,
+    /// so that a logarithm near 0 keeps its digits. The reference's other floor, which leaves
+    /// cells below `1e-10` out of every entropy, is not applied: each such cell moves a score
+    /// by less than `3e-9` bits, and without it the sums take one pass per branch.
+    pub fn entropy_change_bits(
+        &self,
+        lik: &Likelihood<'_, T>,
+        cell: Cell,
+        log_b: &[T],
+    ) -> Result<T, BeliefError> {
+        self.check_model(lik, cell)?;
+        if !lik.has_log() {
+            return Err(BeliefError::MissingLogTable);
+        }
+        if log_b.len() < self.p.len() {
+            return Err(BeliefError::StorageTooSmall {
+                needed: self.p.len(),
+                given: log_b.len(),
+            });
+        }
+        let ny = usize::from(self.grid.ny());
+        let n = lik.hit_values();
+        let floor = T::from_f64(PROBABILITY_FLOOR);
+        let tables = lik.tables();
+        let stride = lik.row_stride();
+        let c = self.grid.index(cell);
+        let p_end = self.p[c];
+        let not_found = T::ONE - p_end;
+        let mut sums = [(T::ZERO, T::ZERO, T::ZERO); MAX_HIT_VALUES];
+        for (h, sums) in sums.iter_mut().enumerate().take(n) {
+            let origin = lik.row_origin(h, cell);
+            *sums = entropy_change_sums_rows(self.p, log_b, ny, tables, origin, stride);
+        }
+        let largest = (0..n).fold(0, |best, h| if sums[h].0 > sums[best].0 { h } else { best });
+        let mut nats = p_end * log_b[c];
+        for (h, &(z, l_log_l, l_log_b)) in sums.iter().enumerate().take(n) {
+            if z > floor * not_found && z >= T::MIN_POSITIVE {
+                let others = (0..n)
+                    .filter(|&k| k != h)
+                    .fold(p_end, |sum, k| sum + sums[k].0);
+                let ln_z = if h == largest && others < T::ONE {
+                    (-others).ln_1p()
+                } else {
+                    z.ln()
+                };
+                nats += z * ln_z - l_log_l;
+            } else {
+                nats += l_log_b;
+            }
+        }
+        let bits = nats / T::from_f64(core::f64::consts::LN_2);
+        if bits.is_finite() {
+            Ok(bits)
+        } else {
+            Err(BeliefError::NonFinite)
+        }
     }
 
     /// Writes `ln b` (0 where `b = 0`) into `out`, the per-decision input of [`Self::successors`].

@@ -40,11 +40,18 @@ pub trait Real:
     const ONE: Self;
     /// The smallest positive normal value: a normaliser below it has underflowed.
     const MIN_POSITIVE: Self;
-    /// Two scores closer than this are a tie, broken by the lower action index.
+    /// Positive infinity.
+    const INFINITY: Self;
+    /// Two scores closer than this are a tie, broken by the lower action index (see
+    /// [`Real::tie_margin`], which scales it in `f32`).
     ///
     /// 1e-10 in `f64`, as the reference; `1e-5` in `f32`, whose resolution at the scale of the
     /// objectives (a few bits, a few steps) is about 1e-6.
     const TIE_TOLERANCE: Self;
+    /// True where the heuristics' sums, done the reference's way, resolve the differences
+    /// between moves (`f64`). Where false (`f32`), infotaxis takes its expected entropy
+    /// change from a form without cancellation ([`crate::belief::Belief::entropy_change_bits`]).
+    const REFERENCE_SUMS: bool;
     /// Name of the type, for reports.
     const NAME: &'static str;
 
@@ -59,6 +66,8 @@ pub trait Real:
     fn from_f32(x: f32) -> Self;
     /// Natural logarithm.
     fn ln(self) -> Self;
+    /// `ln(1 + self)`, accurate for small `self`.
+    fn ln_1p(self) -> Self;
     /// Natural logarithm of a positive finite value, branch-free so that loops over slices
     /// vectorise (see [`ln_positive_f64`]); unspecified for 0, negative or non-finite input.
     fn ln_positive(self) -> Self;
@@ -72,6 +81,13 @@ pub trait Real:
     /// True unless NaN or infinite.
     fn is_finite(self) -> bool;
 
+    /// How far a score may be from the best and still tie with it: [`Real::TIE_TOLERANCE`] in
+    /// `f64` (the reference's absolute rule); in `f32` that tolerance relative to the best
+    /// score, but not below `1e-10` (`f64`'s): `f32` scores are accurate relative to their size
+    /// (see [`Real::REFERENCE_SUMS`]), and a nearly uninformative move scores as little as
+    /// `1e-9` bits, which an absolute `1e-5` would tie with every other.
+    fn tie_margin(best: Self) -> Self;
+
     /// Converts a count.
     #[inline]
     fn from_u32(n: u32) -> Self {
@@ -83,8 +99,15 @@ impl Real for f32 {
     const ZERO: Self = 0.0;
     const ONE: Self = 1.0;
     const MIN_POSITIVE: Self = f32::MIN_POSITIVE;
+    const INFINITY: Self = f32::INFINITY;
     const TIE_TOLERANCE: Self = 1e-5;
+    const REFERENCE_SUMS: bool = false;
     const NAME: &'static str = "f32";
+
+    #[inline]
+    fn tie_margin(best: Self) -> Self {
+        (Self::TIE_TOLERANCE * libm::fabsf(best)).max(1e-10)
+    }
 
     #[inline]
     fn from_f64(x: f64) -> Self {
@@ -105,6 +128,10 @@ impl Real for f32 {
     #[inline]
     fn ln(self) -> Self {
         libm::logf(self)
+    }
+    #[inline]
+    fn ln_1p(self) -> Self {
+        libm::log1pf(self)
     }
     #[inline(always)]
     fn ln_positive(self) -> Self {
@@ -132,8 +159,15 @@ impl Real for f64 {
     const ZERO: Self = 0.0;
     const ONE: Self = 1.0;
     const MIN_POSITIVE: Self = f64::MIN_POSITIVE;
+    const INFINITY: Self = f64::INFINITY;
     const TIE_TOLERANCE: Self = 1e-10;
+    const REFERENCE_SUMS: bool = true;
     const NAME: &'static str = "f64";
+
+    #[inline]
+    fn tie_margin(_best: Self) -> Self {
+        Self::TIE_TOLERANCE
+    }
 
     #[inline]
     fn from_f64(x: f64) -> Self {
@@ -154,6 +188,10 @@ impl Real for f64 {
     #[inline]
     fn ln(self) -> Self {
         libm::log(self)
+    }
+    #[inline]
+    fn ln_1p(self) -> Self {
+        libm::log1p(self)
     }
     #[inline(always)]
     fn ln_positive(self) -> Self {

@@ -129,6 +129,24 @@ fn replay<T: Real>(key: &str, steps: &[Value], tol: &Tolerances) {
             }
         }
 
+        // The cancellation-free form (what f32 infotaxis decides with) is the same quantity:
+        // without the reference's floor on single cells, within 1e-6 (relative) in f64.
+        let mut log_b = vec![T::ZERO; grid.cells()];
+        belief.log_into(&mut log_b).unwrap();
+        let expected =
+            floats(&step["infotaxis_expected_entropy_minus_current(per action; min is chosen)"]);
+        for (a, e) in expected.iter().enumerate() {
+            let cell = grid.step_or_stay(belief.agent(), Action::ALL[a]);
+            let got = belief
+                .entropy_change_bits(&lik, cell, &log_b)
+                .unwrap()
+                .to_f64();
+            assert!(
+                close(got, *e, tol.score.max(1e-6)),
+                "{at}: entropy change [{a}] = {got}, expected {e}"
+            );
+        }
+
         let Some(action) = step.get("then_action") else {
             break;
         };
@@ -164,4 +182,79 @@ fn policy_values_f64() {
 #[test]
 fn policy_values_f32() {
     replay_all::<f32>(&F32);
+}
+
+/// Infotaxis scores on `windy-rare` for `belief` in f64 (the reference's sums) and f32 (the
+/// cancellation-free form), with the agent at `agent`.
+fn far_scores(probabilities: &[f64], agent: Cell) -> ([Option<f64>; 4], [Option<f64>; 4]) {
+    fn scores<T: Real>(probabilities: &[f64], agent: Cell) -> [Option<f64>; 4] {
+        let case = plume_runtime::case::Preset::WindyRare.case();
+        let n = Likelihood::<T>::table_len(&case);
+        let (mut table, mut logs) = (vec![T::ZERO; n], vec![T::ZERO; n]);
+        let lik = Likelihood::build_with_log(&case, &mut table, &mut logs).unwrap();
+        let mut storage: Vec<T> = probabilities.iter().map(|&p| T::from_f64(p)).collect();
+        let belief =
+            plume_runtime::belief::Belief::from_storage_checked(case.grid(), agent, &mut storage)
+                .unwrap();
+        let mut scratch = vec![T::ZERO; case.grid().cells()];
+        let mut infotaxis = Infotaxis::new(lik, &mut scratch).unwrap();
+        infotaxis
+            .scores(&belief)
+            .unwrap()
+            .map(|s| s.map(Real::to_f64))
+    }
+    (
+        scores::<f64>(probabilities, agent),
+        scores::<f32>(probabilities, agent),
+    )
+}
+
+/// Far from where the source may be, a move teaches almost nothing: on `windy-rare`, with the
+/// source known to be in a 5 x 5 patch and the agent well away from it, infotaxis' scores
+/// are 1e-6 bits or less (26 such cells here, down to 1e-9 bits, a five-hundredth of `f32`'s
+/// resolution of 5e-7 at the belief's 4.6 bits of entropy). Summed the reference's way, f32 made such scores equal to its rounding
+/// (every move tied and the first won: searches drifted to an edge and stayed there, 0.60 %
+/// failures on `windy-rare` against f64's 0.18 %). The f32 scores must agree with f64's to 1 %
+/// of the largest, and choose the same move.
+#[test]
+fn f32_infotaxis_resolves_nearly_uninformative_moves() {
+    let case = plume_runtime::case::Preset::WindyRare.case();
+    let grid = case.grid();
+    let patch = |c: Cell| (60..65).contains(&c.x) && (18..23).contains(&c.y);
+    let belief: Vec<f64> = (0..grid.cells())
+        .map(|i| if patch(grid.cell(i)) { 1.0 / 25.0 } else { 0.0 })
+        .collect();
+    let mut checked = 0;
+    for x in (0..grid.nx()).step_by(3) {
+        for y in (0..grid.ny()).step_by(4) {
+            let agent = Cell::new(x, y);
+            let (reference, single) = far_scores(&belief, agent);
+            let legal: Vec<f64> = reference.iter().flatten().copied().collect();
+            let largest = legal.iter().fold(0.0f64, |m, s| m.max(s.abs()));
+            let spread = legal.iter().fold(f64::NEG_INFINITY, |m, &s| m.max(s))
+                - legal.iter().fold(f64::INFINITY, |m, &s| m.min(s));
+            // Nearly uninformative moves, told apart in f64 by more than its tie rule.
+            if largest > 1e-6 || spread < 1e-9 {
+                continue;
+            }
+            checked += 1;
+            for (r, s) in reference.iter().zip(&single) {
+                if let (Some(r), Some(s)) = (r, s) {
+                    assert!(
+                        (r - s).abs() <= 0.01 * largest,
+                        "agent {agent}: f32 {single:?} against f64 {reference:?}"
+                    );
+                }
+            }
+            let best = |scores: &[Option<f64>; 4]| {
+                let min = scores
+                    .iter()
+                    .flatten()
+                    .fold(f64::INFINITY, |m, &s| m.min(s));
+                scores.iter().position(|s| *s == Some(min)).unwrap()
+            };
+            assert_eq!(best(&reference), best(&single), "agent {agent}");
+        }
+    }
+    assert!(checked >= 10, "only {checked} far cells found");
 }

@@ -104,6 +104,11 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
 
     /// The lookahead score of every move, highest is best (see the module docs).
     pub fn lookahead_scores(&mut self, belief: &Belief<'_, T>) -> Result<[f64; 4], PolicyError> {
+        Ok(self.lookahead_scores_in(belief)?.map(Real::to_f64))
+    }
+
+    /// [`Self::lookahead_scores`] in the belief's precision, as the decision uses them.
+    fn lookahead_scores_in(&mut self, belief: &Belief<'_, T>) -> Result<[T; 4], PolicyError> {
         check_grid(belief, &self.lik)?;
         let grid = belief.grid();
         let plane = plane_len(grid);
@@ -135,9 +140,11 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
                 }
             }
         }
-        let mut scores = [0.0f64; 4];
+        let mut scores = [T::ZERO; 4];
         for (score, best) in scores.iter_mut().zip(&best) {
-            *score = best[..hit_values].iter().map(|&v| f64::from(v)).sum();
+            *score = best[..hit_values]
+                .iter()
+                .fold(T::ZERO, |sum, &v| sum + T::from_f32(v));
             if !score.is_finite() {
                 return Err(PolicyError::NonFinite);
             }
@@ -219,8 +226,9 @@ fn window_dot(set: &AlphaView<'_>, k: usize, grid: Grid, agent: Cell, x: &[f32])
 impl<T: Real> Policy<T> for AlphaVectors<'_, T> {
     fn choose(&mut self, belief: &Belief<'_, T>) -> Result<Action, PolicyError> {
         if self.lookahead {
-            let scores = self.lookahead_scores(belief)?;
-            Ok(super::first_within(&scores, ALPHA_TIE_TOLERANCE, true))
+            let scores = self.lookahead_scores_in(belief)?;
+            let tolerance = T::from_f64(ALPHA_TIE_TOLERANCE);
+            Ok(super::first_within(&scores, tolerance, true))
         } else {
             let (_, k) = self.value(belief)?;
             // Validated at parse: every action byte is 0..4.

@@ -77,6 +77,29 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
     }
 }
 
+impl<T: Real> EntropyKernel<'_, T> {
+    /// Infotaxis' score of each legal move from [`Belief::entropy_change_bits`], with the
+    /// shortcut of [`Self::scores`] for a move onto all the remaining mass.
+    fn entropy_changes(&mut self, belief: &Belief<'_, T>) -> Result<ActionScores<T>, PolicyError> {
+        let entropy = self.prepare(belief)?;
+        let near_certain = T::ONE - T::from_f64(PROBABILITY_FLOOR);
+        let mut scores = [None; 4];
+        for (slot, cell) in scores
+            .iter_mut()
+            .zip(legal_moves(belief.grid(), belief.agent()))
+        {
+            let Some(cell) = cell else { continue };
+            let p_end = belief.p_end(cell);
+            *slot = Some(if p_end > near_certain || p_end == T::ONE {
+                -T::from_f64(PROBABILITY_FLOOR) - entropy
+            } else {
+                belief.entropy_change_bits(&self.lik, cell, self.log_b)?
+            });
+        }
+        Ok(scores)
+    }
+}
+
 /// Infotaxis: the move that minimises the expected entropy of the next belief.
 #[derive(Debug)]
 pub struct Infotaxis<'a, T: Real> {
@@ -97,7 +120,14 @@ impl<'a, T: Real> Infotaxis<'a, T> {
     }
 
     /// Expected entropy after each legal move minus the current entropy, in bits.
+    ///
+    /// In `f64` summed as the reference sums it; in `f32` from
+    /// [`Belief::entropy_change_bits`], which resolves nearly uninformative moves (see
+    /// [`Real::REFERENCE_SUMS`]).
     pub fn scores(&mut self, belief: &Belief<'_, T>) -> Result<ActionScores<T>, PolicyError> {
+        if !T::REFERENCE_SUMS {
+            return self.kernel.entropy_changes(belief);
+        }
         let (mut scores, entropy) = self.kernel.scores(belief, false, |s| {
             let mut expected = T::ZERO;
             for h in 0..s.hit_values {

@@ -1,7 +1,7 @@
 //! Policies: a map from the belief to the next move, behind one [`Policy`] trait.
 //!
 //! Heuristics score each legal move (moves off the grid are excluded) and take the first
-//! action whose score is within [`Real::TIE_TOLERANCE`] of the best, as the reference does.
+//! action whose score is within [`Real::tie_margin`] of the best, as the reference does.
 //! Policies that need working memory take it from the caller at construction (`scratch_len`
 //! says how much), so a decision never allocates.
 //!
@@ -101,7 +101,7 @@ pub fn legal_moves(grid: Grid, agent: Cell) -> [Option<Cell>; 4] {
     Action::ALL.map(|a| grid.step(agent, a))
 }
 
-/// The first action whose score is within `T::TIE_TOLERANCE` of the minimum.
+/// The first action whose score is within [`Real::tie_margin`] of the minimum.
 pub fn first_minimum<T: Real>(scores: &ActionScores<T>) -> Result<Action, PolicyError> {
     let best = scores
         .iter()
@@ -112,27 +112,41 @@ pub fn first_minimum<T: Real>(scores: &ActionScores<T>) -> Result<Action, Policy
             _ => Some(s),
         })
         .ok_or(PolicyError::NoLegalMove)?;
+    let margin = T::tie_margin(best);
     Action::ALL
         .into_iter()
         .zip(scores.iter())
-        .find(|(_, s)| s.is_some_and(|s| (s - best).abs() < T::TIE_TOLERANCE))
+        .find(|(_, s)| s.is_some_and(|s| (s - best).abs() < margin))
         .map(|(a, _)| a)
         .ok_or(PolicyError::NoLegalMove)
 }
 
 /// The first action whose score is within `tolerance · max(1, |best|)` of the best (the
 /// lowest, or the highest if `maximise`); scores are finite.
-pub fn first_within(scores: &[f64; 4], tolerance: f64, maximise: bool) -> Action {
-    let sign = if maximise { -1.0 } else { 1.0 };
+///
+/// In the scores' own precision: an `f32` decision breaks its ties in `f32`, with no software
+/// double precision on a single-precision FPU.
+pub fn first_within<T: Real>(scores: &[T; 4], tolerance: T, maximise: bool) -> Action {
+    let oriented = |s: T| if maximise { -s } else { s };
     let best = scores
         .iter()
-        .map(|&s| sign * s)
-        .fold(f64::INFINITY, f64::min);
-    let margin = tolerance * best.abs().max(1.0);
+        .map(|&s| oriented(s))
+        .fold(None, |best: Option<T>, s| match best {
+            Some(b) if b <= s => Some(b),
+            _ => Some(s),
+        })
+        .unwrap_or(T::ZERO);
+    let magnitude = best.abs();
+    let margin = tolerance
+        * if magnitude > T::ONE {
+            magnitude
+        } else {
+            T::ONE
+        };
     Action::ALL
         .into_iter()
         .zip(scores)
-        .find(|&(_, &s)| sign * s - best <= margin)
+        .find(|&(_, &s)| oriented(s) - best <= margin)
         .map_or(Action::XMinus, |(a, _)| a)
 }
 

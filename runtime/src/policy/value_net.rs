@@ -101,7 +101,7 @@ pub struct ValueNetwork<'a, T: Real> {
     net: NetworkView<'a>,
     lik: Likelihood<'a, T>,
     scratch: &'a mut [f32],
-    last_q: [f64; 4],
+    last_q: [T; 4],
 }
 
 /// The scratch of one forward pass, split once.
@@ -162,7 +162,7 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
             net,
             lik,
             scratch,
-            last_q: [0.0; 4],
+            last_q: [T::ZERO; 4],
         })
     }
 
@@ -173,7 +173,7 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
 
     /// `Q(a)` of every action at the last decision (expected steps to the source).
     pub fn last_q(&self) -> [f64; 4] {
-        self.last_q
+        self.last_q.map(Real::to_f64)
     }
 
     /// `V(b)`, averaged over the file's group if `symmetric`, else the raw output.
@@ -199,25 +199,34 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
 
     /// `Q(a)` for every action (see the module docs), lowest is best.
     pub fn q_values(&mut self, belief: &Belief<'_, T>) -> Result<[f64; 4], PolicyError> {
+        Ok(self.q_values_in(belief)?.map(Real::to_f64))
+    }
+
+    /// [`Self::q_values`] in the belief's precision, as the decision uses them: the successor
+    /// probabilities, their floor and the sum over hits are in `T`, so an `f32` decision has
+    /// no software double precision (in `f64` they are what the trainer computes).
+    fn q_values_in(&mut self, belief: &Belief<'_, T>) -> Result<[T; 4], PolicyError> {
         check_grid(belief, &self.lik)?;
         let grid = belief.grid();
         let cells = grid.cells();
         let hit_values = self.lik.hit_values();
         let group = self.net.symmetry();
         let agents = Action::ALL.map(|a| grid.step_or_stay(belief.agent(), a));
-        let mut probability = [[0.0f64; MAX_HIT_VALUES]; 4];
+        let floor = T::from_f64(PROBABILITY_FLOOR);
+        let mut probability = [[T::ZERO; MAX_HIT_VALUES]; 4];
         let mut slot_cells = [Cell::default(); MAX_SLOTS];
         let (lik, net) = (self.lik, self.net);
         let mut buffers = self.buffers(4 * hit_values, group.copies());
         for (a, &cell) in agents.iter().enumerate() {
             let joint = belief.joint_probabilities(&lik, cell)?;
             for h in 0..hit_values {
-                let floored = joint[h].to_f64().max(PROBABILITY_FLOOR);
+                // Not below the floor, and the floor for a NaN (as `f64::max` would).
+                let floored = if joint[h] >= floor { joint[h] } else { floor };
                 probability[a][h] = floored;
                 let slot = a * hit_values + h;
                 slot_cells[slot] = cell;
                 let x = &mut buffers.inputs[slot * cells..(slot + 1) * cells];
-                belief.write_scaled_successor(&lik, cell, h, 1.0 / floored, x)?;
+                belief.write_scaled_successor(&lik, cell, h, T::ONE / floored, x)?;
             }
         }
         let slots = 4 * hit_values;
@@ -229,10 +238,10 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
             cells,
             belief,
         )?;
-        let mut q = [1.0f64; 4];
+        let mut q = [T::ONE; 4];
         for (a, q) in q.iter_mut().enumerate() {
             for h in 0..hit_values {
-                *q += probability[a][h] * f64::from(values[a * hit_values + h]);
+                *q += probability[a][h] * T::from_f32(values[a * hit_values + h]);
             }
             if !q.is_finite() {
                 return Err(PolicyError::NonFinite);
@@ -286,20 +295,32 @@ fn forward<'b, T: Real>(
         };
         let out_stride = if l == last { 1 } else { width };
         if l == 0 {
-            let first = match layer.weights() {
-                WeightType::F32 => first_layer::<F32Codec>,
-                WeightType::I8 => first_layer::<I8Codec>,
-            };
-            first(
-                layer,
-                &buffers.inputs[..slot_cells.len() * cells],
-                slot_cells,
-                group,
-                grid,
-                output,
-                out_stride,
-                l != last,
-            );
+            let inputs = &mut buffers.inputs[..slot_cells.len() * cells];
+            match layer.weights() {
+                WeightType::F32 => first_layer::<F32Codec>(
+                    layer,
+                    &*inputs,
+                    slot_cells,
+                    group,
+                    grid,
+                    output,
+                    out_stride,
+                    l != last,
+                ),
+                WeightType::I8 => {
+                    quantise_inputs(inputs);
+                    first_layer_quantised(
+                        layer,
+                        inputs,
+                        slot_cells,
+                        group,
+                        grid,
+                        output,
+                        out_stride,
+                        l != last,
+                    );
+                }
+            }
         } else {
             let dense = match layer.weights() {
                 WeightType::F32 => dense::<F32Codec>,
@@ -454,6 +475,127 @@ fn gather<C: KernelCodec, const FULL: bool>(
     [a0, a1, a2, a3]
 }
 
+/// Fixed-point units of a quantised input: `x = q · 2^-23`.
+const INPUT_UNIT: f32 = 1.0 / (1u32 << 23) as f32;
+
+/// Rewrites each input `x` (in `[0, 1]`, summing to at most 1 per slot: a belief, or a
+/// successor scaled by `1 / P`) as the integer `q = ⌊x · 2^23 + ½⌋`, kept in the `f32` scratch
+/// as the integer's bits (no unsafe, no conversion on reading back).
+///
+/// With `|w| ≤ 128` and `Σ q ≤ 2^23 + cells`, the first layer's sums `Σ q w` fit in an `i32`
+/// for any grid below 2^23 cells, so they are exact: the same on every target whatever the
+/// order of the additions, which lets each target take the loop shape it runs fastest. The
+/// input keeps 23 bits per unit of probability, far finer than the `i8` weights' 8.
+fn quantise_inputs(inputs: &mut [f32]) {
+    for x in inputs {
+        // `as` saturates, and maps NaN to 0: no input can overflow the sums.
+        let q = (*x * (1u32 << 23) as f32 + 0.5) as i32;
+        *x = f32::from_bits(q.clamp(0, 1 << 23) as u32);
+    }
+}
+
+/// The integer a [`quantise_inputs`] entry holds.
+#[inline(always)]
+fn quantised(x: f32) -> i32 {
+    x.to_bits() as i32
+}
+
+/// Output columns of one pass of the quantised first layer: eight `i32` accumulators fit the
+/// Cortex-M4's registers beside the loop's pointers (and are one AVX2 register on a host).
+const QUANTISED_BLOCK: usize = 8;
+
+/// [`first_layer`] for an `i8` kernel on [`quantise_inputs`]'s integers, in exact `i32`
+/// arithmetic; each output is then `scale · 2^-23 · Σ q w + bias`.
+#[allow(clippy::too_many_arguments)]
+fn first_layer_quantised(
+    layer: &DenseView<'_>,
+    inputs: &[f32],
+    slot_cells: &[Cell],
+    group: Symmetry,
+    grid: crate::grid::Grid,
+    output: &mut [f32],
+    out_stride: usize,
+    relu: bool,
+) {
+    let (nx, ny) = (i32::from(grid.nx()), i32::from(grid.ny()));
+    let wy = 2 * ny - 1;
+    let row_of = |ux: i32, uy: i32| (nx - 1 + ux) * wy + (ny - 1 + uy);
+    let cells = grid.cells();
+    let copies = group.copies();
+    let outputs = layer.outputs();
+    let kernel = layer.kernel_bytes();
+    for o0 in (0..outputs).step_by(QUANTISED_BLOCK) {
+        let width = QUANTISED_BLOCK.min(outputs - o0);
+        for (slot, agent) in slot_cells.iter().enumerate() {
+            let x = &inputs[slot * cells..(slot + 1) * cells];
+            let (ax, ay) = (i32::from(agent.x), i32::from(agent.y));
+            for g in 0..copies {
+                let at = |sx: i32, sy: i32| {
+                    let (ux, uy) = group.apply(g, sx - ax, sy - ay);
+                    row_of(ux, uy)
+                };
+                let r0 = at(0, 0);
+                let (step_x, step_y) = (at(1, 0) - r0, at(0, 1) - r0);
+                let rows = CopyRows {
+                    r0,
+                    step_x,
+                    step_y,
+                    outputs,
+                    o0,
+                };
+                let acc = if width == QUANTISED_BLOCK {
+                    gather_quantised::<true>(kernel, x, nx, ny, &rows, width)
+                } else {
+                    gather_quantised::<false>(kernel, x, nx, ny, &rows, width)
+                };
+                let k = slot * copies + g;
+                let out = &mut output[k * out_stride + o0..k * out_stride + o0 + width];
+                for (out, &acc) in out.iter_mut().zip(&acc) {
+                    // Exact below 2^24; beyond, rounded the same way on every target.
+                    *out = acc as f32 * INPUT_UNIT;
+                }
+                finish(layer, o0, out, relu);
+            }
+        }
+    }
+}
+
+/// `Σ_s q(s) · W[row(s), o0..o0 + QUANTISED_BLOCK]` over the grid for one copy, skipping the
+/// zeros (the agent's cell, and every cell below half a unit). `FULL`: the block is
+/// `QUANTISED_BLOCK` wide (else `width`, the rest reads as zero).
+#[inline(always)]
+fn gather_quantised<const FULL: bool>(
+    kernel: &[u8],
+    x: &[f32],
+    nx: i32,
+    ny: i32,
+    rows: &CopyRows,
+    width: usize,
+) -> [i32; QUANTISED_BLOCK] {
+    let mut acc = [0i32; QUANTISED_BLOCK];
+    for sx in 0..nx {
+        let mut row = rows.r0 + sx * rows.step_x;
+        for &c in &x[(sx * ny) as usize..((sx + 1) * ny) as usize] {
+            let q = quantised(c);
+            if q != 0 {
+                let at = row as usize * rows.outputs + rows.o0;
+                let mut w = [0u8; QUANTISED_BLOCK];
+                if FULL {
+                    w.copy_from_slice(&kernel[at..at + QUANTISED_BLOCK]);
+                } else {
+                    w[..width].copy_from_slice(&kernel[at..at + width]);
+                }
+                for (acc, &w) in acc.iter_mut().zip(&w) {
+                    // Cannot overflow (see `quantise_inputs`); wrapping, so no data can panic.
+                    *acc = acc.wrapping_add(q.wrapping_mul(i32::from(w as i8)));
+                }
+            }
+            row += rows.step_y;
+        }
+    }
+    acc
+}
+
 /// `z = W a + bias` over the batch, `a` rows `in_stride` apart.
 fn dense<C: KernelCodec>(
     layer: &DenseView<'_>,
@@ -541,7 +683,8 @@ fn finish(layer: &DenseView<'_>, o0: usize, out: &mut [f32], relu: bool) {
 
 impl<T: Real> Policy<T> for ValueNetwork<'_, T> {
     fn choose(&mut self, belief: &Belief<'_, T>) -> Result<Action, PolicyError> {
-        let q = self.q_values(belief)?;
-        Ok(super::first_within(&q, VALUE_TIE_TOLERANCE, false))
+        let q = self.q_values_in(belief)?;
+        let tolerance = T::from_f64(VALUE_TIE_TOLERANCE);
+        Ok(super::first_within(&q, tolerance, false))
     }
 }
