@@ -71,8 +71,59 @@ mod device {
         }
     }
 
+    /// The stack's high-water mark, by painting: at boot every word between the stack's limit
+    /// (`_stack_end`, the end of static RAM) and just below the live frame is set to a
+    /// pattern; after the searches, the deepest word that no longer holds it is as far as the
+    /// stack ever grew (a lower bound only if some frame wrote the pattern itself).
+    mod stack {
+        use core::ptr::{read_volatile, write_volatile};
+
+        const PAINT: u32 = 0x5EA5_C0DE;
+        /// Left unpainted below the stack pointer at the time of painting: the painting
+        /// call's own frame.
+        const MARGIN: usize = 256;
+
+        unsafe extern "C" {
+            /// The lowest address the stack may use (cortex-m-rt's linker script).
+            static _stack_end: u32;
+            /// The initial stack pointer, the top of RAM.
+            static _stack_start: u32;
+        }
+
+        fn bounds() -> (usize, usize) {
+            (
+                &raw const _stack_end as usize,
+                &raw const _stack_start as usize,
+            )
+        }
+
+        pub fn paint() {
+            let (bottom, _) = bounds();
+            let top = cortex_m::register::msp::read() as usize - MARGIN;
+            for word in (bottom..top).step_by(4) {
+                // SAFETY: the words between the stack's limit and below the live frame are
+                // RAM that nothing else uses (static data ends at `_stack_end`, and the stack
+                // has not grown there yet); the address is 4-aligned (linker script ASSERT).
+                unsafe { write_volatile(word as *mut u32, PAINT) };
+            }
+        }
+
+        /// Bytes of stack used at most since [`paint`], and the stack's size.
+        pub fn high_water() -> (usize, usize) {
+            let (bottom, top) = bounds();
+            let painted = cortex_m::register::msp::read() as usize - MARGIN;
+            let untouched = (bottom..painted)
+                .step_by(4)
+                // SAFETY: as in `paint`: RAM below the live frame, 4-aligned.
+                .take_while(|&word| unsafe { read_volatile(word as *const u32) } == PAINT)
+                .count();
+            (top - bottom - 4 * untouched, top - bottom)
+        }
+    }
+
     #[entry]
     fn main() -> ! {
+        stack::paint();
         let Some(mut core) = cortex_m::Peripherals::take() else {
             fail("core peripherals taken twice")
         };
@@ -97,6 +148,8 @@ mod device {
             scratch,
         };
         scenario::run_all(&mut Device, &mut buffers);
+        let (used, size) = stack::high_water();
+        hprintln!("I stack high-water {} bytes of {}", used, size);
         debug::exit(debug::EXIT_SUCCESS);
         loop {
             cortex_m::asm::wfi();

@@ -63,6 +63,8 @@ const MAX_STEPS: u32 = 40;
 enum Kind {
     Infotaxis,
     File(&'static [u8]),
+    /// A value-network file, deciding without averaging over its symmetry group.
+    FileWithoutAveraging(&'static [u8]),
 }
 
 struct Scenario {
@@ -117,6 +119,16 @@ pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
             case: Preset::IsotropicSmall.case(),
             tables: ISOTROPIC_SMALL_TABLES,
             kind: Kind::File(policy_file!(
+                "../../fixtures/policies/dqn-isotropic-small-32x2-i8.plume"
+            )),
+            source: Cell::new(11, 8),
+            seed: 1,
+        },
+        Scenario {
+            name: "network-i8-no-averaging/isotropic-small",
+            case: Preset::IsotropicSmall.case(),
+            tables: ISOTROPIC_SMALL_TABLES,
+            kind: Kind::FileWithoutAveraging(policy_file!(
                 "../../fixtures/policies/dqn-isotropic-small-32x2-i8.plume"
             )),
             source: Cell::new(11, 8),
@@ -243,7 +255,7 @@ fn run(
     let lik = lik.map_err(|_| "likelihood tables")?;
     let (file, validate_n) = match scenario.kind {
         Kind::Infotaxis => (None, None),
-        Kind::File(bytes) => {
+        Kind::File(bytes) | Kind::FileWithoutAveraging(bytes) => {
             let (file, n) = span(board, || PolicyFile::load(bytes, case));
             (Some(file.map_err(|_| "policy file")?), n)
         }
@@ -258,6 +270,7 @@ fn run(
         }
         Some(file) => {
             network = FilePolicy::new(file, lik, buffers.scratch).map_err(|_| "policy")?;
+            network.set_averaging(!matches!(scenario.kind, Kind::FileWithoutAveraging(_)));
             &mut network
         }
     };

@@ -81,7 +81,7 @@ pub fn parse_heuristic(name: &str) -> Result<Heuristic, PolicyLoadError> {
 }
 
 /// A policy file read and validated once, shared by every episode and thread.
-#[derive(Debug)]
+#[derive(Clone, Debug)]
 pub struct LoadedFile<'f> {
     /// The validated file.
     pub file: PolicyFile<'f>,
@@ -89,6 +89,9 @@ pub struct LoadedFile<'f> {
     pub name: String,
     /// The file's bytes (what `file` views).
     pub bytes: &'f [u8],
+    /// Whether a value network averages `V` over its symmetry group (the file's default);
+    /// see [`plume_runtime::policy::ValueNetwork::set_averaging`].
+    pub averaging: bool,
 }
 
 impl<'f> LoadedFile<'f> {
@@ -114,7 +117,12 @@ impl<'f> LoadedFile<'f> {
         if needed > MAX_SCRATCH_BYTES {
             return Err(PolicyLoadError::TooMuchScratch { name, needed });
         }
-        Ok(LoadedFile { file, name, bytes })
+        Ok(LoadedFile {
+            file,
+            name,
+            bytes,
+            averaging: true,
+        })
     }
 }
 
@@ -152,6 +160,19 @@ impl PolicySpec<'static> {
         let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
         let loaded = LoadedFile::new(bytes, name, case)?;
         Ok(PolicySpec::File(Box::leak(Box::new(loaded))))
+    }
+
+    /// The same policy, a value network deciding without averaging over its symmetry group
+    /// (a heuristic or an alpha-vector file is unchanged). Leaked like the file it copies.
+    pub fn without_averaging(self) -> PolicySpec<'static> {
+        match self {
+            PolicySpec::File(loaded) => PolicySpec::File(Box::leak(Box::new(LoadedFile {
+                name: format!("{} (no averaging)", loaded.name),
+                averaging: false,
+                ..loaded.clone()
+            }))),
+            heuristic => heuristic,
+        }
     }
 
     /// The heuristic called `name`.
@@ -198,7 +219,13 @@ impl<'f> PolicySpec<'f> {
         'f: 'a,
     {
         match self {
-            PolicySpec::File(loaded) => AnyPolicy::from_file(&loaded.file, lik, scratch_f32),
+            PolicySpec::File(loaded) => {
+                let mut policy = AnyPolicy::from_file(&loaded.file, lik, scratch_f32)?;
+                if let AnyPolicy::File(file_policy) = &mut policy {
+                    file_policy.set_averaging(loaded.averaging);
+                }
+                Ok(policy)
+            }
             PolicySpec::Heuristic(h) => h.instantiate(lik, scratch, rng),
         }
     }

@@ -59,7 +59,7 @@
 //!
 //! The other heuristics need the belief and one table only. The stack use of every call is
 //! bounded and independent of the grid (a few fixed arrays of [`model::MAX_HIT_VALUES`], and
-//! for value networks 4 x 16 `f32` accumulators).
+//! for value networks 4 x 16 `f32` accumulators and a unit per successor).
 //!
 //! Policies from a [`file`](mod@file) live in flash, used in place (the file's size), and need the
 //! belief, one table and `f32` scratch ([`policy::ValueNetwork::scratch_len_for`],
@@ -67,9 +67,9 @@
 //!
 //! | policy | parameters | flash f32 / i8 | scratch with D4 averaging / without |
 //! |---|---|---|---|
-//! | paper-size network 1369-512-512-512-1, H 3 | 1 227 265 | 4.9 MB / 1.2 MB | 410 928 / 66 528 |
-//! | OTTO zoo network 1369-128-128-128-1, H 5 | 208 513 | 834 KB / 211 KB | 193 360 / 49 440 |
-//! | compact network 1369-64-64-1, H 3 | 91 905 | 368 KB / 93 KB | 66 864 / 23 520 |
+//! | paper-size network 1369-512-512-512-1, H 3 | 1 227 265 | 4.9 MB / 1.2 MB | 415 024 / 70 624 |
+//! | OTTO zoo network 1369-128-128-128-1, H 5 | 208 513 | 834 KB / 211 KB | 196 248 / 52 328 |
+//! | compact network 1369-64-64-1, H 3 | 91 905 | 368 KB / 93 KB | 69 752 / 26 408 |
 //! | 1 000 alpha vectors, H 3 | 1 369 000 | 5.5 MB / – | 2 812 (lookahead: 33 744) |
 //!
 //! (`plume inspect FILE` prints these for any file.)
@@ -130,15 +130,15 @@ mod tests {
         };
         assert_eq!(
             (bytes(361, 3, 8, 512), bytes(361, 3, 1, 512)),
-            (410_928, 66_528)
+            (415_024, 70_624)
         );
         assert_eq!(
             (bytes(361, 5, 8, 128), bytes(361, 5, 1, 128)),
-            (193_360, 49_440)
+            (196_248, 52_328)
         );
         assert_eq!(
             (bytes(361, 3, 8, 64), bytes(361, 3, 1, 64)),
-            (66_864, 23_520)
+            (69_752, 26_408)
         );
         assert_eq!(
             4 * AlphaVectors::<f32>::scratch_len_for(19, 19, 3, false),

@@ -152,7 +152,8 @@ pub fn first_within<T: Real>(scores: &[T; 4], tolerance: T, maximise: bool) -> A
 
 /// `f32` scratch elements a value network's decision needs, for `cells` grid cells,
 /// `hit_values`, the averaging group's `copies` and the widest hidden layer: the successor
-/// beliefs, two activation planes and the outputs. Saturates instead of overflowing (a
+/// beliefs, two activation planes, the outputs and an `i8` layer's list of one row's
+/// non-zero inputs. Saturates instead of overflowing (a
 /// validated file's needs fit: hidden widths are at most [`crate::file::MAX_WIDTH`]).
 pub const fn value_network_scratch_len(
     cells: usize,
@@ -163,7 +164,17 @@ pub const fn value_network_scratch_len(
     let batch = (4 * hit_values).saturating_mul(copies);
     let inputs = (4 * hit_values).saturating_mul(cells);
     let planes = batch.saturating_mul(max_hidden_width).saturating_mul(2);
-    inputs.saturating_add(planes).saturating_add(batch)
+    // An `i8` layer lists one row's non-zero inputs with their kernel rows: two per input.
+    let widest = if cells > max_hidden_width {
+        cells
+    } else {
+        max_hidden_width
+    };
+    let list = widest.saturating_mul(2);
+    inputs
+        .saturating_add(planes)
+        .saturating_add(batch)
+        .saturating_add(list)
 }
 
 /// `f32` scratch elements an alpha-vector decision needs on an `nx × ny` grid: the belief laid
@@ -213,6 +224,15 @@ impl<'a, T: Real> FilePolicy<'a, T> {
                 FilePolicy::Alpha(AlphaVectors::new(file, lik, scratch, None)?)
             }
         })
+    }
+}
+
+impl<T: Real> FilePolicy<'_, T> {
+    /// A value network's [`ValueNetwork::set_averaging`]; alpha vectors have no averaging.
+    pub fn set_averaging(&mut self, average: bool) {
+        if let FilePolicy::Network(network) = self {
+            network.set_averaging(average);
+        }
     }
 }
 

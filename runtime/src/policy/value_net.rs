@@ -29,9 +29,18 @@ use crate::grid::{Action, Cell, Symmetry};
 use crate::model::{Likelihood, MAX_HIT_VALUES};
 use crate::real::Real;
 
-/// Output columns computed together (one or two SIMD registers wide).
+/// Output columns computed together (one or two SIMD registers wide) in the `f32` first layer.
 const BLOCK: usize = 16;
-/// Batch rows whose accumulators stay in registers in the dense layers.
+/// Output columns and batch rows whose sums stay in registers in the dense layers: on a host
+/// 16 columns (one or two SIMD registers) by 4 rows; on a Cortex-M (no SIMD, 32
+/// single-precision registers) 4 columns by 4 rows, measured fastest there (7.53 M instructions for the
+/// 32x2 `f32` network's decision against 8.57 M with the host's shape). Each output's
+/// additions come in the same order whatever the shape, so every target computes the same
+/// bits.
+#[cfg(not(target_arch = "arm"))]
+const DENSE_BLOCK: usize = 16;
+#[cfg(target_arch = "arm")]
+const DENSE_BLOCK: usize = 4;
 const GROUP: usize = 4;
 /// Input slots of one decision: one per (action, hit value).
 const MAX_SLOTS: usize = 4 * MAX_HIT_VALUES;
@@ -101,6 +110,8 @@ pub struct ValueNetwork<'a, T: Real> {
     net: NetworkView<'a>,
     lik: Likelihood<'a, T>,
     scratch: &'a mut [f32],
+    /// The group `V` is averaged over: the file's, or none (see [`Self::set_averaging`]).
+    group: Symmetry,
     last_q: [T; 4],
 }
 
@@ -110,6 +121,8 @@ struct Buffers<'s> {
     ping: &'s mut [f32],
     pong: &'s mut [f32],
     values: &'s mut [f32],
+    /// An `i8` layer's non-zero inputs of one row, with their kernel rows.
+    list: &'s mut [[f32; 2]],
 }
 
 impl<'a, T: Real> ValueNetwork<'a, T> {
@@ -162,8 +175,26 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
             net,
             lik,
             scratch,
+            group: net.symmetry(),
             last_q: [T::ZERO; 4],
         })
+    }
+
+    /// Average `V` over the file's symmetry group (the default, as the network was trained), or
+    /// not: then a decision runs the network on `4·H` successors instead of `4·H·copies`
+    /// (8 times fewer with D4), for some loss in Mean T (the README measures it for the
+    /// bundled networks), which a firmware short of time may choose.
+    pub fn set_averaging(&mut self, average: bool) {
+        self.group = if average {
+            self.net.symmetry()
+        } else {
+            Symmetry::None
+        };
+    }
+
+    /// The group `V` is averaged over in decisions.
+    pub fn averaging(&self) -> Symmetry {
+        self.group
     }
 
     /// The network's layers.
@@ -210,7 +241,7 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
         let grid = belief.grid();
         let cells = grid.cells();
         let hit_values = self.lik.hit_values();
-        let group = self.net.symmetry();
+        let group = self.group;
         let agents = Action::ALL.map(|a| grid.step_or_stay(belief.agent(), a));
         let floor = T::from_f64(PROBABILITY_FLOOR);
         let mut probability = [[T::ZERO; MAX_HIT_VALUES]; 4];
@@ -258,11 +289,14 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
         let (inputs, rest) = self.scratch.split_at_mut(slots * cells);
         let (ping, rest) = rest.split_at_mut(batch * width);
         let (pong, rest) = rest.split_at_mut(batch * width);
+        let (values, rest) = rest.split_at_mut(batch);
+        let (list, _) = rest.as_chunks_mut::<2>();
         Buffers {
             inputs,
             ping,
             pong,
-            values: &mut rest[..batch],
+            values,
+            list,
         }
     }
 }
@@ -294,39 +328,41 @@ fn forward<'b, T: Real>(
             (false, _) => (&*buffers.ping, &mut *buffers.pong),
         };
         let out_stride = if l == last { 1 } else { width };
-        if l == 0 {
-            let inputs = &mut buffers.inputs[..slot_cells.len() * cells];
-            match layer.weights() {
-                WeightType::F32 => first_layer::<F32Codec>(
+        let relu = l != last;
+        match (l, layer.weights()) {
+            (0, WeightType::F32) => first_layer::<F32Codec>(
+                layer,
+                &buffers.inputs[..slot_cells.len() * cells],
+                slot_cells,
+                group,
+                grid,
+                output,
+                out_stride,
+                relu,
+            ),
+            (0, WeightType::I8) => {
+                let inputs = &mut buffers.inputs[..slot_cells.len() * cells];
+                let mut units = [0.0f32; MAX_SLOTS];
+                quantise_rows(inputs, cells, cells, &mut units);
+                first_layer_quantised(
                     layer,
-                    &*inputs,
+                    inputs,
+                    &units,
+                    buffers.list,
                     slot_cells,
                     group,
                     grid,
                     output,
                     out_stride,
-                    l != last,
-                ),
-                WeightType::I8 => {
-                    quantise_inputs(inputs);
-                    first_layer_quantised(
-                        layer,
-                        inputs,
-                        slot_cells,
-                        group,
-                        grid,
-                        output,
-                        out_stride,
-                        l != last,
-                    );
-                }
+                    relu,
+                );
             }
-        } else {
-            let dense = match layer.weights() {
-                WeightType::F32 => dense::<F32Codec>,
-                WeightType::I8 => dense::<I8Codec>,
-            };
-            dense(layer, input, width, batch, output, out_stride, l != last);
+            (_, WeightType::F32) => {
+                dense::<F32Codec>(layer, input, width, batch, output, out_stride, relu);
+            }
+            (_, WeightType::I8) => {
+                dense::<I8Codec>(layer, input, width, batch, output, out_stride, relu);
+            }
         }
     }
     let values = &mut buffers.values[..batch];
@@ -475,41 +511,63 @@ fn gather<C: KernelCodec, const FULL: bool>(
     [a0, a1, a2, a3]
 }
 
-/// Fixed-point units of a quantised input: `x = q · 2^-23`.
-const INPUT_UNIT: f32 = 1.0 / (1u32 << 23) as f32;
+/// The largest quantised input: inputs are 16-bit integers, so that a Cortex-M4 multiplies
+/// two pairs of them in one instruction.
+const Q_MAX: f32 = 32767.0;
+/// The sum of a row's values in units: `Σ q` is at most `2^23` plus half a unit of rounding
+/// per value, below `2^24` for any row under `2^23` values, and with `|w| ≤ 128`,
+/// `128 · 2^24 = 2^31` bounds every sum `Σ q w`: `i32` sums are exact.
+const Q_SUM_MAX: f32 = 8_388_608.0;
 
-/// Rewrites each input `x` (in `[0, 1]`, summing to at most 1 per slot: a belief, or a
-/// successor scaled by `1 / P`) as the integer `q = ⌊x · 2^23 + ½⌋`, kept in the `f32` scratch
-/// as the integer's bits (no unsafe, no conversion on reading back).
+/// Rewrites each row's values `x ≥ 0` (a slot's belief or successor, or a layer's
+/// activations after ReLU; rows `stride` apart, the first `len` entries of each) as integers
+/// `q = ⌊x / unit + ½⌋`, kept in the `f32` scratch as the integer's bits (no unsafe, no
+/// conversion on reading back), and writes each row's `unit`: the row's largest value is at
+/// most `32767` units and its sum at most `2^23`.
 ///
-/// With `|w| ≤ 128` and `Σ q ≤ 2^23 + cells`, the first layer's sums `Σ q w` fit in an `i32`
-/// for any grid below 2^23 cells, so they are exact: the same on every target whatever the
-/// order of the additions, which lets each target take the loop shape it runs fastest. The
-/// input keeps 23 bits per unit of probability, far finer than the `i8` weights' 8.
-fn quantise_inputs(inputs: &mut [f32]) {
-    for x in inputs {
-        // `as` saturates, and maps NaN to 0: no input can overflow the sums.
-        let q = (*x * (1u32 << 23) as f32 + 0.5) as i32;
-        *x = f32::from_bits(q.clamp(0, 1 << 23) as u32);
+/// An `i8` layer then sums `Σ q w` exactly in `i32`: the same on every target whatever the
+/// order of the additions, so each target may take the loop shape it runs fastest. Fifteen
+/// bits relative to the row's largest value are far finer than the weights' eight.
+fn quantise_rows(values: &mut [f32], len: usize, stride: usize, units: &mut [f32]) {
+    for (row, unit) in values.chunks_mut(stride).zip(units.iter_mut()) {
+        let Some(x) = row.get_mut(..len) else { break };
+        let (max, sum) = x
+            .iter()
+            .fold((0.0f32, 0.0f32), |(m, s), &v| (m.max(v), s + v));
+        let scale = (Q_MAX / max).min(Q_SUM_MAX / sum);
+        // A row of zeros (or of nothing finite) has no unit: every q is 0.
+        let usable = max > 0.0 && scale.is_finite() && scale > 0.0;
+        *unit = if usable { 1.0 / scale } else { 0.0 };
+        for x in x.iter_mut() {
+            // `as` saturates and maps NaN to 0; the clamp keeps q within 16 bits.
+            let q = if usable {
+                ((*x * scale + 0.5) as i32).clamp(0, Q_MAX as i32)
+            } else {
+                0
+            };
+            *x = f32::from_bits(q as u32);
+        }
     }
 }
 
-/// The integer a [`quantise_inputs`] entry holds.
+/// The integer a [`quantise_rows`] entry holds.
 #[inline(always)]
 fn quantised(x: f32) -> i32 {
     x.to_bits() as i32
 }
 
-/// Output columns of one pass of the quantised first layer: eight `i32` accumulators fit the
-/// Cortex-M4's registers beside the loop's pointers (and are one AVX2 register on a host).
+/// Output columns of one pass of the compact quantised first layer.
 const QUANTISED_BLOCK: usize = 8;
 
-/// [`first_layer`] for an `i8` kernel on [`quantise_inputs`]'s integers, in exact `i32`
-/// arithmetic; each output is then `scale · 2^-23 · Σ q w + bias`.
+/// [`first_layer`] for an `i8` kernel on [`quantise_rows`]' integers, in exact `i32`
+/// arithmetic: each copy's non-zero inputs are listed once with their kernel rows, and the
+/// list is run for each block of outputs. Each output is `scale · unit · Σ q w + bias`.
 #[allow(clippy::too_many_arguments)]
 fn first_layer_quantised(
     layer: &DenseView<'_>,
     inputs: &[f32],
+    units: &[f32],
+    list: &mut [[f32; 2]],
     slot_cells: &[Cell],
     group: Symmetry,
     grid: crate::grid::Grid,
@@ -523,74 +581,137 @@ fn first_layer_quantised(
     let cells = grid.cells();
     let copies = group.copies();
     let outputs = layer.outputs();
-    let kernel = layer.kernel_bytes();
-    for o0 in (0..outputs).step_by(QUANTISED_BLOCK) {
-        let width = QUANTISED_BLOCK.min(outputs - o0);
-        for (slot, agent) in slot_cells.iter().enumerate() {
-            let x = &inputs[slot * cells..(slot + 1) * cells];
-            let (ax, ay) = (i32::from(agent.x), i32::from(agent.y));
-            for g in 0..copies {
-                let at = |sx: i32, sy: i32| {
-                    let (ux, uy) = group.apply(g, sx - ax, sy - ay);
-                    row_of(ux, uy)
-                };
-                let r0 = at(0, 0);
-                let (step_x, step_y) = (at(1, 0) - r0, at(0, 1) - r0);
-                let rows = CopyRows {
-                    r0,
-                    step_x,
-                    step_y,
-                    outputs,
-                    o0,
-                };
-                let acc = if width == QUANTISED_BLOCK {
-                    gather_quantised::<true>(kernel, x, nx, ny, &rows, width)
-                } else {
-                    gather_quantised::<false>(kernel, x, nx, ny, &rows, width)
-                };
-                let k = slot * copies + g;
-                let out = &mut output[k * out_stride + o0..k * out_stride + o0 + width];
-                for (out, &acc) in out.iter_mut().zip(&acc) {
-                    // Exact below 2^24; beyond, rounded the same way on every target.
-                    *out = acc as f32 * INPUT_UNIT;
-                }
-                finish(layer, o0, out, relu);
-            }
+    for (slot, agent) in slot_cells.iter().enumerate() {
+        let x = &inputs[slot * cells..(slot + 1) * cells];
+        let (ax, ay) = (i32::from(agent.x), i32::from(agent.y));
+        for g in 0..copies {
+            let at = |sx: i32, sy: i32| {
+                let (ux, uy) = group.apply(g, sx - ax, sy - ay);
+                row_of(ux, uy)
+            };
+            let r0 = at(0, 0);
+            let (step_x, step_y) = (at(1, 0) - r0, at(0, 1) - r0);
+            let o = outputs as i32;
+            let n = list_inputs(list, x, ny as usize, r0 * o, step_x * o, step_y * o);
+            let k = slot * copies + g;
+            let out = &mut output[k * out_stride..k * out_stride + outputs];
+            quantised_outputs(layer, &list[..n], units[slot], out, relu);
         }
     }
 }
 
-/// `Σ_s q(s) · W[row(s), o0..o0 + QUANTISED_BLOCK]` over the grid for one copy, skipping the
-/// zeros (the agent's cell, and every cell below half a unit). `FULL`: the block is
-/// `QUANTISED_BLOCK` wide (else `width`, the rest reads as zero).
-#[inline(always)]
-fn gather_quantised<const FULL: bool>(
-    kernel: &[u8],
+/// Lists one copy's non-zero inputs `q` (grid layout, columns of `ny`) with the offsets of
+/// their kernel rows, `first + sx·step_x + sy·step_y` (in bytes); returns the count.
+/// Not inlined, so that the loop keeps its few values in registers.
+#[inline(never)]
+fn list_inputs(
+    list: &mut [[f32; 2]],
     x: &[f32],
-    nx: i32,
-    ny: i32,
-    rows: &CopyRows,
+    ny: usize,
+    first: i32,
+    step_x: i32,
+    step_y: i32,
+) -> usize {
+    let mut n = 0;
+    for (sx, column) in x.chunks_exact(ny).enumerate() {
+        let mut offset = first + sx as i32 * step_x;
+        for &c in column {
+            if quantised(c) != 0
+                && let Some(entry) = list.get_mut(n)
+            {
+                *entry = [c, f32::from_bits(offset as u32)];
+                n += 1;
+            }
+            offset += step_y;
+        }
+    }
+    n
+}
+
+/// Every output of an `i8` layer for one row given as a `list` of its non-zero inputs `q`
+/// with the offsets of their kernel rows: `scale · unit · Σ q w + bias`, then the activation.
+fn quantised_outputs(
+    layer: &DenseView<'_>,
+    list: &[[f32; 2]],
+    unit: f32,
+    out: &mut [f32],
+    relu: bool,
+) {
+    let kernel = layer.kernel_bytes();
+    let outputs = out.len();
+    for o0 in (0..outputs).step_by(QUANTISED_BLOCK) {
+        let width = QUANTISED_BLOCK.min(outputs - o0);
+        // Rows of whole blocks: the block's weights are one 8-byte chunk of the kernel.
+        let acc = match kernel.get(o0..) {
+            Some(from) if width == QUANTISED_BLOCK && outputs % QUANTISED_BLOCK == 0 => {
+                accumulate_list(list, from.as_chunks::<QUANTISED_BLOCK>().0)
+            }
+            _ => accumulate_list_partial(list, kernel, o0, width),
+        };
+        let block = &mut out[o0..o0 + width];
+        for (z, &acc) in block.iter_mut().zip(&acc) {
+            *z = acc as f32 * unit;
+        }
+        finish(layer, o0, block, relu);
+    }
+}
+
+/// `Σ q · W[offset .. offset + QUANTISED_BLOCK]` over the `list` of `(q, offset)`, the
+/// kernel (from the block's first column) as chunks of one block each (offsets are whole
+/// rows of whole blocks, so a chunk's index is `offset / QUANTISED_BLOCK`).
+///
+/// Not inlined, and with its eight sums in named locals: on its own the loop keeps them in
+/// registers (a Cortex-M4 has thirteen), which it does not inside a layer's loop nest.
+/// Cannot overflow (see [`Q_SUM_MAX`]); wrapping, so that no data can panic.
+#[inline(never)]
+fn accumulate_list(list: &[[f32; 2]], blocks: &[[u8; QUANTISED_BLOCK]]) -> [i32; QUANTISED_BLOCK] {
+    let [
+        mut a0,
+        mut a1,
+        mut a2,
+        mut a3,
+        mut a4,
+        mut a5,
+        mut a6,
+        mut a7,
+    ] = [0i32; 8];
+    let Some(last) = blocks.len().checked_sub(1) else {
+        return [0; QUANTISED_BLOCK];
+    };
+    for &[q, offset] in list {
+        let q = quantised(q);
+        // Offsets are rows of the kernel: the clamp never acts, and proves the index in range
+        // without a branch.
+        let w = &blocks[(offset.to_bits() as usize / QUANTISED_BLOCK).min(last)];
+        // Each weight read and sign-extended in one load, used at once: one register.
+        let w = |j: usize| i32::from(w[j] as i8);
+        a0 = a0.wrapping_add(q.wrapping_mul(w(0)));
+        a1 = a1.wrapping_add(q.wrapping_mul(w(1)));
+        a2 = a2.wrapping_add(q.wrapping_mul(w(2)));
+        a3 = a3.wrapping_add(q.wrapping_mul(w(3)));
+        a4 = a4.wrapping_add(q.wrapping_mul(w(4)));
+        a5 = a5.wrapping_add(q.wrapping_mul(w(5)));
+        a6 = a6.wrapping_add(q.wrapping_mul(w(6)));
+        a7 = a7.wrapping_add(q.wrapping_mul(w(7)));
+    }
+    [a0, a1, a2, a3, a4, a5, a6, a7]
+}
+
+/// [`accumulate_list`] for a block of `width < QUANTISED_BLOCK` outputs (the rest is 0).
+fn accumulate_list_partial(
+    list: &[[f32; 2]],
+    kernel: &[u8],
+    o0: usize,
     width: usize,
 ) -> [i32; QUANTISED_BLOCK] {
     let mut acc = [0i32; QUANTISED_BLOCK];
-    for sx in 0..nx {
-        let mut row = rows.r0 + sx * rows.step_x;
-        for &c in &x[(sx * ny) as usize..((sx + 1) * ny) as usize] {
-            let q = quantised(c);
-            if q != 0 {
-                let at = row as usize * rows.outputs + rows.o0;
-                let mut w = [0u8; QUANTISED_BLOCK];
-                if FULL {
-                    w.copy_from_slice(&kernel[at..at + QUANTISED_BLOCK]);
-                } else {
-                    w[..width].copy_from_slice(&kernel[at..at + width]);
-                }
-                for (acc, &w) in acc.iter_mut().zip(&w) {
-                    // Cannot overflow (see `quantise_inputs`); wrapping, so no data can panic.
-                    *acc = acc.wrapping_add(q.wrapping_mul(i32::from(w as i8)));
-                }
-            }
-            row += rows.step_y;
+    for &[q, offset] in list {
+        let (q, at) = (quantised(q), offset.to_bits() as usize + o0);
+        let Some(w) = kernel.get(at..at + width) else {
+            continue;
+        };
+        for (acc, &w) in acc.iter_mut().zip(w) {
+            *acc = acc.wrapping_add(q.wrapping_mul(i32::from(w as i8)));
         }
     }
     acc
@@ -608,8 +729,8 @@ fn dense<C: KernelCodec>(
 ) {
     let (inputs, outputs) = (layer.inputs(), layer.outputs());
     let kernel = layer.kernel_bytes();
-    for o0 in (0..outputs).step_by(BLOCK) {
-        let width = BLOCK.min(outputs - o0);
+    for o0 in (0..outputs).step_by(DENSE_BLOCK) {
+        let width = DENSE_BLOCK.min(outputs - o0);
         for k0 in (0..batch).step_by(GROUP) {
             let rows = GROUP.min(batch - k0);
             // Rows past the batch repeat the first one and are dropped: no branch in the loop.
@@ -617,7 +738,7 @@ fn dense<C: KernelCodec>(
                 let base = (k0 + if m < rows { m } else { 0 }) * in_stride;
                 &input[base..base + inputs]
             });
-            let acc = if width == BLOCK {
+            let acc = if width == DENSE_BLOCK {
                 accumulate::<C, true>(kernel, outputs, o0, width, &activations)
             } else {
                 accumulate::<C, false>(kernel, outputs, o0, width, &activations)
@@ -632,8 +753,8 @@ fn dense<C: KernelCodec>(
     }
 }
 
-/// `Σ_i a_m[i] · W[i, o0..o0 + BLOCK]` for the `GROUP` activation rows `a_m`, accumulators in
-/// registers. `FULL`: the block is `BLOCK` wide (else `width`, the rest reads as zero).
+/// `Σ_i a_m[i] · W[i, o0..o0 + DENSE_BLOCK]` for the `GROUP` activation rows `a_m`,
+/// accumulators in registers. `FULL`: the block is `DENSE_BLOCK` wide (else `width`, the rest reads as zero).
 #[inline(always)]
 fn accumulate<C: KernelCodec, const FULL: bool>(
     kernel: &[u8],
@@ -641,15 +762,15 @@ fn accumulate<C: KernelCodec, const FULL: bool>(
     o0: usize,
     width: usize,
     activations: &[&[f32]; GROUP],
-) -> [[f32; BLOCK]; GROUP] {
-    let mut acc = [[0.0f32; BLOCK]; GROUP];
+) -> [[f32; DENSE_BLOCK]; GROUP] {
+    let mut acc = [[0.0f32; DENSE_BLOCK]; GROUP];
     let inputs = activations[0].len();
     for i in 0..inputs {
         let at = i * outputs + o0;
-        let w: [f32; BLOCK] = if FULL {
+        let w: [f32; DENSE_BLOCK] = if FULL {
             C::block(kernel, at)
         } else {
-            let mut w = [0.0; BLOCK];
+            let mut w = [0.0; DENSE_BLOCK];
             C::partial(kernel, at, &mut w[..width]);
             w
         };
@@ -686,5 +807,48 @@ impl<T: Real> Policy<T> for ValueNetwork<'_, T> {
         let q = self.q_values_in(belief)?;
         let tolerance = T::from_f64(VALUE_TIE_TOLERANCE);
         Ok(super::first_within(&q, tolerance, false))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quantise(values: &[f32]) -> (Vec<i32>, f32) {
+        let mut row = values.to_vec();
+        let mut unit = [0.0f32];
+        quantise_rows(&mut row, values.len(), values.len(), &mut unit);
+        (row.iter().map(|&q| quantised(q)).collect(), unit[0])
+    }
+
+    /// The bounds that make an `i8` layer's `i32` sums exact: every `q` within 16 bits, and
+    /// `128 · Σ q` within `i32`, for a peaked row and for the largest case's uniform belief.
+    #[test]
+    fn quantised_rows_keep_the_sums_exact() {
+        let peaked: Vec<f32> = (0..361)
+            .map(|i| if i == 7 { 0.5 } else { 0.5 / 360.0 })
+            .collect();
+        let uniform = vec![1.0 / 3321.0; 3321];
+        for row in [peaked, uniform] {
+            let (q, unit) = quantise(&row);
+            assert!(q.iter().all(|&q| (0..=32767).contains(&q)));
+            let sum: i64 = q.iter().map(|&q| i64::from(q)).sum();
+            assert!(128 * sum <= i64::from(i32::MAX), "Σq = {sum}");
+            // Each value is its integer times the unit, to half a unit.
+            for (&x, &q) in row.iter().zip(&q) {
+                assert!((x - q as f32 * unit).abs() <= 0.5 * unit * (1.0 + 1e-6));
+            }
+        }
+        let (q, _) = quantise(&[0.25, 0.5, 0.25]);
+        assert_eq!(q, [16384, 32767, 16384]);
+    }
+
+    #[test]
+    fn a_row_of_zeros_or_nan_quantises_to_zeros() {
+        for row in [[0.0f32; 4], [f32::NAN; 4], [0.0, f32::NAN, 0.0, 0.0]] {
+            let (q, unit) = quantise(&row);
+            assert_eq!(q, [0; 4]);
+            assert_eq!(unit, 0.0);
+        }
     }
 }

@@ -572,6 +572,11 @@ pub(crate) struct EvalArgs {
     /// move (it does not steer; e.g. an i8 copy of an f32 network).
     #[arg(long)]
     pub(crate) compare_file: Option<PathBuf>,
+    /// A value network decides without averaging over its symmetry group: 8 times fewer
+    /// network runs per decision with D4, for some loss in Mean T (what a firmware short of
+    /// time would choose).
+    #[arg(long)]
+    pub(crate) no_averaging: bool,
     /// Number of episodes (at least 1).
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) episodes: u64,

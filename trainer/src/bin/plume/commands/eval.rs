@@ -17,7 +17,10 @@ pub(crate) fn run_eval(args: EvalArgs) -> Result<()> {
     let case = *args.case.case();
     let config = EvalConfig {
         case: args.case.clone(),
-        policy: args.policy.resolve(&case)?,
+        policy: match args.policy.resolve(&case)? {
+            policy if args.no_averaging => policy.without_averaging(),
+            policy => policy,
+        },
         compare: args
             .compare_file
             .as_deref()
