@@ -83,6 +83,11 @@ static ISOTROPIC_SMALL_TABLES: &[u8] =
 /// `windy-21x11`'s tables, in flash.
 static WINDY_21X11_TABLES: &[u8] = include_bytes!("../../fixtures/tables/windy-21x11-f32.lik");
 
+/// The bundled 32x2 `i8` network, in flash once for the searches that use it.
+fn i8_network() -> &'static [u8] {
+    policy_file!("../../fixtures/policies/dqn-isotropic-small-32x2-i8.plume")
+}
+
 /// Runs every search, each line through `board`.
 pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
     let unit = board.unit();
@@ -118,9 +123,7 @@ pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
             name: "network-i8/isotropic-small",
             case: Preset::IsotropicSmall.case(),
             tables: ISOTROPIC_SMALL_TABLES,
-            kind: Kind::File(policy_file!(
-                "../../fixtures/policies/dqn-isotropic-small-32x2-i8.plume"
-            )),
+            kind: Kind::File(i8_network()),
             source: Cell::new(11, 8),
             seed: 1,
         },
@@ -128,9 +131,7 @@ pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
             name: "network-i8-no-averaging/isotropic-small",
             case: Preset::IsotropicSmall.case(),
             tables: ISOTROPIC_SMALL_TABLES,
-            kind: Kind::FileWithoutAveraging(policy_file!(
-                "../../fixtures/policies/dqn-isotropic-small-32x2-i8.plume"
-            )),
+            kind: Kind::FileWithoutAveraging(i8_network()),
             source: Cell::new(11, 8),
             seed: 1,
         },

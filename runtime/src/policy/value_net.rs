@@ -643,7 +643,7 @@ fn quantised_outputs(
         let width = QUANTISED_BLOCK.min(outputs - o0);
         // Rows of whole blocks: the block's weights are one 8-byte chunk of the kernel.
         let acc = match kernel.get(o0..) {
-            Some(from) if width == QUANTISED_BLOCK && outputs % QUANTISED_BLOCK == 0 => {
+            Some(from) if width == QUANTISED_BLOCK && outputs.is_multiple_of(QUANTISED_BLOCK) => {
                 accumulate_list(list, from.as_chunks::<QUANTISED_BLOCK>().0)
             }
             _ => accumulate_list_partial(list, kernel, o0, width),
