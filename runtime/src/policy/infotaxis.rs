@@ -13,7 +13,7 @@
 
 use super::{ActionScores, Policy, PolicyError, check_scratch, first_minimum, legal_moves};
 use crate::belief::{Belief, BeliefError, PROBABILITY_FLOOR, Successors};
-use crate::grid::{Action, Grid};
+use crate::grid::{Action, Cell, Grid};
 use crate::model::Likelihood;
 use crate::real::Real;
 
@@ -57,47 +57,55 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
         score: impl Fn(&Successors<T>) -> T,
     ) -> Result<(ActionScores<T>, T), PolicyError> {
         let entropy = self.prepare(belief)?;
-        // In f32, 1 - 1e-10 rounds to 1: a move onto all the remaining mass (p_end = 1) must
-        // still count as certain.
-        let near_certain = T::ONE - T::from_f64(PROBABILITY_FLOOR);
-        let mut scores = [None; 4];
-        for (slot, cell) in scores
-            .iter_mut()
-            .zip(legal_moves(belief.grid(), belief.agent()))
-        {
-            let Some(cell) = cell else { continue };
-            let p_end = belief.p_end(cell);
-            *slot = Some(if p_end > near_certain || p_end == T::ONE {
-                -T::from_f64(PROBABILITY_FLOOR)
-            } else {
-                score(&belief.successors(&self.lik, cell, self.log_b, with_distance)?)
-            });
-        }
+        let (lik, log_b) = (self.lik, &*self.log_b);
+        let certain = -T::from_f64(PROBABILITY_FLOOR);
+        let scores = each_legal_move(belief, certain, |cell| {
+            Ok(score(&belief.successors(
+                &lik,
+                cell,
+                log_b,
+                with_distance,
+            )?))
+        })?;
         Ok((scores, entropy))
     }
-}
 
-impl<T: Real> EntropyKernel<'_, T> {
     /// Infotaxis' score of each legal move from [`Belief::entropy_change_bits`], with the
     /// shortcut of [`Self::scores`] for a move onto all the remaining mass.
     fn entropy_changes(&mut self, belief: &Belief<'_, T>) -> Result<ActionScores<T>, PolicyError> {
         let entropy = self.prepare(belief)?;
-        let near_certain = T::ONE - T::from_f64(PROBABILITY_FLOOR);
-        let mut scores = [None; 4];
-        for (slot, cell) in scores
-            .iter_mut()
-            .zip(legal_moves(belief.grid(), belief.agent()))
-        {
-            let Some(cell) = cell else { continue };
-            let p_end = belief.p_end(cell);
-            *slot = Some(if p_end > near_certain || p_end == T::ONE {
-                -T::from_f64(PROBABILITY_FLOOR) - entropy
-            } else {
-                belief.entropy_change_bits(&self.lik, cell, self.log_b)?
-            });
-        }
-        Ok(scores)
+        let (lik, log_b) = (self.lik, &*self.log_b);
+        let certain = -T::from_f64(PROBABILITY_FLOOR) - entropy;
+        each_legal_move(belief, certain, |cell| {
+            Ok(belief.entropy_change_bits(&lik, cell, log_b)?)
+        })
     }
+}
+
+/// `score(cell)` of each legal move, and `certain` for a move onto all the remaining mass,
+/// which makes it the choice.
+fn each_legal_move<T: Real>(
+    belief: &Belief<'_, T>,
+    certain: T,
+    mut score: impl FnMut(Cell) -> Result<T, PolicyError>,
+) -> Result<ActionScores<T>, PolicyError> {
+    // In f32, 1 - 1e-10 rounds to 1: a move onto all the remaining mass (p_end = 1) must
+    // still count as certain.
+    let near_certain = T::ONE - T::from_f64(PROBABILITY_FLOOR);
+    let mut scores = [None; 4];
+    for (slot, cell) in scores
+        .iter_mut()
+        .zip(legal_moves(belief.grid(), belief.agent()))
+    {
+        let Some(cell) = cell else { continue };
+        let p_end = belief.p_end(cell);
+        *slot = Some(if p_end > near_certain || p_end == T::ONE {
+            certain
+        } else {
+            score(cell)?
+        });
+    }
+    Ok(scores)
 }
 
 /// Infotaxis: the move that minimises the expected entropy of the next belief.

@@ -398,25 +398,16 @@ fn first_layer<C: KernelCodec>(
     relu: bool,
 ) {
     let (nx, ny) = (i32::from(grid.nx()), i32::from(grid.ny()));
-    let wy = 2 * ny - 1;
-    let row_of = |ux: i32, uy: i32| (nx - 1 + ux) * wy + (ny - 1 + uy);
     let cells = grid.cells();
     let copies = group.copies();
     let outputs = layer.outputs();
     let kernel = layer.kernel_bytes();
     for o0 in (0..outputs).step_by(BLOCK) {
         let width = BLOCK.min(outputs - o0);
-        for (slot, agent) in slot_cells.iter().enumerate() {
+        for (slot, &agent) in slot_cells.iter().enumerate() {
             let x = &inputs[slot * cells..(slot + 1) * cells];
-            let (ax, ay) = (i32::from(agent.x), i32::from(agent.y));
             for g in 0..copies {
-                // Rows of the sources (0, 0), (1, 0) and (0, 1): the affine map of this copy.
-                let at = |sx: i32, sy: i32| {
-                    let (ux, uy) = group.apply(g, sx - ax, sy - ay);
-                    row_of(ux, uy)
-                };
-                let r0 = at(0, 0);
-                let (step_x, step_y) = (at(1, 0) - r0, at(0, 1) - r0);
+                let (r0, step_x, step_y) = copy_row_map(group, g, agent, grid);
                 let rows = CopyRows {
                     r0,
                     step_x,
@@ -438,6 +429,25 @@ fn first_layer<C: KernelCodec>(
             }
         }
     }
+}
+
+/// Copy `g`'s kernel row of the source `(sx, sy)` is `r0 + sx·step_x + sy·step_y` for the
+/// agent at `agent`: the rows of the sources (0, 0), (1, 0) and (0, 1) give the affine map.
+#[inline(always)]
+fn copy_row_map(
+    group: Symmetry,
+    g: usize,
+    agent: Cell,
+    grid: crate::grid::Grid,
+) -> (i32, i32, i32) {
+    let (nx, ny) = (i32::from(grid.nx()), i32::from(grid.ny()));
+    let (ax, ay) = (i32::from(agent.x), i32::from(agent.y));
+    let at = |sx: i32, sy: i32| {
+        let (ux, uy) = group.apply(g, sx - ax, sy - ay);
+        (nx - 1 + ux) * (2 * ny - 1) + (ny - 1 + uy)
+    };
+    let r0 = at(0, 0);
+    (r0, at(1, 0) - r0, at(0, 1) - r0)
 }
 
 /// Where one symmetric copy finds its kernel rows: source `(sx, sy)` is on row
@@ -575,24 +585,16 @@ fn first_layer_quantised(
     out_stride: usize,
     relu: bool,
 ) {
-    let (nx, ny) = (i32::from(grid.nx()), i32::from(grid.ny()));
-    let wy = 2 * ny - 1;
-    let row_of = |ux: i32, uy: i32| (nx - 1 + ux) * wy + (ny - 1 + uy);
+    let ny = usize::from(grid.ny());
     let cells = grid.cells();
     let copies = group.copies();
     let outputs = layer.outputs();
-    for (slot, agent) in slot_cells.iter().enumerate() {
+    for (slot, &agent) in slot_cells.iter().enumerate() {
         let x = &inputs[slot * cells..(slot + 1) * cells];
-        let (ax, ay) = (i32::from(agent.x), i32::from(agent.y));
         for g in 0..copies {
-            let at = |sx: i32, sy: i32| {
-                let (ux, uy) = group.apply(g, sx - ax, sy - ay);
-                row_of(ux, uy)
-            };
-            let r0 = at(0, 0);
-            let (step_x, step_y) = (at(1, 0) - r0, at(0, 1) - r0);
+            let (r0, step_x, step_y) = copy_row_map(group, g, agent, grid);
             let o = outputs as i32;
-            let n = list_inputs(list, x, ny as usize, r0 * o, step_x * o, step_y * o);
+            let n = list_inputs(list, x, ny, r0 * o, step_x * o, step_y * o);
             let k = slot * copies + g;
             let out = &mut output[k * out_stride..k * out_stride + outputs];
             quantised_outputs(layer, &list[..n], units[slot], out, relu);
