@@ -162,16 +162,18 @@ impl PolicySpec<'static> {
         Ok(PolicySpec::File(Box::leak(Box::new(loaded))))
     }
 
-    /// The same policy, a value network deciding without averaging over its symmetry group
-    /// (a heuristic or an alpha-vector file is unchanged). Leaked like the file it copies.
-    pub fn without_averaging(self) -> PolicySpec<'static> {
+    /// The same value network, deciding without averaging over its symmetry group; `None`
+    /// for any other policy, which has no averaging. Leaked like the file it copies.
+    pub fn without_averaging(self) -> Option<PolicySpec<'static>> {
         match self {
-            PolicySpec::File(loaded) => PolicySpec::File(Box::leak(Box::new(LoadedFile {
-                name: format!("{} (no averaging)", loaded.name),
-                averaging: false,
-                ..loaded.clone()
-            }))),
-            heuristic => heuristic,
+            PolicySpec::File(loaded) if loaded.file.network().is_ok() => {
+                Some(PolicySpec::File(Box::leak(Box::new(LoadedFile {
+                    name: format!("{} (no averaging)", loaded.name),
+                    averaging: false,
+                    ..loaded.clone()
+                }))))
+            }
+            _ => None,
         }
     }
 

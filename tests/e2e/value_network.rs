@@ -260,7 +260,8 @@ fn random_network(
 }
 
 /// The runtime's batched, window-gathering network against the naive one, on beliefs along a
-/// search, with every averaging group and odd layer widths (partial blocks and groups).
+/// search, with every averaging group (and without the averaging) and odd layer widths
+/// (partial blocks and groups).
 #[test]
 fn batched_network_matches_naive_evaluation() {
     use plume_runtime::case::{Case, Preset};
@@ -311,6 +312,26 @@ fn batched_network_matches_naive_evaluation() {
                         got[a],
                         want[a]
                     );
+                }
+                // Without averaging: the naive network on the identity copy alone.
+                if symmetry != Symmetry::None {
+                    policy.set_averaging(false);
+                    let single = policy_file::Network {
+                        symmetry: Symmetry::None,
+                        ..net.clone()
+                    };
+                    let want =
+                        naive_q(&case, &single, belief.probabilities(), belief.agent(), &lik);
+                    let got = policy.q_values(&belief).unwrap();
+                    for a in 0..4 {
+                        assert!(
+                            close(got[a], want[a], 1e-5),
+                            "{symmetry:?} {weights:?} without averaging: Q[{a}] {} vs {}",
+                            got[a],
+                            want[a]
+                        );
+                    }
+                    policy.set_averaging(true);
                 }
                 let cell = case
                     .grid()

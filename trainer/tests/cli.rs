@@ -121,6 +121,50 @@ fn bad_input_gives_a_clear_error() {
     );
 }
 
+/// `--no-averaging` runs a value network once per successor instead of once per symmetric
+/// copy: other decisions, so other figures on the same searches; any other policy is refused.
+#[test]
+fn no_averaging_changes_a_value_networks_decisions_and_refuses_other_policies() {
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/policies/dqn-isotropic-small-32x2-i8.plume"
+    );
+    let eval = |extra: &[&str]| {
+        let mut args = vec![
+            "eval",
+            "--case",
+            "isotropic-small",
+            "--policy-file",
+            file,
+            "--episodes",
+            "60",
+            "--json",
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        let out = plume_ok(&args);
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    let (averaged, single) = (eval(&[]), eval(&["--no-averaging"]));
+    assert_eq!(
+        single["policy"],
+        "dqn-isotropic-small-32x2-i8.plume (no averaging)"
+    );
+    assert_ne!(averaged["mean_t"], single["mean_t"]);
+    let out = plume(&[
+        "eval",
+        "--case",
+        "isotropic-small",
+        "--policy",
+        "infotaxis",
+        "--no-averaging",
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
+    assert!(stderr.contains("not a value network"), "{stderr}");
+}
+
 /// The QMDP vectors of `isotropic-small` in the solver ordering of `plume export pomdp`, as
 /// APPL writes a `.policy` (6 significant digits): one vector per action, valued
 /// `-(1 + |d'|_1)`, `d'` the offset after the move.

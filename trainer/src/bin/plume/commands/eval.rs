@@ -18,7 +18,9 @@ pub(crate) fn run_eval(args: EvalArgs) -> Result<()> {
     let config = EvalConfig {
         case: args.case.clone(),
         policy: match args.policy.resolve(&case)? {
-            policy if args.no_averaging => policy.without_averaging(),
+            policy if args.no_averaging => policy.without_averaging().with_context(|| {
+                format!("--no-averaging: {} is not a value network", policy.name())
+            })?,
             policy => policy,
         },
         compare: args
