@@ -20,7 +20,11 @@
 //! layer never builds it. It walks the kernel's rows and, for each, gathers the few successor
 //! beliefs whose (transformed) window covers that row, straight from `b · Pr(h | ·)`.
 //!
-//! Arithmetic is `f32` whatever the belief's precision (what the network was trained in).
+//! Arithmetic is `f32` whatever the belief's precision (what the network was trained in),
+//! except an `i8` first layer: each successor is quantised to 15-bit integers (at most 2^23
+//! units a row), and its non-zero inputs are multiplied into exact `i32` sums, which are the
+//! same bits on every target whatever the order of the additions. The successors' weights
+//! `P(a,h)`, their floor, the sum over hits and the tie rule are in the belief's precision.
 
 use super::{Policy, PolicyError, check_grid, check_scratch};
 use crate::belief::{Belief, PROBABILITY_FLOOR};
