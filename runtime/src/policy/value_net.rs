@@ -37,10 +37,10 @@ use crate::real::Real;
 const BLOCK: usize = 16;
 /// Output columns and batch rows whose sums stay in registers in the dense layers: on a host
 /// 16 columns (one or two SIMD registers) by 4 rows; on a Cortex-M (no SIMD, 32
-/// single-precision registers) 4 columns by 4 rows, measured fastest there (7.53 M instructions for the
-/// 32x2 `f32` network's decision against 8.57 M with the host's shape). Each output's
-/// additions come in the same order whatever the shape, so every target computes the same
-/// bits.
+/// single-precision registers) 4 columns by 4 rows, measured fastest there (7.53 M
+/// instructions for the 32x2 `f32` network's decision against 8.57 M with the host's shape).
+/// Each output's additions come in the same order whatever the shape, so every target
+/// computes the same bits.
 #[cfg(not(target_arch = "arm"))]
 const DENSE_BLOCK: usize = 16;
 #[cfg(target_arch = "arm")]
@@ -186,8 +186,9 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
 
     /// Average `V` over the file's symmetry group (the default, as the network was trained), or
     /// not: then a decision runs the network on `4·H` successors instead of `4·H·copies`
-    /// (8 times fewer with D4), for some loss in Mean T (the README measures it for the
-    /// bundled networks), which a firmware short of time may choose.
+    /// (8 times fewer with D4). That can cost much: the bundled 32x2 network then fails 6 % of
+    /// its `isotropic-small` searches, against 0.04 % (README, "The runtime on a
+    /// microcontroller").
     pub fn set_averaging(&mut self, average: bool) {
         self.group = if average {
             self.net.symmetry()
