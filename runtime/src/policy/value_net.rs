@@ -761,7 +761,8 @@ fn dense<C: KernelCodec>(
 }
 
 /// `Σ_i a_m[i] · W[i, o0..o0 + DENSE_BLOCK]` for the `GROUP` activation rows `a_m`,
-/// accumulators in registers. `FULL`: the block is `DENSE_BLOCK` wide (else `width`, the rest reads as zero).
+/// accumulators in registers. `FULL`: the block is `DENSE_BLOCK` wide (else `width`, the rest
+/// reads as zero).
 #[inline(always)]
 fn accumulate<C: KernelCodec, const FULL: bool>(
     kernel: &[u8],
