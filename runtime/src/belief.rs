@@ -34,6 +34,14 @@ use core::fmt;
 /// hit branch whose probability is at or below it contributes nothing.
 pub const PROBABILITY_FLOOR: f64 = 1e-10;
 
+/// Whether a hit branch of joint probability `z = (1 - p_end) Pr(h)` counts in an entropy (the
+/// reference's rule): `Pr(h) > 1e-10`, and `z` a normal number. One rule for both forms of
+/// infotaxis' score.
+#[inline]
+fn branch_counts<T: Real>(z: T, not_found: T) -> bool {
+    z > T::from_f64(PROBABILITY_FLOOR) * not_found && z >= T::MIN_POSITIVE
+}
+
 /// Why a belief operation was refused. The belief is unchanged whenever one is returned.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -569,6 +577,28 @@ impl<'a, T: Real> Belief<'a, T> {
         Ok(z)
     }
 
+    /// The checks of an entropy computation's inputs: the model fits the belief and holds its
+    /// log plane, and `log_b` covers the grid.
+    #[inline]
+    fn check_entropy_inputs(
+        &self,
+        lik: &Likelihood<'_, T>,
+        cell: Cell,
+        log_b: &[T],
+    ) -> Result<(), BeliefError> {
+        self.check_model(lik, cell)?;
+        if !lik.has_log() {
+            return Err(BeliefError::MissingLogTable);
+        }
+        if log_b.len() < self.p.len() {
+            return Err(BeliefError::StorageTooSmall {
+                needed: self.p.len(),
+                given: log_b.len(),
+            });
+        }
+        Ok(())
+    }
+
     /// Infotaxis' score of a move to `cell`, the expected entropy of the next belief minus the
     /// current one, `Σ_h Z_h H(b'_h) - H(b)` in bits, summed without taking the difference of
     /// two entropies; `log_b` is [`Self::log_into`]'s.
@@ -592,19 +622,9 @@ impl<'a, T: Real> Belief<'a, T> {
         cell: Cell,
         log_b: &[T],
     ) -> Result<T, BeliefError> {
-        self.check_model(lik, cell)?;
-        if !lik.has_log() {
-            return Err(BeliefError::MissingLogTable);
-        }
-        if log_b.len() < self.p.len() {
-            return Err(BeliefError::StorageTooSmall {
-                needed: self.p.len(),
-                given: log_b.len(),
-            });
-        }
+        self.check_entropy_inputs(lik, cell, log_b)?;
         let ny = usize::from(self.grid.ny());
         let n = lik.hit_values();
-        let floor = T::from_f64(PROBABILITY_FLOOR);
         let tables = lik.tables();
         let stride = lik.row_stride();
         let c = self.grid.index(cell);
@@ -618,7 +638,7 @@ impl<'a, T: Real> Belief<'a, T> {
         let largest = (0..n).fold(0, |best, h| if sums[h].0 > sums[best].0 { h } else { best });
         let mut nats = p_end * log_b[c];
         for (h, &(z, l_log_l, l_log_b)) in sums.iter().enumerate().take(n) {
-            if z > floor * not_found && z >= T::MIN_POSITIVE {
+            if branch_counts(z, not_found) {
                 let others = (0..n)
                     .filter(|&k| k != h)
                     .fold(p_end, |sum, k| sum + sums[k].0);
@@ -668,16 +688,7 @@ impl<'a, T: Real> Belief<'a, T> {
         log_b: &[T],
         with_distance: bool,
     ) -> Result<Successors<T>, BeliefError> {
-        self.check_model(lik, cell)?;
-        if !lik.has_log() {
-            return Err(BeliefError::MissingLogTable);
-        }
-        if log_b.len() < self.p.len() {
-            return Err(BeliefError::StorageTooSmall {
-                needed: self.p.len(),
-                given: log_b.len(),
-            });
-        }
+        self.check_entropy_inputs(lik, cell, log_b)?;
         let ny = usize::from(self.grid.ny());
         let n = lik.hit_values();
         let floor = T::from_f64(PROBABILITY_FLOOR);
@@ -719,7 +730,7 @@ impl<'a, T: Real> Belief<'a, T> {
         for h in 0..n {
             let z = joint[h];
             // The reference's branch probability is Pr(h) = z / (1 - p_end).
-            if z > floor * not_found && z >= T::MIN_POSITIVE {
+            if branch_counts(z, not_found) {
                 entropy_bits[h] = (z.ln() * kept[h] - kept_log[h]) / (z * ln2);
                 mean_distance[h] = weighted_distance[h] / z;
             } else if not_found > T::ZERO {
