@@ -15,6 +15,8 @@
 //! - [`model`]: `mu(r)`, the `no_std` Bessel `K0`, the lumped Poisson likelihood table;
 //! - [`belief`]: the belief in caller storage (borrowed per call, or kept for a whole search:
 //!   [`belief::KeptBelief`]), its in-place update, successor statistics;
+//! - [`features`]: a few numbers summarising a belief from the agent (entropy, moments), the
+//!   input of a feature network;
 //! - [`prior`]: the initial beliefs `B0` and their probabilities;
 //! - [`policy`]: the [`Policy`](policy::Policy) trait, the heuristics, value networks and
 //!   alpha-vector sets, and [`AnyPolicy`](policy::AnyPolicy), whichever of them a
@@ -80,6 +82,7 @@
 
 pub mod belief;
 pub mod case;
+pub mod features;
 pub mod file;
 pub mod grid;
 pub mod model;

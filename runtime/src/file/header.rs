@@ -152,6 +152,18 @@ pub struct AlphaSpec {
     pub lookahead: bool,
 }
 
+/// A dense ReLU network over [`crate::features`] of each successor belief instead of the
+/// whole agent-centred belief: `widths[0]` is the set's length, and there is no averaging (the
+/// features are already invariant under the windy cases' `y`-flip).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct FeatureNetworkSpec {
+    /// The features the network reads.
+    pub features: FeatureSet,
+    /// The layers; `symmetry` is [`Symmetry::None`].
+    pub network: NetworkSpec,
+}
+
 /// What the file holds.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
@@ -160,14 +172,18 @@ pub enum PolicySpec {
     ValueNetwork(NetworkSpec),
     /// An alpha-vector set.
     AlphaVectors(AlphaSpec),
+    /// A value network over belief features (a later variant: files of the other two kinds
+    /// encode as before).
+    FeatureNetwork(FeatureNetworkSpec),
 }
 
 impl PolicySpec {
-    /// The stable name of the kind (`value-network`, `alpha-vectors`).
+    /// The stable name of the kind (`value-network`, `alpha-vectors`, `feature-network`).
     pub fn kind_name(&self) -> &'static str {
         match self {
             PolicySpec::ValueNetwork(_) => "value-network",
             PolicySpec::AlphaVectors(_) => "alpha-vectors",
+            PolicySpec::FeatureNetwork(_) => "feature-network",
         }
     }
 }

@@ -128,45 +128,27 @@ impl FileLayout {
         };
         let sections = match &header.policy {
             PolicySpec::ValueNetwork(net) => {
-                let count = net.layers();
-                if count == 0 || count > MAX_LAYERS {
-                    return Err(FileError::InconsistentShapes("1 to 8 dense layers"));
-                }
-                if net.widths[1..].iter().any(|&w| w == 0 || w > MAX_WIDTH) {
-                    return Err(FileError::InconsistentShapes("layer width 0 or too wide"));
-                }
-                if net.widths[0] as usize != offsets {
+                if net.widths.first().map(|&w| w as usize) != Some(offsets) {
                     return Err(FileError::InconsistentShapes(
                         "input width is not (2nx-1)(2ny-1)",
                     ));
                 }
-                if net.widths[count] != 1 {
-                    return Err(FileError::InconsistentShapes("output width is not 1"));
-                }
                 check_symmetry(net.symmetry, &case)?;
-                let mut layers = [LayerLayout::default(); MAX_LAYERS];
-                for (l, layer) in layers.iter_mut().enumerate().take(count) {
-                    let (inputs, outputs) = (net.widths[l] as usize, net.widths[l + 1] as usize);
-                    let weights = inputs.checked_mul(outputs).ok_or(OVERFLOW)?;
-                    let kernel = place(weights, net.weights.bytes())?;
-                    let scales = match net.weights {
-                        WeightType::F32 => 0,
-                        WeightType::I8 => place(outputs, 4)?,
-                    };
-                    let bias = place(outputs, 4)?;
-                    *layer = LayerLayout {
-                        inputs,
-                        outputs,
-                        kernel,
-                        scales,
-                        bias,
-                    };
+                network_sections(net, &mut place)?
+            }
+            PolicySpec::FeatureNetwork(spec) => {
+                let net = &spec.network;
+                if net.widths.first().map(|&w| w as usize) != Some(spec.features.len()) {
+                    return Err(FileError::InconsistentShapes(
+                        "input width is not the feature set's length",
+                    ));
                 }
-                Sections::Network {
-                    layers,
-                    count,
-                    weights: net.weights,
+                if net.symmetry != Symmetry::None {
+                    return Err(FileError::InconsistentShapes(
+                        "a feature network is not averaged",
+                    ));
                 }
+                network_sections(net, &mut place)?
             }
             PolicySpec::AlphaVectors(alpha) => {
                 let count = alpha.count as usize;
@@ -253,6 +235,48 @@ impl FileLayout {
             _ => None,
         }
     }
+}
+
+/// The sections of a network's layers, placed by `place(count, size)`, after checking its
+/// widths (the input width is the caller's to check).
+fn network_sections(
+    net: &NetworkSpec,
+    place: &mut impl FnMut(usize, usize) -> Result<usize, FileError>,
+) -> Result<Sections, FileError> {
+    const OVERFLOW: FileError = FileError::InconsistentShapes("sizes overflow");
+    let count = net.layers();
+    if count == 0 || count > MAX_LAYERS {
+        return Err(FileError::InconsistentShapes("1 to 8 dense layers"));
+    }
+    if net.widths[1..].iter().any(|&w| w == 0 || w > MAX_WIDTH) {
+        return Err(FileError::InconsistentShapes("layer width 0 or too wide"));
+    }
+    if net.widths[count] != 1 {
+        return Err(FileError::InconsistentShapes("output width is not 1"));
+    }
+    let mut layers = [LayerLayout::default(); MAX_LAYERS];
+    for (l, layer) in layers.iter_mut().enumerate().take(count) {
+        let (inputs, outputs) = (net.widths[l] as usize, net.widths[l + 1] as usize);
+        let weights = inputs.checked_mul(outputs).ok_or(OVERFLOW)?;
+        let kernel = place(weights, net.weights.bytes())?;
+        let scales = match net.weights {
+            WeightType::F32 => 0,
+            WeightType::I8 => place(outputs, 4)?,
+        };
+        let bias = place(outputs, 4)?;
+        *layer = LayerLayout {
+            inputs,
+            outputs,
+            kernel,
+            scales,
+            bias,
+        };
+    }
+    Ok(Sections::Network {
+        layers,
+        count,
+        weights: net.weights,
+    })
 }
 
 pub(super) fn check_symmetry(symmetry: Symmetry, case: &Case) -> Result<(), FileError> {

@@ -19,7 +19,8 @@
 //! | … | | payload sections, each starting at a multiple of [`ALIGN`] from the start, zero-padded |
 //! | `L - 4` | 4 | [`crc32`] of bytes `0..L-4` |
 //!
-//! Payload of a value network, layer after layer: the kernel, row-major `(inputs, outputs)`
+//! Payload of a value network (over the agent-centred belief, or over belief features),
+//! layer after layer: the kernel, row-major `(inputs, outputs)`
 //! (Keras' layout), as `f32` or `i8`; for `i8`, one `f32` scale per output (weight =
 //! `q · scale[o]`); the bias, `outputs` `f32`. Payload of an alpha-vector set: one action byte
 //! per vector, then the vectors, `f32`, each over the agent-centred offsets (below).
@@ -39,7 +40,9 @@ mod view;
 
 pub use crc::crc32;
 pub use error::FileError;
-pub use header::{AlphaSpec, CaseSpec, Header, NetworkSpec, PolicySpec, WeightType};
+pub use header::{
+    AlphaSpec, CaseSpec, FeatureNetworkSpec, Header, NetworkSpec, PolicySpec, WeightType,
+};
 use layout::Sections;
 pub use layout::{FileLayout, Section, write_file};
 pub use parse::PolicyFile;
@@ -47,6 +50,7 @@ pub(crate) use parse::f32_at;
 pub use view::{AlphaView, DenseView, NetworkView};
 
 use crate::case::Case;
+use crate::features::FeatureSet;
 use crate::grid::{Cell, Grid, Symmetry};
 use crate::model::{HitModel, ModelError};
 use core::fmt;

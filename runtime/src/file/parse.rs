@@ -231,9 +231,22 @@ impl<'a> PolicyFile<'a> {
 
     /// The value network, if the file holds one.
     pub fn network(&self) -> Result<NetworkView<'a>, FileError> {
-        let (PolicySpec::ValueNetwork(spec), Sections::Network { count, weights, .. }) =
-            (&self.header.policy, self.layout.sections)
-        else {
+        match &self.header.policy {
+            PolicySpec::ValueNetwork(spec) => self.layers(spec),
+            _ => Err(FileError::WrongKind),
+        }
+    }
+
+    /// The feature network and the features it reads, if the file holds one.
+    pub fn feature_network(&self) -> Result<(FeatureSet, NetworkView<'a>), FileError> {
+        match &self.header.policy {
+            PolicySpec::FeatureNetwork(spec) => Ok((spec.features, self.layers(&spec.network)?)),
+            _ => Err(FileError::WrongKind),
+        }
+    }
+
+    fn layers(&self, spec: &NetworkSpec) -> Result<NetworkView<'a>, FileError> {
+        let Sections::Network { count, weights, .. } = self.layout.sections else {
             return Err(FileError::WrongKind);
         };
         let mut layers = [DenseView::EMPTY; MAX_LAYERS];

@@ -20,12 +20,14 @@
 
 mod alpha;
 mod any;
+mod feature_net;
 mod infotaxis;
 mod simple;
 mod value_net;
 
 pub use alpha::{ALPHA_TIE_TOLERANCE, AlphaVectors};
 pub use any::AnyPolicy;
+pub use feature_net::FeatureNetwork;
 pub use infotaxis::{Infotaxis, SpaceAwareInfotaxis};
 pub use simple::{Greedy, MeanDistance, MostLikelyState, RandomWalk};
 pub use value_net::{VALUE_TIE_TOLERANCE, ValueNetwork};
@@ -198,6 +200,8 @@ pub enum FilePolicy<'a, T: Real> {
     Network(ValueNetwork<'a, T>),
     /// An alpha-vector set.
     Alpha(AlphaVectors<'a, T>),
+    /// A feature network.
+    Features(FeatureNetwork<'a, T>),
 }
 
 impl<'a, T: Real> FilePolicy<'a, T> {
@@ -206,6 +210,7 @@ impl<'a, T: Real> FilePolicy<'a, T> {
         match file.header().policy {
             PolicySpec::ValueNetwork(_) => ValueNetwork::<T>::scratch_len(file),
             PolicySpec::AlphaVectors(_) => AlphaVectors::<T>::scratch_len(file, None),
+            PolicySpec::FeatureNetwork(_) => FeatureNetwork::<T>::scratch_len(file),
         }
         .unwrap_or(0)
     }
@@ -223,12 +228,16 @@ impl<'a, T: Real> FilePolicy<'a, T> {
             PolicySpec::AlphaVectors(_) => {
                 FilePolicy::Alpha(AlphaVectors::new(file, lik, scratch, None)?)
             }
+            PolicySpec::FeatureNetwork(_) => {
+                FilePolicy::Features(FeatureNetwork::new(file, lik, scratch)?)
+            }
         })
     }
 }
 
 impl<T: Real> FilePolicy<'_, T> {
-    /// A value network's [`ValueNetwork::set_averaging`]; alpha vectors have no averaging.
+    /// A value network's [`ValueNetwork::set_averaging`]; alpha vectors and feature networks
+    /// have no averaging.
     pub fn set_averaging(&mut self, average: bool) {
         if let FilePolicy::Network(network) = self {
             network.set_averaging(average);
@@ -241,6 +250,7 @@ impl<T: Real> Policy<T> for FilePolicy<'_, T> {
         match self {
             FilePolicy::Network(p) => p.choose(belief),
             FilePolicy::Alpha(p) => p.choose(belief),
+            FilePolicy::Features(p) => p.choose(belief),
         }
     }
 }

@@ -362,12 +362,7 @@ fn forward<'b, T: Real>(
                     relu,
                 );
             }
-            (_, WeightType::F32) => {
-                dense::<F32Codec>(layer, input, width, batch, output, out_stride, relu);
-            }
-            (_, WeightType::I8) => {
-                dense::<I8Codec>(layer, input, width, batch, output, out_stride, relu);
-            }
+            _ => dense_layer(layer, input, width, batch, output, out_stride, relu),
         }
     }
     let values = &mut buffers.values[..batch];
@@ -795,6 +790,27 @@ fn accumulate<C: KernelCodec, const FULL: bool>(
 
 /// Scale (for `i8` kernels), bias and activation of outputs `o0..o0 + out.len()`.
 #[inline]
+/// One dense layer over `batch` rows of `input` (`in_stride` apart) into `output` (rows
+/// `out_stride` apart), ReLU if `relu`, for either weight type.
+pub(super) fn dense_layer(
+    layer: &DenseView<'_>,
+    input: &[f32],
+    in_stride: usize,
+    batch: usize,
+    output: &mut [f32],
+    out_stride: usize,
+    relu: bool,
+) {
+    match layer.weights() {
+        WeightType::F32 => {
+            dense::<F32Codec>(layer, input, in_stride, batch, output, out_stride, relu);
+        }
+        WeightType::I8 => {
+            dense::<I8Codec>(layer, input, in_stride, batch, output, out_stride, relu);
+        }
+    }
+}
+
 fn finish(layer: &DenseView<'_>, o0: usize, out: &mut [f32], relu: bool) {
     let quantised = layer.weights() == WeightType::I8;
     for (j, z) in out.iter_mut().enumerate() {

@@ -10,10 +10,13 @@
 //! - [`train`]: the training loop, its schedule and resumable checkpoints.
 //! - [`api`]: approximate policy iteration seeded by a heuristic (fit `V` to a policy's own
 //!   measured steps to go, act by lookahead on it, repeat).
+//! - [`features`]: fitted value iteration of a small network over belief features, seeded
+//!   by a heuristic's searches.
 //! - [`bench`](mod@bench): training speed on this machine (`plume bench train`).
 
 pub mod api;
 pub mod bench;
+pub mod features;
 pub mod lookahead;
 pub mod mlp;
 pub mod train;

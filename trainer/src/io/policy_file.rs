@@ -6,9 +6,10 @@
 
 use crate::error::{Context, Result, bail};
 use plume_runtime::case::Case;
+use plume_runtime::features::FeatureSet;
 use plume_runtime::file::{
-    AlphaSpec, CaseSpec, FileLayout, Header, NetworkSpec, PolicyFile, PolicySpec, Section, VERSION,
-    WeightType, write_file,
+    AlphaSpec, CaseSpec, FeatureNetworkSpec, FileLayout, Header, NetworkSpec, NetworkView,
+    PolicyFile, PolicySpec, Section, VERSION, WeightType, write_file,
 };
 use plume_runtime::grid::Symmetry;
 
@@ -134,6 +135,29 @@ fn put_f32s(out: &mut [u8], values: &[f32]) {
 
 /// The policy file of `net` for `case`, kernels stored as `weights`.
 pub fn write_network(case: &Case, net: &Network, weights: WeightType) -> Result<Vec<u8>> {
+    write_layers(case, net, weights, PolicySpec::ValueNetwork)
+}
+
+/// The policy file of a feature network `net` reading `features` for `case` (no averaging:
+/// `net.symmetry` must be [`Symmetry::None`]), kernels stored as `weights`.
+pub fn write_feature_network(
+    case: &Case,
+    features: FeatureSet,
+    net: &Network,
+    weights: WeightType,
+) -> Result<Vec<u8>> {
+    write_layers(case, net, weights, |network| {
+        PolicySpec::FeatureNetwork(FeatureNetworkSpec { features, network })
+    })
+}
+
+/// The file of `net`'s layers, the header's policy made by `policy` from their shape.
+fn write_layers(
+    case: &Case,
+    net: &Network,
+    weights: WeightType,
+    policy: impl FnOnce(NetworkSpec) -> PolicySpec,
+) -> Result<Vec<u8>> {
     net.check()?;
     let mut widths = heapless::Vec::new();
     widths
@@ -146,7 +170,7 @@ pub fn write_network(case: &Case, net: &Network, weights: WeightType) -> Result<
     }
     let header = Header {
         case: CaseSpec::of(case),
-        policy: PolicySpec::ValueNetwork(NetworkSpec {
+        policy: policy(NetworkSpec {
             widths,
             weights,
             symmetry: net.symmetry,
@@ -269,6 +293,24 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
             let streamed = file.network().map_or(0, |n| n.weight_bytes());
             (spec.parameters(), streamed)
         }
+        PolicySpec::FeatureNetwork(spec) => {
+            let widths: Vec<String> = spec.network.widths.iter().map(u32::to_string).collect();
+            let _ = writeln!(
+                out,
+                "layers       {} ({} weights), ReLU hidden, linear output",
+                widths.join("-"),
+                spec.network.weights.name()
+            );
+            let _ = writeln!(
+                out,
+                "features     {} ({} per belief); batch of {} successor rows per decision",
+                spec.features.name(),
+                spec.features.len(),
+                4 * case.hit_values()
+            );
+            let streamed = file.feature_network().map_or(0, |(_, n)| n.weight_bytes());
+            (spec.network.parameters(), streamed)
+        }
         PolicySpec::AlphaVectors(spec) => {
             let _ = writeln!(
                 out,
@@ -309,7 +351,18 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
 
 /// The network in a validated file, dequantised to `f32`, and the kernels' storage type.
 pub fn read_network(file: &PolicyFile<'_>) -> Result<(Network, WeightType)> {
-    let view = file.network()?;
+    Ok(network_of(&file.network()?))
+}
+
+/// The feature network in a validated file, dequantised to `f32`, its features and the
+/// kernels' storage type.
+pub fn read_feature_network(file: &PolicyFile<'_>) -> Result<(FeatureSet, Network, WeightType)> {
+    let (features, view) = file.feature_network()?;
+    let (net, weights) = network_of(&view);
+    Ok((features, net, weights))
+}
+
+fn network_of(view: &NetworkView<'_>) -> (Network, WeightType) {
     let layers = view
         .layers()
         .iter()
@@ -323,13 +376,13 @@ pub fn read_network(file: &PolicyFile<'_>) -> Result<(Network, WeightType)> {
         })
         .collect();
     let weights = view.layers()[0].weights();
-    Ok((
+    (
         Network {
             layers,
             symmetry: view.symmetry(),
         },
         weights,
-    ))
+    )
 }
 
 /// The actions and vectors of a validated alpha-vector file.

@@ -93,6 +93,77 @@ pub(crate) enum TrainCommand {
     /// round; writes the best evaluated round's network in f32 and i8, and says whether it
     /// beats the heuristic.
     Api(ApiArgs),
+    /// Fitted value iteration of a small network over belief features (entropy, distance,
+    /// moments), seeded by a heuristic's searches; writes the best evaluated round's feature
+    /// network in f32 and i8, and says whether it beats the heuristic.
+    Features(FeaturesArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct FeaturesArgs {
+    /// Case (as for `eval`).
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    /// The heuristic whose searches the first round collects and measures.
+    #[arg(long, default_value = "space-aware-infotaxis", value_parser = HeuristicParser)]
+    pub(crate) base: Heuristic,
+    /// Hidden layer widths, comma-separated.
+    #[arg(long, value_delimiter = ',', default_values_t = [32, 32])]
+    pub(crate) hidden: Vec<usize>,
+    /// Rounds of collection and fitting.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) rounds: u64,
+    /// Searches collected per round.
+    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) episodes: u64,
+    /// Share of the visited beliefs kept.
+    #[arg(long, default_value_t = 0.25)]
+    pub(crate) keep: f64,
+    /// Beliefs whose probability of not having found the source is below this are left out.
+    #[arg(long, default_value_t = 1e-4)]
+    pub(crate) min_p_not_found: f64,
+    /// How the collected searches are simulated.
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    pub(crate) collect_mode: Mode,
+    /// Minibatch steps on the base policy's measured steps to go (round 0).
+    #[arg(long, default_value_t = 4000)]
+    pub(crate) measured_steps: usize,
+    /// Sweeps of value iteration per round (targets recomputed with the network frozen).
+    #[arg(long, default_value_t = 20)]
+    pub(crate) sweeps: usize,
+    /// Minibatch steps per sweep.
+    #[arg(long, default_value_t = 500)]
+    pub(crate) sweep_steps: usize,
+    /// Minibatch size.
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) minibatch: u64,
+    /// Adam's learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    pub(crate) learning_rate: f32,
+    /// Seed of the collection, the initial weights and the minibatches.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Episodes per evaluation (the base heuristic is evaluated on the same ones).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) eval_episodes: u64,
+    /// Seed of every evaluation; keep it apart from the seed of the final `plume eval`.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) eval_seed: u64,
+    /// How evaluation episodes are simulated.
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    pub(crate) eval_mode: Mode,
+    /// Step budget of those evaluations, below the case's Tmax.
+    #[arg(long)]
+    pub(crate) eval_t_max: Option<u32>,
+    /// Worker threads (default: one per core). The result does not depend on it.
+    #[arg(long, value_parser = parse_threads)]
+    pub(crate) threads: Option<usize>,
+    /// Output policy file (f32 weights); also OUT.json (every round) and the i8 copy.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+    /// The i8 (post-training quantised) copy; default: the output's name with `-i8`.
+    #[arg(long)]
+    pub(crate) out_i8: Option<PathBuf>,
 }
 
 #[derive(Args)]

@@ -44,6 +44,7 @@ fn run(command: Command) -> Result<()> {
             TrainCommand::Perseus(args) => commands::perseus::run_perseus(args),
             TrainCommand::Dqn(args) => commands::dqn::run_dqn(args),
             TrainCommand::Api(args) => commands::api::run_api(args),
+            TrainCommand::Features(args) => commands::features::run_features(args),
         },
         Command::Prune(args) => commands::prune::run_prune(args),
     }

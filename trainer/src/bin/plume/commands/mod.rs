@@ -5,6 +5,7 @@ pub(crate) mod bench;
 pub(crate) mod dqn;
 pub(crate) mod eval;
 pub(crate) mod export;
+pub(crate) mod features;
 pub(crate) mod import;
 pub(crate) mod inspect;
 pub(crate) mod perseus;

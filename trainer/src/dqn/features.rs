@@ -1,0 +1,521 @@
+//! Fitted value iteration over belief features (`plume train features`).
+//!
+//! A feature network ([`plume_runtime::policy::FeatureNetwork`]) decides by the one-step
+//! lookahead `Q(m) = 1 + Σ_h P(m,h) V(x(b'_{m,h}))` on a small network `V` of a few
+//! [`features`](plume_runtime::features) `x` per belief. Its input is so small that every
+//! belief's lookahead can be tabulated once: for each collected belief `b`, its own features
+//! `x(b)`, and for each move and hit value the successor's probability `P(m,h)` and features,
+//! all computed by the runtime. Fitting is then plain regression:
+//!
+//! 1. Round 0 collects beliefs along a heuristic's searches (as `train api` does), with each
+//!    belief's measured steps to go `y(b_t) = Σ_{t'≥t} p_nf(t') / p_nf(t)`, and fits `V` to them
+//!    (Monte Carlo policy evaluation of the heuristic).
+//! 2. Sweeps of value iteration over every belief so far: the targets
+//!    `y(b) = min_m 1 + Σ_h P(m,h) V⁻(x(b'_{m,h}))` are computed with the network frozen
+//!    (`V⁻`), then `V` is fitted to them for a number of minibatch steps.
+//! 3. Every round's network is evaluated by the runtime on fixed searches; later rounds collect
+//!    along the last round's policy, so that the beliefs follow where the policy goes.
+//!
+//! The best round (fewer failures first, then the shorter Mean T) is the output. Features are
+//! standardised with the first round's means and deviations, and the standardisation is folded
+//! into the first layer of the written file, so the runtime reads raw features.
+
+use crate::error::{Context, Result, bail, ensure};
+use plume_runtime::belief::{Belief, PROBABILITY_FLOOR};
+use plume_runtime::case::Case;
+use plume_runtime::features::{self, FeatureSet, MAX_FEATURES};
+use plume_runtime::file::WeightType;
+use plume_runtime::grid::{Action, Symmetry};
+use plume_runtime::model::Likelihood;
+use rand_core::RngCore;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use super::api::{Collected, Collection, collect};
+use super::lookahead::State;
+use super::mlp::{Activations, Adam, Inputs, Mlp};
+use crate::eval::selection::{Evaluation, FileEvaluator};
+use crate::io::policy_file::{Network, write_feature_network};
+use plume_host::policy::{LoadedFile, PolicySpec, Tables};
+use plume_host::rng::{SimRng, Stream, stream};
+
+/// The feature set this trainer fits.
+pub const SET: FeatureSet = FeatureSet::Moments;
+/// Rows per forward pass when targets are computed.
+const CHUNK: usize = 4096;
+
+/// Every collected belief's features and tabulated lookahead, standardised or raw.
+#[derive(Clone, Debug, Default)]
+pub struct Pool {
+    /// Successor slots per belief: 4 moves × hit values.
+    slots: usize,
+    /// Each belief's features, `F` per belief.
+    x: Vec<f32>,
+    /// `P(m,h)` per slot, floored at `1e-10` as the runtime's lookahead.
+    p: Vec<f32>,
+    /// The successors' features, `slots × F` per belief.
+    successors: Vec<f32>,
+    /// The base policy's measured steps to go, NaN where there is none.
+    measured: Vec<f32>,
+}
+
+impl Pool {
+    /// Beliefs in the pool.
+    pub fn len(&self) -> usize {
+        self.measured.len()
+    }
+
+    /// True if there are none.
+    pub fn is_empty(&self) -> bool {
+        self.measured.is_empty()
+    }
+
+    /// Beliefs with a measured target.
+    pub fn measured(&self) -> usize {
+        self.measured.iter().filter(|t| !t.is_nan()).count()
+    }
+
+    fn extend(&mut self, other: Pool) {
+        self.slots = other.slots;
+        self.x.extend(other.x);
+        self.p.extend(other.p);
+        self.successors.extend(other.successors);
+        self.measured.extend(other.measured);
+    }
+}
+
+/// `F` features of the moments set.
+const F: usize = SET.len();
+
+/// The runtime's features of `states` and of their successors (`targets[i]` the measured steps
+/// to go of state `i`, or NaN).
+pub fn tabulate(
+    case: &Case,
+    lik: &Likelihood<'_, f64>,
+    states: &[State],
+    targets: &[f32],
+) -> Result<Pool> {
+    let grid = case.grid();
+    let hits = case.hit_values();
+    let slots = 4 * hits;
+    let rows: Vec<Result<(Vec<f32>, Vec<f32>, Vec<f32>)>> = states
+        .par_iter()
+        .map_init(
+            || (vec![0.0f64; grid.cells()], vec![0.0f32; grid.cells()]),
+            |(storage, log_b), state| {
+                storage.copy_from_slice(&state.probs);
+                let belief = Belief::from_storage_checked(grid, state.agent, storage)
+                    .map_err(|e| crate::error::invalid!("a collected belief: {e}"))?;
+                features::log_into(&belief, log_b)
+                    .map_err(|e| crate::error::invalid!("features: {e}"))?;
+                let own = features::belief_features(&belief, log_b)
+                    .map_err(|e| crate::error::invalid!("features: {e}"))?;
+                let mut p = Vec::with_capacity(slots);
+                let mut succ = Vec::with_capacity(slots * F);
+                for action in Action::ALL {
+                    let cell = grid.step_or_stay(state.agent, action);
+                    let s = features::successor_features(&belief, lik, cell, log_b)
+                        .map_err(|e| crate::error::invalid!("features: {e}"))?;
+                    for h in 0..hits {
+                        p.push(s.joint[h].max(PROBABILITY_FLOOR) as f32);
+                        succ.extend_from_slice(&s.features[h][..F]);
+                    }
+                }
+                Ok((own[..F].to_vec(), p, succ))
+            },
+        )
+        .collect();
+    let mut pool = Pool {
+        slots,
+        ..Pool::default()
+    };
+    for (row, &t) in rows.into_iter().zip(targets) {
+        let (x, p, succ) = row?;
+        pool.x.extend(x);
+        pool.p.extend(p);
+        pool.successors.extend(succ);
+        pool.measured.push(t);
+    }
+    Ok(pool)
+}
+
+/// An affine map of the features to zero mean and unit deviation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Standardisation {
+    /// Each feature's mean.
+    pub mean: [f32; MAX_FEATURES],
+    /// Each feature's deviation (1 where it is 0).
+    pub scale: [f32; MAX_FEATURES],
+}
+
+impl Standardisation {
+    /// From the beliefs' and successors' features of `pool`.
+    pub fn of(pool: &Pool) -> Standardisation {
+        let rows = pool
+            .x
+            .chunks_exact(F)
+            .chain(pool.successors.chunks_exact(F));
+        let (mut sum, mut sq, mut n) = ([0.0f64; MAX_FEATURES], [0.0f64; MAX_FEATURES], 0.0f64);
+        for row in rows {
+            for (k, &v) in row.iter().enumerate() {
+                sum[k] += f64::from(v);
+                sq[k] += f64::from(v) * f64::from(v);
+            }
+            n += 1.0;
+        }
+        let mut out = Standardisation {
+            mean: [0.0; MAX_FEATURES],
+            scale: [1.0; MAX_FEATURES],
+        };
+        for k in 0..F {
+            let mean = sum[k] / n.max(1.0);
+            let var = (sq[k] / n.max(1.0) - mean * mean).max(0.0);
+            out.mean[k] = mean as f32;
+            out.scale[k] = if var > 1e-12 { var.sqrt() as f32 } else { 1.0 };
+        }
+        out
+    }
+
+    fn apply(&self, rows: &mut [f32]) {
+        for row in rows.chunks_exact_mut(F) {
+            for (k, v) in row.iter_mut().enumerate() {
+                *v = (*v - self.mean[k]) / self.scale[k];
+            }
+        }
+    }
+
+    /// `net` (on standardised features) as a network on raw features: the first layer's
+    /// kernel divided by the deviations, its bias shifted by the means.
+    pub fn fold(&self, mut net: Network) -> Network {
+        let first = &mut net.layers[0];
+        let outputs = first.outputs;
+        for i in 0..first.inputs {
+            for o in 0..outputs {
+                let w = first.kernel[i * outputs + o] / self.scale[i];
+                first.kernel[i * outputs + o] = w;
+                first.bias[o] -= self.mean[i] * w;
+            }
+        }
+        net
+    }
+}
+
+/// A pool's rows standardised, as the network sees them.
+fn standardised(pool: &Pool, s: &Standardisation) -> Pool {
+    let mut out = pool.clone();
+    s.apply(&mut out.x);
+    s.apply(&mut out.successors);
+    out
+}
+
+fn inputs<'a>(values: &'a [f32], starts: &'a [usize]) -> Inputs<'a> {
+    Inputs {
+        values,
+        width: F,
+        starts: &starts[..values.len() / F],
+    }
+}
+
+/// `V` on every row of `rows` (`F` features each).
+fn values(net: &Mlp, rows: &[f32]) -> Vec<f32> {
+    let zeros = vec![0usize; CHUNK];
+    rows.par_chunks(CHUNK * F)
+        .map_init(Activations::default, |acts, chunk| {
+            net.forward(inputs(chunk, &zeros), acts).to_vec()
+        })
+        .flatten_iter()
+        .collect()
+}
+
+/// The Bellman targets `min_m 1 + Σ_h P(m,h) V(x')` of every belief of `pool` (standardised).
+fn bellman_targets(net: &Mlp, pool: &Pool) -> Vec<f32> {
+    let v = values(net, &pool.successors);
+    let hits = pool.slots / 4;
+    v.chunks_exact(pool.slots)
+        .zip(pool.p.chunks_exact(pool.slots))
+        .map(|(v, p)| {
+            (0..4)
+                .map(|m| {
+                    1.0 + (0..hits)
+                        .map(|h| p[m * hits + h] * v[m * hits + h])
+                        .sum::<f32>()
+                })
+                .fold(f32::INFINITY, f32::min)
+        })
+        .collect()
+}
+
+/// Minibatch Adam on the mean squared error of `V(x_i)` against `targets[i]` over `rows`;
+/// returns the mean loss of each tenth of the steps.
+fn regress(
+    net: &mut Mlp,
+    adam: &mut Adam,
+    x: &[f32],
+    targets: &[f32],
+    steps: usize,
+    minibatch: usize,
+    rng: &mut SimRng,
+) -> Result<Vec<f64>> {
+    ensure!(!targets.is_empty(), "no beliefs to fit on");
+    let zeros = vec![0usize; minibatch];
+    let mut acts = Activations::default();
+    let mut grad = vec![0.0f32; net.parameters()];
+    let mut batch_x = Vec::with_capacity(minibatch * F);
+    let mut batch_y = Vec::with_capacity(minibatch);
+    let mut losses = Vec::with_capacity(steps);
+    for step in 0..steps {
+        batch_x.clear();
+        batch_y.clear();
+        for _ in 0..minibatch {
+            let i = (rng.next_u64() % targets.len() as u64) as usize;
+            batch_x.extend_from_slice(&x[i * F..(i + 1) * F]);
+            batch_y.push(targets[i]);
+        }
+        grad.fill(0.0);
+        let loss = net.mse_gradient(
+            inputs(&batch_x, &zeros),
+            &batch_y,
+            1.0,
+            &mut acts,
+            &mut grad,
+        );
+        adam.step(net, &grad);
+        ensure!(
+            loss.is_finite() && net.params().iter().all(|w| w.is_finite()),
+            "fitting diverged at step {} (loss {loss}); try a lower --learning-rate",
+            step + 1
+        );
+        losses.push(loss);
+    }
+    let span = losses.len().div_ceil(10).max(1);
+    Ok(losses
+        .chunks(span)
+        .map(|c| c.iter().sum::<f64>() / c.len() as f64)
+        .collect())
+}
+
+/// How a run fits.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// Hidden layer widths.
+    pub hidden: Vec<usize>,
+    /// Rounds of collection and fitting.
+    pub rounds: usize,
+    /// Collection along each round's policy.
+    pub collection: Collection,
+    /// Minibatch steps on the base policy's measured steps to go (round 0).
+    pub measured_steps: usize,
+    /// Sweeps of value iteration per round.
+    pub sweeps: usize,
+    /// Minibatch steps per sweep.
+    pub sweep_steps: usize,
+    /// Minibatch size.
+    pub minibatch: usize,
+    /// Adam's learning rate.
+    pub learning_rate: f32,
+}
+
+/// One round's record.
+#[derive(Clone, Debug, Serialize)]
+pub struct Round {
+    /// Its index (0: collected along the base policy).
+    pub round: usize,
+    /// The policy its beliefs were collected along.
+    pub collected_along: String,
+    /// What the collection measured.
+    pub collected: Collected,
+    /// Beliefs in the pool after it.
+    pub beliefs: usize,
+    /// Of which with measured steps to go.
+    pub measured: usize,
+    /// Losses on the measured targets (tenths; round 0 only).
+    pub measured_loss: Vec<f64>,
+    /// Each sweep's last tenth of loss on its Bellman targets.
+    pub sweep_loss: Vec<f64>,
+    /// The mean Bellman target of the pool after the last sweep (the pool's mean `V`).
+    pub mean_target: f64,
+    /// The round's evaluation.
+    pub evaluation: Evaluation,
+    /// Whether it is the best so far.
+    pub kept: bool,
+    /// Seconds the round took, evaluation included.
+    pub seconds: f64,
+}
+
+/// What a run gave.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// The base policy's evaluation on the evaluator's searches.
+    pub base: Evaluation,
+    /// Every round.
+    pub rounds: Vec<Round>,
+    /// The best round and its network on raw features.
+    pub best: Option<(usize, Network)>,
+    /// The standardisation folded into it.
+    pub standardisation: Option<Standardisation>,
+}
+
+impl Outcome {
+    /// Whether the best round evaluated better than the base policy.
+    pub fn beats_base(&self) -> bool {
+        self.best
+            .as_ref()
+            .is_some_and(|(r, _)| self.rounds[*r].evaluation.better_than(&self.base))
+    }
+}
+
+/// The policy file of a feature network on raw features.
+pub fn policy_file(case: &Case, net: &Network, weights: WeightType) -> Result<Vec<u8>> {
+    write_feature_network(case, SET, net, weights)
+}
+
+/// Runs `plan` from `base` on `case`, evaluating every round's network with `evaluator`;
+/// `on_round` sees each round, and the network when it is the new best.
+pub fn iterate(
+    case: &Case,
+    base: PolicySpec<'_>,
+    plan: &Plan,
+    evaluator: &FileEvaluator,
+    mut on_round: impl FnMut(&Round, Option<&Network>) -> Result<()>,
+) -> Result<Outcome> {
+    if plan.hidden.is_empty() || plan.hidden.contains(&0) {
+        bail!("at least one hidden layer, all of positive width");
+    }
+    ensure!(plan.minibatch >= 1, "a minibatch of at least 1");
+    let tables = Tables::<f64>::new(case)?;
+    let lik = tables.likelihood();
+    let mut widths = vec![F];
+    widths.extend(&plan.hidden);
+    widths.push(1);
+    let mut rng = stream(plan.collection.seed, 0, Stream::Training);
+    let base_eval = evaluator.evaluate_policy(base)?;
+    let mut raw = Pool::default();
+    let mut scaled = Pool::default();
+    let mut standardisation: Option<Standardisation> = None;
+    let mut net: Option<Mlp> = None;
+    let mut last_file: Option<Vec<u8>> = None;
+    let mut best: Option<(usize, Network)> = None;
+    let mut best_eval: Option<Evaluation> = None;
+    let mut rounds = Vec::with_capacity(plan.rounds);
+    for round in 0..plan.rounds {
+        let clock = std::time::Instant::now();
+        let loaded = match &last_file {
+            Some(bytes) => Some(LoadedFile::new(bytes, "feature network".into(), case)?),
+            None => None,
+        };
+        let (policy, collected_along) = match &loaded {
+            Some(file) => (PolicySpec::File(file), format!("round {}", round - 1)),
+            None => (base, base.name().to_string()),
+        };
+        let (samples, collected) = collect(case, policy, &plan.collection, round as u64)
+            .with_context(|| format!("round {round}: collecting beliefs"))?;
+        // Only the base policy's own searches measure its values.
+        let mut states = samples.states;
+        let mut targets: Vec<f32> = if round == 0 {
+            samples.targets
+        } else {
+            vec![f32::NAN; states.len()]
+        };
+        targets.extend(std::iter::repeat_n(f32::NAN, samples.unmeasured.len()));
+        states.extend(samples.unmeasured);
+        let new = tabulate(case, &lik, &states, &targets)
+            .with_context(|| format!("round {round}: features"))?;
+        raw.extend(new.clone());
+        let s = *standardisation.get_or_insert_with(|| Standardisation::of(&raw));
+        scaled.extend(standardised(&new, &s));
+        ensure!(
+            !scaled.is_empty(),
+            "round {round}: no beliefs were collected"
+        );
+
+        let mut fitted = match net.take() {
+            Some(n) => n,
+            None => {
+                let mut n = Mlp::glorot(&widths, &mut rng)?;
+                let measured: Vec<f32> = scaled
+                    .measured
+                    .iter()
+                    .copied()
+                    .filter(|t| !t.is_nan())
+                    .collect();
+                let mean = measured.iter().map(|&t| f64::from(t)).sum::<f64>()
+                    / measured.len().max(1) as f64;
+                n.set_output_bias(mean as f32);
+                n
+            }
+        };
+        let mut adam = Adam::new(fitted.parameters(), plan.learning_rate);
+        let mut measured_loss = Vec::new();
+        if round == 0 && plan.measured_steps > 0 {
+            let (x, y): (Vec<f32>, Vec<f32>) = {
+                let mut x = Vec::new();
+                let mut y = Vec::new();
+                for (i, &t) in scaled.measured.iter().enumerate() {
+                    if !t.is_nan() {
+                        x.extend_from_slice(&scaled.x[i * F..(i + 1) * F]);
+                        y.push(t);
+                    }
+                }
+                (x, y)
+            };
+            measured_loss = regress(
+                &mut fitted,
+                &mut adam,
+                &x,
+                &y,
+                plan.measured_steps,
+                plan.minibatch,
+                &mut rng,
+            )
+            .with_context(|| format!("round {round}: fitting the measured steps to go"))?;
+        }
+        let mut sweep_loss = Vec::with_capacity(plan.sweeps);
+        let mut mean_target = f64::NAN;
+        for sweep in 0..plan.sweeps {
+            let targets = bellman_targets(&fitted, &scaled);
+            mean_target = targets.iter().map(|&t| f64::from(t)).sum::<f64>() / targets.len() as f64;
+            let losses = regress(
+                &mut fitted,
+                &mut adam,
+                &scaled.x,
+                &targets,
+                plan.sweep_steps,
+                plan.minibatch,
+                &mut rng,
+            )
+            .with_context(|| format!("round {round}: sweep {sweep}"))?;
+            sweep_loss.push(losses.last().copied().unwrap_or(f64::NAN));
+        }
+        let network = s.fold(fitted.to_network(Symmetry::None));
+        let bytes = policy_file(case, &network, WeightType::F32)?;
+        let evaluation = evaluator.evaluate(&bytes, &format!("feature network round {round}"))?;
+        let kept = best_eval.is_none_or(|b| evaluation.better_than(&b));
+        let record = Round {
+            round,
+            collected_along,
+            collected,
+            beliefs: scaled.len(),
+            measured: scaled.measured(),
+            measured_loss,
+            sweep_loss,
+            mean_target,
+            evaluation,
+            kept,
+            seconds: clock.elapsed().as_secs_f64(),
+        };
+        on_round(&record, kept.then_some(&network))?;
+        rounds.push(record);
+        if kept {
+            best_eval = Some(evaluation);
+            best = Some((round, network));
+        }
+        net = Some(fitted);
+        last_file = Some(bytes);
+    }
+    Ok(Outcome {
+        base: base_eval,
+        rounds,
+        best,
+        standardisation,
+    })
+}
