@@ -6,7 +6,7 @@
 //! - `PolicyFile::parse` returns `Ok` or `Err`, never panics, never loops;
 //! - a parsed file is `load`able for its own case, its layout recomputes to its length, its
 //!   views agree with its header and hold only finite, in-range values;
-//! - its likelihood table builds, `FilePolicy::new` accepts `scratch_len` elements of scratch
+//! - its likelihood table (with its log plane) builds, `FilePolicy::new` accepts `scratch_len` elements of scratch
 //!   and refuses one fewer with `ScratchTooSmall`, and asking for the other kind is `WrongKind`;
 //! - every decision, `Q` value, `V` and lookahead score is finite or an error, never a panic;
 //! - belief updates after each decision return `Ok` or `Err`, never panic.
@@ -25,7 +25,9 @@ use plume_runtime::file::{
     Section, WeightType, crc32, write_file,
 };
 use plume_runtime::model::Likelihood;
-use plume_runtime::policy::{AlphaVectors, FilePolicy, Policy, PolicyError, ValueNetwork};
+use plume_runtime::policy::{
+    AlphaVectors, FeatureNetwork, FilePolicy, Policy, PolicyError, ValueNetwork,
+};
 use plume_runtime::prior;
 
 /// Files for grids with more cells than this are parsed and checked but not run: building the
@@ -141,6 +143,24 @@ fn check_file(file: &PolicyFile<'_>, data: &[u8]) {
             assert_eq!(net.weight_bytes(), weight_bytes);
             assert!(weight_bytes <= total);
         }
+        PolicySpec::FeatureNetwork(spec) => {
+            assert_eq!(file.network().err(), Some(FileError::WrongKind));
+            assert_eq!(file.alpha_vectors().err(), Some(FileError::WrongKind));
+            let (features, net) = file.feature_network().expect("a feature file has a network");
+            assert_eq!(features, spec.features);
+            let layers = net.layers();
+            assert_eq!(layers.len(), spec.network.layers());
+            assert_eq!(layers[0].inputs(), features.len());
+            assert_eq!(layers[layers.len() - 1].outputs(), 1);
+            assert_eq!(net.symmetry(), plume_runtime::grid::Symmetry::None);
+            for layer in layers {
+                assert_eq!(layer.weights(), spec.network.weights);
+                for o in 0..layer.outputs() {
+                    assert!(layer.bias(o).is_finite());
+                }
+            }
+            assert!(net.weight_bytes() <= total);
+        }
         PolicySpec::AlphaVectors(spec) => {
             assert_eq!(file.network().err(), Some(FileError::WrongKind));
             let set = file.alpha_vectors().expect("an alpha file has vectors");
@@ -164,8 +184,11 @@ fn run<T: Real>(file: &PolicyFile<'_>, control: &[u8]) {
     let case = file.case();
     let grid = case.grid();
     let hit_values = case.hit_values();
-    let mut table = vec![T::ZERO; Likelihood::<T>::table_len(case)];
-    let lik = Likelihood::build(case, &mut table).expect("a valid case's table builds");
+    let n = Likelihood::<T>::table_len(case);
+    let (mut table, mut log_table) = (vec![T::ZERO; n], vec![T::ZERO; n]);
+    // A feature network needs the log plane (its entropies); the other kinds ignore it.
+    let lik = Likelihood::build_with_log(case, &mut table, &mut log_table)
+        .expect("a valid case's table builds");
 
     let needed = FilePolicy::<T>::scratch_len(file);
     if needed > MAX_SCRATCH {
@@ -209,6 +232,29 @@ fn run<T: Real>(file: &PolicyFile<'_>, control: &[u8]) {
                     if let Ok(v) = policy.value(&belief, symmetric) {
                         assert!(v.is_finite(), "V = {v}");
                     }
+                }
+                if let Ok(q) = policy.q_values(&belief) {
+                    assert!(q.iter().all(|q| q.is_finite()), "Q = {q:?}");
+                }
+                let Ok(action) = policy.choose(&belief) else {
+                    break;
+                };
+                assert!(policy.last_q().iter().all(|q| q.is_finite()));
+                if !step_belief(&mut belief, &lik, action, hit_at(step)) {
+                    break;
+                }
+            }
+        }
+        PolicySpec::FeatureNetwork(_) => {
+            assert!(matches!(
+                ValueNetwork::new(file, lik, &mut vec![0.0f32; needed]),
+                Err(PolicyError::File(FileError::WrongKind))
+            ));
+            let mut policy =
+                FeatureNetwork::new(file, lik, &mut scratch).expect("scratch_len is enough");
+            for step in 0..DECISIONS {
+                if let Ok(v) = policy.value(&belief) {
+                    assert!(v.is_finite(), "V = {v}");
                 }
                 if let Ok(q) = policy.q_values(&belief) {
                     assert!(q.iter().all(|q| q.is_finite()), "Q = {q:?}");

@@ -18,8 +18,11 @@
 //! | 4 | `Var dx` |
 //! | 5 | `Var dy` |
 //! | 6 | the probability that the source is one move away, `Σ_{|d|_1 = 1} b` |
+//! | 7 | space-aware infotaxis' value of `b`, `f(E|d|_1 + 2^(H - 1) - 1/2)` |
 //!
-//! Every feature is invariant under the `y`-flip. A decision needs them for every successor
+//! The last makes the heuristic one of the networks the set can express: space-aware infotaxis
+//! is the one-step lookahead on that value, so a network `V = a·x_7 + c` decides nearly as it
+//! does, and training starts from a function class that holds the heuristic. Every feature is invariant under the `y`-flip. A decision needs them for every successor
 //! `b'_{m,h} ∝ b · Pr(h | ·; c_m)`: [`successor_features`] computes them from `b` and the
 //! likelihood rows in one pass per hit value, without writing the successor out. The
 //! trainer fits on features computed here, the same numbers the runtime decides with.
@@ -27,11 +30,12 @@
 use crate::belief::{Belief, BeliefError, PROBABILITY_FLOOR};
 use crate::grid::{Action, Cell};
 use crate::model::{Likelihood, MAX_HIT_VALUES};
+use crate::policy::space_aware_value;
 use crate::real::Real;
 use serde::{Deserialize, Serialize};
 
 /// The most features any set has.
-pub const MAX_FEATURES: usize = 7;
+pub const MAX_FEATURES: usize = 8;
 
 /// One belief's features (entries past the set's [`FeatureSet::len`] are 0).
 pub type Features = [f32; MAX_FEATURES];
@@ -49,7 +53,7 @@ impl FeatureSet {
     /// Number of features.
     pub const fn len(self) -> usize {
         match self {
-            FeatureSet::Moments => 7,
+            FeatureSet::Moments => 8,
         }
     }
 
@@ -176,6 +180,7 @@ fn finish<T: Real>(s: &Sums<T>, adjacent: T) -> Features {
     f[4] = var(s.second.0, mx).to_f32();
     f[5] = var(s.second.1, my).to_f32();
     f[6] = (adjacent / z).to_f32();
+    f[7] = space_aware_value(s.manhattan / z, entropy).to_f32();
     f
 }
 
@@ -220,7 +225,8 @@ pub fn belief_features<T: Real>(
         .into_iter()
         .filter_map(|a| grid.step(agent, a))
         .fold(T::ZERO, |sum, n| sum + b[grid.index(n)]);
-    if !(s.mass > T::ZERO) {
+    // Not `<= 0`: a NaN mass is refused too.
+    if s.mass.partial_cmp(&T::ZERO) != Some(core::cmp::Ordering::Greater) {
         return Err(BeliefError::NonFinite);
     }
     Ok(finish(&s, adjacent))
@@ -317,6 +323,7 @@ mod tests {
         f[3] = my.abs();
         f[4] = mxx - mx * mx;
         f[5] = myy - my * my;
+        f[7] = (f[1] + (f[0] - 1.0).exp2() - 0.5).log2();
         f
     }
 
@@ -347,14 +354,14 @@ mod tests {
             let succ = successor_features(&belief, &lik, cell, &log_b).unwrap();
             assert_eq!(succ.hit_values, 2);
             let joint = belief.joint_probabilities(&lik, cell).unwrap();
-            for h in 0..2 {
+            for (h, &z) in joint.iter().enumerate().take(2) {
                 let w: std::vec::Vec<f64> = belief
                     .probabilities()
                     .iter()
                     .enumerate()
                     .map(|(i, &b)| b * lik.get(h, cell, grid.cell(i)).unwrap())
                     .collect();
-                assert!((succ.joint[h] - joint[h]).abs() <= 1e-15);
+                assert!((succ.joint[h] - z).abs() <= 1e-15);
                 close(&succ.features[h], &direct(grid, &w, cell));
             }
         }

@@ -7,8 +7,10 @@
 
 use plume_fuzz::assemble;
 use plume_runtime::case::{Case, Preset};
+use plume_runtime::features::FeatureSet;
 use plume_runtime::file::{
-    AlphaSpec, CaseSpec, Header, NetworkSpec, PolicyFile, PolicySpec, Section, WeightType,
+    AlphaSpec, CaseSpec, FeatureNetworkSpec, Header, NetworkSpec, PolicyFile, PolicySpec, Section,
+    WeightType,
 };
 use plume_runtime::grid::{Cell, Grid, Symmetry};
 use plume_runtime::model::HitModel;
@@ -40,8 +42,31 @@ fn network(
     symmetry: Symmetry,
     seed: u64,
 ) -> Vec<u8> {
+    layers(case, case.grid().offsets() as u32, hidden, weights, seed, |spec| {
+        PolicySpec::ValueNetwork(NetworkSpec { symmetry, ..spec })
+    })
+}
+
+/// A feature network (the moments set) with hidden layers `hidden`.
+fn feature_network(case: &Case, hidden: &[u32], weights: WeightType, seed: u64) -> Vec<u8> {
+    let features = FeatureSet::Moments;
+    layers(case, features.len() as u32, hidden, weights, seed, |network| {
+        PolicySpec::FeatureNetwork(FeatureNetworkSpec { features, network })
+    })
+}
+
+/// The file of dense layers `inputs`, `hidden…`, 1 with random weights, a positive output, the
+/// header's policy made by `policy`.
+fn layers(
+    case: &Case,
+    inputs: u32,
+    hidden: &[u32],
+    weights: WeightType,
+    seed: u64,
+    policy: impl FnOnce(NetworkSpec) -> PolicySpec,
+) -> Vec<u8> {
     let mut widths = heapless::Vec::new();
-    widths.push(case.grid().offsets() as u32).unwrap();
+    widths.push(inputs).unwrap();
     for &w in hidden {
         widths.push(w).unwrap();
     }
@@ -49,10 +74,10 @@ fn network(
     let last = hidden.len();
     let header = Header {
         case: CaseSpec::of(case),
-        policy: PolicySpec::ValueNetwork(NetworkSpec {
+        policy: policy(NetworkSpec {
             widths,
             weights,
-            symmetry,
+            symmetry: Symmetry::None,
         }),
     };
     let mut rng = Rng(seed);
@@ -156,6 +181,11 @@ fn main() {
             network(&windy, &[8], f32w, Symmetry::YFlip, 10),
         ),
         ("alpha_lookahead_windy_9x5", alpha(&windy, 3, true, 11)),
+        (
+            "features_f32_windy_9x5",
+            feature_network(&windy, &[8, 8], f32w, 12),
+        ),
+        ("features_i8_5x5", feature_network(&small, &[4], i8w, 13)),
     ];
     for name in ["net_i8_5x5_d4", "alpha_5x5"] {
         let mut bytes = seeds.iter().find(|(n, _)| *n == name).unwrap().1.clone();

@@ -128,13 +128,14 @@ impl<'a, T: Real> FeatureNetwork<'a, T> {
         let (log_b, rest) = self.scratch.split_at_mut(grid.cells());
         features::log_into(belief, log_b)?;
         let mut probability = [[T::ZERO; MAX_HIT_VALUES]; 4];
-        for (a, action) in Action::ALL.into_iter().enumerate() {
+        for ((a, action), probability) in Action::ALL.into_iter().enumerate().zip(&mut probability)
+        {
             let cell = grid.step_or_stay(belief.agent(), action);
             let successors = features::successor_features(belief, &self.lik, cell, log_b)?;
-            for h in 0..hit_values {
+            for (h, p) in probability.iter_mut().enumerate().take(hit_values) {
                 let z = successors.joint[h];
                 // Not below the floor, and the floor for a NaN (as `f64::max` would).
-                probability[a][h] = if z >= floor { z } else { floor };
+                *p = if z >= floor { z } else { floor };
                 let row = a * hit_values + h;
                 rest[row * MAX_FEATURES..(row + 1) * MAX_FEATURES]
                     .copy_from_slice(&successors.features[h]);
@@ -203,5 +204,130 @@ impl<T: Real> Policy<T> for FeatureNetwork<'_, T> {
         let q = self.q_values_in(belief)?;
         let tolerance = T::from_f64(VALUE_TIE_TOLERANCE);
         Ok(super::first_within(&q, tolerance, false))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::case::{Case, NamedCase};
+    use crate::file::{CaseSpec, FeatureNetworkSpec, FileLayout, Header, NetworkSpec, PolicySpec};
+    use crate::file::{Section, WeightType, write_file};
+    use crate::grid::{Cell, Symmetry};
+    use crate::prior;
+
+    /// A feature network `F-3-1` with fixed weights: `V = relu(x·K + b)·w + c`.
+    fn file(case: &Case, symmetry: Symmetry, inputs: u32) -> Result<std::vec::Vec<u8>, FileError> {
+        let header = Header {
+            case: CaseSpec::of(case),
+            policy: PolicySpec::FeatureNetwork(FeatureNetworkSpec {
+                features: FeatureSet::Moments,
+                network: NetworkSpec {
+                    widths: heapless::Vec::from_slice(&[inputs, 3, 1]).unwrap(),
+                    weights: WeightType::F32,
+                    symmetry,
+                },
+            }),
+        };
+        let mut bytes = std::vec![0u8; FileLayout::for_header(&header)?.total_len()];
+        write_file(&header, &mut bytes, |section, out| {
+            let values: std::vec::Vec<f32> = match section {
+                // Distance, entropy and the mass one move away weigh on the hidden units.
+                Section::Kernel(0) => (0..out.len() / 4)
+                    .map(|i| {
+                        [0.5, 1.0, 0.1, 0.2, 0.01, 0.02, -3.0, 0.7][(i / 3) % 8]
+                            * (1 + i % 3) as f32
+                    })
+                    .collect(),
+                Section::Bias(0) => std::vec![1.0, 0.5, 0.25],
+                Section::Kernel(1) => std::vec![1.0, 0.5, 0.25],
+                Section::Bias(1) => std::vec![2.0],
+                _ => std::vec![],
+            };
+            for (chunk, v) in out.chunks_exact_mut(4).zip(values) {
+                chunk.copy_from_slice(&v.to_le_bytes());
+            }
+        })?;
+        Ok(bytes)
+    }
+
+    /// `V` of one feature row, computed directly.
+    fn v(x: &[f32]) -> f64 {
+        let k = |i: usize, o: usize| {
+            f64::from([0.5f32, 1.0, 0.1, 0.2, 0.01, 0.02, -3.0, 0.7][i]) * (1 + o) as f64
+        };
+        let (bias, w) = ([1.0f64, 0.5, 0.25], [1.0f64, 0.5, 0.25]);
+        2.0 + (0..3)
+            .map(|o| {
+                let z: f64 = bias[o] + (0..8).map(|i| f64::from(x[i]) * k(i, o)).sum::<f64>();
+                w[o] * z.max(0.0)
+            })
+            .sum::<f64>()
+    }
+
+    #[test]
+    fn decides_by_the_lookahead_on_its_features() {
+        let case = NamedCase::Windy21x11.case();
+        let grid = case.grid();
+        let bytes = file(&case, Symmetry::None, 8).unwrap();
+        let policy_file = PolicyFile::load(&bytes, &case).unwrap();
+        let n = Likelihood::<f64>::table_len(&case);
+        let (mut table, mut logs) = (std::vec![0.0; n], std::vec![0.0; n]);
+        let lik = Likelihood::build_with_log(&case, &mut table, &mut logs).unwrap();
+        let mut storage = std::vec![0.0; grid.cells()];
+        let mut belief = prior::initial_belief(&case, &lik, 1, &mut storage).unwrap();
+        belief.observe(&lik, Cell::new(15, 5), 0).unwrap();
+        let mut scratch =
+            std::vec![0.0f32; FeatureNetwork::<f64>::scratch_len(&policy_file).unwrap()];
+        let mut policy = FeatureNetwork::new(&policy_file, lik, &mut scratch).unwrap();
+        let q = policy.q_values(&belief).unwrap();
+        let mut log_b = std::vec![0.0f32; grid.cells()];
+        features::log_into(&belief, &mut log_b).unwrap();
+        for (a, action) in Action::ALL.into_iter().enumerate() {
+            let cell = grid.step_or_stay(belief.agent(), action);
+            let s = features::successor_features(&belief, &lik, cell, &log_b).unwrap();
+            let want = 1.0
+                + (0..2)
+                    .map(|h: usize| f64::max(s.joint[h], PROBABILITY_FLOOR) * v(&s.features[h]))
+                    .sum::<f64>();
+            assert!(
+                (q[a] - want).abs() <= 1e-5 * want,
+                "{a}: {} against {want}",
+                q[a]
+            );
+        }
+        let best = (0..4).fold(0, |b, a| if q[a] < q[b] { a } else { b });
+        assert_eq!(policy.choose(&belief).unwrap(), Action::ALL[best]);
+        let own = features::belief_features(&belief, &log_b).unwrap();
+        let value = f64::from(policy.value(&belief).unwrap());
+        assert!((value - v(&own)).abs() <= 1e-5 * value);
+    }
+
+    #[test]
+    fn a_file_that_does_not_fit_is_refused() {
+        let case = NamedCase::Windy21x11.case();
+        assert!(matches!(
+            file(&case, Symmetry::YFlip, 8),
+            Err(FileError::InconsistentShapes(_))
+        ));
+        assert!(matches!(
+            file(&case, Symmetry::None, 7),
+            Err(FileError::InconsistentShapes(_))
+        ));
+        let bytes = file(&case, Symmetry::None, 8).unwrap();
+        let policy_file = PolicyFile::load(&bytes, &case).unwrap();
+        let n = Likelihood::<f32>::table_len(&case);
+        let mut table = std::vec![0.0f32; n];
+        let lik = Likelihood::build(&case, &mut table).unwrap();
+        let mut scratch = std::vec![0.0f32; 1 << 16];
+        // Entropies need the log plane.
+        assert!(matches!(
+            FeatureNetwork::new(&policy_file, lik, &mut scratch),
+            Err(PolicyError::Belief(BeliefError::MissingLogTable))
+        ));
+        assert!(matches!(
+            super::super::ValueNetwork::new(&policy_file, lik, &mut scratch),
+            Err(PolicyError::File(FileError::WrongKind))
+        ));
     }
 }

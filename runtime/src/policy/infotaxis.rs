@@ -17,6 +17,19 @@ use crate::grid::{Action, Cell, Grid};
 use crate::model::Likelihood;
 use crate::real::Real;
 
+/// Space-aware infotaxis' value of a belief of mean distance `d` from the agent and entropy
+/// `h` bits: `f(d + 2^(h - 1) - 1/2)`, `f = log2` where its argument is positive and the
+/// identity otherwise (0 for a found source, where both are 0).
+#[inline]
+pub fn space_aware_value<T: Real>(d: T, h: T) -> T {
+    let value = d + (h - T::ONE).exp2() - T::from_f64(0.5);
+    if value > T::ZERO {
+        value.ln() / T::from_f64(core::f64::consts::LN_2)
+    } else {
+        value
+    }
+}
+
 /// Shared state of the two entropy-based heuristics: the tables and the `ln b` scratch.
 #[derive(Debug)]
 struct EntropyKernel<'a, T: Real> {
@@ -177,18 +190,10 @@ impl<'a, T: Real> SpaceAwareInfotaxis<'a, T> {
 
     /// The objective of each legal move (lower is better).
     pub fn scores(&mut self, belief: &Belief<'_, T>) -> Result<ActionScores<T>, PolicyError> {
-        let half = T::from_f64(0.5);
-        let ln2 = T::from_f64(core::f64::consts::LN_2);
         let (scores, _) = self.kernel.scores(belief, true, |s| {
             let mut expected = T::ZERO;
             for h in 0..s.hit_values {
-                let value = s.mean_distance[h] + (s.entropy_bits[h] - T::ONE).exp2() - half;
-                let value = if value > T::ZERO {
-                    value.ln() / ln2
-                } else {
-                    value
-                };
-                expected += s.joint[h] * value;
+                expected += s.joint[h] * space_aware_value(s.mean_distance[h], s.entropy_bits[h]);
             }
             expected
         })?;

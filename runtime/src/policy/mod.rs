@@ -28,7 +28,7 @@ mod value_net;
 pub use alpha::{ALPHA_TIE_TOLERANCE, AlphaVectors};
 pub use any::AnyPolicy;
 pub use feature_net::FeatureNetwork;
-pub use infotaxis::{Infotaxis, SpaceAwareInfotaxis};
+pub use infotaxis::{Infotaxis, SpaceAwareInfotaxis, space_aware_value};
 pub use simple::{Greedy, MeanDistance, MostLikelyState, RandomWalk};
 pub use value_net::{VALUE_TIE_TOLERANCE, ValueNetwork};
 

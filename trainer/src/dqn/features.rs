@@ -27,6 +27,7 @@ use plume_runtime::features::{self, FeatureSet, MAX_FEATURES};
 use plume_runtime::file::WeightType;
 use plume_runtime::grid::{Action, Symmetry};
 use plume_runtime::model::Likelihood;
+use plume_runtime::policy::{VALUE_TIE_TOLERANCE, first_within};
 use rand_core::RngCore;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -87,41 +88,90 @@ impl Pool {
 /// `F` features of the moments set.
 const F: usize = SET.len();
 
+/// Successor branches of at most this probability are not tabulated as beliefs of their own.
+const MIN_BRANCH: f64 = 1e-3;
+
+/// One belief's row: its features, and its lookahead's probabilities and successor features.
+fn row(
+    belief: &Belief<'_, f64>,
+    lik: &Likelihood<'_, f64>,
+    log_b: &mut [f32],
+    slots: usize,
+) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+    let grid = belief.grid();
+    let hits = slots / 4;
+    let bad = |e| crate::error::invalid!("features: {e}");
+    features::log_into(belief, log_b).map_err(bad)?;
+    let own = features::belief_features(belief, log_b).map_err(bad)?;
+    let mut p = Vec::with_capacity(slots);
+    let mut succ = Vec::with_capacity(slots * F);
+    for action in Action::ALL {
+        let cell = grid.step_or_stay(belief.agent(), action);
+        let s = features::successor_features(belief, lik, cell, log_b).map_err(bad)?;
+        for h in 0..hits {
+            p.push(s.joint[h].max(PROBABILITY_FLOOR) as f32);
+            succ.extend_from_slice(&s.features[h][..F]);
+        }
+    }
+    Ok((own[..F].to_vec(), p, succ))
+}
+
 /// The runtime's features of `states` and of their successors (`targets[i]` the measured steps
-/// to go of state `i`, or NaN).
+/// to go of state `i`, or NaN). With `successors`, every successor `b'_{m,h}` of every state
+/// (of probability above `1e-3`) is a belief of the pool too, with no measured target: the
+/// lookahead queries `V` there, on moves the collected searches did not take, and value
+/// iteration then fits `V` where it is queried.
 pub fn tabulate(
     case: &Case,
     lik: &Likelihood<'_, f64>,
     states: &[State],
     targets: &[f32],
+    successors: bool,
 ) -> Result<Pool> {
     let grid = case.grid();
     let hits = case.hit_values();
     let slots = 4 * hits;
-    let rows: Vec<Result<(Vec<f32>, Vec<f32>, Vec<f32>)>> = states
+    type Row = (Vec<f32>, Vec<f32>, Vec<f32>, f32);
+    let rows: Vec<Result<Vec<Row>>> = states
         .par_iter()
+        .zip(targets)
         .map_init(
-            || (vec![0.0f64; grid.cells()], vec![0.0f32; grid.cells()]),
-            |(storage, log_b), state| {
+            || {
+                (
+                    vec![0.0f64; grid.cells()],
+                    vec![0.0f64; grid.cells()],
+                    vec![0.0f32; grid.cells()],
+                )
+            },
+            |(storage, next, log_b), (state, &target)| {
                 storage.copy_from_slice(&state.probs);
                 let belief = Belief::from_storage_checked(grid, state.agent, storage)
                     .map_err(|e| crate::error::invalid!("a collected belief: {e}"))?;
-                features::log_into(&belief, log_b)
-                    .map_err(|e| crate::error::invalid!("features: {e}"))?;
-                let own = features::belief_features(&belief, log_b)
-                    .map_err(|e| crate::error::invalid!("features: {e}"))?;
-                let mut p = Vec::with_capacity(slots);
-                let mut succ = Vec::with_capacity(slots * F);
+                let (x, p, succ) = row(&belief, lik, log_b, slots)?;
+                let mut out = vec![(x, p, succ, target)];
+                if !successors {
+                    return Ok(out);
+                }
                 for action in Action::ALL {
                     let cell = grid.step_or_stay(state.agent, action);
-                    let s = features::successor_features(&belief, lik, cell, log_b)
+                    let joint = belief
+                        .joint_probabilities(lik, cell)
                         .map_err(|e| crate::error::invalid!("features: {e}"))?;
-                    for h in 0..hits {
-                        p.push(s.joint[h].max(PROBABILITY_FLOOR) as f32);
-                        succ.extend_from_slice(&s.features[h][..F]);
+                    for (h, &z) in joint.iter().enumerate().take(hits) {
+                        if z <= MIN_BRANCH {
+                            continue;
+                        }
+                        next.copy_from_slice(belief.probabilities());
+                        let mut b = Belief::from_storage_checked(grid, state.agent, next)
+                            .map_err(|e| crate::error::invalid!("a successor: {e}"))?;
+                        if b.observe(lik, cell, h).is_err() {
+                            continue;
+                        }
+                        let (x, p, succ) = row(&b, lik, log_b, slots)?;
+                        out.push((x, p, succ, f32::NAN));
                     }
                 }
-                Ok((own[..F].to_vec(), p, succ))
+                Ok(out)
             },
         )
         .collect();
@@ -129,12 +179,13 @@ pub fn tabulate(
         slots,
         ..Pool::default()
     };
-    for (row, &t) in rows.into_iter().zip(targets) {
-        let (x, p, succ) = row?;
-        pool.x.extend(x);
-        pool.p.extend(p);
-        pool.successors.extend(succ);
-        pool.measured.push(t);
+    for rows in rows {
+        for (x, p, succ, t) in rows? {
+            pool.x.extend(x);
+            pool.p.extend(p);
+            pool.successors.extend(succ);
+            pool.measured.push(t);
+        }
     }
     Ok(pool)
 }
@@ -227,21 +278,41 @@ fn values(net: &Mlp, rows: &[f32]) -> Vec<f32> {
         .collect()
 }
 
-/// The Bellman targets `min_m 1 + Σ_h P(m,h) V(x')` of every belief of `pool` (standardised).
-fn bellman_targets(net: &Mlp, pool: &Pool) -> Vec<f32> {
+/// Every belief's lookahead `Q(m) = 1 + Σ_h P(m,h) V(x'_{m,h})` on `pool` (standardised).
+fn lookahead(net: &Mlp, pool: &Pool) -> Vec<[f32; 4]> {
     let v = values(net, &pool.successors);
     let hits = pool.slots / 4;
     v.chunks_exact(pool.slots)
         .zip(pool.p.chunks_exact(pool.slots))
         .map(|(v, p)| {
-            (0..4)
-                .map(|m| {
-                    1.0 + (0..hits)
-                        .map(|h| p[m * hits + h] * v[m * hits + h])
-                        .sum::<f32>()
-                })
-                .fold(f32::INFINITY, f32::min)
+            core::array::from_fn(|m| {
+                1.0 + (0..hits)
+                    .map(|h| p[m * hits + h] * v[m * hits + h])
+                    .sum::<f32>()
+            })
         })
+        .collect()
+}
+
+/// The targets of one sweep: with `moves` (the policy being evaluated: each belief's move),
+/// `Q(move)` of `net`; without, `min_m Q(m)` (value iteration).
+fn bellman_targets(net: &Mlp, pool: &Pool, moves: Option<&[usize]>) -> Vec<f32> {
+    let q = lookahead(net, pool);
+    match moves {
+        Some(moves) => q.iter().zip(moves).map(|(q, &m)| q[m]).collect(),
+        None => q
+            .iter()
+            .map(|q| q.iter().copied().fold(f32::INFINITY, f32::min))
+            .collect(),
+    }
+}
+
+/// Each belief's move under the lookahead policy of `net` (lowest `Q`, the first on a tie
+/// within the runtime's tolerance).
+fn greedy_moves(net: &Mlp, pool: &Pool) -> Vec<usize> {
+    lookahead(net, pool)
+        .iter()
+        .map(|q| first_within(q, VALUE_TIE_TOLERANCE as f32, false).index())
         .collect()
 }
 
@@ -294,9 +365,102 @@ fn regress(
         .collect())
 }
 
+/// Where the network starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+pub enum Start {
+    /// Fitted to the base policy's measured steps to go (`measured_steps` minibatch steps).
+    Measured,
+    /// Exactly space-aware infotaxis' value `a·x_7 + c` ([`heuristic_start`]), `a` and `c`
+    /// the least-squares solution of its own Bellman equation on the first round's beliefs:
+    /// its lookahead decides as the heuristic does, and value iteration goes on from there.
+    Heuristic,
+}
+
+/// The network of hidden widths `hidden` (on standardised features) whose output is exactly
+/// `a·x_7 + c` on raw features: hidden unit 0 of every layer carries `x_7` shifted to be
+/// positive, the output reads only it, and the other units (Glorot-initialised) start with no
+/// weight on the output, free to learn a correction.
+pub fn heuristic_start(
+    hidden: &[usize],
+    s: &Standardisation,
+    (a, c): (f32, f32),
+    rng: &mut impl RngCore,
+) -> Result<Mlp> {
+    /// Standardised values of `x_7` stay above minus this (it is bounded below by -1/2).
+    const SHIFT: f32 = 10.0;
+    let k = SAI_FEATURE;
+    let mut widths = vec![F];
+    widths.extend(hidden);
+    widths.push(1);
+    let mut net = Mlp::glorot(&widths, rng)?.to_network(Symmetry::None);
+    let last = net.layers.len() - 1;
+    for (l, layer) in net.layers.iter_mut().enumerate() {
+        let outputs = layer.outputs;
+        for i in 0..layer.inputs {
+            let carried = if l == 0 { k } else { 0 };
+            if l == last {
+                layer.kernel[i * outputs] = if i == 0 { a * s.scale[k] } else { 0.0 };
+            } else {
+                layer.kernel[i * outputs] = if i == carried { 1.0 } else { 0.0 };
+            }
+        }
+        if l == last {
+            layer.bias[0] = a * s.mean[k] + c - a * s.scale[k] * SHIFT;
+        } else if l == 0 {
+            layer.bias[0] = SHIFT;
+        }
+    }
+    Mlp::from_network(&net)
+}
+
+/// The index of space-aware infotaxis' value in the moments set.
+const SAI_FEATURE: usize = 7;
+
+/// The `(a, c)` that make `V = a·x_7 + c` most nearly its own Bellman backup under the
+/// heuristic's moves on the raw `pool`: least squares of `a·x_7 + c = 1 + Σ_h P(m,h) V(x'_{m,h})`,
+/// `m` the move that minimises `Σ_h P(m,h) x'_7` (space-aware infotaxis' choice), which is
+/// linear in `(a, c)`: `a (x_7 - Σ P x'_7) + c (1 - Σ P) = 1`.
+fn bellman_fit(pool: &Pool) -> (f32, f32) {
+    let hits = pool.slots / 4;
+    let (mut uu, mut uw, mut ww, mut u1, mut w1) = (0.0f64, 0.0, 0.0, 0.0, 0.0);
+    for i in 0..pool.len() {
+        let p = &pool.p[i * pool.slots..(i + 1) * pool.slots];
+        let succ = &pool.successors[i * pool.slots * F..(i + 1) * pool.slots * F];
+        let score = |m: usize| -> (f64, f64) {
+            (0..hits).fold((0.0, 0.0), |(px, sp), h| {
+                let k = m * hits + h;
+                let pk = f64::from(p[k]);
+                (px + pk * f64::from(succ[k * F + SAI_FEATURE]), sp + pk)
+            })
+        };
+        let (px, sp) =
+            (0..4).map(score).fold(
+                (f64::INFINITY, 0.0),
+                |best, s| if s.0 < best.0 { s } else { best },
+            );
+        let u = f64::from(pool.x[i * F + SAI_FEATURE]) - px;
+        let w = 1.0 - sp;
+        uu += u * u;
+        uw += u * w;
+        ww += w * w;
+        u1 += u;
+        w1 += w;
+    }
+    let det = uu * ww - uw * uw;
+    if det.abs() <= f64::EPSILON * uu * ww {
+        return (f32::NAN, f32::NAN);
+    }
+    (
+        ((u1 * ww - w1 * uw) / det) as f32,
+        ((w1 * uu - u1 * uw) / det) as f32,
+    )
+}
+
 /// How a run fits.
 #[derive(Clone, Debug)]
 pub struct Plan {
+    /// Where the network starts.
+    pub start: Start,
     /// Hidden layer widths.
     pub hidden: Vec<usize>,
     /// Rounds of collection and fitting.
@@ -305,8 +469,15 @@ pub struct Plan {
     pub collection: Collection,
     /// Minibatch steps on the base policy's measured steps to go (round 0).
     pub measured_steps: usize,
-    /// Sweeps of value iteration per round.
+    /// Tabulate every successor of every collected belief as a belief of its own
+    /// ([`tabulate`]).
+    pub successors: bool,
+    /// Sweeps per round.
     pub sweeps: usize,
+    /// Each round evaluates the policy it collected along (its lookahead moves fixed at the
+    /// round's start, `Q(move)` targets: approximate policy iteration) instead of value
+    /// iteration's `min_m Q(m)`.
+    pub evaluate_policy: bool,
     /// Minibatch steps per sweep.
     pub sweep_steps: usize,
     /// Minibatch size.
@@ -418,7 +589,7 @@ pub fn iterate(
         };
         targets.extend(std::iter::repeat_n(f32::NAN, samples.unmeasured.len()));
         states.extend(samples.unmeasured);
-        let new = tabulate(case, &lik, &states, &targets)
+        let new = tabulate(case, &lik, &states, &targets, plan.successors)
             .with_context(|| format!("round {round}: features"))?;
         raw.extend(new.clone());
         let s = *standardisation.get_or_insert_with(|| Standardisation::of(&raw));
@@ -428,9 +599,17 @@ pub fn iterate(
             "round {round}: no beliefs were collected"
         );
 
-        let mut fitted = match net.take() {
-            Some(n) => n,
-            None => {
+        let mut fitted = match (net.take(), plan.start) {
+            (Some(n), _) => n,
+            (None, Start::Heuristic) => {
+                let (a, c) = bellman_fit(&raw);
+                ensure!(
+                    a > 0.0 && a.is_finite() && c.is_finite(),
+                    "the heuristic's value does not fit these searches (a {a}, c {c})"
+                );
+                heuristic_start(&plan.hidden, &s, (a, c), &mut rng)?
+            }
+            (None, Start::Measured) => {
                 let mut n = Mlp::glorot(&widths, &mut rng)?;
                 let measured: Vec<f32> = scaled
                     .measured
@@ -446,7 +625,7 @@ pub fn iterate(
         };
         let mut adam = Adam::new(fitted.parameters(), plan.learning_rate);
         let mut measured_loss = Vec::new();
-        if round == 0 && plan.measured_steps > 0 {
+        if round == 0 && plan.start == Start::Measured && plan.measured_steps > 0 {
             let (x, y): (Vec<f32>, Vec<f32>) = {
                 let mut x = Vec::new();
                 let mut y = Vec::new();
@@ -471,8 +650,9 @@ pub fn iterate(
         }
         let mut sweep_loss = Vec::with_capacity(plan.sweeps);
         let mut mean_target = f64::NAN;
+        let moves = plan.evaluate_policy.then(|| greedy_moves(&fitted, &scaled));
         for sweep in 0..plan.sweeps {
-            let targets = bellman_targets(&fitted, &scaled);
+            let targets = bellman_targets(&fitted, &scaled, moves.as_deref());
             mean_target = targets.iter().map(|&t| f64::from(t)).sum::<f64>() / targets.len() as f64;
             let losses = regress(
                 &mut fitted,

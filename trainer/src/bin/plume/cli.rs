@@ -99,6 +99,15 @@ pub(crate) enum TrainCommand {
     Features(FeaturesArgs),
 }
 
+/// `plume train features --start`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub(crate) enum FeatureStart {
+    /// Space-aware infotaxis' value, scaled to the measured steps to go.
+    Heuristic,
+    /// Fitted to the measured steps to go.
+    Measured,
+}
+
 #[derive(Args)]
 pub(crate) struct FeaturesArgs {
     /// Case (as for `eval`).
@@ -125,7 +134,12 @@ pub(crate) struct FeaturesArgs {
     /// How the collected searches are simulated.
     #[arg(long, value_enum, default_value_t = Mode::Marginal)]
     pub(crate) collect_mode: Mode,
-    /// Minibatch steps on the base policy's measured steps to go (round 0).
+    /// Where the network starts: `heuristic`, exactly space-aware infotaxis' value scaled to
+    /// the measured steps to go (its lookahead decides as the heuristic does), or `measured`,
+    /// fitted to the measured steps to go.
+    #[arg(long, value_enum, default_value_t = FeatureStart::Heuristic)]
+    pub(crate) start: FeatureStart,
+    /// Minibatch steps on the base policy's measured steps to go (round 0, `--start measured`).
     #[arg(long, default_value_t = 4000)]
     pub(crate) measured_steps: usize,
     /// Sweeps of value iteration per round (targets recomputed with the network frozen).
@@ -134,6 +148,14 @@ pub(crate) struct FeaturesArgs {
     /// Minibatch steps per sweep.
     #[arg(long, default_value_t = 500)]
     pub(crate) sweep_steps: usize,
+    /// Every successor of every collected belief is a belief of the pool too (4 x hit values
+    /// per belief), so that value iteration fits V where the lookahead queries it.
+    #[arg(long)]
+    pub(crate) successors: bool,
+    /// Sweeps evaluate the round's starting policy (its moves fixed, targets `Q(move)`:
+    /// approximate policy iteration) instead of value iteration's `min Q`.
+    #[arg(long)]
+    pub(crate) evaluate_policy: bool,
     /// Minibatch size.
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) minibatch: u64,

@@ -29,6 +29,10 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
         threads: args.threads,
     };
     let plan = features::Plan {
+        start: match args.start {
+            FeatureStart::Heuristic => features::Start::Heuristic,
+            FeatureStart::Measured => features::Start::Measured,
+        },
         hidden: args.hidden.clone(),
         rounds: usize::try_from(args.rounds)?,
         collection: Collection {
@@ -39,7 +43,9 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
             seed: args.seed,
         },
         measured_steps: args.measured_steps,
+        successors: args.successors,
         sweeps: args.sweeps,
+        evaluate_policy: args.evaluate_policy,
         sweep_steps: args.sweep_steps,
         minibatch: usize::try_from(args.minibatch)?,
         learning_rate: args.learning_rate,

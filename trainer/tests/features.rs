@@ -1,0 +1,121 @@
+//! Fitted value iteration over belief features on the small windy case: the tabulated
+//! lookahead is the runtime's, and a few rounds learn a policy that finds the source as well
+//! as the heuristic whose searches seeded it.
+
+use plume_host::case::GivenCase;
+use plume_host::policy::PolicySpec;
+use plume_runtime::case::NamedCase;
+use plume_runtime::file::{PolicyFile, WeightType};
+use plume_runtime::policy::Heuristic;
+use plume_trainer::dqn::api::Collection;
+use plume_trainer::dqn::features::{self, Plan};
+use plume_trainer::eval::episode::Mode;
+use plume_trainer::eval::selection::FileEvaluator;
+
+fn plan(rounds: usize) -> Plan {
+    Plan {
+        start: features::Start::Heuristic,
+        hidden: vec![16, 16],
+        rounds,
+        collection: Collection {
+            episodes: 200,
+            keep: 0.25,
+            min_p_not_found: 1e-4,
+            mode: Mode::Marginal,
+            seed: 3,
+        },
+        measured_steps: 2000,
+        successors: true,
+        sweeps: 10,
+        evaluate_policy: false,
+        sweep_steps: 300,
+        minibatch: 64,
+        learning_rate: 1e-3,
+    }
+}
+
+fn evaluator(episodes: u64) -> FileEvaluator {
+    FileEvaluator {
+        case: GivenCase::named(NamedCase::Windy21x11),
+        episodes,
+        seed: 1,
+        mode: Mode::Marginal,
+        t_max: None,
+        threads: None,
+    }
+}
+
+#[test]
+fn rounds_learn_a_policy_as_good_as_the_heuristic() {
+    let case = NamedCase::Windy21x11.case();
+    let base = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
+    let mut seen = 0;
+    let outcome = features::iterate(&case, base, &plan(4), &evaluator(600), |round, best| {
+        assert_eq!(round.round, seen);
+        seen += 1;
+        assert_eq!(best.is_some(), round.kept);
+        // Value iteration converges on the collected beliefs.
+        let (first, last) = (round.sweep_loss[0], *round.sweep_loss.last().unwrap());
+        assert!(
+            last.is_finite() && last < first.max(1.0),
+            "{first} -> {last}"
+        );
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(outcome.rounds.len(), 4);
+    // Round 0 measured the heuristic's searches; later rounds only add beliefs.
+    assert!(outcome.rounds[0].measured > 1000);
+    assert_eq!(outcome.rounds[3].measured, outcome.rounds[0].measured);
+    assert!(outcome.rounds[3].beliefs > outcome.rounds[0].beliefs);
+    let (round, net) = outcome.best.clone().unwrap();
+    let e = outcome.rounds[round].evaluation;
+    let b = outcome.base;
+    // A network with no failures within a few standard errors of the heuristic (22.2 on these
+    // searches; an untrained network wanders for hundreds of steps).
+    assert!(e.p_fail < 5e-3, "P(failure) {}", e.p_fail);
+    assert!(
+        e.mean_t < b.mean_t + 3.0 * (e.mean_t_stderr + b.mean_t_stderr),
+        "{} ± {} against {} ± {}",
+        e.mean_t,
+        e.mean_t_stderr,
+        b.mean_t,
+        b.mean_t_stderr
+    );
+
+    // The written file is what was evaluated: the runtime reads the raw features (the
+    // standardisation folded into the first layer) and decides as the evaluation did.
+    let bytes = features::policy_file(&case, &net, WeightType::F32).unwrap();
+    let again = evaluator(600).evaluate(&bytes, "best").unwrap();
+    assert_eq!(again.mean_t, e.mean_t);
+    let file = PolicyFile::load(&bytes, &case).unwrap();
+    assert_eq!(file.header().policy.kind_name(), "feature-network");
+    let i8_bytes = features::policy_file(&case, &net, WeightType::I8).unwrap();
+    assert!(i8_bytes.len() < bytes.len());
+    let i8 = evaluator(600).evaluate(&i8_bytes, "best i8").unwrap();
+    assert!(i8.p_fail < 5e-3, "i8 P(failure) {}", i8.p_fail);
+}
+
+#[test]
+fn the_heuristic_start_decides_as_the_heuristic() {
+    // With no sweep, round 0's network is space-aware infotaxis' own value: its lookahead
+    // finds the source as the heuristic does (moves off the grid, which the heuristic never
+    // takes and the network weighs as staying, aside).
+    let case = NamedCase::Windy21x11.case();
+    let base = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
+    let plan = Plan {
+        sweeps: 0,
+        ..plan(1)
+    };
+    let outcome = features::iterate(&case, base, &plan, &evaluator(600), |_, _| Ok(())).unwrap();
+    let (e, b) = (outcome.rounds[0].evaluation, outcome.base);
+    assert!(e.p_fail < 5e-3, "P(failure) {}", e.p_fail);
+    assert!(
+        (e.mean_t - b.mean_t).abs() < 2.0 * (e.mean_t_stderr + b.mean_t_stderr),
+        "{} ± {} against {} ± {}",
+        e.mean_t,
+        e.mean_t_stderr,
+        b.mean_t,
+        b.mean_t_stderr
+    );
+}
