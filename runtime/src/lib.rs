@@ -74,7 +74,10 @@
 //! | compact network 1369-64-64-1, H 3 | 91 905 | 368 KB / 93 KB | 69 752 / 26 408 |
 //! | 1 000 alpha vectors, H 3 | 1 369 000 | 5.5 MB / – | 2 812 (lookahead: 33 744) |
 //!
-//! (`plume inspect FILE` prints these for any file.)
+//! A feature network ([`policy::FeatureNetwork::scratch_len_for`]) needs the table's log plane
+//! too, and `C + 4H(8 + 2w + 1)` `f32` of scratch for hidden width `w`: 3 260 bytes for an
+//! 8-32-32-1 network on `windy-21x11` (21×11, H 2), whose file is 5.6 KB in `f32` and 2 KB in
+//! `i8`. (`plume inspect FILE` prints these for any file.)
 
 #![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]

@@ -704,6 +704,76 @@ fn api_then_dqn_from_its_network_through_the_command_line() {
 }
 
 #[test]
+fn a_feature_network_through_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("features.plume");
+    let run = plume_ok(&[
+        "train",
+        "features",
+        "--case",
+        "windy-21x11",
+        "--hidden",
+        "8,8",
+        "--rounds",
+        "2",
+        "--episodes",
+        "30",
+        "--sweeps",
+        "2",
+        "--sweep-steps",
+        "50",
+        "--successors",
+        "--eval-episodes",
+        "50",
+        "--eval-t-max",
+        "200",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("round 1 (along round 0"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["rounds"].as_array().unwrap().len(), 2);
+    assert_eq!(summary["features"], "moments");
+    // 8 features, two hidden layers of 8, one output.
+    assert_eq!(summary["parameters"], 8 * 8 + 8 + 8 * 8 + 8 + 8 + 1);
+    let i8_file = dir.path().join("features-i8.plume");
+    assert!(i8_file.exists());
+    let inspect = plume_ok(&["inspect", out.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&inspect.stdout);
+    assert!(
+        text.contains("feature-network") && text.contains("moments"),
+        "{text}"
+    );
+    for file in [&out, &i8_file] {
+        let eval = plume_ok(&[
+            "eval",
+            "--case",
+            "windy-21x11",
+            "--policy-file",
+            file.to_str().unwrap(),
+            "--episodes",
+            "20",
+            "--json",
+        ]);
+        let report: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+        assert!(report["mean_t"].as_f64().unwrap() > 0.0);
+    }
+    // A feature network has no averaging to drop.
+    let refused = plume(&[
+        "eval",
+        "--case",
+        "windy-21x11",
+        "--policy-file",
+        out.to_str().unwrap(),
+        "--no-averaging",
+    ]);
+    assert!(!refused.status.success());
+}
+
+#[test]
 fn dqn_stops_within_its_budget_and_checkpoints_compactly() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("net.plume");

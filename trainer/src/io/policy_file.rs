@@ -339,10 +339,16 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
     let scratch = FilePolicy::<f32>::scratch_len(file) * 4;
     for (name, size) in [("f32", 4usize), ("f64", 8)] {
         let belief = grid.cells() * size;
-        let table = Likelihood::<f32>::table_len(case) * size;
+        // A feature network's entropies read the log plane too.
+        let planes = if matches!(header.policy, PolicySpec::FeatureNetwork(_)) {
+            2
+        } else {
+            1
+        };
+        let table = Likelihood::<f32>::table_len(case) * size * planes;
         let _ = writeln!(
             out,
-            "RAM ({name})    {} bytes: belief {belief}, likelihood table {table}, policy scratch {scratch} (f32)",
+            "RAM ({name})    {} bytes: belief {belief}, likelihood tables {table}, policy scratch {scratch} (f32)",
             belief + table + scratch
         );
     }
