@@ -122,18 +122,6 @@ pub(crate) struct FeaturesArgs {
     /// Rounds of collection and fitting.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) rounds: u64,
-    /// Searches collected per round.
-    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u64).range(1..))]
-    pub(crate) episodes: u64,
-    /// Share of the visited beliefs kept.
-    #[arg(long, default_value_t = 0.25)]
-    pub(crate) keep: f64,
-    /// Beliefs whose probability of not having found the source is below this are left out.
-    #[arg(long, default_value_t = 1e-4)]
-    pub(crate) min_p_not_found: f64,
-    /// How the collected searches are simulated.
-    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
-    pub(crate) collect_mode: Mode,
     /// Where the network starts: `heuristic`, exactly space-aware infotaxis' value scaled to
     /// the measured steps to go (its lookahead decides as the heuristic does), or `measured`,
     /// fitted to the measured steps to go.
@@ -162,9 +150,38 @@ pub(crate) struct FeaturesArgs {
     /// Adam's learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub(crate) learning_rate: f32,
+    /// Collection along each round's policy.
+    #[command(flatten)]
+    pub(crate) collection: CollectionFlags,
+    /// Each round's evaluation, and the output.
+    #[command(flatten)]
+    pub(crate) output: RoundOutputFlags,
+}
+
+/// How `train api` and `train features` collect beliefs along a policy's searches.
+#[derive(Args)]
+pub(crate) struct CollectionFlags {
+    /// Searches collected per round.
+    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) episodes: u64,
+    /// Share of the visited beliefs kept.
+    #[arg(long, default_value_t = 0.25)]
+    pub(crate) keep: f64,
+    /// Beliefs whose probability of not having found the source is below this are left out
+    /// (their measured steps to go are truncated by the end of the search).
+    #[arg(long, default_value_t = 1e-4)]
+    pub(crate) min_p_not_found: f64,
+    /// How the collected searches are simulated (marginal: lower-variance targets).
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    pub(crate) collect_mode: Mode,
     /// Seed of the collection, the initial weights and the minibatches.
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
+}
+
+/// How `train api` and `train features` evaluate every round, and where the best goes.
+#[derive(Args)]
+pub(crate) struct RoundOutputFlags {
     /// Episodes per evaluation (the base heuristic is evaluated on the same ones).
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) eval_episodes: u64,
@@ -174,7 +191,8 @@ pub(crate) struct FeaturesArgs {
     /// How evaluation episodes are simulated.
     #[arg(long, value_enum, default_value_t = Mode::Marginal)]
     pub(crate) eval_mode: Mode,
-    /// Step budget of those evaluations, below the case's Tmax.
+    /// Step budget of those evaluations, below the case's Tmax (searches still going count
+    /// as failures).
     #[arg(long)]
     pub(crate) eval_t_max: Option<u32>,
     /// Worker threads (default: one per core). The result does not depend on it.
@@ -202,19 +220,6 @@ pub(crate) struct ApiArgs {
     /// Rounds of collection and fitting.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) rounds: u64,
-    /// Searches collected per round.
-    #[arg(long, default_value_t = 400, value_parser = clap::value_parser!(u64).range(1..))]
-    pub(crate) episodes: u64,
-    /// Share of the visited beliefs kept for fitting.
-    #[arg(long, default_value_t = 0.25)]
-    pub(crate) keep: f64,
-    /// Beliefs whose probability of not having found the source is below this are left out
-    /// (their measured steps to go are truncated by the end of the search).
-    #[arg(long, default_value_t = 1e-4)]
-    pub(crate) min_p_not_found: f64,
-    /// How the collected searches are simulated (marginal: lower-variance targets).
-    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
-    pub(crate) collect_mode: Mode,
     /// Gradient steps per round on the measured steps to go.
     #[arg(long, default_value_t = 5000)]
     pub(crate) measured_steps: usize,
@@ -230,22 +235,6 @@ pub(crate) struct ApiArgs {
     /// Adam's learning rate.
     #[arg(long, default_value_t = 1e-3)]
     pub(crate) learning_rate: f32,
-    /// Seed of the collection, the initial weights and the minibatches.
-    #[arg(long, default_value_t = 0)]
-    pub(crate) seed: u64,
-    /// Episodes per evaluation (the base heuristic is evaluated on the same ones).
-    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
-    pub(crate) eval_episodes: u64,
-    /// Seed of every evaluation; keep it apart from the seed of the final `plume eval`.
-    #[arg(long, default_value_t = 1)]
-    pub(crate) eval_seed: u64,
-    /// How evaluation episodes are simulated.
-    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
-    pub(crate) eval_mode: Mode,
-    /// Step budget of those evaluations, below the case's Tmax (searches still going count
-    /// as failures).
-    #[arg(long)]
-    pub(crate) eval_t_max: Option<u32>,
     /// Start from this value-network policy file (e.g. an earlier run's output, to go on
     /// with it; its hidden widths replace --hidden) instead of a random network.
     #[arg(long, conflicts_with = "hidden")]
@@ -255,15 +244,12 @@ pub(crate) struct ApiArgs {
     /// per kept belief).
     #[arg(long)]
     pub(crate) rollouts: bool,
-    /// Worker threads (default: one per core). The result does not depend on it.
-    #[arg(long, value_parser = parse_threads)]
-    pub(crate) threads: Option<usize>,
-    /// Output policy file (f32 weights); also OUT.json (every round) and the i8 copy.
-    #[arg(long)]
-    pub(crate) out: PathBuf,
-    /// The i8 (post-training quantised) copy; default: the output's name with `-i8`.
-    #[arg(long)]
-    pub(crate) out_i8: Option<PathBuf>,
+    /// Collection along each round's policy.
+    #[command(flatten)]
+    pub(crate) collection: CollectionFlags,
+    /// Each round's evaluation, and the output.
+    #[command(flatten)]
+    pub(crate) output: RoundOutputFlags,
 }
 
 #[derive(Args)]

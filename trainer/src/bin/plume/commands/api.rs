@@ -4,42 +4,25 @@ use anyhow::{Result, bail};
 use plume_host::policy::PolicySpec;
 use plume_runtime::file::WeightType;
 use plume_trainer::dqn::train::Trainer;
-use plume_trainer::eval::selection::FileEvaluator;
 
 use crate::cli::*;
-use crate::{i8_path, read_value_network, write_file};
+use crate::{read_value_network, write_file};
 
 pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
     // Refuse an output that cannot be written now, not after the rounds.
-    plume_host::fs::check_output(&args.out)?;
+    plume_host::fs::check_output(&args.output.out)?;
     use plume_trainer::dqn::api;
     let case = *args.case.case();
     let base = PolicySpec::Heuristic(args.base);
     if matches!(base, PolicySpec::File(_)) {
         bail!("--base takes a heuristic's name");
     }
-    if !(args.keep > 0.0 && args.keep <= 1.0) {
-        bail!("--keep must be in (0, 1]");
-    }
-    let out_i8 = i8_path(&args.out, args.out_i8.as_ref());
-    let evaluator = FileEvaluator {
-        case: args.case.clone(),
-        episodes: args.eval_episodes,
-        seed: args.eval_seed,
-        mode: args.eval_mode,
-        t_max: args.eval_t_max,
-        threads: args.threads,
-    };
+    let out_i8 = args.output.out_i8();
+    let evaluator = args.output.evaluator(&args.case);
     let plan = api::Plan {
         hidden: args.hidden.clone(),
         rounds: usize::try_from(args.rounds)?,
-        collection: api::Collection {
-            episodes: args.episodes,
-            keep: args.keep,
-            min_p_not_found: args.min_p_not_found,
-            mode: args.collect_mode,
-            seed: args.seed,
-        },
+        collection: args.collection.collection()?,
         fit: api::Fit {
             measured_steps: args.measured_steps,
             bellman_steps: args.bellman_steps,
@@ -53,7 +36,7 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
             None => None,
         },
     };
-    let pool = plume_trainer::thread_pool(args.threads)?;
+    let pool = plume_trainer::thread_pool(args.output.threads)?;
     let start = std::time::Instant::now();
     let outcome = pool.install(|| {
         api::iterate(&case, base, &plan, &evaluator, |round, best| {
@@ -81,7 +64,7 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
             // The best network is on disk as the run goes.
             if let Some(net) = best {
                 let bytes = Trainer::policy_file(net, &case, WeightType::F32)?;
-                write_file(&args.out, &bytes)?;
+                write_file(&args.output.out, &bytes)?;
             }
             Ok(())
         })
@@ -89,7 +72,12 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
     let b = outcome.base;
     eprintln!(
         "{}: Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
-        args.base, b.mean_t, b.mean_t_stderr, b.p_fail, args.eval_episodes, args.eval_seed
+        args.base,
+        b.mean_t,
+        b.mean_t_stderr,
+        b.p_fail,
+        args.output.eval_episodes,
+        args.output.eval_seed
     );
     let training_s = start.elapsed().as_secs_f64();
     let mut summary = serde_json::json!({
@@ -97,13 +85,13 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
         "base": args.base.name(),
         "base_evaluation": outcome.base,
         "rounds": outcome.rounds,
-        "seed": args.seed,
-        "eval_episodes": args.eval_episodes,
-        "eval_seed": args.eval_seed,
-        "eval_mode": args.eval_mode,
+        "seed": args.collection.seed,
+        "eval_episodes": args.output.eval_episodes,
+        "eval_seed": args.output.eval_seed,
+        "eval_mode": args.output.eval_mode,
         "training_s": training_s,
     });
-    let summary_path = args.out.with_extension("json");
+    let summary_path = args.output.out.with_extension("json");
     let widths = outcome
         .best
         .as_ref()
@@ -116,14 +104,14 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
         bail!("no round was run");
     };
     let f32_bytes = Trainer::policy_file(&net, &case, WeightType::F32)?;
-    write_file(&args.out, &f32_bytes)?;
+    write_file(&args.output.out, &f32_bytes)?;
     let i8_bytes = Trainer::policy_file(&net, &case, WeightType::I8)?;
     let i8_eval = pool.install(|| evaluator.evaluate(&i8_bytes, "api i8"))?;
     write_file(&out_i8, &i8_bytes)?;
     summary["best_round"] = serde_json::json!(round);
     summary["parameters"] = serde_json::json!(net.parameters());
     summary["f32"] = serde_json::json!({
-        "file": args.out, "bytes": f32_bytes.len(),
+        "file": args.output.out, "bytes": f32_bytes.len(),
         "evaluation": outcome.rounds[round].evaluation,
     });
     summary["i8"] =
@@ -142,7 +130,7 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
         i8_eval.mean_t,
         i8_eval.mean_t_stderr,
         i8_eval.p_fail,
-        args.out.display(),
+        args.output.out.display(),
         out_i8.display(),
         summary_path.display()
     );

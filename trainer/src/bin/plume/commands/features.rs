@@ -4,30 +4,18 @@
 use anyhow::{Result, bail};
 use plume_host::policy::PolicySpec;
 use plume_runtime::file::WeightType;
-use plume_trainer::dqn::api::Collection;
 use plume_trainer::dqn::features;
-use plume_trainer::eval::selection::FileEvaluator;
 
 use crate::cli::*;
-use crate::{i8_path, write_file};
+use crate::write_file;
 
 pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
     // Refuse an output that cannot be written now, not after the rounds.
-    plume_host::fs::check_output(&args.out)?;
+    plume_host::fs::check_output(&args.output.out)?;
     let case = *args.case.case();
     let base = PolicySpec::Heuristic(args.base);
-    if !(args.keep > 0.0 && args.keep <= 1.0) {
-        bail!("--keep must be in (0, 1]");
-    }
-    let out_i8 = i8_path(&args.out, args.out_i8.as_ref());
-    let evaluator = FileEvaluator {
-        case: args.case.clone(),
-        episodes: args.eval_episodes,
-        seed: args.eval_seed,
-        mode: args.eval_mode,
-        t_max: args.eval_t_max,
-        threads: args.threads,
-    };
+    let out_i8 = args.output.out_i8();
+    let evaluator = args.output.evaluator(&args.case);
     let plan = features::Plan {
         start: match args.start {
             FeatureStart::Heuristic => features::Start::Heuristic,
@@ -35,13 +23,7 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
         },
         hidden: args.hidden.clone(),
         rounds: usize::try_from(args.rounds)?,
-        collection: Collection {
-            episodes: args.episodes,
-            keep: args.keep,
-            min_p_not_found: args.min_p_not_found,
-            mode: args.collect_mode,
-            seed: args.seed,
-        },
+        collection: args.collection.collection()?,
         measured_steps: args.measured_steps,
         successors: args.successors,
         sweeps: args.sweeps,
@@ -50,7 +32,7 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
         minibatch: usize::try_from(args.minibatch)?,
         learning_rate: args.learning_rate,
     };
-    let pool = plume_trainer::thread_pool(args.threads)?;
+    let pool = plume_trainer::thread_pool(args.output.threads)?;
     let start = std::time::Instant::now();
     let outcome = pool.install(|| {
         features::iterate(&case, base, &plan, &evaluator, |round, best| {
@@ -77,7 +59,7 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
             // The best network is on disk as the run goes.
             if let Some(net) = best {
                 write_file(
-                    &args.out,
+                    &args.output.out,
                     &features::policy_file(&case, net, WeightType::F32)?,
                 )?;
             }
@@ -87,7 +69,12 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
     let b = outcome.base;
     eprintln!(
         "{}: Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
-        args.base, b.mean_t, b.mean_t_stderr, b.p_fail, args.eval_episodes, args.eval_seed
+        args.base,
+        b.mean_t,
+        b.mean_t_stderr,
+        b.p_fail,
+        args.output.eval_episodes,
+        args.output.eval_seed
     );
     let training_s = start.elapsed().as_secs_f64();
     let beats_base = outcome.beats_base();
@@ -95,7 +82,7 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
         bail!("no round was run");
     };
     let f32_bytes = features::policy_file(&case, &net, WeightType::F32)?;
-    write_file(&args.out, &f32_bytes)?;
+    write_file(&args.output.out, &f32_bytes)?;
     let i8_bytes = features::policy_file(&case, &net, WeightType::I8)?;
     let i8_eval = pool.install(|| evaluator.evaluate(&i8_bytes, "feature network i8"))?;
     write_file(&out_i8, &i8_bytes)?;
@@ -106,19 +93,19 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
         "features": features::SET.name(),
         "standardisation": outcome.standardisation,
         "rounds": outcome.rounds,
-        "seed": args.seed,
-        "eval_episodes": args.eval_episodes,
-        "eval_seed": args.eval_seed,
-        "eval_mode": args.eval_mode,
+        "seed": args.collection.seed,
+        "eval_episodes": args.output.eval_episodes,
+        "eval_seed": args.output.eval_seed,
+        "eval_mode": args.output.eval_mode,
         "training_s": training_s,
         "beats_base": beats_base,
         "best_round": round,
         "parameters": net.parameters(),
-        "f32": {"file": args.out, "bytes": f32_bytes.len(),
+        "f32": {"file": args.output.out, "bytes": f32_bytes.len(),
                 "evaluation": outcome.rounds[round].evaluation},
         "i8": {"file": out_i8, "bytes": i8_bytes.len(), "evaluation": i8_eval},
     });
-    let summary_path = args.out.with_extension("json");
+    let summary_path = args.output.out.with_extension("json");
     write_file(&summary_path, format!("{summary:#}\n").as_bytes())?;
     eprintln!(
         "best: round {round} ({} {}), {} parameters; i8 copy Mean T {:.3} ± {:.3}, P(failure) {:.2e}; \
@@ -133,7 +120,7 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
         i8_eval.mean_t,
         i8_eval.mean_t_stderr,
         i8_eval.p_fail,
-        args.out.display(),
+        args.output.out.display(),
         out_i8.display(),
         summary_path.display()
     );
