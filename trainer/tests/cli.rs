@@ -774,6 +774,59 @@ fn a_feature_network_through_the_command_line() {
 }
 
 #[test]
+fn a_policy_search_through_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("search.plume");
+    let run = plume_ok(&[
+        "train",
+        "search",
+        "--case",
+        "windy-21x11",
+        "--generations",
+        "2",
+        "--population",
+        "2",
+        "--elite",
+        "2",
+        "--episodes",
+        "30",
+        "--eval-episodes",
+        "40",
+        "--eval-t-max",
+        "200",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("generation 1 candidate 5"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["candidates"].as_array().unwrap().len(), 6);
+    // A linear network: 8 weights and a bias.
+    assert_eq!(summary["parameters"], 9);
+    assert!(summary["beats_base"].is_boolean());
+    assert!(dir.path().join("search-i8.plume").exists());
+    let inspect = plume_ok(&["inspect", out.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&inspect.stdout).contains("8-1 (f32 weights)"));
+    // The elite cannot exceed what a generation evaluates.
+    let refused = plume(&[
+        "train",
+        "search",
+        "--case",
+        "windy-21x11",
+        "--population",
+        "2",
+        "--elite",
+        "4",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("elite"));
+}
+
+#[test]
 fn dqn_stops_within_its_budget_and_checkpoints_compactly() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("net.plume");

@@ -9,6 +9,7 @@ use plume_runtime::file::{PolicyFile, WeightType};
 use plume_runtime::policy::Heuristic;
 use plume_trainer::dqn::api::Collection;
 use plume_trainer::dqn::features::{self, Plan};
+use plume_trainer::dqn::search;
 use plume_trainer::eval::episode::Mode;
 use plume_trainer::eval::selection::FileEvaluator;
 
@@ -117,5 +118,65 @@ fn the_heuristic_start_decides_as_the_heuristic() {
         e.mean_t_stderr,
         b.mean_t,
         b.mean_t_stderr
+    );
+}
+
+#[test]
+fn a_search_from_the_heuristics_value_improves_on_it() {
+    let case = NamedCase::Windy21x11.case();
+    let base = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
+    let plan = search::Plan {
+        collection: Collection {
+            episodes: 400,
+            keep: 0.25,
+            min_p_not_found: 1e-4,
+            mode: Mode::Marginal,
+            seed: 3,
+        },
+        generations: 3,
+        population: 8,
+        elite: 3,
+        sigma: 0.3,
+        sigma_bias: 1.0,
+    };
+    let mut bests = 0;
+    let outcome = search::search(&case, base, &plan, &evaluator(600), |_, best| {
+        bests += usize::from(best.is_some());
+        Ok(())
+    })
+    .unwrap();
+    assert_eq!(outcome.candidates.len(), 3 * 9);
+    assert!(bests >= 1);
+    // Candidate 0 is the heuristic's own value: the same searches, nearly the same figures.
+    let (first, b) = (outcome.candidates[0].evaluation, outcome.base);
+    assert!(
+        (first.mean_t - b.mean_t).abs() < 2.0 * (first.mean_t_stderr + b.mean_t_stderr),
+        "{} against {}",
+        first.mean_t,
+        b.mean_t
+    );
+    assert!(outcome.beats_base());
+    // The written network is the best candidate, and it is better on searches it was not
+    // selected on too (seed 0 here, seed 1 in the search).
+    let best = &outcome.candidates[outcome.best];
+    let bytes = features::policy_file(&case, &outcome.network, WeightType::F32).unwrap();
+    assert_eq!(
+        evaluator(600).evaluate(&bytes, "best").unwrap().mean_t,
+        best.evaluation.mean_t
+    );
+    let held_out = FileEvaluator {
+        seed: 0,
+        ..evaluator(3000)
+    };
+    let e = held_out.evaluate(&bytes, "best").unwrap();
+    let h = held_out.evaluate_policy(base).unwrap();
+    assert!(e.p_fail < 2e-3, "P(failure) {}", e.p_fail);
+    assert!(
+        e.mean_t < h.mean_t,
+        "held out: {} ± {} against the heuristic's {} ± {}",
+        e.mean_t,
+        e.mean_t_stderr,
+        h.mean_t,
+        h.mean_t_stderr
     );
 }

@@ -76,6 +76,12 @@ impl Pool {
         self.measured.iter().filter(|t| !t.is_nan()).count()
     }
 
+    /// Successor slots per belief, the successors' features (`slots × F` per belief) and their
+    /// probabilities (`slots` per belief).
+    pub fn lookahead_rows(&self) -> (usize, &[f32], &[f32]) {
+        (self.slots, &self.successors, &self.p)
+    }
+
     fn extend(&mut self, other: Pool) {
         self.slots = other.slots;
         self.x.extend(other.x);

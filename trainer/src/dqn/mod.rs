@@ -12,6 +12,8 @@
 //!   measured steps to go, act by lookahead on it, repeat).
 //! - [`features`]: fitted value iteration of a small network over belief features, seeded
 //!   by a heuristic's searches.
+//! - [`search`]: direct policy search (cross-entropy method) over a linear value of belief
+//!   features, from space-aware infotaxis' own value.
 //! - [`bench`](mod@bench): training speed on this machine (`plume bench train`).
 
 pub mod api;
@@ -19,4 +21,5 @@ pub mod bench;
 pub mod features;
 pub mod lookahead;
 pub mod mlp;
+pub mod search;
 pub mod train;

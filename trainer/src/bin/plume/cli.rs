@@ -97,6 +97,42 @@ pub(crate) enum TrainCommand {
     /// moments), seeded by a heuristic's searches; writes the best evaluated round's feature
     /// network in f32 and i8, and says whether it beats the heuristic.
     Features(FeaturesArgs),
+    /// Direct policy search over a linear value of belief features (the cross-entropy method
+    /// on evaluated searches), from space-aware infotaxis' own value; writes the best
+    /// candidate's feature network in f32 and i8, and says whether it beats the heuristic.
+    Search(SearchArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct SearchArgs {
+    /// Case (as for `eval`).
+    #[arg(long, value_parser = CaseParser)]
+    pub(crate) case: GivenCase,
+    /// The heuristic whose value the search starts from, and whose beliefs scale the weights.
+    #[arg(long, default_value = "space-aware-infotaxis", value_parser = HeuristicParser)]
+    pub(crate) base: Heuristic,
+    /// Generations of the cross-entropy method.
+    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) generations: u64,
+    /// Candidates drawn per generation (its mean is evaluated too).
+    #[arg(long, default_value_t = 12, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) population: u64,
+    /// Best candidates the next generation is drawn around.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) elite: u64,
+    /// First deviation of each feature's weight, in units of its action gap relative to the
+    /// heuristic's value (whose weight is 1).
+    #[arg(long, default_value_t = 0.3)]
+    pub(crate) sigma: f64,
+    /// First deviation of the bias, in the same units.
+    #[arg(long, default_value_t = 1.0)]
+    pub(crate) sigma_bias: f64,
+    /// Collection of the beliefs that scale the weights.
+    #[command(flatten)]
+    pub(crate) collection: CollectionFlags,
+    /// Every candidate's evaluation, and the output.
+    #[command(flatten)]
+    pub(crate) output: RoundOutputFlags,
 }
 
 /// `plume train features --start`.

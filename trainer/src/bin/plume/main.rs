@@ -45,6 +45,7 @@ fn run(command: Command) -> Result<()> {
             TrainCommand::Dqn(args) => commands::dqn::run_dqn(args),
             TrainCommand::Api(args) => commands::api::run_api(args),
             TrainCommand::Features(args) => commands::features::run_features(args),
+            TrainCommand::Search(args) => commands::search::run_search(args),
         },
         Command::Prune(args) => commands::prune::run_prune(args),
     }

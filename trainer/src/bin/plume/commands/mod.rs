@@ -11,6 +11,7 @@ pub(crate) mod inspect;
 pub(crate) mod perseus;
 pub(crate) mod plot;
 pub(crate) mod prune;
+pub(crate) mod search;
 pub(crate) mod sweep;
 
 impl crate::cli::CollectionFlags {

@@ -1,0 +1,293 @@
+//! Direct policy search over a linear value of belief features (`plume train search`).
+//!
+//! A feature network with no hidden layer, `V(x) = x_7 + Σ_{i≠7} (δ_i / g_i) x_i + δ_β / g_β`,
+//! decides by the one-step lookahead `Q(m) = 1 + Σ_h P(m,h) V(x'_{m,h})`. At `δ = 0` it is
+//! space-aware infotaxis' own value (`x_7`), whose lookahead decides as the heuristic does; the
+//! lookahead's choice does not change when `V` is scaled, so fixing `x_7`'s weight at 1 loses
+//! nothing. What decides is how each term moves `Q` from one move to another, so each is scaled
+//! by its *action gap* `g_i` relative to `x_7`'s: `g_i` is the mean, over beliefs of the
+//! heuristic's searches, of the deviation across the 4 moves of `Σ_h P(m,h) x'_i` (of
+//! `Σ_h P(m,h)` for the bias). `δ_i = 1` moves `Q` between moves as much as the heuristic's
+//! value does: far from the source that is a thousandth of a bit per move, while the mean
+//! offset moves by one cell, so unscaled weights would drown the heuristic.
+//!
+//! Where fitting a value to targets leaves errors larger than the gaps between the moves
+//! (`train features` on `windy-detections`: fit errors of a step, gaps of a fraction of one),
+//! searching the few weights on the objective itself does not: the cross-entropy method draws
+//! a population of `(δ, β)` around its mean, evaluates each by the runtime on the same fixed
+//! searches, and moves the mean and deviations to the best (the elite). The best candidate
+//! ever evaluated is the output; it is the heuristic's value unless a candidate beat it on
+//! these searches, so the reported figures must come from other searches (`plume eval`).
+
+use crate::error::{Context, Result, ensure};
+use plume_runtime::case::Case;
+use plume_runtime::file::WeightType;
+use plume_runtime::grid::Symmetry;
+use serde::Serialize;
+
+use super::api::{Collection, collect};
+use super::features::{Pool, policy_file, tabulate};
+use crate::eval::selection::{Evaluation, FileEvaluator};
+use crate::io::policy_file::{Dense, Network};
+use plume_host::policy::{PolicySpec, Tables};
+use plume_host::rng::{SimRng, Stream, stream, uniform};
+
+/// Features of the set (the moments set's 8).
+const F: usize = super::features::SET.len();
+/// The feature whose weight is fixed at 1: space-aware infotaxis' value.
+const SAI_FEATURE: usize = 7;
+/// Searched parameters: the 7 other weights and the bias.
+pub const PARAMETERS: usize = F;
+
+/// How the search runs.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// Beliefs collected along the base heuristic for the features' deviations.
+    pub collection: Collection,
+    /// Generations of the cross-entropy method.
+    pub generations: usize,
+    /// Candidates drawn per generation (the mean is evaluated too).
+    pub population: usize,
+    /// Candidates the next generation's mean and deviations are taken from.
+    pub elite: usize,
+    /// The first generation's deviation of every `δ_i`.
+    pub sigma: f64,
+    /// The first generation's deviation of the bias's `δ_β`.
+    pub sigma_bias: f64,
+}
+
+/// One evaluated candidate.
+#[derive(Clone, Debug, Serialize)]
+pub struct Candidate {
+    /// Its generation.
+    pub generation: usize,
+    /// `δ_0..δ_6` then `β`.
+    pub parameters: [f64; PARAMETERS],
+    /// Its evaluation.
+    pub evaluation: Evaluation,
+}
+
+/// What a search gave.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    /// The base heuristic's evaluation on the same searches.
+    pub base: Evaluation,
+    /// Every candidate, in the order evaluated.
+    pub candidates: Vec<Candidate>,
+    /// The index of the best.
+    pub best: usize,
+    /// The best candidate's network, on raw features.
+    pub network: Network,
+    /// The action gaps the weights are scaled by.
+    pub gaps: ActionGaps,
+}
+
+impl Outcome {
+    /// Whether the best candidate evaluated better than the base heuristic.
+    pub fn beats_base(&self) -> bool {
+        self.candidates[self.best]
+            .evaluation
+            .better_than(&self.base)
+    }
+}
+
+/// Each term's action gap relative to `x_7`'s (see the module docs): the weights' units.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ActionGaps {
+    /// `g_i / g_7` of each feature (1 for `x_7`).
+    pub features: [f64; F],
+    /// `g_β / g_7` of the bias.
+    pub bias: f64,
+}
+
+impl ActionGaps {
+    /// The gaps over every belief of `pool` (raw features).
+    pub fn of(pool: &Pool) -> Result<ActionGaps> {
+        let (slots, x, p) = pool.lookahead_rows();
+        let hits = slots / 4;
+        let mut gaps = [0.0f64; PARAMETERS + 1];
+        for i in 0..pool.len() {
+            let p = &p[i * slots..(i + 1) * slots];
+            let x = &x[i * slots * F..(i + 1) * slots * F];
+            // Term k's expectation after each move: features 0..F, then the bias (Σ_h P).
+            let expected = |k: usize, m: usize| -> f64 {
+                (0..hits)
+                    .map(|h| {
+                        let j = m * hits + h;
+                        let term = if k < F { f64::from(x[j * F + k]) } else { 1.0 };
+                        f64::from(p[j]) * term
+                    })
+                    .sum()
+            };
+            for (k, gap) in gaps.iter_mut().enumerate() {
+                let e: [f64; 4] = std::array::from_fn(|m| expected(k, m));
+                let mean = e.iter().sum::<f64>() / 4.0;
+                *gap += (e.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / 4.0).sqrt();
+            }
+        }
+        let reference = gaps[SAI_FEATURE];
+        ensure!(
+            reference > 0.0 && reference.is_finite(),
+            "the heuristic's value does not tell the moves apart on these beliefs"
+        );
+        // A term that never differs between moves cannot matter: unit scale.
+        let relative = |g: f64| if g > 0.0 { g / reference } else { 1.0 };
+        Ok(ActionGaps {
+            features: std::array::from_fn(|k| relative(gaps[k])),
+            bias: relative(gaps[F]),
+        })
+    }
+}
+
+/// The linear network of `parameters` on raw features.
+pub fn network(parameters: &[f64; PARAMETERS], gaps: &ActionGaps) -> Network {
+    let mut kernel = vec![0.0f32; F];
+    for (i, w) in kernel.iter_mut().enumerate() {
+        *w = if i == SAI_FEATURE {
+            1.0
+        } else {
+            let k = if i < SAI_FEATURE { i } else { i - 1 };
+            (parameters[k] / gaps.features[i]) as f32
+        };
+    }
+    Network {
+        layers: vec![Dense {
+            inputs: F,
+            outputs: 1,
+            kernel,
+            bias: vec![(parameters[PARAMETERS - 1] / gaps.bias) as f32],
+        }],
+        symmetry: Symmetry::None,
+    }
+}
+
+/// A standard normal draw (Box–Muller).
+fn normal(rng: &mut SimRng) -> f64 {
+    let u = uniform(rng).max(f64::MIN_POSITIVE);
+    let v = uniform(rng);
+    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+}
+
+/// `a` before `b` if it evaluated better.
+fn order(a: &Evaluation, b: &Evaluation) -> std::cmp::Ordering {
+    if a.better_than(b) {
+        std::cmp::Ordering::Less
+    } else if b.better_than(a) {
+        std::cmp::Ordering::Greater
+    } else {
+        std::cmp::Ordering::Equal
+    }
+}
+
+/// Runs `plan` from `base` on `case`; `on_candidate` sees every candidate as it is evaluated,
+/// and its network when it is the best so far (to write it as the search goes).
+pub fn search(
+    case: &Case,
+    base: PolicySpec<'_>,
+    plan: &Plan,
+    evaluator: &FileEvaluator,
+    mut on_candidate: impl FnMut(&Candidate, Option<&Network>) -> Result<()>,
+) -> Result<Outcome> {
+    ensure!(
+        plan.generations >= 1 && plan.population >= 1,
+        "at least one generation of at least one candidate"
+    );
+    ensure!(
+        (1..=plan.population + 1).contains(&plan.elite),
+        "the elite must be between 1 and the population plus its mean"
+    );
+    ensure!(
+        plan.sigma > 0.0 && plan.sigma_bias >= 0.0,
+        "deviations must be positive"
+    );
+    let tables = Tables::<f64>::new(case)?;
+    let (samples, _) =
+        collect(case, base, &plan.collection, 0).context("collecting the base's beliefs")?;
+    let mut states = samples.states;
+    states.extend(samples.unmeasured);
+    let nan = vec![f32::NAN; states.len()];
+    let pool = tabulate(case, &tables.likelihood(), &states, &nan, false)?;
+    ensure!(!pool.is_empty(), "no beliefs were collected");
+    let gaps = ActionGaps::of(&pool)?;
+    let base_eval = evaluator.evaluate_policy(base)?;
+    let mut rng = stream(plan.collection.seed, 0, Stream::Training);
+    let mut mean = [0.0f64; PARAMETERS];
+    let mut deviation = [plan.sigma; PARAMETERS];
+    deviation[PARAMETERS - 1] = plan.sigma_bias;
+    let mut candidates: Vec<Candidate> = Vec::new();
+    let mut best: Option<usize> = None;
+    for generation in 0..plan.generations {
+        let mut drawn = vec![mean];
+        for _ in 0..plan.population {
+            drawn.push(std::array::from_fn(|k| {
+                mean[k] + deviation[k] * normal(&mut rng)
+            }));
+        }
+        let start = candidates.len();
+        for parameters in drawn {
+            let net = network(&parameters, &gaps);
+            let bytes = policy_file(case, &net, WeightType::F32)?;
+            let evaluation = evaluator.evaluate(&bytes, "search candidate")?;
+            let candidate = Candidate {
+                generation,
+                parameters,
+                evaluation,
+            };
+            let is_best = best.is_none_or(|b| evaluation.better_than(&candidates[b].evaluation));
+            if is_best {
+                best = Some(candidates.len());
+            }
+            on_candidate(&candidate, is_best.then_some(&net))?;
+            candidates.push(candidate);
+        }
+        let mut ranked: Vec<usize> = (start..candidates.len()).collect();
+        ranked.sort_by(|&a, &b| order(&candidates[a].evaluation, &candidates[b].evaluation));
+        let elite = &ranked[..plan.elite.min(ranked.len())];
+        for k in 0..PARAMETERS {
+            let values: Vec<f64> = elite.iter().map(|&i| candidates[i].parameters[k]).collect();
+            let m = values.iter().sum::<f64>() / values.len() as f64;
+            let var = values.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / values.len() as f64;
+            mean[k] = m;
+            // A floor keeps the search from collapsing on a lucky draw.
+            let floor = if k == PARAMETERS - 1 {
+                0.05 * plan.sigma_bias
+            } else {
+                0.05 * plan.sigma
+            };
+            deviation[k] = var.sqrt().max(floor);
+        }
+    }
+    let best = best.unwrap_or(0);
+    Ok(Outcome {
+        base: base_eval,
+        network: network(&candidates[best].parameters, &gaps),
+        candidates,
+        best,
+        gaps,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_origin_is_the_heuristics_value() {
+        let gaps = ActionGaps {
+            features: [2.0; F],
+            bias: 4.0,
+        };
+        let net = network(&[0.0; PARAMETERS], &gaps);
+        let mut want = vec![0.0f32; F];
+        want[SAI_FEATURE] = 1.0;
+        assert_eq!(net.layers[0].kernel, want);
+        assert_eq!(net.layers[0].bias, vec![0.0]);
+        // δ is per action gap of its term.
+        let mut p = [0.0; PARAMETERS];
+        p[0] = 1.0;
+        p[SAI_FEATURE] = 3.0;
+        let net = network(&p, &gaps);
+        assert_eq!(net.layers[0].kernel[0], 0.5);
+        assert_eq!(net.layers[0].bias, vec![0.75]);
+    }
+}
