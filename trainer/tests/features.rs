@@ -138,6 +138,8 @@ fn a_search_from_the_heuristics_value_improves_on_it() {
         elite: 3,
         sigma: 0.3,
         sigma_bias: 1.0,
+        screen: None,
+        screen_margin: 0.0,
     };
     let mut bests = 0;
     let outcome = search::search(&case, base, &plan, &evaluator(600), |_, best| {

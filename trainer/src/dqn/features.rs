@@ -2,7 +2,7 @@
 //!
 //! A feature network ([`plume_runtime::policy::FeatureNetwork`]) decides by the one-step
 //! lookahead `Q(m) = 1 + Σ_h P(m,h) V(x(b'_{m,h}))` on a small network `V` of a few
-//! [`features`](plume_runtime::features) `x` per belief. Its input is so small that every
+//! [`features`] `x` per belief. Its input is so small that every
 //! belief's lookahead can be tabulated once: for each collected belief `b`, its own features
 //! `x(b)`, and for each move and hit value the successor's probability `P(m,h)` and features,
 //! all computed by the runtime. Fitting is then plain regression:

@@ -54,6 +54,12 @@ pub struct Plan {
     pub sigma: f64,
     /// The first generation's deviation of the bias's `δ_β`.
     pub sigma_bias: f64,
+    /// A cheaper evaluation every candidate passes first: one that fails more than the base
+    /// heuristic does on it, by more than `screen_margin`, is not evaluated in full (a
+    /// looping candidate would run every full search to its step budget).
+    pub screen: Option<FileEvaluator>,
+    /// The failures a candidate may add on the screen.
+    pub screen_margin: f64,
 }
 
 /// One evaluated candidate.
@@ -63,8 +69,10 @@ pub struct Candidate {
     pub generation: usize,
     /// `δ_0..δ_6` then `β`.
     pub parameters: [f64; PARAMETERS],
-    /// Its evaluation.
+    /// Its evaluation: the full one, or the screen's if it did not pass.
     pub evaluation: Evaluation,
+    /// Whether it passed the screen (and `evaluation` is the full one).
+    pub evaluated: bool,
 }
 
 /// What a search gave.
@@ -101,40 +109,53 @@ pub struct ActionGaps {
 }
 
 impl ActionGaps {
-    /// The gaps over every belief of `pool` (raw features).
+    /// The gaps over every belief of `pool` (raw features): for each term, the median over
+    /// the beliefs of its gap relative to `x_7`'s on the same belief. A median of ratios, not a
+    /// ratio of means: near the source the heuristic's value moves `Q` a thousand times more
+    /// than far from it, and a mean would be the near field's alone.
     pub fn of(pool: &Pool) -> Result<ActionGaps> {
         let (slots, x, p) = pool.lookahead_rows();
         let hits = slots / 4;
-        let mut gaps = [0.0f64; PARAMETERS + 1];
+        let mut ratios: Vec<Vec<f64>> = vec![Vec::with_capacity(pool.len()); PARAMETERS + 1];
         for i in 0..pool.len() {
             let p = &p[i * slots..(i + 1) * slots];
             let x = &x[i * slots * F..(i + 1) * slots * F];
             // Term k's expectation after each move: features 0..F, then the bias (Σ_h P).
-            let expected = |k: usize, m: usize| -> f64 {
-                (0..hits)
-                    .map(|h| {
-                        let j = m * hits + h;
-                        let term = if k < F { f64::from(x[j * F + k]) } else { 1.0 };
-                        f64::from(p[j]) * term
-                    })
-                    .sum()
-            };
-            for (k, gap) in gaps.iter_mut().enumerate() {
-                let e: [f64; 4] = std::array::from_fn(|m| expected(k, m));
+            let gap = |k: usize| -> f64 {
+                let e: [f64; 4] = std::array::from_fn(|m| {
+                    (0..hits)
+                        .map(|h| {
+                            let j = m * hits + h;
+                            let term = if k < F { f64::from(x[j * F + k]) } else { 1.0 };
+                            f64::from(p[j]) * term
+                        })
+                        .sum()
+                });
                 let mean = e.iter().sum::<f64>() / 4.0;
-                *gap += (e.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / 4.0).sqrt();
+                (e.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / 4.0).sqrt()
+            };
+            let reference = gap(SAI_FEATURE);
+            // A belief on which the heuristic cannot tell the moves apart says nothing.
+            if reference > 0.0 && reference.is_finite() {
+                for (k, r) in ratios.iter_mut().enumerate() {
+                    r.push(gap(k) / reference);
+                }
             }
         }
-        let reference = gaps[SAI_FEATURE];
         ensure!(
-            reference > 0.0 && reference.is_finite(),
+            !ratios[SAI_FEATURE].is_empty(),
             "the heuristic's value does not tell the moves apart on these beliefs"
         );
-        // A term that never differs between moves cannot matter: unit scale.
-        let relative = |g: f64| if g > 0.0 { g / reference } else { 1.0 };
+        let median = |mut r: Vec<f64>| {
+            r.sort_by(f64::total_cmp);
+            let m = r[r.len() / 2];
+            // A term that does not differ between moves cannot matter: unit scale.
+            if m > 0.0 && m.is_finite() { m } else { 1.0 }
+        };
+        let mut ratios = ratios.into_iter().map(median);
         Ok(ActionGaps {
-            features: std::array::from_fn(|k| relative(gaps[k])),
-            bias: relative(gaps[F]),
+            features: std::array::from_fn(|_| ratios.next().unwrap_or(1.0)),
+            bias: ratios.next().unwrap_or(1.0),
         })
     }
 }
@@ -210,6 +231,10 @@ pub fn search(
     ensure!(!pool.is_empty(), "no beliefs were collected");
     let gaps = ActionGaps::of(&pool)?;
     let base_eval = evaluator.evaluate_policy(base)?;
+    let screen_base = match &plan.screen {
+        Some(screen) => Some(screen.evaluate_policy(base)?),
+        None => None,
+    };
     let mut rng = stream(plan.collection.seed, 0, Stream::Training);
     let mut mean = [0.0f64; PARAMETERS];
     let mut deviation = [plan.sigma; PARAMETERS];
@@ -227,22 +252,44 @@ pub fn search(
         for parameters in drawn {
             let net = network(&parameters, &gaps);
             let bytes = policy_file(case, &net, WeightType::F32)?;
-            let evaluation = evaluator.evaluate(&bytes, "search candidate")?;
+            let screened = match (&plan.screen, screen_base) {
+                (Some(screen), Some(b)) => {
+                    let e = screen.evaluate(&bytes, "search candidate")?;
+                    (e.p_fail > b.p_fail + plan.screen_margin).then_some(e)
+                }
+                _ => None,
+            };
+            let (evaluation, evaluated) = match screened {
+                Some(e) => (e, false),
+                None => (evaluator.evaluate(&bytes, "search candidate")?, true),
+            };
             let candidate = Candidate {
                 generation,
                 parameters,
                 evaluation,
+                evaluated,
             };
-            let is_best = best.is_none_or(|b| evaluation.better_than(&candidates[b].evaluation));
+            let is_best =
+                evaluated && best.is_none_or(|b| evaluation.better_than(&candidates[b].evaluation));
             if is_best {
                 best = Some(candidates.len());
             }
             on_candidate(&candidate, is_best.then_some(&net))?;
             candidates.push(candidate);
         }
-        let mut ranked: Vec<usize> = (start..candidates.len()).collect();
+        // The elite: the best of the candidates that passed the screen. If none did, the
+        // draws were too far: the same mean, half the deviations.
+        let mut ranked: Vec<usize> = (start..candidates.len())
+            .filter(|&i| candidates[i].evaluated)
+            .collect();
         ranked.sort_by(|&a, &b| order(&candidates[a].evaluation, &candidates[b].evaluation));
         let elite = &ranked[..plan.elite.min(ranked.len())];
+        if elite.is_empty() {
+            for d in &mut deviation {
+                *d *= 0.5;
+            }
+            continue;
+        }
         for k in 0..PARAMETERS {
             let values: Vec<f64> = elite.iter().map(|&i| candidates[i].parameters[k]).collect();
             let m = values.iter().sum::<f64>() / values.len() as f64;

@@ -127,6 +127,14 @@ pub(crate) struct SearchArgs {
     /// First deviation of the bias, in the same units.
     #[arg(long, default_value_t = 1.0)]
     pub(crate) sigma_bias: f64,
+    /// Screen every candidate on this many searches first (seed 2, the same budget as
+    /// --eval-t-max): one that fails more than the heuristic there, by more than
+    /// --screen-margin, is not evaluated in full. 0: no screen.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) screen_episodes: u64,
+    /// The failures a candidate may add on the screen.
+    #[arg(long, default_value_t = 0.01)]
+    pub(crate) screen_margin: f64,
     /// Collection of the beliefs that scale the weights.
     #[command(flatten)]
     pub(crate) collection: CollectionFlags,

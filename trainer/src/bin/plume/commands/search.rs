@@ -23,6 +23,12 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
         elite: usize::try_from(args.elite)?,
         sigma: args.sigma,
         sigma_bias: args.sigma_bias,
+        screen: (args.screen_episodes > 0).then(|| plume_trainer::eval::selection::FileEvaluator {
+            episodes: args.screen_episodes,
+            seed: 2,
+            ..evaluator.clone()
+        }),
+        screen_margin: args.screen_margin,
     };
     let pool = plume_trainer::thread_pool(args.output.threads)?;
     let start = std::time::Instant::now();
@@ -36,9 +42,10 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
                 .map(|v| format!("{v:.3}"))
                 .collect();
             eprintln!(
-                "generation {} candidate {count} [{}]: Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} [{:.0} s]",
+                "generation {} candidate {count} [{}]: {}Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} [{:.0} s]",
                 candidate.generation,
                 p.join(" "),
+                if candidate.evaluated { "" } else { "screened out: " },
                 e.mean_t,
                 e.mean_t_stderr,
                 e.p_fail,
