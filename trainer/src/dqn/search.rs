@@ -116,7 +116,9 @@ impl ActionGaps {
     pub fn of(pool: &Pool) -> Result<ActionGaps> {
         let (slots, x, p) = pool.lookahead_rows();
         let hits = slots / 4;
-        let mut ratios: Vec<Vec<f64>> = vec![Vec::with_capacity(pool.len()); PARAMETERS + 1];
+        let mut ratios: Vec<Vec<f64>> = (0..=PARAMETERS)
+            .map(|_| Vec::with_capacity(pool.len()))
+            .collect();
         for i in 0..pool.len() {
             let p = &p[i * slots..(i + 1) * slots];
             let x = &x[i * slots * F..(i + 1) * slots * F];
