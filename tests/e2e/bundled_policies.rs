@@ -1,6 +1,6 @@
 //! The policies bundled in `fixtures/policies/` (listed, with the command that made each and
-//! its 20,000-episode figures, in `dqn-isotropic-small.json` and `perseus-isotropic-small.json`
-//! there): each loads for its case, has the shape the list states, fits the 5 MB bundle limit,
+//! its 20,000-episode figures, in `dqn-isotropic-small.json`, `perseus-isotropic-small.json`
+//! and `features-windy.json` there): each loads for its case, has the shape the list states, fits the 5 MB bundle limit,
 //! and a shorter evaluation on the same seed agrees with the recorded figures.
 //!
 //! Tolerance: the first `episodes` searches of seed 0 are a subset of the recorded 20,000, so
@@ -46,6 +46,32 @@ fn bundled_pruned_alpha_vectors_load_and_evaluate_as_recorded() {
         assert_eq!(set.lookahead(), entry["lookahead"].as_bool().unwrap());
         check_recorded(&entry, &bytes, &name);
     }
+}
+
+#[test]
+fn bundled_feature_networks_load_and_evaluate_as_recorded() {
+    for (entry, name, bytes) in bundled("policies/features-windy.json") {
+        let file = load(&entry, &bytes);
+        let (features, net) = file.feature_network().unwrap();
+        assert_eq!(
+            features.name(),
+            entry["features"].as_str().unwrap(),
+            "{name}"
+        );
+        let widths: Vec<u64> = std::iter::once(net.layers()[0].inputs() as u64)
+            .chain(net.layers().iter().map(|l| l.outputs() as u64))
+            .collect();
+        assert_eq!(widths, json_u64s(&entry["widths"]), "{name}");
+        check_recorded(&entry, &bytes, &name);
+    }
+}
+
+fn json_u64s(v: &serde_json::Value) -> Vec<u64> {
+    v.as_array()
+        .unwrap()
+        .iter()
+        .map(|w| w.as_u64().unwrap())
+        .collect()
 }
 
 /// The entries of the list `path` (under `fixtures/`), each with its file's name and bytes,
