@@ -104,7 +104,8 @@ struct Sums<T: Real> {
 }
 
 /// The sums of `w(s) = b(s) l(s)` over the grid, `l` and `ln l` from `rows(sx)` (the
-/// likelihood rows of one hit value, or `None` for `l = 1`), `log_b` being `ln b` in `f32`.
+/// likelihood rows of one hit value, or `None` for `l = 1`, the belief itself), `log_b` being
+/// `ln b` in `f32`.
 ///
 /// Each grid row sums its `y` terms; its `x` terms follow from the row's mass, `dx` being the
 /// same along it.
@@ -264,19 +265,20 @@ pub fn successor_features<T: Real>(
     };
     for h in 0..lik.hit_values() {
         let origin = lik.row_origin(h, cell);
+        // The rows are in the table for a likelihood of this grid; were one not, it would
+        // contribute nothing (an empty row), never a likelihood of 1.
         let s = sums(b, log_b, ny, cell, |sx| {
             let start = origin + stride * sx;
-            Some((
-                table.get(start..start + ny)?,
-                log_table.get(start..start + ny)?,
-            ))
+            let l = table.get(start..start + ny).unwrap_or(&[]);
+            let ll = log_table.get(start..start + ny).unwrap_or(&[]);
+            Some((l, ll))
         });
         let adjacent = Action::ALL
             .into_iter()
             .filter_map(|a| grid.step(cell, a))
             .fold(T::ZERO, |sum, n| {
-                let l = table[origin + stride * usize::from(n.x) + usize::from(n.y)];
-                sum + b[grid.index(n)] * l
+                let at = origin + stride * usize::from(n.x) + usize::from(n.y);
+                sum + b[grid.index(n)] * table.get(at).copied().unwrap_or(T::ZERO)
             });
         if !s.mass.is_finite() {
             return Err(BeliefError::NonFinite);
