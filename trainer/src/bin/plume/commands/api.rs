@@ -69,16 +69,7 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
             Ok(())
         })
     })?;
-    let b = outcome.base;
-    eprintln!(
-        "{}: Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
-        args.base,
-        b.mean_t,
-        b.mean_t_stderr,
-        b.p_fail,
-        args.output.eval_episodes,
-        args.output.eval_seed
-    );
+    args.output.report_base(args.base, &outcome.base);
     let training_s = start.elapsed().as_secs_f64();
     let mut summary = serde_json::json!({
         "case": args.case.name(),
@@ -104,10 +95,10 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
         bail!("no round was run");
     };
     let f32_bytes = Trainer::policy_file(&net, &case, WeightType::F32)?;
-    write_file(&args.output.out, &f32_bytes)?;
     let i8_bytes = Trainer::policy_file(&net, &case, WeightType::I8)?;
-    let i8_eval = pool.install(|| evaluator.evaluate(&i8_bytes, "api i8"))?;
-    write_file(&out_i8, &i8_bytes)?;
+    let i8_eval = args
+        .output
+        .write_outputs(&args.case, &f32_bytes, &i8_bytes, &pool)?;
     summary["best_round"] = serde_json::json!(round);
     summary["parameters"] = serde_json::json!(net.parameters());
     summary["f32"] = serde_json::json!({

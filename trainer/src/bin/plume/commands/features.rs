@@ -66,26 +66,17 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
             Ok(())
         })
     })?;
-    let b = outcome.base;
-    eprintln!(
-        "{}: Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
-        args.base,
-        b.mean_t,
-        b.mean_t_stderr,
-        b.p_fail,
-        args.output.eval_episodes,
-        args.output.eval_seed
-    );
+    args.output.report_base(args.base, &outcome.base);
     let training_s = start.elapsed().as_secs_f64();
     let beats_base = outcome.beats_base();
     let Some((round, net)) = outcome.best else {
         bail!("no round was run");
     };
     let f32_bytes = features::policy_file(&case, &net, WeightType::F32)?;
-    write_file(&args.output.out, &f32_bytes)?;
     let i8_bytes = features::policy_file(&case, &net, WeightType::I8)?;
-    let i8_eval = pool.install(|| evaluator.evaluate(&i8_bytes, "feature network i8"))?;
-    write_file(&out_i8, &i8_bytes)?;
+    let i8_eval = args
+        .output
+        .write_outputs(&args.case, &f32_bytes, &i8_bytes, &pool)?;
     let summary = serde_json::json!({
         "case": args.case.name(),
         "base": args.base.name(),

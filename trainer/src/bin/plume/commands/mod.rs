@@ -50,4 +50,31 @@ impl crate::cli::RoundOutputFlags {
     pub(crate) fn out_i8(&self) -> std::path::PathBuf {
         crate::i8_path(&self.out, self.out_i8.as_ref())
     }
+
+    /// Prints the base heuristic's evaluation on every round's searches.
+    pub(crate) fn report_base(
+        &self,
+        base: impl std::fmt::Display,
+        e: &plume_trainer::eval::selection::Evaluation,
+    ) {
+        eprintln!(
+            "{base}: Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
+            e.mean_t, e.mean_t_stderr, e.p_fail, self.eval_episodes, self.eval_seed
+        );
+    }
+
+    /// Writes the output and its i8 copy, the copy evaluated on the same searches (in
+    /// `pool`); returns that evaluation.
+    pub(crate) fn write_outputs(
+        &self,
+        case: &plume_host::case::GivenCase,
+        f32_bytes: &[u8],
+        i8_bytes: &[u8],
+        pool: &rayon::ThreadPool,
+    ) -> anyhow::Result<plume_trainer::eval::selection::Evaluation> {
+        crate::write_file(&self.out, f32_bytes)?;
+        let i8_eval = pool.install(|| self.evaluator(case).evaluate(i8_bytes, "i8 copy"))?;
+        crate::write_file(&self.out_i8(), i8_bytes)?;
+        Ok(i8_eval)
+    }
 }

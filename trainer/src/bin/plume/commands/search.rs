@@ -60,22 +60,13 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
             Ok(())
         })
     })?;
-    let b = outcome.base;
-    eprintln!(
-        "{}: Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
-        args.base,
-        b.mean_t,
-        b.mean_t_stderr,
-        b.p_fail,
-        args.output.eval_episodes,
-        args.output.eval_seed
-    );
+    args.output.report_base(args.base, &outcome.base);
     let training_s = start.elapsed().as_secs_f64();
     let f32_bytes = policy_file(&case, &outcome.network, WeightType::F32)?;
-    write_file(&args.output.out, &f32_bytes)?;
     let i8_bytes = policy_file(&case, &outcome.network, WeightType::I8)?;
-    let i8_eval = pool.install(|| evaluator.evaluate(&i8_bytes, "search i8"))?;
-    write_file(&out_i8, &i8_bytes)?;
+    let i8_eval = args
+        .output
+        .write_outputs(&args.case, &f32_bytes, &i8_bytes, &pool)?;
     let best = &outcome.candidates[outcome.best];
     let summary = serde_json::json!({
         "case": args.case.name(),
