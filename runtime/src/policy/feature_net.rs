@@ -14,7 +14,7 @@
 //! Scratch (`f32`): `ln b` over the grid, the `4·H` feature rows, two activation planes and
 //! the outputs ([`FeatureNetwork::scratch_len_for`]).
 
-use super::value_net::dense_layer;
+use super::value_net::{dense_layer, lookahead_q};
 use super::{Policy, PolicyError, VALUE_TIE_TOLERANCE, check_grid, check_scratch};
 use crate::belief::{Belief, BeliefError, PROBABILITY_FLOOR};
 use crate::features::{self, FeatureSet, MAX_FEATURES};
@@ -142,15 +142,7 @@ impl<'a, T: Real> FeatureNetwork<'a, T> {
             }
         }
         let values = run(&self.net, rest, 4 * hit_values)?;
-        let mut q = [T::ONE; 4];
-        for (a, q) in q.iter_mut().enumerate() {
-            for h in 0..hit_values {
-                *q += probability[a][h] * T::from_f32(values[a * hit_values + h]);
-            }
-            if !q.is_finite() {
-                return Err(PolicyError::NonFinite);
-            }
-        }
+        let q = lookahead_q(&probability, values, hit_values)?;
         self.last_q = q;
         Ok(q)
     }

@@ -274,15 +274,7 @@ impl<'a, T: Real> ValueNetwork<'a, T> {
             cells,
             belief,
         )?;
-        let mut q = [T::ONE; 4];
-        for (a, q) in q.iter_mut().enumerate() {
-            for h in 0..hit_values {
-                *q += probability[a][h] * T::from_f32(values[a * hit_values + h]);
-            }
-            if !q.is_finite() {
-                return Err(PolicyError::NonFinite);
-            }
-        }
+        let q = lookahead_q(&probability, values, hit_values)?;
         self.last_q = q;
         Ok(q)
     }
@@ -790,6 +782,26 @@ fn accumulate<C: KernelCodec, const FULL: bool>(
 
 /// Scale (for `i8` kernels), bias and activation of outputs `o0..o0 + out.len()`.
 #[inline]
+/// The one-step lookahead `Q(a) = 1 + Σ_h P(a,h) V(b'_{a,h})` of every action from the
+/// successors' probabilities (floored) and values (`values[a·H + h]`), in the belief's
+/// precision; a `Q` that is not finite is an error. Shared by the value and feature networks.
+pub(super) fn lookahead_q<T: Real>(
+    probability: &[[T; MAX_HIT_VALUES]; 4],
+    values: &[f32],
+    hit_values: usize,
+) -> Result<[T; 4], PolicyError> {
+    let mut q = [T::ONE; 4];
+    for (a, q) in q.iter_mut().enumerate() {
+        for h in 0..hit_values {
+            *q += probability[a][h] * T::from_f32(values[a * hit_values + h]);
+        }
+        if !q.is_finite() {
+            return Err(PolicyError::NonFinite);
+        }
+    }
+    Ok(q)
+}
+
 /// One dense layer over `batch` rows of `input` (`in_stride` apart) into `output` (rows
 /// `out_stride` apart), ReLU if `relu`, for either weight type.
 pub(super) fn dense_layer(
