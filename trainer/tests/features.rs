@@ -136,8 +136,8 @@ fn a_search_from_the_heuristics_value_improves_on_it() {
         generations: 3,
         population: 8,
         elite: 3,
-        sigma: 0.3,
-        sigma_bias: 1.0,
+        sigma: 0.05,
+        sigma_bias: 0.2,
         screen: None,
         screen_margin: 0.0,
     };

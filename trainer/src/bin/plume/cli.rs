@@ -121,11 +121,12 @@ pub(crate) struct SearchArgs {
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) elite: u64,
     /// First deviation of each feature's weight, in units of its action gap relative to the
-    /// heuristic's value (whose weight is 1).
-    #[arg(long, default_value_t = 0.3)]
+    /// heuristic's value (whose weight is 1). Small: weights of a tenth of the heuristic's gap
+    /// already lose most searches on the windy cases.
+    #[arg(long, default_value_t = 0.05)]
     pub(crate) sigma: f64,
     /// First deviation of the bias, in the same units.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 0.2)]
     pub(crate) sigma_bias: f64,
     /// Screen every candidate on this many searches first (seed 2, the same budget as
     /// --eval-t-max): one that fails more than the heuristic there, by more than
