@@ -139,7 +139,9 @@ impl Real for f32 {
     }
     #[inline]
     fn exp2(self) -> Self {
-        libm::exp2f(self)
+        // Not `libm::exp2f`: it computes in double precision, which a single-precision FPU
+        // (the Cortex-M4F) runs in software; `expf` is single precision throughout.
+        libm::expf(self * core::f32::consts::LN_2)
     }
     #[inline]
     fn abs(self) -> Self {
@@ -305,6 +307,19 @@ mod tests {
         eprintln!("worst {worst} ulp");
         assert!(worst <= 2.0, "worst {worst} ulp");
         assert_eq!(ln_positive_f64(1.0), 0.0);
+    }
+
+    #[test]
+    fn exp2_f32_is_close_to_f64() {
+        for i in -400..=400 {
+            let x = i as f32 * 0.05;
+            let got = f64::from(<f32 as Real>::exp2(x));
+            let want = 2f64.powf(f64::from(x));
+            assert!(
+                (got - want).abs() <= 2e-6 * want,
+                "2^{x}: {got} against {want}"
+            );
+        }
     }
 
     #[test]
