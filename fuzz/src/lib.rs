@@ -146,7 +146,9 @@ fn check_file(file: &PolicyFile<'_>, data: &[u8]) {
         PolicySpec::FeatureNetwork(spec) => {
             assert_eq!(file.network().err(), Some(FileError::WrongKind));
             assert_eq!(file.alpha_vectors().err(), Some(FileError::WrongKind));
-            let (features, net) = file.feature_network().expect("a feature file has a network");
+            let (features, net) = file
+                .feature_network()
+                .expect("a feature file has a network");
             assert_eq!(features, spec.features);
             let layers = net.layers();
             assert_eq!(layers.len(), spec.network.layers());

@@ -42,17 +42,27 @@ fn network(
     symmetry: Symmetry,
     seed: u64,
 ) -> Vec<u8> {
-    layers(case, case.grid().offsets() as u32, hidden, weights, seed, |spec| {
-        PolicySpec::ValueNetwork(NetworkSpec { symmetry, ..spec })
-    })
+    layers(
+        case,
+        case.grid().offsets() as u32,
+        hidden,
+        weights,
+        seed,
+        |spec| PolicySpec::ValueNetwork(NetworkSpec { symmetry, ..spec }),
+    )
 }
 
 /// A feature network (the moments set) with hidden layers `hidden`.
 fn feature_network(case: &Case, hidden: &[u32], weights: WeightType, seed: u64) -> Vec<u8> {
     let features = FeatureSet::Moments;
-    layers(case, features.len() as u32, hidden, weights, seed, |network| {
-        PolicySpec::FeatureNetwork(FeatureNetworkSpec { features, network })
-    })
+    layers(
+        case,
+        features.len() as u32,
+        hidden,
+        weights,
+        seed,
+        |network| PolicySpec::FeatureNetwork(FeatureNetworkSpec { features, network }),
+    )
 }
 
 /// The file of dense layers `inputs`, `hidden…`, 1 with random weights, a positive output, the
