@@ -147,7 +147,7 @@ pub(crate) struct SearchArgs {
 /// `plume train features --start`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub(crate) enum FeatureStart {
-    /// Space-aware infotaxis' value, scaled to the measured steps to go.
+    /// Space-aware infotaxis' value, scaled by its Bellman equation.
     Heuristic,
     /// Fitted to the measured steps to go.
     Measured,
@@ -167,9 +167,10 @@ pub(crate) struct FeaturesArgs {
     /// Rounds of collection and fitting.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) rounds: u64,
-    /// Where the network starts: `heuristic`, exactly space-aware infotaxis' value scaled to
-    /// the measured steps to go (its lookahead decides as the heuristic does), or `measured`,
-    /// fitted to the measured steps to go.
+    /// Where the network starts: `heuristic`, exactly space-aware infotaxis' value `a·x_7 + c`
+    /// (`a`, `c` the least-squares solution of its Bellman equation on the first beliefs; its
+    /// lookahead decides as the heuristic does), or `measured`, fitted to the measured steps
+    /// to go.
     #[arg(long, value_enum, default_value_t = FeatureStart::Heuristic)]
     pub(crate) start: FeatureStart,
     /// Minibatch steps on the base policy's measured steps to go (round 0, `--start measured`).
