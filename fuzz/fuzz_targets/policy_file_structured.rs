@@ -130,10 +130,13 @@ fuzz_target!(|data: &[u8]| {
         valid &= v.is_finite();
         v
     };
-    let last = match &header.policy {
-        PolicySpec::ValueNetwork(n) => n.layers().saturating_sub(1),
-        PolicySpec::AlphaVectors(_) => 0,
+    let network = match &header.policy {
+        PolicySpec::ValueNetwork(n) => Some(n),
+        PolicySpec::FeatureNetwork(f) => Some(&f.network),
+        PolicySpec::AlphaVectors(_) => None,
     };
+    let last = network.map_or(0, |n| n.layers().saturating_sub(1));
+    let i8_kernels = network.is_some_and(|n| n.weights == WeightType::I8);
     let put = |out: &mut [u8], f: &mut dyn FnMut() -> f32| {
         for chunk in out.chunks_exact_mut(4) {
             chunk.copy_from_slice(&f().to_le_bytes());
@@ -143,11 +146,7 @@ fuzz_target!(|data: &[u8]| {
     let mut bad_scale = false;
     let built = plume_fuzz::assemble(&header, |section, out| match section {
         Section::Kernel(_) => {
-            if let PolicySpec::ValueNetwork(NetworkSpec {
-                weights: WeightType::I8,
-                ..
-            }) = header.policy
-            {
+            if i8_kernels {
                 for b in out.iter_mut() {
                     *b = u.arbitrary().unwrap_or(0);
                 }
