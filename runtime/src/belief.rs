@@ -12,6 +12,10 @@
 //! distance to the agent. Entropies use
 //! `H(b'_h) = (ln Z_h Σ b L - Σ b L (ln b + ln L)) / (Z_h ln 2)` with `ln L` tabulated and
 //! `ln b` computed once per decision, so no logarithm is taken per cell per branch.
+//! [`Belief::successors_of_moves`] does it for all four moves of a decision in two passes over
+//! the belief per hit value (the normalisers `Z_h`, then the entropy sums, which leave out the
+//! cells at or below `1e-10 Z_h`: the chunks of a row that hold only such cells are skipped),
+//! so that a row and the likelihood rows it meets are read from memory once for all moves.
 //!
 //! ```
 //! use plume_runtime::{belief::Belief, case::Preset, grid::Cell, model::Likelihood};
@@ -137,173 +141,181 @@ fn lane_sum<T: Real>(mut lanes: [T; LANES]) -> T {
     lanes[0]
 }
 
-/// `Σ_s b(s) l(s)` over the whole grid, where the likelihood row of source row `sx` starts at
-/// `origin + stride * sx` in `table`. The lane accumulators live across rows, so that short
-/// rows (19 cells) pay one reduction per grid, not per row.
+/// One sum over the grid in [`LANES`] independent accumulators plus a scalar one for the cells
+/// past the last full chunk of each row. The lanes live across rows, so that short rows (19
+/// cells) pay one reduction per grid, not per row; the order of additions is fixed, so a sum
+/// is the same whichever other sums share its pass.
+#[derive(Clone, Copy)]
+struct LaneSum<T: Real> {
+    lanes: [T; LANES],
+    tail: T,
+}
+
+impl<T: Real> LaneSum<T> {
+    const ZERO: Self = LaneSum {
+        lanes: [T::ZERO; LANES],
+        tail: T::ZERO,
+    };
+
+    #[inline]
+    fn total(self) -> T {
+        lane_sum(self.lanes) + self.tail
+    }
+}
+
+/// The likelihood row of source row `sx`, which starts `stride * sx` after `origin` in `table`
+/// (`None` only for a table that does not fit the grid, which a [`Likelihood`] never is).
+#[inline(always)]
+fn table_row<T>(table: &[T], origin: usize, stride: usize, sx: usize, ny: usize) -> Option<&[T]> {
+    let start = origin + stride * sx;
+    table.get(start..start + ny)
+}
+
+/// `acc += Σ b l` over one row.
+#[inline(always)]
+fn dot_row<T: Real>(acc: &mut LaneSum<T>, b: &[T], l: &[T]) {
+    let body = b.len() - b.len() % LANES;
+    let mut lanes = acc.lanes;
+    for (x, y) in b[..body]
+        .chunks_exact(LANES)
+        .zip(l[..body].chunks_exact(LANES))
+    {
+        for j in 0..LANES {
+            lanes[j] += x[j] * y[j];
+        }
+    }
+    acc.lanes = lanes;
+    for (&x, &y) in b[body..].iter().zip(&l[body..]) {
+        acc.tail += x * y;
+    }
+}
+
+/// `(k, kl) += (Σ b l, Σ b l (ln b + ln l))` over the cells of one row with `b l > threshold`.
+#[inline(always)]
+fn kept_row<T: Real>(
+    (k, kl): (&mut LaneSum<T>, &mut LaneSum<T>),
+    (b, lb): (&[T], &[T]),
+    (l, ll): (&[T], &[T]),
+    threshold: T,
+) {
+    let body = b.len() - b.len() % LANES;
+    let (mut k_lanes, mut kl_lanes) = (k.lanes, kl.lanes);
+    let chunks = b[..body]
+        .chunks_exact(LANES)
+        .zip(lb[..body].chunks_exact(LANES))
+        .zip(
+            l[..body]
+                .chunks_exact(LANES)
+                .zip(ll[..body].chunks_exact(LANES)),
+        );
+    for ((b, lb), (l, ll)) in chunks {
+        for j in 0..LANES {
+            let bl = b[j] * l[j];
+            let keep = bl > threshold;
+            k_lanes[j] += bl.keep_if(keep);
+            kl_lanes[j] += (bl * (lb[j] + ll[j])).keep_if(keep);
+        }
+    }
+    (k.lanes, kl.lanes) = (k_lanes, kl_lanes);
+    for i in body..b.len().min(lb.len()).min(l.len()).min(ll.len()) {
+        let bl = b[i] * l[i];
+        let keep = bl > threshold;
+        k.tail += bl.keep_if(keep);
+        kl.tail += (bl * (lb[i] + ll[i])).keep_if(keep);
+    }
+}
+
+/// `(z, l_log_l, l_log_b) += (Σ b l, Σ b l ln l, Σ b l ln b)` over one row: the sums of
+/// [`Belief::entropy_change_bits`].
+#[inline(always)]
+fn entropy_change_row<T: Real>(
+    sums: &mut [LaneSum<T>; 3],
+    (b, lb): (&[T], &[T]),
+    (l, ll): (&[T], &[T]),
+) {
+    let body = b.len() - b.len() % LANES;
+    let [z, l_log_l, l_log_b] = sums;
+    let (mut z_lanes, mut l_log_l_lanes, mut l_log_b_lanes) =
+        (z.lanes, l_log_l.lanes, l_log_b.lanes);
+    let chunks = b[..body]
+        .chunks_exact(LANES)
+        .zip(lb[..body].chunks_exact(LANES))
+        .zip(
+            l[..body]
+                .chunks_exact(LANES)
+                .zip(ll[..body].chunks_exact(LANES)),
+        );
+    for ((b, lb), (l, ll)) in chunks {
+        for j in 0..LANES {
+            let bl = b[j] * l[j];
+            z_lanes[j] += bl;
+            l_log_l_lanes[j] += bl * ll[j];
+            l_log_b_lanes[j] += bl * lb[j];
+        }
+    }
+    (z.lanes, l_log_l.lanes, l_log_b.lanes) = (z_lanes, l_log_l_lanes, l_log_b_lanes);
+    for i in body..b.len().min(lb.len()).min(l.len()).min(ll.len()) {
+        let bl = b[i] * l[i];
+        z.tail += bl;
+        l_log_l.tail += bl * ll[i];
+        l_log_b.tail += bl * lb[i];
+    }
+}
+
+/// `acc += Σ_s b(s) l(s) |s - cell|_1` over source row `sx`.
+#[inline(always)]
+fn distance_row<T: Real>(acc: &mut LaneSum<T>, b: &[T], l: &[T], sx: usize, cell: Cell) {
+    let body = b.len() - b.len() % LANES;
+    let dx = (sx as u32).abs_diff(u32::from(cell.x));
+    let distance = |sy: usize| T::from_u32(dx + (sy as u32).abs_diff(u32::from(cell.y)));
+    let mut lanes = acc.lanes;
+    for (c, (x, y)) in b[..body]
+        .chunks_exact(LANES)
+        .zip(l[..body].chunks_exact(LANES))
+        .enumerate()
+    {
+        for j in 0..LANES {
+            lanes[j] += x[j] * y[j] * distance(c * LANES + j);
+        }
+    }
+    acc.lanes = lanes;
+    for sy in body..b.len().min(l.len()) {
+        acc.tail += b[sy] * l[sy] * distance(sy);
+    }
+}
+
+/// The cells of `row` from the first chunk of [`LANES`] that holds a value above `above` to the
+/// last one (or to the end of the row, if that chunk is the last full one or the partial one
+/// after it); `None` if no value is above it. Its start is a multiple of [`LANES`], so a row
+/// kernel run on the span puts every cell in the lane a run on the whole row would.
+#[inline]
+fn live_span<T: Real>(row: &[T], above: T) -> Option<core::ops::Range<usize>> {
+    let first = row.iter().position(|&v| v > above)?;
+    let last = row.iter().rposition(|&v| v > above)?;
+    let body = row.len() - row.len() % LANES;
+    let start = first - first % LANES;
+    let end = (last / LANES + 1) * LANES;
+    Some(start..if end >= body { row.len() } else { end })
+}
+
+/// `Σ_s b(s) l(s)` over the whole grid, rows located as in [`table_row`].
 #[inline]
 fn dot_rows<T: Real>(b: &[T], ny: usize, table: &[T], origin: usize, stride: usize) -> T {
-    let body = ny - ny % LANES;
-    let mut acc = [T::ZERO; LANES];
-    let mut tail = T::ZERO;
+    let mut acc = LaneSum::ZERO;
     for (sx, b_row) in b.chunks_exact(ny).enumerate() {
-        let start = origin + stride * sx;
-        let Some(l_row) = table.get(start..start + ny) else {
+        let Some(l_row) = table_row(table, origin, stride, sx, ny) else {
             break;
         };
-        for (x, y) in b_row[..body]
-            .chunks_exact(LANES)
-            .zip(l_row[..body].chunks_exact(LANES))
-        {
-            for j in 0..LANES {
-                acc[j] += x[j] * y[j];
-            }
-        }
-        for (&x, &y) in b_row[body..].iter().zip(&l_row[body..]) {
-            tail += x * y;
-        }
+        dot_row(&mut acc, b_row, l_row);
     }
-    lane_sum(acc) + tail
+    acc.total()
 }
 
-/// `(Σ b l, Σ b l (ln b + ln l))` over the cells with `b l > threshold`, over the whole grid,
-/// rows located as in [`dot_rows`].
-#[inline]
-fn kept_sums_rows<T: Real>(
-    b: &[T],
-    lb: &[T],
-    ny: usize,
-    (table, log_table): (&[T], &[T]),
-    origin: usize,
-    stride: usize,
-    threshold: T,
-) -> (T, T) {
-    let body = ny - ny % LANES;
-    let (mut k, mut kl) = ([T::ZERO; LANES], [T::ZERO; LANES]);
-    let (mut k_tail, mut kl_tail) = (T::ZERO, T::ZERO);
-    for (sx, (b_row, lb_row)) in b.chunks_exact(ny).zip(lb.chunks_exact(ny)).enumerate() {
-        let start = origin + stride * sx;
-        let (Some(l_row), Some(ll_row)) = (
-            table.get(start..start + ny),
-            log_table.get(start..start + ny),
-        ) else {
-            break;
-        };
-        let chunks = b_row[..body]
-            .chunks_exact(LANES)
-            .zip(lb_row[..body].chunks_exact(LANES))
-            .zip(
-                l_row[..body]
-                    .chunks_exact(LANES)
-                    .zip(ll_row[..body].chunks_exact(LANES)),
-            );
-        for ((b, lb), (l, ll)) in chunks {
-            for j in 0..LANES {
-                let bl = b[j] * l[j];
-                let keep = bl > threshold;
-                k[j] += bl.keep_if(keep);
-                kl[j] += (bl * (lb[j] + ll[j])).keep_if(keep);
-            }
-        }
-        for i in body..ny {
-            let bl = b_row[i] * l_row[i];
-            let keep = bl > threshold;
-            k_tail += bl.keep_if(keep);
-            kl_tail += (bl * (lb_row[i] + ll_row[i])).keep_if(keep);
-        }
-    }
-    (lane_sum(k) + k_tail, lane_sum(kl) + kl_tail)
-}
-
-/// `(Σ b l, Σ b l ln l, Σ b l ln b)` over the whole grid, rows located as in [`dot_rows`]:
-/// the sums of [`Belief::entropy_change_bits`], in one pass.
-#[inline]
-fn entropy_change_sums_rows<T: Real>(
-    b: &[T],
-    lb: &[T],
-    ny: usize,
-    (table, log_table): (&[T], &[T]),
-    origin: usize,
-    stride: usize,
-) -> (T, T, T) {
-    let body = ny - ny % LANES;
-    let (mut z, mut l_log_l, mut l_log_b) = ([T::ZERO; LANES], [T::ZERO; LANES], [T::ZERO; LANES]);
-    let (mut z_tail, mut l_log_l_tail, mut l_log_b_tail) = (T::ZERO, T::ZERO, T::ZERO);
-    for (sx, (b_row, lb_row)) in b.chunks_exact(ny).zip(lb.chunks_exact(ny)).enumerate() {
-        let start = origin + stride * sx;
-        let (Some(l_row), Some(ll_row)) = (
-            table.get(start..start + ny),
-            log_table.get(start..start + ny),
-        ) else {
-            break;
-        };
-        let chunks = b_row[..body]
-            .chunks_exact(LANES)
-            .zip(lb_row[..body].chunks_exact(LANES))
-            .zip(
-                l_row[..body]
-                    .chunks_exact(LANES)
-                    .zip(ll_row[..body].chunks_exact(LANES)),
-            );
-        for ((b, lb), (l, ll)) in chunks {
-            for j in 0..LANES {
-                let bl = b[j] * l[j];
-                z[j] += bl;
-                l_log_l[j] += bl * ll[j];
-                l_log_b[j] += bl * lb[j];
-            }
-        }
-        for i in body..ny {
-            let bl = b_row[i] * l_row[i];
-            z_tail += bl;
-            l_log_l_tail += bl * ll_row[i];
-            l_log_b_tail += bl * lb_row[i];
-        }
-    }
-    (
-        lane_sum(z) + z_tail,
-        lane_sum(l_log_l) + l_log_l_tail,
-        lane_sum(l_log_b) + l_log_b_tail,
-    )
-}
-
-/// `Σ_s b(s) l(s) |s - cell|_1` over the whole grid, rows located as in [`dot_rows`].
-#[inline]
-fn distance_rows<T: Real>(
-    b: &[T],
-    ny: usize,
-    table: &[T],
-    origin: usize,
-    stride: usize,
-    cell: Cell,
-) -> T {
-    let body = ny - ny % LANES;
-    let mut acc = [T::ZERO; LANES];
-    let mut tail = T::ZERO;
-    let distance = |sx: usize, sy: usize| {
-        T::from_u32(
-            (sx as u32).abs_diff(u32::from(cell.x)) + (sy as u32).abs_diff(u32::from(cell.y)),
-        )
-    };
-    for (sx, b_row) in b.chunks_exact(ny).enumerate() {
-        let start = origin + stride * sx;
-        let Some(l_row) = table.get(start..start + ny) else {
-            break;
-        };
-        for (c, (x, y)) in b_row[..body]
-            .chunks_exact(LANES)
-            .zip(l_row[..body].chunks_exact(LANES))
-            .enumerate()
-        {
-            for j in 0..LANES {
-                acc[j] += x[j] * y[j] * distance(sx, c * LANES + j);
-            }
-        }
-        for sy in body..ny {
-            tail += b_row[sy] * l_row[sy] * distance(sx, sy);
-        }
-    }
-    lane_sum(acc) + tail
-}
+/// The moves whose successors one pass computes together: each source row is read once for
+/// all of them, while it and the likelihood rows it meets stay in the nearest cache (the four
+/// moves' rows are neighbours in the table). Per move, every sum is added up in the order a
+/// pass of its own would use, so the results do not depend on which moves share the pass.
+pub const MOVES: usize = 4;
 
 impl<'a, T: Real> Belief<'a, T> {
     fn checked_storage(
@@ -622,22 +634,73 @@ impl<'a, T: Real> Belief<'a, T> {
         cell: Cell,
         log_b: &[T],
     ) -> Result<T, BeliefError> {
-        self.check_entropy_inputs(lik, cell, log_b)?;
+        let [bits, ..] =
+            self.entropy_change_bits_of_moves(lik, [Some(cell), None, None, None], log_b)?;
+        bits.ok_or(BeliefError::CellOffGrid)
+    }
+
+    /// [`Self::entropy_change_bits`] of each of up to [`MOVES`] moves (`None` where `cells` has
+    /// none), in one pass per hit value; each score is the one a call for its cell alone gives.
+    pub fn entropy_change_bits_of_moves(
+        &self,
+        lik: &Likelihood<'_, T>,
+        cells: [Option<Cell>; MOVES],
+        log_b: &[T],
+    ) -> Result<[Option<T>; MOVES], BeliefError> {
+        for cell in cells.iter().flatten() {
+            self.check_entropy_inputs(lik, *cell, log_b)?;
+        }
         let ny = usize::from(self.grid.ny());
         let n = lik.hit_values();
-        let tables = lik.tables();
+        let (table, log_table) = lik.tables();
         let stride = lik.row_stride();
+        let mut sums = [[(T::ZERO, T::ZERO, T::ZERO); MAX_HIT_VALUES]; MOVES];
+        for h in 0..n {
+            let origins = cells.map(|c| c.map(|c| lik.row_origin(h, c)));
+            let mut acc = [[LaneSum::ZERO; 3]; MOVES];
+            for (sx, rows) in self
+                .p
+                .chunks_exact(ny)
+                .zip(log_b.chunks_exact(ny))
+                .enumerate()
+            {
+                for (acc, origin) in acc.iter_mut().zip(origins) {
+                    let Some(origin) = origin else { continue };
+                    let (Some(l_row), Some(ll_row)) = (
+                        table_row(table, origin, stride, sx, ny),
+                        table_row(log_table, origin, stride, sx, ny),
+                    ) else {
+                        continue;
+                    };
+                    entropy_change_row(acc, rows, (l_row, ll_row));
+                }
+            }
+            for (sums, acc) in sums.iter_mut().zip(acc) {
+                sums[h] = (acc[0].total(), acc[1].total(), acc[2].total());
+            }
+        }
+        let mut scores = [None; MOVES];
+        for ((score, cell), sums) in scores.iter_mut().zip(cells).zip(&sums) {
+            let Some(cell) = cell else { continue };
+            *score = Some(self.entropy_change_from_sums(cell, &sums[..n], log_b)?);
+        }
+        Ok(scores)
+    }
+
+    /// The score of [`Self::entropy_change_bits`] from its per-branch sums.
+    fn entropy_change_from_sums(
+        &self,
+        cell: Cell,
+        sums: &[(T, T, T)],
+        log_b: &[T],
+    ) -> Result<T, BeliefError> {
+        let n = sums.len();
         let c = self.grid.index(cell);
         let p_end = self.p[c];
         let not_found = T::ONE - p_end;
-        let mut sums = [(T::ZERO, T::ZERO, T::ZERO); MAX_HIT_VALUES];
-        for (h, sums) in sums.iter_mut().enumerate().take(n) {
-            let origin = lik.row_origin(h, cell);
-            *sums = entropy_change_sums_rows(self.p, log_b, ny, tables, origin, stride);
-        }
         let largest = (0..n).fold(0, |best, h| if sums[h].0 > sums[best].0 { h } else { best });
         let mut nats = p_end * log_b[c];
-        for (h, &(z, l_log_l, l_log_b)) in sums.iter().enumerate().take(n) {
+        for (h, &(z, l_log_l, l_log_b)) in sums.iter().enumerate() {
             if branch_counts(z, not_found) {
                 let others = (0..n)
                     .filter(|&k| k != h)
@@ -688,65 +751,140 @@ impl<'a, T: Real> Belief<'a, T> {
         log_b: &[T],
         with_distance: bool,
     ) -> Result<Successors<T>, BeliefError> {
-        self.check_entropy_inputs(lik, cell, log_b)?;
+        let [successors, ..] =
+            self.successors_of_moves(lik, [Some(cell), None, None, None], log_b, with_distance)?;
+        successors.ok_or(BeliefError::CellOffGrid)
+    }
+
+    /// [`Self::successors`] of each of up to [`MOVES`] moves (`None` where `cells` has none),
+    /// in two passes per hit value (the normalisers, then the sums thresholded by them); each
+    /// is the one a call for its cell alone gives.
+    pub fn successors_of_moves(
+        &self,
+        lik: &Likelihood<'_, T>,
+        cells: [Option<Cell>; MOVES],
+        log_b: &[T],
+        with_distance: bool,
+    ) -> Result<[Option<Successors<T>>; MOVES], BeliefError> {
+        for cell in cells.iter().flatten() {
+            self.check_entropy_inputs(lik, *cell, log_b)?;
+        }
         let ny = usize::from(self.grid.ny());
         let n = lik.hit_values();
         let floor = T::from_f64(PROBABILITY_FLOOR);
         let (table, log_table) = lik.tables();
         let stride = lik.row_stride();
 
-        // Each branch's normaliser Z_h = (1 - p_end) Pr(h), then the thresholded entropy sums
-        // now that Z_h is known.
-        let mut joint = [T::ZERO; MAX_HIT_VALUES];
-        let mut kept = [T::ZERO; MAX_HIT_VALUES];
-        let mut kept_log = [T::ZERO; MAX_HIT_VALUES];
-        let mut weighted_distance = [T::ZERO; MAX_HIT_VALUES];
+        // Per move and branch: the normaliser Z_h = (1 - p_end) Pr(h), then the thresholded
+        // entropy sums now that Z_h is known.
+        let mut joint = [[T::ZERO; MAX_HIT_VALUES]; MOVES];
+        let mut kept = [[T::ZERO; MAX_HIT_VALUES]; MOVES];
+        let mut kept_log = [[T::ZERO; MAX_HIT_VALUES]; MOVES];
+        let mut weighted_distance = [[T::ZERO; MAX_HIT_VALUES]; MOVES];
         for h in 0..n {
-            // Row sx of this hit's likelihoods starts `stride * sx` after its origin.
-            let origin = lik.row_origin(h, cell);
-            let z = dot_rows(self.p, ny, table, origin, stride);
-            let (k, kl) = kept_sums_rows(
-                self.p,
-                log_b,
-                ny,
-                (table, log_table),
-                origin,
-                stride,
-                z * floor,
-            );
-            joint[h] = z;
-            kept[h] = k;
-            kept_log[h] = kl;
-            if with_distance {
-                weighted_distance[h] = distance_rows(self.p, ny, table, origin, stride, cell);
+            let origins = cells.map(|c| c.map(|c| (c, lik.row_origin(h, c))));
+            let mut z = [LaneSum::ZERO; MOVES];
+            let mut distance = [LaneSum::ZERO; MOVES];
+            for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
+                for ((z, distance), origin) in z.iter_mut().zip(&mut distance).zip(origins) {
+                    let Some((cell, origin)) = origin else {
+                        continue;
+                    };
+                    let Some(l_row) = table_row(table, origin, stride, sx, ny) else {
+                        continue;
+                    };
+                    dot_row(z, b_row, l_row);
+                    if with_distance {
+                        distance_row(distance, b_row, l_row, sx, cell);
+                    }
+                }
+            }
+            // Only a branch that counts needs its thresholded sums; a cell at or below the
+            // smallest of their thresholds is left out of every one of them (`l <= 1`), so the
+            // chunks of a row that hold only such cells are skipped. Their terms would have
+            // been `+0`, so every sum is bit for bit what a pass over the whole grid gives.
+            let mut thresholds = [None; MOVES];
+            for ((threshold, z), origin) in thresholds.iter_mut().zip(&z).zip(origins) {
+                let Some((cell, _)) = origin else { continue };
+                let z = z.total();
+                if branch_counts(z, T::ONE - self.p_end(cell)) {
+                    *threshold = Some(z * floor);
+                }
+            }
+            let mut k = [LaneSum::ZERO; MOVES];
+            let mut kl = [LaneSum::ZERO; MOVES];
+            if let Some(skip_at) = thresholds
+                .iter()
+                .flatten()
+                .copied()
+                .reduce(|a, b| if b < a { b } else { a })
+            {
+                for (sx, (b_row, lb_row)) in self
+                    .p
+                    .chunks_exact(ny)
+                    .zip(log_b.chunks_exact(ny))
+                    .enumerate()
+                {
+                    let Some(span) = live_span(b_row, skip_at) else {
+                        continue;
+                    };
+                    for (m, (origin, threshold)) in origins.iter().zip(thresholds).enumerate() {
+                        let (Some((_, origin)), Some(threshold)) = (*origin, threshold) else {
+                            continue;
+                        };
+                        let (Some(l_row), Some(ll_row)) = (
+                            table_row(table, origin, stride, sx, ny),
+                            table_row(log_table, origin, stride, sx, ny),
+                        ) else {
+                            continue;
+                        };
+                        kept_row(
+                            (&mut k[m], &mut kl[m]),
+                            (&b_row[span.clone()], &lb_row[span.clone()]),
+                            (&l_row[span.clone()], &ll_row[span.clone()]),
+                            threshold,
+                        );
+                    }
+                }
+            }
+            for m in 0..MOVES {
+                joint[m][h] = z[m].total();
+                kept[m][h] = k[m].total();
+                kept_log[m][h] = kl[m].total();
+                weighted_distance[m][h] = distance[m].total();
             }
         }
 
         let ln2 = T::from_f64(core::f64::consts::LN_2);
-        let p_end = self.p_end(cell);
-        let not_found = T::ONE - p_end;
-        let mut entropy_bits = [T::ZERO; MAX_HIT_VALUES];
-        let mut mean_distance = [T::ZERO; MAX_HIT_VALUES];
-        for h in 0..n {
-            let z = joint[h];
-            // The reference's branch probability is Pr(h) = z / (1 - p_end).
-            if branch_counts(z, not_found) {
-                entropy_bits[h] = (z.ln() * kept[h] - kept_log[h]) / (z * ln2);
-                mean_distance[h] = weighted_distance[h] / z;
-            } else if not_found > T::ZERO {
-                // A negligible branch is left unnormalised by the reference: entropy 0 and
-                // the distance of the unnormalised successor.
-                mean_distance[h] = weighted_distance[h] / not_found;
+        let mut out = [None; MOVES];
+        for (m, (out, cell)) in out.iter_mut().zip(cells).enumerate() {
+            let Some(cell) = cell else { continue };
+            let p_end = self.p_end(cell);
+            let not_found = T::ONE - p_end;
+            let mut entropy_bits = [T::ZERO; MAX_HIT_VALUES];
+            let mut mean_distance = [T::ZERO; MAX_HIT_VALUES];
+            for h in 0..n {
+                let z = joint[m][h];
+                // The reference's branch probability is Pr(h) = z / (1 - p_end).
+                if branch_counts(z, not_found) {
+                    entropy_bits[h] = (z.ln() * kept[m][h] - kept_log[m][h]) / (z * ln2);
+                    mean_distance[h] = weighted_distance[m][h] / z;
+                } else if not_found > T::ZERO {
+                    // A negligible branch is left unnormalised by the reference: entropy 0 and
+                    // the distance of the unnormalised successor.
+                    mean_distance[h] = weighted_distance[m][h] / not_found;
+                }
             }
+            *out = Some(Successors {
+                cell,
+                p_end,
+                hit_values: n,
+                joint: joint[m],
+                entropy_bits,
+                mean_distance,
+            });
         }
-        Ok(Successors {
-            cell,
-            p_end,
-            hit_values: n,
-            joint,
-            entropy_bits,
-            mean_distance,
-        })
+        Ok(out)
     }
 }
 
@@ -1009,5 +1147,138 @@ mod tests {
             Belief::from_storage_checked(grid, Cell::new(0, 0), &mut zeros).unwrap_err(),
             BeliefError::Empty
         );
+    }
+}
+
+#[cfg(test)]
+mod pass_tests {
+    use super::*;
+    use crate::case::NamedCase;
+    use std::vec;
+    use std::vec::Vec;
+
+    /// The successors of a move to `cell` computed cell by cell from their definitions.
+    fn direct_successors(
+        belief: &Belief<'_, f64>,
+        lik: &Likelihood<'_, f64>,
+        cell: Cell,
+    ) -> Vec<(f64, f64, f64)> {
+        let grid = belief.grid();
+        let p_end = belief.p_end(cell);
+        let not_found = 1.0 - p_end;
+        (0..lik.hit_values())
+            .map(|h| {
+                let weights: Vec<(f64, u32)> = (0..grid.cells())
+                    .map(|i| {
+                        let s = grid.cell(i);
+                        let l = lik.get(h, cell, s).unwrap();
+                        let d = u32::from(s.x.abs_diff(cell.x)) + u32::from(s.y.abs_diff(cell.y));
+                        (belief.probabilities()[i] * l, d)
+                    })
+                    .collect();
+                let z: f64 = weights.iter().map(|w| w.0).sum();
+                let weighted: f64 = weights.iter().map(|&(w, d)| w * f64::from(d)).sum();
+                if z > PROBABILITY_FLOOR * not_found {
+                    let entropy = -weights
+                        .iter()
+                        .map(|&(w, _)| w / z)
+                        .filter(|&q| q > PROBABILITY_FLOOR)
+                        .map(|q| q * q.log2())
+                        .sum::<f64>();
+                    (z, entropy, weighted / z)
+                } else {
+                    (z, 0.0, weighted / not_found)
+                }
+            })
+            .collect()
+    }
+
+    /// A windy belief where much of the grid is negligible (down to `1e-200`), whole rows
+    /// and chunks of rows included, with values at every scale and a few visited (zero)
+    /// cells, as late in a search.
+    fn sparse_belief(grid: Grid) -> Vec<f64> {
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let ny = usize::from(grid.ny());
+        let mut p: Vec<f64> = (0..grid.cells())
+            .map(|i| {
+                let (x, y) = (i / ny, i % ny);
+                let u = next();
+                if x % 5 == 0 || (y < 9 && x % 2 == 0) {
+                    u * 1e-200
+                } else if u < 0.05 {
+                    0.0
+                } else if u < 0.5 {
+                    // Every scale from 1 down to 1e-25, across the branches' thresholds.
+                    libm::pow(10.0, -25.0 * (u - 0.05) / 0.45)
+                } else {
+                    u
+                }
+            })
+            .collect();
+        let total: f64 = p.iter().sum();
+        p.iter_mut().for_each(|v| *v /= total);
+        p
+    }
+
+    #[test]
+    fn moves_sharing_a_pass_score_as_alone_and_as_their_definitions() {
+        let case = NamedCase::Windy21x11.case();
+        let grid = case.grid();
+        let n = Likelihood::<f64>::table_len(&case);
+        let (mut table, mut logs) = (vec![0.0; n], vec![0.0; n]);
+        let lik = Likelihood::build_with_log(&case, &mut table, &mut logs).unwrap();
+        let mut storage = sparse_belief(grid);
+        for agent in [
+            Cell::new(10, 5),
+            Cell::new(0, 0),
+            Cell::new(20, 10),
+            Cell::new(3, 7),
+        ] {
+            let belief = Belief::from_storage_checked(grid, agent, &mut storage).unwrap();
+            let mut log_b = vec![0.0; grid.cells()];
+            belief.log_into(&mut log_b).unwrap();
+            let moves = crate::policy::legal_moves(grid, agent);
+            for with_distance in [false, true] {
+                let together = belief
+                    .successors_of_moves(&lik, moves, &log_b, with_distance)
+                    .unwrap();
+                for (cell, shared) in moves.iter().zip(together) {
+                    let Some(cell) = *cell else {
+                        assert!(shared.is_none());
+                        continue;
+                    };
+                    let shared = shared.unwrap();
+                    let alone = belief
+                        .successors(&lik, cell, &log_b, with_distance)
+                        .unwrap();
+                    assert_eq!(shared, alone, "{cell:?}");
+                    for (h, &(z, entropy, distance)) in
+                        direct_successors(&belief, &lik, cell).iter().enumerate()
+                    {
+                        let close = |a: f64, b: f64| (a - b).abs() <= 1e-11 * b.abs().max(1e-30);
+                        assert!(close(shared.joint[h], z), "{cell:?} {h}: Z");
+                        assert!(close(shared.entropy_bits[h], entropy), "{cell:?} {h}: H");
+                        if with_distance {
+                            assert!(close(shared.mean_distance[h], distance), "{cell:?} {h}: D");
+                        }
+                    }
+                }
+            }
+            let together = belief
+                .entropy_change_bits_of_moves(&lik, moves, &log_b)
+                .unwrap();
+            for (cell, shared) in moves.iter().zip(together) {
+                if let Some(cell) = *cell {
+                    let alone = belief.entropy_change_bits(&lik, cell, &log_b).unwrap();
+                    assert_eq!(shared.unwrap().to_bits(), alone.to_bits(), "{cell:?}");
+                }
+            }
+        }
     }
 }

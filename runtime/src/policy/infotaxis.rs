@@ -12,7 +12,7 @@
 //! which makes it the choice. Scratch: `grid.cells()` elements holding `ln b` for one decision.
 
 use super::{ActionScores, Policy, PolicyError, check_scratch, first_minimum, legal_moves};
-use crate::belief::{Belief, BeliefError, PROBABILITY_FLOOR, Successors};
+use crate::belief::{Belief, BeliefError, MOVES, PROBABILITY_FLOOR, Successors};
 use crate::grid::{Action, Cell, Grid};
 use crate::model::Likelihood;
 use crate::real::Real;
@@ -72,13 +72,9 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
         let entropy = self.prepare(belief)?;
         let (lik, log_b) = (self.lik, &*self.log_b);
         let certain = -T::from_f64(PROBABILITY_FLOOR);
-        let scores = each_legal_move(belief, certain, |cell| {
-            Ok(score(&belief.successors(
-                &lik,
-                cell,
-                log_b,
-                with_distance,
-            )?))
+        let scores = each_legal_move(belief, certain, |cells| {
+            let successors = belief.successors_of_moves(&lik, cells, log_b, with_distance)?;
+            Ok(successors.map(|s| s.map(|s| score(&s))))
         })?;
         Ok((scores, entropy))
     }
@@ -89,34 +85,42 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
         let entropy = self.prepare(belief)?;
         let (lik, log_b) = (self.lik, &*self.log_b);
         let certain = -T::from_f64(PROBABILITY_FLOOR) - entropy;
-        each_legal_move(belief, certain, |cell| {
-            Ok(belief.entropy_change_bits(&lik, cell, log_b)?)
+        each_legal_move(belief, certain, |cells| {
+            Ok(belief.entropy_change_bits_of_moves(&lik, cells, log_b)?)
         })
     }
 }
 
-/// `score(cell)` of each legal move, and `certain` for a move onto all the remaining mass,
-/// which makes it the choice.
+/// The score of each legal move: `certain` for a move onto all the remaining mass, which makes
+/// it the choice, and `score_all`'s for the others, asked for all of them at once (the cells
+/// it is not asked about are `None`).
 fn each_legal_move<T: Real>(
     belief: &Belief<'_, T>,
     certain: T,
-    mut score: impl FnMut(Cell) -> Result<T, PolicyError>,
+    score_all: impl FnOnce([Option<Cell>; MOVES]) -> Result<[Option<T>; MOVES], PolicyError>,
 ) -> Result<ActionScores<T>, PolicyError> {
     // In f32, 1 - 1e-10 rounds to 1: a move onto all the remaining mass (p_end = 1) must
     // still count as certain.
     let near_certain = T::ONE - T::from_f64(PROBABILITY_FLOOR);
-    let mut scores = [None; 4];
-    for (slot, cell) in scores
+    let mut scores = [None; MOVES];
+    let mut asked = [None; MOVES];
+    for ((slot, ask), cell) in scores
         .iter_mut()
+        .zip(&mut asked)
         .zip(legal_moves(belief.grid(), belief.agent()))
     {
         let Some(cell) = cell else { continue };
         let p_end = belief.p_end(cell);
-        *slot = Some(if p_end > near_certain || p_end == T::ONE {
-            certain
+        if p_end > near_certain || p_end == T::ONE {
+            *slot = Some(certain);
         } else {
-            score(cell)?
-        });
+            *ask = Some(cell);
+        }
+    }
+    for (slot, score) in scores.iter_mut().zip(score_all(asked)?) {
+        if score.is_some() {
+            *slot = score;
+        }
     }
     Ok(scores)
 }
