@@ -38,6 +38,12 @@ use core::fmt;
 /// hit branch whose probability is at or below it contributes nothing.
 pub const PROBABILITY_FLOOR: f64 = 1e-10;
 
+/// A cell at or below this never enters the entropy sums of a move that is not certain: such a
+/// move has `1 - p_end > 1e-10`, a branch counts only if `Z_h > 1e-10 (1 - p_end)`, and a cell
+/// enters its sums only if `b l > 1e-10 Z_h`, so only if `b > 1e-30` (see
+/// [`Belief::log_into_live`]).
+pub const LIVE_FLOOR: f64 = PROBABILITY_FLOOR * PROBABILITY_FLOOR * PROBABILITY_FLOOR;
+
 /// Whether a hit branch of joint probability `z = (1 - p_end) Pr(h)` counts in an entropy (the
 /// reference's rule): `Pr(h) > 1e-10`, and `z` a normal number. One rule for both forms of
 /// infotaxis' score.
@@ -290,12 +296,21 @@ fn distance_row<T: Real>(acc: &mut LaneSum<T>, b: &[T], l: &[T], sx: usize, cell
 /// kernel run on the span puts every cell in the lane a run on the whole row would.
 #[inline]
 fn live_span<T: Real>(row: &[T], above: T) -> Option<core::ops::Range<usize>> {
-    let first = row.iter().position(|&v| v > above)?;
-    let last = row.iter().rposition(|&v| v > above)?;
+    // A whole chunk at a time (one vector compare), not a search cell by cell.
+    let live = |chunk: &[T]| chunk.iter().fold(false, |any, &v| any | (v > above));
     let body = row.len() - row.len() % LANES;
-    let start = first - first % LANES;
-    let end = (last / LANES + 1) * LANES;
-    Some(start..if end >= body { row.len() } else { end })
+    let (chunks, tail) = row.split_at(body);
+    let tail_live = live(tail);
+    let start = match chunks.chunks_exact(LANES).position(live) {
+        Some(chunk) => chunk * LANES,
+        None if tail_live => body,
+        None => return None,
+    };
+    let end = match chunks.chunks_exact(LANES).rposition(live) {
+        Some(chunk) if !tail_live && (chunk + 1) * LANES < body => (chunk + 1) * LANES,
+        _ => row.len(),
+    };
+    Some(start..end)
 }
 
 /// `Σ_s b(s) l(s)` over the whole grid, rows located as in [`table_row`].
@@ -735,6 +750,34 @@ impl<'a, T: Real> Belief<'a, T> {
             // Branch-free logarithm, evaluated on every lane, so that this loop vectorises.
             let ln = v.ln_positive();
             *o = if v > T::ZERO { ln } else { T::ZERO };
+        }
+        Ok(())
+    }
+
+    /// [`Self::log_into`] where [`Self::successors`] can read it for a move that is not
+    /// certain (`p_end <= 1 - 1e-10`, the moves the heuristics score): `ln b` in every chunk of
+    /// [`LANES`] cells of a row (as [`live_span`] spans them) that holds a value above
+    /// [`LIVE_FLOOR`], 0 elsewhere. The other chunks are left out of every sum such a move's
+    /// successors take, so their scores are bit for bit those of [`Self::log_into`]'s, for
+    /// the logarithms of only the cells that can matter (about half of a windy grid late in a
+    /// search). Not for [`Self::entropy_change_bits`], which reads every cell.
+    pub fn log_into_live(&self, out: &mut [T]) -> Result<(), BeliefError> {
+        if out.len() < self.p.len() {
+            return Err(BeliefError::StorageTooSmall {
+                needed: self.p.len(),
+                given: out.len(),
+            });
+        }
+        let ny = usize::from(self.grid.ny());
+        let floor = T::from_f64(LIVE_FLOOR);
+        for (o_row, b_row) in out.chunks_exact_mut(ny).zip(self.p.chunks_exact(ny)) {
+            let span = live_span(b_row, floor).unwrap_or(0..0);
+            o_row[..span.start].fill(T::ZERO);
+            for (o, &v) in o_row[span.clone()].iter_mut().zip(&b_row[span.clone()]) {
+                let ln = v.ln_positive();
+                *o = if v > T::ZERO { ln } else { T::ZERO };
+            }
+            o_row[span.end..].fill(T::ZERO);
         }
         Ok(())
     }

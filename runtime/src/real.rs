@@ -219,10 +219,12 @@ impl Real for f64 {
 
 /// `ln x` for positive finite `x` (normal or subnormal) without branches or calls.
 ///
-/// `x = 2^e m` with `m` in `[√½, √2)`, `ln m = 2 atanh(s)` with `s = (m-1)/(m+1)`, `|s| < 0.172`,
-/// summed to `s^23` (truncation below 1e-18 relative), and `e ln 2` added in two parts so that
-/// `e · ln2_hi` is exact. Within 2 ulp of `libm::log` over the positive range (tested), which
-/// the entropy kernels need since they take one logarithm per cell per decision.
+/// `x = 2^e m` with `m` in `[√½, √2)`, `ln m = 2 atanh(s) = 2s + s R(s²)` with
+/// `s = (m-1)/(m+1)`, `|s| < 0.172`, and `e ln 2` added in two parts so that `e · ln2_hi` is
+/// exact. `R` is fdlibm's minimax polynomial of degree 7 (`e_log.c`, error below `2^-58.45`),
+/// evaluated as two interleaved halves in `s⁴`, so that a logarithm is a chain of four
+/// multiply-adds rather than a series' eleven: the entropy kernels take one per cell per
+/// decision. Within 2 ulp of `libm::log` over the positive range (tested).
 #[inline(always)]
 pub fn ln_positive_f64(x: f64) -> f64 {
     const TWO_54: f64 = 18_014_398_509_481_984.0;
@@ -232,6 +234,16 @@ pub fn ln_positive_f64(x: f64) -> f64 {
     // 2^52 + 1023: subtracting it from the exponent bits laid into a double's mantissa gives
     // the unbiased exponent as a float without an int-to-float conversion.
     const EXPONENT_MAGIC: f64 = 4_503_599_627_371_519.0;
+    // fdlibm's Lg1..Lg7.
+    const LG: [f64; 7] = [
+        f64::from_bits(0x3FE5_5555_5555_5593),
+        f64::from_bits(0x3FD9_9999_9997_FA04),
+        f64::from_bits(0x3FD2_4924_9422_9359),
+        f64::from_bits(0x3FCC_71C5_1D8E_78AF),
+        f64::from_bits(0x3FC7_4664_96CB_03DE),
+        f64::from_bits(0x3FC3_9A09_D078_C69F),
+        f64::from_bits(0x3FC2_F112_DF3E_5244),
+    ];
     let tiny = x < f64::MIN_POSITIVE;
     let x = if tiny { x * TWO_54 } else { x };
     let bits = x.to_bits();
@@ -241,13 +253,17 @@ pub fn ln_positive_f64(x: f64) -> f64 {
     m = if big { m * 0.5 } else { m };
     e += if big { 1.0 } else { 0.0 };
     e -= if tiny { 54.0 } else { 0.0 };
-    let s = (m - 1.0) / (m + 1.0);
-    let s2 = s * s;
-    let mut p = 1.0 / 23.0;
-    for k in (1..11).rev() {
-        p = p * s2 + 1.0 / (2 * k + 1) as f64;
-    }
-    let ln_m = 2.0 * s + 2.0 * s * s2 * p;
+    let f = m - 1.0;
+    let s = f / (2.0 + f);
+    let z = s * s;
+    let w = z * z;
+    let odd = z * (LG[0] + w * (LG[2] + w * (LG[4] + w * LG[6])));
+    let even = w * (LG[1] + w * (LG[3] + w * LG[5]));
+    let r = odd + even;
+    // ln m = f - (f²/2 - s (f²/2 + R)): fdlibm's order, which keeps the rounding of the
+    // large terms out of the small ones.
+    let half_f2 = 0.5 * f * f;
+    let ln_m = f - (half_f2 - s * (half_f2 + r));
     e * LN2_HI + (ln_m + e * LN2_LO)
 }
 

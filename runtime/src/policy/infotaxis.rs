@@ -49,16 +49,32 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
         })
     }
 
-    /// `ln b` into scratch; returns the current entropy in bits (same floor as the belief's).
-    fn prepare(&mut self, belief: &Belief<'_, T>) -> Result<T, PolicyError> {
-        belief.log_into(self.log_b)?;
+    /// `ln b` into scratch (where [`Belief::successors_of_moves`] reads it, or everywhere for
+    /// `every_cell`); returns the current entropy in bits (same floor as the belief's).
+    fn prepare(&mut self, belief: &Belief<'_, T>, every_cell: bool) -> Result<T, PolicyError> {
+        if every_cell {
+            belief.log_into(self.log_b)?;
+        } else {
+            belief.log_into_live(self.log_b)?;
+        }
         let floor = T::from_f64(PROBABILITY_FLOOR);
-        let mut sum = T::ZERO;
-        for (&b, &lb) in belief.probabilities().iter().zip(self.log_b.iter()) {
-            if b > floor {
-                sum += b * lb;
+        // Lanes, as in the belief's kernels: one running sum would be bound by an add's latency.
+        let mut lanes = [T::ZERO; 8];
+        let cells = belief.probabilities();
+        let body = cells.len() - cells.len() % lanes.len();
+        for (b, lb) in cells[..body]
+            .chunks_exact(lanes.len())
+            .zip(self.log_b[..body].chunks_exact(lanes.len()))
+        {
+            for (j, lane) in lanes.iter_mut().enumerate() {
+                *lane += (b[j] * lb[j]).keep_if(b[j] > floor);
             }
         }
+        let mut sum = T::ZERO;
+        for (&b, &lb) in cells[body..].iter().zip(&self.log_b[body..]) {
+            sum += (b * lb).keep_if(b > floor);
+        }
+        let sum = lanes.iter().fold(sum, |acc, &lane| acc + lane);
         Ok(-sum / T::from_f64(core::f64::consts::LN_2))
     }
 
@@ -69,7 +85,7 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
         with_distance: bool,
         score: impl Fn(&Successors<T>) -> T,
     ) -> Result<(ActionScores<T>, T), PolicyError> {
-        let entropy = self.prepare(belief)?;
+        let entropy = self.prepare(belief, false)?;
         let (lik, log_b) = (self.lik, &*self.log_b);
         let certain = -T::from_f64(PROBABILITY_FLOOR);
         let scores = each_legal_move(belief, certain, |cells| {
@@ -82,7 +98,7 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
     /// Infotaxis' score of each legal move from [`Belief::entropy_change_bits`], with the
     /// shortcut of [`Self::scores`] for a move onto all the remaining mass.
     fn entropy_changes(&mut self, belief: &Belief<'_, T>) -> Result<ActionScores<T>, PolicyError> {
-        let entropy = self.prepare(belief)?;
+        let entropy = self.prepare(belief, true)?;
         let (lik, log_b) = (self.lik, &*self.log_b);
         let certain = -T::from_f64(PROBABILITY_FLOOR) - entropy;
         each_legal_move(belief, certain, |cells| {
