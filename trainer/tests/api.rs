@@ -156,6 +156,7 @@ fn rounds_mend_the_first_lookahead_policy() {
         },
         rollouts: true,
         init: None,
+        teacher: None,
     };
     let evaluator = FileEvaluator {
         case: GivenCase::named(NamedCase::Windy21x11),
@@ -189,4 +190,124 @@ fn rounds_mend_the_first_lookahead_policy() {
         "the best round should fail far less than the first: {fails:?}"
     );
     assert!(outcome.rounds[*best].kept);
+}
+
+#[test]
+fn a_student_learns_its_teachers_values_on_its_own_searches() {
+    use plume_trainer::dqn::lookahead::Lookahead;
+    use plume_trainer::io::policy_file::default_symmetry;
+    let case = NamedCase::Isotropic7x7.case();
+    let evaluator = FileEvaluator {
+        case: GivenCase::named(NamedCase::Isotropic7x7),
+        episodes: 400,
+        seed: 1,
+        mode: Mode::Marginal,
+        t_max: None,
+        threads: None,
+    };
+    let collection = Collection {
+        episodes: 100,
+        keep: 1.0,
+        min_p_not_found: 1e-4,
+        mode: Mode::Marginal,
+        seed: 0,
+    };
+    let fit = Fit {
+        measured_steps: 1500,
+        bellman_steps: 0,
+        target_sync: 100,
+        minibatch: 32,
+        learning_rate: 1e-3,
+    };
+    // The teacher: a network fitted to space-aware infotaxis' search times.
+    let sai = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
+    let teacher_plan = Plan {
+        hidden: vec![32, 32],
+        rounds: 1,
+        collection: collection.clone(),
+        fit: fit.clone(),
+        rollouts: false,
+        init: None,
+        teacher: None,
+    };
+    let taught = api::iterate(&case, sai, &teacher_plan, &evaluator, |_, _| Ok(())).unwrap();
+    let (_, teacher_net) = taught.best.unwrap();
+    let teacher = api::Teacher {
+        net: teacher_net.clone(),
+        group: default_symmetry(&case),
+        successors: true,
+    };
+    let bytes = plume_trainer::dqn::train::Trainer::policy_file(
+        &teacher_net,
+        &case,
+        plume_runtime::file::WeightType::F32,
+    )
+    .unwrap();
+    let file = plume_host::policy::LoadedFile::new(&bytes, "teacher".into(), &case).unwrap();
+    // A smaller student (16-16 for 32-32), distilled over two rounds, the second along its
+    // own searches.
+    let plan = Plan {
+        hidden: vec![16, 16],
+        rounds: 2,
+        teacher: Some(teacher.clone()),
+        fit: Fit {
+            measured_steps: 6000,
+            ..fit.clone()
+        },
+        ..teacher_plan
+    };
+    let mut along = Vec::new();
+    let outcome = api::iterate(
+        &case,
+        PolicySpec::File(&file),
+        &plan,
+        &evaluator,
+        |round, _| {
+            along.push(round.collected_along.clone());
+            // Every collected belief and its successors carry a teacher's value.
+            assert!(
+                round.measured > 4 * round.samples,
+                "{} labelled, {} beliefs",
+                round.measured,
+                round.samples
+            );
+            Ok(())
+        },
+    )
+    .unwrap();
+    assert_eq!(along, ["teacher", "round 0"]);
+    let m = &outcome.rounds[0].losses.measured;
+    assert!(
+        m.last().unwrap() < &(0.9 * m.first().unwrap()),
+        "the loss should fall: {m:?}"
+    );
+    // On beliefs neither was fitted on (the teacher's searches of another seed), the student's
+    // values follow the teacher's: all but a few per cent of their spread (measured: 0.8 %).
+    let (_, student_net) = outcome.best.unwrap();
+    let student = api::Teacher {
+        net: student_net,
+        ..teacher.clone()
+    };
+    let (held_out, _) = api::collect(
+        &case,
+        PolicySpec::File(&file),
+        &Collection {
+            seed: 7,
+            ..collection
+        },
+        0,
+    )
+    .unwrap();
+    let tables = Tables::<f64>::new(&case).unwrap();
+    let look = Lookahead::new(case, tables.likelihood());
+    let want = api::teacher_values(&teacher, &look, &held_out.states);
+    let got = api::teacher_values(&student, &look, &held_out.states);
+    let mean = want.iter().sum::<f32>() / want.len() as f32;
+    let spread: f32 = want.iter().map(|w| (w - mean) * (w - mean)).sum();
+    let error: f32 = want.iter().zip(&got).map(|(w, g)| (w - g) * (w - g)).sum();
+    assert!(
+        error < 0.05 * spread,
+        "unexplained share {}",
+        error / spread
+    );
 }

@@ -26,6 +26,13 @@
 //! moves a fraction of a step apart; the output is a network that finds the source, from which
 //! DQN (`Trainer::starting_from`) with a low ε goes below the heuristic quickly.
 //!
+//! **Distillation** ([`Teacher`]): the same rounds fit `V` to a trained network's values
+//! instead of measured steps to go, `y(b) = V^teacher(b)` averaged over the teacher's symmetry
+//! group, on every belief collected so far (and optionally on their successors, where the
+//! lookahead queries `V`): round 0 along the teacher's searches, later rounds along the
+//! student's own, whose mistakes take it where the teacher never goes (DAgger, Ross et al.
+//! 2011). A small network can so learn a large one's values without its search times' noise.
+//!
 //! Beliefs are kept with probability `keep` (consecutive beliefs of a search are alike) and
 //! only while `p_nf(t) >= min_p_not_found`: a marginal search stops once `p_nf < 1e-6`, which
 //! leaves out `(p_nf(end) / p_nf(t)) V(b_end)` of `y`, small for beliefs far from the end.
@@ -482,6 +489,97 @@ pub struct Plan {
     /// A network to start from (an earlier run's output, to go on with it) instead of one
     /// initialised at random; round 0 then collects along its policy.
     pub init: Option<Mlp>,
+    /// Distillation: fit `V` to this network's values instead of measured steps to go.
+    pub teacher: Option<Teacher>,
+}
+
+/// A value network whose values are the targets (distillation): every belief every round
+/// collects, along the teacher's searches in round 0 and along the student's own afterwards
+/// (where its mistakes take it, as DAgger), is labelled with the teacher's `V`, averaged over
+/// the group its policy averages over, so that the student learns the value the teacher's
+/// decisions use. Bellman steps may follow as without a teacher.
+#[derive(Clone, Debug)]
+pub struct Teacher {
+    /// The network.
+    pub net: Mlp,
+    /// The group its policy averages `V` over.
+    pub group: Symmetry,
+    /// Label every successor `b'_{m,h}` of every collected belief too: where the student's
+    /// one-step lookahead queries `V`, so where its decisions are made.
+    pub successors: bool,
+}
+
+/// The successors `b'_{m,h}` of every belief of `from` that the lookahead weighs: those of
+/// probability above the runtime's floor, where the move does not surely find the source.
+pub fn successor_states(case: &Case, from: &[State]) -> Result<Vec<State>> {
+    let tables = Tables::<f64>::new(case)?;
+    let lik = tables.likelihood();
+    let grid = case.grid();
+    let per_state: Vec<Result<Vec<State>>> = from
+        .par_iter()
+        .map_init(Vec::new, |storage, state| {
+            let mut out = Vec::new();
+            for action in Action::ALL {
+                let cell = grid.step_or_stay(state.agent, action);
+                for h in 0..case.hit_values() {
+                    storage.clear();
+                    storage.extend_from_slice(&state.probs);
+                    let mut belief = Belief::from_storage_checked(grid, state.agent, storage)
+                        .map_err(|e| crate::error::invalid!("successor: {e}"))?;
+                    if belief.p_end(cell) > 1.0 - NEAR_CERTAIN {
+                        continue;
+                    }
+                    match belief.observe(&lik, cell, h) {
+                        Ok(z) if z > PROBABILITY_FLOOR => out.push(State {
+                            probs: belief.probabilities().to_vec(),
+                            agent: cell,
+                        }),
+                        _ => {}
+                    }
+                }
+            }
+            Ok(out)
+        })
+        .collect();
+    let mut states = Vec::new();
+    for s in per_state {
+        states.extend(s?);
+    }
+    Ok(states)
+}
+
+/// `teacher`'s value of every state of `states`, averaged over its group: the targets of a
+/// distillation. Batched, so that the teacher's weights stream once per batch.
+pub fn teacher_values(teacher: &Teacher, look: &Lookahead<'_>, states: &[State]) -> Vec<f32> {
+    const BATCH: usize = 32;
+    let grid = look.case().grid();
+    let n = look.window_len();
+    let copies = teacher.group.copies();
+    states
+        .par_chunks(BATCH)
+        .map_init(Activations::default, |acts, chunk| {
+            let mut x = vec![0.0f32; chunk.len() * copies * n];
+            let mut starts = Vec::with_capacity(chunk.len() * copies);
+            for (row, (state, k)) in chunk
+                .iter()
+                .flat_map(|s| (0..copies).map(move |k| (s, k)))
+                .enumerate()
+            {
+                let seen = state.transformed(grid, teacher.group, k);
+                starts.push(look.write_input(&seen, &mut x[row * n..(row + 1) * n]));
+            }
+            let inputs = Inputs {
+                values: &x,
+                width: n,
+                starts: &starts,
+            };
+            let v = teacher.net.forward(inputs, acts);
+            v.chunks_exact(copies)
+                .map(|c| c.iter().sum::<f32>() / copies as f32)
+                .collect::<Vec<f32>>()
+        })
+        .flatten_iter()
+        .collect()
 }
 
 /// One round's record.
@@ -540,6 +638,10 @@ pub fn iterate(
     if plan.hidden.is_empty() || plan.hidden.contains(&0) {
         bail!("at least one hidden layer, all of positive width");
     }
+    ensure!(
+        !(plan.rollouts && plan.teacher.is_some()),
+        "rollouts measure the base policy; a teacher's values replace them"
+    );
     let tables = Tables::<f64>::new(case)?;
     let look = Lookahead::new(*case, tables.likelihood());
     let group = default_symmetry(case);
@@ -595,8 +697,23 @@ pub fn iterate(
             .with_context(|| format!("round {round}: rollouts"))?;
             measured.extend(successors);
         }
-        // The beliefs' own steps to go are the base policy's values only along its own searches.
-        if round == 0 && plan.init.is_none() {
+        if let Some(teacher) = &plan.teacher {
+            let mut labelled: Vec<State> =
+                new.states.iter().chain(&new.unmeasured).cloned().collect();
+            if teacher.successors {
+                let successors = successor_states(case, &labelled)
+                    .with_context(|| format!("round {round}: successors"))?;
+                labelled.extend(successors);
+            }
+            let targets = teacher_values(teacher, &look, &labelled);
+            measured.extend(Samples {
+                states: labelled,
+                targets,
+                unmeasured: Vec::new(),
+            });
+        } else if round == 0 && plan.init.is_none() {
+            // The beliefs' own steps to go are the base policy's values only along its own
+            // searches.
             measured.extend(Samples {
                 unmeasured: Vec::new(),
                 ..new.clone()
@@ -616,7 +733,10 @@ pub fn iterate(
         let settings = Fit {
             // Without rollouts, measured steps to go are the base policy's values in round 0
             // only; later rounds refine with Bellman targets.
-            measured_steps: if (round == 0 && plan.init.is_none()) || plan.rollouts {
+            measured_steps: if (round == 0 && plan.init.is_none())
+                || plan.rollouts
+                || plan.teacher.is_some()
+            {
                 plan.fit.measured_steps
             } else {
                 0

@@ -290,6 +290,16 @@ pub(crate) struct ApiArgs {
     /// per kept belief).
     #[arg(long)]
     pub(crate) rollouts: bool,
+    /// Distil this value-network policy file (made for the case) instead: round 0 collects
+    /// along its searches rather than --base's, and every round fits V to its values
+    /// (averaged over its symmetry group) on every belief collected so far, along the
+    /// teacher's searches and then along the student's own.
+    #[arg(long, conflicts_with = "rollouts")]
+    pub(crate) teacher: Option<PathBuf>,
+    /// With --teacher: label every successor of every collected belief with the teacher's
+    /// value too (where the student's lookahead queries V: 4 x hit values per belief).
+    #[arg(long, requires = "teacher")]
+    pub(crate) successors: bool,
     /// Collection along each round's policy.
     #[command(flatten)]
     pub(crate) collection: CollectionFlags,

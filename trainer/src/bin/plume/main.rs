@@ -78,6 +78,14 @@ pub(crate) fn read_value_network(
     path: &Path,
     case: &GivenCase,
 ) -> Result<plume_trainer::dqn::mlp::Mlp> {
+    Ok(read_value_network_and_group(path, case)?.0)
+}
+
+/// A value-network policy file's network and the group its policy averages `V` over.
+pub(crate) fn read_value_network_and_group(
+    path: &Path,
+    case: &GivenCase,
+) -> Result<(plume_trainer::dqn::mlp::Mlp, plume_runtime::grid::Symmetry)> {
     let bytes = plume_host::fs::read_bounded(path)?;
     let file = parse_policy_file(path, &bytes)?;
     if !file.header().case.matches(case.case()) {
@@ -85,5 +93,8 @@ pub(crate) fn read_value_network(
     }
     let (network, _) = policy_file::read_network(&file)
         .with_context(|| format!("{} is not a value network", path.display()))?;
-    Ok(plume_trainer::dqn::mlp::Mlp::from_network(&network)?)
+    Ok((
+        plume_trainer::dqn::mlp::Mlp::from_network(&network)?,
+        network.symmetry,
+    ))
 }

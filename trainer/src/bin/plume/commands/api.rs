@@ -6,17 +6,21 @@ use plume_runtime::file::WeightType;
 use plume_trainer::dqn::train::Trainer;
 
 use crate::cli::*;
-use crate::{read_value_network, write_file};
+use crate::{read_value_network, read_value_network_and_group, write_file};
 
 pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
     // Refuse an output that cannot be written now, not after the rounds.
     plume_host::fs::check_output(&args.output.out)?;
     use plume_trainer::dqn::api;
     let case = *args.case.case();
-    let base = PolicySpec::Heuristic(args.base);
-    if matches!(base, PolicySpec::File(_)) {
-        bail!("--base takes a heuristic's name");
-    }
+    // A teacher's searches replace the heuristic's, and its evaluation is the one to beat.
+    let (base, base_name) = match &args.teacher {
+        Some(path) => (
+            PolicySpec::from_file(path, &case)?,
+            format!("the teacher ({})", path.display()),
+        ),
+        None => (PolicySpec::Heuristic(args.base), args.base.to_string()),
+    };
     let out_i8 = args.output.out_i8();
     let evaluator = args.output.evaluator(&args.case);
     let plan = api::Plan {
@@ -33,6 +37,17 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
         rollouts: args.rollouts,
         init: match &args.init {
             Some(path) => Some(read_value_network(path, &args.case)?),
+            None => None,
+        },
+        teacher: match &args.teacher {
+            Some(path) => {
+                let (net, group) = read_value_network_and_group(path, &args.case)?;
+                Some(api::Teacher {
+                    net,
+                    group,
+                    successors: args.successors,
+                })
+            }
             None => None,
         },
     };
@@ -69,11 +84,11 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
             Ok(())
         })
     })?;
-    args.output.report_base(args.base, &outcome.base);
+    args.output.report_base(&base_name, &outcome.base);
     let training_s = start.elapsed().as_secs_f64();
     let mut summary = serde_json::json!({
         "case": args.case.name(),
-        "base": args.base.name(),
+        "base": base_name,
         "base_evaluation": outcome.base,
         "rounds": outcome.rounds,
         "seed": args.collection.seed,
@@ -116,7 +131,7 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
         } else {
             "not better than"
         },
-        args.base,
+        base_name,
         net.parameters(),
         i8_eval.mean_t,
         i8_eval.mean_t_stderr,
