@@ -663,6 +663,48 @@ fn api_then_dqn_from_its_network_through_the_command_line() {
     assert!(summary["beats_base"].is_boolean());
     assert!(dir.path().join("api-i8.plume").exists());
 
+    // Distilled into a smaller network: round 0 collects along the teacher's searches.
+    let student = dir.path().join("student.plume");
+    let distil = |extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "api",
+            "--case",
+            "windy-21x11",
+            "--teacher",
+            api.to_str().unwrap(),
+            "--hidden",
+            "4",
+            "--rounds",
+            "1",
+            "--episodes",
+            "10",
+            "--measured-steps",
+            "50",
+            "--bellman-steps",
+            "0",
+            "--eval-episodes",
+            "20",
+            "--eval-mode",
+            "physical",
+            "--out",
+            student.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        plume(&args)
+    };
+    let run = distil(&["--successors"]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(stderr.contains("round 0 (along api.plume"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(student.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["widths"], serde_json::json!([861, 4, 1]));
+    assert!(summary["base"].as_str().unwrap().starts_with("the teacher"));
+    // Rollouts measure a heuristic, which a teacher replaces.
+    assert!(!distil(&["--rollouts"]).status.success());
+
     // DQN goes on from that network (its widths), and refuses another case's file.
     let dqn = dir.path().join("dqn.plume");
     let from = |case: &str| {
