@@ -44,7 +44,8 @@ use crate::error::{Context, Result, bail, ensure};
 use plume_runtime::belief::{Belief, PROBABILITY_FLOOR};
 use plume_runtime::case::Case;
 use plume_runtime::file::WeightType;
-use plume_runtime::grid::{Action, Symmetry};
+use plume_runtime::grid::{Action, Cell, Symmetry};
+use plume_runtime::model::Likelihood;
 use plume_runtime::prior::InitialHits;
 use rand_core::RngCore;
 use rayon::prelude::*;
@@ -258,7 +259,6 @@ pub fn rollouts(
         compare: None,
         seed: derived_seed(seed, ROLLOUT_TAG, round),
     };
-    let grid = case.grid();
     let hits = case.hit_values();
     let slots = 4 * hits as u64;
     let per_state: Vec<Result<Samples>> = from
@@ -268,42 +268,26 @@ pub fn rollouts(
             || (Buffers::<f64>::new(case, &policy, None), Vec::new()),
             |(buffers, storage), (j, state)| {
                 let mut out = Samples::default();
-                for (m, action) in Action::ALL.into_iter().enumerate() {
-                    let cell = grid.step_or_stay(state.agent, action);
-                    for h in 0..hits {
-                        storage.clear();
-                        storage.extend_from_slice(&state.probs);
-                        let mut belief = Belief::from_storage_checked(grid, state.agent, storage)
-                            .map_err(|e| crate::error::invalid!("rollout: {e}"))?;
-                        if belief.p_end(cell) > 1.0 - NEAR_CERTAIN {
-                            continue;
-                        }
-                        match belief.observe(&lik, cell, h) {
-                            Ok(z) if z > PROBABILITY_FLOOR => {}
-                            // Impossible or negligible: the lookahead gives it no weight.
-                            _ => continue,
-                        }
-                        let index = j as u64 * slots + (m * hits + h) as u64;
-                        let outcome = episode::run_visiting(
-                            &setup,
-                            index,
-                            mode,
-                            buffers,
-                            Some((belief.probabilities(), cell)),
-                            None,
-                            &mut |_, _| {},
-                        );
-                        // A rollout that did not succeed has no search time to learn from.
-                        if outcome.end != End::Success {
-                            continue;
-                        }
+                for_each_successor(case, &lik, state, storage, |slot, cell, belief| {
+                    let index = j as u64 * slots + slot as u64;
+                    let outcome = episode::run_visiting(
+                        &setup,
+                        index,
+                        mode,
+                        buffers,
+                        Some((belief.probabilities(), cell)),
+                        None,
+                        &mut |_, _| {},
+                    );
+                    // A rollout that did not succeed has no search time to learn from.
+                    if outcome.end == End::Success {
                         out.states.push(State {
                             probs: belief.probabilities().to_vec(),
                             agent: cell,
                         });
                         out.targets.push(outcome.t_mean as f32);
                     }
-                }
+                })?;
                 Ok(out)
             },
         )
@@ -509,35 +493,52 @@ pub struct Teacher {
     pub successors: bool,
 }
 
+/// Calls `visit(slot, cell, b')` for every successor `b'_{m,h}` of `state` that the lookahead
+/// weighs (slot `m · hit_values + h`): of probability above the runtime's floor, where the
+/// move does not surely find the source. `storage` holds each successor in turn.
+fn for_each_successor(
+    case: &Case,
+    lik: &Likelihood<'_, f64>,
+    state: &State,
+    storage: &mut Vec<f64>,
+    mut visit: impl FnMut(usize, Cell, &Belief<'_, f64>),
+) -> Result<()> {
+    let grid = case.grid();
+    let hits = case.hit_values();
+    for (m, action) in Action::ALL.into_iter().enumerate() {
+        let cell = grid.step_or_stay(state.agent, action);
+        for h in 0..hits {
+            storage.clear();
+            storage.extend_from_slice(&state.probs);
+            let mut belief = Belief::from_storage_checked(grid, state.agent, storage)
+                .map_err(|e| crate::error::invalid!("successor: {e}"))?;
+            if belief.p_end(cell) > 1.0 - NEAR_CERTAIN {
+                continue;
+            }
+            // An impossible or negligible branch: the lookahead gives it no weight.
+            if matches!(belief.observe(lik, cell, h), Ok(z) if z > PROBABILITY_FLOOR) {
+                visit(m * hits + h, cell, &belief);
+            }
+        }
+    }
+    Ok(())
+}
+
 /// The successors `b'_{m,h}` of every belief of `from` that the lookahead weighs: those of
 /// probability above the runtime's floor, where the move does not surely find the source.
 pub fn successor_states(case: &Case, from: &[State]) -> Result<Vec<State>> {
     let tables = Tables::<f64>::new(case)?;
     let lik = tables.likelihood();
-    let grid = case.grid();
     let per_state: Vec<Result<Vec<State>>> = from
         .par_iter()
         .map_init(Vec::new, |storage, state| {
             let mut out = Vec::new();
-            for action in Action::ALL {
-                let cell = grid.step_or_stay(state.agent, action);
-                for h in 0..case.hit_values() {
-                    storage.clear();
-                    storage.extend_from_slice(&state.probs);
-                    let mut belief = Belief::from_storage_checked(grid, state.agent, storage)
-                        .map_err(|e| crate::error::invalid!("successor: {e}"))?;
-                    if belief.p_end(cell) > 1.0 - NEAR_CERTAIN {
-                        continue;
-                    }
-                    match belief.observe(&lik, cell, h) {
-                        Ok(z) if z > PROBABILITY_FLOOR => out.push(State {
-                            probs: belief.probabilities().to_vec(),
-                            agent: cell,
-                        }),
-                        _ => {}
-                    }
-                }
-            }
+            for_each_successor(case, &lik, state, storage, |_, cell, belief| {
+                out.push(State {
+                    probs: belief.probabilities().to_vec(),
+                    agent: cell,
+                });
+            })?;
             Ok(out)
         })
         .collect();
