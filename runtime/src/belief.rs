@@ -196,6 +196,25 @@ fn dot_row<T: Real>(acc: &mut LaneSum<T>, b: &[T], l: &[T]) {
     }
 }
 
+/// The first `body` cells of a belief row, its logarithms and two likelihood rows, a chunk of
+/// [`LANES`] cells of each at a time (the cells after `body` are the caller's).
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn full_chunks<'r, T>(
+    (b, lb): (&'r [T], &'r [T]),
+    (l, ll): (&'r [T], &'r [T]),
+    body: usize,
+) -> impl Iterator<Item = ((&'r [T], &'r [T]), (&'r [T], &'r [T]))> {
+    b[..body]
+        .chunks_exact(LANES)
+        .zip(lb[..body].chunks_exact(LANES))
+        .zip(
+            l[..body]
+                .chunks_exact(LANES)
+                .zip(ll[..body].chunks_exact(LANES)),
+        )
+}
+
 /// `(k, kl) += (Σ b l, Σ b l (ln b + ln l))` over the cells of one row with `b l > threshold`.
 #[inline(always)]
 fn kept_row<T: Real>(
@@ -206,15 +225,7 @@ fn kept_row<T: Real>(
 ) {
     let body = b.len() - b.len() % LANES;
     let (mut k_lanes, mut kl_lanes) = (k.lanes, kl.lanes);
-    let chunks = b[..body]
-        .chunks_exact(LANES)
-        .zip(lb[..body].chunks_exact(LANES))
-        .zip(
-            l[..body]
-                .chunks_exact(LANES)
-                .zip(ll[..body].chunks_exact(LANES)),
-        );
-    for ((b, lb), (l, ll)) in chunks {
+    for ((b, lb), (l, ll)) in full_chunks((b, lb), (l, ll), body) {
         for j in 0..LANES {
             let bl = b[j] * l[j];
             let keep = bl > threshold;
@@ -243,15 +254,7 @@ fn entropy_change_row<T: Real>(
     let [z, l_log_l, l_log_b] = sums;
     let (mut z_lanes, mut l_log_l_lanes, mut l_log_b_lanes) =
         (z.lanes, l_log_l.lanes, l_log_b.lanes);
-    let chunks = b[..body]
-        .chunks_exact(LANES)
-        .zip(lb[..body].chunks_exact(LANES))
-        .zip(
-            l[..body]
-                .chunks_exact(LANES)
-                .zip(ll[..body].chunks_exact(LANES)),
-        );
-    for ((b, lb), (l, ll)) in chunks {
+    for ((b, lb), (l, ll)) in full_chunks((b, lb), (l, ll), body) {
         for j in 0..LANES {
             let bl = b[j] * l[j];
             z_lanes[j] += bl;
