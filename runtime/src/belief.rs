@@ -808,8 +808,8 @@ impl<'a, T: Real> Belief<'a, T> {
 
     /// [`Self::log_into`] where [`Self::successors`] can read it for a move that is not
     /// certain (`p_end <= 1 - 1e-10`, the moves the heuristics score): `ln b` in every chunk of
-    /// [`LANES`] cells of a row (as [`live_span`] spans them) that holds a value above
-    /// [`LIVE_FLOOR`], 0 elsewhere. The other chunks are left out of every sum such a move's
+    /// 8 cells of a row, from the first that holds a value above [`LIVE_FLOOR`] to the last,
+    /// 0 elsewhere. The other chunks are left out of every sum such a move's
     /// successors take, so their scores are bit for bit those of [`Self::log_into`]'s, for
     /// the logarithms of only the cells that can matter (about half of a windy grid late in a
     /// search). Not for [`Self::entropy_change_bits`], which reads every cell.
