@@ -205,15 +205,18 @@ fn dot_rows_into<'r, T: Real + 'r>(
     *acc = LaneSum { lanes, tail };
 }
 
+/// A belief row (or a span of one) with its logarithms, and the likelihood row it meets with
+/// its logarithms.
+type FourRows<'r, T> = ((&'r [T], &'r [T]), (&'r [T], &'r [T]));
+
 /// The first `body` cells of a belief row, its logarithms and two likelihood rows, a chunk of
 /// [`LANES`] cells of each at a time (the cells after `body` are the caller's).
 #[inline(always)]
-#[allow(clippy::type_complexity)]
 fn full_chunks<'r, T>(
     (b, lb): (&'r [T], &'r [T]),
     (l, ll): (&'r [T], &'r [T]),
     body: usize,
-) -> impl Iterator<Item = ((&'r [T], &'r [T]), (&'r [T], &'r [T]))> {
+) -> impl Iterator<Item = FourRows<'r, T>> {
     b[..body]
         .chunks_exact(LANES)
         .zip(lb[..body].chunks_exact(LANES))
@@ -223,10 +226,6 @@ fn full_chunks<'r, T>(
                 .zip(ll[..body].chunks_exact(LANES)),
         )
 }
-
-/// A belief row (or a span of one) with its logarithms, and the likelihood row it meets with
-/// its logarithms.
-type FourRows<'r, T> = ((&'r [T], &'r [T]), (&'r [T], &'r [T]));
 
 /// Every source row of the belief (with its logarithms) and the likelihood rows it meets for
 /// an agent whose table rows start at `origin` (with their logarithms), in order; it stops
@@ -1137,7 +1136,9 @@ impl<T: Real, S: AsRef<[T]> + AsMut<[T]>> KeptBelief<T, S> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::case::Preset;
+    use crate::case::{NamedCase, Preset};
+    use std::vec;
+    use std::vec::Vec;
 
     #[test]
     fn impossible_observation_leaves_belief_unchanged() {
@@ -1248,14 +1249,8 @@ mod tests {
             BeliefError::Empty
         );
     }
-}
 
-#[cfg(test)]
-mod pass_tests {
-    use super::*;
-    use crate::case::NamedCase;
-    use std::vec;
-    use std::vec::Vec;
+    // The passes shared by several moves, against each move alone and the definitions.
 
     /// The successors of a move to `cell` computed cell by cell from their definitions.
     fn direct_successors(
