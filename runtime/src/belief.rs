@@ -177,46 +177,34 @@ fn table_row<T>(table: &[T], origin: usize, stride: usize, sx: usize, ny: usize)
     table.get(start..start + ny)
 }
 
-/// `acc += Σ b l` over `rows`, pairs of a belief row and its likelihood row. The lanes stay
-/// in registers across the rows: a caller passes as many rows at a time as it can.
+/// `acc += Σ b l` over one row.
 #[inline(always)]
-fn dot_rows_into<'r, T: Real + 'r>(
-    acc: &mut LaneSum<T>,
-    rows: impl Iterator<Item = (&'r [T], &'r [T])>,
-) {
-    let LaneSum {
-        mut lanes,
-        mut tail,
-    } = *acc;
-    for (b, l) in rows {
-        let body = b.len() - b.len() % LANES;
-        for (x, y) in b[..body]
-            .chunks_exact(LANES)
-            .zip(l[..body].chunks_exact(LANES))
-        {
-            for j in 0..LANES {
-                lanes[j] += x[j] * y[j];
-            }
-        }
-        for (&x, &y) in b[body..].iter().zip(&l[body..]) {
-            tail += x * y;
+fn dot_row<T: Real>(acc: &mut LaneSum<T>, b: &[T], l: &[T]) {
+    let body = b.len() - b.len() % LANES;
+    let mut lanes = acc.lanes;
+    for (x, y) in b[..body]
+        .chunks_exact(LANES)
+        .zip(l[..body].chunks_exact(LANES))
+    {
+        for j in 0..LANES {
+            lanes[j] += x[j] * y[j];
         }
     }
-    *acc = LaneSum { lanes, tail };
+    acc.lanes = lanes;
+    for (&x, &y) in b[body..].iter().zip(&l[body..]) {
+        acc.tail += x * y;
+    }
 }
-
-/// A belief row (or a span of one) with its logarithms, and the likelihood row it meets with
-/// its logarithms.
-type FourRows<'r, T> = ((&'r [T], &'r [T]), (&'r [T], &'r [T]));
 
 /// The first `body` cells of a belief row, its logarithms and two likelihood rows, a chunk of
 /// [`LANES`] cells of each at a time (the cells after `body` are the caller's).
 #[inline(always)]
+#[allow(clippy::type_complexity)]
 fn full_chunks<'r, T>(
     (b, lb): (&'r [T], &'r [T]),
     (l, ll): (&'r [T], &'r [T]),
     body: usize,
-) -> impl Iterator<Item = FourRows<'r, T>> {
+) -> impl Iterator<Item = ((&'r [T], &'r [T]), (&'r [T], &'r [T]))> {
     b[..body]
         .chunks_exact(LANES)
         .zip(lb[..body].chunks_exact(LANES))
@@ -227,116 +215,82 @@ fn full_chunks<'r, T>(
         )
 }
 
-/// Every source row of the belief (with its logarithms) and the likelihood rows it meets for
-/// an agent whose table rows start at `origin` (with their logarithms), in order; it stops
-/// early only for a table that does not fit the grid, which a [`Likelihood`] never is.
+/// `(k, kl) += (Σ b l, Σ b l (ln b + ln l))` over the cells of one row with `b l > threshold`.
 #[inline(always)]
-fn rows_of_move<'r, T>(
-    (b, lb): (&'r [T], &'r [T]),
-    (table, log_table): (&'r [T], &'r [T]),
-    origin: usize,
-    stride: usize,
-    ny: usize,
-) -> impl Iterator<Item = FourRows<'r, T>> {
-    let l = table.get(origin..).unwrap_or(&[]);
-    let ll = log_table.get(origin..).unwrap_or(&[]);
-    b.chunks_exact(ny)
-        .zip(lb.chunks_exact(ny))
-        .zip(l.chunks(stride).zip(ll.chunks(stride)))
-        .map_while(move |(rows, (l, ll))| Some((rows, (l.get(..ny)?, ll.get(..ny)?))))
-}
-
-/// `(k, kl) += (Σ b l, Σ b l (ln b + ln l))` over the cells of `rows` with `b l > threshold`.
-#[inline(always)]
-fn kept_rows_into<'r, T: Real + 'r>(
+fn kept_row<T: Real>(
     (k, kl): (&mut LaneSum<T>, &mut LaneSum<T>),
-    rows: impl Iterator<Item = FourRows<'r, T>>,
+    (b, lb): (&[T], &[T]),
+    (l, ll): (&[T], &[T]),
     threshold: T,
 ) {
+    let body = b.len() - b.len() % LANES;
     let (mut k_lanes, mut kl_lanes) = (k.lanes, kl.lanes);
-    let (mut k_tail, mut kl_tail) = (k.tail, kl.tail);
-    for ((b, lb), (l, ll)) in rows {
-        let body = b.len() - b.len() % LANES;
-        for ((b, lb), (l, ll)) in full_chunks((b, lb), (l, ll), body) {
-            for j in 0..LANES {
-                let bl = b[j] * l[j];
-                let keep = bl > threshold;
-                k_lanes[j] += bl.keep_if(keep);
-                kl_lanes[j] += (bl * (lb[j] + ll[j])).keep_if(keep);
-            }
-        }
-        for i in body..b.len().min(lb.len()).min(l.len()).min(ll.len()) {
-            let bl = b[i] * l[i];
+    for ((b, lb), (l, ll)) in full_chunks((b, lb), (l, ll), body) {
+        for j in 0..LANES {
+            let bl = b[j] * l[j];
             let keep = bl > threshold;
-            k_tail += bl.keep_if(keep);
-            kl_tail += (bl * (lb[i] + ll[i])).keep_if(keep);
+            k_lanes[j] += bl.keep_if(keep);
+            kl_lanes[j] += (bl * (lb[j] + ll[j])).keep_if(keep);
         }
     }
-    (k.lanes, kl.lanes, k.tail, kl.tail) = (k_lanes, kl_lanes, k_tail, kl_tail);
+    (k.lanes, kl.lanes) = (k_lanes, kl_lanes);
+    for i in body..b.len().min(lb.len()).min(l.len()).min(ll.len()) {
+        let bl = b[i] * l[i];
+        let keep = bl > threshold;
+        k.tail += bl.keep_if(keep);
+        kl.tail += (bl * (lb[i] + ll[i])).keep_if(keep);
+    }
 }
 
-/// `(z, l_log_l, l_log_b) += (Σ b l, Σ b l ln l, Σ b l ln b)` over `rows`: the sums of
+/// `(z, l_log_l, l_log_b) += (Σ b l, Σ b l ln l, Σ b l ln b)` over one row: the sums of
 /// [`Belief::entropy_change_bits`].
 #[inline(always)]
-fn entropy_change_rows_into<'r, T: Real + 'r>(
+fn entropy_change_row<T: Real>(
     sums: &mut [LaneSum<T>; 3],
-    rows: impl Iterator<Item = FourRows<'r, T>>,
+    (b, lb): (&[T], &[T]),
+    (l, ll): (&[T], &[T]),
 ) {
+    let body = b.len() - b.len() % LANES;
     let [z, l_log_l, l_log_b] = sums;
     let (mut z_lanes, mut l_log_l_lanes, mut l_log_b_lanes) =
         (z.lanes, l_log_l.lanes, l_log_b.lanes);
-    let (mut z_tail, mut l_log_l_tail, mut l_log_b_tail) = (z.tail, l_log_l.tail, l_log_b.tail);
-    for ((b, lb), (l, ll)) in rows {
-        let body = b.len() - b.len() % LANES;
-        for ((b, lb), (l, ll)) in full_chunks((b, lb), (l, ll), body) {
-            for j in 0..LANES {
-                let bl = b[j] * l[j];
-                z_lanes[j] += bl;
-                l_log_l_lanes[j] += bl * ll[j];
-                l_log_b_lanes[j] += bl * lb[j];
-            }
-        }
-        for i in body..b.len().min(lb.len()).min(l.len()).min(ll.len()) {
-            let bl = b[i] * l[i];
-            z_tail += bl;
-            l_log_l_tail += bl * ll[i];
-            l_log_b_tail += bl * lb[i];
+    for ((b, lb), (l, ll)) in full_chunks((b, lb), (l, ll), body) {
+        for j in 0..LANES {
+            let bl = b[j] * l[j];
+            z_lanes[j] += bl;
+            l_log_l_lanes[j] += bl * ll[j];
+            l_log_b_lanes[j] += bl * lb[j];
         }
     }
     (z.lanes, l_log_l.lanes, l_log_b.lanes) = (z_lanes, l_log_l_lanes, l_log_b_lanes);
-    (z.tail, l_log_l.tail, l_log_b.tail) = (z_tail, l_log_l_tail, l_log_b_tail);
+    for i in body..b.len().min(lb.len()).min(l.len()).min(ll.len()) {
+        let bl = b[i] * l[i];
+        z.tail += bl;
+        l_log_l.tail += bl * ll[i];
+        l_log_b.tail += bl * lb[i];
+    }
 }
 
-/// `acc += Σ_s b(s) l(s) |s - cell|_1` over `rows`: source row `sx`, its belief row and its
-/// likelihood row.
+/// `acc += Σ_s b(s) l(s) |s - cell|_1` over source row `sx`.
 #[inline(always)]
-fn distance_rows_into<'r, T: Real + 'r>(
-    acc: &mut LaneSum<T>,
-    rows: impl Iterator<Item = (usize, &'r [T], &'r [T])>,
-    cell: Cell,
-) {
-    let LaneSum {
-        mut lanes,
-        mut tail,
-    } = *acc;
-    for (sx, b, l) in rows {
-        let body = b.len() - b.len() % LANES;
-        let dx = (sx as u32).abs_diff(u32::from(cell.x));
-        let distance = |sy: usize| T::from_u32(dx + (sy as u32).abs_diff(u32::from(cell.y)));
-        for (c, (x, y)) in b[..body]
-            .chunks_exact(LANES)
-            .zip(l[..body].chunks_exact(LANES))
-            .enumerate()
-        {
-            for j in 0..LANES {
-                lanes[j] += x[j] * y[j] * distance(c * LANES + j);
-            }
-        }
-        for sy in body..b.len().min(l.len()) {
-            tail += b[sy] * l[sy] * distance(sy);
+fn distance_row<T: Real>(acc: &mut LaneSum<T>, b: &[T], l: &[T], sx: usize, cell: Cell) {
+    let body = b.len() - b.len() % LANES;
+    let dx = (sx as u32).abs_diff(u32::from(cell.x));
+    let distance = |sy: usize| T::from_u32(dx + (sy as u32).abs_diff(u32::from(cell.y)));
+    let mut lanes = acc.lanes;
+    for (c, (x, y)) in b[..body]
+        .chunks_exact(LANES)
+        .zip(l[..body].chunks_exact(LANES))
+        .enumerate()
+    {
+        for j in 0..LANES {
+            lanes[j] += x[j] * y[j] * distance(c * LANES + j);
         }
     }
-    *acc = LaneSum { lanes, tail };
+    acc.lanes = lanes;
+    for sy in body..b.len().min(l.len()) {
+        acc.tail += b[sy] * l[sy] * distance(sy);
+    }
 }
 
 /// The cells of `row` from the first chunk of [`LANES`] that holds a value above `above` to the
@@ -366,20 +320,14 @@ fn live_span<T: Real>(row: &[T], above: T) -> Option<core::ops::Range<usize>> {
 #[inline]
 fn dot_rows<T: Real>(b: &[T], ny: usize, table: &[T], origin: usize, stride: usize) -> T {
     let mut acc = LaneSum::ZERO;
-    dot_rows_into(
-        &mut acc,
-        b.chunks_exact(ny)
-            .enumerate()
-            .map_while(|(sx, b_row)| Some((b_row, table_row(table, origin, stride, sx, ny)?))),
-    );
+    for (sx, b_row) in b.chunks_exact(ny).enumerate() {
+        let Some(l_row) = table_row(table, origin, stride, sx, ny) else {
+            break;
+        };
+        dot_row(&mut acc, b_row, l_row);
+    }
     acc.total()
 }
-
-/// Source rows a pass over several moves takes at a time: each move's sums run through the
-/// block with their lanes in registers (the cost of a move's turn is paid once a block, not
-/// once a row, which matters where there is no cache to gain), while the block's belief rows
-/// stay in the nearest cache for the next move (where there is one).
-const ROW_BLOCK: usize = 8;
 
 /// The moves whose successors one pass computes together: each source row is read once for
 /// all of them, while it and the likelihood rows it meets stay in the nearest cache (the four
@@ -721,7 +669,6 @@ impl<'a, T: Real> Belief<'a, T> {
             self.check_entropy_inputs(lik, *cell, log_b)?;
         }
         let ny = usize::from(self.grid.ny());
-        let nx = usize::from(self.grid.nx());
         let n = lik.hit_values();
         let (table, log_table) = lik.tables();
         let stride = lik.row_stride();
@@ -729,16 +676,21 @@ impl<'a, T: Real> Belief<'a, T> {
         for h in 0..n {
             let origins = cells.map(|c| c.map(|c| lik.row_origin(h, c)));
             let mut acc = [[LaneSum::ZERO; 3]; MOVES];
-            for block in (0..nx).step_by(ROW_BLOCK) {
-                let rows = block..(block + ROW_BLOCK).min(nx);
+            for (sx, rows) in self
+                .p
+                .chunks_exact(ny)
+                .zip(log_b.chunks_exact(ny))
+                .enumerate()
+            {
                 for (acc, origin) in acc.iter_mut().zip(origins) {
                     let Some(origin) = origin else { continue };
-                    entropy_change_rows_into(
-                        acc,
-                        rows_of_move((self.p, log_b), (table, log_table), origin, stride, ny)
-                            .skip(rows.start)
-                            .take(rows.len()),
-                    );
+                    let (Some(l_row), Some(ll_row)) = (
+                        table_row(table, origin, stride, sx, ny),
+                        table_row(log_table, origin, stride, sx, ny),
+                    ) else {
+                        continue;
+                    };
+                    entropy_change_row(acc, rows, (l_row, ll_row));
                 }
             }
             for (sums, acc) in sums.iter_mut().zip(acc) {
@@ -864,7 +816,6 @@ impl<'a, T: Real> Belief<'a, T> {
             self.check_entropy_inputs(lik, *cell, log_b)?;
         }
         let ny = usize::from(self.grid.ny());
-        let nx = usize::from(self.grid.nx());
         let n = lik.hit_values();
         let floor = T::from_f64(PROBABILITY_FLOOR);
         let (table, log_table) = lik.tables();
@@ -880,22 +831,17 @@ impl<'a, T: Real> Belief<'a, T> {
             let origins = cells.map(|c| c.map(|c| (c, lik.row_origin(h, c))));
             let mut z = [LaneSum::ZERO; MOVES];
             let mut distance = [LaneSum::ZERO; MOVES];
-            for block in (0..nx).step_by(ROW_BLOCK) {
-                let rows = block..(block + ROW_BLOCK).min(nx);
+            for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
                 for ((z, distance), origin) in z.iter_mut().zip(&mut distance).zip(origins) {
                     let Some((cell, origin)) = origin else {
                         continue;
                     };
-                    let pairs = rows.clone().filter_map(|sx| {
-                        Some((
-                            sx,
-                            self.p.get(sx * ny..(sx + 1) * ny)?,
-                            table_row(table, origin, stride, sx, ny)?,
-                        ))
-                    });
-                    dot_rows_into(z, pairs.clone().map(|(_, b, l)| (b, l)));
+                    let Some(l_row) = table_row(table, origin, stride, sx, ny) else {
+                        continue;
+                    };
+                    dot_row(z, b_row, l_row);
                     if with_distance {
-                        distance_rows_into(distance, pairs, cell);
+                        distance_row(distance, b_row, l_row, sx, cell);
                     }
                 }
             }
@@ -919,30 +865,31 @@ impl<'a, T: Real> Belief<'a, T> {
                 .copied()
                 .reduce(|a, b| if b < a { b } else { a })
             {
-                for block in (0..nx).step_by(ROW_BLOCK) {
-                    let rows = block..(block + ROW_BLOCK).min(nx);
-                    // Each row's live span, found once for all the moves.
-                    let mut spans = [(0, 0); ROW_BLOCK];
-                    for (span, sx) in spans.iter_mut().zip(rows.clone()) {
-                        let b_row = &self.p[sx * ny..(sx + 1) * ny];
-                        *span = live_span(b_row, skip_at).map_or((0, 0), |r| (r.start, r.end));
-                    }
+                for (sx, (b_row, lb_row)) in self
+                    .p
+                    .chunks_exact(ny)
+                    .zip(log_b.chunks_exact(ny))
+                    .enumerate()
+                {
+                    let Some(span) = live_span(b_row, skip_at) else {
+                        continue;
+                    };
                     for (m, (origin, threshold)) in origins.iter().zip(thresholds).enumerate() {
                         let (Some((_, origin)), Some(threshold)) = (*origin, threshold) else {
                             continue;
                         };
-                        let live =
-                            rows_of_move((self.p, log_b), (table, log_table), origin, stride, ny)
-                                .skip(rows.start)
-                                .take(rows.len())
-                                .zip(spans)
-                                .filter_map(|(((b, lb), (l, ll)), (start, end))| {
-                                    Some((
-                                        (b.get(start..end)?, lb.get(start..end)?),
-                                        (l.get(start..end)?, ll.get(start..end)?),
-                                    ))
-                                });
-                        kept_rows_into((&mut k[m], &mut kl[m]), live, threshold);
+                        let (Some(l_row), Some(ll_row)) = (
+                            table_row(table, origin, stride, sx, ny),
+                            table_row(log_table, origin, stride, sx, ny),
+                        ) else {
+                            continue;
+                        };
+                        kept_row(
+                            (&mut k[m], &mut kl[m]),
+                            (&b_row[span.clone()], &lb_row[span.clone()]),
+                            (&l_row[span.clone()], &ll_row[span.clone()]),
+                            threshold,
+                        );
                     }
                 }
             }
