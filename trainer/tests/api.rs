@@ -6,8 +6,8 @@ use plume_host::policy::{PolicySpec, Tables};
 use plume_runtime::case::NamedCase;
 use plume_runtime::policy::Heuristic;
 use plume_runtime::prior::{InitialHits, initial_belief};
-use plume_trainer::dqn::api::{self, Collection, Fit, Plan, collection_seed};
-use plume_trainer::eval::episode::{self, Buffers, Mode, Setup};
+use plume_trainer::dqn::api::{self, Collection, Fit, Plan, collection_seed, failure_seed};
+use plume_trainer::eval::episode::{self, Buffers, End, Mode, Setup};
 use plume_trainer::eval::selection::FileEvaluator;
 
 fn collection(mode: Mode, seed: u64) -> Collection {
@@ -157,6 +157,9 @@ fn rounds_mend_the_first_lookahead_policy() {
         rollouts: true,
         init: None,
         teacher: None,
+        failure_searches: 0,
+        acceptable_p_fail: plume_trainer::eval::selection::ACCEPTABLE_P_FAIL,
+        evaluate_base: true,
     };
     let evaluator = FileEvaluator {
         case: GivenCase::named(NamedCase::Windy21x11),
@@ -229,6 +232,9 @@ fn a_student_learns_its_teachers_values_on_its_own_searches() {
         rollouts: false,
         init: None,
         teacher: None,
+        failure_searches: 0,
+        acceptable_p_fail: plume_trainer::eval::selection::ACCEPTABLE_P_FAIL,
+        evaluate_base: true,
     };
     let taught = api::iterate(&case, sai, &teacher_plan, &evaluator, |_, _| Ok(())).unwrap();
     let (_, teacher_net) = taught.best.unwrap();
@@ -310,4 +316,45 @@ fn a_student_learns_its_teachers_values_on_its_own_searches() {
         "unexplained share {}",
         error / spread
     );
+}
+
+#[test]
+fn failure_mining_keeps_exactly_the_beliefs_of_failed_searches() {
+    // A step budget of 25 on the windy case makes infotaxis fail often (physical searches).
+    let given = GivenCase::named(NamedCase::Windy21x11)
+        .with_t_max(25)
+        .unwrap();
+    let case = *given.case();
+    let policy = PolicySpec::Heuristic(Heuristic::Infotaxis);
+    let searches = 40;
+    let (mined, stats) =
+        api::collect_failures(&case, policy, &collection(Mode::Physical, 3), searches, 2).unwrap();
+    assert!(mined.is_empty(), "failed searches carry no measured target");
+    // The same searches, as the evaluator runs them.
+    let tables = Tables::<f64>::new(&case).unwrap();
+    let initial_hits = InitialHits::of(&case);
+    let setup = Setup {
+        case: &case,
+        lik: tables.likelihood(),
+        initial_hits: &initial_hits,
+        policy,
+        compare: None,
+        seed: failure_seed(3, 2),
+    };
+    let mut buffers = Buffers::<f64>::new(&case, &policy, None);
+    let (mut failed, mut their_steps) = (0, 0);
+    for i in 0..searches {
+        let outcome = episode::run(&setup, i, Mode::Physical, &mut buffers);
+        if matches!(outcome.end, End::MaxSteps | End::Stuck) {
+            failed += 1;
+            their_steps += outcome.steps as usize;
+        }
+    }
+    assert!(
+        failed > 0 && failed < searches,
+        "{failed} of {searches} failed"
+    );
+    assert_eq!(stats.failed, failed);
+    // Every belief of every failed search (all are kept here), and none of the others.
+    assert_eq!(mined.unmeasured.len(), their_steps);
 }

@@ -702,8 +702,27 @@ fn api_then_dqn_from_its_network_through_the_command_line() {
             .unwrap();
     assert_eq!(summary["widths"], serde_json::json!([861, 4, 1]));
     assert!(summary["base"].as_str().unwrap().starts_with("the teacher"));
+    assert!(summary["beats_base"].is_boolean());
     // Rollouts measure a heuristic, which a teacher replaces.
     assert!(!distil(&["--rollouts"]).status.success());
+    // Failure mining, a stricter selection, and no evaluation of the teacher.
+    let run = distil(&[
+        "--failure-searches",
+        "10",
+        "--acceptable-failures",
+        "3e-4",
+        "--no-base-eval",
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(stderr.contains("not compared with the teacher"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(student.with_extension("json")).unwrap())
+            .unwrap();
+    assert!(summary["base_evaluation"].is_null() && summary["beats_base"].is_null());
+    assert_eq!(summary["acceptable_p_fail"], serde_json::json!(3e-4));
+    assert!(summary["rounds"][0]["collected"]["mined_failures"].is_u64());
+    assert!(!distil(&["--acceptable-failures", "1.5"]).status.success());
 
     // DQN goes on from that network (its widths), and refuses another case's file.
     let dqn = dir.path().join("dqn.plume");

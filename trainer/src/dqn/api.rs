@@ -64,6 +64,8 @@ use plume_host::rng::{SimRng, Stream, derived_seed, stream, uniform};
 const PARTS: usize = 2;
 /// Family tag of the collection seeds (apart from evaluation seeds, which are small).
 const COLLECTION_TAG: u64 = 0x4150_495f_434f_4c4c; // "API_COLL"
+/// Family tag of the failure-mining seeds.
+const FAILURE_TAG: u64 = 0x4150_495f_4641_494c; // "API_FAIL"
 /// Family tag of the rollout seeds.
 const ROLLOUT_TAG: u64 = 0x4150_495f_524f_4c4c; // "API_ROLL"
 
@@ -132,6 +134,9 @@ pub struct Collected {
     /// The searches' mean `Σ_t p_nf(t)` (failed ones cut at their end): the policy's Mean T
     /// on them, failures included.
     pub mean_t: f64,
+    /// Failed searches among the failure-mining ones ([`Plan::failure_searches`]), whose
+    /// beliefs were added.
+    pub mined_failures: u64,
 }
 
 /// The seed of round `round`'s searches in a run seeded with `seed` (episode `i` of the
@@ -149,13 +154,55 @@ pub fn collect(
     collection: &Collection,
     round: u64,
 ) -> Result<(Samples, Collected)> {
+    collect_along(
+        case,
+        policy,
+        collection,
+        collection_seed(collection.seed, round),
+        false,
+    )
+}
+
+/// The seed of round `round`'s failure-mining searches in a run seeded with `seed`.
+pub const fn failure_seed(seed: u64, round: u64) -> u64 {
+    derived_seed(seed, FAILURE_TAG, round)
+}
+
+/// The beliefs of the searches of `policy` among `episodes` (drawn apart from the regular
+/// collection's) that fail: failure mining for round `round`. Only `unmeasured` is filled.
+pub fn collect_failures(
+    case: &Case,
+    policy: PolicySpec<'_>,
+    collection: &Collection,
+    episodes: u64,
+    round: u64,
+) -> Result<(Samples, Collected)> {
+    let mining = Collection {
+        episodes,
+        ..collection.clone()
+    };
+    collect_along(
+        case,
+        policy,
+        &mining,
+        failure_seed(collection.seed, round),
+        true,
+    )
+}
+
+fn collect_along(
+    case: &Case,
+    policy: PolicySpec<'_>,
+    collection: &Collection,
+    seed: u64,
+    failures_only: bool,
+) -> Result<(Samples, Collected)> {
     ensure!(
         collection.keep > 0.0 && collection.keep <= 1.0,
         "the share of beliefs kept must be in (0, 1]"
     );
     let tables = Tables::<f64>::new(case)?;
     let initial_hits = InitialHits::of(case);
-    let seed = collection_seed(collection.seed, round);
     let setup = Setup {
         case,
         lik: tables.likelihood(),
@@ -193,6 +240,9 @@ pub fn collect(
                 let mut samples = Samples::default();
                 match outcome.end {
                     End::RuntimeError => return (samples, visited, true, None),
+                    End::Success if failures_only => {
+                        return (samples, visited, false, Some(outcome.t_mean));
+                    }
                     End::Success => {}
                     End::MaxSteps | End::Stuck => {
                         samples.unmeasured = visits.into_iter().filter_map(|(_, s)| s).collect();
@@ -475,6 +525,17 @@ pub struct Plan {
     pub init: Option<Mlp>,
     /// Distillation: fit `V` to this network's values instead of measured steps to go.
     pub teacher: Option<Teacher>,
+    /// Failure mining: each round also runs this many searches of the policy it collects
+    /// along and keeps the beliefs of those that fail (`Tmax`, stuck), with the collection's
+    /// share. Failures rare enough to matter (1e-3 and below) seldom occur among a round's
+    /// collected searches, so without this the fit hardly ever sees where the policy loops.
+    pub failure_searches: u64,
+    /// Failure probability up to which rounds are compared on Mean T alone (the selection
+    /// rule of [`Evaluation::better_than_at`]).
+    pub acceptable_p_fail: f64,
+    /// Evaluate the base policy (or teacher) on the evaluator's searches, to report whether
+    /// the output beats it; a paper-size teacher's evaluation can cost more than the rounds.
+    pub evaluate_base: bool,
 }
 
 /// A value network whose values are the targets (distillation): every belief every round
@@ -609,20 +670,26 @@ pub struct Round {
 /// The outcome of a run.
 #[derive(Clone, Debug)]
 pub struct Outcome {
-    /// The base policy's evaluation, on the evaluator's searches.
-    pub base: Evaluation,
+    /// The base policy's evaluation, on the evaluator's searches (`None`: not asked for).
+    pub base: Option<Evaluation>,
     /// Every round.
     pub rounds: Vec<Round>,
     /// The best round's network (the output, whether or not it beats the base policy).
     pub best: Option<(usize, Mlp)>,
+    /// The selection's failure threshold ([`Plan::acceptable_p_fail`]).
+    pub acceptable_p_fail: f64,
 }
 
 impl Outcome {
-    /// Whether the best round's network evaluated better than the base policy.
-    pub fn beats_base(&self) -> bool {
-        self.best
-            .as_ref()
-            .is_some_and(|&(r, _)| self.rounds[r].evaluation.better_than(&self.base))
+    /// Whether the best round's network evaluated better than the base policy (`None`: the
+    /// base was not evaluated).
+    pub fn beats_base(&self) -> Option<bool> {
+        let base = self.base.as_ref()?;
+        Some(self.best.as_ref().is_some_and(|&(r, _)| {
+            self.rounds[r]
+                .evaluation
+                .better_than_at(base, self.acceptable_p_fail)
+        }))
     }
 }
 
@@ -640,6 +707,10 @@ pub fn iterate(
         bail!("at least one hidden layer, all of positive width");
     }
     ensure!(
+        (0.0..1.0).contains(&plan.acceptable_p_fail),
+        "the acceptable failure probability must be in [0, 1)"
+    );
+    ensure!(
         !(plan.rollouts && plan.teacher.is_some()),
         "rollouts measure the base policy; a teacher's values replace them"
     );
@@ -650,7 +721,11 @@ pub fn iterate(
     widths.extend(&plan.hidden);
     widths.push(1);
     let mut rng = stream(plan.collection.seed, 0, Stream::Training);
-    let base_eval = evaluator.evaluate_policy(base)?;
+    let base_eval = if plan.evaluate_base {
+        Some(evaluator.evaluate_policy(base)?)
+    } else {
+        None
+    };
     let mut best: Option<(usize, Mlp)> = None;
     let mut best_eval: Option<Evaluation> = None;
     // The base policy's beliefs with their measured steps to go, and every belief so far.
@@ -684,8 +759,20 @@ pub fn iterate(
             Some(file) => (PolicySpec::File(file), format!("round {}", round - 1)),
             None => (base, base.name().to_string()),
         };
-        let (new, collected) = collect(case, policy, &plan.collection, round as u64)
+        let (mut new, mut collected) = collect(case, policy, &plan.collection, round as u64)
             .with_context(|| format!("round {round}: collecting beliefs"))?;
+        if plan.failure_searches > 0 {
+            let (failed, mined) = collect_failures(
+                case,
+                policy,
+                &plan.collection,
+                plan.failure_searches,
+                round as u64,
+            )
+            .with_context(|| format!("round {round}: failure mining"))?;
+            collected.mined_failures = mined.failed;
+            new.unmeasured.extend(failed.unmeasured);
+        }
         if plan.rollouts {
             let successors = rollouts(
                 case,
@@ -756,7 +843,7 @@ pub fn iterate(
         .with_context(|| format!("round {round}: fitting"))?;
         let bytes = Trainer::policy_file(&fitted, case, WeightType::F32)?;
         let evaluation = evaluator.evaluate(&bytes, &format!("api round {round}"))?;
-        let kept = best_eval.is_none_or(|b| evaluation.better_than(&b));
+        let kept = best_eval.is_none_or(|b| evaluation.better_than_at(&b, plan.acceptable_p_fail));
         let record = Round {
             round,
             collected_along,
@@ -780,5 +867,6 @@ pub fn iterate(
         base: base_eval,
         rounds,
         best,
+        acceptable_p_fail: plan.acceptable_p_fail,
     })
 }

@@ -30,7 +30,13 @@ impl Evaluation {
     /// Whether this is better than `other`: fewer failures while either fails too often,
     /// otherwise a shorter Mean T.
     pub fn better_than(&self, other: &Evaluation) -> bool {
-        if self.p_fail > ACCEPTABLE_P_FAIL || other.p_fail > ACCEPTABLE_P_FAIL {
+        self.better_than_at(other, ACCEPTABLE_P_FAIL)
+    }
+
+    /// As [`Evaluation::better_than`], with failure probabilities up to `acceptable_p_fail`
+    /// judged on Mean T alone: a run that must fail less than the default asks for it.
+    pub fn better_than_at(&self, other: &Evaluation, acceptable_p_fail: f64) -> bool {
+        if self.p_fail > acceptable_p_fail || other.p_fail > acceptable_p_fail {
             self.p_fail < other.p_fail
                 || (self.p_fail == other.p_fail && self.mean_t < other.mean_t)
         } else {
@@ -92,5 +98,30 @@ impl FileEvaluator {
             mean_t_stderr: report.summary.mean_t_stderr,
             p_fail: report.summary.p_fail,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn evaluation(mean_t: f64, p_fail: f64) -> Evaluation {
+        Evaluation {
+            mean_t,
+            mean_t_stderr: 0.1,
+            p_fail,
+        }
+    }
+
+    #[test]
+    fn failures_decide_above_the_threshold_and_mean_t_below_it() {
+        let (fast, safe) = (evaluation(13.0, 5e-4), evaluation(13.2, 1e-4));
+        // Both acceptable at the default threshold: the faster wins.
+        assert!(fast.better_than(&safe) && !safe.better_than(&fast));
+        // At 3e-4 the faster one fails too often: the safer wins.
+        assert!(safe.better_than_at(&fast, 3e-4) && !fast.better_than_at(&safe, 3e-4));
+        // Equal failures above the threshold: the faster again.
+        let (a, b) = (evaluation(13.0, 5e-3), evaluation(13.1, 5e-3));
+        assert!(a.better_than(&b) && !b.better_than(&a));
     }
 }

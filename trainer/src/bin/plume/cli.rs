@@ -300,6 +300,18 @@ pub(crate) struct ApiArgs {
     /// value too (where the student's lookahead queries V: 4 x hit values per belief).
     #[arg(long, requires = "teacher")]
     pub(crate) successors: bool,
+    /// Failure mining: each round also runs this many searches of the policy it collects
+    /// along and adds the beliefs of those that fail (with the --keep share).
+    #[arg(long, default_value_t = 0)]
+    pub(crate) failure_searches: u64,
+    /// Rounds failing at most this often are compared on Mean T alone; above it, the one
+    /// failing less is kept. Resolve it with enough --eval-episodes (3e-4 wants 10,000).
+    #[arg(long, default_value_t = plume_trainer::eval::selection::ACCEPTABLE_P_FAIL)]
+    pub(crate) acceptable_failures: f64,
+    /// Do not evaluate the base policy or teacher (it is only reported; a paper-size
+    /// teacher's evaluation can cost more than the rounds).
+    #[arg(long)]
+    pub(crate) no_base_eval: bool,
     /// Collection along each round's policy.
     #[command(flatten)]
     pub(crate) collection: CollectionFlags,

@@ -35,6 +35,9 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
             learning_rate: args.learning_rate,
         },
         rollouts: args.rollouts,
+        failure_searches: args.failure_searches,
+        acceptable_p_fail: args.acceptable_failures,
+        evaluate_base: !args.no_base_eval,
         init: match &args.init {
             Some(path) => Some(read_value_network(path, &args.case)?),
             None => None,
@@ -57,13 +60,14 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
         api::iterate(&case, base, &plan, &evaluator, |round, best| {
             let e = round.evaluation;
             eprintln!(
-                "round {} (along {}: {} searches, Mean T {:.3} on them, {} beliefs, {} measured; loss \
-                 {:.2} -> {:.2}, Bellman {:.3} -> {:.3}): Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} \
+                "round {} (along {}: {} searches, Mean T {:.3} on them, {} mined failures, {} beliefs, \
+                 {} measured; loss {:.2} -> {:.2}, Bellman {:.3} -> {:.3}): Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} \
                  [{:.0} s]",
                 round.round,
                 round.collected_along,
                 round.collected.episodes,
                 round.collected.mean_t,
+                round.collected.mined_failures,
                 round.samples,
                 round.measured,
                 round.losses.measured.first().copied().unwrap_or(f64::NAN),
@@ -84,7 +88,9 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
             Ok(())
         })
     })?;
-    args.output.report_base(&base_name, &outcome.base);
+    if let Some(base) = &outcome.base {
+        args.output.report_base(&base_name, base);
+    }
     let training_s = start.elapsed().as_secs_f64();
     let mut summary = serde_json::json!({
         "case": args.case.name(),
@@ -106,6 +112,8 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
     summary["widths"] = serde_json::json!(widths);
     let beats_base = outcome.beats_base();
     summary["beats_base"] = serde_json::json!(beats_base);
+    summary["acceptable_p_fail"] = serde_json::json!(args.acceptable_failures);
+    summary["failure_searches"] = serde_json::json!(args.failure_searches);
     let Some((round, net)) = outcome.best else {
         bail!("no round was run");
     };
@@ -126,10 +134,10 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
     eprintln!(
         "best: round {round} ({} {}), {} parameters; i8 copy Mean T {:.3} ± {:.3}, P(failure) {:.2e}; \
          {training_s:.0} s; wrote {}, {}, {}",
-        if beats_base {
-            "better than"
-        } else {
-            "not better than"
+        match beats_base {
+            Some(true) => "better than",
+            Some(false) => "not better than",
+            None => "not compared with",
         },
         base_name,
         net.parameters(),
