@@ -2,7 +2,8 @@
 //!
 //! Networks on `isotropic-small` with D4 averaging (as evaluated): the paper's size
 //! (1369-512-512-512-1), OTTO's zoo network (3 x 128, on its own case), and a compact
-//! 1369-64-64-1, each in f32 and i8; alpha-vector sets of 100, 1,000 and 10,000 vectors on
+//! 1369-64-64-1, and on `windy-detections` with y-flip averaging 13041-16-16-1 and
+//! 13041-64-64-1 (the windy runs' sizes), each in f32 and i8; alpha-vector sets of 100, 1,000 and 10,000 vectors on
 //! `isotropic-small`. Each policy's bytes are also summed as `u64`s (`stream/…`), which is what
 //! reading them from memory costs at best; the table printed at the end gives, per policy, the
 //! bytes a decision reads and the ratio decision / stream (1 would be at the memory limit), and
@@ -28,7 +29,7 @@ use rand_core::{RngCore, SeedableRng};
 
 /// A network of the given hidden widths with random weights (decision cost does not depend
 /// on the values: the belief is dense and no activation is skipped).
-fn random_network(inputs: usize, hidden: &[usize], seed: u64) -> Network {
+fn random_network(inputs: usize, hidden: &[usize], seed: u64, symmetry: Symmetry) -> Network {
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(seed);
     let mut widths = vec![inputs];
     widths.extend_from_slice(hidden);
@@ -47,10 +48,7 @@ fn random_network(inputs: usize, hidden: &[usize], seed: u64) -> Network {
             }
         })
         .collect();
-    Network {
-        layers,
-        symmetry: Symmetry::D4,
-    }
+    Network { layers, symmetry }
 }
 
 fn zoo_network() -> Network {
@@ -100,19 +98,32 @@ fn network_macs(case: &Case, file: &PolicyFile<'_>) -> usize {
 fn entries() -> Vec<Entry> {
     let small = Preset::IsotropicSmall.case();
     let zoo = NamedCase::IsotropicZooR4.case();
+    let windy = Preset::WindyDetections.case();
     let inputs = small.grid().offsets();
+    let windy_inputs = windy.grid().offsets();
     let mut out = Vec::new();
     for (name, case, net) in [
         (
             "paper-1369-512x3",
             small,
-            random_network(inputs, &[512, 512, 512], 1),
+            random_network(inputs, &[512, 512, 512], 1, Symmetry::D4),
         ),
         ("zoo-1369-128x3", zoo, zoo_network()),
         (
             "compact-1369-64x2",
             small,
-            random_network(inputs, &[64, 64], 2),
+            random_network(inputs, &[64, 64], 2, Symmetry::D4),
+        ),
+        // The windy networks of the README's DQN and API runs (y-flip averaging).
+        (
+            "windy-13041-16x2",
+            windy,
+            random_network(windy_inputs, &[16, 16], 3, Symmetry::YFlip),
+        ),
+        (
+            "windy-13041-64x2",
+            windy,
+            random_network(windy_inputs, &[64, 64], 4, Symmetry::YFlip),
         ),
     ] {
         for weights in [WeightType::F32, WeightType::I8] {

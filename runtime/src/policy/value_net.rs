@@ -17,8 +17,9 @@
 //! weight is fetched `batch / 4` times and each first-layer weight once per successor copy.
 //!
 //! The input `(2nx-1)(2ny-1)` is centred on the agent, so 3/4 of it is always zero: the first
-//! layer never builds it. It walks the kernel's rows and, for each, gathers the few successor
-//! beliefs whose (transformed) window covers that row, straight from `b · Pr(h | ·)`.
+//! layer never builds it. Each successor copy walks the kernel rows its window covers, straight
+//! from `b · Pr(h | ·)`; on a host, two successors of the same move (the same agent, so the
+//! same rows) walk together and load each row once.
 //!
 //! Arithmetic is `f32` whatever the belief's precision (what the network was trained in),
 //! except an `i8` first layer: each successor is quantised to 15-bit integers (at most 2^23
@@ -378,6 +379,11 @@ fn forward<'b, T: Real>(
 /// `r = r0 + sx·step_x + sy·step_y`, so each copy walks its window of rows directly, with its
 /// 16 accumulators in registers. The rows of a block of columns are read from memory once and
 /// then from cache by every copy.
+///
+/// The `H` successors of one move (consecutive slots with the same agent cell) read the same
+/// rows, so up to [`SHARED_SLOTS`] of them walk the window together and each row is loaded
+/// once for all of them: a decision reads the kernel `H` times less from cache (the windy
+/// grids' 834 KB window of a 16-wide block does not fit a 1 MB L2 with the tables beside it).
 #[allow(clippy::too_many_arguments)]
 fn first_layer<C: KernelCodec>(
     layer: &DenseView<'_>,
@@ -396,8 +402,15 @@ fn first_layer<C: KernelCodec>(
     let kernel = layer.kernel_bytes();
     for o0 in (0..outputs).step_by(BLOCK) {
         let width = BLOCK.min(outputs - o0);
-        for (slot, &agent) in slot_cells.iter().enumerate() {
-            let x = &inputs[slot * cells..(slot + 1) * cells];
+        let mut first = 0;
+        while first < slot_cells.len() {
+            let agent = slot_cells[first];
+            let run = slot_cells[first..]
+                .iter()
+                .take(SHARED_SLOTS)
+                .take_while(|&&c| c == agent)
+                .count();
+            let x = &inputs[first * cells..(first + run) * cells];
             for g in 0..copies {
                 let (r0, step_x, step_y) = copy_row_map(group, g, agent, grid);
                 let rows = CopyRows {
@@ -407,21 +420,51 @@ fn first_layer<C: KernelCodec>(
                     outputs,
                     o0,
                 };
-                let acc = if width == BLOCK {
-                    gather::<C, true>(kernel, x, nx, ny, &rows, width)
-                } else {
-                    gather::<C, false>(kernel, x, nx, ny, &rows, width)
-                };
-                let k = slot * copies + g;
-                let out = &mut output[k * out_stride + o0..k * out_stride + o0 + width];
-                for (j, out) in out.iter_mut().enumerate() {
-                    *out = (acc[0][j] + acc[1][j]) + (acc[2][j] + acc[3][j]);
+                let slot_input = |i: usize| &x[i * cells..(i + 1) * cells];
+                let mut sums = [[[0.0f32; BLOCK]; 4]; 2];
+                match run {
+                    #[cfg(not(target_arch = "arm"))]
+                    2 => {
+                        let pair = [slot_input(0), slot_input(1)];
+                        sums = if width == BLOCK {
+                            gather_pair::<C, true>(kernel, pair, nx, ny, &rows, width)
+                        } else {
+                            gather_pair::<C, false>(kernel, pair, nx, ny, &rows, width)
+                        };
+                    }
+                    _ => {
+                        sums[0] = if width == BLOCK {
+                            gather::<C, true>(kernel, slot_input(0), nx, ny, &rows, width)
+                        } else {
+                            gather::<C, false>(kernel, slot_input(0), nx, ny, &rows, width)
+                        };
+                    }
                 }
-                finish(layer, o0, out, relu);
+                for (i, acc) in sums[..run].iter().enumerate() {
+                    let k = (first + i) * copies + g;
+                    let out = &mut output[k * out_stride + o0..k * out_stride + o0 + width];
+                    for (j, out) in out.iter_mut().enumerate() {
+                        *out = (acc[0][j] + acc[1][j]) + (acc[2][j] + acc[3][j]);
+                    }
+                    finish(layer, o0, out, relu);
+                }
             }
+            first += run;
         }
     }
 }
+
+/// Successor slots whose first-layer sums share one walk over the kernel rows. Measured with
+/// the `policies` bench: pairs make a windy decision about 1.4x faster and an
+/// `isotropic-small` one 1.2x; walking 3 or 4 slots together made the `isotropic-small` ones
+/// slower than one at a time (their accumulators spill), and so did a branch per slot and cell.
+/// A Cortex-M4 has no cache to spare reads of, and keeps the accumulators in memory either
+/// way: pairs cost it 9 % more instructions, so there each slot walks alone ([`gather`]). The
+/// sums are the same bits either way.
+#[cfg(not(target_arch = "arm"))]
+const SHARED_SLOTS: usize = 2;
+#[cfg(target_arch = "arm")]
+const SHARED_SLOTS: usize = 1;
 
 /// Copy `g`'s kernel row of the source `(sx, sy)` is `r0 + sx·step_x + sy·step_y` for the
 /// agent at `agent`: the rows of the sources (0, 0), (1, 0) and (0, 1) give the affine map.
@@ -511,6 +554,70 @@ fn gather<C: KernelCodec, const FULL: bool>(
         }
     }
     [a0, a1, a2, a3]
+}
+
+/// [`gather`] of two slots seen from the same agent (the same rows), each row loaded once for
+/// both. Each slot's additions come in the order of [`gather`], and an input of zero beside a
+/// non-zero one adds an exact `+0` (weights are finite, and a sum from `+0` is never `-0`),
+/// so the sums are the same bits as one slot at a time.
+#[cfg(not(target_arch = "arm"))]
+#[inline(always)]
+fn gather_pair<C: KernelCodec, const FULL: bool>(
+    kernel: &[u8],
+    [x, y]: [&[f32]; 2],
+    nx: i32,
+    ny: i32,
+    rows: &CopyRows,
+    width: usize,
+) -> [[[f32; BLOCK]; 4]; 2] {
+    let load = |row: i32| -> [f32; BLOCK] {
+        let at = row as usize * rows.outputs + rows.o0;
+        if FULL {
+            C::block(kernel, at)
+        } else {
+            let mut w = [0.0; BLOCK];
+            C::partial(kernel, at, &mut w[..width]);
+            w
+        }
+    };
+    #[inline(always)]
+    fn axpy2(acc: &mut [f32; BLOCK], bcc: &mut [f32; BLOCK], c: f32, d: f32, w: [f32; BLOCK]) {
+        for ((acc, bcc), w) in acc.iter_mut().zip(bcc.iter_mut()).zip(w) {
+            *acc += c * w;
+            *bcc += d * w;
+        }
+    }
+    let [mut a0, mut a1, mut a2, mut a3] = [[0.0f32; BLOCK]; 4];
+    let [mut b0, mut b1, mut b2, mut b3] = [[0.0f32; BLOCK]; 4];
+    for sx in 0..nx {
+        let row_x = rows.r0 + sx * rows.step_x;
+        let column = (sx * ny) as usize..((sx + 1) * ny) as usize;
+        let (xq, xr) = x[column.clone()].as_chunks::<4>();
+        let (yq, yr) = y[column].as_chunks::<4>();
+        let mut row = row_x;
+        for (&[c0, c1, c2, c3], &[d0, d1, d2, d3]) in xq.iter().zip(yq) {
+            if c0 != 0.0 || d0 != 0.0 {
+                axpy2(&mut a0, &mut b0, c0, d0, load(row));
+            }
+            if c1 != 0.0 || d1 != 0.0 {
+                axpy2(&mut a1, &mut b1, c1, d1, load(row + rows.step_y));
+            }
+            if c2 != 0.0 || d2 != 0.0 {
+                axpy2(&mut a2, &mut b2, c2, d2, load(row + 2 * rows.step_y));
+            }
+            if c3 != 0.0 || d3 != 0.0 {
+                axpy2(&mut a3, &mut b3, c3, d3, load(row + 3 * rows.step_y));
+            }
+            row += 4 * rows.step_y;
+        }
+        for (&c, &d) in xr.iter().zip(yr) {
+            if c != 0.0 || d != 0.0 {
+                axpy2(&mut a0, &mut b0, c, d, load(row));
+            }
+            row += rows.step_y;
+        }
+    }
+    [[a0, a1, a2, a3], [b0, b1, b2, b3]]
 }
 
 /// The largest quantised input: inputs are 16-bit integers, so that a Cortex-M4 multiplies
@@ -877,6 +984,112 @@ mod tests {
         }
         let (q, _) = quantise(&[0.25, 0.5, 0.25]);
         assert_eq!(q, [16384, 32767, 16384]);
+    }
+
+    /// A one-layer `f32` network on `case` (20 outputs: a full block and a partial one) with
+    /// weights of every sign and scale.
+    fn network_file(case: &crate::case::Case, symmetry: Symmetry) -> Vec<u8> {
+        use crate::file::{
+            CaseSpec, FileLayout, Header, NetworkSpec, PolicySpec, Section, write_file,
+        };
+        let mut widths = heapless::Vec::new();
+        widths.push(case.grid().offsets() as u32).unwrap();
+        widths.push(20).unwrap();
+        widths.push(1).unwrap();
+        let header = Header {
+            case: CaseSpec::of(case),
+            policy: PolicySpec::ValueNetwork(NetworkSpec {
+                widths,
+                weights: WeightType::F32,
+                symmetry,
+            }),
+        };
+        let len = FileLayout::for_header(&header).unwrap().total_len();
+        let mut bytes = vec![0u8; len];
+        write_file(&header, &mut bytes, |section, out| {
+            let salt = match section {
+                Section::Kernel(l) | Section::Bias(l) => 7 + l as u32,
+                _ => 1,
+            };
+            for (j, v) in out.chunks_exact_mut(4).enumerate() {
+                let j = j as u32 ^ salt;
+                let magnitude = 10f32.powi((j % 7) as i32 - 3);
+                let value = if j.is_multiple_of(3) {
+                    -magnitude
+                } else {
+                    magnitude
+                } * (1.0 + (j % 11) as f32);
+                v.copy_from_slice(&value.to_le_bytes());
+            }
+        })
+        .unwrap();
+        bytes
+    }
+
+    /// The successors of one move walk the kernel together: their sums are the same bits as
+    /// each slot's alone, whatever their zeros (a cell zero in one slot only, a row of zeros)
+    /// and for every copy of the group.
+    #[test]
+    fn slots_sharing_a_walk_sum_as_alone() {
+        use crate::case::NamedCase;
+        // 21x11: ny = 11 is not a multiple of 4, so the last rows go to the first accumulator.
+        let case = NamedCase::Windy21x11.case();
+        let grid = case.grid();
+        let cells = grid.cells();
+        for symmetry in [Symmetry::YFlip, Symmetry::None] {
+            let bytes = network_file(&case, symmetry);
+            let file = PolicyFile::load(&bytes, &case).unwrap();
+            let layer = file.network().unwrap().layers()[0];
+            let copies = symmetry.copies();
+            let mut inputs = vec![0.0f32; 3 * cells];
+            for (i, x) in inputs.iter_mut().enumerate() {
+                let (slot, cell) = (i / cells, i % cells);
+                *x = match (slot, cell % 5) {
+                    (_, 0) => 0.0,
+                    (0, 1) => 0.0,
+                    (2, _) => 0.0,
+                    _ => 1e-3 * (1.0 + (i % 13) as f32) * 10f32.powi(-((i % 9) as i32)),
+                };
+            }
+            let agent = Cell::new(3, 9);
+            let slots = [agent, agent, agent];
+            let mut together = vec![0.0f32; 3 * copies * 20];
+            first_layer::<F32Codec>(
+                &layer,
+                &inputs,
+                &slots,
+                symmetry,
+                grid,
+                &mut together,
+                20,
+                true,
+            );
+            for slot in 0..3 {
+                let mut alone = vec![0.0f32; copies * 20];
+                first_layer::<F32Codec>(
+                    &layer,
+                    &inputs[slot * cells..(slot + 1) * cells],
+                    &slots[..1],
+                    symmetry,
+                    grid,
+                    &mut alone,
+                    20,
+                    true,
+                );
+                let shared = &together[slot * copies * 20..(slot + 1) * copies * 20];
+                assert!(
+                    shared
+                        .iter()
+                        .zip(&alone)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{symmetry:?} slot {slot}"
+                );
+                assert!(
+                    alone.iter().any(|&v| v > 0.0),
+                    "a layer of zeros tests nothing"
+                );
+            }
+        }
     }
 
     #[test]
