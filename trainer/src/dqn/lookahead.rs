@@ -21,7 +21,7 @@ use crate::error::{Result, invalid};
 use plume_runtime::belief::{Belief, PROBABILITY_FLOOR};
 use plume_runtime::case::Case;
 use plume_runtime::grid::{Action, Cell, Grid, Symmetry};
-use plume_runtime::model::Likelihood;
+use plume_runtime::model::{Likelihood, MAX_HIT_VALUES};
 use plume_runtime::policy::{VALUE_TIE_TOLERANCE, first_within};
 use serde::{Deserialize, Serialize};
 
@@ -163,6 +163,22 @@ impl<'t> Lookahead<'t> {
         p: &mut [f64],
         scratch: &mut Scratch,
     ) -> Result<()> {
+        let rows: [usize; 4 * MAX_HIT_VALUES] = core::array::from_fn(|j| j);
+        self.write_successors_to(state, &rows[..self.slots()], x, starts, p, scratch)
+    }
+
+    /// [`Self::write_successors`] with slot `j`'s window in row `rows[j]` of `x` and its start
+    /// in `starts[rows[j]]` (`p` stays in slot order): a batch can hold its rows in order of
+    /// window start, which the network's first layer then reads in place.
+    pub fn write_successors_to(
+        &self,
+        state: &State,
+        rows: &[usize],
+        x: &mut [f32],
+        starts: &mut [usize],
+        p: &mut [f64],
+        scratch: &mut Scratch,
+    ) -> Result<()> {
         let (window, hits) = (self.window_len(), self.case.hit_values());
         let grid = self.case.grid();
         scratch.grid.resize(grid.cells(), 0.0);
@@ -179,8 +195,9 @@ impl<'t> Lookahead<'t> {
                 belief
                     .write_scaled_successor(&self.lik, cell, h, 1.0 / floored, &mut scratch.grid)
                     .map_err(|e| invalid!("lookahead: {e}"))?;
-                let row = &mut x[slot * window..(slot + 1) * window];
-                starts[slot] = self.scatter(cell, scratch.grid.iter().copied(), row);
+                let r = rows[slot];
+                let row = &mut x[r * window..(r + 1) * window];
+                starts[r] = self.scatter(cell, scratch.grid.iter().copied(), row);
             }
         }
         Ok(())

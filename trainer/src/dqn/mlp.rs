@@ -190,12 +190,12 @@ impl Mlp {
         let (width, outputs) = (inputs.width, at.outputs);
         for group in window_groups(inputs.starts) {
             let start = inputs.starts[group[0]];
-            gathered.rows(inputs, &group);
+            let rows = group_rows(inputs, &group, &mut gathered.inputs);
             gathered.product.resize(group.len() * outputs, 0.0);
             let kernel =
                 &self.params[at.kernel + start * outputs..at.kernel + (start + width) * outputs];
             matmul(
-                MatRef::row_major(&gathered.inputs, group.len(), width),
+                MatRef::row_major(rows, group.len(), width),
                 MatRef::row_major(kernel, width, outputs),
                 &mut gathered.product,
                 false,
@@ -251,7 +251,7 @@ impl Mlp {
                 let gathered = &mut work.gathered;
                 for group in window_groups(inputs.starts) {
                     let start = inputs.starts[group[0]];
-                    gathered.rows(inputs, &group);
+                    let rows = group_rows(inputs, &group, &mut gathered.inputs);
                     gathered.product.clear();
                     for &r in &group {
                         gathered
@@ -259,7 +259,7 @@ impl Mlp {
                             .extend_from_slice(&delta[r * at.outputs..(r + 1) * at.outputs]);
                     }
                     matmul(
-                        MatRef::row_major(&gathered.inputs, group.len(), inputs.width).t(),
+                        MatRef::row_major(rows, group.len(), inputs.width).t(),
                         MatRef::row_major(&gathered.product, group.len(), at.outputs),
                         &mut kernel_grad[start * at.outputs..(start + inputs.width) * at.outputs],
                         true,
@@ -340,15 +340,19 @@ struct Gathered {
     product: Vec<f32>,
 }
 
-impl Gathered {
-    /// Copies the windows of rows `group` of `inputs`.
-    fn rows(&mut self, inputs: Inputs<'_>, group: &[usize]) {
-        self.inputs.clear();
-        for &r in group {
-            self.inputs
-                .extend_from_slice(&inputs.values[r * inputs.width..(r + 1) * inputs.width]);
-        }
+/// The windows of rows `group` of `inputs`, one after the other: where they already are if
+/// the rows are consecutive (a batch written in order of window start, as the DQN minibatches
+/// are), else copied into `copy`.
+fn group_rows<'s>(inputs: Inputs<'s>, group: &[usize], copy: &'s mut Vec<f32>) -> &'s [f32] {
+    let width = inputs.width;
+    if group.windows(2).all(|w| w[1] == w[0] + 1) {
+        return &inputs.values[group[0] * width..(group[0] + group.len()) * width];
     }
+    copy.clear();
+    for &r in group {
+        copy.extend_from_slice(&inputs.values[r * width..(r + 1) * width]);
+    }
+    copy
 }
 
 /// The rows of a batch grouped by window start, in order of start, rows in batch order.
@@ -459,6 +463,45 @@ mod tests {
             width: 3,
             starts: &STARTS[..x.len() / 3],
         }
+    }
+
+    /// A batch in order of window start is multiplied where it lies (its groups are runs of
+    /// rows), the same rows in another order through a copy: the same values, bit for bit.
+    #[test]
+    fn rows_read_in_place_or_copied_give_the_same_bits() {
+        let net = tiny();
+        let (x, y) = batch();
+        let mut order: Vec<usize> = (0..STARTS.len()).collect();
+        order.sort_by_key(|&r| STARTS[r]);
+        let sorted_x: Vec<f32> = order
+            .iter()
+            .flat_map(|&r| x[3 * r..3 * r + 3].iter().copied())
+            .collect();
+        let sorted_y: Vec<f32> = order.iter().map(|&r| y[r]).collect();
+        let sorted_starts: Vec<usize> = order.iter().map(|&r| STARTS[r]).collect();
+        let sorted = Inputs {
+            values: &sorted_x,
+            width: 3,
+            starts: &sorted_starts,
+        };
+        let mut acts = Activations::default();
+        let v = net.forward(inputs(&x), &mut acts).to_vec();
+        let w = net.forward(sorted, &mut acts).to_vec();
+        for (k, &r) in order.iter().enumerate() {
+            assert_eq!(v[r].to_bits(), w[k].to_bits());
+        }
+        let mut g = vec![0.0f32; net.parameters()];
+        let mut h = vec![0.0f32; net.parameters()];
+        let loss = net.mse_gradient(inputs(&x), &y, 1.0, &mut acts, &mut g);
+        let sorted_loss = net.mse_gradient(sorted, &sorted_y, 1.0, &mut acts, &mut h);
+        assert!((loss - sorted_loss).abs() < 1e-12);
+        // The deeper layers sum over the batch in its order, so the gradient is the same to
+        // rounding only.
+        assert!(
+            g.iter()
+                .zip(&h)
+                .all(|(a, b)| (a - b).abs() <= 1e-6 * (1.0 + a.abs()))
+        );
     }
 
     #[test]

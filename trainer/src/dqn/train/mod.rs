@@ -448,51 +448,98 @@ pub(crate) fn part_gradient(
     weight: f32,
 ) -> Result<(Vec<f32>, f64)> {
     let (slots, n) = (look.slots(), look.window_len());
+    let hits = slots / 4;
     let rows = indices.len() * slots;
-    let mut x = vec![0.0f32; rows * n];
-    let mut starts = vec![0usize; rows];
-    let mut p = vec![0.0f64; rows];
-    let mut scratch = Scratch::default();
-    for (k, &i) in indices.iter().enumerate() {
-        look.write_successors(
-            &memory[i],
-            &mut x[k * slots * n..(k + 1) * slots * n],
-            &mut starts[k * slots..(k + 1) * slots],
-            &mut p[k * slots..(k + 1) * slots],
-            &mut scratch,
-        )?;
-    }
-    let mut acts = Activations::default();
-    let successors = Inputs {
-        values: &x,
-        width: n,
-        starts: &starts,
-    };
-    let v = target.forward(successors, &mut acts);
-    let targets: Vec<f32> = (0..indices.len())
-        .map(|k| {
-            let q = look.q_values(
-                &p[k * slots..(k + 1) * slots],
-                &v[k * slots..(k + 1) * slots],
-            );
-            q.iter().copied().fold(f64::INFINITY, f64::min) as f32
-        })
-        .collect();
-    let own = &mut x[..indices.len() * n];
-    let own_starts: Vec<usize> = indices
-        .iter()
-        .enumerate()
-        .map(|(k, &i)| look.write_input(&memory[i], &mut own[k * n..(k + 1) * n]))
-        .collect();
-    let inputs = Inputs {
-        values: own,
-        width: n,
-        starts: &own_starts,
-    };
-    let mut grad = vec![0.0f32; net.parameters()];
-    let squared = net.mse_gradient(inputs, &targets, weight, &mut acts, &mut grad);
-    // The part's mean, weighted by its share: the parts add up to the minibatch's mean.
-    Ok((grad, squared * f64::from(weight)))
+    PART_BUFFERS.with_borrow_mut(|buffers| -> Result<_> {
+        let PartBuffers {
+            x,
+            starts,
+            p,
+            order,
+            acts,
+            scratch,
+        } = buffers;
+        // Every window is written whole (zeros included), so the buffer is only grown.
+        x.resize(rows * n, 0.0);
+        starts.resize(rows, 0);
+        p.resize(rows, 0.0);
+        // Successor rows in order of window start (stable), so that each group of rows the
+        // first layer multiplies is read where it lies, not copied: `order[j]` is the row of
+        // successor `j` (sample `j / slots`, slot `j % slots`).
+        let grid = look.case().grid();
+        let mut keyed: Vec<(usize, usize)> = Vec::with_capacity(rows);
+        for (k, &i) in indices.iter().enumerate() {
+            for (m, action) in Action::ALL.into_iter().enumerate() {
+                let start = look.window_start(grid.step_or_stay(memory[i].agent, action));
+                for h in 0..hits {
+                    keyed.push((start, k * slots + m * hits + h));
+                }
+            }
+        }
+        keyed.sort_by_key(|&(start, _)| start);
+        order.resize(rows, 0);
+        for (row, &(_, j)) in keyed.iter().enumerate() {
+            order[j] = row;
+        }
+        for (k, &i) in indices.iter().enumerate() {
+            look.write_successors_to(
+                &memory[i],
+                &order[k * slots..(k + 1) * slots],
+                &mut x[..rows * n],
+                &mut starts[..rows],
+                &mut p[k * slots..(k + 1) * slots],
+                scratch,
+            )?;
+        }
+        let successors = Inputs {
+            values: &x[..rows * n],
+            width: n,
+            starts: &starts[..rows],
+        };
+        let v = target.forward(successors, acts);
+        let targets: Vec<f32> = (0..indices.len())
+            .map(|k| {
+                let v: Vec<f32> = order[k * slots..(k + 1) * slots]
+                    .iter()
+                    .map(|&row| v[row])
+                    .collect();
+                let q = look.q_values(&p[k * slots..(k + 1) * slots], &v);
+                q.iter().copied().fold(f64::INFINITY, f64::min) as f32
+            })
+            .collect();
+        let own = &mut x[..indices.len() * n];
+        let own_starts: Vec<usize> = indices
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| look.write_input(&memory[i], &mut own[k * n..(k + 1) * n]))
+            .collect();
+        let inputs = Inputs {
+            values: own,
+            width: n,
+            starts: &own_starts,
+        };
+        let mut grad = vec![0.0f32; net.parameters()];
+        let squared = net.mse_gradient(inputs, &targets, weight, acts, &mut grad);
+        // The part's mean, weighted by its share: the parts add up to the minibatch's mean.
+        Ok((grad, squared * f64::from(weight)))
+    })
+}
+
+/// What [`part_gradient`] builds a part's batch in, kept per worker thread between gradient
+/// steps: a part's successor windows are megabytes (6.7 MB for 32 beliefs on the windy grids),
+/// which allocating and zeroing every step cost a few per cent of a windy iteration.
+#[derive(Default)]
+struct PartBuffers {
+    x: Vec<f32>,
+    starts: Vec<usize>,
+    p: Vec<f64>,
+    order: Vec<usize>,
+    acts: Activations,
+    scratch: Scratch,
+}
+
+thread_local! {
+    static PART_BUFFERS: std::cell::RefCell<PartBuffers> = std::cell::RefCell::default();
 }
 
 /// A training run's settings besides the hyperparameters.
