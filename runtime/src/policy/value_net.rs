@@ -495,6 +495,27 @@ struct CopyRows {
     o0: usize,
 }
 
+impl CopyRows {
+    /// The block's `width` entries of kernel row `row` (zeros past `width`; `FULL`: the block
+    /// is `BLOCK` wide).
+    #[inline(always)]
+    fn load<C: KernelCodec, const FULL: bool>(
+        &self,
+        kernel: &[u8],
+        row: i32,
+        width: usize,
+    ) -> [f32; BLOCK] {
+        let at = row as usize * self.outputs + self.o0;
+        if FULL {
+            C::block(kernel, at)
+        } else {
+            let mut w = [0.0; BLOCK];
+            C::partial(kernel, at, &mut w[..width]);
+            w
+        }
+    }
+}
+
 /// `Σ_s x(s) · W[row(s), o0..o0 + BLOCK]` over the grid for one copy, in four independent
 /// register accumulators (one per source `y mod 4`) so that consecutive rows do not wait on
 /// one chain of adds. `FULL`: the block is `BLOCK` wide.
@@ -507,16 +528,7 @@ fn gather<C: KernelCodec, const FULL: bool>(
     rows: &CopyRows,
     width: usize,
 ) -> [[f32; BLOCK]; 4] {
-    let load = |row: i32| -> [f32; BLOCK] {
-        let at = row as usize * rows.outputs + rows.o0;
-        if FULL {
-            C::block(kernel, at)
-        } else {
-            let mut w = [0.0; BLOCK];
-            C::partial(kernel, at, &mut w[..width]);
-            w
-        }
-    };
+    let load = |row: i32| rows.load::<C, FULL>(kernel, row, width);
     #[inline(always)]
     fn axpy(acc: &mut [f32; BLOCK], c: f32, w: [f32; BLOCK]) {
         for (acc, w) in acc.iter_mut().zip(w) {
@@ -570,16 +582,7 @@ fn gather_pair<C: KernelCodec, const FULL: bool>(
     rows: &CopyRows,
     width: usize,
 ) -> [[[f32; BLOCK]; 4]; 2] {
-    let load = |row: i32| -> [f32; BLOCK] {
-        let at = row as usize * rows.outputs + rows.o0;
-        if FULL {
-            C::block(kernel, at)
-        } else {
-            let mut w = [0.0; BLOCK];
-            C::partial(kernel, at, &mut w[..width]);
-            w
-        }
-    };
+    let load = |row: i32| rows.load::<C, FULL>(kernel, row, width);
     #[inline(always)]
     fn axpy2(acc: &mut [f32; BLOCK], bcc: &mut [f32; BLOCK], c: f32, d: f32, w: [f32; BLOCK]) {
         for ((acc, bcc), w) in acc.iter_mut().zip(bcc.iter_mut()).zip(w) {
