@@ -627,6 +627,63 @@ fn dqn_train_resume_and_export_through_the_command_line() {
     );
 }
 
+/// `plume export i8 FILE` gives exactly the i8 copy training wrote beside `FILE`, and refuses
+/// to quantise that copy again.
+fn exported_i8_matches_training(
+    dir: &std::path::Path,
+    f32_file: &std::path::Path,
+    i8_file: &std::path::Path,
+) {
+    let exported = dir.join("exported-i8.plume");
+    plume_ok(&[
+        "export",
+        "i8",
+        f32_file.to_str().unwrap(),
+        "--out",
+        exported.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        std::fs::read(&exported).unwrap(),
+        std::fs::read(i8_file).unwrap()
+    );
+    let again = plume(&[
+        "export",
+        "i8",
+        i8_file.to_str().unwrap(),
+        "--out",
+        exported.to_str().unwrap(),
+    ]);
+    assert!(!again.status.success());
+    assert!(
+        String::from_utf8_lossy(&again.stderr).contains("already i8"),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+}
+
+#[test]
+fn export_i8_refuses_an_alpha_vector_set() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("vectors-i8.plume");
+    let refused = plume(&[
+        "export",
+        "i8",
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../fixtures/policies/perseus-isotropic-small-90.plume"
+        ),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("no i8 copy"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    assert!(!out.exists());
+}
+
 #[test]
 fn api_then_dqn_from_its_network_through_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
@@ -661,7 +718,7 @@ fn api_then_dqn_from_its_network_through_the_command_line() {
     assert_eq!(summary["rounds"].as_array().unwrap().len(), 2);
     assert_eq!(summary["widths"], serde_json::json!([861, 8, 8, 1]));
     assert!(summary["beats_base"].is_boolean());
-    assert!(dir.path().join("api-i8.plume").exists());
+    exported_i8_matches_training(dir.path(), &api, &dir.path().join("api-i8.plume"));
 
     // Distilled into a smaller network: round 0 collects along the teacher's searches.
     let student = dir.path().join("student.plume");
@@ -801,7 +858,7 @@ fn a_feature_network_through_the_command_line() {
     // 8 features, two hidden layers of 8, one output.
     assert_eq!(summary["parameters"], 8 * 8 + 8 + 8 * 8 + 8 + 8 + 1);
     let i8_file = dir.path().join("features-i8.plume");
-    assert!(i8_file.exists());
+    exported_i8_matches_training(dir.path(), &out, &i8_file);
     let inspect = plume_ok(&["inspect", out.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&inspect.stdout);
     assert!(

@@ -588,6 +588,19 @@ pub(crate) enum ExportCommand {
     /// The case's likelihood tables as a file a robot reads at boot instead of building them
     /// (on a Cortex-M4F, about 140 M instructions of software double precision).
     Tables(ExportTablesArgs),
+    /// A network's i8 copy (one scale per output channel), as training writes it beside its
+    /// f32 network: a quarter of the kernels' flash, for a network trained elsewhere or a
+    /// run whose i8 copy was lost.
+    I8(ExportI8Args),
+}
+
+#[derive(Args)]
+pub(crate) struct ExportI8Args {
+    /// A value-network or feature-network policy file with f32 kernels.
+    pub(crate) file: PathBuf,
+    /// Output policy file.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
 }
 
 #[derive(Args)]

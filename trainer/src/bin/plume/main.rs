@@ -38,6 +38,7 @@ fn run(command: Command) -> Result<()> {
         Command::Import(ImportCommand::Sarsop(args)) => commands::import::run_import_sarsop(args),
         Command::Export(ExportCommand::Pomdp(args)) => commands::export::run_export_pomdp(args),
         Command::Export(ExportCommand::Tables(args)) => commands::export::run_export_tables(args),
+        Command::Export(ExportCommand::I8(args)) => commands::export::run_export_i8(args),
         Command::Inspect(args) => commands::inspect::run_inspect(args),
         Command::Bench(BenchCommand::Train(args)) => commands::bench::run_bench_train(args),
         Command::Train(train) => match *train {

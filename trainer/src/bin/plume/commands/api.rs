@@ -61,8 +61,7 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
             let e = round.evaluation;
             eprintln!(
                 "round {} (along {}: {} searches, Mean T {:.3} on them, {} mined failures, {} beliefs, \
-                 {} measured; loss {:.2} -> {:.2}, Bellman {:.3} -> {:.3}): Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} \
-                 [{:.0} s]",
+                 {} measured{}{}): Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} [{:.0} s]",
                 round.round,
                 round.collected_along,
                 round.collected.episodes,
@@ -70,10 +69,8 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
                 round.collected.mined_failures,
                 round.samples,
                 round.measured,
-                round.losses.measured.first().copied().unwrap_or(f64::NAN),
-                round.losses.measured.last().copied().unwrap_or(f64::NAN),
-                round.losses.bellman.first().copied().unwrap_or(f64::NAN),
-                round.losses.bellman.last().copied().unwrap_or(f64::NAN),
+                loss_span("loss", &round.losses.measured, 2),
+                loss_span("Bellman", &round.losses.bellman, 3),
                 e.mean_t,
                 e.mean_t_stderr,
                 e.p_fail,
@@ -149,4 +146,12 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
         summary_path.display()
     );
     Ok(())
+}
+
+/// `, LABEL first -> last` of a round's losses, or nothing for a fit that took no steps.
+fn loss_span(label: &str, losses: &[f64], digits: usize) -> String {
+    match (losses.first(), losses.last()) {
+        (Some(first), Some(last)) => format!(", {label} {first:.digits$} -> {last:.digits$}"),
+        _ => String::new(),
+    }
 }

@@ -1,15 +1,18 @@
 //! `plume export pomdp`: a case in the `.pomdp` format of SARSOP and other solvers; `plume
-//! export tables`: its likelihood tables, for a robot's flash.
+//! export tables`: its likelihood tables, for a robot's flash; `plume export i8`: a network's
+//! i8 copy.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use plume_runtime::Real;
 use plume_runtime::case::Case;
+use plume_runtime::file::{PolicySpec, WeightType};
 use plume_runtime::model::Likelihood;
 use plume_runtime::model::table_file::{table_file_len, write_table_file};
 use plume_trainer::eval::Precision;
-use plume_trainer::io::pomdp_export;
+use plume_trainer::io::{policy_file, pomdp_export};
 
 use crate::cli::*;
+use crate::parse_policy_file;
 
 pub(crate) fn run_export_pomdp(args: ExportPomdpArgs) -> Result<()> {
     let case = *args.case.case();
@@ -27,6 +30,42 @@ pub(crate) fn run_export_tables(args: ExportTablesArgs) -> Result<()> {
     };
     plume_host::fs::write_atomic(&args.out, &bytes)?;
     eprintln!("wrote {} ({} bytes)", args.out.display(), bytes.len());
+    Ok(())
+}
+
+pub(crate) fn run_export_i8(args: ExportI8Args) -> Result<()> {
+    let bytes = plume_host::fs::read_bounded(&args.file)?;
+    let file = parse_policy_file(&args.file, &bytes)?;
+    let case = file.case();
+    let weights = match &file.header().policy {
+        PolicySpec::ValueNetwork(spec) => spec.weights,
+        PolicySpec::FeatureNetwork(spec) => spec.network.weights,
+        PolicySpec::AlphaVectors(_) => bail!(
+            "{}: an alpha-vector set has no i8 copy (only networks do)",
+            args.file.display()
+        ),
+    };
+    if weights == WeightType::I8 {
+        // Quantising a dequantised i8 network again would silently compound the rounding.
+        bail!("{}: its kernels are already i8", args.file.display());
+    }
+    let i8_bytes = match &file.header().policy {
+        PolicySpec::FeatureNetwork(_) => {
+            let (features, net, _) = policy_file::read_feature_network(&file)?;
+            policy_file::write_feature_network(case, features, &net, WeightType::I8)?
+        }
+        _ => {
+            let (net, _) = policy_file::read_network(&file)?;
+            policy_file::write_network(case, &net, WeightType::I8)?
+        }
+    };
+    plume_host::fs::write_atomic(&args.out, &i8_bytes)?;
+    eprintln!(
+        "wrote {} ({} bytes; {} bytes in f32)",
+        args.out.display(),
+        i8_bytes.len(),
+        bytes.len()
+    );
     Ok(())
 }
 
