@@ -797,6 +797,8 @@ fn api_then_dqn_from_its_network_through_the_command_line() {
             "4",
             "--eval-episodes",
             "20",
+            "--eval-t-max",
+            "60",
             "--quiet",
             "--out",
             dqn.to_str().unwrap(),
@@ -812,6 +814,7 @@ fn api_then_dqn_from_its_network_through_the_command_line() {
         serde_json::from_str(&std::fs::read_to_string(dqn.with_extension("json")).unwrap())
             .unwrap();
     assert_eq!(summary["widths"], serde_json::json!([861, 8, 8, 1]));
+    assert_eq!(summary["eval_t_max"], 60);
     let refused = from("isotropic-7x7");
     assert!(!refused.status.success());
     assert!(

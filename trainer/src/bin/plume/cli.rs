@@ -372,6 +372,10 @@ pub(crate) struct DqnArgs {
     /// Seed of every evaluation; keep it apart from the seed of the final `plume eval`.
     #[arg(long, default_value_t = 1)]
     pub(crate) eval_seed: u64,
+    /// Step budget of those evaluations, below the case's Tmax (searches still going count
+    /// as failures): an early network that loops costs Tmax steps per failed search.
+    #[arg(long)]
+    pub(crate) eval_t_max: Option<u32>,
     /// Write a checkpoint here at every evaluation.
     #[arg(long)]
     pub(crate) checkpoint_dir: Option<PathBuf>,

@@ -85,7 +85,7 @@ pub(crate) fn run_dqn(args: DqnArgs) -> Result<()> {
         episodes: args.eval_episodes,
         seed: args.eval_seed,
         mode: Mode::Marginal,
-        t_max: None,
+        t_max: args.eval_t_max,
         threads: args.threads,
     };
     let tables = plume_host::policy::Tables::<f64>::new(&case)?;
@@ -163,6 +163,7 @@ pub(crate) fn run_dqn(args: DqnArgs) -> Result<()> {
         "training_s": training_s,
         "eval_episodes": args.eval_episodes,
         "eval_seed": args.eval_seed,
+        "eval_t_max": args.eval_t_max,
         "f32": {"file": args.out, "bytes": f32_bytes.len(), "evaluation": best.evaluation},
         "i8": {"file": out_i8, "bytes": i8_bytes.len(), "evaluation": i8_eval},
     });
