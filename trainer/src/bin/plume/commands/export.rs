@@ -46,7 +46,8 @@ pub(crate) fn run_export_i8(args: ExportI8Args) -> Result<()> {
         ),
     };
     if weights == WeightType::I8 {
-        // Quantising a dequantised i8 network again would silently compound the rounding.
+        // Its copy would be the file itself (dequantised weights quantise back to the same
+        // integers): say so rather than write a duplicate under another name.
         bail!("{}: its kernels are already i8", args.file.display());
     }
     let i8_bytes = match &file.header().policy {
