@@ -421,25 +421,26 @@ fn first_layer<C: KernelCodec>(
                     o0,
                 };
                 let slot_input = |i: usize| &x[i * cells..(i + 1) * cells];
-                let mut sums = [[[0.0f32; BLOCK]; 4]; 2];
-                match run {
+                // The first `run` entries are the slots' sums.
+                let sums: [[[f32; BLOCK]; 4]; 2] = match run {
                     #[cfg(not(target_arch = "arm"))]
                     2 => {
                         let pair = [slot_input(0), slot_input(1)];
-                        sums = if width == BLOCK {
+                        if width == BLOCK {
                             gather_pair::<C, true>(kernel, pair, nx, ny, &rows, width)
                         } else {
                             gather_pair::<C, false>(kernel, pair, nx, ny, &rows, width)
-                        };
+                        }
                     }
                     _ => {
-                        sums[0] = if width == BLOCK {
+                        let alone = if width == BLOCK {
                             gather::<C, true>(kernel, slot_input(0), nx, ny, &rows, width)
                         } else {
                             gather::<C, false>(kernel, slot_input(0), nx, ny, &rows, width)
                         };
+                        [alone, [[0.0; BLOCK]; 4]]
                     }
-                }
+                };
                 for (i, acc) in sums[..run].iter().enumerate() {
                     let k = (first + i) * copies + g;
                     let out = &mut output[k * out_stride + o0..k * out_stride + o0 + width];

@@ -114,6 +114,17 @@ impl<'t> Lookahead<'t> {
         4 * self.case.hit_values()
     }
 
+    /// The window start of each of `state`'s successors, in slot order (slot
+    /// `m · hit_values + h`, as [`Self::write_successors`] lays them out): where a batch can
+    /// place their rows before writing them.
+    pub fn successor_window_starts(&self, state: &State) -> impl Iterator<Item = usize> + '_ {
+        let (grid, hits) = (self.case.grid(), self.case.hit_values());
+        let agent = state.agent;
+        Action::ALL.into_iter().flat_map(move |action| {
+            core::iter::repeat_n(self.window_start(grid.step_or_stay(agent, action)), hits)
+        })
+    }
+
     /// Writes the grid-layout values `grid_values`, seen from `agent`, into the window `x`;
     /// returns the window's start.
     fn scatter(&self, agent: Cell, grid_values: impl Iterator<Item = f32>, x: &mut [f32]) -> usize {

@@ -51,6 +51,7 @@ use crate::io::policy_file::{default_symmetry, write_network};
 use plume_host::rng::{Stream, pick, stream, uniform};
 use plume_runtime::belief::Belief;
 use plume_runtime::file::{CaseSpec, WeightType};
+use plume_runtime::model::MAX_HIT_VALUES;
 
 /// Independent streams of searches that generate experience.
 const ENV_STREAMS: usize = 2;
@@ -448,7 +449,6 @@ pub(crate) fn part_gradient(
     weight: f32,
 ) -> Result<(Vec<f32>, f64)> {
     let (slots, n) = (look.slots(), look.window_len());
-    let hits = slots / 4;
     let rows = indices.len() * slots;
     PART_BUFFERS.with_borrow_mut(|buffers| -> Result<_> {
         let PartBuffers {
@@ -466,15 +466,14 @@ pub(crate) fn part_gradient(
         // Successor rows in order of window start (stable), so that each group of rows the
         // first layer multiplies is read where it lies, not copied: `order[j]` is the row of
         // successor `j` (sample `j / slots`, slot `j % slots`).
-        let grid = look.case().grid();
         let mut keyed: Vec<(usize, usize)> = Vec::with_capacity(rows);
         for (k, &i) in indices.iter().enumerate() {
-            for (m, action) in Action::ALL.into_iter().enumerate() {
-                let start = look.window_start(grid.step_or_stay(memory[i].agent, action));
-                for h in 0..hits {
-                    keyed.push((start, k * slots + m * hits + h));
-                }
-            }
+            let starts = look.successor_window_starts(&memory[i]);
+            keyed.extend(
+                starts
+                    .enumerate()
+                    .map(|(slot, start)| (start, k * slots + slot)),
+            );
         }
         keyed.sort_by_key(|&(start, _)| start);
         order.resize(rows, 0);
@@ -499,11 +498,11 @@ pub(crate) fn part_gradient(
         let v = target.forward(successors, acts);
         let targets: Vec<f32> = (0..indices.len())
             .map(|k| {
-                let v: Vec<f32> = order[k * slots..(k + 1) * slots]
-                    .iter()
-                    .map(|&row| v[row])
-                    .collect();
-                let q = look.q_values(&p[k * slots..(k + 1) * slots], &v);
+                let mut own_v = [0.0f32; 4 * MAX_HIT_VALUES];
+                for (o, &row) in own_v.iter_mut().zip(&order[k * slots..(k + 1) * slots]) {
+                    *o = v[row];
+                }
+                let q = look.q_values(&p[k * slots..(k + 1) * slots], &own_v[..slots]);
                 q.iter().copied().fold(f64::INFINITY, f64::min) as f32
             })
             .collect();
