@@ -4,6 +4,7 @@
 use plume_host::case::GivenCase;
 use plume_host::policy::{PolicySpec, Tables};
 use plume_runtime::case::NamedCase;
+use plume_runtime::file::WeightType;
 use plume_runtime::policy::Heuristic;
 use plume_runtime::prior::{InitialHits, initial_belief};
 use plume_trainer::dqn::api::{self, Collection, Fit, Plan, collection_seed, failure_seed};
@@ -153,6 +154,7 @@ fn rounds_mend_the_first_lookahead_policy() {
             target_sync: 100,
             minibatch: 32,
             learning_rate: 1e-3,
+            weights: WeightType::F32,
         },
         rollouts: true,
         init: None,
@@ -221,6 +223,7 @@ fn a_student_learns_its_teachers_values_on_its_own_searches() {
         target_sync: 100,
         minibatch: 32,
         learning_rate: 1e-3,
+        weights: plume_runtime::file::WeightType::F32,
     };
     // The teacher: a network fitted to space-aware infotaxis' search times.
     let sai = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
@@ -243,12 +246,9 @@ fn a_student_learns_its_teachers_values_on_its_own_searches() {
         group: default_symmetry(&case),
         successors: true,
     };
-    let bytes = plume_trainer::dqn::train::Trainer::policy_file(
-        &teacher_net,
-        &case,
-        plume_runtime::file::WeightType::F32,
-    )
-    .unwrap();
+    let bytes =
+        plume_trainer::dqn::train::Trainer::policy_file(&teacher_net, &case, WeightType::F32)
+            .unwrap();
     let file = plume_host::policy::LoadedFile::new(&bytes, "teacher".into(), &case).unwrap();
     // A smaller student (16-16 for 32-32), distilled over two rounds, the second along its
     // own searches.
@@ -357,4 +357,103 @@ fn failure_mining_keeps_exactly_the_beliefs_of_failed_searches() {
     assert_eq!(stats.failed, failed);
     // Every belief of every failed search (all are kept here), and none of the others.
     assert_eq!(mined.unmeasured.len(), their_steps);
+}
+
+/// Quantisation-aware fitting (`Fit::weights` = `i8`) leaves the network's `i8` copy closer
+/// to its targets than rounding a network fitted in `f32`: a small student distilled from a
+/// larger teacher, compared on beliefs neither was fitted on.
+#[test]
+fn quantisation_aware_fitting_brings_the_i8_copy_closer_to_its_targets() {
+    use plume_host::rng::{Stream, stream};
+    use plume_trainer::dqn::lookahead::Lookahead;
+    use plume_trainer::dqn::mlp::Mlp;
+    use plume_trainer::io::policy_file::default_symmetry;
+    let case = NamedCase::Isotropic7x7.case();
+    let tables = Tables::<f64>::new(&case).unwrap();
+    let look = Lookahead::new(case, tables.likelihood());
+    let group = default_symmetry(&case);
+    let sai = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
+    let collection = Collection {
+        episodes: 100,
+        keep: 1.0,
+        min_p_not_found: 1e-4,
+        mode: Mode::Marginal,
+        seed: 0,
+    };
+    let (train, _) = api::collect(&case, sai, &collection, 0).unwrap();
+    let (held_out, _) = api::collect(
+        &case,
+        sai,
+        &Collection {
+            seed: 7,
+            ..collection
+        },
+        0,
+    )
+    .unwrap();
+    let fit = Fit {
+        measured_steps: 1500,
+        bellman_steps: 0,
+        target_sync: 100,
+        minibatch: 32,
+        learning_rate: 1e-3,
+        weights: WeightType::F32,
+    };
+    // The teacher: a 32-32 network fitted to space-aware infotaxis' search times.
+    let mut rng = stream(3, 0, Stream::Training);
+    let mut teacher = Mlp::glorot(&[look.input_len(), 32, 32, 1], &mut rng).unwrap();
+    teacher.set_output_bias(train.mean_target() as f32);
+    api::fit(&mut teacher, &look, group, &train, &[], &fit, &mut rng).unwrap();
+    let teacher = api::Teacher {
+        net: teacher,
+        group,
+        successors: false,
+    };
+    let labelled = api::Samples {
+        targets: api::teacher_values(&teacher, &look, &train.states),
+        states: train.states.clone(),
+        unmeasured: Vec::new(),
+    };
+    let want = api::teacher_values(&teacher, &look, &held_out.states);
+    let error = |net: &Mlp| {
+        let student = api::Teacher {
+            net: net.clone(),
+            ..teacher.clone()
+        };
+        let got = api::teacher_values(&student, &look, &held_out.states);
+        let sum: f64 = want
+            .iter()
+            .zip(&got)
+            .map(|(w, g)| f64::from(w - g).powi(2))
+            .sum();
+        sum / want.len() as f64
+    };
+    let mut start = Mlp::glorot(&[look.input_len(), 16, 16, 1], &mut rng).unwrap();
+    start.set_output_bias(labelled.mean_target() as f32);
+    // Fitted at a high learning rate, where the weights spread and rounding them costs
+    // something: over three minibatch seeds the f32 fits' i8 copies had 0.0252, 0.0291 and
+    // 0.0209, the quantisation-aware fits' 0.0240, 0.0254 and 0.0203 (7 % less in all).
+    let (mut rounded, mut aware) = (0.0, 0.0);
+    for seed in [4, 5, 6] {
+        for weights in [WeightType::F32, WeightType::I8] {
+            let mut net = start.clone();
+            let settings = Fit {
+                weights,
+                measured_steps: 4000,
+                learning_rate: 1e-2,
+                ..fit.clone()
+            };
+            let mut rng = stream(seed, 0, Stream::Training);
+            api::fit(&mut net, &look, group, &labelled, &[], &settings, &mut rng).unwrap();
+            let copy = error(&net.quantised());
+            match weights {
+                WeightType::F32 => rounded += copy,
+                WeightType::I8 => aware += copy,
+            }
+        }
+    }
+    assert!(
+        aware < 0.97 * rounded,
+        "i8 copies' error: {aware} quantisation-aware, {rounded} rounded after an f32 fit"
+    );
 }

@@ -780,6 +780,41 @@ fn api_then_dqn_from_its_network_through_the_command_line() {
     assert_eq!(summary["acceptable_p_fail"], serde_json::json!(3e-4));
     assert!(summary["rounds"][0]["collected"]["mined_failures"].is_u64());
     assert!(!distil(&["--acceptable-failures", "1.5"]).status.success());
+    // Quantisation-aware: the rounds evaluate (and select) the i8 copy, which `plume eval`
+    // of the i8 output gives again on the same searches; the f32 weights are evaluated too.
+    let run = distil(&["--quantisation-aware", "--no-base-eval"]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(stderr.contains("): i8 copy Mean T"), "{stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(student.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["quantisation_aware"], true);
+    let selected = &summary["rounds"][0]["evaluation"];
+    assert_eq!(&summary["i8"]["evaluation"], selected);
+    assert!(summary["f32"]["evaluation"]["mean_t"].is_f64());
+    let eval_i8 = |file: &std::path::Path| {
+        let out = plume_ok(&[
+            "eval",
+            "--case",
+            "windy-21x11",
+            "--policy-file",
+            file.to_str().unwrap(),
+            "--episodes",
+            "20",
+            "--seed",
+            "1",
+            "--mode",
+            "physical",
+            "--json",
+        ]);
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        (v["mean_t"].clone(), v["p_fail"].clone())
+    };
+    assert_eq!(
+        eval_i8(&dir.path().join("student-i8.plume")),
+        (selected["mean_t"].clone(), selected["p_fail"].clone())
+    );
 
     // DQN goes on from that network (its widths), and refuses another case's file.
     let dqn = dir.path().join("dqn.plume");

@@ -363,6 +363,11 @@ pub struct Fit {
     pub minibatch: usize,
     /// Adam's learning rate.
     pub learning_rate: f32,
+    /// The weights the network is shipped with. [`WeightType::I8`]: quantisation-aware,
+    /// each step's forward pass and gradient at [`Mlp::quantised`] (the Bellman targets'
+    /// delayed network too), the gradient applied to the `f32` weights; and [`iterate`]
+    /// collects along, evaluates and selects each round's `i8` copy.
+    pub weights: WeightType,
 }
 
 /// What fitting measured: the mean loss over each tenth of each phase.
@@ -430,6 +435,15 @@ fn tenths(losses: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// The network as `weights` compute with it: `net` itself for `f32`, its rounded copy for
+/// `i8` (where a quantisation-aware step takes its gradient).
+fn shipped(net: &Mlp, weights: WeightType) -> std::borrow::Cow<'_, Mlp> {
+    match weights {
+        WeightType::F32 => std::borrow::Cow::Borrowed(net),
+        WeightType::I8 => std::borrow::Cow::Owned(net.quantised()),
+    }
+}
+
 /// Fits `net` by minibatch Adam on the mean squared error: first to the measured steps to go
 /// of `measured` (each belief seen through a random element of `group`), then to Bellman
 /// targets over `states`.
@@ -466,13 +480,15 @@ pub fn fit(
             .map(|i| (i, (rng.next_u64() % group.copies() as u64) as usize))
             .collect();
         let part_len = batch.len().div_ceil(PARTS);
+        let at = shipped(net, settings.weights);
         let parts: Vec<(Vec<f32>, f64)> = batch
             .par_chunks(part_len)
             .map(|part| {
                 let weight = part.len() as f32 / batch.len() as f32;
-                measured_part_gradient(net, look, group, measured, part, weight)
+                measured_part_gradient(&at, look, group, measured, part, weight)
             })
             .collect();
+        drop(at);
         let (grad, loss) = sum_parts(net.parameters(), parts);
         adam.step(net, &grad);
         check(net, loss, "measured", step + 1)?;
@@ -481,8 +497,9 @@ pub fn fit(
     let mut bellman = Vec::with_capacity(settings.bellman_steps);
     let mut target = net.clone();
     for step in 0..settings.bellman_steps {
+        let at = shipped(net, settings.weights);
         if step % settings.target_sync == 0 {
-            target.clone_from(net);
+            target.clone_from(&at);
         }
         let batch = sample_indices(states.len(), settings.minibatch, rng);
         let part_len = batch.len().div_ceil(PARTS);
@@ -490,9 +507,10 @@ pub fn fit(
             .par_chunks(part_len)
             .map(|indices| {
                 let weight = indices.len() as f32 / batch.len() as f32;
-                part_gradient(net, &target, look, states, indices, weight)
+                part_gradient(&at, &target, look, states, indices, weight)
             })
             .collect();
+        drop(at);
         let parts = parts.into_iter().collect::<Result<Vec<_>>>()?;
         let (grad, loss) = sum_parts(net.parameters(), parts);
         adam.step(net, &grad);
@@ -739,7 +757,7 @@ pub fn iterate(
             );
             Some((
                 net.clone(),
-                Trainer::policy_file(net, case, WeightType::F32)?,
+                Trainer::policy_file(net, case, plan.fit.weights)?,
             ))
         }
         None => None,
@@ -841,7 +859,8 @@ pub fn iterate(
             &mut rng,
         )
         .with_context(|| format!("round {round}: fitting"))?;
-        let bytes = Trainer::policy_file(&fitted, case, WeightType::F32)?;
+        // What is collected along, evaluated and selected is the copy to be shipped.
+        let bytes = Trainer::policy_file(&fitted, case, plan.fit.weights)?;
         let evaluation = evaluator.evaluate(&bytes, &format!("api round {round}"))?;
         let kept = best_eval.is_none_or(|b| evaluation.better_than_at(&b, plan.acceptable_p_fail));
         let record = Round {

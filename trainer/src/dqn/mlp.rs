@@ -16,7 +16,7 @@ use crate::error::{Result, bail};
 use rand_core::RngCore;
 use serde::{Deserialize, Serialize};
 
-use crate::io::policy_file::{Dense, Network};
+use crate::io::policy_file::{Dense, Network, quantise};
 use crate::linalg::{MatRef, matmul};
 use plume_host::rng::uniform;
 use plume_runtime::grid::Symmetry;
@@ -307,6 +307,29 @@ impl Mlp {
         Network { layers, symmetry }
     }
 
+    /// The network its `i8` copy computes with: every kernel rounded as [`quantise`] stores
+    /// it, `q · scale[o]`, biases as they are. Quantisation-aware fitting runs its forward
+    /// pass and gradient here and applies the gradient to the `f32` weights (straight
+    /// through the rounding), so that the rounding is part of what the fit minimises.
+    ///
+    /// Rounding an already rounded network changes nothing: each channel's largest weight
+    /// is `±127 · scale` again.
+    pub fn quantised(&self) -> Mlp {
+        let mut out = self.clone();
+        for (l, layer) in self.to_network(Symmetry::None).layers.iter().enumerate() {
+            let at = self.at(l);
+            let (q, scales) = quantise(layer);
+            for (i, (w, &q)) in out.params[at.kernel..at.bias]
+                .iter_mut()
+                .zip(&q)
+                .enumerate()
+            {
+                *w = f32::from(q) * scales[i % at.outputs];
+            }
+        }
+        out
+    }
+
     /// The network of a policy file's layers.
     pub fn from_network(net: &Network) -> Result<Self> {
         net.check()?;
@@ -593,6 +616,35 @@ mod tests {
         assert!(last < 0.05 * first.unwrap(), "{first:?} -> {last}");
         let at = net.at(net.layers() - 1);
         assert!(net.params[at.kernel..].iter().all(|&w| w >= 0.0));
+    }
+
+    /// The rounded network is the one the `i8` file stores: quantising it again gives the
+    /// same integers and scales, and its kernels sit on each channel's grid.
+    #[test]
+    fn quantised_is_what_the_i8_copy_stores() {
+        let net = tiny();
+        let rounded = net.quantised();
+        assert_ne!(rounded.params, net.params);
+        let (before, after) = (
+            net.to_network(Symmetry::None),
+            rounded.to_network(Symmetry::None),
+        );
+        for (a, b) in before.layers.iter().zip(&after.layers) {
+            assert_eq!(quantise(a), quantise(b));
+            assert_eq!(a.bias, b.bias);
+            let (q, scales) = quantise(a);
+            for (i, (&w, &q)) in b.kernel.iter().zip(&q).enumerate() {
+                assert_eq!(w, f32::from(q) * scales[i % a.outputs]);
+                // Within half a step of the weight it rounds.
+                let step = scales[i % a.outputs];
+                assert!(
+                    (w - a.kernel[i]).abs() <= 0.5 * step * (1.0 + 1e-6),
+                    "{w} {}",
+                    a.kernel[i]
+                );
+            }
+        }
+        assert_eq!(rounded.quantised(), rounded);
     }
 
     #[test]

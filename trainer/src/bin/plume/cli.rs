@@ -312,6 +312,12 @@ pub(crate) struct ApiArgs {
     /// teacher's evaluation can cost more than the rounds).
     #[arg(long)]
     pub(crate) no_base_eval: bool,
+    /// Quantisation-aware: fit through the i8 copy's rounded kernels (each step's forward
+    /// pass and gradient there, applied to the f32 weights), and collect along, evaluate
+    /// and select each round's i8 copy: the i8 output is then the policy to ship (e.g.
+    /// from --init an f32 network whose i8 copy falls short).
+    #[arg(long)]
+    pub(crate) quantisation_aware: bool,
     /// Collection along each round's policy.
     #[command(flatten)]
     pub(crate) collection: CollectionFlags,

@@ -22,6 +22,11 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
         None => (PolicySpec::Heuristic(args.base), args.base.to_string()),
     };
     let out_i8 = args.output.out_i8();
+    let weights = if args.quantisation_aware {
+        WeightType::I8
+    } else {
+        WeightType::F32
+    };
     let evaluator = args.output.evaluator(&args.case);
     let plan = api::Plan {
         hidden: args.hidden.clone(),
@@ -33,6 +38,7 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
             target_sync: usize::try_from(args.target_sync)?,
             minibatch: args.minibatch,
             learning_rate: args.learning_rate,
+            weights,
         },
         rollouts: args.rollouts,
         failure_searches: args.failure_searches,
@@ -61,7 +67,7 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
             let e = round.evaluation;
             eprintln!(
                 "round {} (along {}: {} searches, Mean T {:.3} on them, {} mined failures, {} beliefs, \
-                 {} measured{}{}): Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} [{:.0} s]",
+                 {} measured{}{}): {}Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} [{:.0} s]",
                 round.round,
                 round.collected_along,
                 round.collected.episodes,
@@ -71,16 +77,21 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
                 round.measured,
                 loss_span("loss", &round.losses.measured, 2),
                 loss_span("Bellman", &round.losses.bellman, 3),
+                if weights == WeightType::I8 { "i8 copy " } else { "" },
                 e.mean_t,
                 e.mean_t_stderr,
                 e.p_fail,
                 if round.kept { ", kept" } else { "" },
                 round.seconds
             );
-            // The best network is on disk as the run goes.
+            // The best network is on disk as the run goes (with the copy it was selected as).
             if let Some(net) = best {
                 let bytes = Trainer::policy_file(net, &case, WeightType::F32)?;
                 write_file(&args.output.out, &bytes)?;
+                if weights == WeightType::I8 {
+                    let bytes = Trainer::policy_file(net, &case, WeightType::I8)?;
+                    write_file(&out_i8, &bytes)?;
+                }
             }
             Ok(())
         })
@@ -116,20 +127,40 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
     };
     let f32_bytes = Trainer::policy_file(&net, &case, WeightType::F32)?;
     let i8_bytes = Trainer::policy_file(&net, &case, WeightType::I8)?;
-    let i8_eval = args
-        .output
-        .write_outputs(&args.case, &f32_bytes, &i8_bytes, &pool)?;
+    let selected = outcome.rounds[round].evaluation;
+    // The rounds evaluated the copy they were fitted for; the other one is evaluated on the
+    // same searches.
+    let (f32_eval, i8_eval) = match weights {
+        WeightType::F32 => {
+            let i8_eval = args
+                .output
+                .write_outputs(&args.case, &f32_bytes, &i8_bytes, &pool)?;
+            (selected, i8_eval)
+        }
+        WeightType::I8 => {
+            write_file(&args.output.out, &f32_bytes)?;
+            write_file(&out_i8, &i8_bytes)?;
+            let f32_eval = pool.install(|| evaluator.evaluate(&f32_bytes, "f32 weights"))?;
+            (f32_eval, selected)
+        }
+    };
     summary["best_round"] = serde_json::json!(round);
     summary["parameters"] = serde_json::json!(net.parameters());
+    summary["quantisation_aware"] = serde_json::json!(args.quantisation_aware);
     summary["f32"] = serde_json::json!({
         "file": args.output.out, "bytes": f32_bytes.len(),
-        "evaluation": outcome.rounds[round].evaluation,
+        "evaluation": f32_eval,
     });
     summary["i8"] =
         serde_json::json!({"file": out_i8, "bytes": i8_bytes.len(), "evaluation": i8_eval});
     write_file(&summary_path, format!("{summary:#}\n").as_bytes())?;
+    // The rounds' lines gave the selected copy's figures; this is the other's.
+    let other = match weights {
+        WeightType::F32 => ("i8 copy", i8_eval),
+        WeightType::I8 => ("its f32 weights", f32_eval),
+    };
     eprintln!(
-        "best: round {round} ({} {}), {} parameters; i8 copy Mean T {:.3} ± {:.3}, P(failure) {:.2e}; \
+        "best: round {round} ({} {}), {} parameters; {} Mean T {:.3} ± {:.3}, P(failure) {:.2e}; \
          {training_s:.0} s; wrote {}, {}, {}",
         match beats_base {
             Some(true) => "better than",
@@ -138,9 +169,10 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
         },
         base_name,
         net.parameters(),
-        i8_eval.mean_t,
-        i8_eval.mean_t_stderr,
-        i8_eval.p_fail,
+        other.0,
+        other.1.mean_t,
+        other.1.mean_t_stderr,
+        other.1.p_fail,
         args.output.out.display(),
         out_i8.display(),
         summary_path.display()
