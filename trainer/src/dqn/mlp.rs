@@ -312,8 +312,8 @@ impl Mlp {
     /// pass and gradient here and applies the gradient to the `f32` weights (straight
     /// through the rounding), so that the rounding is part of what the fit minimises.
     ///
-    /// Rounding an already rounded network changes nothing: each channel's largest weight
-    /// is `±127 · scale` again.
+    /// Rounding an already rounded network gives the same integers again: each channel's
+    /// largest weight is `±127 · scale`, so the scales come back too.
     pub fn quantised(&self) -> Mlp {
         let mut out = self.clone();
         for (l, layer) in self.to_network(Symmetry::None).layers.iter().enumerate() {
