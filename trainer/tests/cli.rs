@@ -980,6 +980,20 @@ fn a_policy_search_through_the_command_line() {
     ]);
     assert!(!refused.status.success());
     assert!(String::from_utf8_lossy(&refused.stderr).contains("elite"));
+    // A heuristic that is no feature's lookahead has no value to start from.
+    let refused = plume(&[
+        "train",
+        "search",
+        "--case",
+        "windy-21x11",
+        "--base",
+        "greedy",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("--base greedy"), "{stderr}");
 }
 
 #[test]

@@ -140,6 +140,7 @@ fn a_search_from_the_heuristics_value_improves_on_it() {
         sigma_bias: 0.2,
         screen: None,
         screen_margin: 0.0,
+        anchor: search::anchor_of(Heuristic::SpaceAwareInfotaxis).unwrap(),
     };
     let mut bests = 0;
     let outcome = search::search(&case, base, &plan, &evaluator(600), |_, best| {
@@ -181,4 +182,45 @@ fn a_search_from_the_heuristics_value_improves_on_it() {
         h.mean_t,
         h.mean_t_stderr
     );
+}
+
+/// Anchored at infotaxis' entropy (`--base infotaxis`), the search's origin decides as
+/// infotaxis does: the same searches give the same figures within their noise, and the
+/// written network weighs the entropy alone.
+#[test]
+fn a_search_from_infotaxis_starts_at_its_value() {
+    let case = NamedCase::Windy21x11.case();
+    let base = PolicySpec::Heuristic(Heuristic::Infotaxis);
+    let plan = search::Plan {
+        collection: Collection {
+            episodes: 100,
+            keep: 0.25,
+            min_p_not_found: 1e-4,
+            mode: Mode::Marginal,
+            seed: 3,
+        },
+        generations: 1,
+        population: 1,
+        elite: 1,
+        sigma: 1e-6,
+        sigma_bias: 0.0,
+        screen: None,
+        screen_margin: 0.0,
+        anchor: search::anchor_of(Heuristic::Infotaxis).unwrap(),
+    };
+    let outcome = search::search(&case, base, &plan, &evaluator(1000), |_, _| Ok(())).unwrap();
+    let (first, b) = (outcome.candidates[0].evaluation, outcome.base);
+    assert!(
+        (first.mean_t - b.mean_t).abs() < 0.5 * (first.mean_t_stderr + b.mean_t_stderr),
+        "{} ± {} against infotaxis' {} ± {}",
+        first.mean_t,
+        first.mean_t_stderr,
+        b.mean_t,
+        b.mean_t_stderr
+    );
+    // Not bit for bit: the features are f32 sums, the heuristic's entropies f64.
+    assert!(first.p_fail < 1e-4 && b.p_fail < 1e-4, "{} {}", first.p_fail, b.p_fail);
+    let kernel = &outcome.network.layers[0].kernel;
+    assert_eq!(kernel[0], 1.0);
+    assert!(kernel[1..].iter().all(|w| w.abs() < 1e-3), "{kernel:?}");
 }

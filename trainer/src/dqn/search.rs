@@ -1,15 +1,17 @@
 //! Direct policy search over a linear value of belief features (`plume train search`).
 //!
-//! A feature network with no hidden layer, `V(x) = x_7 + Σ_{i≠7} (δ_i / g_i) x_i + δ_β / g_β`,
-//! decides by the one-step lookahead `Q(m) = 1 + Σ_h P(m,h) V(x'_{m,h})`. At `δ = 0` it is
-//! space-aware infotaxis' own value (`x_7`), whose lookahead decides as the heuristic does; the
-//! lookahead's choice does not change when `V` is scaled, so fixing `x_7`'s weight at 1 loses
-//! nothing. What decides is how each term moves `Q` from one move to another, so each is scaled
-//! by its *action gap* `g_i` relative to `x_7`'s: `g_i` is the mean, over beliefs of the
-//! heuristic's searches, of the deviation across the 4 moves of `Σ_h P(m,h) x'_i` (of
-//! `Σ_h P(m,h)` for the bias). `δ_i = 1` moves `Q` between moves as much as the heuristic's
-//! value does: far from the source that is a thousandth of a bit per move, while the mean
-//! offset moves by one cell, so unscaled weights would drown the heuristic.
+//! A feature network with no hidden layer, `V(x) = x_a + Σ_{i≠a} (δ_i / g_i) x_i + δ_β / g_β`,
+//! decides by the one-step lookahead `Q(m) = 1 + Σ_h P(m,h) V(x'_{m,h})`. At `δ = 0` it is a
+//! heuristic's own value, the *anchor* `x_a`, whose lookahead decides as the heuristic does:
+//! space-aware infotaxis' `x_7`, or infotaxis' entropy `x_0` (the expected entropy after a move,
+//! found sources counting 0). The lookahead's choice does not change when `V` is scaled, so
+//! fixing the anchor's weight at 1 loses nothing. What decides is how each term moves `Q` from
+//! one move to another, so each is scaled by its *action gap* `g_i` relative to the anchor's:
+//! `g_i` is the median, over beliefs of the heuristic's searches, of the deviation across the
+//! 4 moves of `Σ_h P(m,h) x'_i` (of `Σ_h P(m,h)` for the bias) over the anchor's. `δ_i = 1`
+//! moves `Q` between moves as much as the heuristic's value does: far from the source that is
+//! a thousandth of a bit per move, while the mean offset moves by one cell, so unscaled
+//! weights would drown the heuristic.
 //!
 //! Where fitting a value to targets leaves errors larger than the gaps between the moves
 //! (`train features` on `windy-detections`: fit errors of a step, gaps of a fraction of one),
@@ -23,6 +25,7 @@ use crate::error::{Context, Result, ensure};
 use plume_runtime::case::Case;
 use plume_runtime::file::WeightType;
 use plume_runtime::grid::Symmetry;
+use plume_runtime::policy::Heuristic;
 use serde::Serialize;
 
 use super::api::{Collection, collect};
@@ -34,10 +37,19 @@ use plume_host::rng::{SimRng, Stream, stream, uniform};
 
 /// Features of the set (the moments set's 8).
 const F: usize = super::features::SET.len();
-/// The feature whose weight is fixed at 1: space-aware infotaxis' value.
-const SAI_FEATURE: usize = 7;
-/// Searched parameters: the 7 other weights and the bias.
+/// Searched parameters: the 7 weights other than the anchor's, and the bias.
 pub const PARAMETERS: usize = F;
+
+/// The feature whose lookahead decides as `base` does, the anchor a search of its value
+/// starts from: infotaxis' entropy (`x_0`) or space-aware infotaxis' value (`x_7`); `None`
+/// for a heuristic that is no feature's lookahead.
+pub fn anchor_of(base: Heuristic) -> Option<usize> {
+    match base {
+        Heuristic::Infotaxis => Some(0),
+        Heuristic::SpaceAwareInfotaxis => Some(7),
+        _ => None,
+    }
+}
 
 /// How the search runs.
 #[derive(Clone, Debug)]
@@ -60,6 +72,8 @@ pub struct Plan {
     pub screen: Option<FileEvaluator>,
     /// The failures a candidate may add on the screen.
     pub screen_margin: f64,
+    /// The feature whose weight is fixed at 1 ([`anchor_of`] the base heuristic).
+    pub anchor: usize,
 }
 
 /// One evaluated candidate.
@@ -99,21 +113,22 @@ impl Outcome {
     }
 }
 
-/// Each term's action gap relative to `x_7`'s (see the module docs): the weights' units.
+/// Each term's action gap relative to the anchor's (see the module docs): the weights' units.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct ActionGaps {
-    /// `g_i / g_7` of each feature (1 for `x_7`).
+    /// `g_i / g_a` of each feature (1 for the anchor `x_a`).
     pub features: [f64; F],
-    /// `g_β / g_7` of the bias.
+    /// `g_β / g_a` of the bias.
     pub bias: f64,
 }
 
 impl ActionGaps {
     /// The gaps over every belief of `pool` (raw features): for each term, the median over
-    /// the beliefs of its gap relative to `x_7`'s on the same belief. A median of ratios, not a
-    /// ratio of means: near the source the heuristic's value moves `Q` a thousand times more
-    /// than far from it, and a mean would be the near field's alone.
-    pub fn of(pool: &Pool) -> Result<ActionGaps> {
+    /// the beliefs of its gap relative to the anchor `x_anchor`'s on the same belief. A median
+    /// of ratios, not a ratio of means: near the source the heuristic's value moves `Q` a
+    /// thousand times more than far from it, and a mean would be the near field's alone.
+    pub fn of(pool: &Pool, anchor: usize) -> Result<ActionGaps> {
+        ensure!(anchor < F, "feature {anchor} is not one of the {F}");
         let (slots, x, p) = pool.lookahead_rows();
         let hits = slots / 4;
         let mut ratios: Vec<Vec<f64>> = (0..=PARAMETERS)
@@ -136,7 +151,7 @@ impl ActionGaps {
                 let mean = e.iter().sum::<f64>() / 4.0;
                 (e.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / 4.0).sqrt()
             };
-            let reference = gap(SAI_FEATURE);
+            let reference = gap(anchor);
             // A belief on which the heuristic cannot tell the moves apart says nothing.
             if reference > 0.0 && reference.is_finite() {
                 for (k, r) in ratios.iter_mut().enumerate() {
@@ -145,7 +160,7 @@ impl ActionGaps {
             }
         }
         ensure!(
-            !ratios[SAI_FEATURE].is_empty(),
+            !ratios[anchor].is_empty(),
             "the heuristic's value does not tell the moves apart on these beliefs"
         );
         let median = |mut r: Vec<f64>| {
@@ -162,14 +177,14 @@ impl ActionGaps {
     }
 }
 
-/// The linear network of `parameters` on raw features.
-pub fn network(parameters: &[f64; PARAMETERS], gaps: &ActionGaps) -> Network {
+/// The linear network of `parameters` on raw features, the anchor's weight 1.
+pub fn network(parameters: &[f64; PARAMETERS], gaps: &ActionGaps, anchor: usize) -> Network {
     let mut kernel = vec![0.0f32; F];
     for (i, w) in kernel.iter_mut().enumerate() {
-        *w = if i == SAI_FEATURE {
+        *w = if i == anchor {
             1.0
         } else {
-            let k = if i < SAI_FEATURE { i } else { i - 1 };
+            let k = if i < anchor { i } else { i - 1 };
             (parameters[k] / gaps.features[i]) as f32
         };
     }
@@ -231,7 +246,7 @@ pub fn search(
     let nan = vec![f32::NAN; states.len()];
     let pool = tabulate(case, &tables.likelihood(), &states, &nan, false)?;
     ensure!(!pool.is_empty(), "no beliefs were collected");
-    let gaps = ActionGaps::of(&pool)?;
+    let gaps = ActionGaps::of(&pool, plan.anchor)?;
     let base_eval = evaluator.evaluate_policy(base)?;
     let screen_base = match &plan.screen {
         Some(screen) => Some(screen.evaluate_policy(base)?),
@@ -252,7 +267,7 @@ pub fn search(
         }
         let start = candidates.len();
         for parameters in drawn {
-            let net = network(&parameters, &gaps);
+            let net = network(&parameters, &gaps, plan.anchor);
             let bytes = policy_file(case, &net, WeightType::F32)?;
             let screened = match (&plan.screen, screen_base) {
                 (Some(screen), Some(b)) => {
@@ -309,7 +324,7 @@ pub fn search(
     let best = best.unwrap_or(0);
     Ok(Outcome {
         base: base_eval,
-        network: network(&candidates[best].parameters, &gaps),
+        network: network(&candidates[best].parameters, &gaps, plan.anchor),
         candidates,
         best,
         gaps,
@@ -326,17 +341,23 @@ mod tests {
             features: [2.0; F],
             bias: 4.0,
         };
-        let net = network(&[0.0; PARAMETERS], &gaps);
-        let mut want = vec![0.0f32; F];
-        want[SAI_FEATURE] = 1.0;
-        assert_eq!(net.layers[0].kernel, want);
-        assert_eq!(net.layers[0].bias, vec![0.0]);
-        // δ is per action gap of its term.
-        let mut p = [0.0; PARAMETERS];
-        p[0] = 1.0;
-        p[SAI_FEATURE] = 3.0;
-        let net = network(&p, &gaps);
-        assert_eq!(net.layers[0].kernel[0], 0.5);
-        assert_eq!(net.layers[0].bias, vec![0.75]);
+        for base in [Heuristic::SpaceAwareInfotaxis, Heuristic::Infotaxis] {
+            let anchor = anchor_of(base).unwrap();
+            let net = network(&[0.0; PARAMETERS], &gaps, anchor);
+            let mut want = vec![0.0f32; F];
+            want[anchor] = 1.0;
+            assert_eq!(net.layers[0].kernel, want);
+            assert_eq!(net.layers[0].bias, vec![0.0]);
+            // δ is per action gap of its term, the anchor's left out of the parameters.
+            let mut p = [0.0; PARAMETERS];
+            p[3] = 1.0;
+            p[PARAMETERS - 1] = 3.0;
+            let net = network(&p, &gaps, anchor);
+            let term = if anchor <= 3 { 4 } else { 3 };
+            assert_eq!(net.layers[0].kernel[term], 0.5);
+            assert_eq!(net.layers[0].kernel[anchor], 1.0);
+            assert_eq!(net.layers[0].bias, vec![0.75]);
+        }
+        assert_eq!(anchor_of(Heuristic::Greedy), None);
     }
 }

@@ -108,7 +108,8 @@ pub(crate) struct SearchArgs {
     /// Case (as for `eval`).
     #[arg(long, value_parser = CaseParser)]
     pub(crate) case: GivenCase,
-    /// The heuristic whose value the search starts from, and whose beliefs scale the weights.
+    /// The heuristic whose value the search starts from (infotaxis: the entropy; space-aware
+    /// infotaxis: its value), whose beliefs scale the weights and which the output must beat.
     #[arg(long, default_value = "space-aware-infotaxis", value_parser = HeuristicParser)]
     pub(crate) base: Heuristic,
     /// Generations of the cross-entropy method.

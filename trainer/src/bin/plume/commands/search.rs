@@ -29,6 +29,13 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
             ..evaluator.clone()
         }),
         screen_margin: args.screen_margin,
+        anchor: search::anchor_of(args.base).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--base {}: the search starts from a heuristic's own value, infotaxis' or \
+                 space-aware infotaxis'",
+                args.base
+            )
+        })?,
     };
     let pool = plume_trainer::thread_pool(args.output.threads)?;
     let start = std::time::Instant::now();
