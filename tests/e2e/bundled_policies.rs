@@ -1,9 +1,10 @@
 //! The policies bundled in `fixtures/policies/` (listed, with the command that made each and
-//! its 20,000-episode figures, in `dqn-isotropic-small.json`, `perseus-isotropic-small.json`
-//! and `features-windy.json` there): each loads for its case, has the shape the list states, fits the 5 MB bundle limit,
-//! and a shorter evaluation on the same seed agrees with the recorded figures.
+//! its figures over 20,000 searches, 5,000 on `windy-rare`, in `dqn-isotropic-small.json`,
+//! `perseus-isotropic-small.json` and `features-windy.json` there): each loads for its case,
+//! has the shape the list states, fits the 5 MB bundle limit, and a shorter evaluation on the
+//! same seed agrees with the recorded figures.
 //!
-//! Tolerance: the first `episodes` searches of seed 0 are a subset of the recorded 20,000, so
+//! Tolerance: the first `episodes` searches of seed 0 are a subset of the recorded ones, so
 //! their Mean T may differ from the recorded one by sampling noise only; the test allows
 //! 4 standard errors of the shorter run (its own estimate), and P(failure) within 4 standard
 //! errors of a binomial over the shorter run (at least one failure's worth).
@@ -97,7 +98,7 @@ fn load<'b>(entry: &serde_json::Value, bytes: &'b [u8]) -> PolicyFile<'b> {
 }
 
 /// Evaluates the bundled file `bytes` on the first `check_episodes` searches of seed 0 and
-/// compares with the entry's recorded 20,000-episode figures (tolerances in the module docs).
+/// compares with the entry's recorded figures (tolerances in the module docs).
 fn check_recorded(entry: &serde_json::Value, bytes: &[u8], name: &str) {
     let given = parse_given_case(entry["case"].as_str().unwrap()).unwrap();
     let case = *given.case();
@@ -116,7 +117,13 @@ fn check_recorded(entry: &serde_json::Value, bytes: &[u8], name: &str) {
     })
     .unwrap();
     let recorded = &entry["evaluation"];
-    assert_eq!(recorded["episodes"], 20000);
+    // 20,000 searches, or 5,000 on windy-rare (its searches are 4 times as long as
+    // windy-detections').
+    let recorded_episodes = recorded["episodes"].as_u64().unwrap();
+    assert!(
+        recorded_episodes >= 5000 && recorded_episodes >= episodes,
+        "{name}"
+    );
     assert_eq!(recorded["seed"], 0);
     let (mean, p_fail) = (
         recorded["mean_t"].as_f64().unwrap(),

@@ -219,7 +219,12 @@ fn a_search_from_infotaxis_starts_at_its_value() {
         b.mean_t_stderr
     );
     // Not bit for bit: the features are f32 sums, the heuristic's entropies f64.
-    assert!(first.p_fail < 1e-4 && b.p_fail < 1e-4, "{} {}", first.p_fail, b.p_fail);
+    assert!(
+        first.p_fail < 1e-4 && b.p_fail < 1e-4,
+        "{} {}",
+        first.p_fail,
+        b.p_fail
+    );
     let kernel = &outcome.network.layers[0].kernel;
     assert_eq!(kernel[0], 1.0);
     assert!(kernel[1..].iter().all(|w| w.abs() < 1e-3), "{kernel:?}");
