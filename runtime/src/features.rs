@@ -37,6 +37,12 @@ use serde::{Deserialize, Serialize};
 /// The most features any set has.
 pub const MAX_FEATURES: usize = 8;
 
+/// Where the entropy is in the moments set: infotaxis decides by the one-step lookahead on it.
+pub const ENTROPY: usize = 0;
+/// Where space-aware infotaxis' value is in the moments set: that heuristic decides by the
+/// one-step lookahead on it.
+pub const SPACE_AWARE_VALUE: usize = 7;
+
 /// One belief's features (entries past the set's [`FeatureSet::len`] are 0).
 pub type Features = [f32; MAX_FEATURES];
 
@@ -174,14 +180,14 @@ fn finish<T: Real>(s: &Sums<T>, adjacent: T) -> Features {
         if v > T::ZERO { v } else { T::ZERO }
     };
     let mut f = [0.0f32; MAX_FEATURES];
-    f[0] = entropy.to_f32();
+    f[ENTROPY] = entropy.to_f32();
     f[1] = (s.manhattan / z).to_f32();
     f[2] = mx.to_f32();
     f[3] = my.abs().to_f32();
     f[4] = var(s.second.0, mx).to_f32();
     f[5] = var(s.second.1, my).to_f32();
     f[6] = (adjacent / z).to_f32();
-    f[7] = space_aware_value(s.manhattan / z, entropy).to_f32();
+    f[SPACE_AWARE_VALUE] = space_aware_value(s.manhattan / z, entropy).to_f32();
     f
 }
 

@@ -420,7 +420,7 @@ pub fn heuristic_start(
 }
 
 /// The index of space-aware infotaxis' value in the moments set.
-const SAI_FEATURE: usize = 7;
+const SAI_FEATURE: usize = plume_runtime::features::SPACE_AWARE_VALUE;
 
 /// The `(a, c)` that make `V = a·x_7 + c` most nearly its own Bellman backup under the
 /// heuristic's moves on the raw `pool`: least squares of `a·x_7 + c = 1 + Σ_h P(m,h) V(x'_{m,h})`,

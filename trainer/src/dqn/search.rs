@@ -45,8 +45,8 @@ pub const PARAMETERS: usize = F;
 /// for a heuristic that is no feature's lookahead.
 pub fn anchor_of(base: Heuristic) -> Option<usize> {
     match base {
-        Heuristic::Infotaxis => Some(0),
-        Heuristic::SpaceAwareInfotaxis => Some(7),
+        Heuristic::Infotaxis => Some(plume_runtime::features::ENTROPY),
+        Heuristic::SpaceAwareInfotaxis => Some(plume_runtime::features::SPACE_AWARE_VALUE),
         _ => None,
     }
 }
