@@ -36,8 +36,7 @@ pub fn run(path: &Path, repeat: u32) -> Result<std::process::ExitCode> {
     let mut replay_s = Vec::new();
     for _ in 0..repeat.max(1) {
         let policy = resolve_policy(
-            info.config.case,
-            &info.config.policy,
+            &info.config,
             session.attachments.get(POLICY_ATTACHMENT).cloned(),
         )?;
         let mut bridge = Bridge::new(info.config.clone(), policy, None)?;
@@ -125,7 +124,7 @@ pub fn run_dds(samples: u32, domain: u16) -> Result<()> {
     // Moves take a millisecond: the next sample waits for the stop, not for a robot.
     config.speed_m_s = 1000.0;
     config.stall_timeout_s = 60.0;
-    let policy = resolve_policy(config.case, &config.policy, None)?;
+    let policy = resolve_policy(&config, None)?;
     let bridge = Bridge::new(config, policy, None)?;
     let stop = Arc::new(AtomicBool::new(false));
     let opts = LiveOptions {

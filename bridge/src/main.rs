@@ -67,9 +67,13 @@ struct SearchArgs {
         value_parser = HeuristicParser
     )]
     policy: Heuristic,
-    /// Policy file (value network or alpha vectors).
+    /// Policy file (value network, alpha vectors or feature network).
     #[arg(long)]
     policy_file: Option<PathBuf>,
+    /// Decide by a two-step lookahead over the policy's own scores (infotaxis, space-aware
+    /// infotaxis or a feature network; about `4·H + 1` times a decision's cost).
+    #[arg(long)]
+    two_step: bool,
     /// Seed of randomised policies and of the simulation.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -227,6 +231,7 @@ impl SearchArgs {
         let config = BridgeConfig {
             case: self.case,
             policy,
+            two_step: self.two_step,
             seed: self.seed,
             sensor: self.sensor,
             hits: HitConfig {
@@ -419,7 +424,7 @@ fn seconds(name: &str, s: f64) -> Result<Duration> {
 
 fn cmd_run(args: RunArgs) -> Result<ExitCode> {
     let (config, policy_bytes) = args.search.config(&ROBOT_PACE)?;
-    let policy = resolve_policy(config.case, &config.policy, policy_bytes.clone())?;
+    let policy = resolve_policy(&config, policy_bytes.clone())?;
     let mut resume_bytes = None;
     // Held for the whole run, checked before the robot moves: its directory is writable, and
     // no other bridge drives from it.
@@ -577,7 +582,7 @@ fn cmd_sim(args: SimArgs) -> Result<ExitCode> {
         args.rate_hz.is_finite() && args.rate_hz > 0.0 && args.rate_hz <= 10_000.0,
         "sensor rate must be in (0, 10000] Hz"
     );
-    let policy = resolve_policy(config.case, &config.policy, policy_bytes.clone())?;
+    let policy = resolve_policy(&config, policy_bytes.clone())?;
     let case = config.case.case();
     let topics = args.search.topics.topics();
     let base_robot = RobotOptions::for_bridge(&config, args.rate_hz, Faults::parse(&args.faults)?)?;

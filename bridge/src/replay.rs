@@ -220,8 +220,7 @@ fn replay_into(
             "the recording has no plume.session metadata: give the case, policy and topics to replay it with"
         ),
     };
-    let policy = resolve_policy(config.case, &config.policy, policy_bytes.clone())
-        .context("the recording's policy")?;
+    let policy = resolve_policy(&config, policy_bytes.clone()).context("the recording's policy")?;
     let resume = match session.attachments.get(RESUME_ATTACHMENT) {
         Some(bytes) => Some(SavedState::decode(bytes).context("the recording's resume state")?),
         None => None,

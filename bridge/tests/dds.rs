@@ -50,7 +50,7 @@ fn live_search(position: PositionSource) {
         position,
         ..BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 3)
     };
-    let policy = resolve_policy(config.case, &config.policy, None).unwrap();
+    let policy = resolve_policy(&config, None).unwrap();
     let bridge = Bridge::new(config.clone(), policy, None).unwrap();
     let robot = RobotOptions {
         domain: 101,

@@ -20,7 +20,7 @@ const T0: u64 = 1_765_000_000_000_000_000;
 const RATE_HZ: f64 = 100.0;
 
 fn bridge(config: &BridgeConfig, resume: Option<SavedState>) -> Bridge {
-    let policy = resolve_policy(config.case, &config.policy, None).unwrap();
+    let policy = resolve_policy(config, None).unwrap();
     Bridge::new(config.clone(), policy, resume).unwrap()
 }
 
@@ -62,7 +62,8 @@ fn moves(run: &OfflineRun) -> Vec<Twist> {
 fn offline_searches_find_the_hidden_source() {
     let mut steps = Vec::new();
     for seed in 0..6 {
-        let c = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", seed);
+        let c =
+            BridgeConfig::simulated(Preset::IsotropicSmall.into(), "space-aware-infotaxis", seed);
         let (b, run) = offline(&c, Faults::default(), 120.0);
         match b.end() {
             Some(End::Found { cell, steps: n }) => {
@@ -144,6 +145,43 @@ fn recordings_replay_identically_and_a_changed_command_is_a_divergence() {
     assert_eq!(Some(divergence.index), index, "{err}");
     assert_eq!(divergence.topic, "/cmd_vel");
     assert!(err.to_string().contains("divergence at command"), "{err}");
+}
+
+/// A two-step search is recorded with its configuration and replays with the same decisions;
+/// a policy without one-step scores is refused a two-step lookahead.
+#[test]
+fn a_two_step_search_replays_as_a_two_step_search() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut differ = 0;
+    for seed in 0..4 {
+        let one_step =
+            BridgeConfig::simulated(Preset::IsotropicSmall.into(), "space-aware-infotaxis", seed);
+        let two_step = BridgeConfig {
+            two_step: true,
+            ..one_step.clone()
+        };
+        let (b, run) = offline(&two_step, Faults::default(), 120.0);
+        assert!(matches!(b.end(), Some(End::Found { .. })), "{:?}", b.end());
+        let path = dir.path().join(format!("two-step-{seed}.mcap"));
+        run.record(&path, &info(&two_step), None, None).unwrap();
+        let report = replay(&Session::read_file(&path).unwrap(), None).unwrap();
+        assert_eq!(report.end.as_ref(), b.end());
+        assert_eq!(report.steps, b.step());
+        let (_, other) = offline(&one_step, Faults::default(), 120.0);
+        differ += usize::from(moves(&run) != moves(&other));
+    }
+    // The one-step policy decides otherwise somewhere along some of the same searches.
+    assert!(differ > 0);
+    let greedy = BridgeConfig {
+        two_step: true,
+        ..BridgeConfig::simulated(Preset::IsotropicSmall.into(), "greedy", 0)
+    };
+    let err = resolve_policy(&greedy, None).unwrap_err();
+    assert!(
+        err.report().to_string().contains("no two-step lookahead"),
+        "{}",
+        err.report()
+    );
 }
 
 #[test]
@@ -480,7 +518,7 @@ fn a_saved_search_resumes_where_it_stopped() {
     assert!(SavedState::decode(&bytes[..bytes.len() / 2]).is_err());
     let mut late = restored.clone();
     late.step = u32::MAX;
-    let policy = resolve_policy(c.case, &c.policy, None).unwrap();
+    let policy = resolve_policy(&c, None).unwrap();
     let err = Bridge::new(c.clone(), policy, Some(late)).err().unwrap();
     assert!(
         err.report().to_string().contains("past the case's Tmax"),
@@ -489,7 +527,7 @@ fn a_saved_search_resumes_where_it_stopped() {
     );
     let mut nan = restored.clone();
     nan.belief[3] = f64::NAN;
-    let policy = resolve_policy(c.case, &c.policy, None).unwrap();
+    let policy = resolve_policy(&c, None).unwrap();
     let err = Bridge::new(c.clone(), policy, Some(nan)).err().unwrap();
     assert!(
         err.report().to_string().contains("invalid"),
@@ -497,7 +535,7 @@ fn a_saved_search_resumes_where_it_stopped() {
         err.report()
     );
     let other = BridgeConfig::simulated(Preset::WindyDetections.into(), "infotaxis", 0);
-    let policy = resolve_policy(other.case, &other.policy, None).unwrap();
+    let policy = resolve_policy(&other, None).unwrap();
     let err = Bridge::new(other, policy, Some(restored)).err().unwrap();
     assert!(
         err.report().to_string().contains("another case"),

@@ -60,6 +60,14 @@ pub enum PolicyLoadError {
         /// Bytes it asks for.
         needed: usize,
     },
+    /// A two-step lookahead was asked of a policy that has no one-step scores to extend.
+    #[error(
+        "policy {name} has no two-step lookahead: only infotaxis, space-aware-infotaxis and feature-network files do"
+    )]
+    NoTwoStep {
+        /// The policy's name.
+        name: String,
+    },
     /// No heuristic has this name.
     #[error("unknown policy {name:?}; known policies: {}", known_policy_names().join(", "))]
     UnknownPolicy {
@@ -92,6 +100,9 @@ pub struct LoadedFile<'f> {
     /// Whether a value network averages `V` over its symmetry group (the file's default);
     /// see [`plume_runtime::policy::ValueNetwork::set_averaging`].
     pub averaging: bool,
+    /// Whether a feature network decides by a two-step lookahead
+    /// ([`plume_runtime::policy::TwoStep`]) instead of its own one-step lookahead.
+    pub two_step: bool,
 }
 
 impl<'f> LoadedFile<'f> {
@@ -122,6 +133,7 @@ impl<'f> LoadedFile<'f> {
             name,
             bytes,
             averaging: true,
+            two_step: false,
         })
     }
 }
@@ -134,6 +146,9 @@ pub enum PolicySpec<'f> {
     Heuristic(Heuristic),
     /// The policy in a validated policy file.
     File(&'f LoadedFile<'f>),
+    /// A two-step lookahead ([`plume_runtime::policy::TwoStep`]) over infotaxis or
+    /// space-aware infotaxis.
+    TwoStep(Heuristic),
 }
 
 impl PolicySpec<'static> {
@@ -181,6 +196,27 @@ impl PolicySpec<'static> {
     pub fn from_name(name: &str) -> Result<PolicySpec<'static>, PolicyLoadError> {
         parse_heuristic(name).map(PolicySpec::Heuristic)
     }
+
+    /// The same policy deciding by a two-step lookahead over its own scores: infotaxis,
+    /// space-aware infotaxis or a feature network (a file is leaked like the one it copies);
+    /// any other policy is refused.
+    pub fn two_step(self) -> Result<PolicySpec<'static>, PolicyLoadError> {
+        let refused = |name: &str| PolicyLoadError::NoTwoStep {
+            name: name.to_owned(),
+        };
+        match self {
+            PolicySpec::Heuristic(h) if h.has_move_values() => Ok(PolicySpec::TwoStep(h)),
+            PolicySpec::File(loaded) if loaded.file.feature_network().is_ok() => {
+                Ok(PolicySpec::File(Box::leak(Box::new(LoadedFile {
+                    name: format!("{} (two-step)", loaded.name),
+                    two_step: true,
+                    ..loaded.clone()
+                }))))
+            }
+            PolicySpec::TwoStep(_) => Ok(self),
+            other => Err(refused(other.name())),
+        }
+    }
 }
 
 impl<'f> PolicySpec<'f> {
@@ -189,6 +225,11 @@ impl<'f> PolicySpec<'f> {
         match self {
             PolicySpec::Heuristic(h) => h.name(),
             PolicySpec::File(loaded) => &loaded.name,
+            PolicySpec::TwoStep(Heuristic::Infotaxis) => "infotaxis (two-step)",
+            PolicySpec::TwoStep(Heuristic::SpaceAwareInfotaxis) => {
+                "space-aware-infotaxis (two-step)"
+            }
+            PolicySpec::TwoStep(h) => h.name(),
         }
     }
 
@@ -196,14 +237,16 @@ impl<'f> PolicySpec<'f> {
     pub fn scratch_len(&self, case: &Case) -> usize {
         match self {
             PolicySpec::Heuristic(h) => h.scratch_len(case.grid()),
+            PolicySpec::File(loaded) if loaded.two_step => case.grid().cells(),
             PolicySpec::File(_) => 0,
+            PolicySpec::TwoStep(h) => h.two_step_scratch_len(case.grid()).unwrap_or(0),
         }
     }
 
     /// `f32` scratch elements one instance needs (policy files compute in `f32`).
     pub fn scratch_f32_len(&self) -> usize {
         match self {
-            PolicySpec::Heuristic(_) => 0,
+            PolicySpec::Heuristic(_) | PolicySpec::TwoStep(_) => 0,
             PolicySpec::File(loaded) => FilePolicy::<f64>::scratch_len(&loaded.file),
         }
     }
@@ -221,6 +264,9 @@ impl<'f> PolicySpec<'f> {
         'f: 'a,
     {
         match self {
+            PolicySpec::File(loaded) if loaded.two_step => {
+                AnyPolicy::two_step_from_file(&loaded.file, lik, scratch, scratch_f32)
+            }
             PolicySpec::File(loaded) => {
                 let mut policy = AnyPolicy::from_file(&loaded.file, lik, scratch_f32)?;
                 if let AnyPolicy::File(file_policy) = &mut policy {
@@ -229,6 +275,7 @@ impl<'f> PolicySpec<'f> {
                 Ok(policy)
             }
             PolicySpec::Heuristic(h) => h.instantiate(lik, scratch, rng),
+            PolicySpec::TwoStep(h) => h.instantiate_two_step(lik, scratch),
         }
     }
 }

@@ -165,6 +165,68 @@ fn no_averaging_changes_a_value_networks_decisions_and_refuses_other_policies() 
     assert!(stderr.contains("not a value network"), "{stderr}");
 }
 
+/// `--two-step` decides by a two-step lookahead over a heuristic's or a feature network's own
+/// scores (other decisions on the same searches, a name that says so), and refuses a policy
+/// that has no such scores with one line.
+#[test]
+fn two_step_extends_one_step_policies_and_refuses_the_others() {
+    let feature_file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/policies/search-windy-detections.plume"
+    );
+    let eval = |case: &str, policy: [&str; 2], extra: &[&str]| {
+        let mut args = vec!["eval", "--case", case, policy[0], policy[1]];
+        args.extend_from_slice(&["--episodes", "40", "--json", "--quiet"]);
+        args.extend_from_slice(extra);
+        serde_json::from_slice::<serde_json::Value>(&plume_ok(&args).stdout).unwrap()
+    };
+    for (case, policy, name) in [
+        (
+            "isotropic-7x7",
+            ["--policy", "infotaxis"],
+            "infotaxis (two-step)",
+        ),
+        (
+            "windy-21x11",
+            ["--policy", "space-aware-infotaxis"],
+            "space-aware-infotaxis (two-step)",
+        ),
+        (
+            "windy-detections",
+            ["--policy-file", feature_file],
+            "search-windy-detections.plume (two-step)",
+        ),
+    ] {
+        let (one, two) = (eval(case, policy, &[]), eval(case, policy, &["--two-step"]));
+        assert_eq!(two["policy"], name);
+        assert_ne!(one["mean_t"], two["mean_t"], "{name}");
+        assert!(two["mean_t"].as_f64().is_some_and(f64::is_finite), "{name}");
+    }
+    for policy in [
+        ["--policy", "greedy"],
+        [
+            "--policy-file",
+            concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../fixtures/policies/dqn-isotropic-small-32x2-i8.plume"
+            ),
+        ],
+    ] {
+        let out = plume(&[
+            "eval",
+            "--case",
+            "isotropic-small",
+            policy[0],
+            policy[1],
+            "--two-step",
+        ]);
+        assert!(!out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(stderr.lines().count(), 1, "{stderr}");
+        assert!(stderr.contains("no two-step lookahead"), "{stderr}");
+    }
+}
+
 /// The QMDP vectors of `isotropic-small` in the solver ordering of `plume export pomdp`, as
 /// APPL writes a `.policy` (6 significant digits): one vector per action, valued
 /// `-(1 + |d'|_1)`, `d'` the offset after the move.

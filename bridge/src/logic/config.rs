@@ -42,6 +42,10 @@ pub struct BridgeConfig {
     pub case: NamedCase,
     /// Heuristic name, or the policy file's name when a file's bytes are given.
     pub policy: String,
+    /// The policy decides by a two-step lookahead over its own scores
+    /// ([`plume_runtime::policy::TwoStep`]; infotaxis, space-aware infotaxis or a feature
+    /// network).
+    pub two_step: bool,
     /// Seed of randomised policies (random walk).
     pub seed: u64,
     /// Which readings are used.
@@ -101,6 +105,7 @@ impl BridgeConfig {
         BridgeConfig {
             case,
             policy: policy.to_owned(),
+            two_step: false,
             seed: 0,
             sensor: SensorInput::GasSensor,
             hits: HitConfig::default(),
@@ -189,16 +194,21 @@ pub(super) fn seconds_to_ns(s: f64) -> u64 {
     (s * 1e9).round().clamp(0.0, MAX_TIME_NS as f64) as u64
 }
 
-/// The policy called `name` (a heuristic), or the policy file `bytes` named `name`, for
-/// `case`.
+/// The policy `config` names (a heuristic), or the policy file `bytes` it names, for its
+/// case, with its two-step lookahead if it asks for one.
 pub fn resolve_policy(
-    case: NamedCase,
-    name: &str,
+    config: &BridgeConfig,
     bytes: Option<Vec<u8>>,
 ) -> Result<PolicySpec<'static>> {
-    Ok(match bytes {
-        Some(bytes) => PolicySpec::from_bytes(bytes, name.to_owned(), &case.case())?,
+    let name = &config.policy;
+    let policy = match bytes {
+        Some(bytes) => PolicySpec::from_bytes(bytes, name.to_owned(), &config.case.case())?,
         None => PolicySpec::from_name(name)?,
+    };
+    Ok(if config.two_step {
+        policy.two_step()?
+    } else {
+        policy
     })
 }
 

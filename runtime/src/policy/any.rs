@@ -5,8 +5,8 @@
 //! any of them, and [`Heuristic::scratch_len`] says how much memory the caller provides.
 
 use super::{
-    FilePolicy, Greedy, Heuristic, Infotaxis, MeanDistance, MostLikelyState, Policy, PolicyError,
-    RandomWalk, SpaceAwareInfotaxis,
+    FeatureNetwork, FilePolicy, Greedy, Heuristic, Infotaxis, MeanDistance, MostLikelyState,
+    OneStep, Policy, PolicyError, RandomWalk, SpaceAwareInfotaxis, TwoStep,
 };
 use crate::belief::Belief;
 use crate::file::PolicyFile;
@@ -34,6 +34,8 @@ pub enum AnyPolicy<'a, T: Real, R: RngCore> {
     RandomWalk(RandomWalk<R>),
     /// The policy in a policy file.
     File(FilePolicy<'a, T>),
+    /// A [`TwoStep`] lookahead over a one-step policy.
+    TwoStep(TwoStep<'a, T, OneStep<'a, T>>),
 }
 
 impl Heuristic {
@@ -68,7 +70,64 @@ impl Heuristic {
     }
 }
 
+impl Heuristic {
+    /// Scratch elements of `T` a [`TwoStep`] lookahead over the heuristic needs on `grid`:
+    /// the successor and the heuristic's own; `None` for a heuristic that has no one-step
+    /// scores to extend.
+    pub const fn two_step_scratch_len(self, grid: Grid) -> Option<usize> {
+        if self.has_move_values() {
+            Some(TwoStep::<f64, OneStep<'_, f64>>::scratch_len(grid) + self.scratch_len(grid))
+        } else {
+            None
+        }
+    }
+
+    /// A [`TwoStep`] lookahead over the heuristic (infotaxis or space-aware infotaxis), over
+    /// `lik` (with its log plane) and `scratch` of at least [`Self::two_step_scratch_len`].
+    pub fn instantiate_two_step<'a, T: Real, R: RngCore>(
+        self,
+        lik: Likelihood<'a, T>,
+        scratch: &'a mut [T],
+    ) -> Result<AnyPolicy<'a, T, R>, PolicyError> {
+        let needed = self
+            .two_step_scratch_len(lik.grid())
+            .ok_or(PolicyError::NoOneStepScores)?;
+        super::check_scratch(scratch, needed)?;
+        let (successor, own) = scratch.split_at_mut(lik.grid().cells());
+        let one_step = match self {
+            Heuristic::Infotaxis => OneStep::Infotaxis(Infotaxis::new(lik, own)?),
+            Heuristic::SpaceAwareInfotaxis => {
+                OneStep::SpaceAwareInfotaxis(SpaceAwareInfotaxis::new(lik, own)?)
+            }
+            _ => return Err(PolicyError::NoOneStepScores),
+        };
+        Ok(AnyPolicy::TwoStep(TwoStep::new(one_step, lik, successor)?))
+    }
+}
+
 impl<'a, T: Real, R: RngCore> AnyPolicy<'a, T, R> {
+    /// A [`TwoStep`] lookahead over the feature network in `file`, deciding with `lik` (built
+    /// for the file's case, with its log plane), `scratch` of at least
+    /// [`TwoStep::scratch_len`] elements for the successor and `scratch_f32` of at least
+    /// [`FeatureNetwork::scratch_len`] for the network. Any other kind of file is refused with
+    /// [`PolicyError::NoOneStepScores`].
+    pub fn two_step_from_file(
+        file: &PolicyFile<'a>,
+        lik: Likelihood<'a, T>,
+        scratch: &'a mut [T],
+        scratch_f32: &'a mut [f32],
+    ) -> Result<Self, PolicyError> {
+        if file.feature_network().is_err() {
+            return Err(PolicyError::NoOneStepScores);
+        }
+        let network = FeatureNetwork::new(file, lik, scratch_f32)?;
+        Ok(AnyPolicy::TwoStep(TwoStep::new(
+            OneStep::Features(network),
+            lik,
+            scratch,
+        )?))
+    }
+
     /// The policy in `file`, deciding with `lik` (built for the file's case) and `scratch` of
     /// at least [`FilePolicy::scratch_len`].
     pub fn from_file(
@@ -90,6 +149,7 @@ impl<T: Real, R: RngCore> Policy<T> for AnyPolicy<'_, T, R> {
             AnyPolicy::MostLikelyState(p) => p.choose(belief),
             AnyPolicy::RandomWalk(p) => p.choose(belief),
             AnyPolicy::File(p) => p.choose(belief),
+            AnyPolicy::TwoStep(p) => p.choose(belief),
         }
     }
 }

@@ -120,7 +120,7 @@ impl<'a, T: Real> FeatureNetwork<'a, T> {
     }
 
     /// [`Self::q_values`] in the belief's precision, as the decision uses them.
-    fn q_values_in(&mut self, belief: &Belief<'_, T>) -> Result<[T; 4], PolicyError> {
+    pub(crate) fn q_values_in(&mut self, belief: &Belief<'_, T>) -> Result<[T; 4], PolicyError> {
         check_grid(belief, &self.lik)?;
         let grid = belief.grid();
         let hit_values = self.lik.hit_values();
@@ -293,6 +293,76 @@ mod tests {
         let own = features::belief_features(&belief, &log_b).unwrap();
         let value = f64::from(policy.value(&belief).unwrap());
         assert!((value - v(&own)).abs() <= 1e-5 * value);
+    }
+
+    /// A two-step lookahead over the network: `S2(a) = 1 + Σ_h P(a,h) min_a' Q(b'_{a,h}, a')`,
+    /// reported relative to `V(b)`, with `Q` the network's own lookahead on successors built by
+    /// Bayes' rule here.
+    #[test]
+    fn two_steps_ahead_is_one_step_plus_the_best_q_of_each_successor() {
+        use crate::policy::{AnyPolicy, legal_moves};
+        let case = NamedCase::Windy21x11.case();
+        let grid = case.grid();
+        let bytes = file(&case, Symmetry::None, 8).unwrap();
+        let policy_file = PolicyFile::load(&bytes, &case).unwrap();
+        let n = Likelihood::<f64>::table_len(&case);
+        let (mut table, mut logs) = (std::vec![0.0; n], std::vec![0.0; n]);
+        let lik = Likelihood::build_with_log(&case, &mut table, &mut logs).unwrap();
+        let mut storage = std::vec![0.0; grid.cells()];
+        let mut belief = prior::initial_belief(&case, &lik, 1, &mut storage).unwrap();
+        belief.observe(&lik, Cell::new(15, 5), 0).unwrap();
+        let scratch_len = FeatureNetwork::<f64>::scratch_len(&policy_file).unwrap();
+        let mut scratch = std::vec![0.0f32; scratch_len];
+        let mut network = FeatureNetwork::new(&policy_file, lik, &mut scratch).unwrap();
+        let own = f64::from(network.value(&belief).unwrap());
+        let mut want = [None; 4];
+        for (want, cell) in want.iter_mut().zip(legal_moves(grid, belief.agent())) {
+            let Some(cell) = cell else { continue };
+            let mut s2 = 1.0;
+            for h in 0..2 {
+                let mut next = belief.probabilities().to_vec();
+                let mut next =
+                    Belief::from_storage_checked(grid, belief.agent(), &mut next).unwrap();
+                let joint = next.observe(&lik, cell, h).unwrap();
+                let q = network.q_values(&next).unwrap();
+                let best = legal_moves(grid, cell)
+                    .iter()
+                    .zip(q)
+                    .filter(|(c, _)| c.is_some())
+                    .map(|(_, q)| q)
+                    .fold(f64::INFINITY, f64::min);
+                s2 += joint * best;
+            }
+            *want = Some(s2 - own);
+        }
+        // The policy enum's generator type; no two-step policy draws.
+        struct Zero;
+        impl rand_core::RngCore for Zero {
+            fn next_u32(&mut self) -> u32 {
+                0
+            }
+            fn next_u64(&mut self) -> u64 {
+                0
+            }
+            fn fill_bytes(&mut self, dest: &mut [u8]) {
+                dest.fill(0);
+            }
+        }
+        let mut successor = std::vec![0.0; grid.cells()];
+        let mut scratch = std::vec![0.0f32; scratch_len];
+        let AnyPolicy::<f64, Zero>::TwoStep(mut two_step) =
+            AnyPolicy::two_step_from_file(&policy_file, lik, &mut successor, &mut scratch).unwrap()
+        else {
+            panic!("not a two-step lookahead");
+        };
+        let got = two_step.scores(&belief).unwrap();
+        for (got, want) in got.iter().zip(want) {
+            let (got, want) = (got.unwrap(), want.unwrap());
+            assert!(
+                (got - want).abs() <= 1e-4 * want.abs().max(1.0),
+                "{got} {want}"
+            );
+        }
     }
 
     #[test]

@@ -23,6 +23,7 @@ mod any;
 mod feature_net;
 mod infotaxis;
 mod simple;
+mod two_step;
 mod value_net;
 
 pub use alpha::{ALPHA_TIE_TOLERANCE, AlphaVectors};
@@ -30,6 +31,7 @@ pub use any::AnyPolicy;
 pub use feature_net::FeatureNetwork;
 pub use infotaxis::{Infotaxis, SpaceAwareInfotaxis, space_aware_value};
 pub use simple::{Greedy, MeanDistance, MostLikelyState, RandomWalk};
+pub use two_step::{OneStep, OneStepScores, TwoStep};
 pub use value_net::{VALUE_TIE_TOLERANCE, ValueNetwork};
 
 use crate::belief::{Belief, BeliefError};
@@ -59,6 +61,9 @@ pub enum PolicyError {
     File(FileError),
     /// A value computed from the policy's weights is not finite (weights far out of range).
     NonFinite,
+    /// A two-step lookahead was asked of a policy that does not score moves by the value of
+    /// the next belief (only infotaxis, space-aware infotaxis and feature networks do).
+    NoOneStepScores,
 }
 
 impl From<FileError> for PolicyError {
@@ -83,6 +88,9 @@ impl fmt::Display for PolicyError {
             PolicyError::NoLegalMove => f.write_str("no legal move"),
             PolicyError::File(e) => write!(f, "policy file: {e}"),
             PolicyError::NonFinite => f.write_str("policy value is not finite"),
+            PolicyError::NoOneStepScores => f.write_str(
+                "a two-step lookahead needs infotaxis, space-aware infotaxis or a feature network",
+            ),
         }
     }
 }
@@ -322,6 +330,12 @@ impl Heuristic {
     /// The heuristic with this stable name.
     pub fn from_name(name: &str) -> Option<Heuristic> {
         Heuristic::ALL.into_iter().find(|h| h.name() == name)
+    }
+
+    /// True if the heuristic scores moves by the value of the next belief ([`OneStepScores`]), so
+    /// that a [`TwoStep`] lookahead can extend it.
+    pub const fn has_move_values(self) -> bool {
+        matches!(self, Heuristic::Infotaxis | Heuristic::SpaceAwareInfotaxis)
     }
 
     /// True if the policy needs the `ln Pr` likelihood plane and `grid.cells()` of scratch.

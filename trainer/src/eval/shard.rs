@@ -102,11 +102,12 @@ pub struct Part {
 
 fn digest(policy: &PolicySpec<'_>) -> Option<String> {
     match policy {
-        PolicySpec::Heuristic(_) => None,
+        PolicySpec::Heuristic(_) | PolicySpec::TwoStep(_) => None,
         PolicySpec::File(loaded) => Some(format!(
-            "crc32 {:08x}, {} bytes",
+            "crc32 {:08x}, {} bytes{}",
             plume_runtime::file::crc32(loaded.bytes),
-            loaded.bytes.len()
+            loaded.bytes.len(),
+            if loaded.two_step { ", two-step" } else { "" }
         )),
     }
 }

@@ -716,19 +716,29 @@ pub(crate) struct PolicyChoice {
         value_parser = HeuristicParser
     )]
     pub(crate) policy: Option<Heuristic>,
-    /// A policy file (value network or alpha vectors) made for the case.
+    /// A policy file (value network, alpha vectors or feature network) made for the case.
     #[arg(long)]
     pub(crate) policy_file: Option<PathBuf>,
+    /// Decide by a two-step lookahead over the policy's own scores: the best expected score
+    /// after each move and the next (infotaxis, space-aware infotaxis or a feature network;
+    /// about `4·H + 1` times the cost of a decision).
+    #[arg(long)]
+    pub(crate) two_step: bool,
 }
 
 impl PolicyChoice {
     /// The chosen policy, for `case` (a policy file must have been made for it).
     pub(crate) fn resolve(&self, case: &Case) -> Result<PolicySpec<'static>> {
-        match (&self.policy, &self.policy_file) {
-            (_, Some(path)) => Ok(PolicySpec::from_file(path, case)?),
-            (Some(heuristic), None) => Ok(PolicySpec::Heuristic(*heuristic)),
+        let policy = match (&self.policy, &self.policy_file) {
+            (_, Some(path)) => PolicySpec::from_file(path, case)?,
+            (Some(heuristic), None) => PolicySpec::Heuristic(*heuristic),
             (None, None) => bail!("give --policy or --policy-file"),
-        }
+        };
+        Ok(if self.two_step {
+            policy.two_step()?
+        } else {
+            policy
+        })
     }
 }
 
