@@ -227,6 +227,61 @@ fn two_step_extends_one_step_policies_and_refuses_the_others() {
     }
 }
 
+/// `--baseline` runs a second policy on the same searches: each run's figures are those of
+/// its own `plume eval`, and the difference's paired standard error is 0 against itself and
+/// below the unpaired one against another policy that shares the searches' start.
+#[test]
+fn a_baseline_runs_on_the_same_searches_and_the_difference_is_paired() {
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", "--case", "windy-21x11", "--episodes", "300"];
+        args.extend_from_slice(&["--json", "--quiet"]);
+        args.extend_from_slice(extra);
+        serde_json::from_slice::<serde_json::Value>(&plume_ok(&args).stdout).unwrap()
+    };
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    let itself = eval(&["--policy", "infotaxis", "--baseline", "infotaxis"]);
+    assert_eq!(f(&itself["baseline"]["difference"]), 0.0);
+    assert_eq!(f(&itself["baseline"]["difference_stderr"]), 0.0);
+
+    let paired = eval(&[
+        "--policy",
+        "space-aware-infotaxis",
+        "--baseline",
+        "infotaxis",
+    ]);
+    let (policy, baseline) = (
+        eval(&["--policy", "space-aware-infotaxis"]),
+        eval(&["--policy", "infotaxis"]),
+    );
+    assert_eq!(paired["mean_t"], policy["mean_t"]);
+    assert_eq!(paired["baseline"]["mean_t"], baseline["mean_t"]);
+    assert_eq!(paired["baseline"]["policy"], "infotaxis");
+    let difference = f(&paired["baseline"]["difference"]);
+    assert_eq!(difference, f(&policy["mean_t"]) - f(&baseline["mean_t"]));
+    let unpaired = f(&policy["mean_t_stderr"]).hypot(f(&baseline["mean_t_stderr"]));
+    let stderr = f(&paired["baseline"]["difference_stderr"]);
+    assert!(
+        stderr > 0.0 && stderr < unpaired,
+        "{stderr} against {unpaired}"
+    );
+
+    let out = plume(&[
+        "eval",
+        "--case",
+        "windy-21x11",
+        "--policy",
+        "infotaxis",
+        "--baseline",
+        "greedy",
+        "--shard",
+        "0/2",
+        "--out",
+        "part.json",
+    ]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--baseline"));
+}
+
 /// The QMDP vectors of `isotropic-small` in the solver ordering of `plume export pomdp`, as
 /// APPL writes a `.policy` (6 significant digits): one vector per action, valued
 /// `-(1 + |d'|_1)`, `d'` the offset after the move.

@@ -217,11 +217,21 @@ pub fn evaluate_episodes<'f>(
         "episodes {range:?} are not a part of a {}-episode run",
         config.episodes
     );
+    evaluate_recording(config, range, None)
+}
+
+/// [`evaluate_episodes`], also writing each episode's expected search time into `times` (in
+/// episode order) when it is given.
+fn evaluate_recording<'f>(
+    config: &EvalConfig<'f>,
+    range: std::ops::Range<u64>,
+    times: Option<&mut Vec<f64>>,
+) -> Result<EvalReport<'f>> {
     let pool = crate::thread_pool(config.threads)?;
     let start = Instant::now();
     let sums = pool.install(|| match config.precision {
-        Precision::F32 => run_all::<f32>(config, range),
-        Precision::F64 => run_all::<f64>(config, range),
+        Precision::F32 => run_all::<f32>(config, range, times),
+        Precision::F64 => run_all::<f64>(config, range, times),
     })?;
     Ok(EvalReport {
         config: config.clone(),
@@ -231,7 +241,107 @@ pub fn evaluate_episodes<'f>(
     })
 }
 
-fn run_all<T: Real>(config: &EvalConfig<'_>, range: std::ops::Range<u64>) -> Result<Accumulator> {
+/// Two policies on the same searches, and the difference of their Mean T.
+#[derive(Clone, Debug)]
+pub struct PairedReport<'f> {
+    /// The policy's run.
+    pub policy: EvalReport<'f>,
+    /// The baseline's run: the same episodes (episode `i` draws from the same streams).
+    pub baseline: EvalReport<'f>,
+    /// The policy's Mean T minus the baseline's.
+    pub difference: f64,
+    /// Its standard error from the per-episode differences of the expected search times
+    /// (paired: what the two runs share, the initial hit and the searches' first steps,
+    /// cancels), over the episodes both runs count (physical mode: those both found).
+    pub difference_stderr: f64,
+}
+
+impl PairedReport<'_> {
+    /// The policy's report (`--json`) with a `baseline` object after its keys: the baseline's
+    /// name, Mean T, its standard error and P(failure), and the difference with its paired
+    /// standard error.
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut report = self.policy.to_json();
+        let b = &self.baseline.summary;
+        report["baseline"] = json!({
+            "policy": self.baseline.config.policy.name(),
+            "mean_t": finite(b.mean_t),
+            "mean_t_stderr": finite(b.mean_t_stderr),
+            "p_fail": b.p_fail,
+            "difference": finite(self.difference),
+            "difference_stderr": finite(self.difference_stderr),
+        });
+        report
+    }
+
+    /// The policy's table, then the baseline's figures and the difference.
+    pub fn to_table(&self) -> String {
+        let b = &self.baseline.summary;
+        let mut table = self.policy.to_table();
+        let rows = [
+            ("baseline", self.baseline.config.policy.name().to_owned()),
+            (
+                "baseline Mean T",
+                format!("{:.4} ± {:.4} (s.e.)", b.mean_t, b.mean_t_stderr),
+            ),
+            ("baseline P(failure)", format!("{:.3e}", b.p_fail)),
+            (
+                "difference",
+                format!(
+                    "{:+.4} ± {:.4} (paired s.e.)",
+                    self.difference, self.difference_stderr
+                ),
+            ),
+        ];
+        for (k, v) in rows {
+            table += &format!("{k:<22} {v}\n");
+        }
+        table
+    }
+}
+
+/// Runs `config` and the same evaluation of `baseline` on the same episodes, and estimates the
+/// difference of their Mean T with its paired standard error (see [`PairedReport`]).
+pub fn evaluate_paired<'f>(
+    config: &EvalConfig<'f>,
+    baseline: PolicySpec<'f>,
+) -> Result<PairedReport<'f>> {
+    let (mut times, mut baseline_times) = (Vec::new(), Vec::new());
+    let policy = evaluate_recording(config, 0..config.episodes, Some(&mut times))?;
+    let baseline_config = EvalConfig {
+        policy: baseline,
+        compare: None,
+        ..config.clone()
+    };
+    let baseline = evaluate_recording(
+        &baseline_config,
+        0..config.episodes,
+        Some(&mut baseline_times),
+    )?;
+    // A failed physical episode has no search time (0): only pairs both runs found count.
+    let physical = config.mode == Mode::Physical;
+    let differences: Vec<f64> = times
+        .iter()
+        .zip(&baseline_times)
+        .filter(|&(&a, &b)| !physical || (a > 0.0 && b > 0.0))
+        .map(|(a, b)| a - b)
+        .collect();
+    let n = differences.len() as f64;
+    let mean = differences.iter().sum::<f64>() / n;
+    let variance = differences.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / n;
+    Ok(PairedReport {
+        difference: policy.summary.mean_t - baseline.summary.mean_t,
+        difference_stderr: (variance / n).sqrt(),
+        policy,
+        baseline,
+    })
+}
+
+fn run_all<T: Real>(
+    config: &EvalConfig<'_>,
+    range: std::ops::Range<u64>,
+    mut times: Option<&mut Vec<f64>>,
+) -> Result<Accumulator> {
     let tables = Tables::<T>::new(config.case.case())?;
     // An episode that cannot build its policy counts as a failure; say why before the run
     // rather than report a policy that never moved.
@@ -282,6 +392,9 @@ fn run_all<T: Real>(config: &EvalConfig<'_>, range: std::ops::Range<u64>) -> Res
             .collect();
         for o in &outcomes {
             acc.push(o);
+        }
+        if let Some(times) = times.as_deref_mut() {
+            times.extend(outcomes.iter().map(|o| o.t_mean));
         }
         progress.inc(end - next);
         next = end;

@@ -791,6 +791,17 @@ pub(crate) struct EvalArgs {
     /// this part file, atomically.
     #[arg(long)]
     pub(crate) out: Option<PathBuf>,
+    /// Also run this heuristic on the same searches, and report the difference of the two
+    /// Mean T with its paired standard error (twice the episodes' time).
+    #[arg(
+        long,
+        conflicts_with_all = ["baseline_file", "out", "plot"],
+        value_parser = HeuristicParser
+    )]
+    pub(crate) baseline: Option<Heuristic>,
+    /// The same with a policy file as the baseline.
+    #[arg(long, conflicts_with_all = ["out", "plot"])]
+    pub(crate) baseline_file: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]

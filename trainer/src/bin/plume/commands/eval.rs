@@ -35,6 +35,20 @@ pub(crate) fn run_eval(args: EvalArgs) -> Result<()> {
         threads: args.threads,
         progress: !args.quiet,
     };
+    let baseline = match (args.baseline, &args.baseline_file) {
+        (Some(heuristic), _) => Some(PolicySpec::Heuristic(heuristic)),
+        (None, Some(path)) => Some(PolicySpec::from_file(path, &case)?),
+        (None, None) => None,
+    };
+    if let Some(baseline) = baseline {
+        let paired = eval::evaluate_paired(&config, baseline)?;
+        if args.json {
+            println!("{}", paired.to_json());
+        } else {
+            print!("{}", paired.to_table());
+        }
+        return Ok(());
+    }
     let shard = args.shard.unwrap_or(Shard::WHOLE);
     let report = eval::evaluate_episodes(&config, shard.episodes(config.episodes))?;
     if let Some(path) = &args.out {
