@@ -130,19 +130,12 @@ pub(crate) fn run_api(args: ApiArgs) -> Result<()> {
     let selected = outcome.rounds[round].evaluation;
     // The rounds evaluated the copy they were fitted for; the other one is evaluated on the
     // same searches.
+    let other_eval = args
+        .output
+        .write_outputs(&args.case, &f32_bytes, &i8_bytes, weights, &pool)?;
     let (f32_eval, i8_eval) = match weights {
-        WeightType::F32 => {
-            let i8_eval = args
-                .output
-                .write_outputs(&args.case, &f32_bytes, &i8_bytes, &pool)?;
-            (selected, i8_eval)
-        }
-        WeightType::I8 => {
-            write_file(&args.output.out, &f32_bytes)?;
-            write_file(&out_i8, &i8_bytes)?;
-            let f32_eval = pool.install(|| evaluator.evaluate(&f32_bytes, "f32 weights"))?;
-            (f32_eval, selected)
-        }
+        WeightType::F32 => (selected, other_eval),
+        WeightType::I8 => (other_eval, selected),
     };
     summary["best_round"] = serde_json::json!(round);
     summary["parameters"] = serde_json::json!(net.parameters());

@@ -74,9 +74,9 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
     };
     let f32_bytes = features::policy_file(&case, &net, WeightType::F32)?;
     let i8_bytes = features::policy_file(&case, &net, WeightType::I8)?;
-    let i8_eval = args
-        .output
-        .write_outputs(&args.case, &f32_bytes, &i8_bytes, &pool)?;
+    let i8_eval =
+        args.output
+            .write_outputs(&args.case, &f32_bytes, &i8_bytes, WeightType::F32, &pool)?;
     let summary = serde_json::json!({
         "case": args.case.name(),
         "base": args.base.name(),

@@ -63,18 +63,24 @@ impl crate::cli::RoundOutputFlags {
         );
     }
 
-    /// Writes the output and its i8 copy, the copy evaluated on the same searches (in
-    /// `pool`); returns that evaluation.
+    /// Writes the output (`f32`) and its i8 copy, and evaluates on the same searches (in
+    /// `pool`) the copy that was not `evaluated` during training (the i8 copy after an `f32`
+    /// fit, the `f32` weights after a quantisation-aware one); returns that evaluation.
     pub(crate) fn write_outputs(
         &self,
         case: &plume_host::case::GivenCase,
         f32_bytes: &[u8],
         i8_bytes: &[u8],
+        evaluated: plume_runtime::file::WeightType,
         pool: &rayon::ThreadPool,
     ) -> anyhow::Result<plume_trainer::eval::selection::Evaluation> {
+        use plume_runtime::file::WeightType;
         crate::write_file(&self.out, f32_bytes)?;
-        let i8_eval = pool.install(|| self.evaluator(case).evaluate(i8_bytes, "i8 copy"))?;
         crate::write_file(&self.out_i8(), i8_bytes)?;
-        Ok(i8_eval)
+        let (other, name) = match evaluated {
+            WeightType::F32 => (i8_bytes, "i8 copy"),
+            WeightType::I8 => (f32_bytes, "f32 weights"),
+        };
+        Ok(pool.install(|| self.evaluator(case).evaluate(other, name))?)
     }
 }

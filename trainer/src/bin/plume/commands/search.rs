@@ -71,9 +71,9 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
     let training_s = start.elapsed().as_secs_f64();
     let f32_bytes = policy_file(&case, &outcome.network, WeightType::F32)?;
     let i8_bytes = policy_file(&case, &outcome.network, WeightType::I8)?;
-    let i8_eval = args
-        .output
-        .write_outputs(&args.case, &f32_bytes, &i8_bytes, &pool)?;
+    let i8_eval =
+        args.output
+            .write_outputs(&args.case, &f32_bytes, &i8_bytes, WeightType::F32, &pool)?;
     let best = &outcome.candidates[outcome.best];
     let summary = serde_json::json!({
         "case": args.case.name(),
