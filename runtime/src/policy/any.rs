@@ -160,20 +160,7 @@ mod tests {
     use crate::case::NamedCase;
     use crate::prior;
 
-    /// A generator that always draws 0 (the random walk then takes its first legal move).
-    struct Zero;
-
-    impl RngCore for Zero {
-        fn next_u32(&mut self) -> u32 {
-            0
-        }
-        fn next_u64(&mut self) -> u64 {
-            0
-        }
-        fn fill_bytes(&mut self, dest: &mut [u8]) {
-            dest.fill(0);
-        }
-    }
+    use crate::policy::ZeroRng as Zero;
 
     #[test]
     fn every_heuristic_decides_as_its_own_type() {

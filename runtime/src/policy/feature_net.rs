@@ -300,7 +300,7 @@ mod tests {
     /// Bayes' rule here.
     #[test]
     fn two_steps_ahead_is_one_step_plus_the_best_q_of_each_successor() {
-        use crate::policy::{AnyPolicy, legal_moves};
+        use crate::policy::{AnyPolicy, ZeroRng as Zero, legal_moves};
         let case = NamedCase::Windy21x11.case();
         let grid = case.grid();
         let bytes = file(&case, Symmetry::None, 8).unwrap();
@@ -334,19 +334,6 @@ mod tests {
                 s2 += joint * best;
             }
             *want = Some(s2 - own);
-        }
-        // The policy enum's generator type; no two-step policy draws.
-        struct Zero;
-        impl rand_core::RngCore for Zero {
-            fn next_u32(&mut self) -> u32 {
-                0
-            }
-            fn next_u64(&mut self) -> u64 {
-                0
-            }
-            fn fill_bytes(&mut self, dest: &mut [u8]) {
-                dest.fill(0);
-            }
         }
         let mut successor = std::vec![0.0; grid.cells()];
         let mut scratch = std::vec![0.0f32; scratch_len];

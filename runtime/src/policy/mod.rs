@@ -275,6 +275,24 @@ pub(crate) fn check_grid<T: Real>(
     }
 }
 
+/// A generator that always draws 0, for tests (the random walk then takes its first legal
+/// move; the other policies never draw).
+#[cfg(test)]
+pub(crate) struct ZeroRng;
+
+#[cfg(test)]
+impl rand_core::RngCore for ZeroRng {
+    fn next_u32(&mut self) -> u32 {
+        0
+    }
+    fn next_u64(&mut self) -> u64 {
+        0
+    }
+    fn fill_bytes(&mut self, dest: &mut [u8]) {
+        dest.fill(0);
+    }
+}
+
 pub(crate) fn check_scratch<T>(scratch: &[T], needed: usize) -> Result<(), PolicyError> {
     if scratch.len() < needed {
         Err(PolicyError::ScratchTooSmall {

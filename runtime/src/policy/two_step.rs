@@ -216,7 +216,7 @@ mod tests {
     use super::*;
     use crate::case::{Case, NamedCase};
     use crate::grid::Cell;
-    use crate::policy::{Heuristic, space_aware_value};
+    use crate::policy::{Heuristic, ZeroRng as Zero, space_aware_value};
     use crate::prior;
     use std::vec::Vec;
 
@@ -288,29 +288,20 @@ mod tests {
         })
     }
 
-    /// `Σ_h P(a,h) min_a' S(b'_{a,h}, a')`, written out.
+    /// `Σ_h P(a,h) min_a' S(b'_{a,h}, a')`, written out: the one-step score of the value
+    /// "the best one-step score from here".
     fn two_step(
         lik: &Likelihood<'_, f64>,
         belief: &Belief<'_, f64>,
         value: &dyn Fn(&Belief<'_, f64>) -> f64,
     ) -> ActionScores<f64> {
-        legal_moves(belief.grid(), belief.agent()).map(|cell| {
-            let cell = cell?;
-            Some(
-                (0..lik.hit_values())
-                    .filter_map(|h| successor(lik, belief, cell, h))
-                    .map(|(mut storage, joint)| {
-                        let next = Belief::from_storage_checked(belief.grid(), cell, &mut storage)
-                            .unwrap();
-                        let best = one_step(lik, &next, value)
-                            .into_iter()
-                            .flatten()
-                            .fold(f64::INFINITY, f64::min);
-                        joint * best
-                    })
-                    .sum(),
-            )
-        })
+        let best_next = |next: &Belief<'_, f64>| {
+            one_step(lik, next, value)
+                .into_iter()
+                .flatten()
+                .fold(f64::INFINITY, f64::min)
+        };
+        one_step(lik, belief, &best_next)
     }
 
     fn assert_close(got: &ActionScores<f64>, want: &ActionScores<f64>) {
@@ -434,20 +425,5 @@ mod tests {
             Heuristic::SpaceAwareInfotaxis.instantiate_two_step::<f64, Zero>(lik, &mut short),
             Err(PolicyError::ScratchTooSmall { .. })
         ));
-    }
-
-    /// A generator for the policy enum's type parameter; no two-step policy draws.
-    struct Zero;
-
-    impl rand_core::RngCore for Zero {
-        fn next_u32(&mut self) -> u32 {
-            0
-        }
-        fn next_u64(&mut self) -> u64 {
-            0
-        }
-        fn fill_bytes(&mut self, dest: &mut [u8]) {
-            dest.fill(0);
-        }
     }
 }
