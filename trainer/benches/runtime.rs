@@ -1,5 +1,7 @@
 //! Runtime kernels per preset, in f32 and f64: one in-place belief update, one infotaxis
-//! decision and one space-aware infotaxis decision, on a belief a few steps into a search.
+//! decision, one space-aware infotaxis decision and one two-step infotaxis decision
+//! (`policy::TwoStep`, about `4·H + 1` infotaxis decisions), on a belief a few steps into a
+//! search.
 //! Run: `cargo bench -p plume-trainer --bench runtime`.
 
 use std::hint::black_box;
@@ -9,7 +11,7 @@ use plume_host::policy::Tables;
 use plume_runtime::Real;
 use plume_runtime::case::Preset;
 use plume_runtime::grid::Action;
-use plume_runtime::policy::{Infotaxis, Policy, SpaceAwareInfotaxis};
+use plume_runtime::policy::{Infotaxis, OneStep, Policy, SpaceAwareInfotaxis, TwoStep};
 use plume_runtime::prior::initial_belief;
 
 fn bench_preset<T: Real>(c: &mut Criterion, preset: Preset) {
@@ -39,6 +41,14 @@ fn bench_preset<T: Real>(c: &mut Criterion, preset: Preset) {
     let mut sai = SpaceAwareInfotaxis::new(lik, &mut scratch).unwrap();
     c.bench_function(&id("space_aware_decision"), |b| {
         b.iter(|| black_box(sai.choose(black_box(&belief)).unwrap()))
+    });
+
+    let mut scratch = vec![T::ZERO; 2 * case.grid().cells()];
+    let (successor, own) = scratch.split_at_mut(case.grid().cells());
+    let one_step = OneStep::Infotaxis(Infotaxis::new(lik, own).unwrap());
+    let mut two_step = TwoStep::new(one_step, lik, successor).unwrap();
+    c.bench_function(&id("two_step_infotaxis_decision"), |b| {
+        b.iter(|| black_box(two_step.choose(black_box(&belief)).unwrap()))
     });
 
     // Alternate between two neighbouring cells with no hit: the belief keeps a realistic
