@@ -205,7 +205,7 @@ impl PolicySpec<'static> {
             name: name.to_owned(),
         };
         match self {
-            PolicySpec::Heuristic(h) if h.has_move_values() => Ok(PolicySpec::TwoStep(h)),
+            PolicySpec::Heuristic(h) if h.has_one_step_scores() => Ok(PolicySpec::TwoStep(h)),
             PolicySpec::File(loaded) if loaded.file.feature_network().is_ok() => {
                 Ok(PolicySpec::File(Box::leak(Box::new(LoadedFile {
                     name: format!("{} (two-step)", loaded.name),

@@ -25,7 +25,7 @@ const T0: u64 = 1_765_000_000_000_000_000;
 
 fn recording(dir: &std::path::Path) -> Vec<u8> {
     let config = BridgeConfig::simulated(Preset::IsotropicSmall.into(), "infotaxis", 3);
-    let policy = resolve_policy(config.case, &config.policy, None).unwrap();
+    let policy = resolve_policy(&config, None).unwrap();
     let mut bridge = Bridge::new(config.clone(), policy, None).unwrap();
     let robot = RobotOptions::for_bridge(&config, 50.0, Faults::default()).unwrap();
     let run = run_offline(&mut bridge, &robot, None, T0, 8.0).unwrap();

@@ -75,7 +75,7 @@ impl Heuristic {
     /// the successor and the heuristic's own; `None` for a heuristic that has no one-step
     /// scores to extend.
     pub const fn two_step_scratch_len(self, grid: Grid) -> Option<usize> {
-        if self.has_move_values() {
+        if self.has_one_step_scores() {
             Some(TwoStep::<f64, OneStep<'_, f64>>::scratch_len(grid) + self.scratch_len(grid))
         } else {
             None

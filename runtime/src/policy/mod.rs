@@ -352,7 +352,7 @@ impl Heuristic {
 
     /// True if the heuristic scores moves by the value of the next belief ([`OneStepScores`]), so
     /// that a [`TwoStep`] lookahead can extend it.
-    pub const fn has_move_values(self) -> bool {
+    pub const fn has_one_step_scores(self) -> bool {
         matches!(self, Heuristic::Infotaxis | Heuristic::SpaceAwareInfotaxis)
     }
 
