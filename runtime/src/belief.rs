@@ -408,6 +408,18 @@ impl<'a, T: Real> Belief<'a, T> {
         Ok(())
     }
 
+    /// This belief copied into `storage` (at least the grid's cells): the same probabilities
+    /// and agent in one pass, with nothing to re-check (they are already a belief's).
+    pub fn copy_into<'s>(&self, storage: &'s mut [T]) -> Result<Belief<'s, T>, BeliefError> {
+        let p = Belief::checked_storage(self.grid, self.agent, storage)?;
+        p.copy_from_slice(self.p);
+        Ok(Belief {
+            grid: self.grid,
+            agent: self.agent,
+            p,
+        })
+    }
+
     /// Copies `other` (same grid) into this belief's storage.
     pub fn copy_from(&mut self, other: &Belief<'_, T>) -> Result<(), BeliefError> {
         if other.grid != self.grid {

@@ -166,8 +166,7 @@ impl<'a, T: Real, P: OneStepScores<T>> TwoStep<'a, T, P> {
             }
             let mut ahead = T::ZERO;
             for hit in 0..self.lik.hit_values() {
-                let mut successor = Belief::uniform(grid, cell, self.successor)?;
-                successor.copy_from(belief)?;
+                let mut successor = belief.copy_into(self.successor)?;
                 let joint = match successor.observe(&self.lik, cell, hit) {
                     Ok(joint) => joint,
                     // A branch the belief holds (almost) no mass for contributes nothing.
