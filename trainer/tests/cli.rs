@@ -557,6 +557,32 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     let png = std::fs::read(full.with_extension("png")).unwrap();
     assert_eq!(&png[..4], b"\x89PNG");
 
+    // The original Perseus's random order: the same stages, another set.
+    let random = dir.path().join("random.plume");
+    let out = plume_ok(&[
+        "train",
+        "perseus",
+        "--case",
+        "isotropic-7x7",
+        "--beliefs",
+        "300",
+        "--stages",
+        "12",
+        "--eval-every",
+        "12",
+        "--eval-episodes",
+        "200",
+        "--backup-order",
+        "random",
+        "--quiet",
+        "--out",
+        random.to_str().unwrap(),
+    ]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("best: stage 12"));
+    let random_log = std::fs::read_to_string(random.with_extension("csv")).unwrap();
+    assert_eq!(random_log.lines().count(), 13, "{random_log}");
+    assert_ne!(random_log, log);
+
     let small = dir.path().join("pruned.plume");
     let out = plume_ok(&[
         "prune",

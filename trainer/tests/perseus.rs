@@ -6,7 +6,7 @@ use plume_runtime::case::NamedCase;
 use plume_runtime::file::PolicyFile;
 use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::pbvi::beliefs::{self, BeliefSet, Collection};
-use plume_trainer::pbvi::perseus::{ValueFunction, backup_all, backup_vector, stage};
+use plume_trainer::pbvi::perseus::{BackupOrder, ValueFunction, backup_all, backup_vector, stage};
 use plume_trainer::pbvi::prune::greedy_coverage;
 use plume_trainer::pbvi::solve::{PerseusConfig, StopReason, solve};
 use plume_trainer::pbvi::{AlphaSet, RelativeModel};
@@ -53,7 +53,7 @@ fn a_backup_vector_has_the_backed_up_value() {
     let (model, beliefs) = tiny_beliefs(200, 1);
     let mut current = ValueFunction::lower_bound(&model, &beliefs);
     for _ in 0..4 {
-        current = stage(&model, &current, &beliefs).0;
+        current = stage(&model, &current, &beliefs, BackupOrder::BellmanError).0;
     }
     let backups = backup_all(&model, &current.set, &beliefs);
     let mut vector = vec![0.0; model.states()];
@@ -72,32 +72,68 @@ fn a_backup_vector_has_the_backed_up_value() {
 #[test]
 fn stages_never_lower_a_belief_value_and_the_bellman_error_falls() {
     let (model, beliefs) = tiny_beliefs(400, 2);
-    let mut current = ValueFunction::lower_bound(&model, &beliefs);
-    let mut errors = Vec::new();
-    for number in 0..40 {
-        let (next, stats) = stage(&model, &current, &beliefs);
-        for (i, (&new, &old)) in next.values.iter().zip(&current.values).enumerate() {
-            assert!(
-                new >= old - 1e-5 * old.abs().max(1.0),
-                "stage {number}: belief {i} fell from {old} to {new}"
-            );
+    for order in [BackupOrder::BellmanError, BackupOrder::Random { seed: 5 }] {
+        let mut current = ValueFunction::lower_bound(&model, &beliefs);
+        let mut errors = Vec::new();
+        for number in 0..40 {
+            let (next, stats) = stage(&model, &current, &beliefs, order);
+            for (i, (&new, &old)) in next.values.iter().zip(&current.values).enumerate() {
+                assert!(
+                    new >= old - 1e-5 * old.abs().max(1.0),
+                    "{order:?}, stage {number}: belief {i} fell from {old} to {new}"
+                );
+            }
+            // The values kept are those of the set kept.
+            let (recomputed, _) = next.set.values(&beliefs);
+            for (&kept, &fresh) in next.values.iter().zip(&recomputed) {
+                assert!((kept - fresh).abs() <= 1e-4 * fresh.abs().max(1.0));
+            }
+            assert!(stats.vectors <= beliefs.len() && stats.backed_up <= stats.vectors);
+            errors.push(stats.max_bellman_error);
+            current = next;
         }
-        // The values kept are those of the set kept.
-        let (recomputed, _) = next.set.values(&beliefs);
-        for (&kept, &fresh) in next.values.iter().zip(&recomputed) {
-            assert!((kept - fresh).abs() <= 1e-4 * fresh.abs().max(1.0));
-        }
-        assert!(stats.vectors <= beliefs.len() && stats.backed_up <= stats.vectors);
-        errors.push(stats.max_bellman_error);
-        current = next;
+        // Value iteration contracts by gamma = 0.95 per stage at best; after 40 stages the
+        // error is a small fraction of the first one (with a random order, on the beliefs each
+        // stage backed up; the first stage backs up every belief of a one-vector set's level).
+        assert!(
+            errors[39] < 0.05 * errors[0],
+            "{order:?}: Bellman error {} after 40 stages, {} at the first",
+            errors[39],
+            errors[0]
+        );
     }
-    // Value iteration contracts by gamma = 0.95 per stage at best; after 40 stages the error
-    // is a small fraction of the first one.
+}
+
+#[test]
+fn a_random_order_depends_on_its_seed_only() {
+    let (model, beliefs) = tiny_beliefs(400, 4);
+    let run = |order| {
+        let mut current = ValueFunction::lower_bound(&model, &beliefs);
+        for _ in 0..12 {
+            current = stage(&model, &current, &beliefs, order).0;
+        }
+        current
+    };
+    let (a, again, other) = (
+        run(BackupOrder::Random { seed: 1 }),
+        run(BackupOrder::Random { seed: 1 }),
+        run(BackupOrder::Random { seed: 2 }),
+    );
+    assert_eq!(a.values, again.values);
+    assert_eq!(a.set.len(), again.set.len());
+    assert_ne!(a.values, other.values, "another seed, another order");
+    // Both orders lift the beliefs from the same lower bound. Per stage a random order lifts
+    // them less here (5.7 against 19.1 in mean value after 12 stages): on 400 beliefs of a
+    // 7x7 grid one vector covers many beliefs by barely more than their old value. On
+    // windy-rare's 10,000 it lifted them as much (plume train perseus --backup-order, the
+    // README), at 2.5 times less time per stage.
+    let ranked = run(BackupOrder::BellmanError);
+    let mean = |v: &ValueFunction| v.values.iter().map(|&x| f64::from(x)).sum::<f64>() / 400.0;
+    let start = mean(&ValueFunction::lower_bound(&model, &beliefs));
+    let (gain_random, gain_ranked) = (mean(&a) - start, mean(&ranked) - start);
     assert!(
-        errors[39] < 0.05 * errors[0],
-        "Bellman error {} after 40 stages, {} at the first",
-        errors[39],
-        errors[0]
+        gain_random > 0.2 * gain_ranked && gain_random <= gain_ranked,
+        "mean value gained: random {gain_random}, by Bellman error {gain_ranked}"
     );
 }
 
@@ -125,6 +161,7 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
         max_vectors: None,
         lookahead: false,
         tolerance: 0.0,
+        order: BackupOrder::BellmanError,
         threads: None,
         progress: false,
     };
@@ -175,6 +212,24 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
     assert!(capped.mean_t <= 3.0, "{capped:?}");
     assert!(capped.p_fail > 0.5 && capped.p_fail < 1.0, "{capped:?}");
 
+    // The original Perseus's random order solves it as well.
+    let random = solve(
+        &PerseusConfig {
+            order: BackupOrder::Random { seed: 0 },
+            eval_every: 40,
+            ..config.clone()
+        },
+        |_, _| {},
+    )
+    .unwrap();
+    let (_, set, _) = random.best.expect("the last stage is evaluated");
+    let (random_mean_t, random_p_fail) = evaluate(&set, 3000);
+    assert!(
+        random_mean_t < infotaxis.summary.mean_t && random_p_fail < 5e-3,
+        "random order: Perseus {random_mean_t} (P(failure) {random_p_fail}) vs infotaxis {}",
+        infotaxis.summary.mean_t
+    );
+
     // The budgeted solve ("Sarsop-Light") stops before its set outgrows the budget.
     let budgeted = solve(
         &PerseusConfig {
@@ -195,7 +250,7 @@ fn pruning_keeps_every_belief_best_value_when_the_budget_allows() {
     let (model, beliefs) = tiny_beliefs(300, 3);
     let mut current = ValueFunction::lower_bound(&model, &beliefs);
     for _ in 0..15 {
-        current = stage(&model, &current, &beliefs).0;
+        current = stage(&model, &current, &beliefs, BackupOrder::BellmanError).0;
     }
     let full = &current.set;
     let (full_values, best) = full.values(&beliefs);

@@ -1,12 +1,14 @@
 //! Perseus (Spaan & Vlassis 2005): randomised point-based value iteration over a fixed belief
-//! set, here backing beliefs up in order of decreasing Bellman error (Shani et al. 2008).
+//! set, backing beliefs up in order of decreasing Bellman error (Shani et al. 2008) or in a
+//! random order (the original; [`BackupOrder`]).
 //!
 //! A stage turns the set `Γ_n` into `Γ_{n+1}` so that no belief's value drops:
-//! `V_{n+1}(b) >= V_n(b)` for every `b` in the set. It takes the not yet improved belief of
-//! largest Bellman error, backs it up, keeps the new vector if it does not lower that
-//! belief's value (otherwise the old vector best at it), and marks improved every belief the
-//! vector lifts to at least its old value; until none is left. Usually a fraction of the
-//! beliefs need their own vector.
+//! `V_{n+1}(b) >= V_n(b)` for every `b` in the set. It takes the next not yet improved belief
+//! (the one of largest Bellman error, or the next of a random order), backs it up, keeps the
+//! new vector if it does not lower that belief's value (otherwise the old vector best at it),
+//! and marks improved every belief the vector lifts to at least its old value; until none is
+//! left. Usually a fraction of the beliefs need their own vector, so a random order, which
+//! backs up only the beliefs it takes, costs a fraction of ranking them all.
 //!
 //! The backup of `b` with `Γ_n` is, for each action `a` and hit `h`, the vector of `Γ_n` best
 //! on the successor `x_{a,h} = Pr(h | ·) ⊙ T_a b` (a shift, then an element-wise product;
@@ -23,6 +25,8 @@ use super::alpha_set::{AlphaSet, argmax};
 use super::beliefs::BeliefSet;
 use super::model::RelativeModel;
 use crate::linalg::matmul_transposed_strided;
+use plume_host::rng::SimRng;
+use rand_core::RngCore;
 
 /// The backup of one belief: its best action, the vector of the current set chosen for each
 /// hit after it, and the backed-up value `Q(b, a)`.
@@ -40,12 +44,34 @@ pub struct Backup {
 const BLOCK: usize = 32;
 
 /// Backs every belief up with `set`.
+pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) -> Vec<Backup> {
+    let all: Vec<usize> = (0..beliefs.len()).collect();
+    let mut out = vec![
+        Backup {
+            action: 0,
+            next: [0; MAX_HIT_VALUES],
+            value: f32::NEG_INFINITY,
+        };
+        beliefs.len()
+    ];
+    for (index, backup) in backup_some(model, set, beliefs, &all) {
+        out[index] = backup;
+    }
+    out
+}
+
+/// Backs the beliefs `indices` up with `set`: `(index, backup)` pairs, in no fixed order.
 ///
 /// A belief and its successors are zero outside a band of rows of the relative layout (the
 /// rows of the grid seen from the agent, one more on each side after a move), so beliefs are
 /// taken in order of their band and each block's product runs over its band only: about half
 /// of the states on the preset cases, fewer once a belief has narrowed.
-pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) -> Vec<Backup> {
+fn backup_some(
+    model: &RelativeModel,
+    set: &AlphaSet,
+    beliefs: &BeliefSet,
+    indices: &[usize],
+) -> Vec<(usize, Backup)> {
     let states = model.states();
     let hits = model.hit_values();
     let k = set.len();
@@ -53,11 +79,11 @@ pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) ->
     let grid = model.case().grid();
     let wy = 2 * usize::from(grid.ny()) - 1;
     let wx = states / wy;
-    let bands: Vec<(usize, usize)> = (0..beliefs.len())
-        .map(|i| support_rows(beliefs.row(i), wy))
+    let mut order: Vec<((usize, usize), usize)> = indices
+        .iter()
+        .map(|&i| (support_rows(beliefs.row(i), wy), i))
         .collect();
-    let mut order: Vec<usize> = (0..beliefs.len()).collect();
-    order.sort_by_key(|&i| (bands[i], i));
+    order.sort_unstable();
     let blocks: Vec<Vec<(usize, Backup)>> = order
         .par_chunks(BLOCK)
         .map(|block| {
@@ -65,15 +91,15 @@ pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) ->
             // One row more on each side: where a move can shift the support.
             let lo = block
                 .iter()
-                .map(|&i| bands[i].0)
+                .map(|&((first, _), _)| first)
                 .min()
                 .unwrap_or(0)
                 .saturating_sub(1);
-            let hi = (block.iter().map(|&i| bands[i].1).max().unwrap_or(0) + 2).min(wx);
+            let hi = (block.iter().map(|&((_, last), _)| last).max().unwrap_or(0) + 2).min(wx);
             let (from, inner) = (lo * wy, (hi - lo) * wy);
             let mut successors = vec![0.0f32; count * rows_per_belief * inner];
             let mut moved = vec![0.0f32; states];
-            for (b, &index) in block.iter().enumerate() {
+            for (b, &(_, index)) in block.iter().enumerate() {
                 let belief = beliefs.row(index);
                 for a in 0..4 {
                     model.push_forward(a, belief, &mut moved);
@@ -102,7 +128,7 @@ pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) ->
             block
                 .iter()
                 .enumerate()
-                .map(|(b, &index)| {
+                .map(|(b, &(_, index))| {
                     let belief = beliefs.row(index);
                     let mut best: Option<Backup> = None;
                     for a in 0..4 {
@@ -130,18 +156,7 @@ pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) ->
                 .collect()
         })
         .collect();
-    let mut out = vec![
-        Backup {
-            action: 0,
-            next: [0; MAX_HIT_VALUES],
-            value: f32::NEG_INFINITY,
-        };
-        beliefs.len()
-    ];
-    for (index, backup) in blocks.into_iter().flatten() {
-        out[index] = backup;
-    }
-    out
+    blocks.into_iter().flatten().collect()
 }
 
 /// The first and last rows (of `wy` states) of the relative layout where `belief` is not zero.
@@ -214,23 +229,60 @@ impl ValueFunction {
 /// Candidate vectors valued against every belief at once (one product each time).
 const CHUNK: usize = 32;
 
-/// One Perseus stage.
+/// The order in which a stage takes the beliefs it has not yet improved.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BackupOrder {
+    /// Largest Bellman error first (Shani et al. 2008; the paper's preference). Ranking needs
+    /// the backup of every belief: one product of all of them with the whole set per stage,
+    /// most of a stage's time once the set has hundreds of vectors.
+    BellmanError,
+    /// A uniformly random order drawn from `seed` (Spaan & Vlassis' Perseus). Only the beliefs
+    /// taken are backed up, a chunk at a time, so that a stage costs about what valuing its
+    /// new vectors on every belief costs.
+    Random {
+        /// Seed of the order (a solve derives one per stage).
+        seed: u64,
+    },
+}
+
+/// One Perseus stage, taking beliefs in `order`. With [`BackupOrder::Random`] the Bellman
+/// errors of the statistics are those of the beliefs the stage backed up (a sample; the
+/// others were improved by their vectors before their turn).
 pub fn stage(
     model: &RelativeModel,
     current: &ValueFunction,
     beliefs: &BeliefSet,
+    order: BackupOrder,
 ) -> (ValueFunction, StageStats) {
     let n = beliefs.len();
     let states = model.states();
-    let backups = backup_all(model, &current.set, beliefs);
-    let errors: Vec<f32> = backups
-        .iter()
-        .zip(&current.values)
-        .map(|(b, &v)| b.value - v)
-        .collect();
-    let mut order: Vec<usize> = (0..n).collect();
-    // Largest error first; ties (and NaN, which cannot arise from finite vectors) by index.
-    order.sort_by(|&i, &j| errors[j].total_cmp(&errors[i]).then(i.cmp(&j)));
+    let mut backups: Vec<Option<Backup>> = vec![None; n];
+    let order: Vec<usize> = match order {
+        BackupOrder::BellmanError => {
+            let all = backup_all(model, &current.set, beliefs);
+            let errors: Vec<f32> = all
+                .iter()
+                .zip(&current.values)
+                .map(|(b, &v)| b.value - v)
+                .collect();
+            let mut order: Vec<usize> = (0..n).collect();
+            // Largest error first; ties (and NaN, which cannot arise from finite vectors) by
+            // index.
+            order.sort_by(|&i, &j| errors[j].total_cmp(&errors[i]).then(i.cmp(&j)));
+            backups = all.into_iter().map(Some).collect();
+            order
+        }
+        BackupOrder::Random { seed } => {
+            let mut order: Vec<usize> = (0..n).collect();
+            let mut rng = <SimRng as rand_core::SeedableRng>::seed_from_u64(seed);
+            // Fisher-Yates.
+            for i in (1..n).rev() {
+                let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+                order.swap(i, j);
+            }
+            order
+        }
+    };
     let mut next = ValueFunction {
         set: AlphaSet::new(states),
         values: vec![f32::NEG_INFINITY; n],
@@ -253,12 +305,21 @@ pub fn stage(
         if chunk.is_empty() {
             break;
         }
+        let missing: Vec<usize> = chunk
+            .iter()
+            .copied()
+            .filter(|&b| backups[b].is_none())
+            .collect();
+        for (b, backup) in backup_some(model, &current.set, beliefs, &missing) {
+            backups[b] = Some(backup);
+        }
         let mut candidates = AlphaSet::new(states);
         from_backup.clear();
         for &b in &chunk {
-            if backups[b].value >= current.values[b] {
-                backup_vector(model, &current.set, &backups[b], &mut vector);
-                candidates.push(backups[b].action, &vector);
+            let backup = backups[b].expect("every belief of the chunk is backed up");
+            if backup.value >= current.values[b] {
+                backup_vector(model, &current.set, &backup, &mut vector);
+                candidates.push(backup.action, &vector);
                 from_backup.push(true);
             } else {
                 let old = current.best[b] as usize;
@@ -289,11 +350,15 @@ pub fn stage(
             }
         }
     }
-    let positive: Vec<f64> = errors.iter().map(|&e| f64::from(e.max(0.0))).collect();
+    let positive: Vec<f64> = backups
+        .iter()
+        .zip(&current.values)
+        .filter_map(|(b, &v)| b.map(|b| f64::from((b.value - v).max(0.0))))
+        .collect();
     let stats = StageStats {
         vectors: next.set.len(),
         backed_up,
-        mean_bellman_error: positive.iter().sum::<f64>() / n as f64,
+        mean_bellman_error: positive.iter().sum::<f64>() / positive.len().max(1) as f64,
         max_bellman_error: positive.iter().copied().fold(0.0, f64::max),
         mean_value: next.values.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64,
     };

@@ -32,7 +32,7 @@ use plume_runtime::case::Case;
 use super::alpha_set::AlphaSet;
 use super::beliefs::{BeliefSet, Collection, collect};
 use super::model::RelativeModel;
-use super::perseus::{ValueFunction, stage};
+use super::perseus::{BackupOrder, ValueFunction, stage};
 use super::solve::{Evaluation, Evaluator};
 use crate::eval::episode::Mode;
 use plume_host::policy::{LoadedFile, PolicySpec};
@@ -208,6 +208,7 @@ pub fn refine(
             model,
             &ValueFunction::new(current.clone(), beliefs),
             beliefs,
+            BackupOrder::BellmanError,
         );
         let mut union = current.clone();
         for i in 0..next.set.len() {

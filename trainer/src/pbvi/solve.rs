@@ -19,7 +19,12 @@ use plume_host::case::GivenCase;
 use super::alpha_set::AlphaSet;
 use super::beliefs::{BeliefSet, Collection, collect};
 use super::model::RelativeModel;
+pub use super::perseus::BackupOrder;
 use super::perseus::{StageStats, ValueFunction, stage};
+use plume_host::rng::derived_seed;
+
+/// The family of the seeds of a random backup order, one per stage.
+const ORDER_SEEDS: u64 = 0x5045_5253_4555_5321;
 use crate::eval::Mode;
 use crate::eval::selection::FileEvaluator;
 pub use crate::eval::selection::{ACCEPTABLE_P_FAIL, Evaluation};
@@ -56,6 +61,9 @@ pub struct PerseusConfig<'f> {
     pub lookahead: bool,
     /// Stop when the largest Bellman error falls below this.
     pub tolerance: f64,
+    /// The order in which each stage backs beliefs up; a random order's seed is the solve's,
+    /// from which each stage derives its own.
+    pub order: BackupOrder,
     /// Worker threads (`None`: one per core).
     pub threads: Option<usize>,
     /// Show a progress bar.
@@ -211,7 +219,13 @@ fn solve_in_pool(
     let mut stop = StopReason::Stages;
     let mut last = String::from("-");
     for number in 1..=config.stages {
-        let (next, stats) = stage(&model, &current, &beliefs);
+        let order = match config.order {
+            BackupOrder::BellmanError => BackupOrder::BellmanError,
+            BackupOrder::Random { seed } => BackupOrder::Random {
+                seed: derived_seed(seed, ORDER_SEEDS, number as u64),
+            },
+        };
+        let (next, stats) = stage(&model, &current, &beliefs, order);
         let converged = stats.max_bellman_error < config.tolerance;
         if config.max_vectors.is_some_and(|k| next.set.len() > k) {
             stop = StopReason::Budget;

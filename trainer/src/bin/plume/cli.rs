@@ -480,9 +480,13 @@ pub(crate) struct PerseusArgs {
     /// Write a policy that decides by one-step lookahead over the successor beliefs.
     #[arg(long)]
     pub(crate) lookahead: bool,
-    /// Stop when the largest Bellman error on the beliefs falls below this.
+    /// Stop when the largest Bellman error on the beliefs falls below this (with a random
+    /// order: on the beliefs the stage backed up).
     #[arg(long, default_value_t = 1e-4)]
     pub(crate) tolerance: f64,
+    /// The order in which a stage backs beliefs up.
+    #[arg(long, value_enum, default_value_t = BackupOrderArg::BellmanError)]
+    pub(crate) backup_order: BackupOrderArg,
     /// Worker threads (default: one per core). The result does not depend on it.
     #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,
@@ -628,6 +632,17 @@ pub(crate) struct ExportTablesArgs {
     /// Output file.
     #[arg(long)]
     pub(crate) out: PathBuf,
+}
+
+/// The order in which a Perseus stage backs beliefs up.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub(crate) enum BackupOrderArg {
+    /// Largest Bellman error first (the paper's preference): every belief is backed up once
+    /// per stage to rank them, most of a stage's time on a large set.
+    BellmanError,
+    /// A random order (the original Perseus), seeded by `--seed`: only the beliefs taken are
+    /// backed up, several times cheaper per stage on large belief sets.
+    Random,
 }
 
 /// Kernel storage in a written file.

@@ -4,7 +4,7 @@ use std::io::Write;
 
 use anyhow::{Context, Result, bail};
 use plume_host::policy::PolicySpec;
-use plume_trainer::pbvi::solve::{PerseusConfig, write_log};
+use plume_trainer::pbvi::solve::{BackupOrder, PerseusConfig, write_log};
 use plume_trainer::pbvi::{self, Collection};
 
 use crate::cli::*;
@@ -36,6 +36,10 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         max_vectors: args.max_vectors,
         lookahead: args.lookahead,
         tolerance: args.tolerance,
+        order: match args.backup_order {
+            BackupOrderArg::BellmanError => BackupOrder::BellmanError,
+            BackupOrderArg::Random => BackupOrder::Random { seed: args.seed },
+        },
         threads: args.threads,
         progress: !args.report.quiet,
     };
