@@ -574,6 +574,10 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
         "200",
         "--backup-order",
         "random",
+        "--resample-every",
+        "6",
+        "--resample-beliefs",
+        "50",
         "--quiet",
         "--out",
         random.to_str().unwrap(),
@@ -582,6 +586,14 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     let random_log = std::fs::read_to_string(random.with_extension("csv")).unwrap();
     assert_eq!(random_log.lines().count(), 13, "{random_log}");
     assert_ne!(random_log, log);
+    // The last column counts the beliefs: 300, then 350 from stage 6 on.
+    let beliefs: Vec<&str> = random_log
+        .lines()
+        .skip(1)
+        .map(|l| l.rsplit(',').next().unwrap())
+        .collect();
+    assert_eq!(beliefs[..5], ["300"; 5], "{random_log}");
+    assert_eq!(beliefs[5..], ["350"; 7], "{random_log}");
 
     let small = dir.path().join("pruned.plume");
     let out = plume_ok(&[

@@ -8,7 +8,7 @@ use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::pbvi::beliefs::{self, BeliefSet, Collection};
 use plume_trainer::pbvi::perseus::{BackupOrder, ValueFunction, backup_all, backup_vector, stage};
 use plume_trainer::pbvi::prune::greedy_coverage;
-use plume_trainer::pbvi::solve::{PerseusConfig, StopReason, solve};
+use plume_trainer::pbvi::solve::{PerseusConfig, StageResampling, StopReason, solve};
 use plume_trainer::pbvi::{AlphaSet, RelativeModel};
 
 fn tiny_beliefs(count: usize, seed: u64) -> (RelativeModel, BeliefSet) {
@@ -162,6 +162,7 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
         lookahead: false,
         tolerance: 0.0,
         order: BackupOrder::BellmanError,
+        resampling: None,
         threads: None,
         progress: false,
     };
@@ -227,6 +228,34 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
     assert!(
         random_mean_t < infotaxis.summary.mean_t && random_p_fail < 5e-3,
         "random order: Perseus {random_mean_t} (P(failure) {random_p_fail}) vs infotaxis {}",
+        infotaxis.summary.mean_t
+    );
+
+    // Beliefs resampled along the solve's own policy after stages 10, 20 and 30 (not after
+    // the last) join the set, and the solve still beats infotaxis.
+    let resampled = solve(
+        &PerseusConfig {
+            resampling: Some(StageResampling {
+                every: 10,
+                beliefs: 200,
+            }),
+            eval_every: 40,
+            ..config.clone()
+        },
+        |_, _| {},
+    )
+    .unwrap();
+    let sizes: Vec<usize> = resampled.records.iter().map(|r| r.beliefs).collect();
+    assert_eq!(sizes[..9], [1000; 9]);
+    assert_eq!(sizes[9..19], [1200; 10]);
+    assert_eq!(sizes[19..29], [1400; 10]);
+    assert_eq!(sizes[29..], [1600; 11]);
+    assert_eq!(resampled.beliefs, 1600);
+    let (_, set, _) = resampled.best.expect("the last stage is evaluated");
+    let (resampled_mean_t, resampled_p_fail) = evaluate(&set, 3000);
+    assert!(
+        resampled_mean_t < infotaxis.summary.mean_t && resampled_p_fail < 5e-3,
+        "resampled: Perseus {resampled_mean_t} (P(failure) {resampled_p_fail}) vs infotaxis {}",
         infotaxis.summary.mean_t
     );
 

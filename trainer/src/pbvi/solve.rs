@@ -15,6 +15,7 @@ use std::time::Instant;
 use crate::error::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use plume_host::case::GivenCase;
+use plume_host::policy::{LoadedFile, PolicySpec};
 
 use super::alpha_set::AlphaSet;
 use super::beliefs::{BeliefSet, Collection, collect};
@@ -25,6 +26,8 @@ use plume_host::rng::derived_seed;
 
 /// The family of the seeds of a random backup order, one per stage.
 const ORDER_SEEDS: u64 = 0x5045_5253_4555_5321;
+/// The family of the seeds of the searches that resample beliefs, one per resampling.
+const RESAMPLE_SEEDS: u64 = 0x5045_5253_5245_5341;
 use crate::eval::Mode;
 use crate::eval::selection::FileEvaluator;
 pub use crate::eval::selection::{ACCEPTABLE_P_FAIL, Evaluation};
@@ -64,10 +67,26 @@ pub struct PerseusConfig<'f> {
     /// The order in which each stage backs beliefs up; a random order's seed is the solve's,
     /// from which each stage derives its own.
     pub order: BackupOrder,
+    /// Beliefs added along the solve's own policy during the solve (`None`: the set stays
+    /// the one collected by the heuristic).
+    pub resampling: Option<StageResampling>,
     /// Worker threads (`None`: one per core).
     pub threads: Option<usize>,
     /// Show a progress bar.
     pub progress: bool,
+}
+
+/// Beliefs collected along the policy of the solve's current set, added to the set as it
+/// goes: a policy that leaves the heuristic's paths meets beliefs the heuristic never
+/// visited, where its vectors say nothing yet (on `windy-rare` such searches circle an
+/// explored region).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageResampling {
+    /// After every this many stages.
+    pub every: usize,
+    /// Beliefs added each time (with the collection's exploration, keep probability and
+    /// mode).
+    pub beliefs: usize,
 }
 
 impl PerseusConfig<'_> {
@@ -75,6 +94,12 @@ impl PerseusConfig<'_> {
     pub fn validate(&self) -> Result<()> {
         RelativeModel::new(self.case.case(), self.gamma, self.shaping)?;
         crate::error::ensure!(self.stages >= 1, "at least one stage");
+        if let Some(r) = self.resampling {
+            crate::error::ensure!(
+                r.every >= 1 && r.beliefs >= 1,
+                "resampling needs at least one stage between and one belief each time"
+            );
+        }
         crate::error::ensure!(
             (0.0..=1.0).contains(&self.collection.epsilon),
             "epsilon must be in [0, 1], not {}",
@@ -100,6 +125,8 @@ pub struct StageRecord {
     pub evaluation: Option<Evaluation>,
     /// Seconds since the solve started.
     pub elapsed_s: f64,
+    /// Beliefs in the set after the stage (with the ones resampled after it).
+    pub beliefs: usize,
 }
 
 /// Why a solve stopped.
@@ -196,7 +223,7 @@ fn solve_in_pool(
         config.collection.beliefs,
         config.collection.policy.name()
     ));
-    let beliefs: BeliefSet = collect(config.case.case(), &config.collection)?;
+    let mut beliefs: BeliefSet = collect(config.case.case(), &config.collection)?;
     let collection_s = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let bar = if config.progress {
@@ -252,11 +279,38 @@ fn solve_in_pool(
         } else {
             None
         };
+        if let Some(r) = config.resampling
+            && number.is_multiple_of(r.every)
+            && !last_stage
+        {
+            // The policy of this stage's set, as the runtime runs it, collects the beliefs it
+            // meets; they join the set at the values the set gives them.
+            let mut set = current.set.clone();
+            set.map_vectors(|v| model.unshape(v));
+            let bytes = set.to_file(config.case.case(), config.lookahead)?;
+            let loaded = LoadedFile::new(
+                &bytes,
+                format!("perseus stage {number}"),
+                config.case.case(),
+            )?;
+            let more = collect(
+                config.case.case(),
+                &Collection {
+                    beliefs: r.beliefs,
+                    policy: PolicySpec::File(&loaded),
+                    seed: derived_seed(config.collection.seed, RESAMPLE_SEEDS, number as u64),
+                    ..config.collection
+                },
+            )?;
+            beliefs.extend(&more)?;
+            current = ValueFunction::new(current.set, &beliefs);
+        }
         let record = StageRecord {
             stage: number,
             stats,
             evaluation,
             elapsed_s: start.elapsed().as_secs_f64(),
+            beliefs: beliefs.len(),
         };
         on_stage(
             &record,
@@ -295,7 +349,7 @@ fn solve_in_pool(
 
 /// The header of the per-stage CSV log.
 pub const LOG_HEADER: &str = "stage,vectors,backed_up,mean_bellman_error,max_bellman_error,\
-mean_value,mean_t,mean_t_stderr,p_fail,elapsed_s";
+mean_value,mean_t,mean_t_stderr,p_fail,elapsed_s,beliefs";
 
 /// Appends `record` to a CSV log (the header first, with stage 1); columns of a stage that was
 /// not evaluated are empty.
@@ -316,14 +370,15 @@ pub fn write_log(out: &mut impl Write, record: &StageRecord) -> Result<()> {
     );
     writeln!(
         out,
-        "{},{},{},{:.6e},{:.6e},{:.6},{mean_t},{stderr},{p_fail},{:.2}",
+        "{},{},{},{:.6e},{:.6e},{:.6},{mean_t},{stderr},{p_fail},{:.2},{}",
         record.stage,
         s.vectors,
         s.backed_up,
         s.mean_bellman_error,
         s.max_bellman_error,
         s.mean_value,
-        record.elapsed_s
+        record.elapsed_s,
+        record.beliefs
     )?;
     Ok(())
 }

@@ -487,6 +487,15 @@ pub(crate) struct PerseusArgs {
     /// The order in which a stage backs beliefs up.
     #[arg(long, value_enum, default_value_t = BackupOrderArg::BellmanError)]
     pub(crate) backup_order: BackupOrderArg,
+    /// Every this many stages, collect more beliefs along the current set's own policy and
+    /// add them to the set (0: never): beliefs where the solved policy goes and the
+    /// heuristic did not.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) resample_every: usize,
+    /// Beliefs added each time (default: a quarter of `--beliefs`), with the collection's
+    /// `--epsilon`, `--keep` and `--collect-mode`.
+    #[arg(long)]
+    pub(crate) resample_beliefs: Option<u64>,
     /// Worker threads (default: one per core). The result does not depend on it.
     #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,

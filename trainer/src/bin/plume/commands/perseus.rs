@@ -4,7 +4,7 @@ use std::io::Write;
 
 use anyhow::{Context, Result, bail};
 use plume_host::policy::PolicySpec;
-use plume_trainer::pbvi::solve::{BackupOrder, PerseusConfig, write_log};
+use plume_trainer::pbvi::solve::{BackupOrder, PerseusConfig, StageResampling, write_log};
 use plume_trainer::pbvi::{self, Collection};
 
 use crate::cli::*;
@@ -36,6 +36,13 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         max_vectors: args.max_vectors,
         lookahead: args.lookahead,
         tolerance: args.tolerance,
+        resampling: match args.resample_every {
+            0 => None,
+            every => Some(StageResampling {
+                every,
+                beliefs: usize::try_from(args.resample_beliefs.unwrap_or(args.beliefs / 4).max(1))?,
+            }),
+        },
         order: match args.backup_order {
             BackupOrderArg::BellmanError => BackupOrder::BellmanError,
             BackupOrderArg::Random => BackupOrder::Random { seed: args.seed },
