@@ -213,51 +213,50 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
     assert!(capped.mean_t <= 3.0, "{capped:?}");
     assert!(capped.p_fail > 0.5 && capped.p_fail < 1.0, "{capped:?}");
 
-    // The original Perseus's random order solves it as well.
-    let random = solve(
-        &PerseusConfig {
+    // Two variants solve it as well: the original Perseus's random order, and beliefs
+    // resampled along the solve's own policy after stages 10, 20 and 30 (not after the last),
+    // which join the set.
+    let solves_it = |label: &str, variant: PerseusConfig<'_>| {
+        let run = solve(
+            &PerseusConfig {
+                eval_every: 40,
+                ..variant
+            },
+            |_, _| {},
+        )
+        .unwrap();
+        let (_, set, _) = run.best.clone().expect("the last stage is evaluated");
+        let (mean_t, p_fail) = evaluate(&set, 3000);
+        assert!(
+            mean_t < infotaxis.summary.mean_t && p_fail < 5e-3,
+            "{label}: Perseus {mean_t} (P(failure) {p_fail}) vs infotaxis {}",
+            infotaxis.summary.mean_t
+        );
+        run
+    };
+    solves_it(
+        "random order",
+        PerseusConfig {
             order: BackupOrder::Random { seed: 0 },
-            eval_every: 40,
             ..config.clone()
         },
-        |_, _| {},
-    )
-    .unwrap();
-    let (_, set, _) = random.best.expect("the last stage is evaluated");
-    let (random_mean_t, random_p_fail) = evaluate(&set, 3000);
-    assert!(
-        random_mean_t < infotaxis.summary.mean_t && random_p_fail < 5e-3,
-        "random order: Perseus {random_mean_t} (P(failure) {random_p_fail}) vs infotaxis {}",
-        infotaxis.summary.mean_t
     );
-
-    // Beliefs resampled along the solve's own policy after stages 10, 20 and 30 (not after
-    // the last) join the set, and the solve still beats infotaxis.
-    let resampled = solve(
-        &PerseusConfig {
+    let resampled = solves_it(
+        "resampled",
+        PerseusConfig {
             resampling: Some(StageResampling {
                 every: 10,
                 beliefs: 200,
             }),
-            eval_every: 40,
             ..config.clone()
         },
-        |_, _| {},
-    )
-    .unwrap();
+    );
     let sizes: Vec<usize> = resampled.records.iter().map(|r| r.beliefs).collect();
     assert_eq!(sizes[..9], [1000; 9]);
     assert_eq!(sizes[9..19], [1200; 10]);
     assert_eq!(sizes[19..29], [1400; 10]);
     assert_eq!(sizes[29..], [1600; 11]);
     assert_eq!(resampled.beliefs, 1600);
-    let (_, set, _) = resampled.best.expect("the last stage is evaluated");
-    let (resampled_mean_t, resampled_p_fail) = evaluate(&set, 3000);
-    assert!(
-        resampled_mean_t < infotaxis.summary.mean_t && resampled_p_fail < 5e-3,
-        "resampled: Perseus {resampled_mean_t} (P(failure) {resampled_p_fail}) vs infotaxis {}",
-        infotaxis.summary.mean_t
-    );
 
     // The budgeted solve ("Sarsop-Light") stops before its set outgrows the budget.
     let budgeted = solve(
