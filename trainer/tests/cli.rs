@@ -586,6 +586,26 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     let random_log = std::fs::read_to_string(random.with_extension("csv")).unwrap();
     assert_eq!(random_log.lines().count(), 13, "{random_log}");
     assert_ne!(random_log, log);
+    // Resampling nothing is refused before anything is collected, in one line.
+    let refused = plume(&[
+        "train",
+        "perseus",
+        "--case",
+        "isotropic-7x7",
+        "--resample-every",
+        "2",
+        "--resample-beliefs",
+        "0",
+        "--out",
+        dir.path().join("refused.plume").to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(!refused.status.success());
+    assert!(
+        stderr.contains("resampling needs") && stderr.trim().lines().count() == 1,
+        "{stderr}"
+    );
+    assert!(!dir.path().join("refused.plume").exists());
     // The last column counts the beliefs: 300, then 350 from stage 6 on.
     let beliefs: Vec<&str> = random_log
         .lines()

@@ -40,7 +40,9 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
             0 => None,
             every => Some(StageResampling {
                 every,
-                beliefs: usize::try_from(args.resample_beliefs.unwrap_or(args.beliefs / 4).max(1))?,
+                beliefs: usize::try_from(
+                    args.resample_beliefs.unwrap_or((args.beliefs / 4).max(1)),
+                )?,
             }),
         },
         order: match args.backup_order {
