@@ -26,7 +26,7 @@ use super::beliefs::BeliefSet;
 use super::model::RelativeModel;
 use crate::linalg::matmul_transposed_strided;
 use plume_host::rng::SimRng;
-use rand_core::RngCore;
+use rand_core::{RngCore, SeedableRng};
 
 /// The backup of one belief: its best action, the vector of the current set chosen for each
 /// hit after it, and the backed-up value `Q(b, a)`.
@@ -256,8 +256,8 @@ pub fn stage(
 ) -> (ValueFunction, StageStats) {
     let n = beliefs.len();
     let states = model.states();
-    let mut backups: Vec<Option<Backup>> = vec![None; n];
-    let order: Vec<usize> = match order {
+    // The backups known so far: all of them when ranking, the ones taken with a random order.
+    let (order, mut backups): (Vec<usize>, Vec<Option<Backup>>) = match order {
         BackupOrder::BellmanError => {
             let all = backup_all(model, &current.set, beliefs);
             let errors: Vec<f32> = all
@@ -269,18 +269,17 @@ pub fn stage(
             // Largest error first; ties (and NaN, which cannot arise from finite vectors) by
             // index.
             order.sort_by(|&i, &j| errors[j].total_cmp(&errors[i]).then(i.cmp(&j)));
-            backups = all.into_iter().map(Some).collect();
-            order
+            (order, all.into_iter().map(Some).collect())
         }
         BackupOrder::Random { seed } => {
             let mut order: Vec<usize> = (0..n).collect();
-            let mut rng = <SimRng as rand_core::SeedableRng>::seed_from_u64(seed);
+            let mut rng = SimRng::seed_from_u64(seed);
             // Fisher-Yates.
             for i in (1..n).rev() {
                 let j = (rng.next_u64() % (i as u64 + 1)) as usize;
                 order.swap(i, j);
             }
-            order
+            (order, vec![None; n])
         }
     };
     let mut next = ValueFunction {

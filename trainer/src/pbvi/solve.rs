@@ -16,22 +16,22 @@ use crate::error::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use plume_host::case::GivenCase;
 use plume_host::policy::{LoadedFile, PolicySpec};
+use plume_host::rng::derived_seed;
 
 use super::alpha_set::AlphaSet;
 use super::beliefs::{BeliefSet, Collection, collect};
 use super::model::RelativeModel;
 pub use super::perseus::BackupOrder;
 use super::perseus::{StageStats, ValueFunction, stage};
-use plume_host::rng::derived_seed;
+use crate::eval::Mode;
+use crate::eval::selection::FileEvaluator;
+pub use crate::eval::selection::{ACCEPTABLE_P_FAIL, Evaluation};
+use crate::plot::{Series, learning_curve};
 
 /// The family of the seeds of a random backup order, one per stage.
 const ORDER_SEEDS: u64 = 0x5045_5253_4555_5321;
 /// The family of the seeds of the searches that resample beliefs, one per resampling.
 const RESAMPLE_SEEDS: u64 = 0x5045_5253_5245_5341;
-use crate::eval::Mode;
-use crate::eval::selection::FileEvaluator;
-pub use crate::eval::selection::{ACCEPTABLE_P_FAIL, Evaluation};
-use crate::plot::{Series, learning_curve};
 
 /// What to solve and how.
 #[derive(Clone, Debug)]
