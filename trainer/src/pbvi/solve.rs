@@ -6,7 +6,8 @@
 //! runtime and evaluated on a fixed seed; the solve stops when no evaluation has improved for
 //! `patience` evaluations, after `stages` stages, or when the Bellman error vanishes. With a
 //! vector budget it stops before the first stage whose set exceeds it: the paper's
-//! "Sarsop-Light", a solver stopped early to fit a size.
+//! "Sarsop-Light", a solver stopped early to fit a size. With [`StageResampling`] the belief
+//! set grows as it goes, by beliefs met along the solve's own policy.
 
 use std::io::Write;
 use std::path::Path;
