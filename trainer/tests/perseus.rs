@@ -93,8 +93,8 @@ fn stages_never_lower_a_belief_value_and_the_bellman_error_falls() {
             current = next;
         }
         // Value iteration contracts by gamma = 0.95 per stage at best; after 40 stages the
-        // error is a small fraction of the first one (with a random order, on the beliefs each
-        // stage backed up; the first stage backs up every belief of a one-vector set's level).
+        // error is a small fraction of the first one (with a random order, the largest over
+        // the beliefs each stage backed up, a sample).
         assert!(
             errors[39] < 0.05 * errors[0],
             "{order:?}: Bellman error {} after 40 stages, {} at the first",
