@@ -29,7 +29,9 @@ use plume_runtime::case::Case;
 use plume_runtime::grid::{Cell, Grid};
 
 use crate::eval::episode::{Mode, StuckDetector, found_almost_surely};
-use plume_host::policy::{PolicySpec, Tables};
+use plume_host::policy::{LoadedFile, PolicySpec, Tables};
+
+use super::alpha_set::AlphaSet;
 use plume_host::rng::{Stream, pick, stream, uniform};
 use plume_runtime::policy::Policy;
 
@@ -164,6 +166,28 @@ pub fn collect(case: &Case, collection: &Collection<'_>) -> Result<BeliefSet> {
     }
     data.truncate(wanted * states);
     BeliefSet::from_rows(states, data)
+}
+
+/// Collects `collection.beliefs` beliefs along the policy of the alpha-vector `set` (values of
+/// the unshaped problem), run as the runtime runs its policy file (deciding by lookahead or
+/// not): the beliefs a solved or pruned policy meets where the heuristic never went.
+/// `collection.policy` is not used; `name` is the policy's name in errors.
+pub fn collect_along(
+    case: &Case,
+    set: &AlphaSet,
+    lookahead: bool,
+    name: String,
+    collection: &Collection<'_>,
+) -> Result<BeliefSet> {
+    let bytes = set.to_file(case, lookahead)?;
+    let loaded = LoadedFile::new(&bytes, name, case)?;
+    collect(
+        case,
+        &Collection {
+            policy: PolicySpec::File(&loaded),
+            ..*collection
+        },
+    )
 }
 
 /// The beliefs kept along episode `index`, concatenated.

@@ -30,12 +30,11 @@ use crate::error::Result;
 use plume_runtime::case::Case;
 
 use super::alpha_set::AlphaSet;
-use super::beliefs::{BeliefSet, Collection, collect};
+use super::beliefs::{BeliefSet, Collection, collect, collect_along};
 use super::model::RelativeModel;
 use super::perseus::{BackupOrder, ValueFunction, stage};
 use super::solve::{Evaluation, Evaluator};
 use crate::eval::episode::Mode;
-use plume_host::policy::{LoadedFile, PolicySpec};
 use plume_host::rng::derived_seed;
 
 /// What pruning did.
@@ -174,12 +173,12 @@ pub fn prune_on_policy(
     let mut rounds = vec![greedy_coverage(set, &beliefs, budget)];
     for round in 1..=resampling.rounds {
         let last = rounds.last().expect("the first round");
-        let bytes = set.select(&last.chosen).to_file(case, lookahead)?;
-        let loaded = LoadedFile::new(&bytes, format!("pruned, round {round}"), case)?;
-        let more = collect(
+        let more = collect_along(
             case,
+            &set.select(&last.chosen),
+            lookahead,
+            format!("pruned, round {round}"),
             &Collection {
-                policy: PolicySpec::File(&loaded),
                 seed: derived_seed(collection.seed, RESAMPLE_SEEDS, round as u64),
                 mode: resampling.mode,
                 ..*collection

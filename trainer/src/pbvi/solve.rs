@@ -16,11 +16,10 @@ use std::time::Instant;
 use crate::error::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use plume_host::case::GivenCase;
-use plume_host::policy::{LoadedFile, PolicySpec};
 use plume_host::rng::derived_seed;
 
 use super::alpha_set::AlphaSet;
-use super::beliefs::{BeliefSet, Collection, collect};
+use super::beliefs::{BeliefSet, Collection, collect, collect_along};
 use super::model::RelativeModel;
 pub use super::perseus::BackupOrder;
 use super::perseus::{StageStats, ValueFunction, stage};
@@ -263,9 +262,11 @@ fn solve_in_pool(
         // The last stage is always evaluated, so that a solve always has a policy to write.
         let last_stage = number == config.stages || converged;
         let mut improved = false;
+        // This stage's set in the values of the unshaped problem, when it was evaluated and
+        // not kept as the best (then it is the best's).
+        let mut evaluated = None;
         let evaluation = if number.is_multiple_of(config.eval_every.max(1)) || last_stage {
-            let mut set = current.set.clone();
-            set.map_vectors(|v| model.unshape(v));
+            let set = unshaped_set(&model, &current.set);
             let e = evaluator.evaluate(&set, &format!("perseus stage {number}"))?;
             evaluations += 1;
             last = format!("{:.3}", e.mean_t);
@@ -274,6 +275,7 @@ fn solve_in_pool(
                 since_best = 0;
                 improved = true;
             } else {
+                evaluated = Some(set);
                 since_best += 1;
             }
             Some(e)
@@ -286,19 +288,22 @@ fn solve_in_pool(
         {
             // The policy of this stage's set, as the runtime runs it, collects the beliefs it
             // meets; they join the set at the values the set gives them.
-            let mut set = current.set.clone();
-            set.map_vectors(|v| model.unshape(v));
-            let bytes = set.to_file(config.case.case(), config.lookahead)?;
-            let loaded = LoadedFile::new(
-                &bytes,
+            let computed;
+            let set = match (&best, evaluated.as_ref()) {
+                (Some((_, set, _)), _) if improved => set,
+                (_, Some(set)) => set,
+                _ => {
+                    computed = unshaped_set(&model, &current.set);
+                    &computed
+                }
+            };
+            let more = collect_along(
+                config.case.case(),
+                set,
+                config.lookahead,
                 format!("perseus stage {number}"),
-                config.case.case(),
-            )?;
-            let more = collect(
-                config.case.case(),
                 &Collection {
                     beliefs: r.beliefs,
-                    policy: PolicySpec::File(&loaded),
                     seed: derived_seed(config.collection.seed, RESAMPLE_SEEDS, number as u64),
                     ..config.collection
                 },
@@ -346,6 +351,13 @@ fn solve_in_pool(
         collection_s,
         total_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// `set` with the values of the unshaped problem: what a written policy file holds.
+fn unshaped_set(model: &RelativeModel, set: &AlphaSet) -> AlphaSet {
+    let mut set = set.clone();
+    set.map_vectors(|v| model.unshape(v));
+    set
 }
 
 /// The header of the per-stage CSV log.
