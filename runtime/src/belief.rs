@@ -271,6 +271,31 @@ fn entropy_change_row<T: Real>(
     }
 }
 
+/// `(z, g) += (Σ b l, Σ b l ln l)` over one row: one branch's share of the sums of
+/// [`Belief::entropy_changes_of_moves`] (`g` is shared by the branches of a move).
+#[inline(always)]
+fn branch_row<T: Real>((z, g): (&mut LaneSum<T>, &mut LaneSum<T>), b: &[T], (l, ll): (&[T], &[T])) {
+    let body = b.len() - b.len() % LANES;
+    let (mut z_lanes, mut g_lanes) = (z.lanes, g.lanes);
+    for ((b, l), ll) in b[..body]
+        .chunks_exact(LANES)
+        .zip(l[..body].chunks_exact(LANES))
+        .zip(ll[..body].chunks_exact(LANES))
+    {
+        for j in 0..LANES {
+            let bl = b[j] * l[j];
+            z_lanes[j] += bl;
+            g_lanes[j] += bl * ll[j];
+        }
+    }
+    (z.lanes, g.lanes) = (z_lanes, g_lanes);
+    for i in body..b.len().min(l.len()).min(ll.len()) {
+        let bl = b[i] * l[i];
+        z.tail += bl;
+        g.tail += bl * ll[i];
+    }
+}
+
 /// `acc += Σ_s b(s) l(s) |s - cell|_1` over source row `sx`.
 #[inline(always)]
 fn distance_row<T: Real>(acc: &mut LaneSum<T>, b: &[T], l: &[T], sx: usize, cell: Cell) {
@@ -488,15 +513,26 @@ impl<'a, T: Real> Belief<'a, T> {
         Ok(())
     }
 
-    /// `Σ_{s ≠ cell} b(s) Pr(h | s)` for every hit value, agent at `cell`.
+    /// `Σ_{s ≠ cell} b(s) Pr(h | s)` for every hit value, agent at `cell`: one pass over the
+    /// belief for all of them, each summed in [`dot_rows`]' order (the same bits as a pass of
+    /// its own, as [`Self::observe`] takes its normaliser), its own chain of additions beside
+    /// the others'.
     fn joint(&self, lik: &Likelihood<'_, T>, cell: Cell) -> [T; MAX_HIT_VALUES] {
         let ny = usize::from(self.grid.ny());
+        let n = lik.hit_values();
         let (table, _) = lik.tables();
-        let mut joint = [T::ZERO; MAX_HIT_VALUES];
-        for (h, z) in joint.iter_mut().enumerate().take(lik.hit_values()) {
-            *z = dot_rows(self.p, ny, table, lik.row_origin(h, cell), lik.row_stride());
+        let stride = lik.row_stride();
+        let origins: [usize; MAX_HIT_VALUES] =
+            core::array::from_fn(|h| if h < n { lik.row_origin(h, cell) } else { 0 });
+        let mut acc = [LaneSum::ZERO; MAX_HIT_VALUES];
+        for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
+            for (acc, &origin) in acc.iter_mut().zip(&origins).take(n) {
+                if let Some(l_row) = table_row(table, origin, stride, sx, ny) {
+                    dot_row(acc, b_row, l_row);
+                }
+            }
         }
-        joint
+        core::array::from_fn(|h| if h < n { acc[h].total() } else { T::ZERO })
     }
 
     /// `Σ_{s ≠ cell} b(s) Pr(h | s)` for every hit value, agent at `cell`: the probability of
@@ -715,6 +751,113 @@ impl<'a, T: Real> Belief<'a, T> {
             *score = Some(self.entropy_change_from_sums(cell, &sums[..n], log_b)?);
         }
         Ok(scores)
+    }
+
+    /// [`Self::entropy_change_bits`] of each of up to [`MOVES`] moves, in one pass over the
+    /// belief that takes no logarithm of it (the per-decision `ln b` of the other form).
+    ///
+    /// Where every branch of a move counts, the `ln b` terms of its score are the one term
+    /// `b(c) ln b(c)`, and the rest needs per move only `Z_h` for each branch and
+    /// `G = Σ_h Σ_s b L_h ln L_h`, summed together in that pass:
+    /// `b(c) ln b(c) + Σ_h Z_h ln Z_h - G` nats, the largest branch's `ln Z_h` taken as in
+    /// [`Self::entropy_change_bits`]. A move with a branch that does not count (`Pr(h) <=
+    /// 1e-10`, where the score takes `Σ_s b L_h ln b` instead) is scored by
+    /// [`Self::entropy_change_bits_of_moves`], with `ln b` written into `log_b_scratch` (at
+    /// least the grid's cells) for it; scratch is left as it was otherwise.
+    pub fn entropy_changes_of_moves(
+        &self,
+        lik: &Likelihood<'_, T>,
+        cells: [Option<Cell>; MOVES],
+        log_b_scratch: &mut [T],
+    ) -> Result<[Option<T>; MOVES], BeliefError> {
+        for cell in cells.iter().flatten() {
+            self.check_entropy_inputs(lik, *cell, log_b_scratch)?;
+        }
+        let ny = usize::from(self.grid.ny());
+        let n = lik.hit_values();
+        let (table, log_table) = lik.tables();
+        let stride = lik.row_stride();
+        let origins = cells.map(|c| {
+            c.map(|c| {
+                core::array::from_fn::<_, MAX_HIT_VALUES, _>(|h| {
+                    if h < n { lik.row_origin(h, c) } else { 0 }
+                })
+            })
+        });
+        let mut z = [[LaneSum::ZERO; MAX_HIT_VALUES]; MOVES];
+        let mut g = [LaneSum::ZERO; MOVES];
+        for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
+            for ((z, g), origins) in z.iter_mut().zip(&mut g).zip(&origins) {
+                let Some(origins) = origins else { continue };
+                for (z, &origin) in z.iter_mut().zip(origins).take(n) {
+                    let (Some(l_row), Some(ll_row)) = (
+                        table_row(table, origin, stride, sx, ny),
+                        table_row(log_table, origin, stride, sx, ny),
+                    ) else {
+                        continue;
+                    };
+                    branch_row((z, g), b_row, (l_row, ll_row));
+                }
+            }
+        }
+        let ln2 = T::from_f64(core::f64::consts::LN_2);
+        let mut scores = [None; MOVES];
+        let mut fallback = [None; MOVES];
+        for (m, cell) in cells.iter().enumerate() {
+            let Some(cell) = *cell else { continue };
+            let joint: [T; MAX_HIT_VALUES] = core::array::from_fn(|h| z[m][h].total());
+            match self.entropy_change_without_log_b(cell, &joint[..n], g[m].total()) {
+                Some(nats) => {
+                    let bits = nats / ln2;
+                    if !bits.is_finite() {
+                        return Err(BeliefError::NonFinite);
+                    }
+                    scores[m] = Some(bits);
+                }
+                None => fallback[m] = Some(cell),
+            }
+        }
+        if fallback.iter().any(Option::is_some) {
+            self.log_into(log_b_scratch)?;
+            let slow = self.entropy_change_bits_of_moves(lik, fallback, log_b_scratch)?;
+            for (score, slow) in scores.iter_mut().zip(slow) {
+                if slow.is_some() {
+                    *score = slow;
+                }
+            }
+        }
+        Ok(scores)
+    }
+
+    /// The score of [`Self::entropy_changes_of_moves`] in nats from a move's normalisers and
+    /// `G`; `None` if a branch does not count.
+    fn entropy_change_without_log_b(&self, cell: Cell, joint: &[T], g: T) -> Option<T> {
+        let p_end = self.p[self.grid.index(cell)];
+        let not_found = T::ONE - p_end;
+        if !joint.iter().all(|&z| branch_counts(z, not_found)) {
+            return None;
+        }
+        let n = joint.len();
+        let largest = (0..n).fold(0, |best, h| if joint[h] > joint[best] { h } else { best });
+        // `ln b(c)` as `log_into` takes it, so that both forms start from the same term.
+        let log_p_end = if p_end > T::ZERO {
+            p_end.ln_positive()
+        } else {
+            T::ZERO
+        };
+        let mut nats = p_end * log_p_end - g;
+        for (h, &z) in joint.iter().enumerate() {
+            let others = (0..n)
+                .filter(|&k| k != h)
+                .fold(p_end, |sum, k| sum + joint[k]);
+            let ln_z = if h == largest && others < T::ONE {
+                (-others).ln_1p()
+            } else {
+                z.ln()
+            };
+            nats += z * ln_z;
+        }
+        Some(nats)
     }
 
     /// The score of [`Self::entropy_change_bits`] from its per-branch sums.
@@ -1332,6 +1475,93 @@ mod tests {
                     let alone = belief.entropy_change_bits(&lik, cell, &log_b).unwrap();
                     assert_eq!(shared.unwrap().to_bits(), alone.to_bits(), "{cell:?}");
                 }
+            }
+        }
+    }
+
+    /// The one-pass form without `ln b` against the per-branch form it replaces, on
+    /// beliefs where every branch counts and where some do not (the fallback path).
+    #[test]
+    fn entropy_changes_without_log_b_agree_with_the_per_branch_form() {
+        let case = NamedCase::Windy21x11.case();
+        let grid = case.grid();
+        let n = Likelihood::<f64>::table_len(&case);
+        let (mut table, mut logs) = (vec![0.0; n], vec![0.0; n]);
+        let lik = Likelihood::build_with_log(&case, &mut table, &mut logs).unwrap();
+        // All the mass on two cells far upwind of (0, 0): from there some hit values are
+        // (almost) impossible, their branches do not count.
+        let mut concentrated = vec![0.0; grid.cells()];
+        concentrated[grid.index(Cell::new(20, 0))] = 0.75;
+        concentrated[grid.index(Cell::new(20, 10))] = 0.25;
+        let mut fallback_seen = false;
+        for (mut storage, agents) in [
+            (
+                sparse_belief(grid),
+                vec![Cell::new(10, 5), Cell::new(0, 0), Cell::new(3, 7)],
+            ),
+            (
+                vec![1.0 / grid.cells() as f64; grid.cells()],
+                vec![Cell::new(10, 5)],
+            ),
+            (concentrated, vec![Cell::new(0, 0), Cell::new(1, 5)]),
+        ] {
+            for agent in agents {
+                storage[grid.index(agent)] = 0.0;
+                let total: f64 = storage.iter().sum();
+                storage.iter_mut().for_each(|v| *v /= total);
+                let belief = Belief::from_storage_checked(grid, agent, &mut storage).unwrap();
+                let moves = crate::policy::legal_moves(grid, agent);
+                for cell in moves.iter().flatten() {
+                    let joint = belief.joint_probabilities(&lik, *cell).unwrap();
+                    let not_found = 1.0 - belief.p_end(*cell);
+                    fallback_seen |= joint[..lik.hit_values()]
+                        .iter()
+                        .any(|&z| !branch_counts(z, not_found));
+                }
+                let mut log_b = vec![0.0; grid.cells()];
+                belief.log_into(&mut log_b).unwrap();
+                let per_branch = belief
+                    .entropy_change_bits_of_moves(&lik, moves, &log_b)
+                    .unwrap();
+                let mut scratch = vec![0.0; grid.cells()];
+                let one_pass = belief
+                    .entropy_changes_of_moves(&lik, moves, &mut scratch)
+                    .unwrap();
+                for ((cell, a), b) in moves.iter().zip(per_branch).zip(one_pass) {
+                    assert_eq!(a.is_some(), cell.is_some());
+                    assert_eq!(b.is_some(), cell.is_some());
+                    if let (Some(a), Some(b)) = (a, b) {
+                        // Terms of a few bits each, summed in another order.
+                        assert!((a - b).abs() <= 1e-12, "{agent:?} {cell:?}: {a} vs {b}");
+                    }
+                }
+            }
+        }
+        assert!(fallback_seen, "no belief exercised the fallback");
+    }
+
+    /// The normalisers of every hit value, summed in one pass, are those of a pass each.
+    #[test]
+    fn joint_probabilities_are_the_per_hit_value_sums() {
+        let case = NamedCase::Windy21x11.case();
+        let grid = case.grid();
+        let mut table = vec![0.0; Likelihood::<f64>::table_len(&case)];
+        let lik = Likelihood::build(&case, &mut table).unwrap();
+        let mut storage = sparse_belief(grid);
+        let belief = Belief::from_storage_checked(grid, Cell::new(4, 4), &mut storage).unwrap();
+        let ny = usize::from(grid.ny());
+        let (table, _) = lik.tables();
+        for cell in [Cell::new(4, 4), Cell::new(0, 10), Cell::new(20, 0)] {
+            let joint = belief.joint_probabilities(&lik, cell).unwrap();
+            for (h, z) in joint.iter().enumerate().take(lik.hit_values()) {
+                let alone = dot_rows(
+                    belief.p,
+                    ny,
+                    table,
+                    lik.row_origin(h, cell),
+                    lik.row_stride(),
+                );
+                assert_eq!(z.to_bits(), alone.to_bits(), "{cell:?} {h}");
             }
         }
     }

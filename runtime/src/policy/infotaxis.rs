@@ -95,16 +95,34 @@ impl<'a, T: Real> EntropyKernel<'a, T> {
         Ok((scores, entropy))
     }
 
-    /// Infotaxis' score of each legal move from [`Belief::entropy_change_bits`], with the
-    /// shortcut of [`Self::scores`] for a move onto all the remaining mass.
+    /// Infotaxis' score of each legal move from [`Belief::entropy_changes_of_moves`], with
+    /// the shortcut of [`Self::scores`] for a move onto all the remaining mass. The current
+    /// entropy (and with it `ln b`) is computed only for that shortcut, which scores a move
+    /// by it.
     fn entropy_changes(&mut self, belief: &Belief<'_, T>) -> Result<ActionScores<T>, PolicyError> {
-        let entropy = self.prepare(belief, true)?;
-        let (lik, log_b) = (self.lik, &*self.log_b);
-        let certain = -T::from_f64(PROBABILITY_FLOOR) - entropy;
+        let any_certain = legal_moves(belief.grid(), belief.agent())
+            .iter()
+            .flatten()
+            .any(|&cell| is_certain(belief.p_end(cell)));
+        let certain = if any_certain {
+            -T::from_f64(PROBABILITY_FLOOR) - self.prepare(belief, true)?
+        } else {
+            T::ZERO
+        };
+        let (lik, log_b) = (self.lik, &mut *self.log_b);
         each_legal_move(belief, certain, |cells| {
-            Ok(belief.entropy_change_bits_of_moves(&lik, cells, log_b)?)
+            Ok(belief.entropy_changes_of_moves(&lik, cells, log_b)?)
         })
     }
+}
+
+/// Whether a move that finds the source with probability `p_end` is certain to (`p_end > 1 -
+/// 1e-10`): the heuristics score it `certain`, the best there is.
+#[inline]
+fn is_certain<T: Real>(p_end: T) -> bool {
+    // In f32, 1 - 1e-10 rounds to 1: a move onto all the remaining mass (p_end = 1) must
+    // still count as certain.
+    p_end > T::ONE - T::from_f64(PROBABILITY_FLOOR) || p_end == T::ONE
 }
 
 /// The score of each legal move: `certain` for a move onto all the remaining mass, which makes
@@ -115,9 +133,6 @@ fn each_legal_move<T: Real>(
     certain: T,
     score_all: impl FnOnce([Option<Cell>; MOVES]) -> Result<[Option<T>; MOVES], PolicyError>,
 ) -> Result<ActionScores<T>, PolicyError> {
-    // In f32, 1 - 1e-10 rounds to 1: a move onto all the remaining mass (p_end = 1) must
-    // still count as certain.
-    let near_certain = T::ONE - T::from_f64(PROBABILITY_FLOOR);
     let mut scores = [None; MOVES];
     let mut asked = [None; MOVES];
     for ((slot, ask), cell) in scores
@@ -126,8 +141,7 @@ fn each_legal_move<T: Real>(
         .zip(legal_moves(belief.grid(), belief.agent()))
     {
         let Some(cell) = cell else { continue };
-        let p_end = belief.p_end(cell);
-        if p_end > near_certain || p_end == T::ONE {
+        if is_certain(belief.p_end(cell)) {
             *slot = Some(certain);
         } else {
             *ask = Some(cell);
@@ -163,7 +177,8 @@ impl<'a, T: Real> Infotaxis<'a, T> {
     /// Expected entropy after each legal move minus the current entropy, in bits.
     ///
     /// In `f64` summed as the reference sums it; in `f32` from
-    /// [`Belief::entropy_change_bits`], which resolves nearly uninformative moves (see
+    /// [`Belief::entropy_changes_of_moves`] ([`Belief::entropy_change_bits`]' score in one
+    /// pass without `ln b`), which resolves nearly uninformative moves (see
     /// [`Real::REFERENCE_SUMS`]).
     pub fn scores(&mut self, belief: &Belief<'_, T>) -> Result<ActionScores<T>, PolicyError> {
         if !T::REFERENCE_SUMS {
