@@ -271,29 +271,94 @@ fn entropy_change_row<T: Real>(
     }
 }
 
-/// `(z, g) += (Σ b l, Σ b l ln l)` over one row: one branch's share of the sums of
-/// [`Belief::entropy_changes_of_moves`] (`g` is shared by the branches of a move).
+/// `Z_{m,h} = Σ_s b L_h` and `G_m = Σ_h Σ_s b L_h ln L_h` of every move `m` and every one
+/// of `N` hit values, over the whole grid: the sums of [`Belief::entropy_changes_of_moves`]
+/// (`origins[m][h]` locates move `m`'s rows of hit value `h`).
+///
+/// Chunk-major: each chunk of a belief row is loaded once and added into all `MOVES * N`
+/// normalisers and `MOVES` shares of `G` at once, so that these independent sums overlap
+/// instead of each waiting, row after short row, on its own chain of additions. `N` is a
+/// constant and the accumulators plain arrays, so that they can live in registers.
 #[inline(always)]
-fn branch_row<T: Real>((z, g): (&mut LaneSum<T>, &mut LaneSum<T>), b: &[T], (l, ll): (&[T], &[T])) {
-    let body = b.len() - b.len() % LANES;
-    let (mut z_lanes, mut g_lanes) = (z.lanes, g.lanes);
-    for ((b, l), ll) in b[..body]
-        .chunks_exact(LANES)
-        .zip(l[..body].chunks_exact(LANES))
-        .zip(ll[..body].chunks_exact(LANES))
-    {
-        for j in 0..LANES {
-            let bl = b[j] * l[j];
-            z_lanes[j] += bl;
-            g_lanes[j] += bl * ll[j];
+#[allow(clippy::type_complexity)]
+fn branch_sums<T: Real, const N: usize>(
+    p: &[T],
+    ny: usize,
+    (table, log_table): (&[T], &[T]),
+    stride: usize,
+    origins: &[[usize; MAX_HIT_VALUES]; MOVES],
+) -> ([[LaneSum<T>; N]; MOVES], [LaneSum<T>; MOVES]) {
+    let mut z_lanes = [[[T::ZERO; LANES]; N]; MOVES];
+    let mut g_lanes = [[T::ZERO; LANES]; MOVES];
+    let mut z_tail = [[T::ZERO; N]; MOVES];
+    let mut g_tail = [T::ZERO; MOVES];
+    let body = ny - ny % LANES;
+    let empty: (&[T], &[T]) = (&[], &[]);
+    for (sx, b_row) in p.chunks_exact(ny).enumerate() {
+        let mut rows = [[empty; N]; MOVES];
+        let mut complete = true;
+        for (rows, origins) in rows.iter_mut().zip(origins) {
+            for (row, &origin) in rows.iter_mut().zip(origins) {
+                match (
+                    table_row(table, origin, stride, sx, ny),
+                    table_row(log_table, origin, stride, sx, ny),
+                ) {
+                    (Some(l), Some(ll)) => *row = (l, ll),
+                    _ => complete = false,
+                }
+            }
+        }
+        // A checked model holds every row of every move; the guard keeps the indexing
+        // below in bounds whatever.
+        if !complete {
+            continue;
+        }
+        for start in (0..body).step_by(LANES) {
+            let b = &b_row[start..start + LANES];
+            for m in 0..MOVES {
+                for h in 0..N {
+                    let (l, ll) = rows[m][h];
+                    let (l, ll) = (&l[start..start + LANES], &ll[start..start + LANES]);
+                    for j in 0..LANES {
+                        let bl = b[j] * l[j];
+                        z_lanes[m][h][j] += bl;
+                        g_lanes[m][j] += bl * ll[j];
+                    }
+                }
+            }
+        }
+        for i in body..ny {
+            for m in 0..MOVES {
+                for h in 0..N {
+                    let (l, ll) = rows[m][h];
+                    let bl = b_row[i] * l[i];
+                    z_tail[m][h] += bl;
+                    g_tail[m] += bl * ll[i];
+                }
+            }
         }
     }
-    (z.lanes, g.lanes) = (z_lanes, g_lanes);
-    for i in body..b.len().min(l.len()).min(ll.len()) {
-        let bl = b[i] * l[i];
-        z.tail += bl;
-        g.tail += bl * ll[i];
-    }
+    let z = core::array::from_fn(|m| {
+        core::array::from_fn(|h| LaneSum {
+            lanes: z_lanes[m][h],
+            tail: z_tail[m][h],
+        })
+    });
+    let g = core::array::from_fn(|m| LaneSum {
+        lanes: g_lanes[m],
+        tail: g_tail[m],
+    });
+    (z, g)
+}
+
+/// [`branch_sums`]' normalisers padded to [`MAX_HIT_VALUES`] (zero past `N`).
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn widen<T: Real, const N: usize>(
+    (z, g): ([[LaneSum<T>; N]; MOVES], [LaneSum<T>; MOVES]),
+) -> ([[LaneSum<T>; MAX_HIT_VALUES]; MOVES], [LaneSum<T>; MOVES]) {
+    let z = z.map(|z| core::array::from_fn(|h| z.get(h).copied().unwrap_or(LaneSum::ZERO)));
+    (z, g)
 }
 
 /// `acc += Σ_s b(s) l(s) |s - cell|_1` over source row `sx`.
@@ -777,29 +842,29 @@ impl<'a, T: Real> Belief<'a, T> {
         let n = lik.hit_values();
         let (table, log_table) = lik.tables();
         let stride = lik.row_stride();
+        // An absent move borrows a present one's rows (its sums are not read), so that the
+        // pass has no branch per move; with no move at all there is nothing to score.
+        let Some(&any_cell) = cells.iter().flatten().next() else {
+            return Ok([None; MOVES]);
+        };
         let origins = cells.map(|c| {
-            c.map(|c| {
-                core::array::from_fn::<_, MAX_HIT_VALUES, _>(|h| {
-                    if h < n { lik.row_origin(h, c) } else { 0 }
-                })
+            let c = c.unwrap_or(any_cell);
+            core::array::from_fn::<_, MAX_HIT_VALUES, _>(|h| {
+                if h < n { lik.row_origin(h, c) } else { 0 }
             })
         });
-        let mut z = [[LaneSum::ZERO; MAX_HIT_VALUES]; MOVES];
-        let mut g = [LaneSum::ZERO; MOVES];
-        for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
-            for ((z, g), origins) in z.iter_mut().zip(&mut g).zip(&origins) {
-                let Some(origins) = origins else { continue };
-                for (z, &origin) in z.iter_mut().zip(origins).take(n) {
-                    let (Some(l_row), Some(ll_row)) = (
-                        table_row(table, origin, stride, sx, ny),
-                        table_row(log_table, origin, stride, sx, ny),
-                    ) else {
-                        continue;
-                    };
-                    branch_row((z, g), b_row, (l_row, ll_row));
-                }
-            }
-        }
+        let tables = (table, log_table);
+        let (z, g) = match n {
+            2 => widen(branch_sums::<T, 2>(self.p, ny, tables, stride, &origins)),
+            3 => widen(branch_sums::<T, 3>(self.p, ny, tables, stride, &origins)),
+            4 => widen(branch_sums::<T, 4>(self.p, ny, tables, stride, &origins)),
+            5 => widen(branch_sums::<T, 5>(self.p, ny, tables, stride, &origins)),
+            6 => widen(branch_sums::<T, 6>(self.p, ny, tables, stride, &origins)),
+            7 => widen(branch_sums::<T, 7>(self.p, ny, tables, stride, &origins)),
+            _ => widen(branch_sums::<T, MAX_HIT_VALUES>(
+                self.p, ny, tables, stride, &origins,
+            )),
+        };
         let ln2 = T::from_f64(core::f64::consts::LN_2);
         let mut scores = [None; MOVES];
         let mut fallback = [None; MOVES];
