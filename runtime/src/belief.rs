@@ -215,33 +215,6 @@ fn full_chunks<'r, T>(
         )
 }
 
-/// `(k, kl) += (Σ b l, Σ b l (ln b + ln l))` over the cells of one row with `b l > threshold`.
-#[inline(always)]
-fn kept_row<T: Real>(
-    (k, kl): (&mut LaneSum<T>, &mut LaneSum<T>),
-    (b, lb): (&[T], &[T]),
-    (l, ll): (&[T], &[T]),
-    threshold: T,
-) {
-    let body = b.len() - b.len() % LANES;
-    let (mut k_lanes, mut kl_lanes) = (k.lanes, kl.lanes);
-    for ((b, lb), (l, ll)) in full_chunks((b, lb), (l, ll), body) {
-        for j in 0..LANES {
-            let bl = b[j] * l[j];
-            let keep = bl > threshold;
-            k_lanes[j] += bl.keep_if(keep);
-            kl_lanes[j] += (bl * (lb[j] + ll[j])).keep_if(keep);
-        }
-    }
-    (k.lanes, kl.lanes) = (k_lanes, kl_lanes);
-    for i in body..b.len().min(lb.len()).min(l.len()).min(ll.len()) {
-        let bl = b[i] * l[i];
-        let keep = bl > threshold;
-        k.tail += bl.keep_if(keep);
-        kl.tail += (bl * (lb[i] + ll[i])).keep_if(keep);
-    }
-}
-
 /// `(z, l_log_l, l_log_b) += (Σ b l, Σ b l ln l, Σ b l ln b)` over one row: the sums of
 /// [`Belief::entropy_change_bits`].
 #[inline(always)]
@@ -359,6 +332,141 @@ fn widen<T: Real, const N: usize>(
 ) -> ([[LaneSum<T>; MAX_HIT_VALUES]; MOVES], [LaneSum<T>; MOVES]) {
     let z = z.map(|z| core::array::from_fn(|h| z.get(h).copied().unwrap_or(LaneSum::ZERO)));
     (z, g)
+}
+
+/// The rows of source row `sx` of `N` hit values (`origins[h]` locates hit value `h`'s, as
+/// in [`table_row`]); `None` if one is not in `table`.
+#[inline(always)]
+fn rows_of_hits<'t, T, const N: usize>(
+    table: &'t [T],
+    origins: &[usize; N],
+    stride: usize,
+    sx: usize,
+    ny: usize,
+) -> Option<[&'t [T]; N]> {
+    let mut rows: [&[T]; N] = [&[]; N];
+    for (row, &origin) in rows.iter_mut().zip(origins) {
+        *row = table_row(table, origin, stride, sx, ny)?;
+    }
+    Some(rows)
+}
+
+/// [`dot_row`] of one belief row against `N` likelihood rows at once, each into its own sum
+/// (in the order a pass of its own would add it).
+#[inline(always)]
+fn dot_row_of_hits<T: Real, const N: usize>(acc: &mut [LaneSum<T>; N], b: &[T], l: &[&[T]; N]) {
+    let body = b.len() - b.len() % LANES;
+    if l.iter().any(|l| l.len() < b.len()) {
+        return;
+    }
+    let mut lanes = acc.map(|a| a.lanes);
+    for start in (0..body).step_by(LANES) {
+        let x = &b[start..start + LANES];
+        for (lanes, l) in lanes.iter_mut().zip(l) {
+            let y = &l[start..start + LANES];
+            for j in 0..LANES {
+                lanes[j] += x[j] * y[j];
+            }
+        }
+    }
+    for (acc, lanes) in acc.iter_mut().zip(lanes) {
+        acc.lanes = lanes;
+    }
+    for i in body..b.len() {
+        for (acc, l) in acc.iter_mut().zip(l) {
+            acc.tail += b[i] * l[i];
+        }
+    }
+}
+
+/// `(k, kl) += (Σ b l, Σ b l (ln b + ln l))` over the cells of one belief row with `b l >
+/// threshold`, against `N` likelihood rows at once (hit value `h`'s cells kept above
+/// `thresholds[h]`), each into its own sums.
+#[inline(always)]
+#[allow(clippy::type_complexity)]
+fn kept_row_of_hits<T: Real, const N: usize>(
+    (k, kl): (&mut [LaneSum<T>; N], &mut [LaneSum<T>; N]),
+    (b, lb): (&[T], &[T]),
+    (l, ll): ([&[T]; N], [&[T]; N]),
+    thresholds: &[T; N],
+) {
+    let len = b.len();
+    if lb.len() < len || l.iter().chain(&ll).any(|row| row.len() < len) {
+        return;
+    }
+    let body = len - len % LANES;
+    let mut k_lanes = k.map(|a| a.lanes);
+    let mut kl_lanes = kl.map(|a| a.lanes);
+    for start in (0..body).step_by(LANES) {
+        let (b, lb) = (&b[start..start + LANES], &lb[start..start + LANES]);
+        for h in 0..N {
+            let (l, ll) = (&l[h][start..start + LANES], &ll[h][start..start + LANES]);
+            for j in 0..LANES {
+                let bl = b[j] * l[j];
+                let keep = bl > thresholds[h];
+                k_lanes[h][j] += bl.keep_if(keep);
+                kl_lanes[h][j] += (bl * (lb[j] + ll[j])).keep_if(keep);
+            }
+        }
+    }
+    for h in 0..N {
+        k[h].lanes = k_lanes[h];
+        kl[h].lanes = kl_lanes[h];
+    }
+    for i in body..len {
+        for h in 0..N {
+            let bl = b[i] * l[h][i];
+            let keep = bl > thresholds[h];
+            k[h].tail += bl.keep_if(keep);
+            kl[h].tail += (bl * (lb[i] + ll[h][i])).keep_if(keep);
+        }
+    }
+}
+
+/// Per move and hit value (0 past the case's hit values): the sums
+/// [`Belief::successors_of_moves`] makes its statistics of.
+struct SuccessorSums<T> {
+    joint: [[T; MAX_HIT_VALUES]; MOVES],
+    kept: [[T; MAX_HIT_VALUES]; MOVES],
+    kept_log: [[T; MAX_HIT_VALUES]; MOVES],
+    weighted_distance: [[T; MAX_HIT_VALUES]; MOVES],
+}
+
+/// `$body` with `$N` a constant equal to `$n` (a case's hit values, `2..=MAX_HIT_VALUES`), so
+/// that kernels over all hit values at once keep their sums in registers.
+macro_rules! with_hit_values {
+    ($n:expr, $N:ident => $body:expr) => {
+        match $n {
+            2 => {
+                const $N: usize = 2;
+                $body
+            }
+            3 => {
+                const $N: usize = 3;
+                $body
+            }
+            4 => {
+                const $N: usize = 4;
+                $body
+            }
+            5 => {
+                const $N: usize = 5;
+                $body
+            }
+            6 => {
+                const $N: usize = 6;
+                $body
+            }
+            7 => {
+                const $N: usize = 7;
+                $body
+            }
+            _ => {
+                const $N: usize = MAX_HIT_VALUES;
+                $body
+            }
+        }
+    };
 }
 
 /// `acc += Σ_s b(s) l(s) |s - cell|_1` over source row `sx`.
@@ -854,17 +962,7 @@ impl<'a, T: Real> Belief<'a, T> {
             })
         });
         let tables = (table, log_table);
-        let (z, g) = match n {
-            2 => widen(branch_sums::<T, 2>(self.p, ny, tables, stride, &origins)),
-            3 => widen(branch_sums::<T, 3>(self.p, ny, tables, stride, &origins)),
-            4 => widen(branch_sums::<T, 4>(self.p, ny, tables, stride, &origins)),
-            5 => widen(branch_sums::<T, 5>(self.p, ny, tables, stride, &origins)),
-            6 => widen(branch_sums::<T, 6>(self.p, ny, tables, stride, &origins)),
-            7 => widen(branch_sums::<T, 7>(self.p, ny, tables, stride, &origins)),
-            _ => widen(branch_sums::<T, MAX_HIT_VALUES>(
-                self.p, ny, tables, stride, &origins,
-            )),
-        };
+        let (z, g) = with_hit_values!(n, N => widen(branch_sums::<T, N>(self.p, ny, tables, stride, &origins)));
         let ln2 = T::from_f64(core::f64::consts::LN_2);
         let mut scores = [None; MOVES];
         let mut fallback = [None; MOVES];
@@ -1005,6 +1103,112 @@ impl<'a, T: Real> Belief<'a, T> {
         Ok(())
     }
 
+    /// The per-move, per-branch sums of [`Self::successors_of_moves`] for `N` hit values: the
+    /// normalisers `Z_h = (1 - p_end) Pr(h)` (and distances) in one pass, then the entropy
+    /// sums they threshold in a second. Within each pass a row of the belief is read once
+    /// per move for all its hit values, their sums side by side; each sum is added in the
+    /// order of a pass of its own.
+    #[inline(always)]
+    fn successor_sums<const N: usize>(
+        &self,
+        lik: &Likelihood<'_, T>,
+        cells: [Option<Cell>; MOVES],
+        log_b: &[T],
+        with_distance: bool,
+    ) -> SuccessorSums<T> {
+        let ny = usize::from(self.grid.ny());
+        let floor = T::from_f64(PROBABILITY_FLOOR);
+        let (table, log_table) = lik.tables();
+        let stride = lik.row_stride();
+        let origins = cells
+            .map(|c| c.map(|c| (c, core::array::from_fn::<_, N, _>(|h| lik.row_origin(h, c)))));
+        // A checked model holds every row of every hit value; a move whose rows are not all
+        // there skips that source row.
+        let rows_of = |table, origins, sx| rows_of_hits::<T, N>(table, origins, stride, sx, ny);
+
+        let mut z = [[LaneSum::ZERO; N]; MOVES];
+        let mut distance = [[LaneSum::ZERO; N]; MOVES];
+        for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
+            for ((z, distance), origin) in z.iter_mut().zip(&mut distance).zip(&origins) {
+                let Some((cell, origins)) = origin else {
+                    continue;
+                };
+                let Some(l_rows) = rows_of(table, origins, sx) else {
+                    continue;
+                };
+                dot_row_of_hits(z, b_row, &l_rows);
+                if with_distance {
+                    for (distance, l_row) in distance.iter_mut().zip(l_rows) {
+                        distance_row(distance, b_row, l_row, sx, *cell);
+                    }
+                }
+            }
+        }
+        // Only a branch that counts needs its thresholded sums (the others' threshold is
+        // above every `b l <= 1`, their sums stay 0 and are not read); a cell at or below
+        // the smallest threshold is left out of every one of them (`l <= 1`), so the chunks
+        // of a row that hold only such cells are skipped. Their terms would have been `+0`,
+        // so every sum is bit for bit what a pass over the whole grid gives.
+        let above_all = T::ONE + T::ONE;
+        let mut thresholds = [[above_all; N]; MOVES];
+        let mut skip_at: Option<T> = None;
+        for ((thresholds, z), origin) in thresholds.iter_mut().zip(&z).zip(&origins) {
+            let Some((cell, _)) = origin else { continue };
+            let not_found = T::ONE - self.p_end(*cell);
+            for (threshold, z) in thresholds.iter_mut().zip(z) {
+                let z = z.total();
+                if branch_counts(z, not_found) {
+                    *threshold = z * floor;
+                    skip_at = Some(
+                        skip_at.map_or(*threshold, |s| if *threshold < s { *threshold } else { s }),
+                    );
+                }
+            }
+        }
+        let mut k = [[LaneSum::ZERO; N]; MOVES];
+        let mut kl = [[LaneSum::ZERO; N]; MOVES];
+        if let Some(skip_at) = skip_at {
+            for (sx, (b_row, lb_row)) in self
+                .p
+                .chunks_exact(ny)
+                .zip(log_b.chunks_exact(ny))
+                .enumerate()
+            {
+                let Some(span) = live_span(b_row, skip_at) else {
+                    continue;
+                };
+                for (((k, kl), origin), thresholds) in
+                    k.iter_mut().zip(&mut kl).zip(&origins).zip(&thresholds)
+                {
+                    let Some((_, origins)) = origin else { continue };
+                    let (Some(l_rows), Some(ll_rows)) =
+                        (rows_of(table, origins, sx), rows_of(log_table, origins, sx))
+                    else {
+                        continue;
+                    };
+                    kept_row_of_hits(
+                        (k, kl),
+                        (&b_row[span.clone()], &lb_row[span.clone()]),
+                        (
+                            l_rows.map(|l| &l[span.clone()]),
+                            ll_rows.map(|l| &l[span.clone()]),
+                        ),
+                        thresholds,
+                    );
+                }
+            }
+        }
+        let widen = |sums: &[[LaneSum<T>; N]; MOVES]| {
+            sums.map(|sums| core::array::from_fn(|h| sums.get(h).map_or(T::ZERO, |s| s.total())))
+        };
+        SuccessorSums {
+            joint: widen(&z),
+            kept: widen(&k),
+            kept_log: widen(&kl),
+            weighted_distance: widen(&distance),
+        }
+    }
+
     /// Statistics of the successor beliefs of a move to `cell`, given `log_b` from
     /// [`Self::log_into`] for this belief.
     ///
@@ -1035,91 +1239,15 @@ impl<'a, T: Real> Belief<'a, T> {
         for cell in cells.iter().flatten() {
             self.check_entropy_inputs(lik, *cell, log_b)?;
         }
-        let ny = usize::from(self.grid.ny());
         let n = lik.hit_values();
-        let floor = T::from_f64(PROBABILITY_FLOOR);
-        let (table, log_table) = lik.tables();
-        let stride = lik.row_stride();
-
-        // Per move and branch: the normaliser Z_h = (1 - p_end) Pr(h), then the thresholded
-        // entropy sums now that Z_h is known.
-        let mut joint = [[T::ZERO; MAX_HIT_VALUES]; MOVES];
-        let mut kept = [[T::ZERO; MAX_HIT_VALUES]; MOVES];
-        let mut kept_log = [[T::ZERO; MAX_HIT_VALUES]; MOVES];
-        let mut weighted_distance = [[T::ZERO; MAX_HIT_VALUES]; MOVES];
-        for h in 0..n {
-            let origins = cells.map(|c| c.map(|c| (c, lik.row_origin(h, c))));
-            let mut z = [LaneSum::ZERO; MOVES];
-            let mut distance = [LaneSum::ZERO; MOVES];
-            for (sx, b_row) in self.p.chunks_exact(ny).enumerate() {
-                for ((z, distance), origin) in z.iter_mut().zip(&mut distance).zip(origins) {
-                    let Some((cell, origin)) = origin else {
-                        continue;
-                    };
-                    let Some(l_row) = table_row(table, origin, stride, sx, ny) else {
-                        continue;
-                    };
-                    dot_row(z, b_row, l_row);
-                    if with_distance {
-                        distance_row(distance, b_row, l_row, sx, cell);
-                    }
-                }
-            }
-            // Only a branch that counts needs its thresholded sums; a cell at or below the
-            // smallest of their thresholds is left out of every one of them (`l <= 1`), so the
-            // chunks of a row that hold only such cells are skipped. Their terms would have
-            // been `+0`, so every sum is bit for bit what a pass over the whole grid gives.
-            let mut thresholds = [None; MOVES];
-            for ((threshold, z), origin) in thresholds.iter_mut().zip(&z).zip(origins) {
-                let Some((cell, _)) = origin else { continue };
-                let z = z.total();
-                if branch_counts(z, T::ONE - self.p_end(cell)) {
-                    *threshold = Some(z * floor);
-                }
-            }
-            let mut k = [LaneSum::ZERO; MOVES];
-            let mut kl = [LaneSum::ZERO; MOVES];
-            if let Some(skip_at) = thresholds
-                .iter()
-                .flatten()
-                .copied()
-                .reduce(|a, b| if b < a { b } else { a })
-            {
-                for (sx, (b_row, lb_row)) in self
-                    .p
-                    .chunks_exact(ny)
-                    .zip(log_b.chunks_exact(ny))
-                    .enumerate()
-                {
-                    let Some(span) = live_span(b_row, skip_at) else {
-                        continue;
-                    };
-                    for (m, (origin, threshold)) in origins.iter().zip(thresholds).enumerate() {
-                        let (Some((_, origin)), Some(threshold)) = (*origin, threshold) else {
-                            continue;
-                        };
-                        let (Some(l_row), Some(ll_row)) = (
-                            table_row(table, origin, stride, sx, ny),
-                            table_row(log_table, origin, stride, sx, ny),
-                        ) else {
-                            continue;
-                        };
-                        kept_row(
-                            (&mut k[m], &mut kl[m]),
-                            (&b_row[span.clone()], &lb_row[span.clone()]),
-                            (&l_row[span.clone()], &ll_row[span.clone()]),
-                            threshold,
-                        );
-                    }
-                }
-            }
-            for m in 0..MOVES {
-                joint[m][h] = z[m].total();
-                kept[m][h] = k[m].total();
-                kept_log[m][h] = kl[m].total();
-                weighted_distance[m][h] = distance[m].total();
-            }
-        }
+        let sums =
+            with_hit_values!(n, N => self.successor_sums::<N>(lik, cells, log_b, with_distance));
+        let SuccessorSums {
+            joint,
+            kept,
+            kept_log,
+            weighted_distance,
+        } = sums;
 
         let ln2 = T::from_f64(core::f64::consts::LN_2);
         let mut out = [None; MOVES];
