@@ -728,18 +728,26 @@ impl<'a, T: Real> Belief<'a, T> {
         cell: Cell,
     ) -> Result<[T; MAX_HIT_VALUES], BeliefError> {
         self.check_model(lik, cell)?;
-        let mut joint = self.joint(lik, cell);
-        let total = joint.iter().fold(T::ZERO, |acc, &z| acc + z);
-        if !total.is_finite() {
-            return Err(BeliefError::NonFinite);
-        }
-        if total < T::MIN_POSITIVE {
-            return Err(BeliefError::ImpossibleObservation);
-        }
-        for z in joint.iter_mut() {
-            *z /= total;
-        }
-        Ok(joint)
+        hit_probabilities_of(self.joint(lik, cell))
+    }
+
+    /// What a move to `cell` predicts, held with the belief until it is observed: every hit
+    /// value's joint probability from one pass, for a simulation to draw the hit from, and
+    /// then [`Prediction::observe`], which takes its normaliser from them instead of a pass
+    /// of its own. The borrow keeps the belief as it was predicted on.
+    pub fn predict<'p>(
+        &'p mut self,
+        lik: &Likelihood<'p, T>,
+        cell: Cell,
+    ) -> Result<Prediction<'p, 'a, T>, BeliefError> {
+        self.check_model(lik, cell)?;
+        let joint = self.joint(lik, cell);
+        Ok(Prediction {
+            belief: self,
+            lik: *lik,
+            cell,
+            joint,
+        })
     }
 
     /// Writes `b(s) Pr(hit | s; cell) · scale` for every source cell `s` into `out` (grid
@@ -808,6 +816,19 @@ impl<'a, T: Real> Belief<'a, T> {
             lik.row_origin(hit, cell),
             lik.row_stride(),
         );
+        self.observe_normalised(lik, cell, hit, z)
+    }
+
+    /// Bayes' rule in place with the normaliser `z` of `hit` at `cell` already summed (by
+    /// [`Self::observe`] or [`Self::joint`], in the same order); unchanged on error.
+    fn observe_normalised(
+        &mut self,
+        lik: &Likelihood<'_, T>,
+        cell: Cell,
+        hit: usize,
+        z: T,
+    ) -> Result<T, BeliefError> {
+        let ny = usize::from(self.grid.ny());
         if !z.is_finite() {
             return Err(BeliefError::NonFinite);
         }
@@ -1282,6 +1303,55 @@ impl<'a, T: Real> Belief<'a, T> {
     }
 }
 
+/// `Pr(h)` from the joint probabilities `(1 - p_end) Pr(h)` of every hit value.
+fn hit_probabilities_of<T: Real>(
+    mut joint: [T; MAX_HIT_VALUES],
+) -> Result<[T; MAX_HIT_VALUES], BeliefError> {
+    let total = joint.iter().fold(T::ZERO, |acc, &z| acc + z);
+    if !total.is_finite() {
+        return Err(BeliefError::NonFinite);
+    }
+    if total < T::MIN_POSITIVE {
+        return Err(BeliefError::ImpossibleObservation);
+    }
+    for z in joint.iter_mut() {
+        *z /= total;
+    }
+    Ok(joint)
+}
+
+/// A move's prediction ([`Belief::predict`]): the joint probabilities of its hit values, and
+/// the belief they were computed on, borrowed until the hit is observed.
+#[derive(Debug)]
+pub struct Prediction<'p, 'a, T: Real> {
+    belief: &'p mut Belief<'a, T>,
+    lik: Likelihood<'p, T>,
+    cell: Cell,
+    joint: [T; MAX_HIT_VALUES],
+}
+
+impl<T: Real> Prediction<'_, '_, T> {
+    /// [`Belief::joint_probabilities`] of the move.
+    pub fn joint_probabilities(&self) -> [T; MAX_HIT_VALUES] {
+        self.joint
+    }
+
+    /// [`Belief::hit_probabilities`] of the move.
+    pub fn hit_probabilities(&self) -> Result<[T; MAX_HIT_VALUES], BeliefError> {
+        hit_probabilities_of(self.joint)
+    }
+
+    /// [`Belief::observe`] of `hit` at the predicted cell, bit for bit: its normaliser is the
+    /// predicted joint probability, summed in the order `observe` sums it.
+    pub fn observe(self, hit: usize) -> Result<T, BeliefError> {
+        if hit >= self.lik.hit_values() {
+            return Err(BeliefError::HitOutOfRange);
+        }
+        let z = self.joint[hit];
+        self.belief.observe_normalised(&self.lik, self.cell, hit, z)
+    }
+}
+
 /// A belief that keeps its storage `S` (a `Vec` on a host, an array or a `&mut [T]` in
 /// firmware) for as long as the caller keeps it: validated once, when it is made, and from
 /// then on changed only by Bayes' rule ([`Self::observe`]) and by moves ([`Self::move_to`]),
@@ -1731,6 +1801,50 @@ mod tests {
             }
         }
         assert!(fallback_seen, "no belief exercised the fallback");
+    }
+
+    /// A prediction's probabilities and observation are the belief's own, bit for bit.
+    #[test]
+    fn a_prediction_observes_as_the_belief_does() {
+        let case = NamedCase::Windy21x11.case();
+        let grid = case.grid();
+        let mut table = vec![0.0; Likelihood::<f64>::table_len(&case)];
+        let lik = Likelihood::build(&case, &mut table).unwrap();
+        let cell = Cell::new(5, 4);
+        for hit in 0..lik.hit_values() {
+            let (mut direct, mut predicted) = (sparse_belief(grid), sparse_belief(grid));
+            let mut a = Belief::from_storage_checked(grid, Cell::new(4, 4), &mut direct).unwrap();
+            let mut b =
+                Belief::from_storage_checked(grid, Cell::new(4, 4), &mut predicted).unwrap();
+            let expected = (
+                a.joint_probabilities(&lik, cell).unwrap(),
+                a.hit_probabilities(&lik, cell).unwrap(),
+            );
+            let z = a.observe(&lik, cell, hit).unwrap();
+            let prediction = b.predict(&lik, cell).unwrap();
+            assert_eq!(
+                (
+                    prediction.joint_probabilities(),
+                    prediction.hit_probabilities().unwrap()
+                ),
+                expected
+            );
+            assert_eq!(prediction.observe(hit).unwrap().to_bits(), z.to_bits());
+            assert_eq!(b.agent(), cell);
+            let bits = |p: &[f64]| p.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(b.probabilities()), bits(a.probabilities()));
+        }
+        let mut storage = sparse_belief(grid);
+        let mut b = Belief::from_storage_checked(grid, Cell::new(4, 4), &mut storage).unwrap();
+        let before = b.probabilities().to_vec();
+        let prediction = b.predict(&lik, cell).unwrap();
+        assert_eq!(
+            prediction.observe(lik.hit_values()),
+            Err(BeliefError::HitOutOfRange)
+        );
+        assert_eq!(b.probabilities(), &before[..]);
+        assert_eq!(b.agent(), Cell::new(4, 4));
+        assert!(b.predict(&lik, Cell::new(99, 0)).is_err());
     }
 
     /// The normalisers of every hit value, summed in one pass, are those of a pass each.

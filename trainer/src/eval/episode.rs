@@ -19,7 +19,7 @@ use plume_runtime::model::Likelihood;
 use plume_runtime::prior::{InitialHits, initial_belief};
 
 use plume_host::policy::PolicySpec;
-use plume_host::rng::{Stream, pick, stream, uniform};
+use plume_host::rng::{SimRng, Stream, pick, stream, uniform};
 use plume_runtime::policy::Policy;
 
 /// The episode ends with success once the probability of not having found the source is
@@ -301,7 +301,9 @@ pub fn run_visiting<T: Real>(
         }
         let cell = grid.step_or_stay(belief.agent(), action);
         outcome.steps = t;
-        let hit_probabilities = match source {
+        // Marginal: the hit is drawn from the belief's prediction, which then observes it
+        // (one pass for both). Physical: from the true source's likelihood.
+        let observed = match source {
             None => {
                 // The source is marginalised: book the chance of finding it on this move.
                 let p_end = belief.p_end(cell).to_f64();
@@ -313,7 +315,15 @@ pub fn run_visiting<T: Real>(
                     outcome.end = End::Success;
                     return outcome;
                 }
-                belief.hit_probabilities(&lik, cell).ok()
+                let Ok(prediction) = belief.predict(&lik, cell) else {
+                    return outcome;
+                };
+                let Ok(pr) = prediction.hit_probabilities() else {
+                    return outcome;
+                };
+                let hit = pick_hit(&pr, case.hit_values(), &mut env);
+                record_step(record.as_deref_mut(), cell, hit);
+                prediction.observe(hit).map(|_| hit)
             }
             Some(source) if cell == source => {
                 add_at(&mut outcome.pdf_t, t as usize, 1.0);
@@ -326,24 +336,18 @@ pub fn run_visiting<T: Real>(
                 }
                 return outcome;
             }
-            Some(source) => lik.hit_probabilities(cell, source),
+            Some(source) => {
+                let Some(pr) = lik.hit_probabilities(cell, source) else {
+                    return outcome;
+                };
+                let hit = pick_hit(&pr, case.hit_values(), &mut env);
+                record_step(record.as_deref_mut(), cell, hit);
+                belief.observe(&lik, cell, hit).map(|_| hit)
+            }
         };
-        let Some(pr) = hit_probabilities else {
+        let Ok(hit) = observed else {
             return outcome;
         };
-        let hit = pick(
-            pr.iter().take(case.hit_values()).map(|p| p.to_f64()),
-            uniform(&mut env),
-        );
-        if let Some(r) = record.as_deref_mut() {
-            r.steps.push(TrajectoryStep {
-                cell,
-                hits: hit as u8,
-            });
-        }
-        if belief.observe(&lik, cell, hit).is_err() {
-            return outcome;
-        }
         hits += hit;
         if t >= case.t_max() {
             break;
@@ -355,6 +359,21 @@ pub fn run_visiting<T: Real>(
     }
     outcome.end = End::MaxSteps;
     outcome
+}
+
+/// The hit of a step, drawn from its probabilities `pr` (the first `hit_values`).
+fn pick_hit<T: Real>(pr: &[T], hit_values: usize, env: &mut SimRng) -> usize {
+    pick(pr.iter().take(hit_values).map(|p| p.to_f64()), uniform(env))
+}
+
+/// Books a step of the search in its trajectory, if one is recorded.
+fn record_step(record: Option<&mut Trajectory>, cell: Cell, hit: usize) {
+    if let Some(r) = record {
+        r.steps.push(TrajectoryStep {
+            cell,
+            hits: hit as u8,
+        });
+    }
 }
 
 #[cfg(test)]
