@@ -1248,8 +1248,9 @@ impl<'a, T: Real> Belief<'a, T> {
     }
 
     /// [`Self::successors`] of each of up to [`MOVES`] moves (`None` where `cells` has none),
-    /// in two passes per hit value (the normalisers, then the sums thresholded by them); each
-    /// is the one a call for its cell alone gives.
+    /// in two passes over the belief (the normalisers, then the sums thresholded by them),
+    /// each for all hit values of a move at once; each is the one a call for its cell alone
+    /// gives.
     pub fn successors_of_moves(
         &self,
         lik: &Likelihood<'_, T>,
