@@ -821,6 +821,7 @@ impl<'a, T: Real> Belief<'a, T> {
 
     /// Bayes' rule in place with the normaliser `z` of `hit` at `cell` already summed (by
     /// [`Self::observe`] or [`Self::joint`], in the same order); unchanged on error.
+    #[inline(always)]
     fn observe_normalised(
         &mut self,
         lik: &Likelihood<'_, T>,
