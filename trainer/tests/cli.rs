@@ -1254,6 +1254,105 @@ fn dqn_stops_within_its_budget_and_checkpoints_compactly() {
     assert_eq!(summary["iterations"].as_u64().unwrap(), done + 3);
 }
 
+/// `--learning-rate-decay` and `--average-over` through the command line: recorded in OUT.json,
+/// kept by the checkpoint (a resume with them is refused as any hyperparameter is), and the
+/// written network is the evaluated one (its `plume eval` gives the run's figure).
+#[test]
+fn dqn_with_a_decaying_rate_and_averaged_weights_through_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("net.plume");
+    let ck = dir.path().join("ck");
+    let (out_s, ck_s) = (out.to_str().unwrap(), ck.to_str().unwrap());
+    let common = [
+        "train",
+        "dqn",
+        "--case",
+        "isotropic-7x7",
+        "--eval-every",
+        "10",
+        "--eval-episodes",
+        "100",
+        "--quiet",
+        "--out",
+        out_s,
+    ];
+    let args = |extra: &[&'static str]| -> Vec<&str> {
+        common
+            .iter()
+            .copied()
+            .chain(extra.iter().copied())
+            .collect()
+    };
+    let mut first = args(&[
+        "--hidden",
+        "16,16",
+        "--iterations",
+        "20",
+        "--learning-rate-decay",
+        "15",
+        "--average-over",
+        "8",
+    ]);
+    first.extend(["--checkpoint-dir", ck_s]);
+    plume_ok(&first);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    let smoothing = &summary["smoothing"];
+    assert_eq!(smoothing["average_over"], 8);
+    assert_eq!(smoothing["learning_rate_decay"], 15.0);
+    // The default floor: a tenth of the case's learning rate (1e-3 on custom cases).
+    assert!((smoothing["learning_rate_floor"].as_f64().unwrap() - 1e-4).abs() < 1e-9);
+    let evaluated = summary["f32"]["evaluation"]["mean_t"].as_f64().unwrap();
+    let eval = plume_ok(&[
+        "eval",
+        "--case",
+        "isotropic-7x7",
+        "--policy-file",
+        out_s,
+        "--episodes",
+        "100",
+        "--seed",
+        "1",
+        "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    assert!(
+        (report["mean_t"].as_f64().unwrap() - evaluated).abs() < 1e-9,
+        "the written network is the evaluated one: {report} against {evaluated}"
+    );
+
+    let mut resumed = args(&["--iterations", "30"]);
+    resumed.extend(["--resume", ck_s]);
+    let mut refused = resumed.clone();
+    refused.extend(["--average-over", "4"]);
+    let refused = plume(&refused);
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("checkpoint's hyperparameters"));
+    plume_ok(&resumed);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["iterations"], 30);
+    assert_eq!(summary["smoothing"]["average_over"], 8);
+
+    // A floor without a decay, or a floor above the rate, is refused in one line.
+    for extra in [
+        &["--learning-rate-floor", "1e-4"][..],
+        &["--learning-rate-decay", "10", "--learning-rate-floor", "1"][..],
+    ] {
+        let mut bad = args(&["--iterations", "1"]);
+        bad.extend(extra);
+        let refused = plume(&bad);
+        assert!(!refused.status.success());
+        let stderr = String::from_utf8_lossy(&refused.stderr);
+        assert!(
+            stderr.contains("learning-rate-decay") || stderr.contains("floor"),
+            "{stderr}"
+        );
+    }
+}
+
 #[test]
 fn bench_train_prints_figures() {
     let out = plume_ok(&[

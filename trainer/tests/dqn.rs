@@ -11,7 +11,7 @@ use plume_runtime::policy::ValueNetwork;
 use plume_runtime::prior::initial_belief;
 use plume_trainer::dqn::lookahead::{Lookahead, Scratch, State};
 use plume_trainer::dqn::mlp::{Activations, Inputs};
-use plume_trainer::dqn::train::{Clock, Hyperparameters, Trainer};
+use plume_trainer::dqn::train::{Clock, Hyperparameters, Smoothing, Trainer};
 use plume_trainer::io::policy_file::write_network;
 
 /// Small and fast: a 32-32 network, half the paper's data per iteration.
@@ -184,4 +184,123 @@ fn committed_checkpoint_loads() {
     assert_eq!(trainer.hyperparameters().hidden, [16, 16]);
     assert_eq!(trainer.iteration(), 15_000);
     assert_eq!(trainer.best().map(|b| b.iteration), Some(13_000));
+}
+
+/// The L2 distance between two networks' parameters.
+fn distance(a: &[f32], b: &[f32]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| f64::from(x - y).powi(2))
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Learning-rate decay and weight averaging: the average is what the run evaluates, a
+/// decayed rate takes smaller steps, and the schedule and the average travel in the
+/// checkpoint (a resumed run goes on bit for bit).
+#[test]
+fn a_smoothed_run_averages_decays_and_resumes_bit_exact() {
+    let case = NamedCase::Isotropic7x7.case();
+    let given = GivenCase::named(NamedCase::Isotropic7x7);
+    let tables = Tables::<f64>::new(&case).unwrap();
+    let look = Lookahead::new(case, tables.likelihood());
+    let smoothing = Smoothing {
+        learning_rate_decay: Some(20.0),
+        learning_rate_floor: hyperparameters().learning_rate / 20.0,
+        average_over: Some(10),
+    };
+    let smoothed = || {
+        Trainer::new(&given, hyperparameters())
+            .unwrap()
+            .smoothed(smoothing.clone())
+            .unwrap()
+    };
+
+    // The evaluated network is the plain mean of the learning network after each of the
+    // first 10 iterations, then their exponential average.
+    let mut averaging = Trainer::new(&given, hyperparameters())
+        .unwrap()
+        .smoothed(Smoothing {
+            average_over: Some(10),
+            ..Smoothing::default()
+        })
+        .unwrap();
+    let mut expected: Vec<f64> = Vec::new();
+    pool(2).install(|| {
+        for k in 1..=25u32 {
+            run(&mut averaging, &look, 1);
+            let net = averaging.net().params();
+            if expected.is_empty() {
+                expected = net.iter().map(|&w| f64::from(w)).collect();
+            } else {
+                let weight = 1.0 / f64::from(k.min(10));
+                for (e, &w) in expected.iter_mut().zip(net) {
+                    *e += weight * (f64::from(w) - *e);
+                }
+            }
+        }
+    });
+    let averaged = averaging.evaluated_net().params();
+    assert_ne!(averaging.net(), averaging.evaluated_net());
+    for (j, (&a, &e)) in averaged.iter().zip(&expected).enumerate() {
+        assert!(
+            (f64::from(a) - e).abs() < 1e-5,
+            "parameter {j}: {a} against {e}"
+        );
+    }
+
+    // Both, with snapshots of the learning network every 10 iterations.
+    let mut straight = smoothed();
+    let mut snapshots = Vec::new();
+    pool(2).install(|| {
+        for _ in 0..8 {
+            run(&mut straight, &look, 10);
+            snapshots.push(straight.net().params().to_vec());
+        }
+    });
+
+    // The learning rate at its floor (a twentieth) from about iteration 60: the last 20
+    // iterations move the network far less than those of a run at a constant rate.
+    let mut constant = Trainer::new(&given, hyperparameters()).unwrap();
+    let mut at_60 = Vec::new();
+    pool(2).install(|| {
+        run(&mut constant, &look, 60);
+        at_60 = constant.net().params().to_vec();
+        run(&mut constant, &look, 20);
+    });
+    let (decayed_step, constant_step) = (
+        distance(&snapshots[5], &snapshots[7]),
+        distance(&at_60, constant.net().params()),
+    );
+    assert!(
+        decayed_step < 0.3 * constant_step,
+        "iterations 60 to 80 moved the network {decayed_step:.4} at the decayed rate, \
+         {constant_step:.4} at the constant one"
+    );
+
+    // 50 iterations, a checkpoint through bytes (compact or not, the average goes with it),
+    // 30 more on one thread.
+    let mut resumed = smoothed();
+    pool(2).install(|| run(&mut resumed, &look, 50));
+    let bytes = resumed.to_bytes().unwrap();
+    let compact = Trainer::from_bytes(&resumed.compact().to_bytes().unwrap(), &case).unwrap();
+    assert_eq!(compact.evaluated_net(), resumed.evaluated_net());
+    assert_eq!(compact.smoothing(), &smoothing);
+    let mut resumed = Trainer::from_bytes(&bytes, &case).unwrap();
+    pool(1).install(|| run(&mut resumed, &look, 30));
+    assert_eq!(trajectory(&resumed), trajectory(&straight));
+    assert_eq!(resumed.evaluated_net(), straight.evaluated_net());
+
+    // A schedule is set before the run starts, and refused if it cannot train.
+    assert!(resumed.clone().smoothed(Smoothing::default()).is_err());
+    let floor_above = Smoothing {
+        learning_rate_floor: 1.0,
+        ..smoothing
+    };
+    assert!(
+        Trainer::new(&given, hyperparameters())
+            .unwrap()
+            .smoothed(floor_above)
+            .is_err()
+    );
 }

@@ -130,6 +130,19 @@ impl Mlp {
         }
     }
 
+    /// Moves every parameter a share `weight` of the way towards `other`'s,
+    /// `w ← w + weight · (w_other − w)`: one step of a running or exponential average of
+    /// networks. A convex combination, so the output layer stays non-negative.
+    pub fn move_towards(&mut self, other: &Mlp, weight: f32) {
+        assert_eq!(
+            self.widths, other.widths,
+            "averaging networks of other shapes"
+        );
+        for (w, &o) in self.params.iter_mut().zip(&other.params) {
+            *w += weight * (o - *w);
+        }
+    }
+
     /// Sets the output layer's bias to `value` (for a regression, the targets' mean: starting
     /// there saves the many small Adam steps a bias of 0 would need to reach a scale of
     /// hundreds of steps).

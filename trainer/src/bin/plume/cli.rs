@@ -370,6 +370,18 @@ pub(crate) struct DqnArgs {
     /// The lowest epsilon [default: 0.1].
     #[arg(long)]
     pub(crate) epsilon_floor: Option<f64>,
+    /// Decay the learning rate exponentially on this time scale, in iterations, down to
+    /// --learning-rate-floor (default: constant, as the paper's runs).
+    #[arg(long)]
+    pub(crate) learning_rate_decay: Option<f64>,
+    /// The lowest learning rate of a decaying one (default: a tenth of the learning rate).
+    #[arg(long, requires = "learning_rate_decay")]
+    pub(crate) learning_rate_floor: Option<f32>,
+    /// Average the weights over about this many iterations (the plain mean of the first N,
+    /// then an exponential average) and evaluate, select and write the average; experience
+    /// and Bellman targets still use the learning network.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) average_over: Option<u64>,
     /// Evaluate the network (and checkpoint) every this many iterations, and after the last.
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) eval_every: u64,

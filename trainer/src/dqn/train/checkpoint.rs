@@ -1,10 +1,16 @@
 //! The checkpoint: a run's whole state, `postcard`-encoded after a magic with the format
 //! version, written atomically; the compact form leaves the replay memory out.
+//!
+//! Version 2 is version 1's body followed by the run's [`Smoothing`] and its averaged
+//! network, so a version-1 checkpoint (a run from before they existed, with neither) still
+//! loads and goes on as it would have.
 
 use super::*;
 
 /// The first bytes of a checkpoint, with its format version.
-const CHECKPOINT_MAGIC: &[u8; 8] = b"PLUMEDQ1";
+const CHECKPOINT_MAGIC: &[u8; 8] = b"PLUMEDQ2";
+/// Those of a checkpoint written before runs had a [`Smoothing`].
+const CHECKPOINT_MAGIC_V1: &[u8; 8] = b"PLUMEDQ1";
 /// The checkpoint's file name inside its directory.
 pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
 
@@ -12,17 +18,25 @@ impl Trainer {
     /// The checkpoint's bytes.
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
         let mut bytes = CHECKPOINT_MAGIC.to_vec();
-        bytes.extend(postcard::to_allocvec(self).context("encoding the checkpoint")?);
+        let body = (self, &self.smoothing, &self.average);
+        bytes.extend(postcard::to_allocvec(&body).context("encoding the checkpoint")?);
         Ok(bytes)
     }
 
     /// A run from a checkpoint's bytes, checked against `case`.
     pub fn from_bytes(bytes: &[u8], case: &Case) -> Result<Self> {
-        let body = bytes
-            .strip_prefix(CHECKPOINT_MAGIC.as_slice())
-            .context("not a plume DQN checkpoint (or one of another format version)")?;
-        let trainer: Trainer =
-            postcard::from_bytes(body).context("the checkpoint is truncated or corrupt")?;
+        const CORRUPT: &str = "the checkpoint is truncated or corrupt";
+        let trainer = if let Some(body) = bytes.strip_prefix(CHECKPOINT_MAGIC.as_slice()) {
+            let (mut trainer, smoothing, average): (Trainer, Smoothing, Option<Average>) =
+                postcard::from_bytes(body).context(CORRUPT)?;
+            trainer.smoothing = smoothing;
+            trainer.average = average;
+            trainer
+        } else if let Some(body) = bytes.strip_prefix(CHECKPOINT_MAGIC_V1.as_slice()) {
+            postcard::from_bytes(body).context(CORRUPT)?
+        } else {
+            bail!("not a plume DQN checkpoint (or one of another format version)");
+        };
         trainer.check(case)?;
         Ok(trainer)
     }
@@ -37,18 +51,26 @@ impl Trainer {
             self.case
         );
         self.hyper.validate()?;
+        self.smoothing.validate(self.hyper.learning_rate)?;
         let mut widths = vec![case.grid().offsets()];
         widths.extend_from_slice(&self.hyper.hidden);
         widths.push(1);
         for net in [&self.net, &self.target]
             .into_iter()
             .chain(self.best.as_ref().map(|b| &b.net))
+            .chain(self.average.as_ref().map(|a| &a.net))
         {
             ensure!(
                 net.widths() == widths && net.params().len() == parameter_count(&widths),
                 "the checkpoint's networks do not have the shape of its hyperparameters"
             );
         }
+        ensure!(
+            self.average.as_ref().is_none_or(|a| {
+                self.smoothing.average_over.is_some() && a.iterations <= self.iteration
+            }),
+            "the checkpoint's averaged network does not fit its run"
+        );
         ensure!(
             self.adam.moments_len() == self.net.parameters(),
             "the checkpoint's optimiser does not fit its network"

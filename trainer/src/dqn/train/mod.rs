@@ -22,6 +22,9 @@
 //!
 //! The experience streams decide with the raw network; the policy files written for
 //! evaluation average `V` over the case's symmetry group, as the paper evaluates its networks.
+//!
+//! Beyond the paper, a run may decay its learning rate and average its weights
+//! ([`Smoothing`]); it then evaluates, selects and writes the averaged network.
 
 use std::path::Path;
 use std::time::Instant;
@@ -39,10 +42,13 @@ use serde::{Deserialize, Serialize};
 mod checkpoint;
 mod hyperparameters;
 mod report;
+mod smoothing;
 
 pub use checkpoint::CHECKPOINT_FILE;
 pub use hyperparameters::Hyperparameters;
 pub use report::{plot_curve, write_log};
+use smoothing::Average;
+pub use smoothing::Smoothing;
 
 use super::lookahead::{Lookahead, Scratch, State, best_move};
 use super::mlp::{Activations, Adam, Inputs, Mlp, parameter_count};
@@ -121,6 +127,13 @@ pub struct Trainer {
     best: Option<Best>,
     records: Vec<Record>,
     elapsed_s: f64,
+    /// Learning-rate decay and weight averaging: after the fields above in a checkpoint, so
+    /// that one written before they existed still loads ([`checkpoint`]).
+    #[serde(skip)]
+    smoothing: Smoothing,
+    /// The average of the networks, when the run averages them.
+    #[serde(skip)]
+    average: Option<Average>,
 }
 
 impl Trainer {
@@ -157,7 +170,20 @@ impl Trainer {
             records: Vec::new(),
             elapsed_s: 0.0,
             hyper,
+            smoothing: Smoothing::default(),
+            average: None,
         })
+    }
+
+    /// The run with a learning-rate schedule and weight averaging (set before it starts).
+    pub fn smoothed(mut self, smoothing: Smoothing) -> Result<Self> {
+        ensure!(
+            self.iteration == 0,
+            "a run's smoothing is set before its first iteration"
+        );
+        smoothing.validate(self.hyper.learning_rate)?;
+        self.smoothing = smoothing;
+        Ok(self)
     }
 
     /// A new run that starts from `net` (for instance a network fitted to a heuristic's
@@ -190,9 +216,20 @@ impl Trainer {
         self.iteration
     }
 
-    /// The current network.
+    /// Its learning-rate schedule and weight averaging.
+    pub fn smoothing(&self) -> &Smoothing {
+        &self.smoothing
+    }
+
+    /// The current (learning) network.
     pub fn net(&self) -> &Mlp {
         &self.net
+    }
+
+    /// The network the run evaluates and writes: the average of the networks when the run
+    /// averages them (once it has one), else the learning network.
+    pub fn evaluated_net(&self) -> &Mlp {
+        self.average.as_ref().map_or(&self.net, |a| &a.net)
     }
 
     /// The best evaluated network so far.
@@ -245,6 +282,7 @@ impl Trainer {
         let phase = Instant::now();
         let mut rng = stream(seed, it + 1, Stream::Training);
         let mut loss = 0.0;
+        self.adam.learning_rate = self.smoothing.learning_rate(self.hyper.learning_rate, it);
         for _ in 0..self.hyper.gd_steps {
             let batch = sample_indices(self.memory.len(), self.hyper.minibatch, &mut rng);
             let part_len = batch.len().div_ceil(PARTS);
@@ -271,6 +309,7 @@ impl Trainer {
             "training diverged at iteration {} (loss {loss}); try a lower --learning-rate",
             it + 1
         );
+        Average::add(&mut self.average, &self.net, &self.smoothing);
         self.iteration += 1;
         if self.iteration.is_multiple_of(self.hyper.target_sync) {
             self.target.clone_from(&self.net);
@@ -295,7 +334,7 @@ impl Trainer {
         write_network(case, &net.to_network(default_symmetry(case)), weights)
     }
 
-    /// Evaluates the current network with `evaluator`, records it on the last iteration's
+    /// Evaluates [`Self::evaluated_net`] with `evaluator`, records it on the last iteration's
     /// line and keeps it if it is the best; returns the evaluation and whether it is the best.
     pub fn evaluate(&mut self, evaluator: &FileEvaluator) -> Result<(Evaluation, bool)> {
         let on = (evaluator.episodes, evaluator.seed);
@@ -308,7 +347,8 @@ impl Trainer {
             );
         }
         self.evaluated_on = Some(on);
-        let bytes = Self::policy_file(&self.net, evaluator.case.case(), WeightType::F32)?;
+        let net = self.evaluated_net();
+        let bytes = Self::policy_file(net, evaluator.case.case(), WeightType::F32)?;
         let e = evaluator.evaluate(&bytes, &format!("dqn iteration {}", self.iteration))?;
         if let Some(last) = self.records.last_mut() {
             last.evaluation = Some(e);
@@ -320,7 +360,7 @@ impl Trainer {
         if improved {
             self.best = Some(Best {
                 iteration: self.iteration,
-                net: self.net.clone(),
+                net: self.evaluated_net().clone(),
                 evaluation: e,
             });
         }

@@ -7,7 +7,7 @@ use plume_runtime::file::WeightType;
 use plume_trainer::dqn::{
     self,
     lookahead::Lookahead,
-    train::{Hyperparameters, Schedule, Trainer},
+    train::{Hyperparameters, Schedule, Smoothing, Trainer},
 };
 use plume_trainer::eval::Mode;
 use plume_trainer::eval::selection::FileEvaluator;
@@ -34,6 +34,19 @@ fn dqn_hyperparameters(args: &DqnArgs) -> Hyperparameters {
     h
 }
 
+/// The learning-rate schedule and weight averaging of a new run, for its `learning_rate`.
+fn dqn_smoothing(args: &DqnArgs, learning_rate: f32) -> Smoothing {
+    Smoothing {
+        learning_rate_decay: args.learning_rate_decay,
+        // Meaningless without a decay: 0 there, so that OUT.json does not show one.
+        learning_rate_floor: match args.learning_rate_decay {
+            Some(_) => args.learning_rate_floor.unwrap_or(learning_rate / 10.0),
+            None => 0.0,
+        },
+        average_over: args.average_over,
+    }
+}
+
 pub(crate) fn run_dqn(args: DqnArgs) -> Result<()> {
     // Refuse an output that cannot be written now, not after hours of training.
     plume_host::fs::check_output(&args.out)?;
@@ -49,7 +62,9 @@ pub(crate) fn run_dqn(args: DqnArgs) -> Result<()> {
                 || args.target_sync.is_some()
                 || args.epsilon_decay.is_some()
                 || args.epsilon_init.is_some()
-                || args.epsilon_floor.is_some();
+                || args.epsilon_floor.is_some()
+                || args.learning_rate_decay.is_some()
+                || args.average_over.is_some();
             if overridden {
                 bail!("--resume continues with the checkpoint's hyperparameters; drop the others");
             }
@@ -69,9 +84,14 @@ pub(crate) fn run_dqn(args: DqnArgs) -> Result<()> {
                 let net = read_value_network(path, &args.case)?;
                 let mut hyper = dqn_hyperparameters(&args);
                 hyper.hidden = net.widths()[1..net.widths().len() - 1].to_vec();
-                Trainer::starting_from(&args.case, hyper, net)?
+                let smoothing = dqn_smoothing(&args, hyper.learning_rate);
+                Trainer::starting_from(&args.case, hyper, net)?.smoothed(smoothing)?
             }
-            None => Trainer::new(&args.case, dqn_hyperparameters(&args))?,
+            None => {
+                let hyper = dqn_hyperparameters(&args);
+                let smoothing = dqn_smoothing(&args, hyper.learning_rate);
+                Trainer::new(&args.case, hyper)?.smoothed(smoothing)?
+            }
         },
     };
     let checkpoint_dir = args.checkpoint_dir.clone().or_else(|| args.resume.clone());
@@ -158,6 +178,7 @@ pub(crate) fn run_dqn(args: DqnArgs) -> Result<()> {
         "widths": best.net.widths(),
         "parameters": best.net.parameters(),
         "hyperparameters": trainer.hyperparameters(),
+        "smoothing": trainer.smoothing(),
         "iterations": trainer.iteration(),
         "best_iteration": best.iteration,
         "training_s": training_s,
