@@ -64,6 +64,10 @@ impl Trainer {
                 net.widths() == widths && net.params().len() == parameter_count(&widths),
                 "the checkpoint's networks do not have the shape of its hyperparameters"
             );
+            ensure!(
+                net.params().iter().all(|w| w.is_finite()),
+                "the checkpoint holds a network with a non-finite weight"
+            );
         }
         ensure!(
             self.average.as_ref().is_none_or(|a| {
