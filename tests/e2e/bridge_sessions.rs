@@ -37,6 +37,8 @@ fn every_fixture_session_is_covered_here() {
             "sim-faults-isotropic-small.mcap",
             "sim-isotropic-small.mcap",
             "sim-pose-isotropic-small.mcap",
+            "sim-search-windy-detections.mcap",
+            "sim-search-windy-rare.mcap",
             "sim-windy-detections.mcap",
             "sim-zoo-network.mcap",
         ]
@@ -81,6 +83,30 @@ fn the_value_network_simulation_replays_with_its_attached_policy_file() {
     let attached = &session.attachments["policy.plume"];
     let bundled = std::fs::read(fixtures_dir().join("policies/zoo_model_2_1_4-i8.plume")).unwrap();
     assert_eq!(attached, &bundled);
+}
+
+/// The bundled windy feature networks run on the robot (issue 14): each session carries the
+/// bundled file, and replays its case's search to the source.
+#[test]
+fn the_bundled_windy_policies_replay_with_their_attached_files() {
+    for (session, case, policy) in [
+        (
+            "sim-search-windy-detections.mcap",
+            "windy-detections",
+            "search-windy-detections.plume",
+        ),
+        (
+            "sim-search-windy-rare.mcap",
+            "windy-rare",
+            "search-windy-rare.plume",
+        ),
+    ] {
+        let (recorded, _) = replayed(session);
+        assert_eq!(recorded.info.as_ref().unwrap().config.case.name(), case);
+        let attached = &recorded.attachments["policy.plume"];
+        let bundled = std::fs::read(fixtures_dir().join("policies").join(policy)).unwrap();
+        assert_eq!(attached, &bundled, "{session}");
+    }
 }
 
 #[test]
