@@ -698,12 +698,10 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("is not an alpha-vector policy"));
 }
 
-#[test]
-fn dqn_train_resume_and_export_through_the_command_line() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("net.plume");
-    let ck = dir.path().join("ck");
-    let common = [
+/// A short `train dqn` on the tiny case, evaluated every 10 iterations on 100 searches, writing
+/// `out` (`--eval-episodes`' value is at index 7).
+fn dqn_on_7x7(out: &str) -> [&str; 11] {
+    [
         "train",
         "dqn",
         "--case",
@@ -714,8 +712,16 @@ fn dqn_train_resume_and_export_through_the_command_line() {
         "100",
         "--quiet",
         "--out",
-        out.to_str().unwrap(),
-    ];
+        out,
+    ]
+}
+
+#[test]
+fn dqn_train_resume_and_export_through_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("net.plume");
+    let ck = dir.path().join("ck");
+    let common = dqn_on_7x7(out.to_str().unwrap());
     let first: Vec<&str> = common
         .iter()
         .copied()
@@ -1263,19 +1269,7 @@ fn dqn_with_a_decaying_rate_and_averaged_weights_through_the_command_line() {
     let out = dir.path().join("net.plume");
     let ck = dir.path().join("ck");
     let (out_s, ck_s) = (out.to_str().unwrap(), ck.to_str().unwrap());
-    let common = [
-        "train",
-        "dqn",
-        "--case",
-        "isotropic-7x7",
-        "--eval-every",
-        "10",
-        "--eval-episodes",
-        "100",
-        "--quiet",
-        "--out",
-        out_s,
-    ];
+    let common = dqn_on_7x7(out_s);
     let args = |extra: &[&'static str]| -> Vec<&str> {
         common
             .iter()

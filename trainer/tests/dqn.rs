@@ -286,10 +286,10 @@ fn a_smoothed_run_averages_decays_and_resumes_bit_exact() {
     let compact = Trainer::from_bytes(&resumed.compact().to_bytes().unwrap(), &case).unwrap();
     assert_eq!(compact.evaluated_net(), resumed.evaluated_net());
     assert_eq!(compact.smoothing(), &smoothing);
-    // The checkpoint ends with the average's last weight and its count of iterations (50,
-    // one byte): a damaged average is refused, not evaluated.
+    // The checkpoint ends with the average's last weight: a damaged average is refused, not
+    // evaluated.
     let mut damaged = bytes.clone();
-    let at = damaged.len() - 5;
+    let at = damaged.len() - 4;
     damaged[at..at + 4].copy_from_slice(&f32::NAN.to_le_bytes());
     let refused = Trainer::from_bytes(&damaged, &case).unwrap_err();
     assert!(format!("{refused:#}").contains("non-finite"), "{refused:#}");

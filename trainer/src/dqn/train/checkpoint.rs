@@ -27,7 +27,7 @@ impl Trainer {
     pub fn from_bytes(bytes: &[u8], case: &Case) -> Result<Self> {
         const CORRUPT: &str = "the checkpoint is truncated or corrupt";
         let trainer = if let Some(body) = bytes.strip_prefix(CHECKPOINT_MAGIC.as_slice()) {
-            let (mut trainer, smoothing, average): (Trainer, Smoothing, Option<Average>) =
+            let (mut trainer, smoothing, average): (Trainer, Smoothing, Option<Mlp>) =
                 postcard::from_bytes(body).context(CORRUPT)?;
             trainer.smoothing = smoothing;
             trainer.average = average;
@@ -58,7 +58,7 @@ impl Trainer {
         for net in [&self.net, &self.target]
             .into_iter()
             .chain(self.best.as_ref().map(|b| &b.net))
-            .chain(self.average.as_ref().map(|a| &a.net))
+            .chain(self.average.as_ref())
         {
             ensure!(
                 net.widths() == widths && net.params().len() == parameter_count(&widths),
@@ -70,9 +70,7 @@ impl Trainer {
             );
         }
         ensure!(
-            self.average.as_ref().is_none_or(|a| {
-                self.smoothing.average_over.is_some() && a.iterations <= self.iteration
-            }),
+            self.average.is_some() == (self.smoothing.average_over.is_some() && self.iteration > 0),
             "the checkpoint's averaged network does not fit its run"
         );
         ensure!(

@@ -47,7 +47,6 @@ mod smoothing;
 pub use checkpoint::CHECKPOINT_FILE;
 pub use hyperparameters::Hyperparameters;
 pub use report::{plot_curve, write_log};
-use smoothing::Average;
 pub use smoothing::Smoothing;
 
 use super::lookahead::{Lookahead, Scratch, State, best_move};
@@ -131,9 +130,10 @@ pub struct Trainer {
     /// that one written before they existed still loads ([`checkpoint`]).
     #[serde(skip)]
     smoothing: Smoothing,
-    /// The average of the networks, when the run averages them.
+    /// The average of the networks after each iteration so far, when the run averages them
+    /// (as many as `iteration`: a run's smoothing is set before its first).
     #[serde(skip)]
-    average: Option<Average>,
+    average: Option<Mlp>,
 }
 
 impl Trainer {
@@ -229,7 +229,7 @@ impl Trainer {
     /// The network the run evaluates and writes: the average of the networks when the run
     /// averages them (once it has one), else the learning network.
     pub fn evaluated_net(&self) -> &Mlp {
-        self.average.as_ref().map_or(&self.net, |a| &a.net)
+        self.average.as_ref().unwrap_or(&self.net)
     }
 
     /// The best evaluated network so far.
@@ -309,7 +309,8 @@ impl Trainer {
             "training diverged at iteration {} (loss {loss}); try a lower --learning-rate",
             it + 1
         );
-        Average::add(&mut self.average, &self.net, &self.smoothing);
+        self.smoothing
+            .add_to_average(&mut self.average, &self.net, it + 1);
         self.iteration += 1;
         if self.iteration.is_multiple_of(self.hyper.target_sync) {
             self.target.clone_from(&self.net);

@@ -68,36 +68,17 @@ impl Smoothing {
     pub fn average_weight(&self, k: u64) -> Option<f32> {
         self.average_over.map(|n| 1.0 / k.clamp(1, n) as f32)
     }
-}
 
-/// The averaged network of a run and how many iterations it holds.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub(super) struct Average {
-    /// `w̄`.
-    pub(super) net: Mlp,
-    /// Iterations averaged so far.
-    pub(super) iterations: u64,
-}
-
-impl Average {
-    /// Adds the network after one more iteration, with the weight `smoothing` gives it;
-    /// `average` is `None` before the first.
-    pub(super) fn add(average: &mut Option<Average>, net: &Mlp, smoothing: &Smoothing) {
-        let k = average.as_ref().map_or(0, |a| a.iterations) + 1;
-        let Some(weight) = smoothing.average_weight(k) else {
+    /// Adds the network after the `k`-th iteration (1 first) to the average `average`
+    /// (`None` before the first), with the weight [`Self::average_weight`] gives it; a run
+    /// that does not average keeps `None`.
+    pub(super) fn add_to_average(&self, average: &mut Option<Mlp>, net: &Mlp, k: u64) {
+        let Some(weight) = self.average_weight(k) else {
             return;
         };
         match average {
-            Some(a) => {
-                a.net.move_towards(net, weight);
-                a.iterations = k;
-            }
-            None => {
-                *average = Some(Average {
-                    net: net.clone(),
-                    iterations: 1,
-                })
-            }
+            Some(a) => a.move_towards(net, weight),
+            None => *average = Some(net.clone()),
         }
     }
 }
@@ -145,24 +126,22 @@ mod tests {
             })
             .collect();
         let mut average = None;
-        for net in &nets[..3] {
-            Average::add(&mut average, net, &smoothing);
+        for (k, net) in (1..).zip(&nets[..3]) {
+            smoothing.add_to_average(&mut average, net, k);
         }
-        let a = average.as_ref().unwrap();
-        assert_eq!(a.iterations, 3);
-        for (j, &w) in a.net.params().iter().enumerate() {
+        let a = average.clone().unwrap();
+        for (j, &w) in a.params().iter().enumerate() {
             let mean = nets[..3].iter().map(|n| n.params()[j]).sum::<f32>() / 3.0;
             assert!((w - mean).abs() < 1e-6, "parameter {j}: {w} against {mean}");
         }
-        let before = a.net.clone();
-        Average::add(&mut average, &nets[3], &smoothing);
-        let a = average.as_ref().unwrap();
-        for (j, &w) in a.net.params().iter().enumerate() {
-            let expected = before.params()[j] + (nets[3].params()[j] - before.params()[j]) / 3.0;
+        smoothing.add_to_average(&mut average, &nets[3], 4);
+        let after = average.as_ref().unwrap();
+        for (j, &w) in after.params().iter().enumerate() {
+            let expected = a.params()[j] + (nets[3].params()[j] - a.params()[j]) / 3.0;
             assert!((w - expected).abs() < 1e-6);
         }
         let mut none = None;
-        Average::add(&mut none, &nets[0], &Smoothing::default());
+        Smoothing::default().add_to_average(&mut none, &nets[0], 1);
         assert!(none.is_none(), "no averaging, no average");
     }
 }
