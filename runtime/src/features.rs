@@ -20,6 +20,10 @@
 //! | 6 | the probability that the source is one move away, `Σ_{|d|_1 = 1} b` |
 //! | 7 | space-aware infotaxis' value of `b`, `f(E|d|_1 + 2^(H - 1) - 1/2)` |
 //!
+//! [`FeatureSet::WeightedMoments`] is the same set with `x_7` space-aware infotaxis' value
+//! under other [`SpaceAwareWeights`] (distances upwind, downwind and across weighed apart, the
+//! entropy's weight and the offset), which the file carries.
+//!
 //! The last makes the heuristic one of the networks the set can express: space-aware infotaxis
 //! is the one-step lookahead on that value, so a network `V = a·x_7 + c` decides nearly as it
 //! does, and training starts from a function class that holds the heuristic. Every feature is invariant under the `y`-flip. A decision needs them for every successor
@@ -30,7 +34,7 @@
 use crate::belief::{Belief, BeliefError, PROBABILITY_FLOOR};
 use crate::grid::{Action, Cell};
 use crate::model::{Likelihood, MAX_HIT_VALUES};
-use crate::policy::space_aware_value;
+use crate::policy::{SpaceAwareWeights, space_aware_value};
 use crate::real::Real;
 use serde::{Deserialize, Serialize};
 
@@ -47,19 +51,22 @@ pub const SPACE_AWARE_VALUE: usize = 7;
 pub type Features = [f32; MAX_FEATURES];
 
 /// Which features a feature network reads, in which order.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "defmt", derive(defmt::Format))]
 pub enum FeatureSet {
     /// Entropy, mean distance, the first and second moments of the offset, and the
     /// probability one move away (the table of the module docs).
     Moments,
+    /// The moments with `x_7` the generalised space-aware value under these weights (a
+    /// later variant: files of the moments set encode as before).
+    WeightedMoments(SpaceAwareWeights),
 }
 
 impl FeatureSet {
     /// Number of features.
     pub const fn len(self) -> usize {
         match self {
-            FeatureSet::Moments => 8,
+            FeatureSet::Moments | FeatureSet::WeightedMoments(_) => 8,
         }
     }
 
@@ -68,16 +75,34 @@ impl FeatureSet {
         false
     }
 
-    /// The stable name (`moments`).
+    /// The stable name (`moments`, `weighted-moments`).
     pub const fn name(self) -> &'static str {
         match self {
             FeatureSet::Moments => "moments",
+            FeatureSet::WeightedMoments(_) => "weighted-moments",
         }
     }
 
-    /// The set with this stable name.
+    /// The set with this stable name, for a set without parameters.
     pub fn from_name(name: &str) -> Option<FeatureSet> {
         (name == "moments").then_some(FeatureSet::Moments)
+    }
+
+    /// The weights of `x_7`: the paper's for [`FeatureSet::Moments`].
+    pub const fn space_aware_weights(self) -> SpaceAwareWeights {
+        match self {
+            FeatureSet::Moments => SpaceAwareWeights::PAPER,
+            FeatureSet::WeightedMoments(w) => w,
+        }
+    }
+
+    /// Why the set's parameters cannot make features, if they cannot
+    /// ([`SpaceAwareWeights::check`]).
+    pub fn check(self) -> Result<(), &'static str> {
+        match self {
+            FeatureSet::Moments => Ok(()),
+            FeatureSet::WeightedMoments(w) => w.check(),
+        }
     }
 }
 
@@ -107,6 +132,10 @@ struct Sums<T: Real> {
     second: (T, T),
     /// `Σ w (|dx| + |dy|)`.
     manhattan: T,
+    /// `Σ w |dx|` over the cells upwind (`dx < 0`) and downwind (`dx > 0`), `Σ w |dy|`.
+    upwind: T,
+    downwind: T,
+    across: T,
 }
 
 /// The sums of `w(s) = b(s) l(s)` over the grid, `l` and `ln l` from `rows(sx)` (the
@@ -130,6 +159,9 @@ fn sums<'t, T: Real + 't>(
         first: (T::ZERO, T::ZERO),
         second: (T::ZERO, T::ZERO),
         manhattan: T::ZERO,
+        upwind: T::ZERO,
+        downwind: T::ZERO,
+        across: T::ZERO,
     };
     for (sx, (b_row, lb_row)) in b.chunks_exact(ny).zip(log_b.chunks_exact(ny)).enumerate() {
         let (mut mass, mut w_log_w, mut y1, mut y2, mut y_abs) =
@@ -165,12 +197,18 @@ fn sums<'t, T: Real + 't>(
         total.second.0 += dx * dx * mass;
         total.second.1 += y2;
         total.manhattan += dx.abs() * mass + y_abs;
+        if dx < T::ZERO {
+            total.upwind += dx.abs() * mass;
+        } else {
+            total.downwind += dx * mass;
+        }
+        total.across += y_abs;
     }
     total
 }
 
-/// The features of `w / Σ w` from its sums and its mass one move away.
-fn finish<T: Real>(s: &Sums<T>, adjacent: T) -> Features {
+/// The features of `w / Σ w` in `set` from its sums and its mass one move away.
+fn finish<T: Real>(s: &Sums<T>, adjacent: T, set: FeatureSet) -> Features {
     let z = s.mass;
     let entropy = (z.ln() - s.w_log_w / z) / T::from_f64(core::f64::consts::LN_2);
     let (mx, my) = (s.first.0 / z, s.first.1 / z);
@@ -187,7 +225,14 @@ fn finish<T: Real>(s: &Sums<T>, adjacent: T) -> Features {
     f[4] = var(s.second.0, mx).to_f32();
     f[5] = var(s.second.1, my).to_f32();
     f[6] = (adjacent / z).to_f32();
-    f[SPACE_AWARE_VALUE] = space_aware_value(s.manhattan / z, entropy).to_f32();
+    f[SPACE_AWARE_VALUE] = match set {
+        // The paper's value from the total distance, as the heuristic sums it.
+        FeatureSet::Moments => space_aware_value(s.manhattan / z, entropy),
+        FeatureSet::WeightedMoments(w) => {
+            w.value(s.upwind / z, s.downwind / z, s.across / z, entropy)
+        }
+    }
+    .to_f32();
     f
 }
 
@@ -218,10 +263,11 @@ fn check_log(belief: &Belief<'_, impl Real>, log_b: &[f32]) -> Result<(), Belief
     Ok(())
 }
 
-/// The features of `belief` seen from its agent, `log_b` from [`log_into`].
+/// The features in `set` of `belief` seen from its agent, `log_b` from [`log_into`].
 pub fn belief_features<T: Real>(
     belief: &Belief<'_, T>,
     log_b: &[f32],
+    set: FeatureSet,
 ) -> Result<Features, BeliefError> {
     check_log(belief, log_b)?;
     let grid = belief.grid();
@@ -236,16 +282,17 @@ pub fn belief_features<T: Real>(
     if s.mass.partial_cmp(&T::ZERO) != Some(core::cmp::Ordering::Greater) {
         return Err(BeliefError::NonFinite);
     }
-    Ok(finish(&s, adjacent))
+    Ok(finish(&s, adjacent, set))
 }
 
-/// The features of every successor of a move to `cell`, `log_b` from [`log_into`]; `lik` needs
-/// its log plane.
+/// The features in `set` of every successor of a move to `cell`, `log_b` from [`log_into`];
+/// `lik` needs its log plane.
 pub fn successor_features<T: Real>(
     belief: &Belief<'_, T>,
     lik: &Likelihood<'_, T>,
     cell: Cell,
     log_b: &[f32],
+    set: FeatureSet,
 ) -> Result<SuccessorFeatures<T>, BeliefError> {
     let grid = belief.grid();
     if lik.grid() != grid {
@@ -291,7 +338,7 @@ pub fn successor_features<T: Real>(
         }
         out.joint[h] = s.mass;
         if s.mass > floor {
-            out.features[h] = finish(&s, adjacent);
+            out.features[h] = finish(&s, adjacent, set);
         }
     }
     Ok(out)
@@ -303,11 +350,12 @@ mod tests {
     use crate::case::NamedCase;
     use crate::prior;
 
-    /// The features of `w` computed cell by cell from their definitions.
-    fn direct(grid: crate::grid::Grid, w: &[f64], c: Cell) -> [f64; MAX_FEATURES] {
+    /// The features of `w` in `set` computed cell by cell from their definitions.
+    fn direct(grid: crate::grid::Grid, w: &[f64], c: Cell, set: FeatureSet) -> [f64; MAX_FEATURES] {
         let z: f64 = w.iter().sum();
         let mut f = [0.0; MAX_FEATURES];
         let (mut mx, mut my, mut mxx, mut myy) = (0.0, 0.0, 0.0, 0.0);
+        let (mut upwind, mut downwind, mut across) = (0.0, 0.0, 0.0);
         for (i, &v) in w.iter().enumerate() {
             let p = v / z;
             let s = grid.cell(i);
@@ -319,6 +367,12 @@ mod tests {
                 f[0] -= p * p.log2();
             }
             f[1] += p * (dx.abs() + dy.abs());
+            if dx < 0.0 {
+                upwind += p * -dx;
+            } else {
+                downwind += p * dx;
+            }
+            across += p * dy.abs();
             mx += p * dx;
             my += p * dy;
             mxx += p * dx * dx;
@@ -331,9 +385,24 @@ mod tests {
         f[3] = my.abs();
         f[4] = mxx - mx * mx;
         f[5] = myy - my * my;
-        f[7] = (f[1] + (f[0] - 1.0).exp2() - 0.5).log2();
+        let k = set.space_aware_weights();
+        let (wu, wd, a, offset) = (
+            f64::from(k.upwind),
+            f64::from(k.downwind),
+            f64::from(k.entropy),
+            f64::from(k.offset),
+        );
+        f[7] = (wu * upwind + wd * downwind + across + a * (f[0] - 1.0).exp2() + offset).log2();
         f
     }
+
+    /// Weights far from the paper's, every one of them in play.
+    const WEIGHTED: FeatureSet = FeatureSet::WeightedMoments(SpaceAwareWeights {
+        upwind: 1.5,
+        downwind: 0.75,
+        entropy: 0.5,
+        offset: 0.25,
+    });
 
     #[test]
     fn features_are_their_definitions() {
@@ -356,23 +425,54 @@ mod tests {
                 );
             }
         };
-        let own = belief_features(&belief, &log_b).unwrap();
-        close(&own, &direct(grid, belief.probabilities(), belief.agent()));
-        for cell in [Cell::new(13, 4), Cell::new(14, 3), Cell::new(0, 0)] {
-            let succ = successor_features(&belief, &lik, cell, &log_b).unwrap();
-            assert_eq!(succ.hit_values, 2);
-            let joint = belief.joint_probabilities(&lik, cell).unwrap();
-            for (h, &z) in joint.iter().enumerate().take(2) {
-                let w: std::vec::Vec<f64> = belief
-                    .probabilities()
-                    .iter()
-                    .enumerate()
-                    .map(|(i, &b)| b * lik.get(h, cell, grid.cell(i)).unwrap())
-                    .collect();
-                assert!((succ.joint[h] - z).abs() <= 1e-15);
-                close(&succ.features[h], &direct(grid, &w, cell));
+        for set in [FeatureSet::Moments, WEIGHTED] {
+            let own = belief_features(&belief, &log_b, set).unwrap();
+            close(
+                &own,
+                &direct(grid, belief.probabilities(), belief.agent(), set),
+            );
+            for cell in [Cell::new(13, 4), Cell::new(14, 3), Cell::new(0, 0)] {
+                let succ = successor_features(&belief, &lik, cell, &log_b, set).unwrap();
+                assert_eq!(succ.hit_values, 2);
+                let joint = belief.joint_probabilities(&lik, cell).unwrap();
+                for (h, &z) in joint.iter().enumerate().take(2) {
+                    let w: std::vec::Vec<f64> = belief
+                        .probabilities()
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &b)| b * lik.get(h, cell, grid.cell(i)).unwrap())
+                        .collect();
+                    assert!((succ.joint[h] - z).abs() <= 1e-15);
+                    close(&succ.features[h], &direct(grid, &w, cell, set));
+                }
             }
         }
+        // The paper's weights give the moments set's features; other weights change x_7 only.
+        let paper = FeatureSet::WeightedMoments(SpaceAwareWeights::PAPER);
+        let moments = belief_features(&belief, &log_b, FeatureSet::Moments).unwrap();
+        let same = belief_features(&belief, &log_b, paper).unwrap();
+        let other = belief_features(&belief, &log_b, WEIGHTED).unwrap();
+        close(&same, &moments.map(f64::from));
+        assert_eq!(other[..SPACE_AWARE_VALUE], moments[..SPACE_AWARE_VALUE]);
+        assert!((other[SPACE_AWARE_VALUE] - moments[SPACE_AWARE_VALUE]).abs() > 1e-2);
+    }
+
+    #[test]
+    fn weights_that_cannot_make_a_value_are_refused() {
+        assert_eq!(FeatureSet::Moments.check(), Ok(()));
+        assert_eq!(WEIGHTED.check(), Ok(()));
+        let bad = |change: fn(&mut SpaceAwareWeights)| {
+            let mut w = SpaceAwareWeights::PAPER;
+            change(&mut w);
+            FeatureSet::WeightedMoments(w).check()
+        };
+        assert!(bad(|w| w.upwind = 0.0).is_err());
+        assert!(bad(|w| w.downwind = -1.0).is_err());
+        assert!(bad(|w| w.entropy = f32::NAN).is_err());
+        assert!(bad(|w| w.upwind = 2e3).is_err());
+        assert!(bad(|w| w.offset = f32::INFINITY).is_err());
+        assert!(bad(|w| w.offset = f32::NAN).is_err());
+        assert_eq!(bad(|w| w.offset = -999.0), Ok(()));
     }
 
     #[test]
@@ -395,8 +495,8 @@ mod tests {
         log_into(&b64, &mut lb64).unwrap();
         log_into(&b32, &mut lb32).unwrap();
         let cell = Cell::new(15, 5);
-        let f64s = successor_features(&b64, &lik64, cell, &lb64).unwrap();
-        let f32s = successor_features(&b32, &lik32, cell, &lb32).unwrap();
+        let f64s = successor_features(&b64, &lik64, cell, &lb64, FeatureSet::Moments).unwrap();
+        let f32s = successor_features(&b32, &lik32, cell, &lb32, FeatureSet::Moments).unwrap();
         for h in 0..2 {
             for k in 0..FeatureSet::Moments.len() {
                 let (a, b) = (f64s.features[h][k], f32s.features[h][k]);
@@ -418,9 +518,9 @@ mod tests {
         assert!(log_into(&belief, &mut log_b[..3]).is_err());
         log_into(&belief, &mut log_b).unwrap();
         assert_eq!(
-            successor_features(&belief, &lik, Cell::new(1, 1), &log_b),
+            successor_features(&belief, &lik, Cell::new(1, 1), &log_b, FeatureSet::Moments),
             Err(BeliefError::MissingLogTable)
         );
-        assert!(belief_features(&belief, &log_b[..5]).is_err());
+        assert!(belief_features(&belief, &log_b[..5], FeatureSet::Moments).is_err());
     }
 }

@@ -1178,6 +1178,90 @@ fn a_policy_search_through_the_command_line() {
 }
 
 #[test]
+fn a_policy_search_from_weighted_space_aware_infotaxis() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("search.plume");
+    let search = |weights: &str, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "search",
+            "--case",
+            "windy-21x11",
+            "--generations",
+            "1",
+            "--population",
+            "1",
+            "--elite",
+            "1",
+            "--episodes",
+            "20",
+            "--eval-episodes",
+            "30",
+            "--space-aware-weights",
+            weights,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        plume(&args)
+    };
+    let run = search("2,1,0.5,-0.25", &[]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["features"], "weighted-moments");
+    assert_eq!(summary["space_aware_weights"]["upwind"], 2.0);
+    assert_eq!(summary["space_aware_weights"]["offset"], -0.25);
+    let inspect = plume_ok(&["inspect", out.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&inspect.stdout);
+    assert!(text.contains("weighted-moments"), "{text}");
+    assert!(
+        text.contains("log2(2 D_up + 1 D_down + D_across + 0.5 2^(H-1) + -0.25)"),
+        "{text}"
+    );
+    // The written file is what the search evaluated.
+    let seed = summary["eval_seed"].to_string();
+    let eval = plume_ok(&[
+        "eval",
+        "--case",
+        "windy-21x11",
+        "--policy-file",
+        out.to_str().unwrap(),
+        "--episodes",
+        "30",
+        "--seed",
+        &seed,
+        "--json",
+        "--quiet",
+    ]);
+    let eval: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let best = summary["best"].as_u64().unwrap() as usize;
+    assert_eq!(
+        eval["mean_t"],
+        summary["candidates"][best]["evaluation"]["mean_t"]
+    );
+    for (weights, extra, why) in [
+        ("2,1,0.5", &[][..], "four numbers"),
+        ("2,-1,0.5,0", &[][..], "weight"),
+        (
+            "2,1,0.5,0",
+            &["--base", "infotaxis"][..],
+            "--base space-aware-infotaxis",
+        ),
+    ] {
+        let refused = search(weights, extra);
+        assert!(!refused.status.success(), "{weights}");
+        let stderr = String::from_utf8_lossy(&refused.stderr);
+        assert!(stderr.contains(why), "{weights}: {stderr}");
+    }
+}
+
+#[test]
 fn dqn_stops_within_its_budget_and_checkpoints_compactly() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("net.plume");

@@ -5,8 +5,9 @@
 use plume_host::case::GivenCase;
 use plume_host::policy::PolicySpec;
 use plume_runtime::case::NamedCase;
+use plume_runtime::features::FeatureSet;
 use plume_runtime::file::{PolicyFile, WeightType};
-use plume_runtime::policy::Heuristic;
+use plume_runtime::policy::{Heuristic, SpaceAwareWeights};
 use plume_trainer::dqn::api::Collection;
 use plume_trainer::dqn::features::{self, Plan};
 use plume_trainer::dqn::search;
@@ -86,12 +87,12 @@ fn rounds_learn_a_policy_as_good_as_the_heuristic() {
 
     // The written file is what was evaluated: the runtime reads the raw features (the
     // standardisation folded into the first layer) and decides as the evaluation did.
-    let bytes = features::policy_file(&case, &net, WeightType::F32).unwrap();
+    let bytes = features::policy_file(&case, features::SET, &net, WeightType::F32).unwrap();
     let again = evaluator(600).evaluate(&bytes, "best").unwrap();
     assert_eq!(again.mean_t, e.mean_t);
     let file = PolicyFile::load(&bytes, &case).unwrap();
     assert_eq!(file.header().policy.kind_name(), "feature-network");
-    let i8_bytes = features::policy_file(&case, &net, WeightType::I8).unwrap();
+    let i8_bytes = features::policy_file(&case, features::SET, &net, WeightType::I8).unwrap();
     assert!(i8_bytes.len() < bytes.len());
     let i8 = evaluator(600).evaluate(&i8_bytes, "best i8").unwrap();
     assert!(i8.p_fail < 5e-3, "i8 P(failure) {}", i8.p_fail);
@@ -100,8 +101,7 @@ fn rounds_learn_a_policy_as_good_as_the_heuristic() {
 #[test]
 fn the_heuristic_start_decides_as_the_heuristic() {
     // With no sweep, round 0's network is space-aware infotaxis' own value: its lookahead
-    // finds the source as the heuristic does (moves off the grid, which the heuristic never
-    // takes and the network weighs as staying, aside).
+    // finds the source as the heuristic does.
     let case = NamedCase::Windy21x11.case();
     let base = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
     let plan = Plan {
@@ -141,6 +141,7 @@ fn a_search_from_the_heuristics_value_improves_on_it() {
         screen: None,
         screen_margin: 0.0,
         anchor: search::anchor_of(Heuristic::SpaceAwareInfotaxis).unwrap(),
+        features: features::SET,
     };
     let mut bests = 0;
     let outcome = search::search(&case, base, &plan, &evaluator(600), |_, best| {
@@ -162,7 +163,8 @@ fn a_search_from_the_heuristics_value_improves_on_it() {
     // The written network is the best candidate, and it is better on searches it was not
     // selected on too (seed 0 here, seed 1 in the search).
     let best = &outcome.candidates[outcome.best];
-    let bytes = features::policy_file(&case, &outcome.network, WeightType::F32).unwrap();
+    let bytes =
+        features::policy_file(&case, features::SET, &outcome.network, WeightType::F32).unwrap();
     assert_eq!(
         evaluator(600).evaluate(&bytes, "best").unwrap().mean_t,
         best.evaluation.mean_t
@@ -207,6 +209,7 @@ fn a_search_from_infotaxis_starts_at_its_value() {
         screen: None,
         screen_margin: 0.0,
         anchor: search::anchor_of(Heuristic::Infotaxis).unwrap(),
+        features: features::SET,
     };
     let outcome = search::search(&case, base, &plan, &evaluator(1000), |_, _| Ok(())).unwrap();
     let (first, b) = (outcome.candidates[0].evaluation, outcome.base);
@@ -228,4 +231,67 @@ fn a_search_from_infotaxis_starts_at_its_value() {
     let kernel = &outcome.network.layers[0].kernel;
     assert_eq!(kernel[0], 1.0);
     assert!(kernel[1..].iter().all(|w| w.abs() < 1e-3), "{kernel:?}");
+}
+
+/// From space-aware infotaxis' value under other weights (`--space-aware-weights`), the
+/// search's origin is that value: the file reads the weighted set, weighs `x_7` alone, and
+/// decides otherwise than the paper's weights on the same searches.
+#[test]
+fn a_search_from_weighted_space_aware_infotaxis_starts_at_its_value() {
+    let case = NamedCase::Windy21x11.case();
+    let base = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
+    let weights = SpaceAwareWeights {
+        upwind: 3.0,
+        downwind: 1.0,
+        entropy: 0.25,
+        offset: -0.5,
+    };
+    let plan = |features| search::Plan {
+        collection: Collection {
+            episodes: 60,
+            keep: 0.25,
+            min_p_not_found: 1e-4,
+            mode: Mode::Marginal,
+            seed: 3,
+        },
+        generations: 1,
+        population: 1,
+        elite: 1,
+        sigma: 1e-6,
+        sigma_bias: 0.0,
+        screen: None,
+        screen_margin: 0.0,
+        anchor: search::anchor_of(Heuristic::SpaceAwareInfotaxis).unwrap(),
+        features,
+    };
+    let run =
+        |set| search::search(&case, base, &plan(set), &evaluator(400), |_, _| Ok(())).unwrap();
+    let paper = run(features::SET);
+    let weighted_set = FeatureSet::WeightedMoments(weights);
+    let weighted = run(weighted_set);
+    let kernel = &weighted.network.layers[0].kernel;
+    assert_eq!(kernel[plume_runtime::features::SPACE_AWARE_VALUE], 1.0);
+    assert!(kernel[..7].iter().all(|w| w.abs() < 1e-3), "{kernel:?}");
+    let (w, p) = (
+        weighted.candidates[0].evaluation,
+        paper.candidates[0].evaluation,
+    );
+    assert!(w.p_fail < 1e-2, "P(failure) {}", w.p_fail);
+    assert_ne!(w.mean_t, p.mean_t, "the weights changed no decision");
+    // What the file holds decides as the candidate did.
+    let bytes =
+        features::policy_file(&case, weighted_set, &weighted.network, WeightType::F32).unwrap();
+    let file = PolicyFile::load(&bytes, &case).unwrap();
+    assert_eq!(file.feature_network().unwrap().0, weighted_set);
+    assert_eq!(
+        evaluator(400).evaluate(&bytes, "weighted").unwrap().mean_t,
+        w.mean_t
+    );
+    // Weights that make no value are refused before any search.
+    let bad = FeatureSet::WeightedMoments(SpaceAwareWeights {
+        entropy: 0.0,
+        ..weights
+    });
+    let e = search::search(&case, base, &plan(bad), &evaluator(10), |_, _| Ok(())).unwrap_err();
+    assert!(e.to_string().contains("weight"), "{e}");
 }

@@ -53,6 +53,8 @@ pub enum FileError {
     CaseMismatch,
     /// The file holds another kind of policy than the one asked for.
     WrongKind,
+    /// A feature set's parameters that cannot make features.
+    BadFeatures(&'static str),
 }
 
 impl fmt::Display for FileError {
@@ -93,6 +95,9 @@ impl fmt::Display for FileError {
                 f.write_str("policy file was made for another case than the configured one")
             }
             FileError::WrongKind => f.write_str("policy file holds another kind of policy"),
+            FileError::BadFeatures(what) => {
+                write!(f, "policy file's feature set is invalid: {what}")
+            }
         }
     }
 }

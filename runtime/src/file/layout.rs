@@ -148,6 +148,7 @@ impl FileLayout {
                         "a feature network is not averaged",
                     ));
                 }
+                spec.features.check().map_err(FileError::BadFeatures)?;
                 network_sections(net, &mut place)?
             }
             PolicySpec::AlphaVectors(alpha) => {

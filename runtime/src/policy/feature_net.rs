@@ -5,9 +5,11 @@
 //! `Q(a) = 1 + Σ_h P(a,h) V(x(b'_{a,h}))`, `P(a,h) = Σ_s b(s) Pr(h | s; agent_a)` floored at
 //! `1e-10`.
 //!
-//! A move off the grid is not excluded (the agent stays), ties within
-//! [`VALUE_TIE_TOLERANCE`] go to the first action, and the found branch has value 0, all as
-//! for [`ValueNetwork`](super::ValueNetwork). The network sees `4·H` rows of a few features
+//! The agent decides among the legal moves, as the heuristics whose values the features
+//! generalise do: against a wall, staying put to sniff again can look best at every step, and
+//! a search would end there. Ties within [`VALUE_TIE_TOLERANCE`] go to the first action and
+//! the found branch has value 0, as for [`ValueNetwork`](super::ValueNetwork) (which, as the
+//! reference's networks, also weighs staying put against the wall). The network sees `4·H` rows of a few features
 //! instead of `4·H` beliefs: a decision costs about what space-aware infotaxis' does (one pass
 //! over the belief per successor), whatever the network's width, and the file is kilobytes.
 //!
@@ -15,7 +17,7 @@
 //! the outputs ([`FeatureNetwork::scratch_len_for`]).
 
 use super::value_net::{dense_layer, lookahead_q};
-use super::{Policy, PolicyError, VALUE_TIE_TOLERANCE, check_grid, check_scratch};
+use super::{Policy, PolicyError, VALUE_TIE_TOLERANCE, check_grid, check_scratch, legal_moves};
 use crate::belief::{Belief, BeliefError, PROBABILITY_FLOOR};
 use crate::features::{self, FeatureSet, MAX_FEATURES};
 use crate::file::{FileError, NetworkView, PolicyFile};
@@ -108,7 +110,7 @@ impl<'a, T: Real> FeatureNetwork<'a, T> {
         let cells = belief.grid().cells();
         let (log_b, rest) = self.scratch.split_at_mut(cells);
         features::log_into(belief, log_b)?;
-        let x = features::belief_features(belief, log_b)?;
+        let x = features::belief_features(belief, log_b, self.features)?;
         rest[..MAX_FEATURES].copy_from_slice(&x);
         let values = run(&self.net, rest, 1)?;
         Ok(values[0])
@@ -131,7 +133,8 @@ impl<'a, T: Real> FeatureNetwork<'a, T> {
         for ((a, action), probability) in Action::ALL.into_iter().enumerate().zip(&mut probability)
         {
             let cell = grid.step_or_stay(belief.agent(), action);
-            let successors = features::successor_features(belief, &self.lik, cell, log_b)?;
+            let successors =
+                features::successor_features(belief, &self.lik, cell, log_b, self.features)?;
             for (h, p) in probability.iter_mut().enumerate().take(hit_values) {
                 let z = successors.joint[h];
                 // Not below the floor, and the floor for a NaN (as `f64::max` would).
@@ -193,7 +196,12 @@ fn run<'s>(
 
 impl<T: Real> Policy<T> for FeatureNetwork<'_, T> {
     fn choose(&mut self, belief: &Belief<'_, T>) -> Result<Action, PolicyError> {
-        let q = self.q_values_in(belief)?;
+        let mut q = self.q_values_in(belief)?;
+        for (q, cell) in q.iter_mut().zip(legal_moves(belief.grid(), belief.agent())) {
+            if cell.is_none() {
+                *q = T::from_f64(f64::INFINITY);
+            }
+        }
         let tolerance = T::from_f64(VALUE_TIE_TOLERANCE);
         Ok(super::first_within(&q, tolerance, false))
     }
@@ -208,12 +216,22 @@ mod tests {
     use crate::grid::{Cell, Symmetry};
     use crate::prior;
 
-    /// A feature network `F-3-1` with fixed weights: `V = relu(x·K + b)·w + c`.
+    /// A feature network `F-3-1` over the moments with fixed weights: `V = relu(x·K + b)·w + c`.
     fn file(case: &Case, symmetry: Symmetry, inputs: u32) -> Result<std::vec::Vec<u8>, FileError> {
+        file_over(case, symmetry, inputs, FeatureSet::Moments)
+    }
+
+    /// [`file`] over `features`.
+    fn file_over(
+        case: &Case,
+        symmetry: Symmetry,
+        inputs: u32,
+        features: FeatureSet,
+    ) -> Result<std::vec::Vec<u8>, FileError> {
         let header = Header {
             case: CaseSpec::of(case),
             policy: PolicySpec::FeatureNetwork(FeatureNetworkSpec {
-                features: FeatureSet::Moments,
+                features,
                 network: NetworkSpec {
                     widths: heapless::Vec::from_slice(&[inputs, 3, 1]).unwrap(),
                     weights: WeightType::F32,
@@ -257,11 +275,25 @@ mod tests {
             .sum::<f64>()
     }
 
+    /// Weights of `x_7` far from the paper's.
+    const WEIGHTED: FeatureSet = FeatureSet::WeightedMoments(crate::policy::SpaceAwareWeights {
+        upwind: 1.5,
+        downwind: 0.75,
+        entropy: 0.5,
+        offset: 0.25,
+    });
+
     #[test]
     fn decides_by_the_lookahead_on_its_features() {
+        for set in [FeatureSet::Moments, WEIGHTED] {
+            decides_by_the_lookahead_on(set);
+        }
+    }
+
+    fn decides_by_the_lookahead_on(set: FeatureSet) {
         let case = NamedCase::Windy21x11.case();
         let grid = case.grid();
-        let bytes = file(&case, Symmetry::None, 8).unwrap();
+        let bytes = file_over(&case, Symmetry::None, 8, set).unwrap();
         let policy_file = PolicyFile::load(&bytes, &case).unwrap();
         let n = Likelihood::<f64>::table_len(&case);
         let (mut table, mut logs) = (std::vec![0.0; n], std::vec![0.0; n]);
@@ -277,7 +309,7 @@ mod tests {
         features::log_into(&belief, &mut log_b).unwrap();
         for (a, action) in Action::ALL.into_iter().enumerate() {
             let cell = grid.step_or_stay(belief.agent(), action);
-            let s = features::successor_features(&belief, &lik, cell, &log_b).unwrap();
+            let s = features::successor_features(&belief, &lik, cell, &log_b, set).unwrap();
             let want = 1.0
                 + (0..2)
                     .map(|h: usize| f64::max(s.joint[h], PROBABILITY_FLOOR) * v(&s.features[h]))
@@ -290,9 +322,83 @@ mod tests {
         }
         let best = (0..4).fold(0, |b, a| if q[a] < q[b] { a } else { b });
         assert_eq!(policy.choose(&belief).unwrap(), Action::ALL[best]);
-        let own = features::belief_features(&belief, &log_b).unwrap();
+        let own = features::belief_features(&belief, &log_b, set).unwrap();
         let value = f64::from(policy.value(&belief).unwrap());
         assert!((value - v(&own)).abs() <= 1e-5 * value);
+    }
+
+    /// Against a wall the network's lookahead also scores staying put; the decision is the
+    /// best legal move all the same.
+    #[test]
+    fn a_decision_at_a_wall_is_a_legal_move() {
+        use crate::policy::legal_moves;
+        let case = NamedCase::Windy21x11.case();
+        let grid = case.grid();
+        let bytes = file(&case, Symmetry::None, 8).unwrap();
+        let policy_file = PolicyFile::load(&bytes, &case).unwrap();
+        let n = Likelihood::<f64>::table_len(&case);
+        let (mut table, mut logs) = (std::vec![0.0; n], std::vec![0.0; n]);
+        let lik = Likelihood::build_with_log(&case, &mut table, &mut logs).unwrap();
+        let mut scratch =
+            std::vec![0.0f32; FeatureNetwork::<f64>::scratch_len(&policy_file).unwrap()];
+        let mut policy = FeatureNetwork::new(&policy_file, lik, &mut scratch).unwrap();
+        let mut staying_looked_best = 0;
+        for cell in [
+            Cell::new(0, 0),
+            Cell::new(20, 10),
+            Cell::new(0, 10),
+            Cell::new(20, 0),
+            Cell::new(10, 0),
+            Cell::new(10, 10),
+            Cell::new(0, 5),
+            Cell::new(20, 5),
+        ] {
+            for hit in 0..2 {
+                let mut storage = std::vec![0.0; grid.cells()];
+                let mut belief = prior::initial_belief(&case, &lik, 1, &mut storage).unwrap();
+                belief.observe(&lik, cell, hit).unwrap();
+                let q = policy.q_values(&belief).unwrap();
+                let legal = legal_moves(grid, cell);
+                let best_of = |keep: &dyn Fn(usize) -> bool| {
+                    (0..4)
+                        .filter(|&a| keep(a))
+                        .fold(None, |b: Option<usize>, a| match b {
+                            Some(b) if q[b] <= q[a] => Some(b),
+                            _ => Some(a),
+                        })
+                        .unwrap()
+                };
+                let best_legal = best_of(&|a| legal[a].is_some());
+                if legal[best_of(&|_| true)].is_none() {
+                    staying_looked_best += 1;
+                }
+                assert_eq!(
+                    policy.choose(&belief).unwrap(),
+                    Action::ALL[best_legal],
+                    "{cell:?}"
+                );
+            }
+        }
+        assert!(staying_looked_best > 0, "no belief tried the rule");
+    }
+
+    #[test]
+    fn weights_that_cannot_make_a_value_are_refused() {
+        let case = NamedCase::Windy21x11.case();
+        let mut weights = crate::policy::SpaceAwareWeights::PAPER;
+        weights.entropy = -1.0;
+        assert!(matches!(
+            file_over(
+                &case,
+                Symmetry::None,
+                8,
+                FeatureSet::WeightedMoments(weights)
+            ),
+            Err(FileError::BadFeatures(_))
+        ));
+        let bytes = file_over(&case, Symmetry::None, 8, WEIGHTED).unwrap();
+        let loaded = PolicyFile::load(&bytes, &case).unwrap();
+        assert_eq!(loaded.feature_network().unwrap().0, WEIGHTED);
     }
 
     /// A two-step lookahead over the network: `S2(a) = 1 + Σ_h P(a,h) min_a' Q(b'_{a,h}, a')`,

@@ -16,6 +16,7 @@ use crate::belief::{Belief, BeliefError, MOVES, PROBABILITY_FLOOR, Successors};
 use crate::grid::{Action, Cell, Grid};
 use crate::model::Likelihood;
 use crate::real::Real;
+use serde::{Deserialize, Serialize};
 
 /// Space-aware infotaxis' value of a belief of mean distance `d` from the agent and entropy
 /// `h` bits: `f(d + 2^(h - 1) - 1/2)`, `f = log2` where its argument is positive and the
@@ -27,6 +28,71 @@ pub fn space_aware_value<T: Real>(d: T, h: T) -> T {
         value.ln() / T::from_f64(core::f64::consts::LN_2)
     } else {
         value
+    }
+}
+
+/// The weights of a generalised space-aware infotaxis value,
+/// `f(w_u D_u + w_d D_d + D_y + a 2^(H - 1) + c)`, `f` as in [`space_aware_value`]: `D_u` and
+/// `D_d` are the expected `|dx|` over the source cells upwind (lower `x`, where the windy
+/// cases' wind comes from) and downwind of the agent, `D_y` the expected `|dy|`, so that
+/// `D_u + D_d + D_y` is the mean Manhattan distance `D`. [`SpaceAwareWeights::PAPER`] is the
+/// paper's heuristic; a wind that makes an upwind cell costlier to rule out than a crosswind
+/// one is what `w_u`, `w_d` can express, and `a` trades the information still missing
+/// against the distance.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct SpaceAwareWeights {
+    /// `w_u`, the weight of the distance upwind.
+    pub upwind: f32,
+    /// `w_d`, the weight of the distance downwind.
+    pub downwind: f32,
+    /// `a`, the weight of `2^(H - 1)`.
+    pub entropy: f32,
+    /// `c`, added inside `f` (the paper's is -1/2).
+    pub offset: f32,
+}
+
+impl SpaceAwareWeights {
+    /// Space-aware infotaxis as published: `f(D + 2^(H - 1) - 1/2)`.
+    pub const PAPER: SpaceAwareWeights = SpaceAwareWeights {
+        upwind: 1.0,
+        downwind: 1.0,
+        entropy: 1.0,
+        offset: -0.5,
+    };
+
+    /// The largest weight (and offset magnitude) a file may hold: far past any that decides
+    /// differently from a smaller one, and small enough that no sum overflows `f32`.
+    pub const MAX: f32 = 1.0e3;
+
+    /// Why these weights cannot make a value, if they cannot: every weight must be positive
+    /// and the offset finite, all within [`Self::MAX`].
+    pub fn check(&self) -> Result<(), &'static str> {
+        let weight = |w: f32| w > 0.0 && w <= Self::MAX;
+        if !(weight(self.upwind) && weight(self.downwind) && weight(self.entropy)) {
+            return Err("a distance or entropy weight is not in (0, 1000]");
+        }
+        // NaN is not within any bound.
+        if !self.offset.is_finite() || self.offset.abs() > Self::MAX {
+            return Err("the offset is not within [-1000, 1000]");
+        }
+        Ok(())
+    }
+
+    /// The value of a belief with mean distances `upwind`, `downwind`, `across` (see the type)
+    /// and entropy `h` bits.
+    #[inline]
+    pub fn value<T: Real>(&self, upwind: T, downwind: T, across: T, h: T) -> T {
+        let value = T::from_f32(self.upwind) * upwind
+            + T::from_f32(self.downwind) * downwind
+            + across
+            + T::from_f32(self.entropy) * (h - T::ONE).exp2()
+            + T::from_f32(self.offset);
+        if value > T::ZERO {
+            value.ln() / T::from_f64(core::f64::consts::LN_2)
+        } else {
+            value
+        }
     }
 }
 

@@ -29,7 +29,7 @@ mod value_net;
 pub use alpha::{ALPHA_TIE_TOLERANCE, AlphaVectors};
 pub use any::AnyPolicy;
 pub use feature_net::FeatureNetwork;
-pub use infotaxis::{Infotaxis, SpaceAwareInfotaxis, space_aware_value};
+pub use infotaxis::{Infotaxis, SpaceAwareInfotaxis, SpaceAwareWeights, space_aware_value};
 pub use simple::{Greedy, MeanDistance, MostLikelyState, RandomWalk};
 pub use two_step::{OneStep, OneStepScores, TwoStep};
 pub use value_net::{VALUE_TIE_TOLERANCE, ValueNetwork};

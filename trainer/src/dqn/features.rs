@@ -40,7 +40,7 @@ use crate::io::policy_file::{Network, write_feature_network};
 use plume_host::policy::{LoadedFile, PolicySpec, Tables};
 use plume_host::rng::{SimRng, Stream, stream};
 
-/// The feature set this trainer fits.
+/// The feature set this trainer fits (`train search` may weigh its `x_7` otherwise).
 pub const SET: FeatureSet = FeatureSet::Moments;
 /// Rows per forward pass when targets are computed.
 const CHUNK: usize = 4096;
@@ -103,17 +103,18 @@ fn row(
     lik: &Likelihood<'_, f64>,
     log_b: &mut [f32],
     slots: usize,
+    set: FeatureSet,
 ) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
     let grid = belief.grid();
     let hits = slots / 4;
     let bad = |e| crate::error::invalid!("features: {e}");
     features::log_into(belief, log_b).map_err(bad)?;
-    let own = features::belief_features(belief, log_b).map_err(bad)?;
+    let own = features::belief_features(belief, log_b, set).map_err(bad)?;
     let mut p = Vec::with_capacity(slots);
     let mut succ = Vec::with_capacity(slots * F);
     for action in Action::ALL {
         let cell = grid.step_or_stay(belief.agent(), action);
-        let s = features::successor_features(belief, lik, cell, log_b).map_err(bad)?;
+        let s = features::successor_features(belief, lik, cell, log_b, set).map_err(bad)?;
         for h in 0..hits {
             p.push(s.joint[h].max(PROBABILITY_FLOOR) as f32);
             succ.extend_from_slice(&s.features[h][..F]);
@@ -122,7 +123,7 @@ fn row(
     Ok((own[..F].to_vec(), p, succ))
 }
 
-/// The runtime's features of `states` and of their successors (`targets[i]` the measured steps
+/// The runtime's features in `set` of `states` and of their successors (`targets[i]` the measured steps
 /// to go of state `i`, or NaN). With `successors`, every successor `b'_{m,h}` of every state
 /// (of probability above `1e-3`) is a belief of the pool too, with no measured target: the
 /// lookahead queries `V` there, on moves the collected searches did not take, and value
@@ -133,6 +134,7 @@ pub fn tabulate(
     states: &[State],
     targets: &[f32],
     successors: bool,
+    set: FeatureSet,
 ) -> Result<Pool> {
     let grid = case.grid();
     let hits = case.hit_values();
@@ -153,7 +155,7 @@ pub fn tabulate(
                 storage.copy_from_slice(&state.probs);
                 let belief = Belief::from_storage_checked(grid, state.agent, storage)
                     .map_err(|e| crate::error::invalid!("a collected belief: {e}"))?;
-                let (x, p, succ) = row(&belief, lik, log_b, slots)?;
+                let (x, p, succ) = row(&belief, lik, log_b, slots, set)?;
                 let mut out = vec![(x, p, succ, target)];
                 if !successors {
                     return Ok(out);
@@ -173,7 +175,7 @@ pub fn tabulate(
                         if b.observe(lik, cell, h).is_err() {
                             continue;
                         }
-                        let (x, p, succ) = row(&b, lik, log_b, slots)?;
+                        let (x, p, succ) = row(&b, lik, log_b, slots, set)?;
                         out.push((x, p, succ, f32::NAN));
                     }
                 }
@@ -542,8 +544,13 @@ impl Outcome {
 }
 
 /// The policy file of a feature network on raw features.
-pub fn policy_file(case: &Case, net: &Network, weights: WeightType) -> Result<Vec<u8>> {
-    write_feature_network(case, SET, net, weights)
+pub fn policy_file(
+    case: &Case,
+    set: FeatureSet,
+    net: &Network,
+    weights: WeightType,
+) -> Result<Vec<u8>> {
+    write_feature_network(case, set, net, weights)
 }
 
 /// Runs `plan` from `base` on `case`, evaluating every round's network with `evaluator`;
@@ -595,7 +602,7 @@ pub fn iterate(
         };
         targets.extend(std::iter::repeat_n(f32::NAN, samples.unmeasured.len()));
         states.extend(samples.unmeasured);
-        let new = tabulate(case, &lik, &states, &targets, plan.successors)
+        let new = tabulate(case, &lik, &states, &targets, plan.successors, SET)
             .with_context(|| format!("round {round}: features"))?;
         raw.extend(new.clone());
         let s = *standardisation.get_or_insert_with(|| Standardisation::of(&raw));
@@ -673,7 +680,7 @@ pub fn iterate(
             sweep_loss.push(losses.last().copied().unwrap_or(f64::NAN));
         }
         let network = s.fold(fitted.to_network(Symmetry::None));
-        let bytes = policy_file(case, &network, WeightType::F32)?;
+        let bytes = policy_file(case, SET, &network, WeightType::F32)?;
         let evaluation = evaluator.evaluate(&bytes, &format!("feature network round {round}"))?;
         let kept = best_eval.is_none_or(|b| evaluation.better_than(&b));
         let record = Round {

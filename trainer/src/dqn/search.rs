@@ -23,6 +23,7 @@
 
 use crate::error::{Context, Result, ensure};
 use plume_runtime::case::Case;
+use plume_runtime::features::FeatureSet;
 use plume_runtime::file::WeightType;
 use plume_runtime::grid::Symmetry;
 use plume_runtime::policy::Heuristic;
@@ -74,6 +75,9 @@ pub struct Plan {
     pub screen_margin: f64,
     /// The feature whose weight is fixed at 1 ([`anchor_of`] the base heuristic).
     pub anchor: usize,
+    /// The features the candidates read: the moments, or the moments with `x_7` under other
+    /// weights, so that the search starts from that generalised heuristic instead.
+    pub features: FeatureSet,
 }
 
 /// One evaluated candidate.
@@ -238,13 +242,27 @@ pub fn search(
         plan.sigma > 0.0 && plan.sigma_bias >= 0.0,
         "deviations must be positive"
     );
+    ensure!(
+        plan.features.len() == F,
+        "the search's features are the moments set's {F}"
+    );
+    plan.features
+        .check()
+        .map_err(|e| crate::error::invalid!("feature set: {e}"))?;
     let tables = Tables::<f64>::new(case)?;
     let (samples, _) =
         collect(case, base, &plan.collection, 0).context("collecting the base's beliefs")?;
     let mut states = samples.states;
     states.extend(samples.unmeasured);
     let nan = vec![f32::NAN; states.len()];
-    let pool = tabulate(case, &tables.likelihood(), &states, &nan, false)?;
+    let pool = tabulate(
+        case,
+        &tables.likelihood(),
+        &states,
+        &nan,
+        false,
+        plan.features,
+    )?;
     ensure!(!pool.is_empty(), "no beliefs were collected");
     let gaps = ActionGaps::of(&pool, plan.anchor)?;
     let base_eval = evaluator.evaluate_policy(base)?;
@@ -268,7 +286,7 @@ pub fn search(
         let start = candidates.len();
         for parameters in drawn {
             let net = network(&parameters, &gaps, plan.anchor);
-            let bytes = policy_file(case, &net, WeightType::F32)?;
+            let bytes = policy_file(case, plan.features, &net, WeightType::F32)?;
             let screened = match (&plan.screen, screen_base) {
                 (Some(screen), Some(b)) => {
                     let e = screen.evaluate(&bytes, "search candidate")?;

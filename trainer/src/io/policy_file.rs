@@ -308,6 +308,13 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
                 spec.features.len(),
                 4 * case.hit_values()
             );
+            if let FeatureSet::WeightedMoments(w) = spec.features {
+                let _ = writeln!(
+                    out,
+                    "x_7          log2({} D_up + {} D_down + D_across + {} 2^(H-1) + {})",
+                    w.upwind, w.downwind, w.entropy, w.offset
+                );
+            }
             let streamed = file.feature_network().map_or(0, |(_, n)| n.weight_bytes());
             (spec.network.parameters(), streamed)
         }

@@ -137,6 +137,18 @@ pub(crate) struct SearchArgs {
     /// The failures a candidate may add on the screen.
     #[arg(long, default_value_t = 0.01)]
     pub(crate) screen_margin: f64,
+    /// Start from space-aware infotaxis' value with its distance upwind, distance downwind and
+    /// `2^(H-1)` weighed by U, D, A and its offset C instead of 1, 1, 1 and -1/2:
+    /// `log2(U·D_up + D·D_down + D_across + A·2^(H-1) + C)` (the candidates read it as their
+    /// `x_7`, and the file carries the weights).
+    #[arg(
+        long,
+        value_name = "U,D,A,C",
+        value_delimiter = ',',
+        num_args = 1,
+        allow_hyphen_values = true
+    )]
+    pub(crate) space_aware_weights: Option<Vec<f32>>,
     /// Collection of the beliefs that scale the weights.
     #[command(flatten)]
     pub(crate) collection: CollectionFlags,

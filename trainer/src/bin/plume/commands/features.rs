@@ -60,7 +60,7 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
             if let Some(net) = best {
                 write_file(
                     &args.output.out,
-                    &features::policy_file(&case, net, WeightType::F32)?,
+                    &features::policy_file(&case, features::SET, net, WeightType::F32)?,
                 )?;
             }
             Ok(())
@@ -72,8 +72,8 @@ pub(crate) fn run_features(args: FeaturesArgs) -> Result<()> {
     let Some((round, net)) = outcome.best else {
         bail!("no round was run");
     };
-    let f32_bytes = features::policy_file(&case, &net, WeightType::F32)?;
-    let i8_bytes = features::policy_file(&case, &net, WeightType::I8)?;
+    let f32_bytes = features::policy_file(&case, features::SET, &net, WeightType::F32)?;
+    let i8_bytes = features::policy_file(&case, features::SET, &net, WeightType::I8)?;
     let i8_eval =
         args.output
             .write_outputs(&args.case, &f32_bytes, &i8_bytes, WeightType::F32, &pool)?;

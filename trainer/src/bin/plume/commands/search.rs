@@ -16,6 +16,30 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
     let base = PolicySpec::Heuristic(args.base);
     let out_i8 = args.output.out_i8();
     let evaluator = args.output.evaluator(&args.case);
+    let features = match &args.space_aware_weights {
+        None => plume_trainer::dqn::features::SET,
+        Some(w) => {
+            let &[upwind, downwind, entropy, offset] = w.as_slice() else {
+                anyhow::bail!("--space-aware-weights takes four numbers, U,D,A,C");
+            };
+            if args.base != plume_runtime::policy::Heuristic::SpaceAwareInfotaxis {
+                anyhow::bail!(
+                    "--space-aware-weights weighs space-aware infotaxis' value: it needs \
+                     --base space-aware-infotaxis"
+                );
+            }
+            let weights = plume_runtime::policy::SpaceAwareWeights {
+                upwind,
+                downwind,
+                entropy,
+                offset,
+            };
+            weights
+                .check()
+                .map_err(|e| anyhow::anyhow!("--space-aware-weights: {e}"))?;
+            plume_runtime::features::FeatureSet::WeightedMoments(weights)
+        }
+    };
     let plan = search::Plan {
         collection: args.collection.collection()?,
         generations: usize::try_from(args.generations)?,
@@ -36,6 +60,7 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
                 args.base
             )
         })?,
+        features,
     };
     let pool = plume_trainer::thread_pool(args.output.threads)?;
     let start = std::time::Instant::now();
@@ -62,15 +87,18 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
             count += 1;
             // The best candidate is on disk as the search goes.
             if let Some(net) = best {
-                write_file(&args.output.out, &policy_file(&case, net, WeightType::F32)?)?;
+                write_file(
+                    &args.output.out,
+                    &policy_file(&case, features, net, WeightType::F32)?,
+                )?;
             }
             Ok(())
         })
     })?;
     args.output.report_base(args.base, &outcome.base);
     let training_s = start.elapsed().as_secs_f64();
-    let f32_bytes = policy_file(&case, &outcome.network, WeightType::F32)?;
-    let i8_bytes = policy_file(&case, &outcome.network, WeightType::I8)?;
+    let f32_bytes = policy_file(&case, features, &outcome.network, WeightType::F32)?;
+    let i8_bytes = policy_file(&case, features, &outcome.network, WeightType::I8)?;
     let i8_eval =
         args.output
             .write_outputs(&args.case, &f32_bytes, &i8_bytes, WeightType::F32, &pool)?;
@@ -78,6 +106,8 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
     let summary = serde_json::json!({
         "case": args.case.name(),
         "base": args.base.name(),
+        "features": features.name(),
+        "space_aware_weights": features.space_aware_weights(),
         "base_evaluation": outcome.base,
         "action_gaps": outcome.gaps,
         "candidates": outcome.candidates,
