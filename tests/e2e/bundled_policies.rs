@@ -59,6 +59,22 @@ fn bundled_feature_networks_load_and_evaluate_as_recorded() {
             entry["features"].as_str().unwrap(),
             "{name}"
         );
+        // A re-weighted heuristic's weights are the file's own.
+        if let Some(listed) = entry.get("space_aware_weights") {
+            let w = features.space_aware_weights();
+            for (key, value) in [
+                ("upwind", w.upwind),
+                ("downwind", w.downwind),
+                ("entropy", w.entropy),
+                ("offset", w.offset),
+            ] {
+                assert_eq!(
+                    listed[key].as_f64(),
+                    Some(f64::from(value)),
+                    "{name}: {key}"
+                );
+            }
+        }
         let widths: Vec<u64> = std::iter::once(net.layers()[0].inputs() as u64)
             .chain(net.layers().iter().map(|l| l.outputs() as u64))
             .collect();

@@ -1221,7 +1221,7 @@ fn a_policy_search_from_weighted_space_aware_infotaxis() {
     let text = String::from_utf8_lossy(&inspect.stdout);
     assert!(text.contains("weighted-moments"), "{text}");
     assert!(
-        text.contains("log2(2 D_up + 1 D_down + D_across + 0.5 2^(H-1) + -0.25)"),
+        text.contains("log2(2 D_up + 1 D_down + D_across + 0.5 2^(H-1) - 0.25)"),
         "{text}"
     );
     // The written file is what the search evaluated.

@@ -309,10 +309,14 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
                 4 * case.hit_values()
             );
             if let FeatureSet::WeightedMoments(w) = spec.features {
+                let sign = if w.offset < 0.0 { '-' } else { '+' };
                 let _ = writeln!(
                     out,
-                    "x_7          log2({} D_up + {} D_down + D_across + {} 2^(H-1) + {})",
-                    w.upwind, w.downwind, w.entropy, w.offset
+                    "x_7          log2({} D_up + {} D_down + D_across + {} 2^(H-1) {sign} {})",
+                    w.upwind,
+                    w.downwind,
+                    w.entropy,
+                    w.offset.abs()
                 );
             }
             let streamed = file.feature_network().map_or(0, |(_, n)| n.weight_bytes());
