@@ -186,16 +186,12 @@ fn a_search_from_the_heuristics_value_improves_on_it() {
     );
 }
 
-/// Anchored at infotaxis' entropy (`--base infotaxis`), the search's origin decides as
-/// infotaxis does: the same searches give the same figures within their noise, and the
-/// written network weighs the entropy alone.
-#[test]
-fn a_search_from_infotaxis_starts_at_its_value() {
-    let case = NamedCase::Windy21x11.case();
-    let base = PolicySpec::Heuristic(Heuristic::Infotaxis);
-    let plan = search::Plan {
+/// A search of one generation of one candidate so close to the origin (`base`'s value in
+/// `features`) that it is the origin, the gaps scaled on the beliefs of `episodes` searches.
+fn origin_only(base: Heuristic, episodes: u64, features: FeatureSet) -> search::Plan {
+    search::Plan {
         collection: Collection {
-            episodes: 100,
+            episodes,
             keep: 0.25,
             min_p_not_found: 1e-4,
             mode: Mode::Marginal,
@@ -208,9 +204,19 @@ fn a_search_from_infotaxis_starts_at_its_value() {
         sigma_bias: 0.0,
         screen: None,
         screen_margin: 0.0,
-        anchor: search::anchor_of(Heuristic::Infotaxis).unwrap(),
-        features: features::SET,
-    };
+        anchor: search::anchor_of(base).unwrap(),
+        features,
+    }
+}
+
+/// Anchored at infotaxis' entropy (`--base infotaxis`), the search's origin decides as
+/// infotaxis does: the same searches give the same figures within their noise, and the
+/// written network weighs the entropy alone.
+#[test]
+fn a_search_from_infotaxis_starts_at_its_value() {
+    let case = NamedCase::Windy21x11.case();
+    let base = PolicySpec::Heuristic(Heuristic::Infotaxis);
+    let plan = origin_only(Heuristic::Infotaxis, 100, features::SET);
     let outcome = search::search(&case, base, &plan, &evaluator(1000), |_, _| Ok(())).unwrap();
     let (first, b) = (outcome.candidates[0].evaluation, outcome.base);
     assert!(
@@ -246,24 +252,7 @@ fn a_search_from_weighted_space_aware_infotaxis_starts_at_its_value() {
         entropy: 0.25,
         offset: -0.5,
     };
-    let plan = |features| search::Plan {
-        collection: Collection {
-            episodes: 60,
-            keep: 0.25,
-            min_p_not_found: 1e-4,
-            mode: Mode::Marginal,
-            seed: 3,
-        },
-        generations: 1,
-        population: 1,
-        elite: 1,
-        sigma: 1e-6,
-        sigma_bias: 0.0,
-        screen: None,
-        screen_margin: 0.0,
-        anchor: search::anchor_of(Heuristic::SpaceAwareInfotaxis).unwrap(),
-        features,
-    };
+    let plan = |features| origin_only(Heuristic::SpaceAwareInfotaxis, 60, features);
     let run =
         |set| search::search(&case, base, &plan(set), &evaluator(400), |_, _| Ok(())).unwrap();
     let paper = run(features::SET);
