@@ -4,8 +4,10 @@
 //! decides by the one-step lookahead `Q(m) = 1 + Σ_h P(m,h) V(x'_{m,h})`. At `δ = 0` it is a
 //! heuristic's own value, the *anchor* `x_a`, whose lookahead decides as the heuristic does:
 //! space-aware infotaxis' `x_7`, or infotaxis' entropy `x_0` (the expected entropy after a move,
-//! found sources counting 0). The lookahead's choice does not change when `V` is scaled, so
-//! fixing the anchor's weight at 1 loses nothing. What decides is how each term moves `Q` from
+//! found sources counting 0); `--space-aware-weights` makes `x_7` space-aware infotaxis' value
+//! under other weights (the `weighted-moments` set), which the search then starts from. The
+//! lookahead's choice does not change when `V` is scaled, so fixing the anchor's weight at 1
+//! loses nothing. What decides is how each term moves `Q` from
 //! one move to another, so each is scaled by its *action gap* `g_i` relative to the anchor's:
 //! `g_i` is the median, over beliefs of the heuristic's searches, of the deviation across the
 //! 4 moves of `Σ_h P(m,h) x'_i` (of `Σ_h P(m,h)` for the bias) over the anchor's. `δ_i = 1`
