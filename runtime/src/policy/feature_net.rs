@@ -9,9 +9,10 @@
 //! generalise do: against a wall, staying put to sniff again can look best at every step, and
 //! a search would end there. Ties within [`VALUE_TIE_TOLERANCE`] go to the first action and
 //! the found branch has value 0, as for [`ValueNetwork`](super::ValueNetwork) (which, as the
-//! reference's networks, also weighs staying put against the wall). The network sees `4·H` rows of a few features
-//! instead of `4·H` beliefs: a decision costs about what space-aware infotaxis' does (one pass
-//! over the belief per successor), whatever the network's width, and the file is kilobytes.
+//! reference's networks, also weighs staying put against the wall). The network sees `4·H`
+//! rows of a few features instead of `4·H` beliefs: a decision costs about what space-aware
+//! infotaxis' does (one pass over the belief per successor), whatever the network's width,
+//! and the file is kilobytes.
 //!
 //! Scratch (`f32`): `ln b` over the grid, the `4·H` feature rows, two activation planes and
 //! the outputs ([`FeatureNetwork::scratch_len_for`]).
