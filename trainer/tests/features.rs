@@ -14,18 +14,23 @@ use plume_trainer::dqn::search;
 use plume_trainer::eval::episode::Mode;
 use plume_trainer::eval::selection::FileEvaluator;
 
+/// Marginal searches of the base heuristic, a quarter of their beliefs kept (seed 3).
+fn collection(episodes: u64) -> Collection {
+    Collection {
+        episodes,
+        keep: 0.25,
+        min_p_not_found: 1e-4,
+        mode: Mode::Marginal,
+        seed: 3,
+    }
+}
+
 fn plan(rounds: usize) -> Plan {
     Plan {
         start: features::Start::Heuristic,
         hidden: vec![16, 16],
         rounds,
-        collection: Collection {
-            episodes: 200,
-            keep: 0.25,
-            min_p_not_found: 1e-4,
-            mode: Mode::Marginal,
-            seed: 3,
-        },
+        collection: collection(200),
         measured_steps: 2000,
         successors: true,
         sweeps: 10,
@@ -126,13 +131,7 @@ fn a_search_from_the_heuristics_value_improves_on_it() {
     let case = NamedCase::Windy21x11.case();
     let base = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
     let plan = search::Plan {
-        collection: Collection {
-            episodes: 400,
-            keep: 0.25,
-            min_p_not_found: 1e-4,
-            mode: Mode::Marginal,
-            seed: 3,
-        },
+        collection: collection(400),
         generations: 3,
         population: 8,
         elite: 3,
@@ -190,13 +189,7 @@ fn a_search_from_the_heuristics_value_improves_on_it() {
 /// `features`) that it is the origin, the gaps scaled on the beliefs of `episodes` searches.
 fn origin_only(base: Heuristic, episodes: u64, features: FeatureSet) -> search::Plan {
     search::Plan {
-        collection: Collection {
-            episodes,
-            keep: 0.25,
-            min_p_not_found: 1e-4,
-            mode: Mode::Marginal,
-            seed: 3,
-        },
+        collection: collection(episodes),
         generations: 1,
         population: 1,
         elite: 1,
