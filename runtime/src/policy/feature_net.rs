@@ -18,7 +18,9 @@
 //! the outputs ([`FeatureNetwork::scratch_len_for`]).
 
 use super::value_net::{dense_layer, lookahead_q};
-use super::{Policy, PolicyError, VALUE_TIE_TOLERANCE, check_grid, check_scratch, legal_moves};
+use super::{
+    ActionScores, Policy, PolicyError, VALUE_TIE_TOLERANCE, check_grid, check_scratch, legal_moves,
+};
 use crate::belief::{Belief, BeliefError, PROBABILITY_FLOOR};
 use crate::features::{self, FeatureSet, MAX_FEATURES};
 use crate::file::{FileError, NetworkView, PolicyFile};
@@ -152,6 +154,19 @@ impl<'a, T: Real> FeatureNetwork<'a, T> {
     }
 }
 
+impl<T: Real> FeatureNetwork<'_, T> {
+    /// [`Self::q_values_in`] of the legal moves, `None` for a move off the grid (the lookahead
+    /// scores it as staying put): what a decision, one step or two ahead, chooses among.
+    pub(crate) fn legal_q_values(
+        &mut self,
+        belief: &Belief<'_, T>,
+    ) -> Result<ActionScores<T>, PolicyError> {
+        let q = self.q_values_in(belief)?;
+        let legal = legal_moves(belief.grid(), belief.agent());
+        Ok(core::array::from_fn(|a| legal[a].map(|_| q[a])))
+    }
+}
+
 /// The network on `batch` rows of features at the start of `scratch` (`MAX_FEATURES` apart);
 /// returns the `batch` outputs, each finite.
 fn run<'s>(
@@ -197,12 +212,8 @@ fn run<'s>(
 
 impl<T: Real> Policy<T> for FeatureNetwork<'_, T> {
     fn choose(&mut self, belief: &Belief<'_, T>) -> Result<Action, PolicyError> {
-        let mut q = self.q_values_in(belief)?;
-        for (q, cell) in q.iter_mut().zip(legal_moves(belief.grid(), belief.agent())) {
-            if cell.is_none() {
-                *q = T::from_f64(f64::INFINITY);
-            }
-        }
+        let infinity = T::from_f64(f64::INFINITY);
+        let q = self.legal_q_values(belief)?.map(|q| q.unwrap_or(infinity));
         let tolerance = T::from_f64(VALUE_TIE_TOLERANCE);
         Ok(super::first_within(&q, tolerance, false))
     }

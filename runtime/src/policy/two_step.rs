@@ -60,19 +60,12 @@ impl<T: Real> OneStepScores<T> for SpaceAwareInfotaxis<'_, T> {
 }
 
 impl<T: Real> OneStepScores<T> for FeatureNetwork<'_, T> {
-    /// `Q(a) - V(b)` of the legal moves (the network's own lookahead also scores staying put
-    /// against the wall; a two-step decision leaves those out, as the heuristics do).
+    /// `Q(a) - V(b)` of the legal moves, the ones the network's own decision chooses among
+    /// (its lookahead also scores staying put against a wall).
     fn relative_scores(&mut self, belief: &Belief<'_, T>) -> Result<ActionScores<T>, PolicyError> {
-        let q = self.q_values_in(belief)?;
+        let q = self.legal_q_values(belief)?;
         let own = T::from_f32(self.value(belief)?);
-        let legal = legal_moves(belief.grid(), belief.agent());
-        let mut scores = [None; 4];
-        for ((score, q), cell) in scores.iter_mut().zip(q).zip(legal) {
-            if cell.is_some() {
-                *score = Some(q - own);
-            }
-        }
-        Ok(scores)
+        Ok(q.map(|q| q.map(|q| q - own)))
     }
 }
 
