@@ -23,7 +23,12 @@ use serde::{Deserialize, Serialize};
 /// identity otherwise (0 for a found source, where both are 0).
 #[inline]
 pub fn space_aware_value<T: Real>(d: T, h: T) -> T {
-    let value = d + (h - T::ONE).exp2() - T::from_f64(0.5);
+    log2_where_positive(d + (h - T::ONE).exp2() - T::from_f64(0.5))
+}
+
+/// Space-aware infotaxis' `f`: `log2` where its argument is positive, the identity otherwise.
+#[inline]
+fn log2_where_positive<T: Real>(value: T) -> T {
     if value > T::ZERO {
         value.ln() / T::from_f64(core::f64::consts::LN_2)
     } else {
@@ -83,16 +88,13 @@ impl SpaceAwareWeights {
     /// and entropy `h` bits.
     #[inline]
     pub fn value<T: Real>(&self, upwind: T, downwind: T, across: T, h: T) -> T {
-        let value = T::from_f32(self.upwind) * upwind
-            + T::from_f32(self.downwind) * downwind
-            + across
-            + T::from_f32(self.entropy) * (h - T::ONE).exp2()
-            + T::from_f32(self.offset);
-        if value > T::ZERO {
-            value.ln() / T::from_f64(core::f64::consts::LN_2)
-        } else {
-            value
-        }
+        log2_where_positive(
+            T::from_f32(self.upwind) * upwind
+                + T::from_f32(self.downwind) * downwind
+                + across
+                + T::from_f32(self.entropy) * (h - T::ONE).exp2()
+                + T::from_f32(self.offset),
+        )
     }
 }
 
