@@ -1259,6 +1259,79 @@ fn a_policy_search_from_weighted_space_aware_infotaxis() {
         let stderr = String::from_utf8_lossy(&refused.stderr);
         assert!(stderr.contains(why), "{weights}: {stderr}");
     }
+
+    // The weights searched too, and a final selection on other searches (seed 3).
+    let run = search(
+        "2,1,0.5,-0.25",
+        &[
+            "--sigma-weights",
+            "0.3",
+            "--sigma-offset",
+            "0.2",
+            "--final-candidates",
+            "2",
+            "--final-episodes",
+            "30",
+        ],
+    );
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.with_extension("json")).unwrap())
+            .unwrap();
+    let candidates = summary["candidates"].as_array().unwrap();
+    assert_eq!(candidates.len(), 2);
+    // Candidate 0 is the mean, at the starting weights; the draw is elsewhere.
+    assert_eq!(candidates[0]["space_aware_weights"]["upwind"], 2.0);
+    assert!(
+        candidates[1..]
+            .iter()
+            .all(|c| c["space_aware_weights"]["upwind"] != 2.0),
+        "{candidates:?}"
+    );
+    let finals = summary["final_selection"]["candidates"].as_array().unwrap();
+    assert!(!finals.is_empty() && finals.len() <= 2, "{finals:?}");
+    assert_eq!(summary["best"], finals[0][0]);
+    // The file is the final selection's best, with its weights, as evaluated there.
+    let best = summary["best"].as_u64().unwrap() as usize;
+    assert_eq!(
+        summary["space_aware_weights"],
+        candidates[best]["space_aware_weights"]
+    );
+    let eval = plume_ok(&[
+        "eval",
+        "--case",
+        "windy-21x11",
+        "--policy-file",
+        out.to_str().unwrap(),
+        "--episodes",
+        "30",
+        "--seed",
+        "3",
+        "--json",
+        "--quiet",
+    ]);
+    let eval: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    assert_eq!(eval["mean_t"], finals[0][1]["mean_t"]);
+    assert_eq!(eval["mean_t"], summary["f32"]["final_evaluation"]["mean_t"]);
+    let refused = plume(&[
+        "train",
+        "search",
+        "--case",
+        "windy-21x11",
+        "--base",
+        "infotaxis",
+        "--sigma-weights",
+        "0.3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("--base space-aware-infotaxis"), "{stderr}");
 }
 
 #[test]

@@ -141,6 +141,8 @@ fn a_search_from_the_heuristics_value_improves_on_it() {
         screen_margin: 0.0,
         anchor: search::anchor_of(Heuristic::SpaceAwareInfotaxis).unwrap(),
         features: features::SET,
+        weight_search: None,
+        final_selection: None,
     };
     let mut bests = 0;
     let outcome = search::search(&case, base, &plan, &evaluator(600), |_, best| {
@@ -199,6 +201,8 @@ fn origin_only(base: Heuristic, episodes: u64, features: FeatureSet) -> search::
         screen_margin: 0.0,
         anchor: search::anchor_of(base).unwrap(),
         features,
+        weight_search: None,
+        final_selection: None,
     }
 }
 

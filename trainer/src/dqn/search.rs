@@ -22,13 +22,23 @@
 //! searches, and moves the mean and deviations to the best (the elite). The best candidate
 //! ever evaluated is the output; it is the heuristic's value unless a candidate beat it on
 //! these searches, so the reported figures must come from other searches (`plume eval`).
+//!
+//! With a [`WeightSearch`] the four weights of space-aware infotaxis' value inside `x_7`
+//! (`w_u`, `w_d`, `a`, `c`; [`SpaceAwareWeights`]) are searched with the linear ones: a
+//! candidate's `w = w_0 e^z` for the three weights (they must stay positive, and what matters
+//! is their ratio) and `c = c_0 + z_c`, every `z` drawn as the `δ` are. The action gaps stay
+//! those of the starting weights' `x_7`: they only set the units of the `δ`.
+//!
+//! The best of a hundred candidates on the same searches is partly the luckiest on them. A
+//! final selection ([`FinalSelection`]) evaluates the best few again on other searches and
+//! outputs the best there, whose figures on them carry no selection bias of the search's own.
 
 use crate::error::{Context, Result, ensure};
 use plume_runtime::case::Case;
 use plume_runtime::features::FeatureSet;
 use plume_runtime::file::WeightType;
 use plume_runtime::grid::Symmetry;
-use plume_runtime::policy::Heuristic;
+use plume_runtime::policy::{Heuristic, SpaceAwareWeights};
 use serde::Serialize;
 
 use super::api::{Collection, collect};
@@ -80,6 +90,54 @@ pub struct Plan {
     /// The features the candidates read: the moments, or the moments with `x_7` under other
     /// weights, so that the search starts from that generalised heuristic instead.
     pub features: FeatureSet,
+    /// Search `x_7`'s four weights too, from those of `features` (which must be space-aware
+    /// infotaxis' value, the anchor).
+    pub weight_search: Option<WeightSearch>,
+    /// Evaluate the best candidates again on other searches and output the best there.
+    pub final_selection: Option<FinalSelection>,
+}
+
+/// The first deviations of `x_7`'s weights when they are searched (see the module docs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WeightSearch {
+    /// Of `ln w_u`, `ln w_d` and `ln a`.
+    pub sigma_log: f64,
+    /// Of the offset `c`.
+    pub sigma_offset: f64,
+}
+
+/// The search's last step: its best candidates evaluated on other searches.
+#[derive(Clone, Debug)]
+pub struct FinalSelection {
+    /// How many of the best (by the search's own evaluation) are evaluated again; the base
+    /// heuristic is evaluated there too, for comparison.
+    pub candidates: usize,
+    /// On which searches: other seeds than the search's own.
+    pub evaluator: FileEvaluator,
+}
+
+/// What the final selection gave.
+#[derive(Clone, Debug, Serialize)]
+pub struct FinalOutcome {
+    /// The base heuristic on the final searches.
+    pub base: Evaluation,
+    /// The candidates evaluated (indices into [`Outcome::candidates`]) and their evaluations
+    /// there, best first.
+    pub candidates: Vec<(usize, Evaluation)>,
+}
+
+/// The value of `x_7` a search vector's weight coordinates `z` give from `start`:
+/// `w = w_0 e^z` for the three weights and `c = c_0 + z_c`, held within what a file may carry.
+pub fn weights_at(start: SpaceAwareWeights, z: &[f64; 4]) -> SpaceAwareWeights {
+    let max = f64::from(SpaceAwareWeights::MAX);
+    // Far past any weight that decides differently; keeps every candidate a valid file.
+    let scaled = |w: f32, z: f64| (f64::from(w) * z.exp()).clamp(1e-6, max) as f32;
+    SpaceAwareWeights {
+        upwind: scaled(start.upwind, z[0]),
+        downwind: scaled(start.downwind, z[1]),
+        entropy: scaled(start.entropy, z[2]),
+        offset: (f64::from(start.offset) + z[3]).clamp(-max, max) as f32,
+    }
 }
 
 /// One evaluated candidate.
@@ -89,6 +147,8 @@ pub struct Candidate {
     pub generation: usize,
     /// `δ_0..δ_6` then `β`.
     pub parameters: [f64; PARAMETERS],
+    /// `x_7`'s weights, where they are searched.
+    pub space_aware_weights: Option<SpaceAwareWeights>,
     /// Its evaluation: the full one, or the screen's if it did not pass.
     pub evaluation: Evaluation,
     /// Whether it passed the screen (and `evaluation` is the full one).
@@ -106,16 +166,27 @@ pub struct Outcome {
     pub best: usize,
     /// The best candidate's network, on raw features.
     pub network: Network,
+    /// The features it reads (its `x_7`'s weights, where they were searched).
+    pub features: FeatureSet,
     /// The action gaps the weights are scaled by.
     pub gaps: ActionGaps,
+    /// The final selection, where the plan has one (`best` is its best).
+    pub final_selection: Option<FinalOutcome>,
 }
 
 impl Outcome {
-    /// Whether the best candidate evaluated better than the base heuristic.
+    /// Whether the best candidate evaluated better than the base heuristic: on the final
+    /// selection's searches where there was one, else on the search's own.
     pub fn beats_base(&self) -> bool {
-        self.candidates[self.best]
-            .evaluation
-            .better_than(&self.base)
+        match &self.final_selection {
+            Some(f) => f
+                .candidates
+                .first()
+                .is_some_and(|(_, e)| e.better_than(&f.base)),
+            None => self.candidates[self.best]
+                .evaluation
+                .better_than(&self.base),
+        }
     }
 }
 
@@ -224,13 +295,13 @@ fn order(a: &Evaluation, b: &Evaluation) -> std::cmp::Ordering {
 }
 
 /// Runs `plan` from `base` on `case`; `on_candidate` sees every candidate as it is evaluated,
-/// and its network when it is the best so far (to write it as the search goes).
+/// and its policy file when it is the best so far (to write it as the search goes).
 pub fn search(
     case: &Case,
     base: PolicySpec<'_>,
     plan: &Plan,
     evaluator: &FileEvaluator,
-    mut on_candidate: impl FnMut(&Candidate, Option<&Network>) -> Result<()>,
+    mut on_candidate: impl FnMut(&Candidate, Option<&[u8]>) -> Result<()>,
 ) -> Result<Outcome> {
     ensure!(
         plan.generations >= 1 && plan.population >= 1,
@@ -251,6 +322,27 @@ pub fn search(
     plan.features
         .check()
         .map_err(|e| crate::error::invalid!("feature set: {e}"))?;
+    if let Some(w) = plan.weight_search {
+        ensure!(
+            plan.anchor == plume_runtime::features::SPACE_AWARE_VALUE,
+            "x_7's weights are searched from space-aware infotaxis' value, the anchor"
+        );
+        ensure!(
+            w.sigma_log >= 0.0
+                && w.sigma_offset >= 0.0
+                && w.sigma_log.is_finite()
+                && w.sigma_offset.is_finite()
+                && w.sigma_log + w.sigma_offset > 0.0,
+            "the weights' deviations must be finite, not negative, and not both 0"
+        );
+    }
+    if let Some(f) = &plan.final_selection {
+        ensure!(
+            f.candidates >= 1,
+            "a final selection evaluates at least one candidate"
+        );
+    }
+    let start_weights = plan.features.space_aware_weights();
     let tables = Tables::<f64>::new(case)?;
     let (samples, _) =
         collect(case, base, &plan.collection, 0).context("collecting the base's beliefs")?;
@@ -272,23 +364,49 @@ pub fn search(
         Some(screen) => Some(screen.evaluate_policy(base)?),
         None => None,
     };
-    let mut rng = stream(plan.collection.seed, 0, Stream::Training);
-    let mut mean = [0.0f64; PARAMETERS];
-    let mut deviation = [plan.sigma; PARAMETERS];
+    // The search vector: the δ and β, then (where searched) x_7's four weight coordinates.
+    let mut deviation = vec![plan.sigma; PARAMETERS];
     deviation[PARAMETERS - 1] = plan.sigma_bias;
+    if let Some(w) = plan.weight_search {
+        deviation.extend([w.sigma_log, w.sigma_log, w.sigma_log, w.sigma_offset]);
+    }
+    let floors: Vec<f64> = deviation.iter().map(|d| 0.05 * d).collect();
+    // The candidate a search vector is: its parameters, weights and policy file.
+    let candidate_at = |v: &[f64]| -> Result<(Candidate, FeatureSet, Network, Vec<u8>)> {
+        let parameters: [f64; PARAMETERS] = std::array::from_fn(|k| v[k]);
+        let weights = plan
+            .weight_search
+            .map(|_| weights_at(start_weights, &std::array::from_fn(|k| v[PARAMETERS + k])));
+        let features = weights.map_or(plan.features, FeatureSet::WeightedMoments);
+        let net = network(&parameters, &gaps, plan.anchor);
+        let bytes = policy_file(case, features, &net, WeightType::F32)?;
+        let candidate = Candidate {
+            generation: 0,
+            parameters,
+            space_aware_weights: weights,
+            evaluation: base_eval,
+            evaluated: false,
+        };
+        Ok((candidate, features, net, bytes))
+    };
+    let mut rng = stream(plan.collection.seed, 0, Stream::Training);
+    let mut mean = vec![0.0f64; deviation.len()];
+    let mut vectors: Vec<Vec<f64>> = Vec::new();
     let mut candidates: Vec<Candidate> = Vec::new();
     let mut best: Option<usize> = None;
     for generation in 0..plan.generations {
-        let mut drawn = vec![mean];
+        let mut drawn = vec![mean.clone()];
         for _ in 0..plan.population {
-            drawn.push(std::array::from_fn(|k| {
-                mean[k] + deviation[k] * normal(&mut rng)
-            }));
+            drawn.push(
+                mean.iter()
+                    .zip(&deviation)
+                    .map(|(m, d)| m + d * normal(&mut rng))
+                    .collect(),
+            );
         }
         let start = candidates.len();
-        for parameters in drawn {
-            let net = network(&parameters, &gaps, plan.anchor);
-            let bytes = policy_file(case, plan.features, &net, WeightType::F32)?;
+        for vector in drawn {
+            let (mut candidate, _, _, bytes) = candidate_at(&vector)?;
             let screened = match (&plan.screen, screen_base) {
                 (Some(screen), Some(b)) => {
                     let e = screen.evaluate(&bytes, "search candidate")?;
@@ -300,19 +418,19 @@ pub fn search(
                 Some(e) => (e, false),
                 None => (evaluator.evaluate(&bytes, "search candidate")?, true),
             };
-            let candidate = Candidate {
-                generation,
-                parameters,
-                evaluation,
-                evaluated,
-            };
+            candidate.generation = generation;
+            candidate.evaluation = evaluation;
+            candidate.evaluated = evaluated;
             let is_best =
                 evaluated && best.is_none_or(|b| evaluation.better_than(&candidates[b].evaluation));
             if is_best {
                 best = Some(candidates.len());
             }
-            on_candidate(&candidate, is_best.then_some(&net))?;
+            // With a final selection the file written as the search goes is still the best
+            // by the search's own evaluation: the one kept if the run is cut off.
+            on_candidate(&candidate, is_best.then_some(bytes.as_slice()))?;
             candidates.push(candidate);
+            vectors.push(vector);
         }
         // The elite: the best of the candidates that passed the screen. If none did, the
         // draws were too far: the same mean, half the deviations.
@@ -327,27 +445,56 @@ pub fn search(
             }
             continue;
         }
-        for k in 0..PARAMETERS {
-            let values: Vec<f64> = elite.iter().map(|&i| candidates[i].parameters[k]).collect();
+        for k in 0..mean.len() {
+            let values: Vec<f64> = elite.iter().map(|&i| vectors[i][k]).collect();
             let m = values.iter().sum::<f64>() / values.len() as f64;
             let var = values.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / values.len() as f64;
             mean[k] = m;
             // A floor keeps the search from collapsing on a lucky draw.
-            let floor = if k == PARAMETERS - 1 {
-                0.05 * plan.sigma_bias
-            } else {
-                0.05 * plan.sigma
-            };
-            deviation[k] = var.sqrt().max(floor);
+            deviation[k] = var.sqrt().max(floors[k]);
         }
     }
-    let best = best.unwrap_or(0);
+    let mut best = best.unwrap_or(0);
+    let final_selection = match &plan.final_selection {
+        None => None,
+        Some(f) => {
+            let mut ranked: Vec<usize> = (0..candidates.len())
+                .filter(|&i| candidates[i].evaluated)
+                .collect();
+            ranked.sort_by(|&a, &b| order(&candidates[a].evaluation, &candidates[b].evaluation));
+            // A vector evaluated twice (a mean kept when no draw passed the screen) is one
+            // candidate.
+            let mut chosen: Vec<usize> = Vec::new();
+            for i in ranked {
+                if chosen.len() < f.candidates && !chosen.iter().any(|&c| vectors[c] == vectors[i])
+                {
+                    chosen.push(i);
+                }
+            }
+            let mut finals = Vec::new();
+            for i in chosen {
+                let (_, _, _, bytes) = candidate_at(&vectors[i])?;
+                finals.push((i, f.evaluator.evaluate(&bytes, "search candidate")?));
+            }
+            finals.sort_by(|a, b| order(&a.1, &b.1));
+            if let Some(&(i, _)) = finals.first() {
+                best = i;
+            }
+            Some(FinalOutcome {
+                base: f.evaluator.evaluate_policy(base)?,
+                candidates: finals,
+            })
+        }
+    };
+    let (_, features, network, _) = candidate_at(&vectors[best])?;
     Ok(Outcome {
         base: base_eval,
-        network: network(&candidates[best].parameters, &gaps, plan.anchor),
+        network,
+        features,
         candidates,
         best,
         gaps,
+        final_selection,
     })
 }
 
@@ -379,5 +526,23 @@ mod tests {
             assert_eq!(net.layers[0].bias, vec![0.75]);
         }
         assert_eq!(anchor_of(Heuristic::Greedy), None);
+    }
+
+    #[test]
+    fn weight_coordinates_scale_the_weights_and_shift_the_offset() {
+        let start = SpaceAwareWeights::PAPER;
+        assert_eq!(weights_at(start, &[0.0; 4]), start);
+        let w = weights_at(start, &[2f64.ln(), -(2f64.ln()), 0.0, 0.25]);
+        assert!((w.upwind - 2.0).abs() < 1e-6 && (w.downwind - 0.5).abs() < 1e-6);
+        assert_eq!((w.entropy, w.offset), (1.0, -0.25));
+        // However far a draw, the weights stay ones a file may carry.
+        for z in [[1e3, -1e3, 50.0, 1e9], [-1e3, 1e3, -50.0, -1e9]] {
+            let w = weights_at(start, &z);
+            assert_eq!(w.check(), Ok(()), "{w:?}");
+        }
+        assert_eq!(
+            weights_at(start, &[1e3, 0.0, 0.0, 0.0]).upwind,
+            SpaceAwareWeights::MAX
+        );
     }
 }

@@ -149,6 +149,22 @@ pub(crate) struct SearchArgs {
         allow_hyphen_values = true
     )]
     pub(crate) space_aware_weights: Option<Vec<f32>>,
+    /// Search `x_7`'s weights too (space-aware infotaxis' value; from --space-aware-weights, or
+    /// the paper's 1, 1, 1, -1/2): the first deviation of the logarithms of U, D and A (0: not
+    /// searched unless --sigma-offset is given).
+    #[arg(long, default_value_t = 0.0)]
+    pub(crate) sigma_weights: f64,
+    /// With --sigma-weights: the first deviation of the offset C.
+    #[arg(long, default_value_t = 0.0)]
+    pub(crate) sigma_offset: f64,
+    /// Evaluate the best N candidates again on --final-episodes other searches (seed 3, the
+    /// same mode and budget) and output the best there: the search's own figures favour its
+    /// luckiest candidate. 0: no final selection.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) final_candidates: u64,
+    /// Searches of the final selection.
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) final_episodes: u64,
     /// Collection of the beliefs that scale the weights.
     #[command(flatten)]
     pub(crate) collection: CollectionFlags,

@@ -16,7 +16,18 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
     let base = PolicySpec::Heuristic(args.base);
     let out_i8 = args.output.out_i8();
     let evaluator = args.output.evaluator(&args.case);
+    let searches_weights = args.sigma_weights != 0.0 || args.sigma_offset != 0.0;
+    if searches_weights && args.base != plume_runtime::policy::Heuristic::SpaceAwareInfotaxis {
+        anyhow::bail!(
+            "--sigma-weights and --sigma-offset search space-aware infotaxis' value's weights: \
+             they need --base space-aware-infotaxis"
+        );
+    }
     let features = match &args.space_aware_weights {
+        // Searched weights start from the paper's: the same x_7, in the set that carries them.
+        None if searches_weights => plume_runtime::features::FeatureSet::WeightedMoments(
+            plume_runtime::policy::SpaceAwareWeights::PAPER,
+        ),
         None => plume_trainer::dqn::features::SET,
         Some(w) => {
             let &[upwind, downwind, entropy, offset] = w.as_slice() else {
@@ -61,6 +72,18 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
             )
         })?,
         features,
+        weight_search: searches_weights.then_some(search::WeightSearch {
+            sigma_log: args.sigma_weights,
+            sigma_offset: args.sigma_offset,
+        }),
+        final_selection: (args.final_candidates > 0).then(|| search::FinalSelection {
+            candidates: usize::try_from(args.final_candidates).unwrap_or(usize::MAX),
+            evaluator: plume_trainer::eval::selection::FileEvaluator {
+                episodes: args.final_episodes,
+                seed: 3,
+                ..evaluator.clone()
+            },
+        }),
     };
     let pool = plume_trainer::thread_pool(args.output.threads)?;
     let start = std::time::Instant::now();
@@ -73,8 +96,14 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
                 .iter()
                 .map(|v| format!("{v:.3}"))
                 .collect();
+            let w = candidate.space_aware_weights.map_or(String::new(), |w| {
+                format!(
+                    " weights {:.3},{:.3},{:.3},{:.3}",
+                    w.upwind, w.downwind, w.entropy, w.offset
+                )
+            });
             eprintln!(
-                "generation {} candidate {count} [{}]: {}Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} [{:.0} s]",
+                "generation {} candidate {count} [{}]{w}: {}Mean T {:.3} ± {:.3}, P(failure) {:.2e}{} [{:.0} s]",
                 candidate.generation,
                 p.join(" "),
                 if candidate.evaluated { "" } else { "screened out: " },
@@ -86,23 +115,38 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
             );
             count += 1;
             // The best candidate is on disk as the search goes.
-            if let Some(net) = best {
-                write_file(
-                    &args.output.out,
-                    &policy_file(&case, features, net, WeightType::F32)?,
-                )?;
+            if let Some(bytes) = best {
+                write_file(&args.output.out, bytes)?;
             }
             Ok(())
         })
     })?;
     args.output.report_base(args.base, &outcome.base);
+    if let Some(f) = &outcome.final_selection {
+        eprintln!(
+            "final selection on {} other searches (seed 3): {} Mean T {:.3} ± {:.3}, P(failure) {:.2e}",
+            args.final_episodes, args.base, f.base.mean_t, f.base.mean_t_stderr, f.base.p_fail
+        );
+        for (i, e) in &f.candidates {
+            eprintln!(
+                "  candidate {i} (on the search's own: {:.3}): Mean T {:.3} ± {:.3}, P(failure) {:.2e}",
+                outcome.candidates[*i].evaluation.mean_t, e.mean_t, e.mean_t_stderr, e.p_fail
+            );
+        }
+    }
     let training_s = start.elapsed().as_secs_f64();
+    let features = outcome.features;
     let f32_bytes = policy_file(&case, features, &outcome.network, WeightType::F32)?;
     let i8_bytes = policy_file(&case, features, &outcome.network, WeightType::I8)?;
     let i8_eval =
         args.output
             .write_outputs(&args.case, &f32_bytes, &i8_bytes, WeightType::F32, &pool)?;
     let best = &outcome.candidates[outcome.best];
+    let final_eval = outcome
+        .final_selection
+        .as_ref()
+        .and_then(|f| f.candidates.first().map(|(_, e)| *e));
+    let shown = final_eval.unwrap_or(best.evaluation);
     let summary = serde_json::json!({
         "case": args.case.name(),
         "base": args.base.name(),
@@ -111,6 +155,7 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
         "base_evaluation": outcome.base,
         "action_gaps": outcome.gaps,
         "candidates": outcome.candidates,
+        "final_selection": outcome.final_selection,
         "best": outcome.best,
         "beats_base": outcome.beats_base(),
         "seed": args.collection.seed,
@@ -119,13 +164,18 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
         "eval_mode": args.output.eval_mode,
         "training_s": training_s,
         "parameters": outcome.network.parameters(),
-        "f32": {"file": args.output.out, "bytes": f32_bytes.len(), "evaluation": best.evaluation},
+        "f32": {
+            "file": args.output.out,
+            "bytes": f32_bytes.len(),
+            "evaluation": best.evaluation,
+            "final_evaluation": final_eval,
+        },
         "i8": {"file": out_i8, "bytes": i8_bytes.len(), "evaluation": i8_eval},
     });
     let summary_path = args.output.out.with_extension("json");
     write_file(&summary_path, format!("{summary:#}\n").as_bytes())?;
     eprintln!(
-        "best: candidate {} of generation {} ({} {}): Mean T {:.3} ± {:.3}, P(failure) {:.2e}; i8 copy \
+        "best: candidate {} of generation {} ({} {} {}): Mean T {:.3} ± {:.3}, P(failure) {:.2e}; i8 copy \
          {:.3} ± {:.3}, {:.2e}; {training_s:.0} s; wrote {}, {}, {}",
         outcome.best,
         best.generation,
@@ -135,9 +185,14 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
             "not better than"
         },
         args.base,
-        best.evaluation.mean_t,
-        best.evaluation.mean_t_stderr,
-        best.evaluation.p_fail,
+        if final_eval.is_some() {
+            "on the final searches"
+        } else {
+            "on the search's own"
+        },
+        shown.mean_t,
+        shown.mean_t_stderr,
+        shown.p_fail,
         i8_eval.mean_t,
         i8_eval.mean_t_stderr,
         i8_eval.p_fail,
