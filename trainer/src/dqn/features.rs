@@ -12,7 +12,8 @@
 //!    (Monte Carlo policy evaluation of the heuristic).
 //! 2. Sweeps of value iteration over every belief so far: the targets
 //!    `y(b) = min_m 1 + Σ_h P(m,h) V⁻(x(b'_{m,h}))` are computed with the network frozen
-//!    (`V⁻`), then `V` is fitted to them for a number of minibatch steps.
+//!    (`V⁻`), then `V` is fitted to them for a number of minibatch steps; `m` ranges over the
+//!    moves that stay on the grid, the ones the runtime's lookahead chooses among.
 //! 3. Every round's network is evaluated by the runtime on fixed searches; later rounds collect
 //!    along the last round's policy, so that the beliefs follow where the policy goes.
 //!
@@ -58,6 +59,9 @@ pub struct Pool {
     successors: Vec<f32>,
     /// The base policy's measured steps to go, NaN where there is none.
     measured: Vec<f32>,
+    /// Which of the 4 moves stay on the grid (bit `m`), per belief: the runtime's lookahead
+    /// decides among those only, so the targets' `min` and the greedy moves do too.
+    legal: Vec<u8>,
 }
 
 impl Pool {
@@ -88,6 +92,7 @@ impl Pool {
         self.p.extend(other.p);
         self.successors.extend(other.successors);
         self.measured.extend(other.measured);
+        self.legal.extend(other.legal);
     }
 }
 
@@ -104,7 +109,7 @@ fn row(
     log_b: &mut [f32],
     slots: usize,
     set: FeatureSet,
-) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+) -> Result<Row> {
     let grid = belief.grid();
     let hits = slots / 4;
     let bad = |e| crate::error::invalid!("features: {e}");
@@ -120,7 +125,29 @@ fn row(
             succ.extend_from_slice(&s.features[h][..F]);
         }
     }
-    Ok((own[..F].to_vec(), p, succ))
+    // A move off the grid is tabulated (as staying put, the lookahead's convention) but is
+    // not one the runtime chooses.
+    let legal = Action::ALL
+        .iter()
+        .enumerate()
+        .filter(|(_, a)| grid.step(belief.agent(), **a).is_some())
+        .fold(0u8, |mask, (m, _)| mask | 1 << m);
+    Ok(Row {
+        x: own[..F].to_vec(),
+        p,
+        successors: succ,
+        legal,
+        measured: f32::NAN,
+    })
+}
+
+/// One belief's entries of a [`Pool`].
+struct Row {
+    x: Vec<f32>,
+    p: Vec<f32>,
+    successors: Vec<f32>,
+    legal: u8,
+    measured: f32,
 }
 
 /// The runtime's features in `set` of `states` and of their successors (`targets[i]` the measured steps
@@ -139,7 +166,6 @@ pub fn tabulate(
     let grid = case.grid();
     let hits = case.hit_values();
     let slots = 4 * hits;
-    type Row = (Vec<f32>, Vec<f32>, Vec<f32>, f32);
     let rows: Vec<Result<Vec<Row>>> = states
         .par_iter()
         .zip(targets)
@@ -155,8 +181,10 @@ pub fn tabulate(
                 storage.copy_from_slice(&state.probs);
                 let belief = Belief::from_storage_checked(grid, state.agent, storage)
                     .map_err(|e| crate::error::invalid!("a collected belief: {e}"))?;
-                let (x, p, succ) = row(&belief, lik, log_b, slots, set)?;
-                let mut out = vec![(x, p, succ, target)];
+                let mut out = vec![Row {
+                    measured: target,
+                    ..row(&belief, lik, log_b, slots, set)?
+                }];
                 if !successors {
                     return Ok(out);
                 }
@@ -175,8 +203,7 @@ pub fn tabulate(
                         if b.observe(lik, cell, h).is_err() {
                             continue;
                         }
-                        let (x, p, succ) = row(&b, lik, log_b, slots, set)?;
-                        out.push((x, p, succ, f32::NAN));
+                        out.push(row(&b, lik, log_b, slots, set)?);
                     }
                 }
                 Ok(out)
@@ -188,11 +215,12 @@ pub fn tabulate(
         ..Pool::default()
     };
     for rows in rows {
-        for (x, p, succ, t) in rows? {
-            pool.x.extend(x);
-            pool.p.extend(p);
-            pool.successors.extend(succ);
-            pool.measured.push(t);
+        for row in rows? {
+            pool.x.extend(row.x);
+            pool.p.extend(row.p);
+            pool.successors.extend(row.successors);
+            pool.measured.push(row.measured);
+            pool.legal.push(row.legal);
         }
     }
     Ok(pool)
@@ -287,13 +315,19 @@ fn values(net: &Mlp, rows: &[f32]) -> Vec<f32> {
 }
 
 /// Every belief's lookahead `Q(m) = 1 + Σ_h P(m,h) V(x'_{m,h})` on `pool` (standardised).
+/// Each belief's `Q(m)` under `net`, infinite for a move off the grid (never the minimum:
+/// every belief has a legal move).
 fn lookahead(net: &Mlp, pool: &Pool) -> Vec<[f32; 4]> {
     let v = values(net, &pool.successors);
     let hits = pool.slots / 4;
     v.chunks_exact(pool.slots)
         .zip(pool.p.chunks_exact(pool.slots))
-        .map(|(v, p)| {
+        .zip(&pool.legal)
+        .map(|((v, p), &legal)| {
             core::array::from_fn(|m| {
+                if legal & (1 << m) == 0 {
+                    return f32::INFINITY;
+                }
                 1.0 + (0..hits)
                     .map(|h| p[m * hits + h] * v[m * hits + h])
                     .sum::<f32>()
@@ -426,7 +460,7 @@ const SAI_FEATURE: usize = plume_runtime::features::SPACE_AWARE_VALUE;
 
 /// The `(a, c)` that make `V = a·x_7 + c` most nearly its own Bellman backup under the
 /// heuristic's moves on the raw `pool`: least squares of `a·x_7 + c = 1 + Σ_h P(m,h) V(x'_{m,h})`,
-/// `m` the move that minimises `Σ_h P(m,h) x'_7` (space-aware infotaxis' choice), which is
+/// `m` the legal move that minimises `Σ_h P(m,h) x'_7` (space-aware infotaxis' choice), which is
 /// linear in `(a, c)`: `a (x_7 - Σ P x'_7) + c (1 - Σ P) = 1`.
 fn bellman_fit(pool: &Pool) -> (f32, f32) {
     let hits = pool.slots / 4;
@@ -441,8 +475,11 @@ fn bellman_fit(pool: &Pool) -> (f32, f32) {
                 (px + pk * f64::from(succ[k * F + SAI_FEATURE]), sp + pk)
             })
         };
-        let (px, sp) =
-            (0..4).map(score).fold(
+        // The heuristic, as the runtime's, chooses among the moves that stay on the grid.
+        let (px, sp) = (0..4)
+            .filter(|m| pool.legal[i] & (1 << m) != 0)
+            .map(score)
+            .fold(
                 (f64::INFINITY, 0.0),
                 |best, s| if s.0 < best.0 { s } else { best },
             );
@@ -711,4 +748,75 @@ pub fn iterate(
         best,
         standardisation,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::io::policy_file::{Dense, Network};
+    use plume_host::policy::Tables;
+    use plume_runtime::case::NamedCase;
+    use plume_runtime::grid::Cell;
+
+    /// At a wall the lookahead still tabulates the move off the grid (as staying put), but the
+    /// targets' `min` and the greedy move leave it out, as the runtime's decision does.
+    #[test]
+    fn targets_and_moves_leave_moves_off_the_grid_out() {
+        let case = NamedCase::Windy21x11.case();
+        let grid = case.grid();
+        let tables = Tables::<f64>::new(&case).unwrap();
+        let corner = Cell::new(0, 0);
+        let mut probs = vec![1.0 / (grid.cells() - 1) as f64; grid.cells()];
+        probs[grid.index(corner)] = 0.0;
+        let state = State {
+            probs,
+            agent: corner,
+        };
+        let pool = tabulate(
+            &case,
+            &tables.likelihood(),
+            &[state],
+            &[f32::NAN],
+            false,
+            SET,
+        )
+        .unwrap();
+        let legal: Vec<usize> = (0..4)
+            .filter(|&m| grid.step(corner, Action::ALL[m]).is_some())
+            .collect();
+        assert_eq!(legal.len(), 2);
+        // `V = -E|d|_1`: staying in the corner keeps the mass as far as it is, every move onto
+        // the grid brings it nearer, so staying put scores best unless it is left out.
+        let mut kernel = vec![0.0f32; F];
+        kernel[1] = -1.0;
+        let net = Mlp::from_network(&Network {
+            layers: vec![Dense {
+                inputs: F,
+                outputs: 1,
+                kernel,
+                bias: vec![0.0],
+            }],
+            symmetry: Symmetry::None,
+        })
+        .unwrap();
+        let hits = pool.slots / 4;
+        let v = values(&net, &pool.successors);
+        let unmasked: Vec<f32> = (0..4)
+            .map(|m| {
+                1.0 + (0..hits)
+                    .map(|h| pool.p[m * hits + h] * v[m * hits + h])
+                    .sum::<f32>()
+            })
+            .collect();
+        let best_any = (0..4)
+            .min_by(|&a, &b| unmasked[a].total_cmp(&unmasked[b]))
+            .unwrap();
+        assert!(!legal.contains(&best_any), "{unmasked:?}");
+        let best_legal = legal
+            .iter()
+            .map(|&m| unmasked[m])
+            .fold(f32::INFINITY, f32::min);
+        assert_eq!(bellman_targets(&net, &pool, None), vec![best_legal]);
+        assert!(legal.contains(&greedy_moves(&net, &pool)[0]));
+    }
 }
