@@ -281,3 +281,76 @@ fn a_search_from_weighted_space_aware_infotaxis_starts_at_its_value() {
     let e = search::search(&case, base, &plan(bad), &evaluator(10), |_, _| Ok(())).unwrap_err();
     assert!(e.to_string().contains("weight"), "{e}");
 }
+
+/// With `x_7`'s weights searched too, a search started from poor ones (the entropy weighed 8
+/// times the paper's) moves them back and finds a policy faster than its start on searches it
+/// was not selected on (the final selection's, seed 3); the file is the final selection's best.
+#[test]
+fn a_search_of_the_weights_leaves_poor_ones() {
+    let case = NamedCase::Windy21x11.case();
+    let base = PolicySpec::Heuristic(Heuristic::SpaceAwareInfotaxis);
+    let start = SpaceAwareWeights {
+        entropy: 8.0,
+        ..SpaceAwareWeights::PAPER
+    };
+    let finals = FileEvaluator {
+        seed: 3,
+        ..evaluator(2000)
+    };
+    let plan = search::Plan {
+        generations: 4,
+        population: 8,
+        elite: 3,
+        // The linear weights stay at 0: what moves is x_7's weights.
+        sigma: 1e-6,
+        sigma_bias: 0.0,
+        weight_search: Some(search::WeightSearch {
+            sigma_log: 0.7,
+            sigma_offset: 0.0,
+        }),
+        final_selection: Some(search::FinalSelection {
+            candidates: 3,
+            evaluator: finals.clone(),
+        }),
+        ..origin_only(
+            Heuristic::SpaceAwareInfotaxis,
+            100,
+            FeatureSet::WeightedMoments(start),
+        )
+    };
+    let outcome = search::search(&case, base, &plan, &evaluator(600), |_, _| Ok(())).unwrap();
+    assert_eq!(outcome.candidates.len(), 4 * 9);
+    assert_eq!(outcome.candidates[0].space_aware_weights, Some(start));
+    let chosen = outcome.final_selection.as_ref().unwrap();
+    assert_eq!(chosen.candidates.len(), 3);
+    assert_eq!(chosen.candidates[0].0, outcome.best);
+    let weights = outcome.candidates[outcome.best]
+        .space_aware_weights
+        .unwrap();
+    assert_eq!(outcome.features, FeatureSet::WeightedMoments(weights));
+    assert!(weights.entropy < 6.0, "{weights:?}");
+    assert_eq!(weights.offset, start.offset);
+    // The output, on the final searches, against its start there.
+    let bytes =
+        features::policy_file(&case, outcome.features, &outcome.network, WeightType::F32).unwrap();
+    let e = finals.evaluate(&bytes, "best").unwrap();
+    assert_eq!(e.mean_t, chosen.candidates[0].1.mean_t);
+    let origin = features::policy_file(
+        &case,
+        FeatureSet::WeightedMoments(start),
+        &search::network(&[0.0; search::PARAMETERS], &outcome.gaps, plan.anchor),
+        WeightType::F32,
+    )
+    .unwrap();
+    let s = finals.evaluate(&origin, "start").unwrap();
+    assert!(
+        e.mean_t + 0.5 < s.mean_t && e.p_fail <= s.p_fail + 1e-3,
+        "{} ± {} ({}) against its start's {} ± {} ({})",
+        e.mean_t,
+        e.mean_t_stderr,
+        e.p_fail,
+        s.mean_t,
+        s.mean_t_stderr,
+        s.p_fail
+    );
+}
