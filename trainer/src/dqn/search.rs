@@ -126,7 +126,7 @@ pub struct FinalOutcome {
     pub candidates: Vec<(usize, Evaluation)>,
 }
 
-/// The value of `x_7` a search vector's weight coordinates `z` give from `start`:
+/// The weights of `x_7` that a search vector's weight coordinates `z` give from `start`:
 /// `w = w_0 e^z` for the three weights and `c = c_0 + z_c`, held within what a file may carry.
 pub fn weights_at(start: SpaceAwareWeights, z: &[f64; 4]) -> SpaceAwareWeights {
     let max = f64::from(SpaceAwareWeights::MAX);
@@ -138,6 +138,20 @@ pub fn weights_at(start: SpaceAwareWeights, z: &[f64; 4]) -> SpaceAwareWeights {
         entropy: scaled(start.entropy, z[2]),
         offset: (f64::from(start.offset) + z[3]).clamp(-max, max) as f32,
     }
+}
+
+/// The policy of one search vector.
+struct Drawn {
+    /// `δ_0..δ_6` then `β`.
+    parameters: [f64; PARAMETERS],
+    /// `x_7`'s weights, where they are searched.
+    weights: Option<SpaceAwareWeights>,
+    /// The features it reads.
+    features: FeatureSet,
+    /// Its linear network on raw features.
+    network: Network,
+    /// Its policy file, in `f32`.
+    bytes: Vec<u8>,
 }
 
 /// One evaluated candidate.
@@ -371,23 +385,22 @@ pub fn search(
         deviation.extend([w.sigma_log, w.sigma_log, w.sigma_log, w.sigma_offset]);
     }
     let floors: Vec<f64> = deviation.iter().map(|d| 0.05 * d).collect();
-    // The candidate a search vector is: its parameters, weights and policy file.
-    let candidate_at = |v: &[f64]| -> Result<(Candidate, FeatureSet, Network, Vec<u8>)> {
+    // The policy a search vector is.
+    let policy_at = |v: &[f64]| -> Result<Drawn> {
         let parameters: [f64; PARAMETERS] = std::array::from_fn(|k| v[k]);
         let weights = plan
             .weight_search
             .map(|_| weights_at(start_weights, &std::array::from_fn(|k| v[PARAMETERS + k])));
         let features = weights.map_or(plan.features, FeatureSet::WeightedMoments);
-        let net = network(&parameters, &gaps, plan.anchor);
-        let bytes = policy_file(case, features, &net, WeightType::F32)?;
-        let candidate = Candidate {
-            generation: 0,
+        let network = network(&parameters, &gaps, plan.anchor);
+        let bytes = policy_file(case, features, &network, WeightType::F32)?;
+        Ok(Drawn {
             parameters,
-            space_aware_weights: weights,
-            evaluation: base_eval,
-            evaluated: false,
-        };
-        Ok((candidate, features, net, bytes))
+            weights,
+            features,
+            network,
+            bytes,
+        })
     };
     let mut rng = stream(plan.collection.seed, 0, Stream::Training);
     let mut mean = vec![0.0f64; deviation.len()];
@@ -406,21 +419,26 @@ pub fn search(
         }
         let start = candidates.len();
         for vector in drawn {
-            let (mut candidate, _, _, bytes) = candidate_at(&vector)?;
+            let policy = policy_at(&vector)?;
+            let bytes = policy.bytes.as_slice();
             let screened = match (&plan.screen, screen_base) {
                 (Some(screen), Some(b)) => {
-                    let e = screen.evaluate(&bytes, "search candidate")?;
+                    let e = screen.evaluate(bytes, "search candidate")?;
                     (e.p_fail > b.p_fail + plan.screen_margin).then_some(e)
                 }
                 _ => None,
             };
             let (evaluation, evaluated) = match screened {
                 Some(e) => (e, false),
-                None => (evaluator.evaluate(&bytes, "search candidate")?, true),
+                None => (evaluator.evaluate(bytes, "search candidate")?, true),
             };
-            candidate.generation = generation;
-            candidate.evaluation = evaluation;
-            candidate.evaluated = evaluated;
+            let candidate = Candidate {
+                generation,
+                parameters: policy.parameters,
+                space_aware_weights: policy.weights,
+                evaluation,
+                evaluated,
+            };
             let is_best =
                 evaluated && best.is_none_or(|b| evaluation.better_than(&candidates[b].evaluation));
             if is_best {
@@ -428,7 +446,7 @@ pub fn search(
             }
             // With a final selection the file written as the search goes is still the best
             // by the search's own evaluation: the one kept if the run is cut off.
-            on_candidate(&candidate, is_best.then_some(bytes.as_slice()))?;
+            on_candidate(&candidate, is_best.then_some(bytes))?;
             candidates.push(candidate);
             vectors.push(vector);
         }
@@ -473,8 +491,8 @@ pub fn search(
             }
             let mut finals = Vec::new();
             for i in chosen {
-                let (_, _, _, bytes) = candidate_at(&vectors[i])?;
-                finals.push((i, f.evaluator.evaluate(&bytes, "search candidate")?));
+                let policy = policy_at(&vectors[i])?;
+                finals.push((i, f.evaluator.evaluate(&policy.bytes, "search candidate")?));
             }
             finals.sort_by(|a, b| order(&a.1, &b.1));
             if let Some(&(i, _)) = finals.first() {
@@ -486,7 +504,9 @@ pub fn search(
             })
         }
     };
-    let (_, features, network, _) = candidate_at(&vectors[best])?;
+    let Drawn {
+        features, network, ..
+    } = policy_at(&vectors[best])?;
     Ok(Outcome {
         base: base_eval,
         network,
