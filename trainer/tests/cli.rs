@@ -1225,21 +1225,23 @@ fn a_policy_search_from_weighted_space_aware_infotaxis() {
         "{text}"
     );
     // The written file is what the search evaluated.
-    let seed = summary["eval_seed"].to_string();
-    let eval = plume_ok(&[
-        "eval",
-        "--case",
-        "windy-21x11",
-        "--policy-file",
-        out.to_str().unwrap(),
-        "--episodes",
-        "30",
-        "--seed",
-        &seed,
-        "--json",
-        "--quiet",
-    ]);
-    let eval: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let evaluate = |seed: &str| -> serde_json::Value {
+        let eval = plume_ok(&[
+            "eval",
+            "--case",
+            "windy-21x11",
+            "--policy-file",
+            out.to_str().unwrap(),
+            "--episodes",
+            "30",
+            "--seed",
+            seed,
+            "--json",
+            "--quiet",
+        ]);
+        serde_json::from_slice(&eval.stdout).unwrap()
+    };
+    let eval = evaluate(&summary["eval_seed"].to_string());
     let best = summary["best"].as_u64().unwrap() as usize;
     assert_eq!(
         eval["mean_t"],
@@ -1301,20 +1303,7 @@ fn a_policy_search_from_weighted_space_aware_infotaxis() {
         summary["space_aware_weights"],
         candidates[best]["space_aware_weights"]
     );
-    let eval = plume_ok(&[
-        "eval",
-        "--case",
-        "windy-21x11",
-        "--policy-file",
-        out.to_str().unwrap(),
-        "--episodes",
-        "30",
-        "--seed",
-        "3",
-        "--json",
-        "--quiet",
-    ]);
-    let eval: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    let eval = evaluate("3");
     assert_eq!(eval["mean_t"], finals[0][1]["mean_t"]);
     assert_eq!(eval["mean_t"], summary["f32"]["final_evaluation"]["mean_t"]);
     let refused = plume(&[
