@@ -1306,6 +1306,8 @@ fn a_policy_search_from_weighted_space_aware_infotaxis() {
     let eval = evaluate("3");
     assert_eq!(eval["mean_t"], finals[0][1]["mean_t"]);
     assert_eq!(eval["mean_t"], summary["f32"]["final_evaluation"]["mean_t"]);
+    // Its i8 copy's figures are on the same final searches.
+    assert!(summary["i8"]["final_evaluation"]["mean_t"].is_number());
     let refused = plume(&[
         "train",
         "search",

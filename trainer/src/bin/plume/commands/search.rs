@@ -147,6 +147,12 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
         .as_ref()
         .and_then(|f| f.candidates.first().map(|(_, e)| *e));
     let shown = final_eval.unwrap_or(best.evaluation);
+    // The i8 copy on the searches its f32 figures are shown for.
+    let i8_final = match &plan.final_selection {
+        Some(f) => Some(pool.install(|| f.evaluator.evaluate(&i8_bytes, "i8 copy"))?),
+        None => None,
+    };
+    let i8_shown = i8_final.unwrap_or(i8_eval);
     let summary = serde_json::json!({
         "case": args.case.name(),
         "base": args.base.name(),
@@ -170,7 +176,12 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
             "evaluation": best.evaluation,
             "final_evaluation": final_eval,
         },
-        "i8": {"file": out_i8, "bytes": i8_bytes.len(), "evaluation": i8_eval},
+        "i8": {
+            "file": out_i8,
+            "bytes": i8_bytes.len(),
+            "evaluation": i8_eval,
+            "final_evaluation": i8_final,
+        },
     });
     let summary_path = args.output.out.with_extension("json");
     write_file(&summary_path, format!("{summary:#}\n").as_bytes())?;
@@ -193,9 +204,9 @@ pub(crate) fn run_search(args: SearchArgs) -> Result<()> {
         shown.mean_t,
         shown.mean_t_stderr,
         shown.p_fail,
-        i8_eval.mean_t,
-        i8_eval.mean_t_stderr,
-        i8_eval.p_fail,
+        i8_shown.mean_t,
+        i8_shown.mean_t_stderr,
+        i8_shown.p_fail,
         args.output.out.display(),
         out_i8.display(),
         summary_path.display()
