@@ -28,7 +28,7 @@ use plume_runtime::features::{self, FeatureSet, MAX_FEATURES};
 use plume_runtime::file::WeightType;
 use plume_runtime::grid::{Action, Symmetry};
 use plume_runtime::model::Likelihood;
-use plume_runtime::policy::{VALUE_TIE_TOLERANCE, first_within};
+use plume_runtime::policy::{VALUE_TIE_TOLERANCE, first_within, legal_moves};
 use rand_core::RngCore;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -127,10 +127,10 @@ fn row(
     }
     // A move off the grid is tabulated (as staying put, the lookahead's convention) but is
     // not one the runtime chooses.
-    let legal = Action::ALL
+    let legal = legal_moves(grid, belief.agent())
         .iter()
         .enumerate()
-        .filter(|(_, a)| grid.step(belief.agent(), **a).is_some())
+        .filter(|(_, cell)| cell.is_some())
         .fold(0u8, |mask, (m, _)| mask | 1 << m);
     Ok(Row {
         x: own[..F].to_vec(),
@@ -782,7 +782,7 @@ mod tests {
         )
         .unwrap();
         let legal: Vec<usize> = (0..4)
-            .filter(|&m| grid.step(corner, Action::ALL[m]).is_some())
+            .filter(|&m| legal_moves(grid, corner)[m].is_some())
             .collect();
         assert_eq!(legal.len(), 2);
         // `V = -E|d|_1`: staying in the corner keeps the mass as far as it is, every move onto

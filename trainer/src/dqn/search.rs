@@ -308,6 +308,15 @@ fn order(a: &Evaluation, b: &Evaluation) -> std::cmp::Ordering {
     }
 }
 
+/// The candidates from index `from` on that passed the screen, best first.
+fn ranked(candidates: &[Candidate], from: usize) -> Vec<usize> {
+    let mut ranked: Vec<usize> = (from..candidates.len())
+        .filter(|&i| candidates[i].evaluated)
+        .collect();
+    ranked.sort_by(|&a, &b| order(&candidates[a].evaluation, &candidates[b].evaluation));
+    ranked
+}
+
 /// Runs `plan` from `base` on `case`; `on_candidate` sees every candidate as it is evaluated,
 /// and its policy file when it is the best so far (to write it as the search goes).
 pub fn search(
@@ -452,10 +461,7 @@ pub fn search(
         }
         // The elite: the best of the candidates that passed the screen. If none did, the
         // draws were too far: the same mean, half the deviations.
-        let mut ranked: Vec<usize> = (start..candidates.len())
-            .filter(|&i| candidates[i].evaluated)
-            .collect();
-        ranked.sort_by(|&a, &b| order(&candidates[a].evaluation, &candidates[b].evaluation));
+        let ranked = ranked(&candidates, start);
         let elite = &ranked[..plan.elite.min(ranked.len())];
         if elite.is_empty() {
             for d in &mut deviation {
@@ -476,10 +482,7 @@ pub fn search(
     let final_selection = match &plan.final_selection {
         None => None,
         Some(f) => {
-            let mut ranked: Vec<usize> = (0..candidates.len())
-                .filter(|&i| candidates[i].evaluated)
-                .collect();
-            ranked.sort_by(|&a, &b| order(&candidates[a].evaluation, &candidates[b].evaluation));
+            let ranked = ranked(&candidates, 0);
             // A vector evaluated twice (a mean kept when no draw passed the screen) is one
             // candidate.
             let mut chosen: Vec<usize> = Vec::new();
