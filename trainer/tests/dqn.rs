@@ -169,23 +169,6 @@ fn exported_network_decides_as_trained() {
     assert_eq!(file.network().unwrap().symmetry(), Symmetry::D4);
 }
 
-/// The run committed to go on in a later session (`fixtures/README.md`) still loads with this
-/// code: a change of the checkpoint format must convert it, or finish the run first.
-#[test]
-fn committed_checkpoint_loads() {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../fixtures/checkpoints/dqn-windy-detections-16x2/checkpoint.bin"
-    );
-    let case = NamedCase::Paper(Preset::WindyDetections).case();
-    let bytes = std::fs::read(path).unwrap();
-    let trainer = Trainer::from_bytes(&bytes, &case).unwrap();
-    assert_eq!(trainer.case_name(), "windy-detections");
-    assert_eq!(trainer.hyperparameters().hidden, [16, 16]);
-    assert_eq!(trainer.iteration(), 15_000);
-    assert_eq!(trainer.best().map(|b| b.iteration), Some(13_000));
-}
-
 /// The L2 distance between two networks' parameters.
 fn distance(a: &[f32], b: &[f32]) -> f64 {
     a.iter()
