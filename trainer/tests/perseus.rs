@@ -8,7 +8,7 @@ use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::pbvi::beliefs::{self, BeliefSet, Collection};
 use plume_trainer::pbvi::perseus::{BackupOrder, ValueFunction, backup_all, backup_vector, stage};
 use plume_trainer::pbvi::prune::greedy_coverage;
-use plume_trainer::pbvi::solve::{PerseusConfig, StageResampling, StopReason, solve};
+use plume_trainer::pbvi::solve::{PerseusConfig, StageResampling, Start, StopReason, solve};
 use plume_trainer::pbvi::{AlphaSet, RelativeModel};
 
 fn tiny_beliefs(count: usize, seed: u64) -> (RelativeModel, BeliefSet) {
@@ -105,6 +105,30 @@ fn stages_never_lower_a_belief_value_and_the_bellman_error_falls() {
 }
 
 #[test]
+fn the_blind_start_is_tighter_and_stages_from_it_only_lift_values() {
+    let (model, beliefs) = tiny_beliefs(400, 6);
+    let worst = ValueFunction::start(&model, &beliefs, Start::Worst);
+    let mut blind = ValueFunction::start(&model, &beliefs, Start::Blind);
+    assert_eq!(blind.set.len(), 4);
+    for (&b, &w) in blind.values.iter().zip(&worst.values) {
+        assert!(
+            b > w,
+            "a blind policy is worth more than the worst reward forever"
+        );
+    }
+    for number in 0..10 {
+        let (next, _) = stage(&model, &blind, &beliefs, BackupOrder::Random { seed: 3 });
+        for (i, (&new, &old)) in next.values.iter().zip(&blind.values).enumerate() {
+            assert!(
+                new >= old - 1e-5 * old.abs().max(1.0),
+                "stage {number}: belief {i} fell from {old} to {new}"
+            );
+        }
+        blind = next;
+    }
+}
+
+#[test]
 fn a_random_order_depends_on_its_seed_only() {
     let (model, beliefs) = tiny_beliefs(400, 4);
     let run = |order| {
@@ -162,6 +186,7 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
         lookahead: false,
         tolerance: 0.0,
         order: BackupOrder::BellmanError,
+        start: Start::Worst,
         resampling: None,
         threads: None,
         progress: false,
@@ -238,6 +263,13 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
         "random order",
         PerseusConfig {
             order: BackupOrder::Random { seed: 0 },
+            ..config.clone()
+        },
+    );
+    solves_it(
+        "blind start",
+        PerseusConfig {
+            start: Start::Blind,
             ..config.clone()
         },
     );

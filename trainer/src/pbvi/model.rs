@@ -195,6 +195,48 @@ impl RelativeModel {
         v
     }
 
+    /// The shaped values of the four blind policies, each repeating one action forever
+    /// (Hauskrecht 2000): `α_a(u) = r_a(u) + γ α_a(T_a u)`, 0 at the centre, and
+    /// `r_a(u) / (1 - γ)` where the move leaves `u` unchanged. Each is the value of a policy,
+    /// so their maximum is a lower bound of the optimal value, and a far tighter start than
+    /// [`RelativeModel::lower_bound`]: that one charges the worst shaped reward (a move away
+    /// from the source) forever, while a blind policy pays about one step a move, and nothing
+    /// once the source is on its line.
+    pub fn blind_vectors(&self) -> [Vec<f32>; 4] {
+        let gamma = f64::from(self.gamma);
+        std::array::from_fn(|a| {
+            let (successor, reward) = (&self.successor[a], &self.reward[a]);
+            let mut value: Vec<Option<f64>> = vec![None; self.states];
+            value[self.centre] = Some(0.0);
+            // A move in a fixed direction changes `u` until the centre or the domain's edge:
+            // every chain ends at the centre or at a state the move leaves unchanged.
+            let mut chain = Vec::new();
+            for start in 0..self.states {
+                let mut k = start;
+                let mut end = loop {
+                    if let Some(v) = value[k] {
+                        break v;
+                    }
+                    let next = successor[k] as usize;
+                    if next == k {
+                        break f64::from(reward[k]) / (1.0 - gamma);
+                    }
+                    chain.push(k);
+                    k = next;
+                };
+                value[k] = Some(end);
+                while let Some(j) = chain.pop() {
+                    end = f64::from(reward[j]) + gamma * end;
+                    value[j] = Some(end);
+                }
+            }
+            value
+                .into_iter()
+                .map(|v| v.expect("every chain was walked") as f32)
+                .collect()
+        })
+    }
+
     /// A shaped vector as a value of the original problem: `α = α' + φ = α' - c |u|₁`.
     pub fn unshape(&self, vector: &mut [f32]) {
         for (v, &d) in vector.iter_mut().zip(&self.distance) {
@@ -249,5 +291,42 @@ mod tests {
         let bound = model.lower_bound();
         assert!(bound.iter().all(|&v| v <= 0.0));
         assert!(RelativeModel::new(&Preset::IsotropicSmall.case(), 1.0, 0.0).is_err());
+    }
+
+    #[test]
+    fn blind_vectors_are_the_discounted_returns_of_repeating_a_move() {
+        let model = RelativeModel::new(&Preset::IsotropicSmall.case(), 0.9, 1.0).unwrap();
+        let gamma = f64::from(model.gamma());
+        let bound = model.lower_bound();
+        for (a, vector) in model.blind_vectors().iter().enumerate() {
+            assert_eq!(vector[model.centre()], 0.0);
+            for (k, &value) in vector.iter().enumerate() {
+                // The return summed move by move; 0.9^400 is below 1e-18.
+                let (mut u, mut discount, mut sum) = (k, 1.0, 0.0);
+                for _ in 0..400 {
+                    if u == model.centre() {
+                        break;
+                    }
+                    sum += discount * f64::from(model.reward(a)[u]);
+                    discount *= gamma;
+                    u = model.successor(a)[u] as usize;
+                }
+                assert!(
+                    (f64::from(value) - sum).abs() <= 1e-4 * sum.abs().max(1.0),
+                    "action {a}, state {k}: {value} against {sum}"
+                );
+                assert!(
+                    value >= bound[k],
+                    "a policy's value is above the worst bound"
+                );
+            }
+        }
+        // Unshaped, three cells toward the source cost three steps; a move away ends at the
+        // domain's edge and pays a step forever.
+        let model = RelativeModel::new(&Preset::IsotropicSmall.case(), 0.9, 0.0).unwrap();
+        let k = model.centre() + 3 * 37;
+        let blind = model.blind_vectors();
+        assert!((blind[1][k] - -(1.0 + 0.9 + 0.81)).abs() < 1e-5);
+        assert!((blind[0][k] - -10.0).abs() < 1e-4);
     }
 }

@@ -224,6 +224,37 @@ impl ValueFunction {
         set.push(0, &model.lower_bound());
         ValueFunction::new(set, beliefs)
     }
+
+    /// The four blind policies' vectors ([`RelativeModel::blind_vectors`]), each with its
+    /// action: a lower bound far closer to the solution where searches are long.
+    pub fn blind(model: &RelativeModel, beliefs: &BeliefSet) -> ValueFunction {
+        let mut set = AlphaSet::new(model.states());
+        for (action, vector) in model.blind_vectors().iter().enumerate() {
+            set.push(action as u8, vector);
+        }
+        ValueFunction::new(set, beliefs)
+    }
+
+    /// The set a solve starts from.
+    pub fn start(model: &RelativeModel, beliefs: &BeliefSet, start: Start) -> ValueFunction {
+        match start {
+            Start::Worst => ValueFunction::lower_bound(model, beliefs),
+            Start::Blind => ValueFunction::blind(model, beliefs),
+        }
+    }
+}
+
+/// The lower bound a solve starts from. Perseus lifts every belief's value by at most one
+/// backup a stage, and with `γ` near 1 a loose start costs hundreds of stages: on
+/// `windy-rare` at `γ = 0.995` with shaping 5 the worst reward forever is -1,200 (shaped), where
+/// the blind policies are worth about -200 unshaped in the worst case.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Start {
+    /// One vector, the worst shaped reward forever (Perseus's usual start).
+    #[default]
+    Worst,
+    /// The four blind policies' vectors (Hauskrecht 2000).
+    Blind,
 }
 
 /// Candidate vectors valued against every belief at once (one product each time).

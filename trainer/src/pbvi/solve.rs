@@ -21,7 +21,7 @@ use plume_host::rng::derived_seed;
 use super::alpha_set::AlphaSet;
 use super::beliefs::{BeliefSet, Collection, collect, collect_along};
 use super::model::RelativeModel;
-pub use super::perseus::BackupOrder;
+pub use super::perseus::{BackupOrder, Start};
 use super::perseus::{StageStats, ValueFunction, stage};
 use crate::eval::Mode;
 use crate::eval::selection::FileEvaluator;
@@ -67,6 +67,8 @@ pub struct PerseusConfig<'f> {
     /// The order in which each stage backs beliefs up; a random order's seed is the solve's,
     /// from which each stage derives its own.
     pub order: BackupOrder,
+    /// The lower bound the first stage backs up.
+    pub start: Start,
     /// Beliefs added along the solve's own policy during the solve (`None`: the set stays
     /// the one collected by the heuristic).
     pub resampling: Option<StageResampling>,
@@ -238,7 +240,7 @@ fn solve_in_pool(
         ProgressBar::hidden()
     };
     let evaluator = config.evaluator();
-    let mut current = ValueFunction::lower_bound(&model, &beliefs);
+    let mut current = ValueFunction::start(&model, &beliefs, config.start);
     let mut records = Vec::new();
     let mut best: Option<(usize, AlphaSet, Evaluation)> = None;
     let mut since_best = 0;

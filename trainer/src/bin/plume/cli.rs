@@ -527,6 +527,9 @@ pub(crate) struct PerseusArgs {
     /// The order in which a stage backs beliefs up.
     #[arg(long, value_enum, default_value_t = BackupOrderArg::BellmanError)]
     pub(crate) backup_order: BackupOrderArg,
+    /// The lower bound the solve starts from.
+    #[arg(long, value_enum, default_value_t = StartArg::Worst)]
+    pub(crate) start: StartArg,
     /// Every this many stages, collect more beliefs along the current set's own policy and
     /// add them to the set (0: never): beliefs where the solved policy goes and the
     /// heuristic did not.
@@ -692,6 +695,16 @@ pub(crate) enum BackupOrderArg {
     /// A random order (the original Perseus), seeded by `--seed`: only the beliefs taken are
     /// backed up, several times cheaper per stage on large belief sets.
     Random,
+}
+
+/// The lower bound a Perseus solve starts from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub(crate) enum StartArg {
+    /// One vector, the worst shaped reward forever (Perseus's usual start).
+    Worst,
+    /// The four blind policies, each repeating one move forever: far tighter where searches
+    /// are long and the discount is near 1.
+    Blind,
 }
 
 /// Kernel storage in a written file.

@@ -4,7 +4,7 @@ use std::io::Write;
 
 use anyhow::{Context, Result, bail};
 use plume_host::policy::PolicySpec;
-use plume_trainer::pbvi::solve::{BackupOrder, PerseusConfig, StageResampling, write_log};
+use plume_trainer::pbvi::solve::{BackupOrder, PerseusConfig, StageResampling, Start, write_log};
 use plume_trainer::pbvi::{self, Collection};
 
 use crate::cli::*;
@@ -48,6 +48,10 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         order: match args.backup_order {
             BackupOrderArg::BellmanError => BackupOrder::BellmanError,
             BackupOrderArg::Random => BackupOrder::Random { seed: args.seed },
+        },
+        start: match args.start {
+            StartArg::Worst => Start::Worst,
+            StartArg::Blind => Start::Blind,
         },
         threads: args.threads,
         progress: !args.report.quiet,
