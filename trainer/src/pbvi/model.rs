@@ -200,8 +200,8 @@ impl RelativeModel {
     /// `r_a(u) / (1 - γ)` where the move leaves `u` unchanged. Each is the value of a policy,
     /// so their maximum is a lower bound of the optimal value, and a far tighter start than
     /// [`RelativeModel::lower_bound`]: that one charges the worst shaped reward (a move away
-    /// from the source) forever, while a blind policy pays about one step a move, and nothing
-    /// once the source is on its line.
+    /// from the source) forever, while a blind policy pays a step a move (less, shaped, toward
+    /// the source) and finds the source when it lies on its line.
     pub fn blind_vectors(&self) -> [Vec<f32>; 4] {
         let gamma = f64::from(self.gamma);
         std::array::from_fn(|a| {

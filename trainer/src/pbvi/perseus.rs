@@ -246,8 +246,8 @@ impl ValueFunction {
 
 /// The lower bound a solve starts from. Perseus lifts every belief's value by at most one
 /// backup a stage, and with `γ` near 1 a loose start costs hundreds of stages: on
-/// `windy-rare` at `γ = 0.995` with shaping 5 the worst reward forever is -1,200 (shaped), where
-/// the blind policies are worth about -200 unshaped in the worst case.
+/// `windy-rare` at `γ = 0.995` with shaping 5 the beliefs' mean shaped value is -1,178 from the
+/// worst reward forever and -50 from the blind policies.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Start {
     /// One vector, the worst shaped reward forever (Perseus's usual start).
