@@ -13,8 +13,8 @@
 use libfuzzer_sys::arbitrary::{Result, Unstructured};
 use libfuzzer_sys::fuzz_target;
 use plume_runtime::file::{
-    AlphaSpec, CaseSpec, Header, MAX_LAYERS, NetworkSpec, PolicyFile, PolicySpec, Section,
-    WeightType,
+    AlphaSpec, CaseSpec, FileLayout, Header, LowRankAlphaSpec, MAX_LAYERS, NetworkSpec, PolicyFile,
+    PolicySpec, Section, WeightType,
 };
 use plume_runtime::grid::{Cell, Symmetry};
 use plume_runtime::model::HitModel;
@@ -91,14 +91,27 @@ fn header(u: &mut Unstructured<'_>) -> Result<Header> {
             symmetry: *u.choose(&[Symmetry::None, Symmetry::YFlip, Symmetry::D4])?,
         })
     } else {
-        PolicySpec::AlphaVectors(AlphaSpec {
-            count: if rare(u)? {
-                u.int_in_range(0..=40)?
+        let count = if rare(u)? {
+            u.int_in_range(0..=40)?
+        } else {
+            u.int_in_range(1..=6)?
+        };
+        let lookahead = u.arbitrary()?;
+        if u.arbitrary()? {
+            PolicySpec::AlphaVectors(AlphaSpec { count, lookahead })
+        } else {
+            // Rank 1 to count is valid; 0 and above count must be refused.
+            let rank = if rare(u)? {
+                u.int_in_range(0..=42)?
             } else {
-                u.int_in_range(1..=6)?
-            },
-            lookahead: u.arbitrary()?,
-        })
+                u.int_in_range(1..=count.max(1))?
+            };
+            PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
+                count,
+                rank,
+                lookahead,
+            })
+        }
     };
     Ok(Header {
         case: CaseSpec {
@@ -111,6 +124,29 @@ fn header(u: &mut Unstructured<'_>) -> Result<Header> {
         },
         policy,
     })
+}
+
+/// True if a low-rank set's finite parts combine past what `f32` holds: some vector's bound
+/// `max |β| · Σ_j |c_kj|` above half of `f32::MAX` (the runtime refuses such a file).
+fn low_rank_overflows(header: &Header, bytes: &[u8]) -> bool {
+    let PolicySpec::LowRankAlphaVectors(spec) = header.policy else {
+        return false;
+    };
+    let Ok(layout) = FileLayout::for_header(header) else {
+        return false;
+    };
+    let values = |section: Section| -> Vec<f64> {
+        layout.section(section).map_or(Vec::new(), |range| {
+            bytes[range]
+                .chunks_exact(4)
+                .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]]).abs()))
+                .collect()
+        })
+    };
+    let largest = values(Section::Basis).into_iter().fold(0.0, f64::max);
+    values(Section::Coefficients)
+        .chunks(spec.rank.max(1) as usize)
+        .any(|row| largest * row.iter().sum::<f64>() > f64::from(f32::MAX) / 2.0)
 }
 
 fuzz_target!(|data: &[u8]| {
@@ -133,7 +169,7 @@ fuzz_target!(|data: &[u8]| {
     let network = match &header.policy {
         PolicySpec::ValueNetwork(n) => Some(n),
         PolicySpec::FeatureNetwork(f) => Some(&f.network),
-        PolicySpec::AlphaVectors(_) => None,
+        PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => None,
     };
     let last = network.map_or(0, |n| n.layers().saturating_sub(1));
     let i8_kernels = network.is_some_and(|n| n.weights == WeightType::I8);
@@ -177,13 +213,14 @@ fuzz_target!(|data: &[u8]| {
                 bad_action |= *b >= 4;
             }
         }
-        Section::Vectors => put(out, &mut || value(&mut u, -10.0)),
+        Section::Vectors | Section::Basis => put(out, &mut || value(&mut u, -10.0)),
+        Section::Coefficients => put(out, &mut || value(&mut u, 0.5)),
         _ => {}
     });
     let Ok(mut bytes) = built else {
         return;
     };
-    let valid = valid && !bad_action && !bad_scale;
+    let valid = valid && !bad_action && !bad_scale && !low_rank_overflows(&header, &bytes);
     let parsed = PolicyFile::parse(&bytes);
     assert_eq!(
         parsed.is_ok(),

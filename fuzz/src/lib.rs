@@ -163,13 +163,16 @@ fn check_file(file: &PolicyFile<'_>, data: &[u8]) {
             }
             assert!(net.weight_bytes() <= total);
         }
-        PolicySpec::AlphaVectors(spec) => {
+        PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => {
+            let (count, rank, lookahead) = alpha_shape(&file.header().policy);
             assert_eq!(file.network().err(), Some(FileError::WrongKind));
             let set = file.alpha_vectors().expect("an alpha file has vectors");
-            assert_eq!(set.count(), spec.count as usize);
+            assert_eq!(set.count(), count);
+            assert_eq!(set.rank(), rank);
+            assert!(rank <= count);
             assert!(!set.is_empty());
             assert_eq!(set.len(), grid.offsets());
-            assert_eq!(set.lookahead(), spec.lookahead);
+            assert_eq!(set.lookahead(), lookahead);
             assert!(set.bytes() <= total);
             for k in 0..set.count() {
                 assert!(set.action(k) < 4);
@@ -178,6 +181,17 @@ fn check_file(file: &PolicyFile<'_>, data: &[u8]) {
                 }
             }
         }
+    }
+}
+
+/// An alpha-vector header's vector count, rank (0: dense) and lookahead.
+fn alpha_shape(policy: &PolicySpec) -> (usize, usize, bool) {
+    match policy {
+        PolicySpec::AlphaVectors(spec) => (spec.count as usize, 0, spec.lookahead),
+        PolicySpec::LowRankAlphaVectors(spec) => {
+            (spec.count as usize, spec.rank as usize, spec.lookahead)
+        }
+        _ => unreachable!("not an alpha-vector header"),
     }
 }
 
@@ -270,14 +284,14 @@ fn run<T: Real>(file: &PolicyFile<'_>, control: &[u8]) {
                 }
             }
         }
-        PolicySpec::AlphaVectors(spec) => {
+        PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => {
             assert!(matches!(
                 ValueNetwork::new(file, lik, &mut vec![0.0f32; needed]),
                 Err(PolicyError::File(FileError::WrongKind))
             ));
-            let count = spec.count as usize;
+            let (count, _, file_lookahead) = alpha_shape(&file.header().policy);
             let flip = options & 2 == 2;
-            let lookahead = spec.lookahead != flip;
+            let lookahead = file_lookahead != flip;
             let mut scratch = if flip {
                 let n = AlphaVectors::<T>::scratch_len(file, Some(lookahead))
                     .expect("alpha file has vectors");

@@ -50,10 +50,51 @@ fn best_vector_and_lookahead_match_direct_evaluation() {
     let vectors: Vec<f32> = (0..count * len)
         .map(|_| -((rng.next_u32() % 1000) as f32) / 100.0)
         .collect();
+    check_against_direct_evaluation(&case, &actions, &vectors, |lookahead| {
+        policy_file::write_alpha_vectors(&case, &actions, &vectors, lookahead).unwrap()
+    });
+}
+
+/// A low-rank set decides as the dense set of the vectors it combines: its values are those
+/// of `α_k = Σ_j c_kj β_j`, computed as projections of the belief on the basis.
+#[test]
+fn a_low_rank_set_matches_direct_evaluation_of_its_vectors() {
+    let case = small_case();
+    let len = case.grid().offsets();
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(5);
+    let (count, rank) = (29, 4);
+    let mut uniform = |scale: f32| (rng.next_u32() % 2001) as f32 / 1000.0 * scale - scale;
+    let basis: Vec<f32> = (0..rank * len).map(|_| uniform(5.0) - 5.0).collect();
+    let coefficients: Vec<f32> = (0..count * rank).map(|_| uniform(1.0)).collect();
+    let actions: Vec<u8> = (0..count).map(|k| (k % 4) as u8).collect();
+    let vectors: Vec<f32> = (0..count)
+        .flat_map(|k| {
+            let (basis, c) = (&basis, &coefficients[k * rank..(k + 1) * rank]);
+            (0..len).map(move |i| (0..rank).map(|j| c[j] * basis[j * len + i]).sum::<f32>())
+        })
+        .collect();
+    check_against_direct_evaluation(&case, &actions, &vectors, |lookahead| {
+        policy_file::write_low_rank_alpha_vectors(&case, &actions, &basis, &coefficients, lookahead)
+            .unwrap()
+    });
+}
+
+/// Runs the file `write(lookahead)` writes, with and without lookahead, along a search of
+/// `case`, checking every value, choice and score against the dense `vectors` (`actions` the
+/// vectors' actions).
+fn check_against_direct_evaluation(
+    case: &Case,
+    actions: &[u8],
+    vectors: &[f32],
+    write: impl Fn(bool) -> Vec<u8>,
+) {
+    let case = *case;
+    let len = case.grid().offsets();
+    let count = actions.len();
     let mut table = vec![0.0; Likelihood::<f64>::table_len(&case)];
     let lik = Likelihood::build(&case, &mut table).unwrap();
     for lookahead in [false, true] {
-        let bytes = policy_file::write_alpha_vectors(&case, &actions, &vectors, lookahead).unwrap();
+        let bytes = write(lookahead);
         let file = PolicyFile::load(&bytes, &case).unwrap();
         let mut scratch = vec![0.0f32; AlphaVectors::<f64>::scratch_len(&file, None).unwrap()];
         let mut policy = AlphaVectors::new(&file, lik, &mut scratch, None).unwrap();

@@ -4,7 +4,7 @@
 //! (1369-512-512-512-1), OTTO's zoo network (3 x 128, on its own case), and a compact
 //! 1369-64-64-1, and on `windy-detections` with y-flip averaging 13041-16-16-1 and
 //! 13041-64-64-1 (the windy runs' sizes), each in f32 and i8; alpha-vector sets of 100, 1,000 and 10,000 vectors on
-//! `isotropic-small`. Each policy's bytes are also summed as `u64`s (`stream/…`), which is what
+//! `isotropic-small`, dense and (1,000 and 10,000) in rank 30. Each policy's bytes are also summed as `u64`s (`stream/…`), which is what
 //! reading them from memory costs at best; the table printed at the end gives, per policy, the
 //! bytes a decision reads and the ratio decision / stream (1 would be at the memory limit), and
 //! the multiply-adds of a decision and their rate. A network decision applies every weight to
@@ -65,6 +65,17 @@ fn alpha_file(case: &Case, count: usize) -> Vec<u8> {
         .map(|_| -((rng.next_u32() % 10_000) as f32) / 100.0)
         .collect();
     policy_file::write_alpha_vectors(case, &actions, &vectors, false).unwrap()
+}
+
+/// A low-rank set of `count` vectors over `rank` basis vectors (`plume compress`'s kind).
+fn low_rank_file(case: &Case, count: usize, rank: usize) -> Vec<u8> {
+    let len = case.grid().offsets();
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64((count + rank) as u64);
+    let mut uniform = || (rng.next_u32() % 10_000) as f32 / 10_000.0 - 0.5;
+    let actions: Vec<u8> = (0..count).map(|k| (k % 4) as u8).collect();
+    let basis: Vec<f32> = (0..rank * len).map(|_| uniform()).collect();
+    let coefficients: Vec<f32> = (0..count * rank).map(|_| 100.0 * uniform()).collect();
+    policy_file::write_low_rank_alpha_vectors(case, &actions, &basis, &coefficients, false).unwrap()
 }
 
 /// Sums `bytes` as little-endian `u64`: one pass over the bytes at memory speed.
@@ -152,6 +163,18 @@ fn entries() -> Vec<Entry> {
             // are about the same).
             read: 4 * count * rows,
             macs: count * rows,
+        });
+    }
+    // The same policies stored in rank 30 (the bundled isotropic-small set's): 30 projections
+    // of the belief, then 30 numbers per vector.
+    let rank = 30;
+    for count in [1_000, 10_000] {
+        out.push(Entry {
+            name: format!("alpha-{count}-rank-{rank}"),
+            case: small,
+            bytes: low_rank_file(&small, count, rank),
+            read: 4 * (rank * rows + count * rank),
+            macs: rank * rows + count * rank,
         });
     }
     out

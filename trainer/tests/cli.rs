@@ -698,6 +698,129 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("is not an alpha-vector policy"));
 }
 
+#[test]
+fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let full = path("perseus.plume");
+    plume_ok(&[
+        "train",
+        "perseus",
+        "--case",
+        "isotropic-7x7",
+        "--beliefs",
+        "300",
+        "--stages",
+        "8",
+        "--eval-every",
+        "8",
+        "--eval-episodes",
+        "100",
+        "--quiet",
+        "--out",
+        &full,
+    ]);
+    let text = String::from_utf8_lossy(&plume_ok(&["inspect", &full]).stdout).to_string();
+    let count: usize = text
+        .split("vectors      ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(count > 8, "{text}");
+
+    // At full rank the stored set decides as the dense one (up to f32 rounding on ties).
+    let whole = path("whole.plume");
+    let rank = count.min(169).to_string();
+    plume_ok(&["compress", &full, "--rank", &rank, "--out", &whole]);
+    let eval = |file: &str, extra: &[&str]| -> serde_json::Value {
+        let mut args = vec![
+            "eval",
+            "--case",
+            "isotropic-7x7",
+            "--policy-file",
+            file,
+            "--episodes",
+            "300",
+            "--json",
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        serde_json::from_slice(&plume_ok(&args).stdout).unwrap()
+    };
+    let report = eval(&whole, &["--compare-file", &full]);
+    let agreement = report["agreement"]["fraction"].as_f64().unwrap();
+    assert!(agreement > 0.99, "{report}");
+
+    // Rank 3, fitted on beliefs of the set's own searches: the file says so and searches.
+    let low = path("low.plume");
+    let out = plume_ok(&[
+        "compress",
+        &full,
+        "--rank",
+        "3",
+        "--beliefs",
+        "200",
+        "--out",
+        &low,
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(&format!("{count} vectors of 169 entries"))
+            && stderr.contains("in rank 3: ")
+            && stderr.contains("values on the 200 sampled beliefs"),
+        "{stderr}"
+    );
+    let text = String::from_utf8_lossy(&plume_ok(&["inspect", &low]).stdout).to_string();
+    assert!(
+        text.contains("low-rank-alpha-vectors")
+            && text.contains(&format!("vectors      {count} of 169 entries, in rank 3"))
+            && text.contains(&format!("parameters   {}", 3 * (169 + count))),
+        "{text}"
+    );
+    assert!(eval(&low, &[])["mean_t"].as_f64().unwrap() > 0.0);
+    // A low-rank file compresses further, within a number budget.
+    let lower = path("lower.plume");
+    let budget = (2 * (169 + count) + 1).to_string();
+    let out = plume_ok(&["compress", &low, "--max-numbers", &budget, "--out", &lower]);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("in rank 2: "));
+
+    // Refusals, in one line, writing nothing: a rank above the count, a budget below rank 1,
+    // a network, and neither size given.
+    let refused = path("refused.plume");
+    let too_high = (count + 1).to_string();
+    for (args, says) in [
+        (
+            vec!["compress", &full, "--rank", &too_high],
+            "is above the set's",
+        ),
+        (
+            vec!["compress", &full, "--max-numbers", "100"],
+            "do not hold even rank 1",
+        ),
+        (vec!["compress", &full], "--rank"),
+    ] {
+        let mut args = args;
+        args.extend(["--out", &refused]);
+        let out = plume(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains(says), "{stderr}");
+        assert!(!std::path::Path::new(&refused).exists());
+    }
+    let network = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/policies/zoo_model_2_1_4-i8.plume"
+    );
+    let out = plume(&["compress", network, "--rank", "2", "--out", &refused]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success()
+            && stderr.contains("is not an alpha-vector policy")
+            && stderr.trim().lines().count() == 1,
+        "{stderr}"
+    );
+}
+
 /// A short `train dqn` on the tiny case, evaluated every 10 iterations on 100 searches, writing
 /// `out` (`--eval-episodes`' value is at index 7).
 fn dqn_on_7x7(out: &str) -> [&str; 11] {

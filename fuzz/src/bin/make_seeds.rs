@@ -9,8 +9,8 @@ use plume_fuzz::assemble;
 use plume_runtime::case::{Case, Preset};
 use plume_runtime::features::FeatureSet;
 use plume_runtime::file::{
-    AlphaSpec, CaseSpec, FeatureNetworkSpec, Header, NetworkSpec, PolicyFile, PolicySpec, Section,
-    WeightType,
+    AlphaSpec, CaseSpec, FeatureNetworkSpec, Header, LowRankAlphaSpec, NetworkSpec, PolicyFile,
+    PolicySpec, Section, WeightType,
 };
 use plume_runtime::grid::{Cell, Grid, Symmetry};
 use plume_runtime::model::HitModel;
@@ -108,6 +108,31 @@ fn layers(
     .expect("seed header lays out")
 }
 
+/// `count` alpha vectors in rank `rank`, actions 0..4 in turn, basis entries negative and
+/// coefficients in [0.1, 0.5].
+fn low_rank_alpha(case: &Case, count: u32, rank: u32, lookahead: bool, seed: u64) -> Vec<u8> {
+    let header = Header {
+        case: CaseSpec::of(case),
+        policy: PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
+            count,
+            rank,
+            lookahead,
+        }),
+    };
+    let mut rng = Rng(seed);
+    assemble(&header, |section, out| match section {
+        Section::Actions => {
+            for (k, b) in out.iter_mut().enumerate() {
+                *b = (k % 4) as u8;
+            }
+        }
+        Section::Basis => put_f32s(out, &mut rng, -30.0, -1.0),
+        Section::Coefficients => put_f32s(out, &mut rng, 0.1, 0.5),
+        _ => {}
+    })
+    .expect("seed header lays out")
+}
+
 /// `count` alpha vectors with actions 0..4 in turn, entries negative (minus steps left).
 fn alpha(case: &Case, count: u32, lookahead: bool, seed: u64) -> Vec<u8> {
     let header = Header {
@@ -176,6 +201,14 @@ fn main() {
         ),
         ("alpha_5x5", alpha(&small, 4, false, 4)),
         ("alpha_lookahead_5x5", alpha(&small, 4, true, 5)),
+        (
+            "low_rank_alpha_5x5",
+            low_rank_alpha(&small, 5, 2, false, 12),
+        ),
+        (
+            "low_rank_alpha_lookahead_5x5",
+            low_rank_alpha(&small, 5, 3, true, 13),
+        ),
         (
             "net_f32_isotropic_small_d4",
             network(&iso, &[2], f32w, Symmetry::D4, 6),

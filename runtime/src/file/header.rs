@@ -152,6 +152,30 @@ pub struct AlphaSpec {
     pub lookahead: bool,
 }
 
+/// An alpha-vector set stored in low rank: vector `k` is `α_k = Σ_j c_kj β_j`, a combination
+/// of `rank` basis vectors over the agent-centred offsets. The policy is the same as the dense
+/// set's (`max_k α_k · b`); a decision projects the belief on the basis once (`rank` dot
+/// products over the grid) and then combines `rank` numbers per vector, so both the file and a
+/// decision's work scale with `rank · offsets + count · rank` instead of `count · offsets`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "defmt", derive(defmt::Format))]
+pub struct LowRankAlphaSpec {
+    /// Number of vectors (at least 1).
+    pub count: u32,
+    /// Number of basis vectors (1 to `count`).
+    pub rank: u32,
+    /// Decide by one-step lookahead, as [`AlphaSpec::lookahead`].
+    pub lookahead: bool,
+}
+
+impl LowRankAlphaSpec {
+    /// Numbers stored: the basis and the coefficients.
+    pub fn numbers(&self, offsets: usize) -> usize {
+        let rank = self.rank as usize;
+        rank * offsets + self.count as usize * rank
+    }
+}
+
 /// A dense ReLU network over [`crate::features`] of each successor belief instead of the
 /// whole agent-centred belief: `widths[0]` is the set's length, and there is no averaging (the
 /// features are already invariant under the windy cases' `y`-flip).
@@ -175,15 +199,20 @@ pub enum PolicySpec {
     /// A value network over belief features (a later variant: files of the other two kinds
     /// encode as before).
     FeatureNetwork(FeatureNetworkSpec),
+    /// An alpha-vector set stored in low rank (a later variant: earlier files encode as
+    /// before).
+    LowRankAlphaVectors(LowRankAlphaSpec),
 }
 
 impl PolicySpec {
-    /// The stable name of the kind (`value-network`, `alpha-vectors`, `feature-network`).
+    /// The stable name of the kind (`value-network`, `alpha-vectors`, `feature-network`,
+    /// `low-rank-alpha-vectors`).
     pub fn kind_name(&self) -> &'static str {
         match self {
             PolicySpec::ValueNetwork(_) => "value-network",
             PolicySpec::AlphaVectors(_) => "alpha-vectors",
             PolicySpec::FeatureNetwork(_) => "feature-network",
+            PolicySpec::LowRankAlphaVectors(_) => "low-rank-alpha-vectors",
         }
     }
 }

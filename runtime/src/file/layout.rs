@@ -24,11 +24,15 @@ pub(super) enum Sections {
         count: usize,
         weights: WeightType,
     },
+    /// Dense (`rank` 0: `vectors` holds `count` vectors) or low-rank (`vectors` holds the
+    /// `rank` basis vectors, `coefficients` the `count · rank` coefficients).
     Alpha {
         count: usize,
         len: usize,
+        rank: usize,
         actions: usize,
         vectors: usize,
+        coefficients: usize,
     },
 }
 
@@ -67,12 +71,14 @@ pub fn write_file(
     out[8..10].copy_from_slice(&VERSION.to_le_bytes());
     out[12..16].copy_from_slice(&(header_len as u32).to_le_bytes());
     out[16..20].copy_from_slice(&(total as u32).to_le_bytes());
-    let mut sections = [Section::Actions; 2 + 3 * MAX_LAYERS];
+    let mut sections = [Section::Actions; 4 + 3 * MAX_LAYERS];
     sections[1] = Section::Vectors;
+    sections[2] = Section::Basis;
+    sections[3] = Section::Coefficients;
     for l in 0..MAX_LAYERS {
-        sections[2 + 3 * l] = Section::Kernel(l);
-        sections[3 + 3 * l] = Section::Scales(l);
-        sections[4 + 3 * l] = Section::Bias(l);
+        sections[4 + 3 * l] = Section::Kernel(l);
+        sections[5 + 3 * l] = Section::Scales(l);
+        sections[6 + 3 * l] = Section::Bias(l);
     }
     for section in sections {
         if let Some(range) = layout.section(section) {
@@ -97,8 +103,12 @@ pub enum Section {
     Bias(usize),
     /// The alpha vectors' action bytes.
     Actions,
-    /// The alpha vectors.
+    /// The alpha vectors (a dense set).
     Vectors,
+    /// The basis vectors of a low-rank set.
+    Basis,
+    /// The coefficients of a low-rank set, row-major `(count, rank)`.
+    Coefficients,
 }
 
 fn align_up(n: usize) -> Option<usize> {
@@ -162,8 +172,34 @@ impl FileLayout {
                 Sections::Alpha {
                     count,
                     len,
+                    rank: 0,
                     actions,
                     vectors,
+                    coefficients: 0,
+                }
+            }
+            PolicySpec::LowRankAlphaVectors(alpha) => {
+                let (count, rank) = (alpha.count as usize, alpha.rank as usize);
+                if count == 0 {
+                    return Err(FileError::InconsistentShapes("no alpha vectors"));
+                }
+                // More basis vectors than vectors only costs: the dense set is smaller.
+                if rank == 0 || rank > count {
+                    return Err(FileError::InconsistentShapes(
+                        "low-rank set's rank is not 1 to its vector count",
+                    ));
+                }
+                let actions = place(count, 1)?;
+                let len = offsets;
+                let vectors = place(rank.checked_mul(len).ok_or(OVERFLOW)?, 4)?;
+                let coefficients = place(count.checked_mul(rank).ok_or(OVERFLOW)?, 4)?;
+                Sections::Alpha {
+                    count,
+                    len,
+                    rank,
+                    actions,
+                    vectors,
+                    coefficients,
                 }
             }
         };
@@ -223,16 +259,22 @@ impl FileLayout {
             (
                 Sections::Alpha {
                     count,
+                    len,
+                    rank,
                     actions,
                     vectors,
-                    len,
+                    coefficients,
                 },
-                Section::Actions | Section::Vectors,
-            ) => Some(if section == Section::Actions {
-                actions..actions + count
-            } else {
-                vectors..vectors + 4 * count * len
-            }),
+                Section::Actions | Section::Vectors | Section::Basis | Section::Coefficients,
+            ) => match section {
+                Section::Actions => Some(actions..actions + count),
+                Section::Vectors if rank == 0 => Some(vectors..vectors + 4 * count * len),
+                Section::Basis if rank > 0 => Some(vectors..vectors + 4 * rank * len),
+                Section::Coefficients if rank > 0 => {
+                    Some(coefficients..coefficients + 4 * count * rank)
+                }
+                _ => None,
+            },
             _ => None,
         }
     }

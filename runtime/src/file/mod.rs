@@ -23,7 +23,9 @@
 //! layer after layer: the kernel, row-major `(inputs, outputs)`
 //! (Keras' layout), as `f32` or `i8`; for `i8`, one `f32` scale per output (weight =
 //! `q · scale[o]`); the bias, `outputs` `f32`. Payload of an alpha-vector set: one action byte
-//! per vector, then the vectors, `f32`, each over the agent-centred offsets (below).
+//! per vector, then the vectors, `f32`, each over the agent-centred offsets (below). Payload of a
+//! low-rank alpha-vector set: one action byte per vector, the `rank` basis vectors (`f32`, each
+//! over the agent-centred offsets), then the coefficients, row-major `(count, rank)`.
 //!
 //! Network inputs and alpha vectors use the *agent-centred* layout of MODEL.md: for a source
 //! `s` and the agent `a`, entry `(nx-1 + sx-ax)·(2ny-1) + (ny-1 + sy-ay)`, `(2nx-1)(2ny-1)`
@@ -41,7 +43,8 @@ mod view;
 pub use crc::crc32;
 pub use error::FileError;
 pub use header::{
-    AlphaSpec, CaseSpec, FeatureNetworkSpec, Header, NetworkSpec, PolicySpec, WeightType,
+    AlphaSpec, CaseSpec, FeatureNetworkSpec, Header, LowRankAlphaSpec, NetworkSpec, PolicySpec,
+    WeightType,
 };
 use layout::Sections;
 pub use layout::{FileLayout, Section, write_file};

@@ -138,7 +138,7 @@ impl<'a> PolicyFile<'a> {
     fn check_padding(&self) -> Result<(), FileError> {
         let header_end = PREFIX_LEN + (u32_at(self.bytes, 12) as usize);
         let mut at = header_end;
-        let mut sections = [Section::Actions; 2 + 3 * MAX_LAYERS];
+        let mut sections = [Section::Actions; 3 * MAX_LAYERS];
         let count = match self.layout.sections {
             Sections::Network { count, .. } => {
                 for l in 0..count {
@@ -148,9 +148,14 @@ impl<'a> PolicyFile<'a> {
                 }
                 3 * count
             }
-            Sections::Alpha { .. } => {
+            Sections::Alpha { rank: 0, .. } => {
                 sections[1] = Section::Vectors;
                 2
+            }
+            Sections::Alpha { .. } => {
+                sections[1] = Section::Basis;
+                sections[2] = Section::Coefficients;
+                3
             }
         };
         let end = self.bytes.len() - CRC_LEN;
@@ -201,6 +206,44 @@ impl<'a> PolicyFile<'a> {
                     }
                 }
                 finite("vectors", 0, self.section(Section::Vectors), false)?;
+                finite("basis", 0, self.section(Section::Basis), false)?;
+                finite(
+                    "coefficients",
+                    0,
+                    self.section(Section::Coefficients),
+                    false,
+                )?;
+                self.check_low_rank_bound()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// A low-rank set's vectors `Σ_j c_kj β_j` must be finite in `f32` too, and so must their
+    /// dot products with a belief (whose probabilities sum to at most 1): both are bounded
+    /// by `max |β| · Σ_j |c_kj|`, which must stay below half of `f32::MAX`. One pass over
+    /// each section (the vectors themselves are never formed: `count · len · rank` work).
+    fn check_low_rank_bound(&self) -> Result<(), FileError> {
+        let Sections::Alpha { rank, .. } = self.layout.sections else {
+            return Ok(());
+        };
+        if rank == 0 {
+            return Ok(());
+        }
+        let values = |data: &'a [u8]| {
+            data.chunks_exact(4)
+                .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]]).abs()))
+        };
+        let largest = values(self.section(Section::Basis)).fold(0.0, f64::max);
+        let limit = f64::from(f32::MAX) / 2.0;
+        let coefficients = self.section(Section::Coefficients);
+        for (vector, row) in coefficients.chunks_exact(4 * rank).enumerate() {
+            if largest * values(row).sum::<f64>() > limit {
+                return Err(FileError::NonFinite {
+                    section: "low-rank vectors (their combination overflows f32)",
+                    layer: 0,
+                    index: vector,
+                });
             }
         }
         Ok(())
@@ -267,18 +310,32 @@ impl<'a> PolicyFile<'a> {
         })
     }
 
-    /// The alpha vectors, if the file holds them.
+    /// The alpha vectors, if the file holds them, dense or in low rank.
     pub fn alpha_vectors(&self) -> Result<AlphaView<'a>, FileError> {
-        match (&self.header.policy, self.layout.sections) {
-            (PolicySpec::AlphaVectors(spec), Sections::Alpha { count, len, .. }) => Ok(AlphaView {
-                count,
-                len,
-                lookahead: spec.lookahead,
-                actions: self.section(Section::Actions),
-                vectors: self.section(Section::Vectors),
-            }),
-            _ => Err(FileError::WrongKind),
-        }
+        let lookahead = match &self.header.policy {
+            PolicySpec::AlphaVectors(spec) => spec.lookahead,
+            PolicySpec::LowRankAlphaVectors(spec) => spec.lookahead,
+            _ => return Err(FileError::WrongKind),
+        };
+        let Sections::Alpha {
+            count, len, rank, ..
+        } = self.layout.sections
+        else {
+            return Err(FileError::WrongKind);
+        };
+        Ok(AlphaView {
+            count,
+            len,
+            rank,
+            lookahead,
+            actions: self.section(Section::Actions),
+            vectors: if rank == 0 {
+                self.section(Section::Vectors)
+            } else {
+                self.section(Section::Basis)
+            },
+            coefficients: self.section(Section::Coefficients),
+        })
     }
 }
 
@@ -336,21 +393,131 @@ mod tests {
 
     #[test]
     fn every_truncation_and_every_flipped_bit_is_refused() {
-        let (case, bytes) = alpha_file(2);
-        for len in 0..bytes.len() {
-            assert!(PolicyFile::parse(&bytes[..len]).is_err(), "{len} bytes");
-        }
-        let mut flipped = bytes.clone();
-        for at in 0..bytes.len() {
-            for bit in 0..8 {
-                flipped[at] ^= 1 << bit;
-                assert!(
-                    PolicyFile::load(&flipped, &case).is_err(),
-                    "bit {bit} of byte {at}"
-                );
-                flipped[at] ^= 1 << bit;
+        let (case, dense) = alpha_file(2);
+        for bytes in [dense, low_rank_file(3, 2, 0.5)] {
+            for len in 0..bytes.len() {
+                assert!(PolicyFile::parse(&bytes[..len]).is_err(), "{len} bytes");
+            }
+            let mut flipped = bytes.clone();
+            for at in 0..bytes.len() {
+                for bit in 0..8 {
+                    flipped[at] ^= 1 << bit;
+                    assert!(
+                        PolicyFile::load(&flipped, &case).is_err(),
+                        "bit {bit} of byte {at}"
+                    );
+                    flipped[at] ^= 1 << bit;
+                }
             }
         }
+    }
+
+    /// A low-rank file on the 7x7 case: `count` vectors, basis vector `j` with entries
+    /// `j + 1 + i / 1000`, coefficients `c_kj = k - j / 2`.
+    fn low_rank_file(count: u32, rank: u32, coefficient: f32) -> std::vec::Vec<u8> {
+        let case = NamedCase::Isotropic7x7.case();
+        let header = Header {
+            case: CaseSpec::of(&case),
+            policy: PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
+                count,
+                rank,
+                lookahead: false,
+            }),
+        };
+        let mut bytes = std::vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
+        let len = case.grid().offsets();
+        write_file(&header, &mut bytes, |section, out| match section {
+            Section::Actions => out.fill(3),
+            Section::Basis => {
+                for (at, v) in out.chunks_exact_mut(4).enumerate() {
+                    let value = (at / len + 1) as f32 + (at % len) as f32 / 1000.0;
+                    v.copy_from_slice(&value.to_le_bytes());
+                }
+            }
+            Section::Coefficients => {
+                for (at, v) in out.chunks_exact_mut(4).enumerate() {
+                    let (k, j) = (at / rank as usize, at % rank as usize);
+                    let value = if at == 1 {
+                        coefficient
+                    } else {
+                        k as f32 - j as f32 / 2.0
+                    };
+                    v.copy_from_slice(&value.to_le_bytes());
+                }
+            }
+            _ => unreachable!("a low-rank set has no {section:?} section"),
+        })
+        .unwrap();
+        bytes
+    }
+
+    #[test]
+    fn a_low_rank_set_reads_back_as_the_vectors_it_combines() {
+        let case = NamedCase::Isotropic7x7.case();
+        let bytes = low_rank_file(4, 2, -0.5);
+        let file = PolicyFile::load(&bytes, &case).unwrap();
+        assert_eq!(file.header().policy.kind_name(), "low-rank-alpha-vectors");
+        let set = file.alpha_vectors().unwrap();
+        let len = case.grid().offsets();
+        assert_eq!((set.count(), set.len(), set.rank()), (4, len, 2));
+        assert_eq!(set.numbers(), 2 * len + 4 * 2);
+        assert_eq!(set.action(3), 3);
+        assert_eq!(set.coefficient(2, 1), 1.5);
+        assert_eq!(set.basis_entry(1, 7), 2.007);
+        // α_2[7] = 2 · 1.007 + 1.5 · 2.007.
+        assert!((set.entry(2, 7) - (2.0 * 1.007 + 1.5 * 2.007)).abs() < 1e-5);
+        // A dense set reports rank 0 and its own numbers.
+        let (_, dense) = alpha_file(3);
+        let dense = PolicyFile::load(&dense, &case).unwrap();
+        let dense = dense.alpha_vectors().unwrap();
+        assert_eq!((dense.rank(), dense.numbers()), (0, 3 * len));
+    }
+
+    #[test]
+    fn a_low_rank_set_of_rank_0_above_its_count_or_with_a_nan_is_refused() {
+        let case = NamedCase::Isotropic7x7.case();
+        for (count, rank) in [(3, 0), (3, 4), (0, 1)] {
+            let header = Header {
+                case: CaseSpec::of(&case),
+                policy: PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
+                    count,
+                    rank,
+                    lookahead: true,
+                }),
+            };
+            assert!(
+                matches!(
+                    FileLayout::for_header(&header),
+                    Err(FileError::InconsistentShapes(_))
+                ),
+                "count {count} rank {rank}"
+            );
+        }
+        let bytes = low_rank_file(3, 3, f32::NAN);
+        assert_eq!(
+            PolicyFile::parse(&bytes).unwrap_err(),
+            FileError::NonFinite {
+                section: "coefficients",
+                layer: 0,
+                index: 1
+            }
+        );
+        // Finite parts whose combination overflows f32 are refused too.
+        let bytes = low_rank_file(3, 3, 1.0e38);
+        assert_eq!(
+            PolicyFile::parse(&bytes).unwrap_err(),
+            FileError::NonFinite {
+                section: "low-rank vectors (their combination overflows f32)",
+                layer: 0,
+                index: 0
+            }
+        );
+        // A network's accessor does not read it.
+        let bytes = low_rank_file(3, 3, 0.25);
+        assert_eq!(
+            PolicyFile::parse(&bytes).unwrap().network().unwrap_err(),
+            FileError::WrongKind
+        );
     }
 
     #[test]

@@ -110,14 +110,20 @@ impl<'a> NetworkView<'a> {
     }
 }
 
-/// A validated alpha-vector set, in place.
+/// A validated alpha-vector set, in place: dense, or in low rank (vector `k` is
+/// `Σ_j c_kj β_j` over [`AlphaView::rank`] basis vectors `β_j`).
 #[derive(Clone, Copy, Debug)]
 pub struct AlphaView<'a> {
     pub(super) count: usize,
     pub(super) len: usize,
+    /// 0 for a dense set.
+    pub(super) rank: usize,
     pub(super) lookahead: bool,
     pub(super) actions: &'a [u8],
+    /// The vectors of a dense set, the basis of a low-rank one.
     pub(super) vectors: &'a [u8],
+    /// Row-major `(count, rank)`; empty for a dense set.
+    pub(super) coefficients: &'a [u8],
 }
 
 impl<'a> AlphaView<'a> {
@@ -136,6 +142,20 @@ impl<'a> AlphaView<'a> {
         self.count == 0
     }
 
+    /// Number of basis vectors of a low-rank set; 0 for a dense one.
+    pub const fn rank(&self) -> usize {
+        self.rank
+    }
+
+    /// Numbers stored: `count · len` for a dense set, `rank · len + count · rank` in low rank.
+    pub const fn numbers(&self) -> usize {
+        if self.rank == 0 {
+            self.count * self.len
+        } else {
+            self.rank * self.len + self.count * self.rank
+        }
+    }
+
     /// True if the file asks for one-step lookahead.
     pub const fn lookahead(&self) -> bool {
         self.lookahead
@@ -149,21 +169,54 @@ impl<'a> AlphaView<'a> {
         self.actions[k]
     }
 
-    /// Entry `i` of vector `k`.
+    /// Entry `i` of vector `k` (in low rank, `Σ_j c_kj β_j[i]` summed in `f32`).
     ///
     /// # Panics
     /// If `k >= count()` or `i >= len()`.
     pub fn entry(&self, k: usize, i: usize) -> f32 {
-        f32_at(self.vectors, k * self.len + i)
+        if self.rank == 0 {
+            return f32_at(self.vectors, k * self.len + i);
+        }
+        (0..self.rank).fold(0.0, |sum, j| {
+            sum + self.coefficient(k, j) * f32_at(self.vectors, j * self.len + i)
+        })
     }
 
-    /// Vector `k`'s little-endian bytes.
-    pub(crate) fn vector_bytes(&self, k: usize) -> &'a [u8] {
+    /// Coefficient `j` of vector `k` in a low-rank set.
+    ///
+    /// # Panics
+    /// If the set is dense, `k >= count()` or `j >= rank()`.
+    pub fn coefficient(&self, k: usize, j: usize) -> f32 {
+        assert!(j < self.rank, "coefficient {j} of a rank-{} set", self.rank);
+        f32_at(self.coefficients, k * self.rank + j)
+    }
+
+    /// Entry `i` of basis vector `j` in a low-rank set.
+    ///
+    /// # Panics
+    /// If the set is dense, `j >= rank()` or `i >= len()`.
+    pub fn basis_entry(&self, j: usize, i: usize) -> f32 {
+        assert!(
+            j < self.rank,
+            "basis vector {j} of a rank-{} set",
+            self.rank
+        );
+        f32_at(self.vectors, j * self.len + i)
+    }
+
+    /// The little-endian bytes of row `k` of the vectors section: vector `k` of a dense set,
+    /// basis vector `k` of a low-rank one.
+    pub(crate) fn row_bytes(&self, k: usize) -> &'a [u8] {
         &self.vectors[4 * k * self.len..4 * (k + 1) * self.len]
     }
 
-    /// Bytes of actions and vectors.
+    /// Vector `k`'s coefficients, little-endian (empty for a dense set).
+    pub(crate) fn coefficient_bytes(&self, k: usize) -> &'a [u8] {
+        &self.coefficients[4 * k * self.rank..4 * (k + 1) * self.rank]
+    }
+
+    /// Bytes of actions, vectors (or basis) and coefficients.
     pub fn bytes(&self) -> usize {
-        self.actions.len() + self.vectors.len()
+        self.actions.len() + self.vectors.len() + self.coefficients.len()
     }
 }

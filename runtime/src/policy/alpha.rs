@@ -10,6 +10,10 @@
 //!
 //! (the reward `-1` and the discount are the same for every move, and the found branch is
 //! worth 0), which needs no normalisation and so no probability floor.
+//!
+//! A low-rank set (`α_k = Σ_j c_kj β_j`) is the same policy computed in another order: the
+//! belief (or each successor) is projected on the `rank` basis vectors once, `p_j = β_j · b`,
+//! and `α_k · b = Σ_j c_kj p_j`.
 
 use super::{Policy, PolicyError, check_grid, check_scratch};
 use crate::belief::Belief;
@@ -32,16 +36,28 @@ pub struct AlphaVectors<'a, T: Real> {
 }
 
 impl<'a, T: Real> AlphaVectors<'a, T> {
-    /// `f32` scratch elements for an `nx × ny` grid and `hit_values`: the belief laid out on
-    /// the `nx` rows of the agent-centred layout that the grid covers (`nx · (2ny-1)`), and with
-    /// lookahead one such plane per `(move, hit)` successor.
+    /// `f32` scratch elements for a dense set on an `nx × ny` grid and `hit_values`: the
+    /// belief laid out on the `nx` rows of the agent-centred layout that the grid covers
+    /// (`nx · (2ny-1)`), and with lookahead one such plane per `(move, hit)` successor.
     pub const fn scratch_len_for(
         nx: usize,
         ny: usize,
         hit_values: usize,
         lookahead: bool,
     ) -> usize {
-        super::alpha_scratch_len(nx, ny, hit_values, lookahead)
+        super::alpha_scratch_len(nx, ny, hit_values, lookahead, 0)
+    }
+
+    /// [`Self::scratch_len_for`] a low-rank set of `rank` basis vectors (`rank` 0: dense),
+    /// which also keeps each plane's `rank` projections.
+    pub const fn scratch_len_for_rank(
+        nx: usize,
+        ny: usize,
+        hit_values: usize,
+        lookahead: bool,
+        rank: usize,
+    ) -> usize {
+        super::alpha_scratch_len(nx, ny, hit_values, lookahead, rank)
     }
 
     /// Scratch the set in `file` needs with the file's lookahead setting (or `lookahead`).
@@ -49,11 +65,12 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
         let set = file.alpha_vectors()?;
         let case = file.case();
         let grid = case.grid();
-        Ok(Self::scratch_len_for(
+        Ok(Self::scratch_len_for_rank(
             usize::from(grid.nx()),
             usize::from(grid.ny()),
             case.hit_values(),
             lookahead.unwrap_or(set.lookahead()),
+            set.rank(),
         ))
     }
 
@@ -82,11 +99,13 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
     pub fn value(&mut self, belief: &Belief<'_, T>) -> Result<(f32, usize), PolicyError> {
         check_grid(belief, &self.lik)?;
         let grid = belief.grid();
-        let x = &mut self.scratch[..plane_len(grid)];
+        let (x, projections) = self.scratch.split_at_mut(plane_len(grid));
         place(grid, belief.agent(), belief.probabilities(), |_, b| b, x);
+        let p = &mut projections[..self.set.rank()];
+        project(&self.set, grid, belief.agent(), x, p);
         let mut best = (f32::NEG_INFINITY, 0);
         for k in 0..self.set.count() {
-            let v = window_dot(&self.set, k, grid, belief.agent(), x);
+            let v = vector_dot(&self.set, k, grid, belief.agent(), x, p);
             // Entries are finite, but a dot product of huge ones can overflow: say so rather
             // than skip the vector.
             if v.is_nan() {
@@ -113,17 +132,27 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
         let grid = belief.grid();
         let plane = plane_len(grid);
         let hit_values = self.lik.hit_values();
+        let rank = self.set.rank();
+        let slots = 4 * hit_values;
         // A policy built without lookahead may have the smaller scratch.
-        check_scratch(self.scratch, 4 * hit_values * plane)?;
+        check_scratch(self.scratch, slots * (plane + rank))?;
+        let (planes, projections) = self.scratch.split_at_mut(slots * plane);
         let agents = Action::ALL.map(|a| grid.step_or_stay(belief.agent(), a));
         let p = belief.probabilities();
         let lik = self.lik;
         for (a, &cell) in agents.iter().enumerate() {
             for h in 0..hit_values {
                 let slot = a * hit_values + h;
-                let x = &mut self.scratch[slot * plane..(slot + 1) * plane];
+                let x = &mut planes[slot * plane..(slot + 1) * plane];
                 // b(s) · Pr(h | s; cell), row by row of sources.
                 place(grid, cell, p, |sx, b| (b, lik.row(h, cell, sx)), x);
+                project(
+                    &self.set,
+                    grid,
+                    cell,
+                    x,
+                    &mut projections[slot * rank..(slot + 1) * rank],
+                );
             }
         }
         let mut best = [[f32::NEG_INFINITY; MAX_HIT_VALUES]; 4];
@@ -131,8 +160,9 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
             for (a, (&cell, best)) in agents.iter().zip(best.iter_mut()).enumerate() {
                 for (h, best) in best.iter_mut().enumerate().take(hit_values) {
                     let slot = a * hit_values + h;
-                    let x = &self.scratch[slot * plane..(slot + 1) * plane];
-                    let v = window_dot(&self.set, k, grid, cell, x);
+                    let x = &planes[slot * plane..(slot + 1) * plane];
+                    let p = &projections[slot * rank..(slot + 1) * rank];
+                    let v = vector_dot(&self.set, k, grid, cell, x, p);
                     if v.is_nan() {
                         return Err(PolicyError::NonFinite);
                     }
@@ -201,12 +231,43 @@ fn place<'r, T: Real, R: SourceRow<'r, T>>(
     }
 }
 
-/// `Σ_s α_k[s - agent] x(s)` over the grid, with `x` laid out by [`place`].
-fn window_dot(set: &AlphaView<'_>, k: usize, grid: Grid, agent: Cell, x: &[f32]) -> f32 {
+/// `α_k · x` with `x` laid out by [`place`] for `agent`: the window dot of a dense set's
+/// vector, or the coefficients of a low-rank set's against the projections `p` of `x`.
+#[inline]
+fn vector_dot(set: &AlphaView<'_>, k: usize, grid: Grid, agent: Cell, x: &[f32], p: &[f32]) -> f32 {
+    if set.rank() == 0 {
+        return window_dot(set.row_bytes(k), grid, agent, x);
+    }
+    let mut lanes = [0.0f32; 4];
+    let (cs, c_rest) = set.coefficient_bytes(k).as_chunks::<16>();
+    let (ps, p_rest) = p.as_chunks::<4>();
+    for (c16, p4) in cs.iter().zip(ps) {
+        for (j, lane) in lanes.iter_mut().enumerate() {
+            let b = &c16[4 * j..4 * j + 4];
+            *lane += p4[j] * f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        }
+    }
+    for (&p, b) in p_rest.iter().zip(c_rest.chunks_exact(4)) {
+        lanes[0] += p * f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+    }
+    lanes.iter().sum()
+}
+
+/// The projections `p_j = β_j · x` of `x` (laid out for `agent`) on a low-rank set's basis;
+/// nothing for a dense set (`p` is empty).
+fn project(set: &AlphaView<'_>, grid: Grid, agent: Cell, x: &[f32], p: &mut [f32]) {
+    for (j, p) in p.iter_mut().enumerate() {
+        *p = window_dot(set.row_bytes(j), grid, agent, x);
+    }
+}
+
+/// `Σ_s v[s - agent] x(s)` over the grid for the vector `v` (little-endian `f32` over the
+/// agent-centred offsets), with `x` laid out by [`place`].
+fn window_dot(vector: &[u8], grid: Grid, agent: Cell, x: &[f32]) -> f32 {
     let (nx, ny) = (usize::from(grid.nx()), usize::from(grid.ny()));
     let wy = 2 * ny - 1;
     let start = (nx - 1 - usize::from(agent.x)) * wy;
-    let vector = &set.vector_bytes(k)[4 * start..4 * (start + nx * wy)];
+    let vector = &vector[4 * start..4 * (start + nx * wy)];
     // Sixteen independent sums, so the loop is not bound by the latency of one add.
     let mut lanes = [0.0f32; 16];
     let (xs, x_rest) = x.as_chunks::<16>();

@@ -189,9 +189,16 @@ pub const fn value_network_scratch_len(
 
 /// `f32` scratch elements an alpha-vector decision needs on an `nx × ny` grid: the belief laid
 /// out on the `nx` rows of the agent-centred layout that the grid covers (`nx · (2ny-1)`), and
-/// with lookahead one such plane per `(move, hit)` successor.
-pub const fn alpha_scratch_len(nx: usize, ny: usize, hit_values: usize, lookahead: bool) -> usize {
-    let plane = nx.saturating_mul(2 * ny - 1);
+/// with lookahead one such plane per `(move, hit)` successor; for a low-rank set of `rank`
+/// basis vectors (`rank` 0: dense), each plane's `rank` projections too.
+pub const fn alpha_scratch_len(
+    nx: usize,
+    ny: usize,
+    hit_values: usize,
+    lookahead: bool,
+    rank: usize,
+) -> usize {
+    let plane = nx.saturating_mul(2 * ny - 1).saturating_add(rank);
     if lookahead {
         (4 * hit_values).saturating_mul(plane)
     } else {
@@ -217,7 +224,9 @@ impl<'a, T: Real> FilePolicy<'a, T> {
     pub fn scratch_len(file: &PolicyFile<'_>) -> usize {
         match file.header().policy {
             PolicySpec::ValueNetwork(_) => ValueNetwork::<T>::scratch_len(file),
-            PolicySpec::AlphaVectors(_) => AlphaVectors::<T>::scratch_len(file, None),
+            PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => {
+                AlphaVectors::<T>::scratch_len(file, None)
+            }
             PolicySpec::FeatureNetwork(_) => FeatureNetwork::<T>::scratch_len(file),
         }
         .unwrap_or(0)
@@ -233,7 +242,7 @@ impl<'a, T: Real> FilePolicy<'a, T> {
             PolicySpec::ValueNetwork(_) => {
                 FilePolicy::Network(ValueNetwork::new(file, lik, scratch)?)
             }
-            PolicySpec::AlphaVectors(_) => {
+            PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => {
                 FilePolicy::Alpha(AlphaVectors::new(file, lik, scratch, None)?)
             }
             PolicySpec::FeatureNetwork(_) => {

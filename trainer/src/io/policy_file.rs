@@ -8,8 +8,8 @@ use crate::error::{Context, Result, bail};
 use plume_runtime::case::Case;
 use plume_runtime::features::FeatureSet;
 use plume_runtime::file::{
-    AlphaSpec, CaseSpec, FeatureNetworkSpec, FileLayout, Header, NetworkSpec, NetworkView,
-    PolicyFile, PolicySpec, Section, VERSION, WeightType, write_file,
+    AlphaSpec, CaseSpec, FeatureNetworkSpec, FileLayout, Header, LowRankAlphaSpec, NetworkSpec,
+    NetworkView, PolicyFile, PolicySpec, Section, VERSION, WeightType, write_file,
 };
 use plume_runtime::grid::Symmetry;
 
@@ -225,6 +225,48 @@ pub fn write_alpha_vectors(
     })
 }
 
+/// The policy file of a low-rank alpha-vector set for `case`: vector `k` is
+/// `Σ_j coefficients[k·rank + j] · basis[j]`, `basis` being `rank` rows of `(2nx-1)(2ny-1)`
+/// entries in the agent-centred layout.
+pub fn write_low_rank_alpha_vectors(
+    case: &Case,
+    actions: &[u8],
+    basis: &[f32],
+    coefficients: &[f32],
+    lookahead: bool,
+) -> Result<Vec<u8>> {
+    let len = case.grid().offsets();
+    if actions.is_empty() || basis.is_empty() || !basis.len().is_multiple_of(len) {
+        bail!(
+            "{} basis entries and {} vectors: not a whole number of basis vectors of {len}",
+            basis.len(),
+            actions.len()
+        );
+    }
+    let rank = basis.len() / len;
+    if coefficients.len() != actions.len() * rank {
+        bail!(
+            "{} coefficients for {} vectors of rank {rank}",
+            coefficients.len(),
+            actions.len()
+        );
+    }
+    let header = Header {
+        case: CaseSpec::of(case),
+        policy: PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
+            count: u32::try_from(actions.len()).context("too many vectors")?,
+            rank: u32::try_from(rank).context("rank too large")?,
+            lookahead,
+        }),
+    };
+    assemble(&header, |section, out| match section {
+        Section::Actions => out.copy_from_slice(actions),
+        Section::Basis => put_f32s(out, basis),
+        Section::Coefficients => put_f32s(out, coefficients),
+        _ => {}
+    })
+}
+
 /// The averaging group the reference evaluates a case's networks with: the square's 8
 /// symmetries on isotropic square grids, the `y` flip otherwise.
 pub fn default_symmetry(case: &Case) -> Symmetry {
@@ -328,16 +370,30 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
                 "vectors      {} of {} entries (f32); decision: {}",
                 spec.count,
                 grid.offsets(),
-                if spec.lookahead {
-                    "one-step lookahead"
-                } else {
-                    "action of the best vector"
-                }
+                alpha_decision(spec.lookahead)
             );
             let n = spec.count as usize * grid.offsets();
             // The nx rows of each vector that the grid covers, read contiguously.
             let rows = usize::from(grid.nx()) * (2 * usize::from(grid.ny()) - 1);
             (n, spec.count as usize * rows * 4)
+        }
+        PolicySpec::LowRankAlphaVectors(spec) => {
+            let _ = writeln!(
+                out,
+                "vectors      {} of {} entries, in rank {} (f32 basis and coefficients); \
+                 decision: {}",
+                spec.count,
+                grid.offsets(),
+                spec.rank,
+                alpha_decision(spec.lookahead)
+            );
+            let (count, rank) = (spec.count as usize, spec.rank as usize);
+            // The basis' rows that the grid covers, and every coefficient.
+            let rows = usize::from(grid.nx()) * (2 * usize::from(grid.ny()) - 1);
+            (
+                spec.numbers(grid.offsets()),
+                (rank * rows + count * rank) * 4,
+            )
         }
     };
     let _ = writeln!(out, "parameters   {parameters}");
@@ -402,7 +458,16 @@ fn network_of(view: &NetworkView<'_>) -> (Network, WeightType) {
     )
 }
 
-/// The actions and vectors of a validated alpha-vector file.
+fn alpha_decision(lookahead: bool) -> &'static str {
+    if lookahead {
+        "one-step lookahead"
+    } else {
+        "action of the best vector"
+    }
+}
+
+/// The actions and vectors of a validated alpha-vector file (a low-rank set's vectors
+/// recombined, as the runtime sums them).
 pub fn read_alpha_vectors(file: &PolicyFile<'_>) -> Result<(Vec<u8>, Vec<f32>)> {
     let set = file.alpha_vectors()?;
     let actions = (0..set.count()).map(|k| set.action(k)).collect();

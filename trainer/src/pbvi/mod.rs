@@ -12,9 +12,11 @@
 //! - [`beliefs`]: the belief set, along epsilon-greedy searches of a heuristic.
 //! - [`perseus`]: backups and stages. [`solve`]: the solve with evaluation and early stop.
 //! - [`prune`]: greedy maximum coverage to a vector budget.
+//! - [`low_rank`]: the same vectors in fewer numbers, as a truncated SVD.
 
 pub mod alpha_set;
 pub mod beliefs;
+pub mod low_rank;
 pub mod model;
 pub mod perseus;
 pub mod prune;
@@ -22,4 +24,5 @@ pub mod solve;
 
 pub use alpha_set::AlphaSet;
 pub use beliefs::{BeliefSet, Collection};
+pub use low_rank::LowRankSet;
 pub use model::RelativeModel;

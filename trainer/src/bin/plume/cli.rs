@@ -54,6 +54,44 @@ pub(crate) enum Command {
     /// Shrink an alpha-vector policy file to a vector budget (greedy coverage of beliefs its
     /// own searches visit).
     Prune(PruneArgs),
+    /// Store an alpha-vector policy file's vectors in low rank (a truncated SVD): every vector
+    /// kept, in fewer numbers.
+    Compress(CompressArgs),
+}
+
+#[derive(Args)]
+#[command(group(clap::ArgGroup::new("size").required(true).args(["rank", "max_numbers"])))]
+pub(crate) struct CompressArgs {
+    /// The alpha-vector policy file (dense, or in low rank already).
+    pub(crate) file: PathBuf,
+    /// Number of basis vectors.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) rank: Option<u64>,
+    /// The largest rank whose file stores at most this many numbers (basis and coefficients).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) max_numbers: Option<u64>,
+    /// Fit the values on this many beliefs sampled along the input policy's own searches
+    /// (physical, source drawn from the prior) instead of every entry alike.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) beliefs: Option<u64>,
+    /// Probability of a random move while sampling.
+    #[arg(long, default_value_t = 0.1)]
+    pub(crate) epsilon: f64,
+    /// Probability that a visited belief is kept (below 1 for long searches).
+    #[arg(long, default_value_t = 1.0)]
+    pub(crate) keep: f64,
+    /// Seed of the sampling.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+    /// Worker threads (default: one per core).
+    #[arg(long, value_parser = parse_threads)]
+    pub(crate) threads: Option<usize>,
+    /// Decide by one-step lookahead (default: as the input file).
+    #[arg(long)]
+    pub(crate) lookahead: bool,
+    /// Output policy file.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
 }
 
 #[derive(Subcommand)]

@@ -49,6 +49,7 @@ fn run(command: Command) -> Result<()> {
             TrainCommand::Search(args) => commands::search::run_search(args),
         },
         Command::Prune(args) => commands::prune::run_prune(args),
+        Command::Compress(args) => commands::compress::run_compress(args),
     }
 }
 

@@ -40,7 +40,7 @@ pub(crate) fn run_export_i8(args: ExportI8Args) -> Result<()> {
     let weights = match &file.header().policy {
         PolicySpec::ValueNetwork(spec) => spec.weights,
         PolicySpec::FeatureNetwork(spec) => spec.network.weights,
-        PolicySpec::AlphaVectors(_) => bail!(
+        PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => bail!(
             "{}: an alpha-vector set has no i8 copy (only networks do)",
             args.file.display()
         ),

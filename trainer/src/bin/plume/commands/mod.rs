@@ -2,6 +2,7 @@
 
 pub(crate) mod api;
 pub(crate) mod bench;
+pub(crate) mod compress;
 pub(crate) mod dqn;
 pub(crate) mod eval;
 pub(crate) mod export;
