@@ -35,7 +35,7 @@ fn bundled_dqn_policies_load_and_evaluate_as_recorded() {
 }
 
 #[test]
-fn bundled_pruned_alpha_vectors_load_and_evaluate_as_recorded() {
+fn bundled_alpha_vector_sets_load_and_evaluate_as_recorded() {
     for (entry, name, bytes) in bundled("policies/perseus-isotropic-small.json") {
         let file = load(&entry, &bytes);
         let set = file.alpha_vectors().unwrap();
@@ -45,6 +45,15 @@ fn bundled_pruned_alpha_vectors_load_and_evaluate_as_recorded() {
             "{name}"
         );
         assert_eq!(set.lookahead(), entry["lookahead"].as_bool().unwrap());
+        // A set stored in low rank lists its rank and the numbers it stores.
+        assert_eq!(
+            set.rank() as u64,
+            entry.get("rank").map_or(0, |r| r.as_u64().unwrap()),
+            "{name}"
+        );
+        if let Some(numbers) = entry.get("numbers") {
+            assert_eq!(set.numbers() as u64, numbers.as_u64().unwrap(), "{name}");
+        }
         check_recorded(&entry, &bytes, &name);
     }
 }
