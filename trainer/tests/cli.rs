@@ -779,6 +779,32 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
         "{text}"
     );
     assert!(eval(&low, &[])["mean_t"].as_f64().unwrap() > 0.0);
+    // Rounds resampled along the low-rank policy's own searches: each is evaluated, the best
+    // kept.
+    let rounds = path("rounds.plume");
+    let out = plume_ok(&[
+        "compress",
+        &full,
+        "--rank",
+        "3",
+        "--beliefs",
+        "100",
+        "--resample-rounds",
+        "2",
+        "--eval-episodes",
+        "100",
+        "--out",
+        &rounds,
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    for line in [
+        "round 0: fitted on 100 beliefs",
+        "round 1: fitted on 200 beliefs",
+        "round 2: fitted on 300 beliefs",
+        "\nkept round ",
+    ] {
+        assert!(stderr.contains(line), "{line}: {stderr}");
+    }
     // A low-rank file compresses further, within a number budget.
     let lower = path("lower.plume");
     let budget = (2 * (169 + count) + 1).to_string();
@@ -799,6 +825,10 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
             "do not hold even rank 1",
         ),
         (vec!["compress", &full], "--rank"),
+        (
+            vec!["compress", &full, "--rank", "2", "--resample-rounds", "1"],
+            "give --beliefs too",
+        ),
     ] {
         let mut args = args;
         args.extend(["--out", &refused]);

@@ -15,9 +15,14 @@ use nalgebra::{DMatrix, SymmetricEigen};
 use plume_runtime::case::Case;
 use rayon::prelude::*;
 
+use super::beliefs::{Collection, collect};
 use super::{AlphaSet, BeliefSet};
 use crate::error::{Result, bail, ensure};
+use crate::eval::episode::Mode;
+use crate::eval::selection::{Evaluation, FileEvaluator};
 use crate::io::policy_file::write_low_rank_alpha_vectors;
+use plume_host::policy::{LoadedFile, PolicySpec};
+use plume_host::rng::derived_seed;
 
 /// The largest `min(vectors, entries)` factored: the eigensolver's work grows as its cube.
 pub const MAX_FACTORED_SIDE: usize = 6_000;
@@ -202,6 +207,85 @@ impl LowRankSet {
             lookahead,
         )
     }
+}
+
+/// The family of the resampling rounds' seeds ([`derived_seed`]).
+const RESAMPLE_SEEDS: u64 = 0x6c6f_7772_616e_6b30;
+
+/// A factorisation of one round of [`compress_on_policy`], with its evaluation.
+#[derive(Clone, Debug)]
+pub struct Candidate {
+    /// The round (0: beliefs along the input's searches only).
+    pub round: u32,
+    /// The factored set.
+    pub set: LowRankSet,
+    /// Beliefs it was fitted on.
+    pub beliefs: usize,
+    /// Its evaluation (none when there is a single round to choose from).
+    pub evaluation: Option<Evaluation>,
+}
+
+/// Round 0 fits rank `rank` to the values of `set` on the beliefs of `collection` (along the
+/// input's searches); each of `rounds` more samples as many beliefs along the last round's
+/// low-rank policy, simulated as `resample_mode` says (so that the beliefs where its
+/// decisions go wrong, which the input's searches never reach, are fitted too), and fits
+/// again on every belief so far. With rounds, each round's file is evaluated by `evaluator`
+/// and the best kept ([`Evaluation::better_than`], the first of equals); `on_round` sees
+/// every candidate.
+#[allow(clippy::too_many_arguments)]
+pub fn compress_on_policy(
+    case: &Case,
+    set: &AlphaSet,
+    rank: usize,
+    lookahead: bool,
+    collection: &Collection<'_>,
+    rounds: u32,
+    resample_mode: Mode,
+    evaluator: &FileEvaluator,
+    mut on_round: impl FnMut(&Candidate),
+) -> Result<Candidate> {
+    let mut beliefs = collect(case, collection)?;
+    let mut best: Option<Candidate> = None;
+    let mut last: Option<Vec<u8>> = None;
+    for round in 0..=rounds {
+        if let Some(bytes) = &last {
+            let loaded = LoadedFile::new(bytes, format!("low rank, round {}", round - 1), case)?;
+            let more = collect(
+                case,
+                &Collection {
+                    policy: PolicySpec::File(&loaded),
+                    seed: derived_seed(collection.seed, RESAMPLE_SEEDS, u64::from(round)),
+                    mode: resample_mode,
+                    ..*collection
+                },
+            )?;
+            beliefs.extend(&more)?;
+        }
+        let low = LowRankSet::factor(set, rank, Some(&beliefs))?;
+        let bytes = low.to_file(case, lookahead)?;
+        let evaluation = if rounds > 0 {
+            Some(evaluator.evaluate(&bytes, &format!("low rank, round {round}"))?)
+        } else {
+            None
+        };
+        let candidate = Candidate {
+            round,
+            set: low,
+            beliefs: beliefs.len(),
+            evaluation,
+        };
+        on_round(&candidate);
+        let better = match (&best, &candidate.evaluation) {
+            (None, _) => true,
+            (Some(b), Some(e)) => b.evaluation.is_some_and(|b| e.better_than(&b)),
+            _ => false,
+        };
+        last = Some(bytes);
+        if better {
+            best = Some(candidate);
+        }
+    }
+    Ok(best.expect("round 0"))
 }
 
 #[cfg(test)]

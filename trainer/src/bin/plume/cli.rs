@@ -83,6 +83,26 @@ pub(crate) struct CompressArgs {
     /// Seed of the sampling.
     #[arg(long, default_value_t = 0)]
     pub(crate) seed: u64,
+    /// Rounds of sampling as many beliefs again along the last round's low-rank policy and
+    /// fitting anew on every sample so far (with --beliefs); every round's file is evaluated
+    /// and the best kept.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) resample_rounds: u32,
+    /// How the resampling searches are simulated (as for `prune`).
+    #[arg(long, value_enum, default_value_t = Mode::Physical)]
+    pub(crate) resample_mode: Mode,
+    /// Episodes per evaluation of a round's file.
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) eval_episodes: u64,
+    /// Seed of those evaluations; keep it apart from that of the final `plume eval`.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) eval_seed: u64,
+    /// How those evaluations are simulated.
+    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
+    pub(crate) eval_mode: Mode,
+    /// Step budget of those evaluations, below the case's Tmax (as for `train perseus`).
+    #[arg(long)]
+    pub(crate) eval_t_max: Option<u32>,
     /// Worker threads (default: one per core).
     #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,

@@ -1,8 +1,10 @@
 //! `plume compress`: an alpha-vector policy's vectors stored in low rank.
 
 use anyhow::{Context, Result, bail};
+use plume_host::case::GivenCase;
 use plume_host::policy::{LoadedFile, PolicySpec};
 use plume_trainer::eval::Mode;
+use plume_trainer::eval::selection::FileEvaluator;
 use plume_trainer::pbvi::{self, AlphaSet, Collection, LowRankSet};
 
 use crate::cli::*;
@@ -34,8 +36,12 @@ pub(crate) fn run_compress(args: CompressArgs) -> Result<()> {
     if rank > count {
         bail!("rank {rank} is above the set's {count} vectors: the set is smaller as it is");
     }
+    if args.resample_rounds > 0 && args.beliefs.is_none() {
+        bail!("--resample-rounds fits on sampled beliefs: give --beliefs too");
+    }
+    let lookahead = lookahead || args.lookahead;
     let pool = plume_trainer::thread_pool(args.threads)?;
-    let beliefs = match args.beliefs {
+    let (low, fitted_on) = match args.beliefs {
         Some(beliefs) => {
             let loaded = LoadedFile::new(&bytes, args.file.display().to_string(), &case)?;
             let collection = Collection {
@@ -46,12 +52,51 @@ pub(crate) fn run_compress(args: CompressArgs) -> Result<()> {
                 seed: args.seed,
                 mode: Mode::Physical,
             };
-            Some(pool.install(|| pbvi::beliefs::collect(&case, &collection))?)
+            let evaluator = FileEvaluator {
+                case: GivenCase::unnamed(args.file.display().to_string(), case),
+                episodes: args.eval_episodes,
+                seed: args.eval_seed,
+                mode: args.eval_mode,
+                t_max: args.eval_t_max,
+                threads: args.threads,
+            };
+            let kept = pool.install(|| {
+                pbvi::low_rank::compress_on_policy(
+                    &case,
+                    &set,
+                    rank,
+                    lookahead,
+                    &collection,
+                    args.resample_rounds,
+                    args.resample_mode,
+                    &evaluator,
+                    |c| {
+                        if let Some(e) = c.evaluation {
+                            eprintln!(
+                                "round {}: fitted on {} beliefs, value error {:.3e}; Mean T \
+                                 {:.3} ± {:.3}, P(failure) {:.2e}",
+                                c.round,
+                                c.beliefs,
+                                c.set.belief_error().unwrap_or(f64::NAN),
+                                e.mean_t,
+                                e.mean_t_stderr,
+                                e.p_fail
+                            );
+                        }
+                    },
+                )
+            })?;
+            if let Some(e) = kept.evaluation {
+                eprintln!(
+                    "kept round {} (Mean T {:.3}, P(failure) {:.2e}; {} episodes, seed {})",
+                    kept.round, e.mean_t, e.p_fail, args.eval_episodes, args.eval_seed
+                );
+            }
+            (kept.set, Some(kept.beliefs))
         }
-        None => None,
+        None => (pool.install(|| LowRankSet::factor(&set, rank, None))?, None),
     };
-    let low = pool.install(|| LowRankSet::factor(&set, rank, beliefs.as_ref()))?;
-    let out = low.to_file(&case, lookahead || args.lookahead)?;
+    let out = low.to_file(&case, lookahead)?;
     write_file(&args.out, &out)?;
     let dense = count * states;
     eprintln!(
@@ -63,11 +108,8 @@ pub(crate) fn run_compress(args: CompressArgs) -> Result<()> {
         low.relative_error(),
         low.max_entry_error(&set),
     );
-    if let Some(error) = low.belief_error() {
-        eprintln!(
-            "relative error of the values on the {} sampled beliefs {error:.3e}",
-            beliefs.as_ref().map_or(0, |b| b.len())
-        );
+    if let (Some(error), Some(beliefs)) = (low.belief_error(), fitted_on) {
+        eprintln!("relative error of the values on the {beliefs} sampled beliefs {error:.3e}");
     }
     eprintln!("wrote {} ({} bytes)", args.out.display(), out.len());
     Ok(())
