@@ -29,7 +29,8 @@ pub(crate) fn run_compress(args: CompressArgs) -> Result<()> {
                     count + states
                 );
             }
-            rank
+            // A budget that holds more than every vector's own direction needs no more.
+            rank.min(count)
         }
         (None, None) => unreachable!("clap requires --rank or --max-numbers"),
     };
