@@ -65,7 +65,8 @@
 //!
 //! Policies from a [`file`](mod@file) live in flash, used in place (the file's size), and need the
 //! belief, one table and `f32` scratch ([`policy::ValueNetwork::scratch_len_for`],
-//! [`policy::AlphaVectors::scratch_len_for`], both `const fn`s). On a 19×19 case:
+//! [`policy::AlphaVectors::scratch_len_for`], [`policy::AlphaVectors::scratch_len_for_rank`],
+//! all `const fn`s). On a 19×19 case:
 //!
 //! | policy | parameters | flash f32 / i8 | scratch with D4 averaging / without |
 //! |---|---|---|---|
@@ -73,6 +74,7 @@
 //! | OTTO zoo network 1369-128-128-128-1, H 5 | 208 513 | 834 KB / 211 KB | 196 248 / 52 328 |
 //! | compact network 1369-64-64-1, H 3 | 91 905 | 368 KB / 93 KB | 69 752 / 26 408 |
 //! | 1 000 alpha vectors, H 3 | 1 369 000 | 5.5 MB / – | 2 812 (lookahead: 33 744) |
+//! | 2 614 alpha vectors in rank 30 (the bundled Perseus set), H 3 | 119 490 | 481 KB / – | 2 932 (lookahead: 35 184) |
 //!
 //! A feature network ([`policy::FeatureNetwork::scratch_len_for`]) needs the table's log plane
 //! too, and `C + 4H(8 + 2w + 1)` `f32` of scratch for hidden width `w`: 3 260 bytes for an
@@ -153,6 +155,13 @@ mod tests {
         assert_eq!(
             4 * AlphaVectors::<f32>::scratch_len_for(19, 19, 3, true),
             33_744
+        );
+        assert_eq!(
+            (
+                4 * AlphaVectors::<f32>::scratch_len_for_rank(19, 19, 3, false, 30),
+                4 * AlphaVectors::<f32>::scratch_len_for_rank(19, 19, 3, true, 30)
+            ),
+            (2_932, 35_184)
         );
     }
 
