@@ -91,18 +91,8 @@ pub(crate) struct CompressArgs {
     /// How the resampling searches are simulated (as for `prune`).
     #[arg(long, value_enum, default_value_t = Mode::Physical)]
     pub(crate) resample_mode: Mode,
-    /// Episodes per evaluation of a round's file.
-    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
-    pub(crate) eval_episodes: u64,
-    /// Seed of those evaluations; keep it apart from that of the final `plume eval`.
-    #[arg(long, default_value_t = 1)]
-    pub(crate) eval_seed: u64,
-    /// How those evaluations are simulated.
-    #[arg(long, value_enum, default_value_t = Mode::Marginal)]
-    pub(crate) eval_mode: Mode,
-    /// Step budget of those evaluations, below the case's Tmax (as for `train perseus`).
-    #[arg(long)]
-    pub(crate) eval_t_max: Option<u32>,
+    #[command(flatten)]
+    pub(crate) candidates: CandidateEvalFlags,
     /// Worker threads (default: one per core).
     #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,
@@ -677,6 +667,20 @@ pub(crate) struct PruneArgs {
     /// Discount of the refining stages (that of the solve which made the file).
     #[arg(long, default_value_t = 0.95)]
     pub(crate) gamma: f64,
+    #[command(flatten)]
+    pub(crate) candidates: CandidateEvalFlags,
+    /// Worker threads (default: one per core).
+    #[arg(long, value_parser = parse_threads)]
+    pub(crate) threads: Option<usize>,
+    /// Output policy file.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+}
+
+/// How `prune` and `compress` evaluate each candidate set (a round's or a refinement's) to
+/// keep the best.
+#[derive(Args)]
+pub(crate) struct CandidateEvalFlags {
     /// Episodes per evaluation of a candidate set (a round's or a refinement's).
     #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) eval_episodes: u64,
@@ -689,12 +693,25 @@ pub(crate) struct PruneArgs {
     /// Step budget of those evaluations, below the case's Tmax (as for `train perseus`).
     #[arg(long)]
     pub(crate) eval_t_max: Option<u32>,
-    /// Worker threads (default: one per core).
-    #[arg(long, value_parser = parse_threads)]
-    pub(crate) threads: Option<usize>,
-    /// Output policy file.
-    #[arg(long)]
-    pub(crate) out: PathBuf,
+}
+
+impl CandidateEvalFlags {
+    /// The evaluator of candidates for `case` (named after the input `file`).
+    pub(crate) fn evaluator(
+        &self,
+        file: &Path,
+        case: Case,
+        threads: Option<usize>,
+    ) -> plume_trainer::eval::selection::FileEvaluator {
+        plume_trainer::eval::selection::FileEvaluator {
+            case: GivenCase::unnamed(file.display().to_string(), case),
+            episodes: self.eval_episodes,
+            seed: self.eval_seed,
+            mode: self.eval_mode,
+            t_max: self.eval_t_max,
+            threads,
+        }
+    }
 }
 
 #[derive(Subcommand)]

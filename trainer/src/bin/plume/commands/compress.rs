@@ -1,10 +1,8 @@
 //! `plume compress`: an alpha-vector policy's vectors stored in low rank.
 
 use anyhow::{Context, Result, bail};
-use plume_host::case::GivenCase;
 use plume_host::policy::{LoadedFile, PolicySpec};
 use plume_trainer::eval::Mode;
-use plume_trainer::eval::selection::FileEvaluator;
 use plume_trainer::pbvi::{self, AlphaSet, Collection, LowRankSet};
 
 use crate::cli::*;
@@ -53,14 +51,7 @@ pub(crate) fn run_compress(args: CompressArgs) -> Result<()> {
                 seed: args.seed,
                 mode: Mode::Physical,
             };
-            let evaluator = FileEvaluator {
-                case: GivenCase::unnamed(args.file.display().to_string(), case),
-                episodes: args.eval_episodes,
-                seed: args.eval_seed,
-                mode: args.eval_mode,
-                t_max: args.eval_t_max,
-                threads: args.threads,
-            };
+            let evaluator = args.candidates.evaluator(&args.file, case, args.threads);
             let kept = pool.install(|| {
                 pbvi::low_rank::compress_on_policy(
                     &case,
@@ -90,7 +81,11 @@ pub(crate) fn run_compress(args: CompressArgs) -> Result<()> {
             if let Some(e) = kept.evaluation {
                 eprintln!(
                     "kept round {} (Mean T {:.3}, P(failure) {:.2e}; {} episodes, seed {})",
-                    kept.round, e.mean_t, e.p_fail, args.eval_episodes, args.eval_seed
+                    kept.round,
+                    e.mean_t,
+                    e.p_fail,
+                    args.candidates.eval_episodes,
+                    args.candidates.eval_seed
                 );
             }
             (kept.set, Some(kept.beliefs))

@@ -1,11 +1,9 @@
 //! `plume prune`: an alpha-vector policy shrunk to a vector budget.
 
 use anyhow::{Context, Result};
-use plume_host::case::GivenCase;
 use plume_host::policy::LoadedFile;
 use plume_host::policy::PolicySpec;
 use plume_trainer::eval::Mode;
-use plume_trainer::eval::selection::FileEvaluator;
 use plume_trainer::pbvi::solve::Evaluator;
 use plume_trainer::pbvi::{self, AlphaSet, Collection};
 
@@ -33,14 +31,7 @@ pub(crate) fn run_prune(args: PruneArgs) -> Result<()> {
     let pool = plume_trainer::thread_pool(args.threads)?;
     let lookahead = lookahead || args.lookahead;
     let evaluator = Evaluator {
-        searches: FileEvaluator {
-            case: GivenCase::unnamed(args.file.display().to_string(), case),
-            episodes: args.eval_episodes,
-            seed: args.eval_seed,
-            mode: args.eval_mode,
-            t_max: args.eval_t_max,
-            threads: args.threads,
-        },
+        searches: args.candidates.evaluator(&args.file, case, args.threads),
         lookahead,
     };
     let (kept, beliefs) = pool.install(|| {
@@ -86,7 +77,7 @@ pub(crate) fn run_prune(args: PruneArgs) -> Result<()> {
         eprintln!(
             "kept {} (Mean T {:.3}, P(failure) {:.2e}; {} episodes, seed {}), over {beliefs} \
              sampled beliefs",
-            kept.name, e.mean_t, e.p_fail, args.eval_episodes, args.eval_seed
+            kept.name, e.mean_t, e.p_fail, args.candidates.eval_episodes, args.candidates.eval_seed
         );
     }
     let kept = kept.set;
