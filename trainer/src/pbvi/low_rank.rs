@@ -1,8 +1,9 @@
 //! An alpha-vector set in low rank: the `n` vectors of `S` entries as the rows of a matrix
-//! `A` (`n × S`), approximated by `A ≈ C B` with `B` the `r` leading right singular vectors
-//! (orthonormal rows over the relative states) and `C = A Bᵀ` (each vector's coordinates in
-//! them): the truncated SVD, the best rank-`r` approximation in the Frobenius norm
-//! (Eckart–Young). The runtime decides by the same rule, `max_k α_k · b`, computed as `r`
+//! `A` (`n × S`), approximated by `A ≈ C B`, `B` spanning the `r` leading right singular
+//! vectors and `C` each vector's coordinates in them: the truncated SVD `U_r Σ_r V_rᵀ`, the
+//! best rank-`r` approximation in the Frobenius norm (Eckart–Young). Which factor holds `Σ_r`
+//! depends on the side factored (`B = V_rᵀ` and `C = A V_r`, or `C = U_r` and `B = U_rᵀ A`);
+//! the product, which is all the runtime uses, is the same. The runtime decides by the same rule, `max_k α_k · b`, computed as `r`
 //! projections of the belief followed by `n` products of `r` numbers
 //! ([`plume_runtime::policy::AlphaVectors`]), so a set costs `r (S + n)` numbers instead of
 //! `n S` in its file and in each decision.
@@ -32,9 +33,9 @@ pub const MAX_FACTORED_SIDE: usize = 6_000;
 pub struct LowRankSet {
     states: usize,
     actions: Vec<u8>,
-    /// `rank` rows of `states` entries, orthonormal.
+    /// `rank` rows of `states` entries (orthonormal when the states' side was factored).
     basis: Vec<f32>,
-    /// `count` rows of `rank` entries.
+    /// `count` rows of `rank` entries (orthonormal columns when the vectors' side was).
     coefficients: Vec<f32>,
     /// The squared Frobenius norm of the set, and of what the rank leaves out.
     energy: f64,
@@ -99,15 +100,15 @@ impl LowRankSet {
             bail!("every vector of the set is zero: nothing to factor");
         }
         let kept_eigen: f64 = kept.iter().map(|&i| eigen.eigenvalues[i]).sum();
-        let vectors_side =
+        let leading =
             DMatrix::<f64>::from_fn(side, kept.len(), |i, j| eigen.eigenvectors[(i, kept[j])]);
         // Â = U (Uᵀ A) on the vectors' side, Â = (A V) Vᵀ on the states' side; either way the
         // projection is orthogonal, so ‖A - Â‖² = ‖A‖² - ‖Â‖².
         let (coefficients, basis) = if by_vectors {
-            let basis = vectors_side.transpose() * &a;
-            (vectors_side, basis)
+            let basis = leading.transpose() * &a;
+            (leading, basis)
         } else {
-            (&a * &vectors_side, vectors_side.transpose())
+            (&a * &leading, leading.transpose())
         };
         let kept_energy = if by_vectors {
             basis.norm_squared()
