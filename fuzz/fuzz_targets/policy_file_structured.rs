@@ -127,7 +127,8 @@ fn header(u: &mut Unstructured<'_>) -> Result<Header> {
 }
 
 /// True if a low-rank set's finite parts combine past what `f32` holds: some vector's bound
-/// `max |β| · Σ_j |c_kj|` above half of `f32::MAX` (the runtime refuses such a file).
+/// `max |β| · Σ_j |c_kj|`, summed in `f32` in order as the runtime does (an overflow to
+/// infinity counts), above half of `f32::MAX` (the runtime refuses such a file).
 fn low_rank_overflows(header: &Header, bytes: &[u8]) -> bool {
     let PolicySpec::LowRankAlphaVectors(spec) = header.policy else {
         return false;
@@ -135,18 +136,18 @@ fn low_rank_overflows(header: &Header, bytes: &[u8]) -> bool {
     let Ok(layout) = FileLayout::for_header(header) else {
         return false;
     };
-    let values = |section: Section| -> Vec<f64> {
+    let values = |section: Section| -> Vec<f32> {
         layout.section(section).map_or(Vec::new(), |range| {
             bytes[range]
                 .chunks_exact(4)
-                .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]]).abs()))
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]).abs())
                 .collect()
         })
     };
-    let largest = values(Section::Basis).into_iter().fold(0.0, f64::max);
+    let largest = values(Section::Basis).into_iter().fold(0.0, f32::max);
     values(Section::Coefficients)
         .chunks(spec.rank.max(1) as usize)
-        .any(|row| largest * row.iter().sum::<f64>() > f64::from(f32::MAX) / 2.0)
+        .any(|row| largest * row.iter().sum::<f32>() > f32::MAX / 2.0)
 }
 
 fuzz_target!(|data: &[u8]| {

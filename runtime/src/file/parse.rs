@@ -222,7 +222,9 @@ impl<'a> PolicyFile<'a> {
     /// A low-rank set's vectors `Σ_j c_kj β_j` must be finite in `f32` too, and so must their
     /// dot products with a belief (whose probabilities sum to at most 1): both are bounded
     /// by `max |β| · Σ_j |c_kj|`, which must stay below half of `f32::MAX`. One pass over
-    /// each section (the vectors themselves are never formed: `count · len · rank` work).
+    /// each section (the vectors themselves are never formed: `count · len · rank` work), in
+    /// `f32` (the Cortex-M4F has no double-precision unit): a sum or product that overflows
+    /// to infinity is above the limit too, and the bound's rounding is far below the factor 2.
     fn check_low_rank_bound(&self) -> Result<(), FileError> {
         let Sections::Alpha { rank, .. } = self.layout.sections else {
             return Ok(());
@@ -232,13 +234,15 @@ impl<'a> PolicyFile<'a> {
         }
         let values = |data: &'a [u8]| {
             data.chunks_exact(4)
-                .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]]).abs()))
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]).abs())
         };
-        let largest = values(self.section(Section::Basis)).fold(0.0, f64::max);
-        let limit = f64::from(f32::MAX) / 2.0;
+        let largest = values(self.section(Section::Basis)).fold(0.0, f32::max);
+        let limit = f32::MAX / 2.0;
         let coefficients = self.section(Section::Coefficients);
         for (vector, row) in coefficients.chunks_exact(4 * rank).enumerate() {
-            if largest * values(row).sum::<f64>() > limit {
+            let bound = largest * values(row).sum::<f32>();
+            // NaN only as 0 · inf: a zero basis makes every vector zero, whatever its sum.
+            if bound > limit {
                 return Err(FileError::NonFinite {
                     section: "low-rank vectors (their combination overflows f32)",
                     layer: 0,
