@@ -162,46 +162,14 @@ impl FileLayout {
                 network_sections(net, &mut place)?
             }
             PolicySpec::AlphaVectors(alpha) => {
-                let count = alpha.count as usize;
-                if count == 0 {
-                    return Err(FileError::InconsistentShapes("no alpha vectors"));
-                }
-                let actions = place(count, 1)?;
-                let len = offsets;
-                let vectors = place(count.checked_mul(len).ok_or(OVERFLOW)?, 4)?;
-                Sections::Alpha {
-                    count,
-                    len,
-                    rank: 0,
-                    actions,
-                    vectors,
-                    coefficients: 0,
-                }
+                alpha_sections(alpha.count as usize, None, offsets, &mut place)?
             }
-            PolicySpec::LowRankAlphaVectors(alpha) => {
-                let (count, rank) = (alpha.count as usize, alpha.rank as usize);
-                if count == 0 {
-                    return Err(FileError::InconsistentShapes("no alpha vectors"));
-                }
-                // More basis vectors than vectors only costs: the dense set is smaller.
-                if rank == 0 || rank > count {
-                    return Err(FileError::InconsistentShapes(
-                        "low-rank set's rank is not 1 to its vector count",
-                    ));
-                }
-                let actions = place(count, 1)?;
-                let len = offsets;
-                let vectors = place(rank.checked_mul(len).ok_or(OVERFLOW)?, 4)?;
-                let coefficients = place(count.checked_mul(rank).ok_or(OVERFLOW)?, 4)?;
-                Sections::Alpha {
-                    count,
-                    len,
-                    rank,
-                    actions,
-                    vectors,
-                    coefficients,
-                }
-            }
+            PolicySpec::LowRankAlphaVectors(alpha) => alpha_sections(
+                alpha.count as usize,
+                Some(alpha.rank as usize),
+                offsets,
+                &mut place,
+            )?,
         };
         let total_len = at.checked_add(CRC_LEN).ok_or(OVERFLOW)?;
         if total_len > u32::MAX as usize {
@@ -278,6 +246,42 @@ impl FileLayout {
             _ => None,
         }
     }
+}
+
+/// The sections of an alpha-vector set of `count` vectors over `len` offsets, dense (`rank`
+/// `None`) or in low rank, placed by `place(count, size)` after checking the shapes.
+fn alpha_sections(
+    count: usize,
+    rank: Option<usize>,
+    len: usize,
+    place: &mut impl FnMut(usize, usize) -> Result<usize, FileError>,
+) -> Result<Sections, FileError> {
+    const OVERFLOW: FileError = FileError::InconsistentShapes("sizes overflow");
+    if count == 0 {
+        return Err(FileError::InconsistentShapes("no alpha vectors"));
+    }
+    // More basis vectors than vectors only costs: the dense set is smaller.
+    if rank.is_some_and(|rank| rank == 0 || rank > count) {
+        return Err(FileError::InconsistentShapes(
+            "low-rank set's rank is not 1 to its vector count",
+        ));
+    }
+    let actions = place(count, 1)?;
+    // The vectors themselves, or the basis.
+    let rows = rank.unwrap_or(count);
+    let vectors = place(rows.checked_mul(len).ok_or(OVERFLOW)?, 4)?;
+    let coefficients = match rank {
+        Some(rank) => place(count.checked_mul(rank).ok_or(OVERFLOW)?, 4)?,
+        None => 0,
+    };
+    Ok(Sections::Alpha {
+        count,
+        len,
+        rank: rank.unwrap_or(0),
+        actions,
+        vectors,
+        coefficients,
+    })
 }
 
 /// The sections of a network's layers, placed by `place(count, size)`, after checking its
