@@ -74,15 +74,8 @@ pub(crate) struct CompressArgs {
     /// (physical, source drawn from the prior) instead of every entry alike.
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) beliefs: Option<u64>,
-    /// Probability of a random move while sampling.
-    #[arg(long, default_value_t = 0.1)]
-    pub(crate) epsilon: f64,
-    /// Probability that a visited belief is kept (below 1 for long searches).
-    #[arg(long, default_value_t = 1.0)]
-    pub(crate) keep: f64,
-    /// Seed of the sampling.
-    #[arg(long, default_value_t = 0)]
-    pub(crate) seed: u64,
+    #[command(flatten)]
+    pub(crate) sampling: OwnSearchSampling,
     /// Rounds of sampling as many beliefs again along the last round's low-rank policy and
     /// fitting anew on every sample so far (with --beliefs); every round's file is evaluated
     /// and the best kept.
@@ -636,16 +629,8 @@ pub(crate) struct PruneArgs {
     /// round).
     #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) beliefs: u64,
-    /// Probability of a random move while sampling.
-    #[arg(long, default_value_t = 0.1)]
-    pub(crate) epsilon: f64,
-    /// Probability that a visited belief is kept (below 1 for long searches, so that a sample
-    /// spans more of them).
-    #[arg(long, default_value_t = 1.0)]
-    pub(crate) keep: f64,
-    /// Seed of the sampling.
-    #[arg(long, default_value_t = 0)]
-    pub(crate) seed: u64,
+    #[command(flatten)]
+    pub(crate) sampling: OwnSearchSampling,
     /// Write a policy that decides by one-step lookahead (default: as the input file).
     #[arg(long)]
     pub(crate) lookahead: bool,
@@ -675,6 +660,39 @@ pub(crate) struct PruneArgs {
     /// Output policy file.
     #[arg(long)]
     pub(crate) out: PathBuf,
+}
+
+/// How `prune` and `compress` sample beliefs along the input policy's own searches.
+#[derive(Args)]
+pub(crate) struct OwnSearchSampling {
+    /// Probability of a random move while sampling.
+    #[arg(long, default_value_t = 0.1)]
+    pub(crate) epsilon: f64,
+    /// Probability that a visited belief is kept (below 1 for long searches, so that a sample
+    /// spans more of them).
+    #[arg(long, default_value_t = 1.0)]
+    pub(crate) keep: f64,
+    /// Seed of the sampling.
+    #[arg(long, default_value_t = 0)]
+    pub(crate) seed: u64,
+}
+
+impl OwnSearchSampling {
+    /// `beliefs` beliefs along the physical searches of the policy in `loaded`.
+    pub(crate) fn collection<'f>(
+        &self,
+        beliefs: u64,
+        loaded: &'f plume_host::policy::LoadedFile<'f>,
+    ) -> Result<plume_trainer::pbvi::Collection<'f>> {
+        Ok(plume_trainer::pbvi::Collection {
+            beliefs: usize::try_from(beliefs)?,
+            policy: plume_host::policy::PolicySpec::File(loaded),
+            epsilon: self.epsilon,
+            keep: self.keep,
+            seed: self.seed,
+            mode: Mode::Physical,
+        })
+    }
 }
 
 /// How `prune` and `compress` evaluate each candidate set (a round's or a refinement's) to

@@ -1,9 +1,8 @@
 //! `plume compress`: an alpha-vector policy's vectors stored in low rank.
 
 use anyhow::{Context, Result, bail};
-use plume_host::policy::{LoadedFile, PolicySpec};
-use plume_trainer::eval::Mode;
-use plume_trainer::pbvi::{self, AlphaSet, Collection, LowRankSet};
+use plume_host::policy::LoadedFile;
+use plume_trainer::pbvi::{self, AlphaSet, LowRankSet};
 
 use crate::cli::*;
 use crate::{parse_policy_file, write_file};
@@ -43,14 +42,7 @@ pub(crate) fn run_compress(args: CompressArgs) -> Result<()> {
     let (low, fitted_on) = match args.beliefs {
         Some(beliefs) => {
             let loaded = LoadedFile::new(&bytes, args.file.display().to_string(), &case)?;
-            let collection = Collection {
-                beliefs: usize::try_from(beliefs)?,
-                policy: PolicySpec::File(&loaded),
-                epsilon: args.epsilon,
-                keep: args.keep,
-                seed: args.seed,
-                mode: Mode::Physical,
-            };
+            let collection = args.sampling.collection(beliefs, &loaded)?;
             let evaluator = args.candidates.evaluator(&args.file, case, args.threads);
             let kept = pool.install(|| {
                 pbvi::low_rank::compress_on_policy(

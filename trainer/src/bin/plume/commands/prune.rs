@@ -2,10 +2,8 @@
 
 use anyhow::{Context, Result};
 use plume_host::policy::LoadedFile;
-use plume_host::policy::PolicySpec;
-use plume_trainer::eval::Mode;
 use plume_trainer::pbvi::solve::Evaluator;
-use plume_trainer::pbvi::{self, AlphaSet, Collection};
+use plume_trainer::pbvi::{self, AlphaSet};
 
 use crate::cli::*;
 use crate::{parse_policy_file, write_file};
@@ -20,14 +18,7 @@ pub(crate) fn run_prune(args: PruneArgs) -> Result<()> {
         .with_context(|| format!("{} is not an alpha-vector policy", args.file.display()))?;
     let name = args.file.display().to_string();
     let loaded = LoadedFile::new(&bytes, name, &case)?;
-    let collection = Collection {
-        beliefs: usize::try_from(args.beliefs)?,
-        policy: PolicySpec::File(&loaded),
-        epsilon: args.epsilon,
-        keep: args.keep,
-        seed: args.seed,
-        mode: Mode::Physical,
-    };
+    let collection = args.sampling.collection(args.beliefs, &loaded)?;
     let pool = plume_trainer::thread_pool(args.threads)?;
     let lookahead = lookahead || args.lookahead;
     let evaluator = Evaluator {
