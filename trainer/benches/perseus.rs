@@ -29,7 +29,7 @@ fn perseus_stage(c: &mut Criterion) {
     .unwrap();
     let mut current = ValueFunction::lower_bound(&model, &beliefs);
     for _ in 0..12 {
-        current = stage(&model, &current, &beliefs, BackupOrder::BellmanError).0;
+        current = stage(&model, &current, &beliefs, BackupOrder::BellmanError, None).0;
     }
     let mut group = c.benchmark_group(format!(
         "perseus_stage/windy-21x11/{}-beliefs/{}-vectors",
@@ -38,10 +38,18 @@ fn perseus_stage(c: &mut Criterion) {
     ));
     group.sample_size(10);
     group.bench_function("bellman-error", |b| {
-        b.iter(|| stage(&model, &current, &beliefs, BackupOrder::BellmanError))
+        b.iter(|| stage(&model, &current, &beliefs, BackupOrder::BellmanError, None))
     });
     group.bench_function("random", |b| {
-        b.iter(|| stage(&model, &current, &beliefs, BackupOrder::Random { seed: 3 }))
+        b.iter(|| {
+            stage(
+                &model,
+                &current,
+                &beliefs,
+                BackupOrder::Random { seed: 3 },
+                None,
+            )
+        })
     });
     group.finish();
 }

@@ -849,6 +849,88 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
             && stderr.trim().lines().count() == 1,
         "{stderr}"
     );
+
+    // A solve kept in a subspace of rank 8 around the set: written in that rank, at the
+    // count of its own vectors.
+    let solved = path("subspace.plume");
+    let out = plume_ok(&[
+        "train",
+        "perseus",
+        "--case",
+        "isotropic-7x7",
+        "--beliefs",
+        "300",
+        "--stages",
+        "8",
+        "--eval-every",
+        "8",
+        "--eval-episodes",
+        "100",
+        "--start",
+        "blind",
+        "--subspace-of",
+        &full,
+        "--rank",
+        "8",
+        "--quiet",
+        "--out",
+        &solved,
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains(" vectors in rank 8, Mean T"), "{stderr}");
+    let text = String::from_utf8_lossy(&plume_ok(&["inspect", &solved]).stdout).to_string();
+    assert!(
+        text.contains("low-rank-alpha-vectors") && text.contains("of 169 entries, in rank 8"),
+        "{text}"
+    );
+    assert!(eval(&solved, &[])["mean_t"].as_f64().unwrap() > 0.0);
+    // Refused in one line before anything is solved: a rank without its reference, a
+    // reference that is a network or of another case.
+    let small_solve = |extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "perseus",
+            "--case",
+            "isotropic-7x7",
+            "--beliefs",
+            "50",
+            "--stages",
+            "1",
+            "--quiet",
+            "--out",
+            &refused,
+        ];
+        args.extend_from_slice(extra);
+        plume(&args)
+    };
+    let bundled = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/policies/perseus-isotropic-small-90.plume"
+    );
+    // (clap's own usage message for the first.)
+    for (extra, says, lines) in [
+        (vec!["--rank", "4"], "--subspace-of", None),
+        (
+            vec!["--subspace-of", network, "--rank", "4"],
+            "is not an alpha-vector policy",
+            Some(1),
+        ),
+        (
+            vec!["--subspace-of", bundled, "--rank", "4"],
+            "another case",
+            Some(1),
+        ),
+    ] {
+        let out = small_solve(&extra);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success()
+                && stderr.contains(says)
+                && lines.is_none_or(|n| stderr.trim().lines().count() == n),
+            "{stderr}"
+        );
+        assert!(!std::path::Path::new(&refused).exists());
+    }
 }
 
 /// A short `train dqn` on the tiny case, evaluated every 10 iterations on 100 searches, writing

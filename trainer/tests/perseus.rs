@@ -8,8 +8,10 @@ use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::pbvi::beliefs::{self, BeliefSet, Collection};
 use plume_trainer::pbvi::perseus::{BackupOrder, ValueFunction, backup_all, backup_vector, stage};
 use plume_trainer::pbvi::prune::greedy_coverage;
-use plume_trainer::pbvi::solve::{PerseusConfig, StageResampling, Start, StopReason, solve};
-use plume_trainer::pbvi::{AlphaSet, RelativeModel};
+use plume_trainer::pbvi::solve::{
+    PerseusConfig, StageResampling, Start, StopReason, Subspace, solve,
+};
+use plume_trainer::pbvi::{AlphaSet, Basis, RelativeModel};
 
 fn tiny_beliefs(count: usize, seed: u64) -> (RelativeModel, BeliefSet) {
     let case = NamedCase::Isotropic7x7.case();
@@ -31,8 +33,12 @@ fn tiny_beliefs(count: usize, seed: u64) -> (RelativeModel, BeliefSet) {
 
 fn evaluate(set: &AlphaSet, episodes: u64) -> (f64, f64) {
     let case = NamedCase::Isotropic7x7.case();
-    let bytes = set.to_file(&case, false).unwrap();
-    let loaded = LoadedFile::new(&bytes, "test".into(), &case).unwrap();
+    evaluate_file(&set.to_file(&case, false).unwrap(), episodes)
+}
+
+fn evaluate_file(bytes: &[u8], episodes: u64) -> (f64, f64) {
+    let case = NamedCase::Isotropic7x7.case();
+    let loaded = LoadedFile::new(bytes, "test".into(), &case).unwrap();
     let report = eval::evaluate(&EvalConfig {
         case: GivenCase::named(NamedCase::Isotropic7x7),
         policy: PolicySpec::File(&loaded),
@@ -53,7 +59,7 @@ fn a_backup_vector_has_the_backed_up_value() {
     let (model, beliefs) = tiny_beliefs(200, 1);
     let mut current = ValueFunction::lower_bound(&model, &beliefs);
     for _ in 0..4 {
-        current = stage(&model, &current, &beliefs, BackupOrder::BellmanError).0;
+        current = stage(&model, &current, &beliefs, BackupOrder::BellmanError, None).0;
     }
     let backups = backup_all(&model, &current.set, &beliefs);
     let mut vector = vec![0.0; model.states()];
@@ -76,7 +82,7 @@ fn stages_never_lower_a_belief_value_and_the_bellman_error_falls() {
         let mut current = ValueFunction::lower_bound(&model, &beliefs);
         let mut errors = Vec::new();
         for number in 0..40 {
-            let (next, stats) = stage(&model, &current, &beliefs, order);
+            let (next, stats) = stage(&model, &current, &beliefs, order, None);
             for (i, (&new, &old)) in next.values.iter().zip(&current.values).enumerate() {
                 assert!(
                     new >= old - 1e-5 * old.abs().max(1.0),
@@ -117,7 +123,13 @@ fn the_blind_start_is_tighter_and_stages_from_it_only_lift_values() {
         );
     }
     for number in 0..10 {
-        let (next, _) = stage(&model, &blind, &beliefs, BackupOrder::Random { seed: 3 });
+        let (next, _) = stage(
+            &model,
+            &blind,
+            &beliefs,
+            BackupOrder::Random { seed: 3 },
+            None,
+        );
         for (i, (&new, &old)) in next.values.iter().zip(&blind.values).enumerate() {
             assert!(
                 new >= old - 1e-5 * old.abs().max(1.0),
@@ -134,7 +146,7 @@ fn a_random_order_depends_on_its_seed_only() {
     let run = |order| {
         let mut current = ValueFunction::lower_bound(&model, &beliefs);
         for _ in 0..12 {
-            current = stage(&model, &current, &beliefs, order).0;
+            current = stage(&model, &current, &beliefs, order, None).0;
         }
         current
     };
@@ -188,6 +200,7 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
         order: BackupOrder::BellmanError,
         start: Start::Worst,
         resampling: None,
+        subspace: None,
         threads: None,
         progress: false,
     };
@@ -290,6 +303,36 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
     assert_eq!(sizes[29..], [1600; 11]);
     assert_eq!(resampled.beliefs, 1600);
 
+    // In a subspace of rank 16 around the solved set (of 169 relative states): the file is
+    // in low rank, as evaluated, and its policy still beats infotaxis.
+    let in_subspace = solve(
+        &PerseusConfig {
+            subspace: Some(Subspace {
+                reference: &set,
+                rank: 16,
+            }),
+            eval_every: 40,
+            ..config.clone()
+        },
+        |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(in_subspace.rank, Some(16));
+    let bytes = in_subspace
+        .best_file
+        .clone()
+        .expect("the last stage is evaluated");
+    let file = PolicyFile::parse(&bytes).unwrap();
+    let view = file.alpha_vectors().unwrap();
+    let (_, solved, _) = in_subspace.best.clone().unwrap();
+    assert_eq!((view.rank(), view.count()), (16, solved.len()));
+    let (mean_t, p_fail) = evaluate_file(&bytes, 3000);
+    assert!(
+        mean_t < infotaxis.summary.mean_t && p_fail < 5e-3,
+        "rank 16: Perseus {mean_t} (P(failure) {p_fail}) vs infotaxis {}",
+        infotaxis.summary.mean_t
+    );
+
     // The budgeted solve ("Sarsop-Light") stops before its set outgrows the budget.
     let budgeted = solve(
         &PerseusConfig {
@@ -306,11 +349,61 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
 }
 
 #[test]
+fn stages_in_a_subspace_keep_every_vector_in_it_and_lose_no_value() {
+    let (model, beliefs) = tiny_beliefs(300, 5);
+    // A reference to span the subspace with: a few dense stages from the blind vectors.
+    let mut dense = ValueFunction::blind(&model, &beliefs);
+    for _ in 0..6 {
+        dense = stage(&model, &dense, &beliefs, BackupOrder::BellmanError, None).0;
+    }
+    let start = ValueFunction::blind(&model, &beliefs);
+    let fixed: Vec<Vec<f32>> = (0..4).map(|k| start.set.vector(k).to_vec()).collect();
+    let basis = Basis::around(&fixed, &dense.set, 10).unwrap();
+    assert_eq!(basis.rank(), 10);
+    let mut current = start;
+    for number in 0..8 {
+        let (next, _) = stage(
+            &model,
+            &current,
+            &beliefs,
+            BackupOrder::Random { seed: number },
+            Some(&basis),
+        );
+        for (b, (&new, &old)) in next.values.iter().zip(&current.values).enumerate() {
+            // Within rounding, as the dense stages above.
+            assert!(
+                new >= old - 1e-5 * old.abs().max(1.0),
+                "stage {number}, belief {b}: {old} -> {new}"
+            );
+        }
+        for k in 0..next.set.len() {
+            let mut projected = next.set.vector(k).to_vec();
+            basis.project(&mut projected);
+            for (p, v) in projected.iter().zip(next.set.vector(k)) {
+                assert!(
+                    (p - v).abs() <= 1e-4 * v.abs().max(1.0),
+                    "vector {k}: {v} -> {p}"
+                );
+            }
+        }
+        current = next;
+    }
+    // The values rose, if less than the dense stages': the subspace holds part of them.
+    let mean = |v: &ValueFunction| v.values.iter().map(|&x| f64::from(x)).sum::<f64>() / 300.0;
+    let blind = mean(&ValueFunction::blind(&model, &beliefs));
+    assert!(
+        mean(&current) > blind + 0.1,
+        "{} vs {blind}",
+        mean(&current)
+    );
+}
+
+#[test]
 fn pruning_keeps_every_belief_best_value_when_the_budget_allows() {
     let (model, beliefs) = tiny_beliefs(300, 3);
     let mut current = ValueFunction::lower_bound(&model, &beliefs);
     for _ in 0..15 {
-        current = stage(&model, &current, &beliefs, BackupOrder::BellmanError).0;
+        current = stage(&model, &current, &beliefs, BackupOrder::BellmanError, None).0;
     }
     let full = &current.set;
     let (full_values, best) = full.values(&beliefs);

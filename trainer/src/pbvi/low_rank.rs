@@ -130,6 +130,35 @@ impl LowRankSet {
         })
     }
 
+    /// A set from its parts: `basis` (`rank` rows of `states`), `coefficients` (a row of
+    /// `rank` per action), the squared Frobenius norm of the vectors they stand for and what
+    /// the basis leaves of it.
+    pub(super) fn from_parts(
+        states: usize,
+        actions: Vec<u8>,
+        basis: Vec<f32>,
+        coefficients: Vec<f32>,
+        energy: f64,
+        residual_energy: f64,
+    ) -> LowRankSet {
+        debug_assert_eq!(basis.len() % states, 0);
+        debug_assert_eq!(coefficients.len(), actions.len() * (basis.len() / states));
+        LowRankSet {
+            states,
+            actions,
+            basis,
+            coefficients,
+            energy,
+            residual_energy,
+            belief_error: None,
+        }
+    }
+
+    /// Basis vector `j` (of `rank()`).
+    pub fn basis_row(&self, j: usize) -> &[f32] {
+        &self.basis[j * self.states..(j + 1) * self.states]
+    }
+
     /// The largest rank whose set of `count` vectors of `states` entries stores at most
     /// `numbers` numbers (0 if none does).
     pub fn rank_within(count: usize, states: usize, numbers: usize) -> usize {

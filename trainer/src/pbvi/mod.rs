@@ -13,8 +13,10 @@
 //! - [`perseus`]: backups and stages. [`solve`]: the solve with evaluation and early stop.
 //! - [`prune`]: greedy maximum coverage to a vector budget.
 //! - [`low_rank`]: the same vectors in fewer numbers, as a truncated SVD.
+//! - [`basis`]: a subspace a solve keeps every vector in, so that it is written in low rank.
 
 pub mod alpha_set;
+pub mod basis;
 pub mod beliefs;
 pub mod low_rank;
 pub mod model;
@@ -23,6 +25,7 @@ pub mod prune;
 pub mod solve;
 
 pub use alpha_set::AlphaSet;
+pub use basis::Basis;
 pub use beliefs::{BeliefSet, Collection};
 pub use low_rank::LowRankSet;
 pub use model::RelativeModel;

@@ -237,6 +237,11 @@ impl RelativeModel {
         })
     }
 
+    /// `|u|₁` per state: the shaping potential is `-c` times it.
+    pub fn distance(&self) -> &[f32] {
+        &self.distance
+    }
+
     /// A shaped vector as a value of the original problem: `α = α' + φ = α' - c |u|₁`.
     pub fn unshape(&self, vector: &mut [f32]) {
         for (v, &d) in vector.iter_mut().zip(&self.distance) {

@@ -22,6 +22,7 @@ use plume_runtime::model::MAX_HIT_VALUES;
 use rayon::prelude::*;
 
 use super::alpha_set::{AlphaSet, argmax};
+use super::basis::Basis;
 use super::beliefs::BeliefSet;
 use super::model::RelativeModel;
 use crate::linalg::matmul_transposed_strided;
@@ -278,12 +279,15 @@ pub enum BackupOrder {
 
 /// One Perseus stage, taking beliefs in `order`. With [`BackupOrder::Random`] the Bellman
 /// errors of the statistics are those of the beliefs the stage backed up (a sample; the
-/// others were improved by their vectors before their turn).
+/// others were improved by their vectors before their turn). With a `subspace`, each
+/// backed-up vector is projected on it before it is valued and kept (the current set must
+/// lie in it): the new set lies in it too.
 pub fn stage(
     model: &RelativeModel,
     current: &ValueFunction,
     beliefs: &BeliefSet,
     order: BackupOrder,
+    subspace: Option<&Basis>,
 ) -> (ValueFunction, StageStats) {
     let n = beliefs.len();
     let states = model.states();
@@ -347,8 +351,17 @@ pub fn stage(
         from_backup.clear();
         for &b in &chunk {
             let backup = backups[b].expect("every belief of the chunk is backed up");
-            if backup.value >= current.values[b] {
+            let mut lifts = backup.value >= current.values[b];
+            if lifts {
                 backup_vector(model, &current.set, &backup, &mut vector);
+                if let Some(basis) = subspace {
+                    basis.project(&mut vector);
+                    // The projection may lose what the backup gained at `b`.
+                    let value: f32 = vector.iter().zip(beliefs.row(b)).map(|(a, p)| a * p).sum();
+                    lifts = value >= current.values[b];
+                }
+            }
+            if lifts {
                 candidates.push(backup.action, &vector);
                 from_backup.push(true);
             } else {

@@ -208,6 +208,7 @@ pub fn refine(
             &ValueFunction::new(current.clone(), beliefs),
             beliefs,
             BackupOrder::BellmanError,
+            None,
         );
         let mut union = current.clone();
         for i in 0..next.set.len() {

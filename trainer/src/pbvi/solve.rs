@@ -19,6 +19,7 @@ use plume_host::case::GivenCase;
 use plume_host::rng::derived_seed;
 
 use super::alpha_set::AlphaSet;
+use super::basis::Basis;
 use super::beliefs::{BeliefSet, Collection, collect, collect_along};
 use super::model::RelativeModel;
 pub use super::perseus::{BackupOrder, Start};
@@ -72,10 +73,23 @@ pub struct PerseusConfig<'f> {
     /// Beliefs added along the solve's own policy during the solve (`None`: the set stays
     /// the one collected by the heuristic).
     pub resampling: Option<StageResampling>,
+    /// Keep every vector in a subspace of this rank around a reference set, and write the
+    /// policy in low rank (`None`: vectors are free, written dense).
+    pub subspace: Option<Subspace<'f>>,
     /// Worker threads (`None`: one per core).
     pub threads: Option<usize>,
     /// Show a progress bar.
     pub progress: bool,
+}
+
+/// The subspace of a solve in low rank ([`Basis::around`]): the solve's start vectors and
+/// shaping potential, then the leading directions of `reference`, `rank` in all.
+#[derive(Clone, Copy, Debug)]
+pub struct Subspace<'f> {
+    /// A set of the same case (a dense solve) whose leading directions complete the basis.
+    pub reference: &'f AlphaSet,
+    /// Directions in all (fewer where fewer are independent).
+    pub rank: usize,
 }
 
 /// Beliefs collected along the policy of the solve's current set, added to the set as it
@@ -112,6 +126,14 @@ impl PerseusConfig<'_> {
             "the keep probability must be in (0, 1], not {}",
             self.collection.keep
         );
+        if let Some(s) = self.subspace {
+            crate::error::ensure!(s.rank >= 1, "a subspace of rank at least 1");
+            crate::error::ensure!(
+                s.reference.states() == self.case.case().grid().offsets()
+                    && !s.reference.is_empty(),
+                "the reference set of the subspace is not a set of this case"
+            );
+        }
         Ok(())
     }
 }
@@ -152,6 +174,10 @@ pub struct PerseusRun {
     /// The best evaluated stage: its number, its set (values of the original, unshaped
     /// problem) and its evaluation.
     pub best: Option<(usize, AlphaSet, Evaluation)>,
+    /// The best stage's policy file, as evaluated (in low rank in a subspace).
+    pub best_file: Option<Vec<u8>>,
+    /// The rank of the subspace the vectors were kept in (`None`: dense).
+    pub rank: Option<usize>,
     /// Why the solve stopped.
     pub stop: StopReason,
     /// Beliefs in the set.
@@ -170,14 +196,33 @@ pub struct Evaluator {
     pub searches: FileEvaluator,
     /// Whether the policy decides by one-step lookahead.
     pub lookahead: bool,
+    /// The subspace the sets lie in, which their files are written in (`None`: dense).
+    pub subspace: Option<Basis>,
 }
 
 impl Evaluator {
     /// Evaluates the policy of `set` (values of the unshaped problem), loaded by the runtime
     /// from its policy file.
     pub fn evaluate(&self, set: &AlphaSet, name: &str) -> Result<Evaluation> {
-        let bytes = set.to_file(self.searches.case.case(), self.lookahead)?;
-        self.searches.evaluate(&bytes, name)
+        self.evaluate_file(&self.policy_file(set)?, name)
+    }
+
+    /// The policy file of `set`: in the subspace's low rank, or dense without one or while
+    /// the set has fewer vectors than the subspace directions (then dense is smaller, and a
+    /// low-rank file's rank is at most its count).
+    pub fn policy_file(&self, set: &AlphaSet) -> Result<Vec<u8>> {
+        let case = self.searches.case.case();
+        match &self.subspace {
+            Some(basis) if set.len() >= basis.rank() => {
+                basis.low_rank(set)?.to_file(case, self.lookahead)
+            }
+            _ => set.to_file(case, self.lookahead),
+        }
+    }
+
+    /// Evaluates the policy of a policy file of this case.
+    pub fn evaluate_file(&self, bytes: &[u8], name: &str) -> Result<Evaluation> {
+        self.searches.evaluate(bytes, name)
     }
 }
 
@@ -194,15 +239,16 @@ impl PerseusConfig<'_> {
                 threads: self.threads,
             },
             lookahead: self.lookahead,
+            subspace: None,
         }
     }
 }
 
 /// Runs the solve; `on_stage` sees every record as it is made (for logs), with the stage's
-/// set when it is the best so far (so that a long solve can save it as it goes).
+/// policy file when it is the best so far (so that a long solve can save it as it goes).
 pub fn solve(
     config: &PerseusConfig<'_>,
-    mut on_stage: impl FnMut(&StageRecord, Option<&AlphaSet>) + Send,
+    mut on_stage: impl FnMut(&StageRecord, Option<&[u8]>) + Send,
 ) -> Result<PerseusRun> {
     let pool = crate::thread_pool(config.threads)?;
     pool.install(|| solve_in_pool(config, &mut on_stage))
@@ -210,7 +256,7 @@ pub fn solve(
 
 fn solve_in_pool(
     config: &PerseusConfig<'_>,
-    on_stage: &mut (dyn FnMut(&StageRecord, Option<&AlphaSet>) + Send),
+    on_stage: &mut (dyn FnMut(&StageRecord, Option<&[u8]>) + Send),
 ) -> Result<PerseusRun> {
     let start = Instant::now();
     config.validate()?;
@@ -239,10 +285,23 @@ fn solve_in_pool(
     } else {
         ProgressBar::hidden()
     };
-    let evaluator = config.evaluator();
+    let mut evaluator = config.evaluator();
     let mut current = ValueFunction::start(&model, &beliefs, config.start);
+    if let Some(s) = config.subspace {
+        // The start vectors, and the potential that unshaping adds, lie in the subspace, so
+        // that every vector of the solve (shaped or not) is in it exactly.
+        let mut fixed: Vec<Vec<f32>> = (0..current.set.len())
+            .map(|k| current.set.vector(k).to_vec())
+            .collect();
+        if config.shaping != 0.0 {
+            fixed.push(model.distance().to_vec());
+        }
+        evaluator.subspace = Some(Basis::around(&fixed, s.reference, s.rank)?);
+    }
+    let subspace = evaluator.subspace.as_ref();
     let mut records = Vec::new();
     let mut best: Option<(usize, AlphaSet, Evaluation)> = None;
+    let mut best_file: Option<Vec<u8>> = None;
     let mut since_best = 0;
     let mut evaluations = 0;
     let mut stop = StopReason::Stages;
@@ -254,7 +313,7 @@ fn solve_in_pool(
                 seed: derived_seed(seed, ORDER_SEEDS, number as u64),
             },
         };
-        let (next, stats) = stage(&model, &current, &beliefs, order);
+        let (next, stats) = stage(&model, &current, &beliefs, order, subspace);
         let converged = stats.max_bellman_error < config.tolerance;
         if config.max_vectors.is_some_and(|k| next.set.len() > k) {
             stop = StopReason::Budget;
@@ -269,11 +328,13 @@ fn solve_in_pool(
         let mut evaluated = None;
         let evaluation = if number.is_multiple_of(config.eval_every.max(1)) || last_stage {
             let set = unshaped_set(&model, &current.set);
-            let e = evaluator.evaluate(&set, &format!("perseus stage {number}"))?;
+            let file = evaluator.policy_file(&set)?;
+            let e = evaluator.evaluate_file(&file, &format!("perseus stage {number}"))?;
             evaluations += 1;
             last = format!("{:.3}", e.mean_t);
             if best.as_ref().is_none_or(|(_, _, b)| e.better_than(b)) {
                 best = Some((number, set, e));
+                best_file = Some(file);
                 since_best = 0;
                 improved = true;
             } else {
@@ -320,10 +381,7 @@ fn solve_in_pool(
             elapsed_s: start.elapsed().as_secs_f64(),
             beliefs: beliefs.len(),
         };
-        on_stage(
-            &record,
-            best.as_ref().filter(|_| improved).map(|(_, set, _)| set),
-        );
+        on_stage(&record, best_file.as_deref().filter(|_| improved));
         records.push(record);
         bar.set_position(number as u64);
         bar.set_message(format!(
@@ -348,6 +406,8 @@ fn solve_in_pool(
     Ok(PerseusRun {
         records,
         best,
+        best_file,
+        rank: subspace.map(Basis::rank),
         stop,
         beliefs: beliefs.len(),
         collection_s,

@@ -580,6 +580,16 @@ pub(crate) struct PerseusArgs {
     /// `--epsilon`, `--keep` and `--collect-mode`.
     #[arg(long)]
     pub(crate) resample_beliefs: Option<u64>,
+    /// Keep every vector in a subspace of this many directions (the start vectors, the
+    /// shaping potential, then the leading directions of `--subspace-of`) and write the
+    /// policy in low rank: `rank × (entries + vectors)` numbers instead of `entries ×
+    /// vectors`.
+    #[arg(long, requires = "subspace_of", value_parser = clap::value_parser!(u32).range(1..))]
+    pub(crate) rank: Option<u32>,
+    /// The alpha-vector policy file of the same case (a dense solve) whose leading directions
+    /// complete the subspace of `--rank`.
+    #[arg(long, requires = "rank")]
+    pub(crate) subspace_of: Option<PathBuf>,
     /// Worker threads (default: one per core). The result does not depend on it.
     #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,

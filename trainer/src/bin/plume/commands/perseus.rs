@@ -4,16 +4,35 @@ use std::io::Write;
 
 use anyhow::{Context, Result, bail};
 use plume_host::policy::PolicySpec;
-use plume_trainer::pbvi::solve::{BackupOrder, PerseusConfig, StageResampling, Start, write_log};
-use plume_trainer::pbvi::{self, Collection};
+use plume_trainer::pbvi::solve::{
+    BackupOrder, PerseusConfig, StageResampling, Start, Subspace, write_log,
+};
+use plume_trainer::pbvi::{self, AlphaSet, Collection};
 
 use crate::cli::*;
-use crate::write_file;
+use crate::{parse_policy_file, write_file};
 
 pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
     // Refuse an output that cannot be written now, not after the solve.
     plume_host::fs::check_output(&args.out)?;
     let case = *args.case.case();
+    let reference = match &args.subspace_of {
+        None => None,
+        Some(path) => {
+            let bytes = plume_host::fs::read_bounded(path)?;
+            let file = parse_policy_file(path, &bytes)?;
+            let (set, _) = AlphaSet::from_file(&file)
+                .with_context(|| format!("{} is not an alpha-vector policy", path.display()))?;
+            if file.case() != &case {
+                bail!(
+                    "{} is a policy of another case than {}",
+                    path.display(),
+                    args.case.name()
+                );
+            }
+            Some(set)
+        }
+    };
     let config = PerseusConfig {
         case: args.case.clone(),
         gamma: args.gamma,
@@ -53,6 +72,13 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
             StartArg::Worst => Start::Worst,
             StartArg::Blind => Start::Blind,
         },
+        subspace: match (&reference, args.rank) {
+            (Some(reference), Some(rank)) => Some(Subspace {
+                reference,
+                rank: usize::try_from(rank)?,
+            }),
+            _ => None,
+        },
         threads: args.threads,
         progress: !args.report.quiet,
     };
@@ -71,10 +97,8 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
             .and_then(|()| Ok(log.flush()?))
             .with_context(|| format!("writing {}", log_path.display()));
         // The best policy so far is on disk at every moment, so an interrupted solve keeps it.
-        let saved = best.map_or(Ok(()), |set| {
-            set.to_file(&case, args.lookahead)
-                .and_then(|bytes| write_file(&args.out, &bytes))
-                .map_err(anyhow::Error::from)
+        let saved = best.map_or(Ok(()), |bytes| {
+            write_file(&args.out, bytes).map_err(anyhow::Error::from)
         });
         failure = logged.and(saved).err();
     })?;
@@ -89,8 +113,8 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
             run.stop
         );
     };
-    let bytes = set.to_file(&case, args.lookahead)?;
-    write_file(&args.out, &bytes)?;
+    let bytes = run.best_file.as_deref().expect("a best stage has its file");
+    write_file(&args.out, bytes)?;
     eprintln!(
         "{} beliefs collected in {:.1} s; {} stages in {:.1} s (stopped: {:?})",
         run.beliefs,
@@ -99,8 +123,9 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         run.total_s,
         run.stop
     );
+    let rank = run.rank.map_or(String::new(), |r| format!(" in rank {r}"));
     eprintln!(
-        "best: stage {stage}, {} vectors, Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
+        "best: stage {stage}, {} vectors{rank}, Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
         set.len(),
         evaluation.mean_t,
         evaluation.mean_t_stderr,

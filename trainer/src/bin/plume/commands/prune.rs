@@ -24,6 +24,7 @@ pub(crate) fn run_prune(args: PruneArgs) -> Result<()> {
     let evaluator = Evaluator {
         searches: args.candidates.evaluator(&args.file, case, args.threads),
         lookahead,
+        subspace: None,
     };
     let (kept, beliefs) = pool.install(|| {
         pbvi::prune::prune_and_select(
