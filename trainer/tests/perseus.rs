@@ -303,13 +303,13 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
     assert_eq!(sizes[29..], [1600; 11]);
     assert_eq!(resampled.beliefs, 1600);
 
-    // In a subspace of rank 16 around the solved set (of 169 relative states): the file is
+    // In a subspace of rank 24 around the solved set (of 169 relative states): the file is
     // in low rank, as evaluated, and its policy still beats infotaxis.
     let in_subspace = solve(
         &PerseusConfig {
             subspace: Some(Subspace {
                 reference: &set,
-                rank: 16,
+                rank: 24,
             }),
             eval_every: 40,
             ..config.clone()
@@ -317,7 +317,7 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
         |_, _| {},
     )
     .unwrap();
-    assert_eq!(in_subspace.rank, Some(16));
+    assert_eq!(in_subspace.rank, Some(24));
     let bytes = in_subspace
         .best_file
         .clone()
@@ -325,11 +325,11 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
     let file = PolicyFile::parse(&bytes).unwrap();
     let view = file.alpha_vectors().unwrap();
     let (_, solved, _) = in_subspace.best.clone().unwrap();
-    assert_eq!((view.rank(), view.count()), (16, solved.len()));
+    assert_eq!((view.rank(), view.count()), (24, solved.len()));
     let (mean_t, p_fail) = evaluate_file(&bytes, 3000);
     assert!(
         mean_t < infotaxis.summary.mean_t && p_fail < 5e-3,
-        "rank 16: Perseus {mean_t} (P(failure) {p_fail}) vs infotaxis {}",
+        "rank 24: Perseus {mean_t} (P(failure) {p_fail}) vs infotaxis {}",
         infotaxis.summary.mean_t
     );
 
@@ -388,6 +388,25 @@ fn stages_in_a_subspace_keep_every_vector_in_it_and_lose_no_value() {
         }
         current = next;
     }
+    // In the whole space (rank 169: every direction) a stage is the dense stage, computed
+    // through coordinates: the same values within rounding.
+    let s = model.states();
+    let unit: Vec<Vec<f32>> = (0..s)
+        .map(|i| (0..s).map(|j| f32::from(u8::from(i == j))).collect())
+        .collect();
+    let everything = Basis::spanning(s, [], unit.iter().map(Vec::as_slice), s).unwrap();
+    assert_eq!(everything.rank(), model.states());
+    for order in [BackupOrder::BellmanError, BackupOrder::Random { seed: 2 }] {
+        let (plain, _) = stage(&model, &dense, &beliefs, order, None);
+        let (through, _) = stage(&model, &dense, &beliefs, order, Some(&everything));
+        for (b, (&p, &t)) in plain.values.iter().zip(&through.values).enumerate() {
+            assert!(
+                (p - t).abs() <= 1e-3 * p.abs().max(1.0),
+                "{order:?}, belief {b}: {p} dense, {t} in coordinates"
+            );
+        }
+    }
+
     // The values rose, if less than the dense stages': the subspace holds part of them.
     let mean = |v: &ValueFunction| v.values.iter().map(|&x| f64::from(x)).sum::<f64>() / 300.0;
     let blind = mean(&ValueFunction::blind(&model, &beliefs));

@@ -28,6 +28,8 @@ pub struct Basis {
     states: usize,
     /// `rank` orthonormal rows of `states` entries.
     rows: Vec<f64>,
+    /// The same in `f32`, for products with beliefs and vectors.
+    rows_f32: Vec<f32>,
 }
 
 impl Basis {
@@ -80,7 +82,12 @@ impl Basis {
             found += 1;
         }
         ensure!(found > 0, "no nonzero direction to span a subspace with");
-        Ok(Basis { states, rows })
+        let rows_f32 = rows.iter().map(|&b| b as f32).collect();
+        Ok(Basis {
+            states,
+            rows,
+            rows_f32,
+        })
     }
 
     /// The subspace of the solve's `fixed` directions and the leading right singular vectors
@@ -108,6 +115,11 @@ impl Basis {
     /// Entries per direction.
     pub fn states(&self) -> usize {
         self.states
+    }
+
+    /// The rows in `f32`, row after row (`rank × states`).
+    pub fn rows(&self) -> &[f32] {
+        &self.rows_f32
     }
 
     /// The coordinates `B v` of `v`.
@@ -155,7 +167,7 @@ impl Basis {
         Ok(LowRankSet::from_parts(
             self.states,
             (0..set.len()).map(|k| set.action(k)).collect(),
-            self.rows.iter().map(|&b| b as f32).collect(),
+            self.rows_f32.clone(),
             coefficients,
             energy,
             (energy - kept).max(0.0),

@@ -25,7 +25,7 @@ use super::alpha_set::{AlphaSet, argmax};
 use super::basis::Basis;
 use super::beliefs::BeliefSet;
 use super::model::RelativeModel;
-use crate::linalg::matmul_transposed_strided;
+use crate::linalg::{matmul_transposed, matmul_transposed_strided};
 use plume_host::rng::SimRng;
 use rand_core::{RngCore, SeedableRng};
 
@@ -55,7 +55,7 @@ pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) ->
         };
         beliefs.len()
     ];
-    for (index, backup) in backup_some(model, set, beliefs, &all) {
+    for (index, backup) in backup_some(model, set, beliefs, &all, None) {
         out[index] = backup;
     }
     out
@@ -72,6 +72,7 @@ fn backup_some(
     set: &AlphaSet,
     beliefs: &BeliefSet,
     indices: &[usize],
+    projected: Option<&Projected<'_>>,
 ) -> Vec<(usize, Backup)> {
     let states = model.states();
     let hits = model.hit_values();
@@ -116,16 +117,41 @@ fn backup_some(
                 }
             }
             let mut products = vec![0.0f32; count * rows_per_belief * k];
-            matmul_transposed_strided(
-                &successors,
-                inner,
-                &set.vectors()[from..],
-                states,
-                count * rows_per_belief,
-                k,
-                inner,
-                &mut products,
-            );
+            match projected {
+                None => matmul_transposed_strided(
+                    &successors,
+                    inner,
+                    &set.vectors()[from..],
+                    states,
+                    count * rows_per_belief,
+                    k,
+                    inner,
+                    &mut products,
+                ),
+                Some(p) => {
+                    // `α_i · x = c_i · (B x)`: the successors' coordinates, then the set's.
+                    let r = p.basis.rank();
+                    let mut coordinates = vec![0.0f32; count * rows_per_belief * r];
+                    matmul_transposed_strided(
+                        &successors,
+                        inner,
+                        &p.basis.rows()[from..],
+                        states,
+                        count * rows_per_belief,
+                        r,
+                        inner,
+                        &mut coordinates,
+                    );
+                    matmul_transposed(
+                        &coordinates,
+                        &p.set_coordinates,
+                        count * rows_per_belief,
+                        k,
+                        r,
+                        &mut products,
+                    );
+                }
+            }
             block
                 .iter()
                 .enumerate()
@@ -168,6 +194,55 @@ fn support_rows(belief: &[f32], wy: usize) -> (usize, usize) {
     let last = rows.iter().rposition(|&r| r).unwrap_or(first);
     (first, last)
 }
+
+/// A stage's products in a subspace `B` (`r` directions): every vector of the set and every
+/// candidate lies in it, so `α · b = (B α) · (B b)` and a product over `S` states becomes
+/// one over `r` coordinates, once the beliefs' and the set's coordinates are known.
+struct Projected<'a> {
+    basis: &'a Basis,
+    /// `B b` per belief (`n × r`).
+    belief_coordinates: Vec<f32>,
+    /// `B α` per vector of the current set (`k × r`).
+    set_coordinates: Vec<f32>,
+}
+
+impl<'a> Projected<'a> {
+    fn new(basis: &'a Basis, set: &AlphaSet, beliefs: &BeliefSet) -> Projected<'a> {
+        Projected {
+            basis,
+            belief_coordinates: coordinates(basis, beliefs.data()),
+            set_coordinates: coordinates(basis, set.vectors()),
+        }
+    }
+
+    /// Row `j`: the value of vector `j` of `set` on every belief.
+    fn value_matrix(&self, set: &AlphaSet) -> Vec<f32> {
+        let r = self.basis.rank();
+        let n = self.belief_coordinates.len() / r;
+        let c = coordinates(self.basis, set.vectors());
+        let mut out = vec![0.0f32; set.len() * n];
+        matmul_transposed(&c, &self.belief_coordinates, set.len(), n, r, &mut out);
+        out
+    }
+}
+
+/// `B x` for every row `x` of `rows` (rows of `basis.states()`), row after row.
+fn coordinates(basis: &Basis, rows: &[f32]) -> Vec<f32> {
+    let (s, r) = (basis.states(), basis.rank());
+    let parts: Vec<Vec<f32>> = rows
+        .par_chunks(COORDINATE_BLOCK * s)
+        .map(|block| {
+            let count = block.len() / s;
+            let mut out = vec![0.0f32; count * r];
+            matmul_transposed(block, basis.rows(), count, r, s, &mut out);
+            out
+        })
+        .collect();
+    parts.concat()
+}
+
+/// Rows per parallel block of [`coordinates`].
+const COORDINATE_BLOCK: usize = 256;
 
 /// The vector of `backup` over `set`.
 pub fn backup_vector(model: &RelativeModel, set: &AlphaSet, backup: &Backup, out: &mut [f32]) {
@@ -292,9 +367,20 @@ pub fn stage(
     let n = beliefs.len();
     let states = model.states();
     // The backups known so far: all of them when ranking, the ones taken with a random order.
+    let projected = subspace.map(|basis| Projected::new(basis, &current.set, beliefs));
     let (order, mut backups): (Vec<usize>, Vec<Option<Backup>>) = match order {
         BackupOrder::BellmanError => {
-            let all = backup_all(model, &current.set, beliefs);
+            let all: Vec<usize> = (0..n).collect();
+            let mut backed = vec![None; n];
+            for (index, backup) in
+                backup_some(model, &current.set, beliefs, &all, projected.as_ref())
+            {
+                backed[index] = Some(backup);
+            }
+            let all: Vec<Backup> = backed
+                .into_iter()
+                .map(|b| b.expect("every belief is backed up"))
+                .collect();
             let errors: Vec<f32> = all
                 .iter()
                 .zip(&current.values)
@@ -344,7 +430,7 @@ pub fn stage(
             .copied()
             .filter(|&b| backups[b].is_none())
             .collect();
-        for (b, backup) in backup_some(model, &current.set, beliefs, &missing) {
+        for (b, backup) in backup_some(model, &current.set, beliefs, &missing, projected.as_ref()) {
             backups[b] = Some(backup);
         }
         let mut candidates = AlphaSet::new(states);
@@ -371,7 +457,10 @@ pub fn stage(
             }
         }
         // Row j: candidate j's value on every belief.
-        let values = candidates.value_matrix(beliefs);
+        let values = match &projected {
+            None => candidates.value_matrix(beliefs),
+            Some(p) => p.value_matrix(&candidates),
+        };
         for (j, &b) in chunk.iter().enumerate() {
             // An earlier candidate of this chunk may have improved it already.
             if next.values[b] >= current.values[b] {
