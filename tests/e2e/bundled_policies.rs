@@ -1,6 +1,6 @@
 //! The policies bundled in `fixtures/policies/` (listed, with the command that made each and
 //! its figures over 20,000 searches, 5,000 on `windy-rare`, in `dqn-isotropic-small.json`,
-//! `perseus-isotropic-small.json` and `features-windy.json` there): each loads for its case,
+//! `perseus-isotropic-small.json`, `perseus-windy-rare.json` and `features-windy.json` there): each loads for its case,
 //! has the shape the list states, fits the 5 MB bundle limit, and a shorter evaluation on the
 //! same seed agrees with the recorded figures.
 //!
@@ -36,7 +36,11 @@ fn bundled_dqn_policies_load_and_evaluate_as_recorded() {
 
 #[test]
 fn bundled_alpha_vector_sets_load_and_evaluate_as_recorded() {
-    for (entry, name, bytes) in bundled("policies/perseus-isotropic-small.json") {
+    let lists = [
+        "policies/perseus-isotropic-small.json",
+        "policies/perseus-windy-rare.json",
+    ];
+    for (entry, name, bytes) in lists.into_iter().flat_map(bundled) {
         let file = load(&entry, &bytes);
         let set = file.alpha_vectors().unwrap();
         assert_eq!(
