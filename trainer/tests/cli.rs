@@ -884,6 +884,59 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
         "{text}"
     );
     assert!(eval(&solved, &[])["mean_t"].as_f64().unwrap() > 0.0);
+    // A budget in numbers, `rank × (entries + vectors)`: rank 8 × (169 + 70) holds 70
+    // vectors, and this solve's first stage makes 65, so it runs; 8 × (169 + 40) holds 40,
+    // and the solve stops before its first stage, with nothing to write.
+    let budgeted = path("budgeted.plume");
+    let solve_within = |numbers: &str| {
+        plume(&[
+            "train",
+            "perseus",
+            "--case",
+            "isotropic-7x7",
+            "--beliefs",
+            "300",
+            "--stages",
+            "8",
+            "--eval-every",
+            "1",
+            "--eval-episodes",
+            "50",
+            "--start",
+            "blind",
+            "--subspace-of",
+            &full,
+            "--rank",
+            "8",
+            "--max-numbers",
+            numbers,
+            "--quiet",
+            "--out",
+            &budgeted,
+        ])
+    };
+    let out = solve_within("1912");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&plume_ok(&["inspect", &budgeted]).stdout).to_string();
+    let kept: usize = text
+        .split("vectors      ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(kept <= 70, "{text}");
+    std::fs::remove_file(&budgeted).unwrap();
+    let out = solve_within("1672");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("(Budget)"),
+        "{stderr}"
+    );
+    assert!(!std::path::Path::new(&budgeted).exists());
     // Refused in one line before anything is solved: a rank without its reference, a
     // reference that is a network or of another case.
     let small_solve = |extra: &[&str]| {
@@ -918,6 +971,18 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
         (
             vec!["--subspace-of", bundled, "--rank", "4"],
             "another case",
+            Some(1),
+        ),
+        (
+            vec![
+                "--subspace-of",
+                &full,
+                "--rank",
+                "4",
+                "--max-numbers",
+                "600",
+            ],
+            "do not hold rank 4",
             Some(1),
         ),
     ] {

@@ -590,6 +590,10 @@ pub(crate) struct PerseusArgs {
     /// complete the subspace of `--rank`.
     #[arg(long, requires = "rank")]
     pub(crate) subspace_of: Option<PathBuf>,
+    /// With `--rank`: stop before the first stage whose set stores more numbers than this,
+    /// `rank × (entries + vectors)` (a vector budget, as `--max-vectors`, in numbers).
+    #[arg(long, requires = "rank", conflicts_with = "max_vectors")]
+    pub(crate) max_numbers: Option<u64>,
     /// Worker threads (default: one per core). The result does not depend on it.
     #[arg(long, value_parser = parse_threads)]
     pub(crate) threads: Option<usize>,

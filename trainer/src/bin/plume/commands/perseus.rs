@@ -52,7 +52,12 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         eval_seed: args.eval_seed,
         eval_mode: args.eval_mode,
         eval_t_max: args.eval_t_max,
-        max_vectors: args.max_vectors,
+        max_vectors: match (args.max_numbers, args.rank) {
+            (Some(numbers), Some(rank)) => {
+                Some(vectors_within(numbers, rank, case.grid().offsets())?)
+            }
+            _ => args.max_vectors,
+        },
         lookahead: args.lookahead,
         tolerance: args.tolerance,
         resampling: match args.resample_every {
@@ -141,4 +146,19 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         plot_path.display()
     );
     Ok(())
+}
+
+/// The most vectors a set of rank `rank` over `entries` entries holds within `numbers`
+/// numbers, `rank × (entries + vectors)`.
+fn vectors_within(numbers: u64, rank: u32, entries: usize) -> Result<usize> {
+    let per_direction = numbers / u64::from(rank);
+    let vectors = per_direction.saturating_sub(entries as u64);
+    if vectors == 0 {
+        bail!(
+            "{numbers} numbers do not hold rank {rank} over {entries} entries with even one \
+             vector ({} numbers)",
+            u64::from(rank) * (entries as u64 + 1)
+        );
+    }
+    Ok(usize::try_from(vectors)?)
 }
