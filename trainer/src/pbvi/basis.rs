@@ -216,7 +216,7 @@ mod tests {
         }
         let mut outside = vec![0.0f32, 1.0, 0.0, 0.0];
         basis.project(&mut outside);
-        // (0,1,0,0) has the part (1/3)(1,1,-1,0) in span{(1,1,0,0),(1,0,1,0)}... and none on e4.
+        // The projection of (0,1,0,0) on span{(1,1,0,0), (1,0,1,0)}; nothing on (0,0,0,1).
         let expected = [1.0 / 3.0, 2.0 / 3.0, -1.0 / 3.0, 0.0];
         for (a, b) in outside.iter().zip(expected) {
             assert!((a - b).abs() < 1e-6, "{outside:?}");

@@ -128,7 +128,12 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         run.total_s,
         run.stop
     );
-    let rank = run.rank.map_or(String::new(), |r| format!(" in rank {r}"));
+    // A set with fewer vectors than the subspace's directions is written dense (smaller).
+    let rank = match run.rank {
+        Some(r) if set.len() >= r => format!(" in rank {r}"),
+        Some(r) => format!(" (dense: fewer than the subspace's {r} directions)"),
+        None => String::new(),
+    };
     eprintln!(
         "best: stage {stage}, {} vectors{rank}, Mean T {:.3} ± {:.3}, P(failure) {:.2e} ({} episodes, seed {})",
         set.len(),
