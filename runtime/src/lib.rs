@@ -76,6 +76,10 @@
 //! | 1 000 alpha vectors, H 3 | 1 369 000 | 5.5 MB / – | 2 812 (lookahead: 33 744) |
 //! | 2 614 alpha vectors in rank 30 (the bundled Perseus set), H 3 | 119 490 | 481 KB / – | 2 932 (lookahead: 35 184) |
 //!
+//! On the windy grids (81×41, H 2) the bundled `windy-rare` Perseus set, 2 336 vectors solved
+//! in rank 56, stores 861 112 numbers (3.4 MB of flash, over a 1 MB part's) and needs 26 468
+//! bytes of scratch.
+//!
 //! A feature network ([`policy::FeatureNetwork::scratch_len_for`]) needs the table's log plane
 //! too, and `C + 4H(8 + 2w + 1)` `f32` of scratch for hidden width `w`: 3 260 bytes for an
 //! 8-32-32-1 network on `windy-21x11` (21×11, H 2), whose file is 5.6 KB in `f32` and 2 KB in
