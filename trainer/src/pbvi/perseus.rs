@@ -46,6 +46,16 @@ const BLOCK: usize = 32;
 
 /// Backs every belief up with `set`.
 pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) -> Vec<Backup> {
+    backup_every(model, set, beliefs, None)
+}
+
+/// [`backup_all`], with the products in a subspace's coordinates when `projected` is given.
+fn backup_every(
+    model: &RelativeModel,
+    set: &AlphaSet,
+    beliefs: &BeliefSet,
+    projected: Option<&Projected<'_>>,
+) -> Vec<Backup> {
     let all: Vec<usize> = (0..beliefs.len()).collect();
     let mut out = vec![
         Backup {
@@ -55,7 +65,7 @@ pub fn backup_all(model: &RelativeModel, set: &AlphaSet, beliefs: &BeliefSet) ->
         };
         beliefs.len()
     ];
-    for (index, backup) in backup_some(model, set, beliefs, &all, None) {
+    for (index, backup) in backup_some(model, set, beliefs, &all, projected) {
         out[index] = backup;
     }
     out
@@ -370,17 +380,7 @@ pub fn stage(
     let projected = subspace.map(|basis| Projected::new(basis, &current.set, beliefs));
     let (order, mut backups): (Vec<usize>, Vec<Option<Backup>>) = match order {
         BackupOrder::BellmanError => {
-            let all: Vec<usize> = (0..n).collect();
-            let mut backed = vec![None; n];
-            for (index, backup) in
-                backup_some(model, &current.set, beliefs, &all, projected.as_ref())
-            {
-                backed[index] = Some(backup);
-            }
-            let all: Vec<Backup> = backed
-                .into_iter()
-                .map(|b| b.expect("every belief is backed up"))
-                .collect();
+            let all = backup_every(model, &current.set, beliefs, projected.as_ref());
             let errors: Vec<f32> = all
                 .iter()
                 .zip(&current.values)
