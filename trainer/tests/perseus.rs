@@ -6,7 +6,9 @@ use plume_runtime::case::NamedCase;
 use plume_runtime::file::PolicyFile;
 use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::pbvi::beliefs::{self, BeliefSet, Collection};
-use plume_trainer::pbvi::perseus::{BackupOrder, ValueFunction, backup_all, backup_vector, stage};
+use plume_trainer::pbvi::perseus::{
+    BackupOrder, SubspaceBeliefs, ValueFunction, backup_all, backup_vector, stage,
+};
 use plume_trainer::pbvi::prune::greedy_coverage;
 use plume_trainer::pbvi::solve::{
     PerseusConfig, StageResampling, Start, StopReason, Subspace, solve,
@@ -367,7 +369,7 @@ fn stages_in_a_subspace_keep_every_vector_in_it_and_lose_no_value() {
             &current,
             &beliefs,
             BackupOrder::Random { seed: number },
-            Some(&basis),
+            Some(&SubspaceBeliefs::new(&basis, &beliefs)),
         );
         for (b, (&new, &old)) in next.values.iter().zip(&current.values).enumerate() {
             // Within rounding, as the dense stages above.
@@ -398,7 +400,8 @@ fn stages_in_a_subspace_keep_every_vector_in_it_and_lose_no_value() {
     assert_eq!(everything.rank(), model.states());
     for order in [BackupOrder::BellmanError, BackupOrder::Random { seed: 2 }] {
         let (plain, _) = stage(&model, &dense, &beliefs, order, None);
-        let (through, _) = stage(&model, &dense, &beliefs, order, Some(&everything));
+        let coordinates = SubspaceBeliefs::new(&everything, &beliefs);
+        let (through, _) = stage(&model, &dense, &beliefs, order, Some(&coordinates));
         for (b, (&p, &t)) in plain.values.iter().zip(&through.values).enumerate() {
             assert!(
                 (p - t).abs() <= 1e-3 * p.abs().max(1.0),

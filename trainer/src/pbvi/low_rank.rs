@@ -3,10 +3,10 @@
 //! vectors and `C` each vector's coordinates in them: the truncated SVD `U_r Σ_r V_rᵀ`, the
 //! best rank-`r` approximation in the Frobenius norm (Eckart–Young). Which factor holds `Σ_r`
 //! depends on the side factored (`B = V_rᵀ` and `C = A V_r`, or `C = U_r` and `B = U_rᵀ A`);
-//! the product, which is all the runtime uses, is the same. The runtime decides by the same rule, `max_k α_k · b`, computed as `r`
-//! projections of the belief followed by `n` products of `r` numbers
-//! ([`plume_runtime::policy::AlphaVectors`]), so a set costs `r (S + n)` numbers instead of
-//! `n S` in its file and in each decision.
+//! the product, which is all the runtime uses, is the same. The runtime decides by the same
+//! rule, `max_k α_k · b`, computed as `r` projections of the belief followed by `n` products
+//! of `r` numbers ([`plume_runtime::policy::AlphaVectors`]), so a set costs `r (S + n)`
+//! numbers instead of `n S` in its file and in each decision.
 //!
 //! The vectors of a Perseus solve on a windy grid are far from independent (2,318 vectors of
 //! 13,041 entries keep all but 2e-4 of their energy in rank 64), but what a decision needs is
@@ -163,6 +163,13 @@ impl LowRankSet {
     /// `numbers` numbers (0 if none does).
     pub fn rank_within(count: usize, states: usize, numbers: usize) -> usize {
         numbers / (count + states)
+    }
+
+    /// The most vectors a set of rank `rank` over `states` entries stores within `numbers`
+    /// numbers (0 if not even one fits): the same count, `rank (states + vectors)`, solved
+    /// for the vectors.
+    pub fn vectors_within(rank: usize, states: usize, numbers: usize) -> usize {
+        (numbers / rank.max(1)).saturating_sub(states)
     }
 
     /// Number of vectors.
@@ -452,6 +459,9 @@ mod tests {
         assert_eq!(LowRankSet::rank_within(2318, 13041, 870_000), 56);
         assert_eq!(LowRankSet::rank_within(2614, 1369, 123_210), 30);
         assert_eq!(LowRankSet::rank_within(10, 169, 100), 0);
+        // And the other way: rank 56 in those 870,000 holds 2,494 vectors.
+        assert_eq!(LowRankSet::vectors_within(56, 13041, 870_000), 2494);
+        assert_eq!(LowRankSet::vectors_within(4, 169, 600), 0);
     }
 
     #[test]

@@ -205,33 +205,66 @@ fn support_rows(belief: &[f32], wy: usize) -> (usize, usize) {
     (first, last)
 }
 
-/// A stage's products in a subspace `B` (`r` directions): every vector of the set and every
-/// candidate lies in it, so `α · b = (B α) · (B b)` and a product over `S` states becomes
-/// one over `r` coordinates, once the beliefs' and the set's coordinates are known.
-struct Projected<'a> {
+/// A belief set's coordinates `B b` in a subspace `B` (`r` directions), computed once for
+/// every stage over that set (they change only when beliefs are added).
+pub struct SubspaceBeliefs<'a> {
     basis: &'a Basis,
     /// `B b` per belief (`n × r`).
-    belief_coordinates: Vec<f32>,
+    coordinates: Vec<f32>,
+}
+
+impl<'a> SubspaceBeliefs<'a> {
+    /// The coordinates of every belief of `beliefs` in `basis`.
+    pub fn new(basis: &'a Basis, beliefs: &BeliefSet) -> SubspaceBeliefs<'a> {
+        assert_eq!(beliefs.states(), basis.states(), "beliefs of another case");
+        SubspaceBeliefs {
+            basis,
+            coordinates: coordinates(basis, beliefs.data()),
+        }
+    }
+
+    /// The subspace.
+    pub fn basis(&self) -> &'a Basis {
+        self.basis
+    }
+
+    /// Number of beliefs.
+    pub fn len(&self) -> usize {
+        self.coordinates.len() / self.basis.rank()
+    }
+
+    /// True if there is none.
+    pub fn is_empty(&self) -> bool {
+        self.coordinates.is_empty()
+    }
+}
+
+/// A stage's products in a subspace: every vector of the set and every candidate lies in it,
+/// so `α · b = (B α) · (B b)` and a product over `S` states becomes one over `r`
+/// coordinates, once the beliefs' and the set's coordinates are known.
+struct Projected<'a> {
+    basis: &'a Basis,
+    beliefs: &'a SubspaceBeliefs<'a>,
     /// `B α` per vector of the current set (`k × r`).
     set_coordinates: Vec<f32>,
 }
 
 impl<'a> Projected<'a> {
-    fn new(basis: &'a Basis, set: &AlphaSet, beliefs: &BeliefSet) -> Projected<'a> {
+    fn new(beliefs: &'a SubspaceBeliefs<'a>, set: &AlphaSet) -> Projected<'a> {
         Projected {
-            basis,
-            belief_coordinates: coordinates(basis, beliefs.data()),
-            set_coordinates: coordinates(basis, set.vectors()),
+            basis: beliefs.basis,
+            beliefs,
+            set_coordinates: coordinates(beliefs.basis, set.vectors()),
         }
     }
 
     /// Row `j`: the value of vector `j` of `set` on every belief.
     fn value_matrix(&self, set: &AlphaSet) -> Vec<f32> {
         let r = self.basis.rank();
-        let n = self.belief_coordinates.len() / r;
+        let n = self.beliefs.len();
         let c = coordinates(self.basis, set.vectors());
         let mut out = vec![0.0f32; set.len() * n];
-        matmul_transposed(&c, &self.belief_coordinates, set.len(), n, r, &mut out);
+        matmul_transposed(&c, &self.beliefs.coordinates, set.len(), n, r, &mut out);
         out
     }
 }
@@ -364,20 +397,23 @@ pub enum BackupOrder {
 
 /// One Perseus stage, taking beliefs in `order`. With [`BackupOrder::Random`] the Bellman
 /// errors of the statistics are those of the beliefs the stage backed up (a sample; the
-/// others were improved by their vectors before their turn). With a `subspace`, each
-/// backed-up vector is projected on it before it is valued and kept (the current set must
-/// lie in it): the new set lies in it too.
+/// others were improved by their vectors before their turn). With a `subspace` (the
+/// beliefs' coordinates in it), each backed-up vector is projected on it before it is valued
+/// and kept (the current set must lie in it): the new set lies in it too.
 pub fn stage(
     model: &RelativeModel,
     current: &ValueFunction,
     beliefs: &BeliefSet,
     order: BackupOrder,
-    subspace: Option<&Basis>,
+    subspace: Option<&SubspaceBeliefs<'_>>,
 ) -> (ValueFunction, StageStats) {
     let n = beliefs.len();
     let states = model.states();
+    if let Some(s) = subspace {
+        assert_eq!(s.len(), n, "coordinates of another belief set");
+    }
+    let projected = subspace.map(|s| Projected::new(s, &current.set));
     // The backups known so far: all of them when ranking, the ones taken with a random order.
-    let projected = subspace.map(|basis| Projected::new(basis, &current.set, beliefs));
     let (order, mut backups): (Vec<usize>, Vec<Option<Backup>>) = match order {
         BackupOrder::BellmanError => {
             let all = backup_every(model, &current.set, beliefs, projected.as_ref());
@@ -440,8 +476,8 @@ pub fn stage(
             let mut lifts = backup.value >= current.values[b];
             if lifts {
                 backup_vector(model, &current.set, &backup, &mut vector);
-                if let Some(basis) = subspace {
-                    basis.project(&mut vector);
+                if let Some(s) = subspace {
+                    s.basis().project(&mut vector);
                     // The projection may lose what the backup gained at `b`.
                     let value: f32 = vector.iter().zip(beliefs.row(b)).map(|(a, p)| a * p).sum();
                     lifts = value >= current.values[b];

@@ -23,7 +23,7 @@ use super::basis::Basis;
 use super::beliefs::{BeliefSet, Collection, collect, collect_along};
 use super::model::RelativeModel;
 pub use super::perseus::{BackupOrder, Start};
-use super::perseus::{StageStats, ValueFunction, stage};
+use super::perseus::{StageStats, SubspaceBeliefs, ValueFunction, stage};
 use crate::eval::Mode;
 use crate::eval::selection::FileEvaluator;
 pub use crate::eval::selection::{ACCEPTABLE_P_FAIL, Evaluation};
@@ -207,13 +207,12 @@ impl Evaluator {
         self.evaluate_file(&self.policy_file(set)?, name)
     }
 
-    /// The policy file of `set`: in the subspace's low rank, or dense without one or while
-    /// the set has fewer vectors than the subspace directions (then dense is smaller, and a
-    /// low-rank file's rank is at most its count).
+    /// The policy file of `set`: in the subspace's low rank ([`stored_in_low_rank`]), or
+    /// dense.
     pub fn policy_file(&self, set: &AlphaSet) -> Result<Vec<u8>> {
         let case = self.searches.case.case();
         match &self.subspace {
-            Some(basis) if set.len() >= basis.rank() => {
+            Some(basis) if stored_in_low_rank(set.len(), basis.rank()) => {
                 basis.low_rank(set)?.to_file(case, self.lookahead)
             }
             _ => set.to_file(case, self.lookahead),
@@ -224,6 +223,13 @@ impl Evaluator {
     pub fn evaluate_file(&self, bytes: &[u8], name: &str) -> Result<Evaluation> {
         self.searches.evaluate(bytes, name)
     }
+}
+
+/// Whether a set of `vectors` in a subspace of `rank` directions is written in low rank: not
+/// while it has fewer vectors than directions (a low-rank file's rank is at most its count,
+/// and below that the dense file is smaller).
+pub fn stored_in_low_rank(vectors: usize, rank: usize) -> bool {
+    vectors >= rank
 }
 
 impl PerseusConfig<'_> {
@@ -299,6 +305,8 @@ fn solve_in_pool(
         evaluator.subspace = Some(Basis::around(&fixed, s.reference, s.rank)?);
     }
     let subspace = evaluator.subspace.as_ref();
+    // The beliefs' coordinates in the subspace: once, and again when beliefs are added.
+    let mut in_subspace = subspace.map(|basis| SubspaceBeliefs::new(basis, &beliefs));
     let mut records = Vec::new();
     let mut best: Option<(usize, AlphaSet, Evaluation)> = None;
     let mut best_file: Option<Vec<u8>> = None;
@@ -313,7 +321,7 @@ fn solve_in_pool(
                 seed: derived_seed(seed, ORDER_SEEDS, number as u64),
             },
         };
-        let (next, stats) = stage(&model, &current, &beliefs, order, subspace);
+        let (next, stats) = stage(&model, &current, &beliefs, order, in_subspace.as_ref());
         let converged = stats.max_bellman_error < config.tolerance;
         if config.max_vectors.is_some_and(|k| next.set.len() > k) {
             stop = StopReason::Budget;
@@ -373,6 +381,7 @@ fn solve_in_pool(
             )?;
             beliefs.extend(&more)?;
             current = ValueFunction::new(current.set, &beliefs);
+            in_subspace = subspace.map(|basis| SubspaceBeliefs::new(basis, &beliefs));
         }
         let record = StageRecord {
             stage: number,

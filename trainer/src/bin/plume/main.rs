@@ -64,6 +64,16 @@ pub(crate) fn parse_policy_file<'b>(path: &Path, bytes: &'b [u8]) -> Result<Poli
     PolicyFile::parse(bytes).with_context(|| format!("loading {}", path.display()))
 }
 
+/// The alpha-vector set of `file` (read from `path`) and its lookahead setting; a file of
+/// another kind is refused in one line.
+pub(crate) fn alpha_set_in(
+    path: &Path,
+    file: &PolicyFile<'_>,
+) -> Result<(plume_trainer::pbvi::AlphaSet, bool)> {
+    plume_trainer::pbvi::AlphaSet::from_file(file)
+        .with_context(|| format!("{} is not an alpha-vector policy", path.display()))
+}
+
 /// The i8 copy's path: `--out-i8`, or the output's name with `-i8`.
 pub(crate) fn i8_path(out: &Path, out_i8: Option<&PathBuf>) -> PathBuf {
     out_i8.cloned().unwrap_or_else(|| {

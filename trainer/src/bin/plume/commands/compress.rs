@@ -1,19 +1,18 @@
 //! `plume compress`: an alpha-vector policy's vectors stored in low rank.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use plume_host::policy::LoadedFile;
-use plume_trainer::pbvi::{self, AlphaSet, LowRankSet};
+use plume_trainer::pbvi::{self, LowRankSet};
 
 use crate::cli::*;
-use crate::{parse_policy_file, write_file};
+use crate::{alpha_set_in, parse_policy_file, write_file};
 
 pub(crate) fn run_compress(args: CompressArgs) -> Result<()> {
     plume_host::fs::check_output(&args.out)?;
     let bytes = plume_host::fs::read_bounded(&args.file)?;
     let file = parse_policy_file(&args.file, &bytes)?;
     let case = *file.case();
-    let (set, lookahead) = AlphaSet::from_file(&file)
-        .with_context(|| format!("{} is not an alpha-vector policy", args.file.display()))?;
+    let (set, lookahead) = alpha_set_in(&args.file, &file)?;
     let (count, states) = (set.len(), set.states());
     let rank = match (args.rank, args.max_numbers) {
         (Some(rank), _) => usize::try_from(rank)?,

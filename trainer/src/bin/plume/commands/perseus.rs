@@ -5,12 +5,12 @@ use std::io::Write;
 use anyhow::{Context, Result, bail};
 use plume_host::policy::PolicySpec;
 use plume_trainer::pbvi::solve::{
-    BackupOrder, PerseusConfig, StageResampling, Start, Subspace, write_log,
+    BackupOrder, PerseusConfig, StageResampling, Start, Subspace, stored_in_low_rank, write_log,
 };
-use plume_trainer::pbvi::{self, AlphaSet, Collection};
+use plume_trainer::pbvi::{self, Collection, LowRankSet};
 
 use crate::cli::*;
-use crate::{parse_policy_file, write_file};
+use crate::{alpha_set_in, parse_policy_file, write_file};
 
 pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
     // Refuse an output that cannot be written now, not after the solve.
@@ -21,8 +21,7 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         Some(path) => {
             let bytes = plume_host::fs::read_bounded(path)?;
             let file = parse_policy_file(path, &bytes)?;
-            let (set, _) = AlphaSet::from_file(&file)
-                .with_context(|| format!("{} is not an alpha-vector policy", path.display()))?;
+            let (set, _) = alpha_set_in(path, &file)?;
             if file.case() != &case {
                 bail!(
                     "{} is a policy of another case than {}",
@@ -54,7 +53,15 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         eval_t_max: args.eval_t_max,
         max_vectors: match (args.max_numbers, args.rank) {
             (Some(numbers), Some(rank)) => {
-                Some(vectors_within(numbers, rank, case.grid().offsets())?)
+                let (rank, entries) = (usize::try_from(rank)?, case.grid().offsets());
+                match LowRankSet::vectors_within(rank, entries, usize::try_from(numbers)?) {
+                    0 => bail!(
+                        "{numbers} numbers do not hold rank {rank} over {entries} entries with \
+                         even one vector ({} numbers)",
+                        rank * (entries + 1)
+                    ),
+                    vectors => Some(vectors),
+                }
             }
             _ => args.max_vectors,
         },
@@ -128,9 +135,8 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         run.total_s,
         run.stop
     );
-    // A set with fewer vectors than the subspace's directions is written dense (smaller).
     let rank = match run.rank {
-        Some(r) if set.len() >= r => format!(" in rank {r}"),
+        Some(r) if stored_in_low_rank(set.len(), r) => format!(" in rank {r}"),
         Some(r) => format!(" (dense: fewer than the subspace's {r} directions)"),
         None => String::new(),
     };
@@ -151,19 +157,4 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         plot_path.display()
     );
     Ok(())
-}
-
-/// The most vectors a set of rank `rank` over `entries` entries holds within `numbers`
-/// numbers, `rank × (entries + vectors)`.
-fn vectors_within(numbers: u64, rank: u32, entries: usize) -> Result<usize> {
-    let per_direction = numbers / u64::from(rank);
-    let vectors = per_direction.saturating_sub(entries as u64);
-    if vectors == 0 {
-        bail!(
-            "{numbers} numbers do not hold rank {rank} over {entries} entries with even one \
-             vector ({} numbers)",
-            u64::from(rank) * (entries as u64 + 1)
-        );
-    }
-    Ok(usize::try_from(vectors)?)
 }

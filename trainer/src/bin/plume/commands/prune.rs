@@ -1,12 +1,12 @@
 //! `plume prune`: an alpha-vector policy shrunk to a vector budget.
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use plume_host::policy::LoadedFile;
+use plume_trainer::pbvi;
 use plume_trainer::pbvi::solve::Evaluator;
-use plume_trainer::pbvi::{self, AlphaSet};
 
 use crate::cli::*;
-use crate::{parse_policy_file, write_file};
+use crate::{alpha_set_in, parse_policy_file, write_file};
 
 pub(crate) fn run_prune(args: PruneArgs) -> Result<()> {
     // Refuse an output that cannot be written now, not after the rounds.
@@ -14,8 +14,7 @@ pub(crate) fn run_prune(args: PruneArgs) -> Result<()> {
     let bytes = plume_host::fs::read_bounded(&args.file)?;
     let file = parse_policy_file(&args.file, &bytes)?;
     let case = *file.case();
-    let (set, lookahead) = AlphaSet::from_file(&file)
-        .with_context(|| format!("{} is not an alpha-vector policy", args.file.display()))?;
+    let (set, lookahead) = alpha_set_in(&args.file, &file)?;
     let name = args.file.display().to_string();
     let loaded = LoadedFile::new(&bytes, name, &case)?;
     let collection = args.sampling.collection(args.beliefs, &loaded)?;
