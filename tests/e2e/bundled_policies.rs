@@ -1,8 +1,8 @@
 //! The policies bundled in `fixtures/policies/` (listed, with the command that made each and
 //! its figures over 20,000 searches, 5,000 on `windy-rare`, in `dqn-isotropic-small.json`,
-//! `perseus-isotropic-small.json`, `perseus-windy-rare.json` and `features-windy.json` there): each loads for its case,
-//! has the shape the list states, fits the 5 MB bundle limit, and a shorter evaluation on the
-//! same seed agrees with the recorded figures.
+//! `perseus-isotropic-small.json`, `perseus-windy-rare.json` and `features-windy.json`
+//! there): each loads for its case, has the shape the list states, fits the 5 MB bundle
+//! limit, and a shorter evaluation on the same seed agrees with the recorded figures.
 //!
 //! Tolerance: the first `episodes` searches of seed 0 are a subset of the recorded ones, so
 //! their Mean T may differ from the recorded one by sampling noise only; the test allows
