@@ -13,8 +13,8 @@
 use libfuzzer_sys::arbitrary::{Result, Unstructured};
 use libfuzzer_sys::fuzz_target;
 use plume_runtime::file::{
-    AlphaSpec, CaseSpec, FileLayout, Header, LowRankAlphaSpec, MAX_LAYERS, NetworkSpec, PolicyFile,
-    PolicySpec, Section, WeightType,
+    AlphaSpec, CaseSpec, FileLayout, Header, LOW_RANK_BLOCK, LowRankAlphaSpec, MAX_LAYERS,
+    NetworkSpec, PolicyFile, PolicySpec, Section, WeightType,
 };
 use plume_runtime::grid::{Cell, Symmetry};
 use plume_runtime::model::HitModel;
@@ -106,11 +106,16 @@ fn header(u: &mut Unstructured<'_>) -> Result<Header> {
             } else {
                 u.int_in_range(1..=count.max(1))?
             };
-            PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
+            let spec = LowRankAlphaSpec {
                 count,
                 rank,
                 lookahead,
-            })
+            };
+            if u.arbitrary()? {
+                PolicySpec::LowRankAlphaVectorsI8(spec)
+            } else {
+                PolicySpec::LowRankAlphaVectors(spec)
+            }
         }
     };
     Ok(Header {
@@ -128,26 +133,55 @@ fn header(u: &mut Unstructured<'_>) -> Result<Header> {
 
 /// True if a low-rank set's finite parts combine past what `f32` holds: some vector's bound
 /// `max |β| · Σ_j |c_kj|`, summed in `f32` in order as the runtime does (an overflow to
-/// infinity counts), above half of `f32::MAX` (the runtime refuses such a file).
+/// infinity counts), above half of `f32::MAX` (the runtime refuses such a file). In an `i8`
+/// set the numbers are `q · scale`, dequantized as the runtime reads them.
 fn low_rank_overflows(header: &Header, bytes: &[u8]) -> bool {
-    let PolicySpec::LowRankAlphaVectors(spec) = header.policy else {
-        return false;
+    let (spec, quantized) = match header.policy {
+        PolicySpec::LowRankAlphaVectors(spec) => (spec, false),
+        PolicySpec::LowRankAlphaVectorsI8(spec) => (spec, true),
+        _ => return false,
     };
     let Ok(layout) = FileLayout::for_header(header) else {
         return false;
     };
-    let values = |section: Section| -> Vec<f32> {
-        layout.section(section).map_or(Vec::new(), |range| {
-            bytes[range]
-                .chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]).abs())
-                .collect()
-        })
+    let raw = |section: Section| -> &[u8] { layout.section(section).map_or(&[], |r| &bytes[r]) };
+    let f32s = |section: Section| -> Vec<f32> {
+        raw(section)
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect()
     };
-    let largest = values(Section::Basis).into_iter().fold(0.0, f32::max);
-    values(Section::Coefficients)
-        .chunks(spec.rank.max(1) as usize)
-        .any(|row| largest * row.iter().sum::<f32>() > f32::MAX / 2.0)
+    let rank = spec.rank.max(1) as usize;
+    let (basis, coefficients) = if quantized {
+        let (basis_scales, coefficient_scales) =
+            (f32s(Section::BasisScales), f32s(Section::CoefficientScales));
+        let basis_q = raw(Section::Basis);
+        let len = basis_q.len() / rank;
+        let blocks = len.div_ceil(LOW_RANK_BLOCK);
+        let basis: Vec<f32> = basis_q
+            .iter()
+            .enumerate()
+            .map(|(n, &q)| {
+                let (j, i) = (n / len, n % len);
+                f32::from(q as i8) * basis_scales[j * blocks + i / LOW_RANK_BLOCK]
+            })
+            .collect();
+        let coefficients: Vec<f32> = raw(Section::Coefficients)
+            .iter()
+            .enumerate()
+            .map(|(n, &q)| f32::from(q as i8) * coefficient_scales[n % rank])
+            .collect();
+        (basis, coefficients)
+    } else {
+        (f32s(Section::Basis), f32s(Section::Coefficients))
+    };
+    if basis.iter().chain(&coefficients).any(|v| !v.is_finite()) {
+        return true;
+    }
+    let largest = basis.iter().map(|v| v.abs()).fold(0.0, f32::max);
+    coefficients
+        .chunks(rank)
+        .any(|row| largest * row.iter().map(|v| v.abs()).sum::<f32>() > f32::MAX / 2.0)
 }
 
 fuzz_target!(|data: &[u8]| {
@@ -170,10 +204,13 @@ fuzz_target!(|data: &[u8]| {
     let network = match &header.policy {
         PolicySpec::ValueNetwork(n) => Some(n),
         PolicySpec::FeatureNetwork(f) => Some(&f.network),
-        PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => None,
+        PolicySpec::AlphaVectors(_)
+        | PolicySpec::LowRankAlphaVectors(_)
+        | PolicySpec::LowRankAlphaVectorsI8(_) => None,
     };
     let last = network.map_or(0, |n| n.layers().saturating_sub(1));
     let i8_kernels = network.is_some_and(|n| n.weights == WeightType::I8);
+    let i8_low_rank = matches!(header.policy, PolicySpec::LowRankAlphaVectorsI8(_));
     let put = |out: &mut [u8], f: &mut dyn FnMut() -> f32| {
         for chunk in out.chunks_exact_mut(4) {
             chunk.copy_from_slice(&f().to_le_bytes());
@@ -191,16 +228,23 @@ fuzz_target!(|data: &[u8]| {
                 put(out, &mut || value(&mut u, 0.0));
             }
         }
-        Section::Scales(_) => put(out, &mut || {
-            let v = value(&mut u, 0.03).abs();
-            // Raw bits may give a negative scale (or -0.0, which is allowed).
-            if mode == 2 && u.ratio(1u8, 8).unwrap_or(false) {
-                bad_scale |= v > 0.0;
-                -v
-            } else {
-                v
+        Section::Basis | Section::Coefficients if i8_low_rank => {
+            for b in out.iter_mut() {
+                *b = u.arbitrary().unwrap_or(0);
             }
-        }),
+        }
+        Section::Scales(_) | Section::BasisScales | Section::CoefficientScales => {
+            put(out, &mut || {
+                let v = value(&mut u, 0.03).abs();
+                // Raw bits may give a negative scale (or -0.0, which is allowed).
+                if mode == 2 && u.ratio(1u8, 8).unwrap_or(false) {
+                    bad_scale |= v > 0.0;
+                    -v
+                } else {
+                    v
+                }
+            })
+        }
         Section::Bias(l) => put(out, &mut || {
             value(&mut u, if l == last { 10.0 } else { 0.0 })
         }),

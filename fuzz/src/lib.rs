@@ -163,7 +163,9 @@ fn check_file(file: &PolicyFile<'_>, data: &[u8]) {
             }
             assert!(net.weight_bytes() <= total);
         }
-        PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => {
+        PolicySpec::AlphaVectors(_)
+        | PolicySpec::LowRankAlphaVectors(_)
+        | PolicySpec::LowRankAlphaVectorsI8(_) => {
             let (count, rank, lookahead) = alpha_shape(&file.header().policy);
             assert_eq!(file.network().err(), Some(FileError::WrongKind));
             let set = file.alpha_vectors().expect("an alpha file has vectors");
@@ -188,7 +190,7 @@ fn check_file(file: &PolicyFile<'_>, data: &[u8]) {
 fn alpha_shape(policy: &PolicySpec) -> (usize, usize, bool) {
     match policy {
         PolicySpec::AlphaVectors(spec) => (spec.count as usize, 0, spec.lookahead),
-        PolicySpec::LowRankAlphaVectors(spec) => {
+        PolicySpec::LowRankAlphaVectors(spec) | PolicySpec::LowRankAlphaVectorsI8(spec) => {
             (spec.count as usize, spec.rank as usize, spec.lookahead)
         }
         _ => unreachable!("not an alpha-vector header"),
@@ -284,7 +286,9 @@ fn run<T: Real>(file: &PolicyFile<'_>, control: &[u8]) {
                 }
             }
         }
-        PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => {
+        PolicySpec::AlphaVectors(_)
+        | PolicySpec::LowRankAlphaVectors(_)
+        | PolicySpec::LowRankAlphaVectorsI8(_) => {
             assert!(matches!(
                 ValueNetwork::new(file, lik, &mut vec![0.0f32; needed]),
                 Err(PolicyError::File(FileError::WrongKind))

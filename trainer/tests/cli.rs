@@ -1143,7 +1143,7 @@ fn exported_i8_matches_training(
 }
 
 #[test]
-fn export_i8_refuses_an_alpha_vector_set() {
+fn export_i8_refuses_a_dense_alpha_vector_set_and_quantises_a_low_rank_one() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("vectors-i8.plume");
     let refused = plume(&[
@@ -1163,6 +1163,56 @@ fn export_i8_refuses_an_alpha_vector_set() {
         String::from_utf8_lossy(&refused.stderr)
     );
     assert!(!out.exists());
+
+    // The bundled rank-30 set: a quarter of its bytes, and it still searches.
+    let low_rank = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/policies/perseus-isotropic-small-r30.plume"
+    );
+    plume_ok(&["export", "i8", low_rank, "--out", out.to_str().unwrap()]);
+    let (f32_len, i8_len) = (
+        std::fs::metadata(low_rank).unwrap().len(),
+        std::fs::metadata(&out).unwrap().len(),
+    );
+    assert!(i8_len * 3 < f32_len, "{i8_len} bytes against {f32_len}");
+    let inspected = plume_ok(&["inspect", out.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&inspected.stdout);
+    assert!(text.contains("low-rank-alpha-vectors-i8"), "{text}");
+    assert!(
+        text.contains("in rank 30 (i8 basis and coefficients)"),
+        "{text}"
+    );
+    let eval = plume_ok(&[
+        "eval",
+        "--case",
+        "isotropic-small",
+        "--policy-file",
+        out.to_str().unwrap(),
+        "--episodes",
+        "300",
+    ]);
+    let report = String::from_utf8_lossy(&eval.stdout);
+    let mean_t: f64 = report
+        .lines()
+        .find_map(|l| l.strip_prefix("Mean T"))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no Mean T in {report}"));
+    // The f32 set gives 13.48 on 20,000 searches; infotaxis 13.78.
+    assert!((12.0..15.0).contains(&mean_t), "{report}");
+    let again = plume(&[
+        "export",
+        "i8",
+        out.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!again.status.success());
+    assert!(
+        String::from_utf8_lossy(&again.stderr).contains("already i8"),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
 }
 
 #[test]

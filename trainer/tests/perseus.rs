@@ -455,3 +455,94 @@ fn pruning_keeps_every_belief_best_value_when_the_budget_allows() {
     let (mean_t, _) = evaluate(&small, 200);
     assert!(mean_t.is_finite() && mean_t > 0.0);
 }
+
+/// The numbers of a low-rank file's set: actions, basis rows, coefficients (as `f32`,
+/// dequantized if the file is `i8`).
+fn low_rank_numbers(bytes: &[u8]) -> (Vec<u8>, Vec<f32>, Vec<f32>) {
+    let file = PolicyFile::parse(bytes).unwrap();
+    let set = file.alpha_vectors().unwrap();
+    let (count, rank, len) = (set.count(), set.rank(), set.len());
+    let actions = (0..count).map(|k| set.action(k)).collect();
+    let basis = (0..rank)
+        .flat_map(|j| (0..len).map(move |i| set.basis_entry(j, i)))
+        .collect();
+    let coefficients = (0..count)
+        .flat_map(|k| (0..rank).map(move |j| set.coefficient(k, j)))
+        .collect();
+    (actions, basis, coefficients)
+}
+
+#[test]
+fn an_i8_copy_of_a_low_rank_set_is_within_half_a_scale_and_decides_as_its_numbers() {
+    use plume_runtime::file::LOW_RANK_BLOCK;
+    use plume_trainer::io::policy_file::{
+        write_low_rank_alpha_vectors, write_low_rank_alpha_vectors_i8,
+    };
+    let case = NamedCase::Isotropic7x7.case();
+    let (model, beliefs) = tiny_beliefs(300, 3);
+    let mut current = ValueFunction::lower_bound(&model, &beliefs);
+    for _ in 0..15 {
+        current = stage(&model, &current, &beliefs, BackupOrder::BellmanError, None).0;
+    }
+    let rank = 8;
+    let low = plume_trainer::pbvi::LowRankSet::factor(&current.set, rank, None).unwrap();
+    let f32_file = low.to_file(&case, false).unwrap();
+    let (actions, basis, coefficients) = low_rank_numbers(&f32_file);
+    let i8_file =
+        write_low_rank_alpha_vectors_i8(&case, &actions, &basis, &coefficients, false).unwrap();
+    assert_eq!(
+        PolicyFile::parse(&i8_file)
+            .unwrap()
+            .header()
+            .policy
+            .kind_name(),
+        "low-rank-alpha-vectors-i8"
+    );
+    assert!(i8_file.len() * 3 < f32_file.len());
+    let (i8_actions, i8_basis, i8_coefficients) = low_rank_numbers(&i8_file);
+    assert_eq!(i8_actions, actions);
+    // Each number within half a step of its group: a block of a basis row, a column of the
+    // coefficients.
+    let len = case.grid().offsets();
+    for (j, (row, i8_row)) in basis.chunks(len).zip(i8_basis.chunks(len)).enumerate() {
+        for (block, i8_block) in row
+            .chunks(LOW_RANK_BLOCK)
+            .zip(i8_row.chunks(LOW_RANK_BLOCK))
+        {
+            let step = block.iter().fold(0.0f32, |m, v| m.max(v.abs())) / 127.0;
+            for (v, q) in block.iter().zip(i8_block) {
+                assert!(
+                    (v - q).abs() <= 0.5 * step * 1.0001,
+                    "basis {j}: {v} as {q}"
+                );
+            }
+        }
+    }
+    let count = actions.len();
+    for j in 0..rank {
+        let column = |c: &[f32]| -> Vec<f32> { (0..count).map(|k| c[k * rank + j]).collect() };
+        let (column, i8_column) = (column(&coefficients), column(&i8_coefficients));
+        let step = column.iter().fold(0.0f32, |m, v| m.max(v.abs())) / 127.0;
+        for (v, q) in column.iter().zip(&i8_column) {
+            assert!(
+                (v - q).abs() <= 0.5 * step * 1.0001,
+                "column {j}: {v} as {q}"
+            );
+        }
+    }
+    // The runtime's integer arithmetic decides as the same numbers stored in f32 do (the
+    // sums differ only in rounding), and the copy searches about as well as the set.
+    let dequantized =
+        write_low_rank_alpha_vectors(&case, &actions, &i8_basis, &i8_coefficients, false).unwrap();
+    let (i8_t, i8_fail) = evaluate_file(&i8_file, 400);
+    let (deq_t, deq_fail) = evaluate_file(&dequantized, 400);
+    assert!(
+        (i8_t - deq_t).abs() < 1e-6 && i8_fail == deq_fail,
+        "{i8_t} against {deq_t}"
+    );
+    let (f32_t, _) = evaluate_file(&f32_file, 400);
+    assert!(
+        (i8_t - f32_t).abs() < 0.05 * f32_t,
+        "{i8_t} against {f32_t}"
+    );
+}

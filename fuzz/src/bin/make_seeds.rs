@@ -133,6 +133,41 @@ fn low_rank_alpha(case: &Case, count: u32, rank: u32, lookahead: bool, seed: u64
     .expect("seed header lays out")
 }
 
+/// [`low_rank_alpha`] stored in `i8`: integer basis entries and coefficients, basis block
+/// scales in [0.1, 0.3] and coefficient scales in [1e-3, 4e-3].
+fn low_rank_alpha_i8(case: &Case, count: u32, rank: u32, seed: u64) -> Vec<u8> {
+    let header = Header {
+        case: CaseSpec::of(case),
+        policy: PolicySpec::LowRankAlphaVectorsI8(LowRankAlphaSpec {
+            count,
+            rank,
+            lookahead: false,
+        }),
+    };
+    let mut rng = Rng(seed);
+    assemble(&header, |section, out| match section {
+        Section::Actions => {
+            for (k, b) in out.iter_mut().enumerate() {
+                *b = (k % 4) as u8;
+            }
+        }
+        Section::Basis => {
+            for b in out.iter_mut() {
+                *b = (rng.uniform(-127.0, -10.0) as i8) as u8;
+            }
+        }
+        Section::Coefficients => {
+            for b in out.iter_mut() {
+                *b = (rng.uniform(10.0, 127.0) as i8) as u8;
+            }
+        }
+        Section::BasisScales => put_f32s(out, &mut rng, 0.1, 0.3),
+        Section::CoefficientScales => put_f32s(out, &mut rng, 1e-3, 4e-3),
+        _ => {}
+    })
+    .expect("seed header lays out")
+}
+
 /// `count` alpha vectors with actions 0..4 in turn, entries negative (minus steps left).
 fn alpha(case: &Case, count: u32, lookahead: bool, seed: u64) -> Vec<u8> {
     let header = Header {
@@ -209,6 +244,7 @@ fn main() {
             "low_rank_alpha_lookahead_5x5",
             low_rank_alpha(&small, 5, 3, true, 13),
         ),
+        ("low_rank_alpha_i8_5x5", low_rank_alpha_i8(&small, 5, 2, 14)),
         (
             "net_f32_isotropic_small_d4",
             network(&iso, &[2], f32w, Symmetry::D4, 6),

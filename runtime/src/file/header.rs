@@ -168,6 +168,12 @@ pub struct LowRankAlphaSpec {
     pub lookahead: bool,
 }
 
+/// Entries of a basis vector that share one scale in an `i8` low-rank set
+/// ([`PolicySpec::LowRankAlphaVectorsI8`]). One scale per row is not enough: the
+/// `windy-rare` set's decisions rest on value differences of about 0.1 in 45, and a basis row
+/// spans entries from near 0 to its largest; 64 keeps the scales at 1/16 of the `i8` bytes.
+pub const LOW_RANK_BLOCK: usize = 64;
+
 impl LowRankAlphaSpec {
     /// Numbers stored: the basis and the coefficients.
     pub fn numbers(&self, offsets: usize) -> usize {
@@ -202,17 +208,22 @@ pub enum PolicySpec {
     /// An alpha-vector set stored in low rank (a later variant: earlier files encode as
     /// before).
     LowRankAlphaVectors(LowRankAlphaSpec),
+    /// A low-rank alpha-vector set whose basis and coefficients are `i8`: basis entry
+    /// `q · s` with one scale `s` per [`LOW_RANK_BLOCK`] entries of each basis vector,
+    /// coefficient `q · s_j` with one scale per basis vector `j` (a later variant).
+    LowRankAlphaVectorsI8(LowRankAlphaSpec),
 }
 
 impl PolicySpec {
     /// The stable name of the kind (`value-network`, `alpha-vectors`, `feature-network`,
-    /// `low-rank-alpha-vectors`).
+    /// `low-rank-alpha-vectors`, `low-rank-alpha-vectors-i8`).
     pub fn kind_name(&self) -> &'static str {
         match self {
             PolicySpec::ValueNetwork(_) => "value-network",
             PolicySpec::AlphaVectors(_) => "alpha-vectors",
             PolicySpec::FeatureNetwork(_) => "feature-network",
             PolicySpec::LowRankAlphaVectors(_) => "low-rank-alpha-vectors",
+            PolicySpec::LowRankAlphaVectorsI8(_) => "low-rank-alpha-vectors-i8",
         }
     }
 }

@@ -25,14 +25,18 @@ pub(super) enum Sections {
         weights: WeightType,
     },
     /// Dense (`rank` 0: `vectors` holds `count` vectors) or low-rank (`vectors` holds the
-    /// `rank` basis vectors, `coefficients` the `count · rank` coefficients).
+    /// `rank` basis vectors, `coefficients` the `count · rank` coefficients). A low-rank set
+    /// in `i8` also has the basis' block scales and the coefficients' column scales (`f32`).
     Alpha {
         count: usize,
         len: usize,
         rank: usize,
+        weights: WeightType,
         actions: usize,
         vectors: usize,
         coefficients: usize,
+        basis_scales: usize,
+        coefficient_scales: usize,
     },
 }
 
@@ -71,14 +75,17 @@ pub fn write_file(
     out[8..10].copy_from_slice(&VERSION.to_le_bytes());
     out[12..16].copy_from_slice(&(header_len as u32).to_le_bytes());
     out[16..20].copy_from_slice(&(total as u32).to_le_bytes());
-    let mut sections = [Section::Actions; 4 + 3 * MAX_LAYERS];
+    const ALPHA: usize = 6;
+    let mut sections = [Section::Actions; ALPHA + 3 * MAX_LAYERS];
     sections[1] = Section::Vectors;
     sections[2] = Section::Basis;
     sections[3] = Section::Coefficients;
+    sections[4] = Section::BasisScales;
+    sections[5] = Section::CoefficientScales;
     for l in 0..MAX_LAYERS {
-        sections[4 + 3 * l] = Section::Kernel(l);
-        sections[5 + 3 * l] = Section::Scales(l);
-        sections[6 + 3 * l] = Section::Bias(l);
+        sections[ALPHA + 3 * l] = Section::Kernel(l);
+        sections[ALPHA + 1 + 3 * l] = Section::Scales(l);
+        sections[ALPHA + 2 + 3 * l] = Section::Bias(l);
     }
     for section in sections {
         if let Some(range) = layout.section(section) {
@@ -109,6 +116,11 @@ pub enum Section {
     Basis,
     /// The coefficients of a low-rank set, row-major `(count, rank)`.
     Coefficients,
+    /// An `i8` low-rank set's basis scales, row-major `(rank, blocks)`: one per
+    /// [`LOW_RANK_BLOCK`] entries of each basis vector.
+    BasisScales,
+    /// An `i8` low-rank set's coefficient scales, one per basis vector (column).
+    CoefficientScales,
 }
 
 fn align_up(n: usize) -> Option<usize> {
@@ -166,7 +178,13 @@ impl FileLayout {
             }
             PolicySpec::LowRankAlphaVectors(alpha) => alpha_sections(
                 alpha.count as usize,
-                Some(alpha.rank as usize),
+                Some((alpha.rank as usize, WeightType::F32)),
+                offsets,
+                &mut place,
+            )?,
+            PolicySpec::LowRankAlphaVectorsI8(alpha) => alpha_sections(
+                alpha.count as usize,
+                Some((alpha.rank as usize, WeightType::I8)),
                 offsets,
                 &mut place,
             )?,
@@ -229,30 +247,55 @@ impl FileLayout {
                     count,
                     len,
                     rank,
+                    weights,
                     actions,
                     vectors,
                     coefficients,
+                    basis_scales,
+                    coefficient_scales,
                 },
-                Section::Actions | Section::Vectors | Section::Basis | Section::Coefficients,
-            ) => match section {
-                Section::Actions => Some(actions..actions + count),
-                Section::Vectors if rank == 0 => Some(vectors..vectors + 4 * count * len),
-                Section::Basis if rank > 0 => Some(vectors..vectors + 4 * rank * len),
-                Section::Coefficients if rank > 0 => {
-                    Some(coefficients..coefficients + 4 * count * rank)
+                Section::Actions
+                | Section::Vectors
+                | Section::Basis
+                | Section::Coefficients
+                | Section::BasisScales
+                | Section::CoefficientScales,
+            ) => {
+                let size = weights.bytes();
+                let quantized = weights == WeightType::I8;
+                match section {
+                    Section::Actions => Some(actions..actions + count),
+                    Section::Vectors if rank == 0 => Some(vectors..vectors + 4 * count * len),
+                    Section::Basis if rank > 0 => Some(vectors..vectors + size * rank * len),
+                    Section::Coefficients if rank > 0 => {
+                        Some(coefficients..coefficients + size * count * rank)
+                    }
+                    Section::BasisScales if quantized => {
+                        Some(basis_scales..basis_scales + 4 * rank * low_rank_blocks(len))
+                    }
+                    Section::CoefficientScales if quantized => {
+                        Some(coefficient_scales..coefficient_scales + 4 * rank)
+                    }
+                    _ => None,
                 }
-                _ => None,
-            },
+            }
             _ => None,
         }
     }
 }
 
+/// Blocks of [`LOW_RANK_BLOCK`] entries in a basis vector of `len` entries (the last one
+/// possibly shorter).
+pub(crate) const fn low_rank_blocks(len: usize) -> usize {
+    len.div_ceil(LOW_RANK_BLOCK)
+}
+
 /// The sections of an alpha-vector set of `count` vectors over `len` offsets, dense (`rank`
-/// `None`) or in low rank, placed by `place(count, size)` after checking the shapes.
+/// `None`) or in low rank (with its numbers' type), placed by `place(count, size)` after
+/// checking the shapes.
 fn alpha_sections(
     count: usize,
-    rank: Option<usize>,
+    rank: Option<(usize, WeightType)>,
     len: usize,
     place: &mut impl FnMut(usize, usize) -> Result<usize, FileError>,
 ) -> Result<Sections, FileError> {
@@ -261,26 +304,36 @@ fn alpha_sections(
         return Err(FileError::InconsistentShapes("no alpha vectors"));
     }
     // More basis vectors than vectors only costs: the dense set is smaller.
-    if rank.is_some_and(|rank| rank == 0 || rank > count) {
+    if rank.is_some_and(|(rank, _)| rank == 0 || rank > count) {
         return Err(FileError::InconsistentShapes(
             "low-rank set's rank is not 1 to its vector count",
         ));
     }
+    let weights = rank.map_or(WeightType::F32, |(_, weights)| weights);
+    let size = weights.bytes();
     let actions = place(count, 1)?;
     // The vectors themselves, or the basis.
-    let rows = rank.unwrap_or(count);
-    let vectors = place(rows.checked_mul(len).ok_or(OVERFLOW)?, 4)?;
-    let coefficients = match rank {
-        Some(rank) => place(count.checked_mul(rank).ok_or(OVERFLOW)?, 4)?,
-        None => 0,
-    };
+    let rows = rank.map_or(count, |(rank, _)| rank);
+    let vectors = place(rows.checked_mul(len).ok_or(OVERFLOW)?, size)?;
+    let (mut coefficients, mut basis_scales, mut coefficient_scales) = (0, 0, 0);
+    if let Some((rank, _)) = rank {
+        coefficients = place(count.checked_mul(rank).ok_or(OVERFLOW)?, size)?;
+        if weights == WeightType::I8 {
+            let blocks = rank.checked_mul(low_rank_blocks(len)).ok_or(OVERFLOW)?;
+            basis_scales = place(blocks, 4)?;
+            coefficient_scales = place(rank, 4)?;
+        }
+    }
     Ok(Sections::Alpha {
         count,
         len,
-        rank: rank.unwrap_or(0),
+        rank: rank.map_or(0, |(rank, _)| rank),
+        weights,
         actions,
         vectors,
         coefficients,
+        basis_scales,
+        coefficient_scales,
     })
 }
 

@@ -25,7 +25,10 @@
 //! `q · scale[o]`); the bias, `outputs` `f32`. Payload of an alpha-vector set: one action byte
 //! per vector, then the vectors, `f32`, each over the agent-centred offsets (below). Payload of a
 //! low-rank alpha-vector set: one action byte per vector, the `rank` basis vectors (`f32`, each
-//! over the agent-centred offsets), then the coefficients, row-major `(count, rank)`.
+//! over the agent-centred offsets), then the coefficients, row-major `(count, rank)`; in an
+//! `i8` low-rank set both are `i8`, followed by the basis' scales (`f32`, one per
+//! [`LOW_RANK_BLOCK`] entries of each basis vector, row-major `(rank, blocks)`) and the
+//! coefficients' (`f32`, one per basis vector).
 //!
 //! Network inputs and alpha vectors use the *agent-centred* layout of MODEL.md: for a source
 //! `s` and the agent `a`, entry `(nx-1 + sx-ax)·(2ny-1) + (ny-1 + sy-ay)`, `(2nx-1)(2ny-1)`
@@ -43,11 +46,11 @@ mod view;
 pub use crc::crc32;
 pub use error::FileError;
 pub use header::{
-    AlphaSpec, CaseSpec, FeatureNetworkSpec, Header, LowRankAlphaSpec, NetworkSpec, PolicySpec,
-    WeightType,
+    AlphaSpec, CaseSpec, FeatureNetworkSpec, Header, LOW_RANK_BLOCK, LowRankAlphaSpec, NetworkSpec,
+    PolicySpec, WeightType,
 };
-use layout::Sections;
 pub use layout::{FileLayout, Section, write_file};
+use layout::{Sections, low_rank_blocks};
 pub use parse::PolicyFile;
 pub(crate) use parse::f32_at;
 pub use view::{AlphaView, DenseView, NetworkView};

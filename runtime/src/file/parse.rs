@@ -155,7 +155,10 @@ impl<'a> PolicyFile<'a> {
             Sections::Alpha { .. } => {
                 sections[1] = Section::Basis;
                 sections[2] = Section::Coefficients;
-                3
+                // Absent (skipped below) in an `f32` set.
+                sections[3] = Section::BasisScales;
+                sections[4] = Section::CoefficientScales;
+                5
             }
         };
         let end = self.bytes.len() - CRC_LEN;
@@ -199,27 +202,38 @@ impl<'a> PolicyFile<'a> {
                     finite("bias", l, self.section(Section::Bias(l)), false)?;
                 }
             }
-            Sections::Alpha { .. } => {
+            Sections::Alpha { weights, .. } => {
                 for (vector, &action) in self.section(Section::Actions).iter().enumerate() {
                     if action >= 4 {
                         return Err(FileError::BadAction { vector, action });
                     }
                 }
                 finite("vectors", 0, self.section(Section::Vectors), false)?;
-                finite("basis", 0, self.section(Section::Basis), false)?;
-                finite(
-                    "coefficients",
-                    0,
-                    self.section(Section::Coefficients),
-                    false,
-                )?;
+                if weights == WeightType::F32 {
+                    finite("basis", 0, self.section(Section::Basis), false)?;
+                    finite(
+                        "coefficients",
+                        0,
+                        self.section(Section::Coefficients),
+                        false,
+                    )?;
+                } else {
+                    finite("basis scales", 0, self.section(Section::BasisScales), true)?;
+                    finite(
+                        "coefficient scales",
+                        0,
+                        self.section(Section::CoefficientScales),
+                        true,
+                    )?;
+                }
                 self.check_low_rank_bound()?;
             }
         }
         Ok(())
     }
 
-    /// A low-rank set's vectors `Σ_j c_kj β_j` must be finite in `f32` too, and so must their
+    /// A low-rank set's vectors `Σ_j c_kj β_j` must be finite in `f32` too (and in an `i8` set
+    /// each `q · scale` first), and so must their
     /// dot products with a belief (whose probabilities sum to at most 1): both are bounded
     /// by `max |β| · Σ_j |c_kj|`, which must stay below half of `f32::MAX`. One pass over
     /// each section (the vectors themselves are never formed: `count · len · rank` work), in
@@ -232,15 +246,36 @@ impl<'a> PolicyFile<'a> {
         if rank == 0 {
             return Ok(());
         }
-        let values = |data: &'a [u8]| {
-            data.chunks_exact(4)
-                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]).abs())
+        let Ok(view) = self.alpha_vectors() else {
+            return Ok(());
         };
-        let largest = values(self.section(Section::Basis)).fold(0.0, f32::max);
+        // The largest basis entry, then each vector's bound, as the runtime reads them
+        // (dequantized in an `i8` set).
+        let overflow = |index| FileError::NonFinite {
+            section: "low-rank vectors (their scaled numbers overflow f32)",
+            layer: 0,
+            index,
+        };
+        let mut largest = 0.0f32;
+        for j in 0..rank {
+            for i in 0..view.len() {
+                // Finite in an `f32` set; `q · scale` can overflow in an `i8` one.
+                let v = view.basis_entry(j, i).abs();
+                if !v.is_finite() {
+                    return Err(overflow(j));
+                }
+                largest = largest.max(v);
+            }
+        }
         let limit = f32::MAX / 2.0;
-        let coefficients = self.section(Section::Coefficients);
-        for (vector, row) in coefficients.chunks_exact(4 * rank).enumerate() {
-            let bound = largest * values(row).sum::<f32>();
+        for vector in 0..view.count() {
+            if (0..rank).any(|j| !view.coefficient(vector, j).is_finite()) {
+                return Err(overflow(vector));
+            }
+            let sum = (0..rank)
+                .map(|j| view.coefficient(vector, j).abs())
+                .sum::<f32>();
+            let bound = largest * sum;
             // NaN only as 0 · inf: a zero basis makes every vector zero, whatever its sum.
             if bound > limit {
                 return Err(FileError::NonFinite {
@@ -318,11 +353,17 @@ impl<'a> PolicyFile<'a> {
     pub fn alpha_vectors(&self) -> Result<AlphaView<'a>, FileError> {
         let lookahead = match &self.header.policy {
             PolicySpec::AlphaVectors(spec) => spec.lookahead,
-            PolicySpec::LowRankAlphaVectors(spec) => spec.lookahead,
+            PolicySpec::LowRankAlphaVectors(spec) | PolicySpec::LowRankAlphaVectorsI8(spec) => {
+                spec.lookahead
+            }
             _ => return Err(FileError::WrongKind),
         };
         let Sections::Alpha {
-            count, len, rank, ..
+            count,
+            len,
+            rank,
+            weights,
+            ..
         } = self.layout.sections
         else {
             return Err(FileError::WrongKind);
@@ -331,6 +372,7 @@ impl<'a> PolicyFile<'a> {
             count,
             len,
             rank,
+            weights,
             lookahead,
             actions: self.section(Section::Actions),
             vectors: if rank == 0 {
@@ -339,6 +381,8 @@ impl<'a> PolicyFile<'a> {
                 self.section(Section::Basis)
             },
             coefficients: self.section(Section::Coefficients),
+            basis_scales: self.section(Section::BasisScales),
+            coefficient_scales: self.section(Section::CoefficientScales),
         })
     }
 }
@@ -522,6 +566,120 @@ mod tests {
             PolicyFile::parse(&bytes).unwrap().network().unwrap_err(),
             FileError::WrongKind
         );
+    }
+
+    /// An `i8` low-rank file on the 7x7 case (169 entries: blocks of 64, 64 and 41): basis
+    /// `q = (i % 7) - 3 + j` with block scale `(j + 1) · 0.01 · (block + 1)`, coefficients
+    /// `q = k - j` with column scale `coefficient_scale` for `j = 0`, 0.5 otherwise.
+    fn i8_low_rank_file(count: u32, rank: u32, coefficient_scale: f32) -> std::vec::Vec<u8> {
+        let case = NamedCase::Isotropic7x7.case();
+        let header = Header {
+            case: CaseSpec::of(&case),
+            policy: PolicySpec::LowRankAlphaVectorsI8(LowRankAlphaSpec {
+                count,
+                rank,
+                lookahead: false,
+            }),
+        };
+        let mut bytes = std::vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
+        let len = case.grid().offsets();
+        let blocks = len.div_ceil(LOW_RANK_BLOCK);
+        write_file(&header, &mut bytes, |section, out| match section {
+            Section::Actions => out.fill(1),
+            Section::Basis => {
+                for (at, q) in out.iter_mut().enumerate() {
+                    *q = (((at % len) % 7) as i8 - 3 + (at / len) as i8) as u8;
+                }
+            }
+            Section::BasisScales => {
+                for (at, v) in out.chunks_exact_mut(4).enumerate() {
+                    let (j, block) = (at / blocks, at % blocks);
+                    let scale = (j + 1) as f32 * 0.01 * (block + 1) as f32;
+                    v.copy_from_slice(&scale.to_le_bytes());
+                }
+            }
+            Section::Coefficients => {
+                for (at, q) in out.iter_mut().enumerate() {
+                    let (k, j) = (at / rank as usize, at % rank as usize);
+                    *q = (k as i8 - j as i8) as u8;
+                }
+            }
+            Section::CoefficientScales => {
+                for (j, v) in out.chunks_exact_mut(4).enumerate() {
+                    let scale = if j == 0 { coefficient_scale } else { 0.5 };
+                    v.copy_from_slice(&scale.to_le_bytes());
+                }
+            }
+            _ => unreachable!("an i8 low-rank set has no {section:?} section"),
+        })
+        .unwrap();
+        bytes
+    }
+
+    #[test]
+    fn an_i8_low_rank_set_reads_back_dequantized_by_block_and_by_column() {
+        let case = NamedCase::Isotropic7x7.case();
+        let bytes = i8_low_rank_file(4, 2, 0.25);
+        let file = PolicyFile::load(&bytes, &case).unwrap();
+        assert_eq!(
+            file.header().policy.kind_name(),
+            "low-rank-alpha-vectors-i8"
+        );
+        let set = file.alpha_vectors().unwrap();
+        let len = case.grid().offsets();
+        assert_eq!((set.count(), set.len(), set.rank()), (4, len, 2));
+        assert_eq!(set.weights(), WeightType::I8);
+        // The same numbers as the f32 kind; a quarter of their bytes, plus the scales.
+        assert_eq!(set.numbers(), 2 * len + 4 * 2);
+        assert_eq!(set.bytes(), 4 + 2 * len + 4 * 2 + 4 * (2 * 3 + 2));
+        // Entry 130 of basis vector 1 is in block 2: q = 130 % 7 - 3 + 1 = 2, scale 0.06.
+        assert_eq!(set.basis_entry(1, 130), 2.0 * (2.0 * 0.01 * 3.0));
+        // Entry 5 of basis vector 0: q = 2, scale 0.01.
+        assert_eq!(set.basis_entry(0, 5), 2.0 * 0.01);
+        assert_eq!(set.coefficient(3, 0), 3.0 * 0.25);
+        assert_eq!(set.coefficient(3, 1), 2.0 * 0.5);
+        let expected = set.coefficient(3, 0) * set.basis_entry(0, 5)
+            + set.coefficient(3, 1) * set.basis_entry(1, 5);
+        assert!((set.entry(3, 5) - expected).abs() < 1e-6);
+        assert_eq!(set.action(0), 1);
+    }
+
+    #[test]
+    fn an_i8_low_rank_set_with_a_bad_scale_or_any_damage_is_refused() {
+        let case = NamedCase::Isotropic7x7.case();
+        for (scale, what) in [
+            (-0.25, "a negative scale"),
+            (f32::NAN, "a NaN scale"),
+            (f32::INFINITY, "an infinite scale"),
+            // Finite, but vector 2's q = 2 times it overflows f32.
+            (f32::MAX, "a scale whose products overflow"),
+        ] {
+            let bytes = i8_low_rank_file(3, 2, scale);
+            assert!(
+                matches!(
+                    PolicyFile::load(&bytes, &case),
+                    Err(FileError::NonFinite { .. })
+                ),
+                "{what}"
+            );
+        }
+        // A zero column is valid: those coefficients are all 0.
+        assert!(PolicyFile::load(&i8_low_rank_file(3, 2, 0.0), &case).is_ok());
+        let bytes = i8_low_rank_file(3, 2, 0.25);
+        for len in 0..bytes.len() {
+            assert!(PolicyFile::parse(&bytes[..len]).is_err(), "{len} bytes");
+        }
+        let mut flipped = bytes.clone();
+        for at in 0..bytes.len() {
+            for bit in 0..8 {
+                flipped[at] ^= 1 << bit;
+                assert!(
+                    PolicyFile::load(&flipped, &case).is_err(),
+                    "bit {bit} of byte {at}"
+                );
+                flipped[at] ^= 1 << bit;
+            }
+        }
     }
 
     #[test]

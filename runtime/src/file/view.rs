@@ -118,12 +118,18 @@ pub struct AlphaView<'a> {
     pub(super) len: usize,
     /// 0 for a dense set.
     pub(super) rank: usize,
+    /// The basis' and coefficients' type (`f32` for a dense set).
+    pub(super) weights: WeightType,
     pub(super) lookahead: bool,
     pub(super) actions: &'a [u8],
     /// The vectors of a dense set, the basis of a low-rank one.
     pub(super) vectors: &'a [u8],
     /// Row-major `(count, rank)`; empty for a dense set.
     pub(super) coefficients: &'a [u8],
+    /// An `i8` set's basis scales, row-major `(rank, blocks)`; empty otherwise.
+    pub(super) basis_scales: &'a [u8],
+    /// An `i8` set's coefficient scales, one per basis vector; empty otherwise.
+    pub(super) coefficient_scales: &'a [u8],
 }
 
 impl<'a> AlphaView<'a> {
@@ -161,6 +167,11 @@ impl<'a> AlphaView<'a> {
         self.lookahead
     }
 
+    /// How a low-rank set's basis and coefficients are stored (`f32` for a dense set).
+    pub const fn weights(&self) -> WeightType {
+        self.weights
+    }
+
     /// The action index (0..4) of vector `k`.
     ///
     /// # Panics
@@ -178,7 +189,7 @@ impl<'a> AlphaView<'a> {
             return f32_at(self.vectors, k * self.len + i);
         }
         (0..self.rank).fold(0.0, |sum, j| {
-            sum + self.coefficient(k, j) * f32_at(self.vectors, j * self.len + i)
+            sum + self.coefficient(k, j) * self.basis_entry(j, i)
         })
     }
 
@@ -188,7 +199,12 @@ impl<'a> AlphaView<'a> {
     /// If the set is dense, `k >= count()` or `j >= rank()`.
     pub fn coefficient(&self, k: usize, j: usize) -> f32 {
         assert!(j < self.rank, "coefficient {j} of a rank-{} set", self.rank);
-        f32_at(self.coefficients, k * self.rank + j)
+        match self.weights {
+            WeightType::F32 => f32_at(self.coefficients, k * self.rank + j),
+            WeightType::I8 => {
+                f32::from(self.coefficients[k * self.rank + j] as i8) * self.coefficient_scale(j)
+            }
+        }
     }
 
     /// Entry `i` of basis vector `j` in a low-rank set.
@@ -201,22 +217,49 @@ impl<'a> AlphaView<'a> {
             "basis vector {j} of a rank-{} set",
             self.rank
         );
-        f32_at(self.vectors, j * self.len + i)
+        match self.weights {
+            WeightType::F32 => f32_at(self.vectors, j * self.len + i),
+            WeightType::I8 => {
+                let blocks = low_rank_blocks(self.len);
+                f32::from(self.vectors[j * self.len + i] as i8)
+                    * f32_at(self.basis_scales, j * blocks + i / LOW_RANK_BLOCK)
+            }
+        }
+    }
+
+    /// The scale of an `i8` set's coefficients of basis vector `j`.
+    pub(crate) fn coefficient_scale(&self, j: usize) -> f32 {
+        f32_at(self.coefficient_scales, j)
+    }
+
+    /// An `i8` set's block scales of basis vector `j` (empty for an `f32` set).
+    pub(crate) fn basis_scale_bytes(&self, j: usize) -> &'a [u8] {
+        let blocks = low_rank_blocks(self.len);
+        self.basis_scales
+            .get(4 * j * blocks..4 * (j + 1) * blocks)
+            .unwrap_or(&[])
     }
 
     /// The little-endian bytes of row `k` of the vectors section: vector `k` of a dense set,
     /// basis vector `k` of a low-rank one.
+    /// (`i8` entries in an `i8` set).
     pub(crate) fn row_bytes(&self, k: usize) -> &'a [u8] {
-        &self.vectors[4 * k * self.len..4 * (k + 1) * self.len]
+        let size = self.weights.bytes();
+        &self.vectors[size * k * self.len..size * (k + 1) * self.len]
     }
 
-    /// Vector `k`'s coefficients, little-endian (empty for a dense set).
+    /// Vector `k`'s coefficients, little-endian (empty for a dense set; `i8` in an `i8` set).
     pub(crate) fn coefficient_bytes(&self, k: usize) -> &'a [u8] {
-        &self.coefficients[4 * k * self.rank..4 * (k + 1) * self.rank]
+        let size = self.weights.bytes();
+        &self.coefficients[size * k * self.rank..size * (k + 1) * self.rank]
     }
 
-    /// Bytes of actions, vectors (or basis) and coefficients.
+    /// Bytes of actions, vectors (or basis), coefficients and their scales.
     pub fn bytes(&self) -> usize {
-        self.actions.len() + self.vectors.len() + self.coefficients.len()
+        self.actions.len()
+            + self.vectors.len()
+            + self.coefficients.len()
+            + self.basis_scales.len()
+            + self.coefficient_scales.len()
     }
 }

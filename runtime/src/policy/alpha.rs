@@ -13,11 +13,13 @@
 //!
 //! A low-rank set (`α_k = Σ_j c_kj β_j`) is the same policy computed in another order: the
 //! belief (or each successor) is projected on the `rank` basis vectors once, `p_j = β_j · b`,
-//! and `α_k · b = Σ_j c_kj p_j`.
+//! and `α_k · b = Σ_j c_kj p_j`. In an `i8` set the basis entries are `q · s` with one scale
+//! per block of entries and the coefficients `q · s_j`, so `p_j` is `s_j` times the sum over
+//! blocks of each block's scale times its integer dot, and `α_k · b = Σ_j q_kj p_j`.
 
 use super::{Policy, PolicyError, check_grid, check_scratch};
 use crate::belief::Belief;
-use crate::file::{AlphaView, FileError, PolicyFile};
+use crate::file::{AlphaView, FileError, LOW_RANK_BLOCK, PolicyFile, WeightType};
 use crate::grid::{Action, Cell, Grid};
 use crate::model::{Likelihood, MAX_HIT_VALUES};
 use crate::real::Real;
@@ -232,15 +234,28 @@ fn place<'r, T: Real, R: SourceRow<'r, T>>(
 }
 
 /// `α_k · x` with `x` laid out by [`place`] for `agent`: the window dot of a dense set's
-/// vector, or the coefficients of a low-rank set's against the projections `p` of `x`.
+/// vector, or the coefficients of a low-rank set's against the projections `p` of `x` (in an
+/// `i8` set, `p` already carries the coefficients' scales).
 #[inline]
 fn vector_dot(set: &AlphaView<'_>, k: usize, grid: Grid, agent: Cell, x: &[f32], p: &[f32]) -> f32 {
     if set.rank() == 0 {
         return window_dot(set.row_bytes(k), grid, agent, x);
     }
     let mut lanes = [0.0f32; 4];
-    let (cs, c_rest) = set.coefficient_bytes(k).as_chunks::<16>();
     let (ps, p_rest) = p.as_chunks::<4>();
+    if set.weights() == WeightType::I8 {
+        let (cs, c_rest) = set.coefficient_bytes(k).as_chunks::<4>();
+        for (c4, p4) in cs.iter().zip(ps) {
+            for (j, lane) in lanes.iter_mut().enumerate() {
+                *lane += p4[j] * f32::from(c4[j] as i8);
+            }
+        }
+        for (&p, &c) in p_rest.iter().zip(c_rest) {
+            lanes[0] += p * f32::from(c as i8);
+        }
+        return lanes.iter().sum();
+    }
+    let (cs, c_rest) = set.coefficient_bytes(k).as_chunks::<16>();
     for (c16, p4) in cs.iter().zip(ps) {
         for (j, lane) in lanes.iter_mut().enumerate() {
             let b = &c16[4 * j..4 * j + 4];
@@ -253,12 +268,49 @@ fn vector_dot(set: &AlphaView<'_>, k: usize, grid: Grid, agent: Cell, x: &[f32],
     lanes.iter().sum()
 }
 
-/// The projections `p_j = β_j · x` of `x` (laid out for `agent`) on a low-rank set's basis;
-/// nothing for a dense set (`p` is empty).
+/// The projections `p_j = β_j · x` of `x` (laid out for `agent`) on a low-rank set's basis,
+/// times the coefficients' scale `s_j` in an `i8` set; nothing for a dense set (`p` is empty).
 fn project(set: &AlphaView<'_>, grid: Grid, agent: Cell, x: &[f32], p: &mut [f32]) {
     for (j, p) in p.iter_mut().enumerate() {
-        *p = window_dot(set.row_bytes(j), grid, agent, x);
+        *p = match set.weights() {
+            WeightType::F32 => window_dot(set.row_bytes(j), grid, agent, x),
+            WeightType::I8 => {
+                set.coefficient_scale(j)
+                    * window_dot_i8(set.row_bytes(j), set.basis_scale_bytes(j), grid, agent, x)
+            }
+        };
     }
+}
+
+/// [`window_dot`] for an `i8` basis vector with one `f32` scale per [`LOW_RANK_BLOCK`]
+/// entries: each block's integer dot is summed, then scaled.
+fn window_dot_i8(vector: &[u8], scales: &[u8], grid: Grid, agent: Cell, x: &[f32]) -> f32 {
+    let (nx, ny) = (usize::from(grid.nx()), usize::from(grid.ny()));
+    let wy = 2 * ny - 1;
+    let start = (nx - 1 - usize::from(agent.x)) * wy;
+    let end = start + nx * wy;
+    let mut total = 0.0f32;
+    let mut at = start;
+    while at < end {
+        let block = at / LOW_RANK_BLOCK;
+        let stop = ((block + 1) * LOW_RANK_BLOCK).min(end);
+        // Eight independent sums, as in `window_dot`.
+        let mut lanes = [0.0f32; 8];
+        let (xs, x_rest) = x[at - start..stop - start].as_chunks::<8>();
+        let (qs, q_rest) = vector[at..stop].as_chunks::<8>();
+        for (x8, q8) in xs.iter().zip(qs) {
+            for (j, lane) in lanes.iter_mut().enumerate() {
+                *lane += x8[j] * f32::from(q8[j] as i8);
+            }
+        }
+        for (&x, &q) in x_rest.iter().zip(q_rest) {
+            lanes[0] += x * f32::from(q as i8);
+        }
+        let b = &scales[4 * block..4 * block + 4];
+        total += f32::from_le_bytes([b[0], b[1], b[2], b[3]]) * lanes.iter().sum::<f32>();
+        at = stop;
+    }
+    total
 }
 
 /// `Σ_s v[s - agent] x(s)` over the grid for the vector `v` (little-endian `f32` over the

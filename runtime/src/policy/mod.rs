@@ -224,9 +224,9 @@ impl<'a, T: Real> FilePolicy<'a, T> {
     pub fn scratch_len(file: &PolicyFile<'_>) -> usize {
         match file.header().policy {
             PolicySpec::ValueNetwork(_) => ValueNetwork::<T>::scratch_len(file),
-            PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => {
-                AlphaVectors::<T>::scratch_len(file, None)
-            }
+            PolicySpec::AlphaVectors(_)
+            | PolicySpec::LowRankAlphaVectors(_)
+            | PolicySpec::LowRankAlphaVectorsI8(_) => AlphaVectors::<T>::scratch_len(file, None),
             PolicySpec::FeatureNetwork(_) => FeatureNetwork::<T>::scratch_len(file),
         }
         .unwrap_or(0)
@@ -242,7 +242,9 @@ impl<'a, T: Real> FilePolicy<'a, T> {
             PolicySpec::ValueNetwork(_) => {
                 FilePolicy::Network(ValueNetwork::new(file, lik, scratch)?)
             }
-            PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => {
+            PolicySpec::AlphaVectors(_)
+            | PolicySpec::LowRankAlphaVectors(_)
+            | PolicySpec::LowRankAlphaVectorsI8(_) => {
                 FilePolicy::Alpha(AlphaVectors::new(file, lik, scratch, None)?)
             }
             PolicySpec::FeatureNetwork(_) => {

@@ -8,8 +8,8 @@ use crate::error::{Context, Result, bail};
 use plume_runtime::case::Case;
 use plume_runtime::features::FeatureSet;
 use plume_runtime::file::{
-    AlphaSpec, CaseSpec, FeatureNetworkSpec, FileLayout, Header, LowRankAlphaSpec, NetworkSpec,
-    NetworkView, PolicyFile, PolicySpec, Section, VERSION, WeightType, write_file,
+    AlphaSpec, CaseSpec, FeatureNetworkSpec, FileLayout, Header, LOW_RANK_BLOCK, LowRankAlphaSpec,
+    NetworkSpec, NetworkView, PolicyFile, PolicySpec, Section, VERSION, WeightType, write_file,
 };
 use plume_runtime::grid::Symmetry;
 
@@ -235,6 +235,28 @@ pub fn write_low_rank_alpha_vectors(
     coefficients: &[f32],
     lookahead: bool,
 ) -> Result<Vec<u8>> {
+    let spec = low_rank_spec(case, actions, basis, coefficients, lookahead)?;
+    let header = Header {
+        case: CaseSpec::of(case),
+        policy: PolicySpec::LowRankAlphaVectors(spec),
+    };
+    assemble(&header, |section, out| match section {
+        Section::Actions => out.copy_from_slice(actions),
+        Section::Basis => put_f32s(out, basis),
+        Section::Coefficients => put_f32s(out, coefficients),
+        _ => {}
+    })
+}
+
+/// The shape of a low-rank set given as `rank` basis rows of the case's offsets and `count ·
+/// rank` coefficients, checked.
+fn low_rank_spec(
+    case: &Case,
+    actions: &[u8],
+    basis: &[f32],
+    coefficients: &[f32],
+    lookahead: bool,
+) -> Result<LowRankAlphaSpec> {
     let len = case.grid().offsets();
     if actions.is_empty() || basis.is_empty() || !basis.len().is_multiple_of(len) {
         bail!(
@@ -251,18 +273,91 @@ pub fn write_low_rank_alpha_vectors(
             actions.len()
         );
     }
+    Ok(LowRankAlphaSpec {
+        count: u32::try_from(actions.len()).context("too many vectors")?,
+        rank: u32::try_from(rank).context("rank too large")?,
+        lookahead,
+    })
+}
+
+/// Symmetric `i8` quantisation of `values` in groups of `group` consecutive numbers (the last
+/// one possibly shorter): `v ≈ q · scale[g]`, each group's largest magnitude mapped to 127.
+fn quantise_groups(values: &[f32], group: usize) -> (Vec<i8>, Vec<f32>) {
+    let mut q = Vec::with_capacity(values.len());
+    let mut scales = Vec::with_capacity(values.len().div_ceil(group));
+    for chunk in values.chunks(group) {
+        let scale = chunk.iter().fold(0.0f32, |m, v| m.max(v.abs())) / 127.0;
+        scales.push(scale);
+        q.extend(chunk.iter().map(|&v| {
+            if scale > 0.0 {
+                (v / scale).round().clamp(-127.0, 127.0) as i8
+            } else {
+                0
+            }
+        }));
+    }
+    (q, scales)
+}
+
+/// The `i8` copy of a low-rank set (`rank` basis rows of `len` entries, `count · rank`
+/// coefficients): each basis row in blocks of [`LOW_RANK_BLOCK`] entries with a scale each,
+/// and the coefficients by column, one scale per basis vector. Per-row scales lose far more
+/// here than in a network's kernel: on `windy-rare` a basis row spans entries from near 0 to
+/// its largest, and the coefficients of later basis vectors are orders of magnitude below the
+/// first's.
+pub fn quantise_low_rank(
+    basis: &[f32],
+    coefficients: &[f32],
+    rank: usize,
+) -> (Vec<i8>, Vec<f32>, Vec<i8>, Vec<f32>) {
+    let len = basis.len() / rank.max(1);
+    let (mut basis_q, mut basis_scales) = (Vec::new(), Vec::new());
+    for row in basis.chunks(len.max(1)) {
+        let (q, s) = quantise_groups(row, LOW_RANK_BLOCK);
+        basis_q.extend(q);
+        basis_scales.extend(s);
+    }
+    let count = coefficients.len() / rank.max(1);
+    let mut coefficients_q = vec![0i8; coefficients.len()];
+    let mut coefficient_scales = Vec::with_capacity(rank);
+    for j in 0..rank {
+        let column: Vec<f32> = (0..count).map(|k| coefficients[k * rank + j]).collect();
+        let (q, s) = quantise_groups(&column, count.max(1));
+        for (k, q) in q.into_iter().enumerate() {
+            coefficients_q[k * rank + j] = q;
+        }
+        coefficient_scales.push(s.first().copied().unwrap_or(0.0));
+    }
+    (basis_q, basis_scales, coefficients_q, coefficient_scales)
+}
+
+/// [`write_low_rank_alpha_vectors`] with the basis and coefficients stored in `i8`
+/// ([`quantise_low_rank`]): a quarter of the bytes.
+pub fn write_low_rank_alpha_vectors_i8(
+    case: &Case,
+    actions: &[u8],
+    basis: &[f32],
+    coefficients: &[f32],
+    lookahead: bool,
+) -> Result<Vec<u8>> {
+    let spec = low_rank_spec(case, actions, basis, coefficients, lookahead)?;
+    let (basis_q, basis_scales, coefficients_q, coefficient_scales) =
+        quantise_low_rank(basis, coefficients, spec.rank as usize);
     let header = Header {
         case: CaseSpec::of(case),
-        policy: PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
-            count: u32::try_from(actions.len()).context("too many vectors")?,
-            rank: u32::try_from(rank).context("rank too large")?,
-            lookahead,
-        }),
+        policy: PolicySpec::LowRankAlphaVectorsI8(spec),
+    };
+    let put_i8s = |out: &mut [u8], values: &[i8]| {
+        for (b, &q) in out.iter_mut().zip(values) {
+            *b = q as u8;
+        }
     };
     assemble(&header, |section, out| match section {
         Section::Actions => out.copy_from_slice(actions),
-        Section::Basis => put_f32s(out, basis),
-        Section::Coefficients => put_f32s(out, coefficients),
+        Section::Basis => put_i8s(out, &basis_q),
+        Section::Coefficients => put_i8s(out, &coefficients_q),
+        Section::BasisScales => put_f32s(out, &basis_scales),
+        Section::CoefficientScales => put_f32s(out, &coefficient_scales),
         _ => {}
     })
 }
@@ -377,22 +472,31 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
             let rows = usize::from(grid.nx()) * (2 * usize::from(grid.ny()) - 1);
             (n, spec.count as usize * rows * 4)
         }
-        PolicySpec::LowRankAlphaVectors(spec) => {
+        PolicySpec::LowRankAlphaVectors(spec) | PolicySpec::LowRankAlphaVectorsI8(spec) => {
+            let weights = file
+                .alpha_vectors()
+                .map_or(WeightType::F32, |v| v.weights());
             let _ = writeln!(
                 out,
-                "vectors      {} of {} entries, in rank {} (f32 basis and coefficients); \
+                "vectors      {} of {} entries, in rank {} ({} basis and coefficients); \
                  decision: {}",
                 spec.count,
                 grid.offsets(),
                 spec.rank,
+                weights.name(),
                 alpha_decision(spec.lookahead)
             );
             let (count, rank) = (spec.count as usize, spec.rank as usize);
-            // The basis' rows that the grid covers, and every coefficient.
+            // The basis' rows that the grid covers, and every coefficient (with their
+            // scales in `i8`).
             let rows = usize::from(grid.nx()) * (2 * usize::from(grid.ny()) - 1);
+            let scales = match weights {
+                WeightType::F32 => 0,
+                WeightType::I8 => (rank * (rows.div_ceil(LOW_RANK_BLOCK) + 1) + rank) * 4,
+            };
             (
                 spec.numbers(grid.offsets()),
-                (rank * rows + count * rank) * 4,
+                (rank * rows + count * rank) * weights.bytes() + scales,
             )
         }
     };

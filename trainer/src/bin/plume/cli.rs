@@ -764,13 +764,15 @@ pub(crate) enum ExportCommand {
     Tables(ExportTablesArgs),
     /// A network's i8 copy (one scale per output channel), as training writes it beside its
     /// f32 network: a quarter of the kernels' flash, for a network trained elsewhere or a
-    /// run whose i8 copy was lost.
+    /// run whose i8 copy was lost; or a low-rank alpha-vector set's (the basis in blocks of
+    /// 64 entries with a scale each, the coefficients with one scale per basis vector).
     I8(ExportI8Args),
 }
 
 #[derive(Args)]
 pub(crate) struct ExportI8Args {
-    /// A value-network or feature-network policy file with f32 kernels.
+    /// A value-network or feature-network policy file with f32 kernels, or a low-rank
+    /// alpha-vector set in f32.
     pub(crate) file: PathBuf,
     /// Output policy file.
     #[arg(long)]

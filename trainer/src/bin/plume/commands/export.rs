@@ -1,6 +1,6 @@
 //! `plume export pomdp`: a case in the `.pomdp` format of SARSOP and other solvers; `plume
-//! export tables`: its likelihood tables, for a robot's flash; `plume export i8`: a network's
-//! i8 copy.
+//! export tables`: its likelihood tables, for a robot's flash; `plume export i8`: the i8 copy
+//! of a network or of a low-rank alpha-vector set.
 
 use anyhow::{Context, Result, bail};
 use plume_runtime::Real;
@@ -40,17 +40,38 @@ pub(crate) fn run_export_i8(args: ExportI8Args) -> Result<()> {
     let weights = match &file.header().policy {
         PolicySpec::ValueNetwork(spec) => spec.weights,
         PolicySpec::FeatureNetwork(spec) => spec.network.weights,
-        PolicySpec::AlphaVectors(_) | PolicySpec::LowRankAlphaVectors(_) => bail!(
-            "{}: an alpha-vector set has no i8 copy (only networks do)",
+        PolicySpec::LowRankAlphaVectors(_) => WeightType::F32,
+        PolicySpec::LowRankAlphaVectorsI8(_) => WeightType::I8,
+        PolicySpec::AlphaVectors(_) => bail!(
+            "{}: a dense alpha-vector set has no i8 copy (store it in low rank first: `plume \
+             compress`, or `train perseus --subspace-of`)",
             args.file.display()
         ),
     };
     if weights == WeightType::I8 {
         // Its copy would be the file itself (dequantised weights quantise back to the same
         // integers): say so rather than write a duplicate under another name.
-        bail!("{}: its kernels are already i8", args.file.display());
+        bail!("{}: its numbers are already i8", args.file.display());
     }
     let i8_bytes = match &file.header().policy {
+        PolicySpec::LowRankAlphaVectors(spec) => {
+            let set = file.alpha_vectors()?;
+            let (count, rank, len) = (set.count(), set.rank(), set.len());
+            let actions: Vec<u8> = (0..count).map(|k| set.action(k)).collect();
+            let basis: Vec<f32> = (0..rank)
+                .flat_map(|j| (0..len).map(move |i| set.basis_entry(j, i)))
+                .collect();
+            let coefficients: Vec<f32> = (0..count)
+                .flat_map(|k| (0..rank).map(move |j| set.coefficient(k, j)))
+                .collect();
+            policy_file::write_low_rank_alpha_vectors_i8(
+                case,
+                &actions,
+                &basis,
+                &coefficients,
+                spec.lookahead,
+            )?
+        }
         PolicySpec::FeatureNetwork(_) => {
             let (features, net, _) = policy_file::read_feature_network(&file)?;
             policy_file::write_feature_network(case, features, &net, WeightType::I8)?
