@@ -74,11 +74,11 @@
 //! | OTTO zoo network 1369-128-128-128-1, H 5 | 208 513 | 834 KB / 211 KB | 196 248 / 52 328 |
 //! | compact network 1369-64-64-1, H 3 | 91 905 | 368 KB / 93 KB | 69 752 / 26 408 |
 //! | 1 000 alpha vectors, H 3 | 1 369 000 | 5.5 MB / – | 2 812 (lookahead: 33 744) |
-//! | 2 614 alpha vectors in rank 30 (the bundled Perseus set), H 3 | 119 490 | 481 KB / – | 2 932 (lookahead: 35 184) |
+//! | 2 614 alpha vectors in rank 30 (the bundled Perseus set), H 3 | 119 490 | 481 KB / 125 KB | 2 932 (lookahead: 35 184) |
 //!
 //! On the windy grids (81×41, H 2) the bundled `windy-rare` Perseus set, 2 336 vectors solved
-//! in rank 56, stores 861 112 numbers (3.4 MB of flash, over a 1 MB part's) and needs 26 468
-//! bytes of scratch.
+//! in rank 56, stores 861 112 numbers (3.4 MB of flash in `f32`, over a 1 MB part's; 909 KB
+//! in `i8`) and needs 26 468 bytes of scratch.
 //!
 //! A feature network ([`policy::FeatureNetwork::scratch_len_for`]) needs the table's log plane
 //! too, and `C + 4H(8 + 2w + 1)` `f32` of scratch for hidden width `w`: 3 260 bytes for an

@@ -58,6 +58,12 @@ fn bundled_alpha_vector_sets_load_and_evaluate_as_recorded() {
         if let Some(numbers) = entry.get("numbers") {
             assert_eq!(set.numbers() as u64, numbers.as_u64().unwrap(), "{name}");
         }
+        // An integer copy says so; every other set is f32.
+        assert_eq!(
+            set.weights().name(),
+            entry.get("weights").map_or("f32", |w| w.as_str().unwrap()),
+            "{name}"
+        );
         check_recorded(&entry, &bytes, &name);
     }
 }
