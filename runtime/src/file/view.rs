@@ -241,8 +241,7 @@ impl<'a> AlphaView<'a> {
     }
 
     /// The little-endian bytes of row `k` of the vectors section: vector `k` of a dense set,
-    /// basis vector `k` of a low-rank one.
-    /// (`i8` entries in an `i8` set).
+    /// basis vector `k` of a low-rank one (`i8` entries in an `i8` set).
     pub(crate) fn row_bytes(&self, k: usize) -> &'a [u8] {
         let size = self.weights.bytes();
         &self.vectors[size * k * self.len..size * (k + 1) * self.len]

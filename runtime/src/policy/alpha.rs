@@ -294,7 +294,7 @@ fn window_dot_i8(vector: &[u8], scales: &[u8], grid: Grid, agent: Cell, x: &[f32
     while at < end {
         let block = at / LOW_RANK_BLOCK;
         let stop = ((block + 1) * LOW_RANK_BLOCK).min(end);
-        // Eight independent sums, as in `window_dot`.
+        // Independent sums, as in `window_dot` (eight: a block has at most 64 entries).
         let mut lanes = [0.0f32; 8];
         let (xs, x_rest) = x[at - start..stop - start].as_chunks::<8>();
         let (qs, q_rest) = vector[at..stop].as_chunks::<8>();
