@@ -233,10 +233,10 @@ impl<'a> PolicyFile<'a> {
     }
 
     /// A low-rank set's vectors `Σ_j c_kj β_j` must be finite in `f32` too (and in an `i8` set
-    /// each `q · scale` first), and so must their
-    /// dot products with a belief (whose probabilities sum to at most 1): both are bounded
-    /// by `max |β| · Σ_j |c_kj|`, which must stay below half of `f32::MAX`. One pass over
-    /// each section (the vectors themselves are never formed: `count · len · rank` work), in
+    /// each `q · scale` first), and so must their dot products with a belief (whose
+    /// probabilities sum to at most 1): both are bounded by `max |β| · Σ_j |c_kj|`, which must
+    /// stay below half of `f32::MAX`. One pass over the basis and one over the coefficients
+    /// (the vectors themselves are never formed: `count · len · rank` work), in
     /// `f32` (the Cortex-M4F has no double-precision unit): a sum or product that overflows
     /// to infinity is above the limit too, and the bound's rounding is far below the factor 2.
     fn check_low_rank_bound(&self) -> Result<(), FileError> {
