@@ -460,16 +460,8 @@ fn pruning_keeps_every_belief_best_value_when_the_budget_allows() {
 /// dequantized if the file is `i8`).
 fn low_rank_numbers(bytes: &[u8]) -> (Vec<u8>, Vec<f32>, Vec<f32>) {
     let file = PolicyFile::parse(bytes).unwrap();
-    let set = file.alpha_vectors().unwrap();
-    let (count, rank, len) = (set.count(), set.rank(), set.len());
-    let actions = (0..count).map(|k| set.action(k)).collect();
-    let basis = (0..rank)
-        .flat_map(|j| (0..len).map(move |i| set.basis_entry(j, i)))
-        .collect();
-    let coefficients = (0..count)
-        .flat_map(|k| (0..rank).map(move |j| set.coefficient(k, j)))
-        .collect();
-    (actions, basis, coefficients)
+    let set = plume_trainer::io::policy_file::read_low_rank_alpha_vectors(&file).unwrap();
+    (set.actions, set.basis, set.coefficients)
 }
 
 #[test]

@@ -269,12 +269,14 @@ impl<'a> PolicyFile<'a> {
         }
         let limit = f32::MAX / 2.0;
         for vector in 0..view.count() {
-            if (0..rank).any(|j| !view.coefficient(vector, j).is_finite()) {
-                return Err(overflow(vector));
+            let mut sum = 0.0f32;
+            for j in 0..rank {
+                let c = view.coefficient(vector, j);
+                if !c.is_finite() {
+                    return Err(overflow(vector));
+                }
+                sum += c.abs();
             }
-            let sum = (0..rank)
-                .map(|j| view.coefficient(vector, j).abs())
-                .sum::<f32>();
             let bound = largest * sum;
             // NaN only as 0 · inf: a zero basis makes every vector zero, whatever its sum.
             if bound > limit {

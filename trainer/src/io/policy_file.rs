@@ -473,9 +473,10 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
             (n, spec.count as usize * rows * 4)
         }
         PolicySpec::LowRankAlphaVectors(spec) | PolicySpec::LowRankAlphaVectorsI8(spec) => {
-            let weights = file
-                .alpha_vectors()
-                .map_or(WeightType::F32, |v| v.weights());
+            let weights = match header.policy {
+                PolicySpec::LowRankAlphaVectorsI8(_) => WeightType::I8,
+                _ => WeightType::F32,
+            };
             let _ = writeln!(
                 out,
                 "vectors      {} of {} entries, in rank {} ({} basis and coefficients); \
@@ -524,6 +525,41 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
         );
     }
     out
+}
+
+/// A low-rank alpha-vector set's numbers, as [`write_low_rank_alpha_vectors`] takes them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LowRankParts {
+    /// One action index (0..4) per vector.
+    pub actions: Vec<u8>,
+    /// `rank` basis rows over the agent-centred offsets.
+    pub basis: Vec<f32>,
+    /// Row-major `(count, rank)`.
+    pub coefficients: Vec<f32>,
+    /// Whether the file decides by one-step lookahead.
+    pub lookahead: bool,
+    /// How the file stores them.
+    pub weights: WeightType,
+}
+
+/// The low-rank set in a validated file, dequantised to `f32` if it is stored in `i8`.
+pub fn read_low_rank_alpha_vectors(file: &PolicyFile<'_>) -> Result<LowRankParts> {
+    let set = file.alpha_vectors()?;
+    let (count, rank, len) = (set.count(), set.rank(), set.len());
+    if rank == 0 {
+        bail!("a dense alpha-vector set, not a low-rank one");
+    }
+    Ok(LowRankParts {
+        actions: (0..count).map(|k| set.action(k)).collect(),
+        basis: (0..rank)
+            .flat_map(|j| (0..len).map(move |i| set.basis_entry(j, i)))
+            .collect(),
+        coefficients: (0..count)
+            .flat_map(|k| (0..rank).map(move |j| set.coefficient(k, j)))
+            .collect(),
+        lookahead: set.lookahead(),
+        weights: set.weights(),
+    })
 }
 
 /// The network in a validated file, dequantised to `f32`, and the kernels' storage type.

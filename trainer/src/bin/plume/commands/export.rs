@@ -54,22 +54,14 @@ pub(crate) fn run_export_i8(args: ExportI8Args) -> Result<()> {
         bail!("{}: its numbers are already i8", args.file.display());
     }
     let i8_bytes = match &file.header().policy {
-        PolicySpec::LowRankAlphaVectors(spec) => {
-            let set = file.alpha_vectors()?;
-            let (count, rank, len) = (set.count(), set.rank(), set.len());
-            let actions: Vec<u8> = (0..count).map(|k| set.action(k)).collect();
-            let basis: Vec<f32> = (0..rank)
-                .flat_map(|j| (0..len).map(move |i| set.basis_entry(j, i)))
-                .collect();
-            let coefficients: Vec<f32> = (0..count)
-                .flat_map(|k| (0..rank).map(move |j| set.coefficient(k, j)))
-                .collect();
+        PolicySpec::LowRankAlphaVectors(_) => {
+            let set = policy_file::read_low_rank_alpha_vectors(&file)?;
             policy_file::write_low_rank_alpha_vectors_i8(
                 case,
-                &actions,
-                &basis,
-                &coefficients,
-                spec.lookahead,
+                &set.actions,
+                &set.basis,
+                &set.coefficients,
+                set.lookahead,
             )?
         }
         PolicySpec::FeatureNetwork(_) => {
