@@ -7,7 +7,7 @@ use plume_runtime::file::PolicyFile;
 use plume_trainer::eval::{self, EvalConfig, Mode, Precision};
 use plume_trainer::pbvi::beliefs::{self, BeliefSet, Collection};
 use plume_trainer::pbvi::perseus::{
-    BackupOrder, SubspaceBeliefs, ValueFunction, backup_all, backup_vector, stage,
+    BackupOrder, SubspaceBeliefs, ValueFunction, backup_all, backup_vector, keep_most_used, stage,
 };
 use plume_trainer::pbvi::prune::greedy_coverage;
 use plume_trainer::pbvi::solve::{
@@ -197,6 +197,7 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
         eval_mode: Mode::Marginal,
         eval_t_max: None,
         max_vectors: None,
+        cut_to_budget: false,
         lookahead: false,
         tolerance: 0.0,
         order: BackupOrder::BellmanError,
@@ -346,8 +347,93 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
     )
     .unwrap();
     assert_eq!(budgeted.stop, StopReason::Budget);
+    let stopped_after = budgeted.records.len();
     let (_, small, _) = budgeted.best.unwrap();
     assert!(!small.is_empty() && small.len() <= 30);
+
+    // Cutting to the budget instead goes on through every stage, never above the budget.
+    let cut = solve(
+        &PerseusConfig {
+            max_vectors: Some(30),
+            cut_to_budget: true,
+            eval_every: 1,
+            ..config.clone()
+        },
+        |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(cut.stop, StopReason::Stages);
+    assert!(cut.records.len() > stopped_after);
+    assert!(cut.records.iter().all(|r| r.stats.vectors <= 30));
+    assert_eq!(cut.records.last().unwrap().stats.vectors, 30);
+    let (_, kept, _) = cut.best.unwrap();
+    assert!(kept.len() <= 30);
+}
+
+#[test]
+fn a_cut_keeps_the_vectors_best_on_the_most_beliefs_and_values_them_again() {
+    let (model, beliefs) = tiny_beliefs(300, 6);
+    let mut dense = ValueFunction::blind(&model, &beliefs);
+    for _ in 0..6 {
+        dense = stage(&model, &dense, &beliefs, BackupOrder::BellmanError, None).0;
+    }
+    let count = dense.set.len();
+    assert!(count > 12, "{count} vectors");
+    let mut uses = vec![0usize; count];
+    for &b in &dense.best {
+        uses[b as usize] += 1;
+    }
+    let cap = count / 2;
+    let cut = keep_most_used(dense.clone(), &beliefs, None, cap);
+    assert_eq!(cut.set.len(), cap);
+    // The kept vectors, in their order, are the most used ones: none cut is used more than
+    // any kept.
+    let kept: Vec<usize> = (0..count)
+        .filter(|&k| (0..cap).any(|j| cut.set.vector(j) == dense.set.vector(k)))
+        .collect();
+    assert_eq!(kept.len(), cap);
+    let least_kept = kept.iter().map(|&k| uses[k]).min().unwrap();
+    let most_cut = (0..count)
+        .filter(|k| !kept.contains(k))
+        .map(|k| uses[k])
+        .max()
+        .unwrap();
+    assert!(
+        least_kept >= most_cut,
+        "kept {least_kept} uses, cut {most_cut}"
+    );
+    // Valued again: exactly the kept set's own values, and none above the uncut ones.
+    let (values, best) = cut.set.values(&beliefs);
+    assert_eq!((&cut.values, &cut.best), (&values, &best));
+    assert!(cut.values.iter().zip(&dense.values).all(|(c, d)| c <= d));
+    assert!(cut.values.iter().zip(&dense.values).any(|(c, d)| c < d));
+    // A set within the cap is left as it is.
+    let whole = keep_most_used(dense.clone(), &beliefs, None, count);
+    assert_eq!(whole.set.vectors(), dense.set.vectors());
+
+    // In a subspace the values come from coordinates: the same within rounding.
+    let start = ValueFunction::blind(&model, &beliefs);
+    let fixed: Vec<Vec<f32>> = (0..4).map(|k| start.set.vector(k).to_vec()).collect();
+    let basis = Basis::around(&fixed, &dense.set, 12).unwrap();
+    let coordinates = SubspaceBeliefs::new(&basis, &beliefs);
+    let mut current = start;
+    for number in 0..6 {
+        current = stage(
+            &model,
+            &current,
+            &beliefs,
+            BackupOrder::Random { seed: number },
+            Some(&coordinates),
+        )
+        .0;
+    }
+    let cap = current.set.len() / 2;
+    let cut = keep_most_used(current, &beliefs, Some(&coordinates), cap);
+    assert_eq!(cut.set.len(), cap);
+    let (values, _) = cut.set.values(&beliefs);
+    for (c, v) in cut.values.iter().zip(&values) {
+        assert!((c - v).abs() <= 1e-4 * v.abs().max(1.0), "{c} against {v}");
+    }
 }
 
 #[test]

@@ -260,13 +260,68 @@ impl<'a> Projected<'a> {
 
     /// Row `j`: the value of vector `j` of `set` on every belief.
     fn value_matrix(&self, set: &AlphaSet) -> Vec<f32> {
-        let r = self.basis.rank();
-        let n = self.beliefs.len();
+        self.beliefs.value_matrix(set)
+    }
+}
+
+impl SubspaceBeliefs<'_> {
+    /// Row `j`: the value of vector `j` of `set` (in the subspace) on every belief, from
+    /// coordinates.
+    fn value_matrix(&self, set: &AlphaSet) -> Vec<f32> {
+        let (r, n) = (self.basis.rank(), self.len());
         let c = coordinates(self.basis, set.vectors());
         let mut out = vec![0.0f32; set.len() * n];
-        matmul_transposed(&c, &self.beliefs.coordinates, set.len(), n, r, &mut out);
+        matmul_transposed(&c, &self.coordinates, set.len(), n, r, &mut out);
         out
     }
+}
+
+/// The mean of the values on the beliefs ([`StageStats::mean_value`]).
+pub fn mean_value(values: &[f32]) -> f64 {
+    values.iter().map(|&v| f64::from(v)).sum::<f64>() / values.len().max(1) as f64
+}
+
+/// `current` cut to the `cap` vectors that are the best on the most beliefs (ties: the
+/// earlier vector), then valued again on `beliefs` (from the coordinates, with a subspace).
+/// A solve that keeps to a vector budget this way goes on past the stage that first
+/// exceeds it; the beliefs whose vector was cut fall back to the best kept one, below their
+/// value before the cut, and the next stage backs them up again.
+pub fn keep_most_used(
+    current: ValueFunction,
+    beliefs: &BeliefSet,
+    subspace: Option<&SubspaceBeliefs<'_>>,
+    cap: usize,
+) -> ValueFunction {
+    let count = current.set.len();
+    if count <= cap {
+        return current;
+    }
+    let mut uses = vec![0usize; count];
+    for &b in &current.best {
+        uses[b as usize] += 1;
+    }
+    let mut order: Vec<usize> = (0..count).collect();
+    order.sort_by(|&i, &j| uses[j].cmp(&uses[i]).then(i.cmp(&j)));
+    let mut kept = order[..cap].to_vec();
+    kept.sort_unstable();
+    let set = current.set.select(&kept);
+    let Some(subspace) = subspace else {
+        return ValueFunction::new(set, beliefs);
+    };
+    let n = beliefs.len();
+    let matrix = subspace.value_matrix(&set);
+    let mut values = vec![f32::NEG_INFINITY; n];
+    let mut best = vec![0u32; n];
+    for (j, row) in matrix.chunks_exact(n).enumerate() {
+        for ((v, b), &new) in values.iter_mut().zip(best.iter_mut()).zip(row) {
+            // Strictly greater: the first maximising vector, as `AlphaSet::values`.
+            if new > *v {
+                *v = new;
+                *b = j as u32;
+            }
+        }
+    }
+    ValueFunction { set, values, best }
 }
 
 /// `B x` for every row `x` of `rows` (rows of `basis.states()`), row after row.
@@ -528,7 +583,7 @@ pub fn stage(
         backed_up,
         mean_bellman_error: positive.iter().sum::<f64>() / positive.len().max(1) as f64,
         max_bellman_error: positive.iter().copied().fold(0.0, f64::max),
-        mean_value: next.values.iter().map(|&v| f64::from(v)).sum::<f64>() / n as f64,
+        mean_value: mean_value(&next.values),
     };
     (next, stats)
 }

@@ -6,7 +6,8 @@
 //! runtime and evaluated on a fixed seed; the solve stops when no evaluation has improved for
 //! `patience` evaluations, after `stages` stages, or when the Bellman error vanishes. With a
 //! vector budget it stops before the first stage whose set exceeds it: the paper's
-//! "Sarsop-Light", a solver stopped early to fit a size. With [`StageResampling`] the belief
+//! "Sarsop-Light", a solver stopped early to fit a size; or, cutting to the budget, it keeps
+//! each stage's vectors that are best on the most beliefs and goes on. With [`StageResampling`] the belief
 //! set grows as it goes, by beliefs met along the solve's own policy.
 
 use std::io::Write;
@@ -23,7 +24,9 @@ use super::basis::Basis;
 use super::beliefs::{BeliefSet, Collection, collect, collect_along};
 use super::model::RelativeModel;
 pub use super::perseus::{BackupOrder, Start};
-use super::perseus::{StageStats, SubspaceBeliefs, ValueFunction, stage};
+use super::perseus::{
+    StageStats, SubspaceBeliefs, ValueFunction, keep_most_used, mean_value, stage,
+};
 use crate::eval::Mode;
 use crate::eval::selection::FileEvaluator;
 pub use crate::eval::selection::{ACCEPTABLE_P_FAIL, Evaluation};
@@ -59,8 +62,12 @@ pub struct PerseusConfig<'f> {
     pub eval_mode: Mode,
     /// Step budget of the evaluations (`None`: the case's `Tmax`).
     pub eval_t_max: Option<u32>,
-    /// Stop before a stage whose set exceeds this many vectors.
+    /// Stop before a stage whose set exceeds this many vectors (or, with `cut_to_budget`,
+    /// cut it to that many).
     pub max_vectors: Option<usize>,
+    /// Cut each stage's set that exceeds `max_vectors` to the vectors best on the most
+    /// beliefs and go on, instead of stopping.
+    pub cut_to_budget: bool,
     /// Whether the written policy decides by one-step lookahead.
     pub lookahead: bool,
     /// Stop when the largest Bellman error falls below this.
@@ -110,6 +117,10 @@ impl PerseusConfig<'_> {
     pub fn validate(&self) -> Result<()> {
         RelativeModel::new(self.case.case(), self.gamma, self.shaping)?;
         crate::error::ensure!(self.stages >= 1, "at least one stage");
+        crate::error::ensure!(
+            !self.cut_to_budget || self.max_vectors.is_some(),
+            "cutting to the budget needs a budget (--max-vectors or --max-numbers)"
+        );
         if let Some(r) = self.resampling {
             crate::error::ensure!(
                 r.every >= 1 && r.beliefs >= 1,
@@ -321,11 +332,16 @@ fn solve_in_pool(
                 seed: derived_seed(seed, ORDER_SEEDS, number as u64),
             },
         };
-        let (next, stats) = stage(&model, &current, &beliefs, order, in_subspace.as_ref());
+        let (mut next, mut stats) = stage(&model, &current, &beliefs, order, in_subspace.as_ref());
         let converged = stats.max_bellman_error < config.tolerance;
-        if config.max_vectors.is_some_and(|k| next.set.len() > k) {
-            stop = StopReason::Budget;
-            break;
+        if let Some(cap) = config.max_vectors.filter(|&k| next.set.len() > k) {
+            if !config.cut_to_budget {
+                stop = StopReason::Budget;
+                break;
+            }
+            next = keep_most_used(next, &beliefs, in_subspace.as_ref(), cap);
+            stats.vectors = next.set.len();
+            stats.mean_value = mean_value(&next.values);
         }
         current = next;
         // The last stage is always evaluated, so that a solve always has a policy to write.

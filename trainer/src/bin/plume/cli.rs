@@ -558,6 +558,10 @@ pub(crate) struct PerseusArgs {
     /// a solver stopped early to fit a size).
     #[arg(long)]
     pub(crate) max_vectors: Option<usize>,
+    /// With `--max-vectors` or `--max-numbers`: cut each stage's set that exceeds the budget
+    /// to the vectors that are best on the most beliefs and go on, instead of stopping.
+    #[arg(long)]
+    pub(crate) cut_to_budget: bool,
     /// Write a policy that decides by one-step lookahead over the successor beliefs.
     #[arg(long)]
     pub(crate) lookahead: bool,

@@ -65,6 +65,7 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
             }
             _ => args.max_vectors,
         },
+        cut_to_budget: args.cut_to_budget,
         lookahead: args.lookahead,
         tolerance: args.tolerance,
         resampling: match args.resample_every {
