@@ -24,7 +24,7 @@ mod device {
     use cortex_m_rt::{entry, exception};
     use cortex_m_semihosting::{debug, hprintln};
 
-    use crate::scenario::{self, Board, Buffers, CELLS, SCRATCH, TABLE};
+    use crate::scenario::{self, Board, Buffers, CELLS, LOG_TABLE, SCRATCH, TABLE};
 
     /// SysTick's counter is 24 bits: full periods so far.
     static WRAPS: AtomicU32 = AtomicU32::new(0);
@@ -133,7 +133,7 @@ mod device {
         core.SYST.enable_interrupt();
         core.SYST.enable_counter();
         let table = cortex_m::singleton!(: [f32; TABLE] = [0.0; TABLE]);
-        let log_table = cortex_m::singleton!(: [f32; TABLE] = [0.0; TABLE]);
+        let log_table = cortex_m::singleton!(: [f32; LOG_TABLE] = [0.0; LOG_TABLE]);
         let belief = cortex_m::singleton!(: [f32; CELLS] = [0.0; CELLS]);
         let scratch = cortex_m::singleton!(: [f32; SCRATCH] = [0.0; SCRATCH]);
         let (Some(table), Some(log_table), Some(belief), Some(scratch)) =
@@ -176,7 +176,7 @@ mod device {
 
 #[cfg(not(target_os = "none"))]
 fn main() {
-    use scenario::{Board, Buffers, CELLS, SCRATCH, TABLE};
+    use scenario::{Board, Buffers, CELLS, LOG_TABLE, SCRATCH, TABLE};
 
     struct Host;
 
@@ -194,7 +194,7 @@ fn main() {
         }
     }
 
-    let (mut table, mut log_table) = (vec![0.0f32; TABLE], vec![0.0f32; TABLE]);
+    let (mut table, mut log_table) = (vec![0.0f32; TABLE], vec![0.0f32; LOG_TABLE]);
     let (mut belief, mut scratch) = (vec![0.0f32; CELLS], vec![0.0f32; SCRATCH]);
     scenario::run_all(
         &mut Host,

@@ -8,7 +8,7 @@
 use core::fmt::Write;
 
 use plume_runtime::belief::Belief;
-use plume_runtime::case::{Case, NamedCase, Preset};
+use plume_runtime::case::{Case, Preset};
 use plume_runtime::file::PolicyFile;
 use plume_runtime::grid::Cell;
 use plume_runtime::model::Likelihood;
@@ -39,11 +39,30 @@ macro_rules! policy_file {
 }
 
 /// The largest case's grid: isotropic-small, 19 x 19, 3 hit values.
+#[cfg(not(feature = "windy-rare"))]
 pub const CELLS: usize = 19 * 19;
 /// One likelihood table of the largest case.
+#[cfg(not(feature = "windy-rare"))]
 pub const TABLE: usize = Likelihood::<f32>::table_len_for(19, 19, 3);
 /// Scratch of the largest policy: the 32-wide value network with D4 averaging (8 copies).
+#[cfg(not(feature = "windy-rare"))]
 pub const SCRATCH: usize = plume_runtime::policy::value_network_scratch_len(CELLS, 3, 8, 32);
+/// Infotaxis's `ln Pr` table: isotropic-small's.
+#[cfg(not(feature = "windy-rare"))]
+pub const LOG_TABLE: usize = TABLE;
+
+/// windy-rare's grid, 81 x 41, 2 hit values.
+#[cfg(feature = "windy-rare")]
+pub const CELLS: usize = 81 * 41;
+/// windy-rare's likelihood table.
+#[cfg(feature = "windy-rare")]
+pub const TABLE: usize = Likelihood::<f32>::table_len_for(81, 41, 2);
+/// The rank-56 set's scratch: the belief on the agent-centred rows and its 56 projections.
+#[cfg(feature = "windy-rare")]
+pub const SCRATCH: usize = plume_runtime::policy::alpha_scratch_len(81, 41, 2, false, 56);
+/// No infotaxis in this image: no `ln Pr` table.
+#[cfg(feature = "windy-rare")]
+pub const LOG_TABLE: usize = 0;
 
 /// Buffers the searches use, from static memory.
 pub struct Buffers<'a> {
@@ -57,9 +76,8 @@ pub struct Buffers<'a> {
     pub scratch: &'a mut [f32],
 }
 
-/// Moves per search at most.
-const MAX_STEPS: u32 = 40;
-
+// The windy-rare image runs only a policy file.
+#[cfg_attr(feature = "windy-rare", allow(dead_code))]
 enum Kind {
     Infotaxis,
     File(&'static [u8]),
@@ -70,88 +88,119 @@ enum Kind {
 struct Scenario {
     name: &'static str,
     case: Case,
-    /// The case's likelihood tables, made by `plume export tables --precision f32 --log`.
-    tables: &'static [u8],
+    /// The case's likelihood tables in flash, made by `plume export tables --precision f32
+    /// --log`; `None`: computed at boot, where the flash has no room for them.
+    tables: Option<&'static [u8]>,
     kind: Kind,
     source: Cell,
     seed: u32,
-}
-
-/// `isotropic-small`'s tables, in flash.
-static ISOTROPIC_SMALL_TABLES: &[u8] =
-    include_bytes!("../../fixtures/tables/isotropic-small-f32.lik");
-/// `windy-21x11`'s tables, in flash.
-static WINDY_21X11_TABLES: &[u8] = include_bytes!("../../fixtures/tables/windy-21x11-f32.lik");
-
-/// The bundled 32x2 `i8` network, in flash once for the searches that use it.
-fn i8_network() -> &'static [u8] {
-    policy_file!("../../fixtures/policies/dqn-isotropic-small-32x2-i8.plume")
+    /// Moves at most.
+    max_steps: u32,
 }
 
 /// Runs every search, each line through `board`.
 pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
     let unit = board.unit();
     say(board, format_args!("I counts: {unit}"));
-    let scenarios = [
-        Scenario {
-            name: "infotaxis/isotropic-small",
-            case: Preset::IsotropicSmall.case(),
-            tables: ISOTROPIC_SMALL_TABLES,
-            kind: Kind::Infotaxis,
-            source: Cell::new(11, 8),
-            seed: 1,
-        },
-        Scenario {
-            name: "infotaxis/windy-21x11",
-            case: NamedCase::Windy21x11.case(),
-            tables: WINDY_21X11_TABLES,
-            kind: Kind::Infotaxis,
-            source: Cell::new(5, 6),
-            seed: 2,
-        },
-        Scenario {
-            name: "network-f32/isotropic-small",
-            case: Preset::IsotropicSmall.case(),
-            tables: ISOTROPIC_SMALL_TABLES,
-            kind: Kind::File(policy_file!(
-                "../../fixtures/policies/dqn-isotropic-small-32x2.plume"
-            )),
-            source: Cell::new(11, 8),
-            seed: 1,
-        },
-        Scenario {
-            name: "network-i8/isotropic-small",
-            case: Preset::IsotropicSmall.case(),
-            tables: ISOTROPIC_SMALL_TABLES,
-            kind: Kind::File(i8_network()),
-            source: Cell::new(11, 8),
-            seed: 1,
-        },
-        Scenario {
-            name: "network-i8-no-averaging/isotropic-small",
-            case: Preset::IsotropicSmall.case(),
-            tables: ISOTROPIC_SMALL_TABLES,
-            kind: Kind::FileWithoutAveraging(i8_network()),
-            source: Cell::new(11, 8),
-            seed: 1,
-        },
-        Scenario {
-            name: "alpha-90/isotropic-small",
-            case: Preset::IsotropicSmall.case(),
-            tables: ISOTROPIC_SMALL_TABLES,
-            kind: Kind::File(policy_file!(
-                "../../fixtures/policies/perseus-isotropic-small-90.plume"
-            )),
-            source: Cell::new(11, 8),
-            seed: 1,
-        },
-    ];
-    for scenario in &scenarios {
+    for scenario in &scenarios() {
         if let Err(what) = run(board, scenario, buffers) {
             say(board, format_args!("R {} error {what}", scenario.name));
         }
     }
     say(board, format_args!("R done"));
+}
+
+/// The default image's searches: every policy kind on isotropic-small, infotaxis on a small
+/// windy case.
+#[cfg(not(feature = "windy-rare"))]
+fn scenarios() -> [Scenario; 6] {
+    /// `isotropic-small`'s tables, in flash.
+    static ISOTROPIC_SMALL_TABLES: &[u8] =
+        include_bytes!("../../fixtures/tables/isotropic-small-f32.lik");
+    /// `windy-21x11`'s tables, in flash.
+    static WINDY_21X11_TABLES: &[u8] = include_bytes!("../../fixtures/tables/windy-21x11-f32.lik");
+    use plume_runtime::case::NamedCase;
+
+    // The bundled 32x2 `i8` network, in flash once for the two searches that use it.
+    let i8_network = policy_file!("../../fixtures/policies/dqn-isotropic-small-32x2-i8.plume");
+    [
+        Scenario {
+            name: "infotaxis/isotropic-small",
+            case: Preset::IsotropicSmall.case(),
+            tables: Some(ISOTROPIC_SMALL_TABLES),
+            kind: Kind::Infotaxis,
+            source: Cell::new(11, 8),
+            seed: 1,
+            max_steps: 40,
+        },
+        Scenario {
+            name: "infotaxis/windy-21x11",
+            case: NamedCase::Windy21x11.case(),
+            tables: Some(WINDY_21X11_TABLES),
+            kind: Kind::Infotaxis,
+            source: Cell::new(5, 6),
+            seed: 2,
+            max_steps: 40,
+        },
+        Scenario {
+            name: "network-f32/isotropic-small",
+            case: Preset::IsotropicSmall.case(),
+            tables: Some(ISOTROPIC_SMALL_TABLES),
+            kind: Kind::File(policy_file!(
+                "../../fixtures/policies/dqn-isotropic-small-32x2.plume"
+            )),
+            source: Cell::new(11, 8),
+            seed: 1,
+            max_steps: 40,
+        },
+        Scenario {
+            name: "network-i8/isotropic-small",
+            case: Preset::IsotropicSmall.case(),
+            tables: Some(ISOTROPIC_SMALL_TABLES),
+            kind: Kind::File(i8_network),
+            source: Cell::new(11, 8),
+            seed: 1,
+            max_steps: 40,
+        },
+        Scenario {
+            name: "network-i8-no-averaging/isotropic-small",
+            case: Preset::IsotropicSmall.case(),
+            tables: Some(ISOTROPIC_SMALL_TABLES),
+            kind: Kind::FileWithoutAveraging(i8_network),
+            source: Cell::new(11, 8),
+            seed: 1,
+            max_steps: 40,
+        },
+        Scenario {
+            name: "alpha-90/isotropic-small",
+            case: Preset::IsotropicSmall.case(),
+            tables: Some(ISOTROPIC_SMALL_TABLES),
+            kind: Kind::File(policy_file!(
+                "../../fixtures/policies/perseus-isotropic-small-90.plume"
+            )),
+            source: Cell::new(11, 8),
+            seed: 1,
+            max_steps: 40,
+        },
+    ]
+}
+
+/// The windy-rare image's search: the bundled rank-56 alpha-vector set's `i8` copy (909 kB,
+/// most of the flash), the one policy there that beats infotaxis. Its tables (104 kB in `f32`)
+/// would not fit beside it: they are computed at boot.
+#[cfg(feature = "windy-rare")]
+fn scenarios() -> [Scenario; 1] {
+    [Scenario {
+        name: "alpha-r56-i8/windy-rare",
+        case: Preset::WindyRare.case(),
+        tables: None,
+        kind: Kind::File(policy_file!(
+            "../../fixtures/policies/perseus-windy-rare-r56-i8.plume"
+        )),
+        source: Cell::new(47, 18),
+        seed: 3,
+        max_steps: 150,
+    }]
 }
 
 /// Writes a formatted line through a fixed buffer (no heap).
@@ -239,6 +288,33 @@ impl XorShift {
     }
 }
 
+/// The tables computed at boot, in software double precision: only the windy-rare image,
+/// whose flash has no room for them, does this (and `run-check` allows that image's soft-float
+/// calls here, and only here).
+#[cfg(feature = "windy-rare")]
+#[inline(never)]
+fn compute_tables<'a>(
+    case: &Case,
+    table: &'a mut [f32],
+    log_table: Option<&'a mut [f32]>,
+) -> Result<Likelihood<'a, f32>, ()> {
+    match log_table {
+        Some(log_table) => Likelihood::build_with_log(case, table, log_table),
+        None => Likelihood::build(case, table),
+    }
+    .map_err(|_| ())
+}
+
+/// The default image has every table in flash: no software double precision to compute one.
+#[cfg(not(feature = "windy-rare"))]
+fn compute_tables<'a>(
+    _case: &Case,
+    _table: &'a mut [f32],
+    _log_table: Option<&'a mut [f32]>,
+) -> Result<Likelihood<'a, f32>, ()> {
+    Err(())
+}
+
 fn run(
     board: &mut impl Board,
     scenario: &Scenario,
@@ -247,11 +323,19 @@ fn run(
     let name = scenario.name;
     let case = &scenario.case;
     let needs_log = matches!(scenario.kind, Kind::Infotaxis);
-    // The tables come from flash, checked (CRC, case, every distribution), not computed: that
-    // would be software double precision on this FPU.
-    let (lik, tables_n) = span(board, || {
-        let log_table = needs_log.then_some(&mut *buffers.log_table);
-        read_table_file(case, scenario.tables, buffers.table, log_table)
+    // Tables from flash are checked (CRC, case, every distribution) rather than computed,
+    // which is software double precision on this FPU; only an image without room for them
+    // computes them.
+    let (lik, tables_n) = span(board, || match scenario.tables {
+        Some(file) => {
+            let log_table = needs_log.then_some(&mut *buffers.log_table);
+            read_table_file(case, file, buffers.table, log_table).map_err(|_| ())
+        }
+        None => compute_tables(
+            case,
+            buffers.table,
+            needs_log.then_some(&mut *buffers.log_table),
+        ),
     });
     let lik = lik.map_err(|_| "likelihood tables")?;
     let (file, validate_n) = match scenario.kind {
@@ -287,7 +371,7 @@ fn run(
     let mut rng = XorShift(0x9e37_79b9 ^ scenario.seed);
     let (mut decide, mut update) = (Spans::default(), Spans::default());
     let mut outcome = "gave up";
-    for step in 1..=MAX_STEPS {
+    for step in 1..=scenario.max_steps {
         let (action, n) = span(board, || policy.choose(&belief));
         decide.add(n);
         let action = action.map_err(|_| "decision")?;

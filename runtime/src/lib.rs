@@ -78,7 +78,8 @@
 //!
 //! On the windy grids (81×41, H 2) the bundled `windy-rare` Perseus set, 2 336 vectors solved
 //! in rank 56, stores 861 112 numbers (3.4 MB of flash in `f32`, over a 1 MB part's; 909 KB
-//! in `i8`) and needs 26 468 bytes of scratch.
+//! in `i8`, its bundled copy, which the windy-rare firmware image carries) and needs 26 468
+//! bytes of scratch.
 //!
 //! A feature network ([`policy::FeatureNetwork::scratch_len_for`]) needs the table's log plane
 //! too, and `C + 4H(8 + 2w + 1)` `f32` of scratch for hidden width `w`: 3 260 bytes for an

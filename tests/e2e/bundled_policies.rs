@@ -14,6 +14,9 @@ use plume_host::policy::{LoadedFile, PolicySpec};
 use plume_runtime::file::PolicyFile;
 use plume_tests::{fixtures_dir, load_json};
 use plume_trainer::eval::{EvalConfig, Mode, Precision, evaluate};
+use plume_trainer::io::policy_file::{
+    read_low_rank_alpha_vectors, write_low_rank_alpha_vectors_i8,
+};
 
 /// Bundled policy files must stay below this (the limit for the repository).
 const MAX_BYTES: usize = 5 * 1024 * 1024;
@@ -66,6 +69,32 @@ fn bundled_alpha_vector_sets_load_and_evaluate_as_recorded() {
         );
         check_recorded(&entry, &bytes, &name);
     }
+}
+
+/// An integer copy that names its source (`i8_of`) is exactly what `plume export i8` writes
+/// for that bundled file: the copy and its source cannot drift apart.
+#[test]
+fn bundled_i8_alpha_vector_copies_are_their_sources_export() {
+    let mut copies = 0;
+    for (entry, name, bytes) in bundled("policies/perseus-windy-rare.json") {
+        let Some(source) = entry.get("i8_of").map(|s| s.as_str().unwrap()) else {
+            continue;
+        };
+        let source_bytes = std::fs::read(fixtures_dir().join("policies").join(source)).unwrap();
+        let parts = read_low_rank_alpha_vectors(&load(&entry, &source_bytes)).unwrap();
+        let case = parse_case(entry["case"].as_str().unwrap()).unwrap().case();
+        let exported = write_low_rank_alpha_vectors_i8(
+            &case,
+            &parts.actions,
+            &parts.basis,
+            &parts.coefficients,
+            parts.lookahead,
+        )
+        .unwrap();
+        assert!(exported == bytes, "{name} is not the i8 export of {source}");
+        copies += 1;
+    }
+    assert!(copies > 0, "no bundled i8 copy names its source");
 }
 
 #[test]
