@@ -1,9 +1,10 @@
-//! The fixed searches the firmware runs, one per policy kind, the same on the device and on
-//! the host: a hidden source, hits drawn from the model with a fixed generator, the policy's
-//! moves. Lines starting `R ` are results (moves, hits, a checksum of the belief's bits), which
-//! must be identical on both; lines starting `I ` are the device's instruction counts per span
-//! (reading the likelihood tables from flash, policy-file validation, decision, belief
-//! update), which the host cannot give.
+//! The fixed searches the firmware runs, the same on the device and on the host: in the
+//! default image one per policy kind, in the windy-rare image (feature `windy-rare`) one with
+//! the bundled windy-rare set's `i8` copy. Each has a hidden source, hits drawn from the model
+//! with a fixed generator, the policy's moves. Lines starting `R ` are results (moves, hits, a
+//! checksum of the belief's bits), which must be identical on both; lines starting `I ` are
+//! the device's instruction counts per span (reading or computing the likelihood tables,
+//! policy-file validation, decision, belief update), which the host cannot give.
 
 use core::fmt::Write;
 
@@ -114,12 +115,13 @@ pub fn run_all(board: &mut impl Board, buffers: &mut Buffers<'_>) {
 /// windy case.
 #[cfg(not(feature = "windy-rare"))]
 fn scenarios() -> [Scenario; 6] {
+    use plume_runtime::case::NamedCase;
+
     /// `isotropic-small`'s tables, in flash.
     static ISOTROPIC_SMALL_TABLES: &[u8] =
         include_bytes!("../../fixtures/tables/isotropic-small-f32.lik");
     /// `windy-21x11`'s tables, in flash.
     static WINDY_21X11_TABLES: &[u8] = include_bytes!("../../fixtures/tables/windy-21x11-f32.lik");
-    use plume_runtime::case::NamedCase;
 
     // The bundled 32x2 `i8` network, in flash once for the two searches that use it.
     let i8_network = policy_file!("../../fixtures/policies/dqn-isotropic-small-32x2-i8.plume");
