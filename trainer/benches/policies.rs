@@ -4,7 +4,8 @@
 //! (1369-512-512-512-1), OTTO's zoo network (3 x 128, on its own case), and a compact
 //! 1369-64-64-1, and on `windy-detections` with y-flip averaging 13041-16-16-1 and
 //! 13041-64-64-1 (the windy runs' sizes), each in f32 and i8; alpha-vector sets of 100, 1,000 and 10,000 vectors on
-//! `isotropic-small`, dense and (1,000 and 10,000) in rank 30. Each policy's bytes are also summed as `u64`s (`stream/…`), which is what
+//! `isotropic-small`, dense and (1,000 and 10,000) in rank 30, and in rank 56 with the bundled
+//! `windy-rare` set's 2,336 vectors, each low-rank set in f32 and i8. Each policy's bytes are also summed as `u64`s (`stream/…`), which is what
 //! reading them from memory costs at best; the table printed at the end gives, per policy, the
 //! bytes a decision reads and the ratio decision / stream (1 would be at the memory limit), and
 //! the multiply-adds of a decision and their rate. A network decision applies every weight to
@@ -18,7 +19,7 @@ use std::path::PathBuf;
 
 use criterion::{Criterion, criterion_group};
 use plume_runtime::case::{Case, NamedCase, Preset};
-use plume_runtime::file::{PolicyFile, WeightType};
+use plume_runtime::file::{LOW_RANK_BLOCK, PolicyFile, WeightType};
 use plume_runtime::grid::{Action, Symmetry};
 use plume_runtime::model::Likelihood;
 use plume_runtime::policy::{FilePolicy, Policy};
@@ -67,15 +68,32 @@ fn alpha_file(case: &Case, count: usize) -> Vec<u8> {
     policy_file::write_alpha_vectors(case, &actions, &vectors, false).unwrap()
 }
 
-/// A low-rank set of `count` vectors over `rank` basis vectors (`plume compress`'s kind).
-fn low_rank_file(case: &Case, count: usize, rank: usize) -> Vec<u8> {
+/// A low-rank set of `count` vectors over `rank` basis vectors (`plume compress`'s kind), its
+/// numbers in `f32` or, as `plume export i8` writes them, in `i8`.
+fn low_rank_file(case: &Case, count: usize, rank: usize, weights: WeightType) -> Vec<u8> {
     let len = case.grid().offsets();
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64((count + rank) as u64);
     let mut uniform = || (rng.next_u32() % 10_000) as f32 / 10_000.0 - 0.5;
     let actions: Vec<u8> = (0..count).map(|k| (k % 4) as u8).collect();
     let basis: Vec<f32> = (0..rank * len).map(|_| uniform()).collect();
     let coefficients: Vec<f32> = (0..count * rank).map(|_| 100.0 * uniform()).collect();
-    policy_file::write_low_rank_alpha_vectors(case, &actions, &basis, &coefficients, false).unwrap()
+    let write = match weights {
+        WeightType::F32 => policy_file::write_low_rank_alpha_vectors,
+        WeightType::I8 => policy_file::write_low_rank_alpha_vectors_i8,
+    };
+    write(case, &actions, &basis, &coefficients, false).unwrap()
+}
+
+/// Bytes a low-rank decision reads: the basis rows over the grid's `rows` offsets and every
+/// coefficient, in the numbers' width, and in `i8` their scales (one per block of the rows
+/// read, one per column).
+fn low_rank_read(rows: usize, count: usize, rank: usize, weights: WeightType) -> usize {
+    match weights {
+        WeightType::F32 => 4 * (rank * rows + count * rank),
+        WeightType::I8 => {
+            rank * rows + count * rank + 4 * rank * rows.div_ceil(LOW_RANK_BLOCK) + 4 * rank
+        }
+    }
 }
 
 /// Sums `bytes` as little-endian `u64`: one pass over the bytes at memory speed.
@@ -167,15 +185,24 @@ fn entries() -> Vec<Entry> {
     }
     // The same policies stored in rank 30 (the bundled isotropic-small set's): 30 projections
     // of the belief, then 30 numbers per vector.
-    let rank = 30;
-    for count in [1_000, 10_000] {
-        out.push(Entry {
-            name: format!("alpha-{count}-rank-{rank}"),
-            case: small,
-            bytes: low_rank_file(&small, count, rank),
-            read: 4 * (rank * rows + count * rank),
-            macs: rank * rows + count * rank,
-        });
+    // On windy-rare, the bundled rank-56 set's shape (2,336 vectors).
+    let rare = Preset::WindyRare.case();
+    let rare_rows = usize::from(rare.grid().nx()) * (2 * usize::from(rare.grid().ny()) - 1);
+    for (case, rows, count, rank) in [
+        (small, rows, 1_000, 30),
+        (small, rows, 10_000, 30),
+        (rare, rare_rows, 2_336, 56),
+    ] {
+        for weights in [WeightType::F32, WeightType::I8] {
+            let prefix = if case == rare { "windy-rare-" } else { "" };
+            out.push(Entry {
+                name: format!("{prefix}alpha-{count}-rank-{rank}-{}", weights.name()),
+                case,
+                bytes: low_rank_file(&case, count, rank, weights),
+                read: low_rank_read(rows, count, rank, weights),
+                macs: rank * rows + count * rank,
+            });
+        }
     }
     out
 }
