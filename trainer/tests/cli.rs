@@ -888,8 +888,8 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
     // vectors, and this solve's first stage makes 65, so it runs; 8 × (169 + 40) holds 40,
     // and the solve stops before its first stage, with nothing to write.
     let budgeted = path("budgeted.plume");
-    let solve_within = |numbers: &str| {
-        plume(&[
+    let solve_within = |numbers: &str, extra: &[&str]| {
+        let mut args = vec![
             "train",
             "perseus",
             "--case",
@@ -913,30 +913,42 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
             "--quiet",
             "--out",
             &budgeted,
-        ])
+        ];
+        args.extend_from_slice(extra);
+        plume(&args)
     };
-    let out = solve_within("1912");
+    let out = solve_within("1912", &[]);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let text = String::from_utf8_lossy(&plume_ok(&["inspect", &budgeted]).stdout).to_string();
-    let kept: usize = text
-        .split("vectors      ")
-        .nth(1)
-        .and_then(|rest| rest.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("{text}"));
-    assert!(kept <= 70, "{text}");
+    let kept = || {
+        let text = String::from_utf8_lossy(&plume_ok(&["inspect", &budgeted]).stdout).to_string();
+        text.split("vectors      ")
+            .nth(1)
+            .and_then(|rest| rest.split(' ').next())
+            .and_then(|n| n.parse::<usize>().ok())
+            .unwrap_or_else(|| panic!("{text}"))
+    };
+    assert!(kept() <= 70);
     std::fs::remove_file(&budgeted).unwrap();
-    let out = solve_within("1672");
+    let out = solve_within("1672", &[]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         !out.status.success() && stderr.contains("(Budget)"),
         "{stderr}"
     );
     assert!(!std::path::Path::new(&budgeted).exists());
+    // Cut to that budget instead, the same solve runs its 8 stages at 40 vectors or fewer.
+    let out = solve_within("1672", &["--cut-to-budget"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && stderr.contains("(stopped: Stages)"),
+        "{stderr}"
+    );
+    assert!(kept() <= 40);
+    std::fs::remove_file(&budgeted).unwrap();
     // Refused in one line before anything is solved: a rank without its reference, a
     // reference that is a network or of another case.
     let small_solve = |extra: &[&str]| {
@@ -983,6 +995,11 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
                 "600",
             ],
             "do not hold rank 4",
+            Some(1),
+        ),
+        (
+            vec!["--cut-to-budget"],
+            "cutting to the budget needs a budget",
             Some(1),
         ),
     ] {

@@ -7,8 +7,9 @@
 //! `patience` evaluations, after `stages` stages, or when the Bellman error vanishes. With a
 //! vector budget it stops before the first stage whose set exceeds it: the paper's
 //! "Sarsop-Light", a solver stopped early to fit a size; or, cutting to the budget, it keeps
-//! each stage's vectors that are best on the most beliefs and goes on. With [`StageResampling`] the belief
-//! set grows as it goes, by beliefs met along the solve's own policy.
+//! each stage's vectors that are best on the most beliefs and goes on. With
+//! [`StageResampling`] the belief set grows as it goes, by beliefs met along the solve's own
+//! policy.
 
 use std::io::Write;
 use std::path::Path;
