@@ -1002,6 +1002,11 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
             "cutting to the budget needs a budget",
             Some(1),
         ),
+        (
+            vec!["--max-vectors", "0", "--cut-to-budget"],
+            "a budget of at least one vector",
+            Some(1),
+        ),
     ] {
         let out = small_solve(&extra);
         let stderr = String::from_utf8_lossy(&out.stderr);

@@ -119,8 +119,9 @@ impl PerseusConfig<'_> {
         RelativeModel::new(self.case.case(), self.gamma, self.shaping)?;
         crate::error::ensure!(self.stages >= 1, "at least one stage");
         crate::error::ensure!(
-            !self.cut_to_budget || self.max_vectors.is_some(),
-            "cutting to the budget needs a budget (--max-vectors or --max-numbers)"
+            !self.cut_to_budget || self.max_vectors.is_some_and(|k| k >= 1),
+            "cutting to the budget needs a budget of at least one vector (--max-vectors or \
+             --max-numbers)"
         );
         if let Some(r) = self.resampling {
             crate::error::ensure!(
