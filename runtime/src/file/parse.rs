@@ -394,19 +394,26 @@ mod tests {
     use super::*;
     use crate::case::NamedCase;
 
+    /// The file of `policy` on the 7x7 case, each section filled by `fill`.
+    fn file_7x7(policy: PolicySpec, fill: impl FnMut(Section, &mut [u8])) -> std::vec::Vec<u8> {
+        let header = Header {
+            case: CaseSpec::of(&NamedCase::Isotropic7x7.case()),
+            policy,
+        };
+        let mut bytes = std::vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
+        write_file(&header, &mut bytes, fill).unwrap();
+        bytes
+    }
+
     /// An alpha-vector file on the 7x7 case whose vector `k` has entries `k + i / 1000`.
     fn alpha_file(count: u32) -> (Case, std::vec::Vec<u8>) {
         let case = NamedCase::Isotropic7x7.case();
-        let header = Header {
-            case: CaseSpec::of(&case),
-            policy: PolicySpec::AlphaVectors(AlphaSpec {
-                count,
-                lookahead: true,
-            }),
-        };
-        let mut bytes = std::vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
         let len = case.grid().offsets();
-        write_file(&header, &mut bytes, |section, out| match section {
+        let policy = PolicySpec::AlphaVectors(AlphaSpec {
+            count,
+            lookahead: true,
+        });
+        let bytes = file_7x7(policy, |section, out| match section {
             Section::Actions => {
                 for (k, a) in out.iter_mut().enumerate() {
                     *a = (k % 4) as u8;
@@ -419,8 +426,7 @@ mod tests {
                 }
             }
             _ => unreachable!("an alpha-vector file has no layers"),
-        })
-        .unwrap();
+        });
         (case, bytes)
     }
 
@@ -465,18 +471,13 @@ mod tests {
     /// A low-rank file on the 7x7 case: `count` vectors, basis vector `j` with entries
     /// `j + 1 + i / 1000`, coefficients `c_kj = k - j / 2`.
     fn low_rank_file(count: u32, rank: u32, coefficient: f32) -> std::vec::Vec<u8> {
-        let case = NamedCase::Isotropic7x7.case();
-        let header = Header {
-            case: CaseSpec::of(&case),
-            policy: PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
-                count,
-                rank,
-                lookahead: false,
-            }),
-        };
-        let mut bytes = std::vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
-        let len = case.grid().offsets();
-        write_file(&header, &mut bytes, |section, out| match section {
+        let len = NamedCase::Isotropic7x7.case().grid().offsets();
+        let policy = PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
+            count,
+            rank,
+            lookahead: false,
+        });
+        file_7x7(policy, |section, out| match section {
             Section::Actions => out.fill(3),
             Section::Basis => {
                 for (at, v) in out.chunks_exact_mut(4).enumerate() {
@@ -497,8 +498,6 @@ mod tests {
             }
             _ => unreachable!("a low-rank set has no {section:?} section"),
         })
-        .unwrap();
-        bytes
     }
 
     #[test]
@@ -574,19 +573,14 @@ mod tests {
     /// `q = (i % 7) - 3 + j` with block scale `(j + 1) · 0.01 · (block + 1)`, coefficients
     /// `q = k - j` with column scale `coefficient_scale` for `j = 0`, 0.5 otherwise.
     fn i8_low_rank_file(count: u32, rank: u32, coefficient_scale: f32) -> std::vec::Vec<u8> {
-        let case = NamedCase::Isotropic7x7.case();
-        let header = Header {
-            case: CaseSpec::of(&case),
-            policy: PolicySpec::LowRankAlphaVectorsI8(LowRankAlphaSpec {
-                count,
-                rank,
-                lookahead: false,
-            }),
-        };
-        let mut bytes = std::vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
-        let len = case.grid().offsets();
+        let len = NamedCase::Isotropic7x7.case().grid().offsets();
         let blocks = len.div_ceil(LOW_RANK_BLOCK);
-        write_file(&header, &mut bytes, |section, out| match section {
+        let policy = PolicySpec::LowRankAlphaVectorsI8(LowRankAlphaSpec {
+            count,
+            rank,
+            lookahead: false,
+        });
+        file_7x7(policy, |section, out| match section {
             Section::Actions => out.fill(1),
             Section::Basis => {
                 for (at, q) in out.iter_mut().enumerate() {
@@ -614,8 +608,6 @@ mod tests {
             }
             _ => unreachable!("an i8 low-rank set has no {section:?} section"),
         })
-        .unwrap();
-        bytes
     }
 
     #[test]
@@ -686,21 +678,15 @@ mod tests {
 
     #[test]
     fn a_non_finite_entry_is_refused_even_with_a_valid_crc() {
-        let case = NamedCase::Isotropic7x7.case();
-        let header = Header {
-            case: CaseSpec::of(&case),
-            policy: PolicySpec::AlphaVectors(AlphaSpec {
-                count: 1,
-                lookahead: false,
-            }),
-        };
-        let mut bytes = std::vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
-        write_file(&header, &mut bytes, |section, out| {
+        let policy = PolicySpec::AlphaVectors(AlphaSpec {
+            count: 1,
+            lookahead: false,
+        });
+        let bytes = file_7x7(policy, |section, out| {
             if section == Section::Vectors {
                 out[..4].copy_from_slice(&f32::NAN.to_le_bytes());
             }
-        })
-        .unwrap();
+        });
         assert!(PolicyFile::parse(&bytes).is_err());
     }
 }
