@@ -448,19 +448,23 @@ fn stages_in_a_subspace_keep_every_vector_in_it_and_lose_no_value() {
     let fixed: Vec<Vec<f32>> = (0..4).map(|k| start.set.vector(k).to_vec()).collect();
     let basis = Basis::around(&fixed, &dense.set, 10).unwrap();
     assert_eq!(basis.rank(), 10);
-    let mut current = start;
+    let coordinates = SubspaceBeliefs::new(&basis, &beliefs);
+    // Valued from the coordinates, as the solve does, so that a kept vector keeps its value.
+    let mut current = ValueFunction::valued(start.set, &beliefs, Some(&coordinates));
     for number in 0..8 {
         let (next, _) = stage(
             &model,
             &current,
             &beliefs,
             BackupOrder::Random { seed: number },
-            Some(&SubspaceBeliefs::new(&basis, &beliefs)),
+            Some(&coordinates),
         );
         for (b, (&new, &old)) in next.values.iter().zip(&current.values).enumerate() {
-            // Within rounding, as the dense stages above.
+            // Within the rounding of values from coordinates: a belief whose old vector is
+            // kept is not backed up again, and that vector's value, from coordinates computed
+            // in another batch, can differ by 1e-5 (sums of large entries of both signs).
             assert!(
-                new >= old - 1e-5 * old.abs().max(1.0),
+                new >= old - 1e-4 * old.abs().max(1.0),
                 "stage {number}, belief {b}: {old} -> {new}"
             );
         }
@@ -623,4 +627,45 @@ fn an_i8_copy_of_a_low_rank_set_is_within_half_a_scale_and_decides_as_its_number
         (i8_t - f32_t).abs() < 0.05 * f32_t,
         "{i8_t} against {f32_t}"
     );
+}
+
+#[test]
+fn a_stage_keeps_an_old_vector_once_however_its_values_round() {
+    // From the blind start valued densely, in a subspace, the new values come from
+    // coordinates, an ulp or so apart: every belief that no backup lifts must not add a copy
+    // of its old vector of its own (on `windy-rare`, beliefs along a solved policy's
+    // searches made stage 1 thousands of copies of the four blind vectors), and a backup
+    // that is an old vector bit for bit is not kept twice.
+    let (model, beliefs) = tiny_beliefs(300, 5);
+    let mut dense = ValueFunction::blind(&model, &beliefs);
+    for _ in 0..6 {
+        dense = stage(&model, &dense, &beliefs, BackupOrder::BellmanError, None).0;
+    }
+    let start = ValueFunction::blind(&model, &beliefs);
+    let fixed: Vec<Vec<f32>> = (0..4).map(|k| start.set.vector(k).to_vec()).collect();
+    let basis = Basis::around(&fixed, &dense.set, 10).unwrap();
+    let coordinates = SubspaceBeliefs::new(&basis, &beliefs);
+    for (subspace, mut current) in [(None, dense.clone()), (Some(&coordinates), start)] {
+        for number in 0..6 {
+            let (next, stats) = stage(
+                &model,
+                &current,
+                &beliefs,
+                BackupOrder::Random { seed: number },
+                subspace,
+            );
+            let mut seen = std::collections::HashSet::new();
+            for k in 0..next.set.len() {
+                let bits: Vec<u32> = next.set.vector(k).iter().map(|x| x.to_bits()).collect();
+                assert!(
+                    seen.insert((next.set.action(k), bits)),
+                    "stage {number}: vector {k} of {} is a copy of an earlier one",
+                    next.set.len()
+                );
+            }
+            // Every vector is a backup or one old vector kept.
+            assert!(next.set.len() <= stats.backed_up + current.set.len());
+            current = next;
+        }
+    }
 }

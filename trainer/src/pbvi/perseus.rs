@@ -20,6 +20,8 @@
 
 use plume_runtime::model::MAX_HIT_VALUES;
 use rayon::prelude::*;
+use std::collections::HashMap;
+use std::hash::{Hash, Hasher};
 
 use super::alpha_set::{AlphaSet, argmax};
 use super::basis::Basis;
@@ -304,24 +306,7 @@ pub fn keep_most_used(
     order.sort_by(|&i, &j| uses[j].cmp(&uses[i]).then(i.cmp(&j)));
     let mut kept = order[..cap].to_vec();
     kept.sort_unstable();
-    let set = current.set.select(&kept);
-    let Some(subspace) = subspace else {
-        return ValueFunction::new(set, beliefs);
-    };
-    let n = beliefs.len();
-    let matrix = subspace.value_matrix(&set);
-    let mut values = vec![f32::NEG_INFINITY; n];
-    let mut best = vec![0u32; n];
-    for (j, row) in matrix.chunks_exact(n).enumerate() {
-        for ((v, b), &new) in values.iter_mut().zip(best.iter_mut()).zip(row) {
-            // Strictly greater: the first maximising vector, as `AlphaSet::values`.
-            if new > *v {
-                *v = new;
-                *b = j as u32;
-            }
-        }
-    }
-    ValueFunction { set, values, best }
+    ValueFunction::valued(current.set.select(&kept), beliefs, subspace)
 }
 
 /// `B x` for every row `x` of `rows` (rows of `basis.states()`), row after row.
@@ -392,6 +377,33 @@ impl ValueFunction {
         ValueFunction { set, values, best }
     }
 
+    /// `set` with its values on `beliefs`, from the beliefs' coordinates with a `subspace`
+    /// (where the set must lie): as a stage in it values its vectors, to the bit, so that a
+    /// vector a stage keeps has the value it had.
+    pub fn valued(
+        set: AlphaSet,
+        beliefs: &BeliefSet,
+        subspace: Option<&SubspaceBeliefs<'_>>,
+    ) -> ValueFunction {
+        let Some(subspace) = subspace else {
+            return ValueFunction::new(set, beliefs);
+        };
+        let n = beliefs.len();
+        let matrix = subspace.value_matrix(&set);
+        let mut values = vec![f32::NEG_INFINITY; n];
+        let mut best = vec![0u32; n];
+        for (j, row) in matrix.chunks_exact(n).enumerate() {
+            for ((v, b), &new) in values.iter_mut().zip(best.iter_mut()).zip(row) {
+                // Strictly greater: the first maximising vector, as `AlphaSet::values`.
+                if new > *v {
+                    *v = new;
+                    *b = j as u32;
+                }
+            }
+        }
+        ValueFunction { set, values, best }
+    }
+
     /// The one-vector lower bound Perseus starts from.
     pub fn lower_bound(model: &RelativeModel, beliefs: &BeliefSet) -> ValueFunction {
         let mut set = AlphaSet::new(model.states());
@@ -450,6 +462,16 @@ pub enum BackupOrder {
     },
 }
 
+/// A hash of a vector's action and entries' bits, to find copies.
+fn vector_key(action: u8, vector: &[f32]) -> u64 {
+    let mut hasher = std::hash::DefaultHasher::new();
+    action.hash(&mut hasher);
+    for x in vector {
+        x.to_bits().hash(&mut hasher);
+    }
+    hasher.finish()
+}
+
 /// One Perseus stage, taking beliefs in `order`. With [`BackupOrder::Random`] the Bellman
 /// errors of the statistics are those of the beliefs the stage backed up (a sample; the
 /// others were improved by their vectors before their turn). With a `subspace` (the
@@ -502,14 +524,24 @@ pub fn stage(
     let mut backed_up = 0;
     let mut position = 0;
     let mut vector = vec![0.0f32; states];
-    let mut from_backup = Vec::with_capacity(CHUNK);
+    // Per candidate: `None` for a backup, the old vector's index for a copy.
+    let mut copy_of: Vec<Option<usize>> = Vec::with_capacity(CHUNK);
     let mut chunk = Vec::with_capacity(CHUNK);
+    let mut kept = Vec::with_capacity(CHUNK);
+    // Whether each old vector is already in `next` (or a candidate of the chunk): a belief
+    // that no backup lifts keeps its old vector, once. Its value recomputed in `next` can
+    // come out an ulp below the old one (another summation order, or the subspace's
+    // coordinates against the start's dense values), which must not make every such belief
+    // add a copy of its own.
+    let mut copied = vec![false; current.set.len()];
+    // The vectors of `next` by [`vector_key`], to find a candidate that is one of them.
+    let mut stored: HashMap<u64, Vec<u32>> = HashMap::new();
     while position < n {
         chunk.clear();
         while chunk.len() < CHUNK && position < n {
             let b = order[position];
             position += 1;
-            if next.values[b] < current.values[b] {
+            if next.values[b] < current.values[b] && !copied[current.best[b] as usize] {
                 chunk.push(b);
             }
         }
@@ -525,7 +557,8 @@ pub fn stage(
             backups[b] = Some(backup);
         }
         let mut candidates = AlphaSet::new(states);
-        from_backup.clear();
+        copy_of.clear();
+        kept.clear();
         for &b in &chunk {
             let backup = backups[b].expect("every belief of the chunk is backed up");
             let mut lifts = backup.value >= current.values[b];
@@ -540,11 +573,16 @@ pub fn stage(
             }
             if lifts {
                 candidates.push(backup.action, &vector);
-                from_backup.push(true);
+                copy_of.push(None);
+                kept.push(b);
             } else {
                 let old = current.best[b] as usize;
-                candidates.push(current.set.action(old), current.set.vector(old));
-                from_backup.push(false);
+                if !copied[old] {
+                    copied[old] = true;
+                    candidates.push(current.set.action(old), current.set.vector(old));
+                    copy_of.push(Some(old));
+                    kept.push(b);
+                }
             }
         }
         // Row j: candidate j's value on every belief.
@@ -552,14 +590,27 @@ pub fn stage(
             None => candidates.value_matrix(beliefs),
             Some(p) => p.value_matrix(&candidates),
         };
-        for (j, &b) in chunk.iter().enumerate() {
-            // An earlier candidate of this chunk may have improved it already.
-            if next.values[b] >= current.values[b] {
+        for (j, &b) in kept.iter().enumerate() {
+            // An earlier candidate of this chunk may have improved it already. A copy is
+            // kept all the same: the beliefs of this chunk that share its old vector were
+            // left to it.
+            if next.values[b] >= current.values[b] && copy_of[j].is_none() {
+                continue;
+            }
+            // A backup that changes nothing is its belief's old vector, bit for bit, which
+            // another belief may have kept already: a set holds each vector once.
+            let key = vector_key(candidates.action(j), candidates.vector(j));
+            let same = |&k: &u32| {
+                next.set.action(k as usize) == candidates.action(j)
+                    && next.set.vector(k as usize) == candidates.vector(j)
+            };
+            if stored.get(&key).is_some_and(|ks| ks.iter().any(same)) {
                 continue;
             }
             let index = next.set.len() as u32;
+            stored.entry(key).or_default().push(index);
             next.set.push(candidates.action(j), candidates.vector(j));
-            backed_up += usize::from(from_backup[j]);
+            backed_up += usize::from(copy_of[j].is_none());
             for ((v, best), &new) in next
                 .values
                 .iter_mut()

@@ -320,6 +320,7 @@ fn solve_in_pool(
     let subspace = evaluator.subspace.as_ref();
     // The beliefs' coordinates in the subspace: once, and again when beliefs are added.
     let mut in_subspace = subspace.map(|basis| SubspaceBeliefs::new(basis, &beliefs));
+    current = ValueFunction::valued(current.set, &beliefs, in_subspace.as_ref());
     let mut records = Vec::new();
     let mut best: Option<(usize, AlphaSet, Evaluation)> = None;
     let mut best_file: Option<Vec<u8>> = None;
@@ -398,8 +399,8 @@ fn solve_in_pool(
                 },
             )?;
             beliefs.extend(&more)?;
-            current = ValueFunction::new(current.set, &beliefs);
             in_subspace = subspace.map(|basis| SubspaceBeliefs::new(basis, &beliefs));
+            current = ValueFunction::valued(current.set, &beliefs, in_subspace.as_ref());
         }
         let record = StageRecord {
             stage: number,
