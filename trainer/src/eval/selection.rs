@@ -15,6 +15,12 @@ use plume_host::policy::{LoadedFile, PolicySpec};
 /// A policy whose failure probability is at most this is judged on its Mean T alone.
 pub const ACCEPTABLE_P_FAIL: f64 = 1e-3;
 
+/// Failure probabilities closer than this are the same: `1 - Σ pdf` carries the rounding of
+/// its sum (two stages that each lose 2 of 500 searches give 4e-3 to within rounding, not
+/// to the bit, and `==` then ranked them by that rounding), and one search more or less
+/// moves it by at least `1/episodes`.
+pub const SAME_P_FAIL: f64 = 1e-9;
+
 /// An evaluation of a candidate policy.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Evaluation {
@@ -36,9 +42,9 @@ impl Evaluation {
     /// As [`Evaluation::better_than`], with failure probabilities up to `acceptable_p_fail`
     /// judged on Mean T alone: a run that must fail less than the default asks for it.
     pub fn better_than_at(&self, other: &Evaluation, acceptable_p_fail: f64) -> bool {
-        if self.p_fail > acceptable_p_fail || other.p_fail > acceptable_p_fail {
+        let same_failures = (self.p_fail - other.p_fail).abs() <= SAME_P_FAIL;
+        if !same_failures && (self.p_fail > acceptable_p_fail || other.p_fail > acceptable_p_fail) {
             self.p_fail < other.p_fail
-                || (self.p_fail == other.p_fail && self.mean_t < other.mean_t)
         } else {
             self.mean_t < other.mean_t
         }
@@ -123,5 +129,15 @@ mod tests {
         // Equal failures above the threshold: the faster again.
         let (a, b) = (evaluation(13.0, 5e-3), evaluation(13.1, 5e-3));
         assert!(a.better_than(&b) && !b.better_than(&a));
+        // Equal to within the rounding of `1 - Σ pdf`: the same, so the faster wins, whichever
+        // rounded lower.
+        let (a, b) = (
+            evaluation(215.4, 4e-3 + 4e-16),
+            evaluation(229.4, 4e-3 - 4e-16),
+        );
+        assert!(a.better_than(&b) && !b.better_than(&a));
+        // One search of 500 apart is not rounding.
+        let (a, b) = (evaluation(215.4, 4e-3), evaluation(229.4, 2e-3));
+        assert!(b.better_than(&a) && !a.better_than(&b));
     }
 }
