@@ -615,6 +615,77 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     assert_eq!(beliefs[..5], ["300"; 5], "{random_log}");
     assert_eq!(beliefs[5..], ["350"; 7], "{random_log}");
 
+    // Beliefs collected along another policy: the first solve's own searches, or two-step
+    // infotaxis'; each gives other stages than infotaxis' beliefs.
+    let collected_along = |extra: &[&str], name: &str| {
+        let out_path = dir.path().join(name);
+        let mut args = vec![
+            "train",
+            "perseus",
+            "--case",
+            "isotropic-7x7",
+            "--beliefs",
+            "300",
+            "--stages",
+            "12",
+            "--eval-every",
+            "4",
+            "--eval-episodes",
+            "200",
+            "--quiet",
+            "--out",
+            out_path.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        plume_ok(&args);
+        std::fs::read_to_string(out_path.with_extension("csv")).unwrap()
+    };
+    let along_file = collected_along(
+        &["--collect-policy-file", full.to_str().unwrap()],
+        "along-file.plume",
+    );
+    let along_two_step = collected_along(&["--collect-two-step"], "along-two-step.plume");
+    for other in [&along_file, &along_two_step] {
+        assert_eq!(other.lines().count(), 13, "{other}");
+        assert_ne!(other.lines().nth(1), log.lines().nth(1), "{other}");
+    }
+    assert_ne!(along_file, along_two_step);
+    // Refused in one line before anything is collected: a heuristic without one-step
+    // scores to look two steps ahead with, a policy file of another case.
+    let isotropic_small = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../fixtures/policies/perseus-isotropic-small-90.plume"
+    );
+    let refused_path = dir.path().join("refused.plume");
+    for (extra, says) in [
+        (
+            vec!["--collect-two-step", "--collect-policy", "greedy"],
+            "two-step",
+        ),
+        (
+            vec!["--collect-policy-file", isotropic_small],
+            "isotropic-small",
+        ),
+    ] {
+        let mut args = vec![
+            "train",
+            "perseus",
+            "--case",
+            "isotropic-7x7",
+            "--quiet",
+            "--out",
+            refused_path.to_str().unwrap(),
+        ];
+        args.extend_from_slice(&extra);
+        let out = plume(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && stderr.contains(says) && stderr.trim().lines().count() == 1,
+            "{extra:?}: {stderr}"
+        );
+        assert!(!refused_path.exists());
+    }
+
     let small = dir.path().join("pruned.plume");
     let out = plume_ok(&[
         "prune",

@@ -539,6 +539,15 @@ pub(crate) struct PerseusArgs {
     /// The heuristic whose searches collect the beliefs.
     #[arg(long, default_value = "infotaxis", value_parser = HeuristicParser)]
     pub(crate) collect_policy: Heuristic,
+    /// Collect along the two-step lookahead over `--collect-policy` (infotaxis or
+    /// space-aware infotaxis) instead: a better heuristic visits beliefs nearer to those a
+    /// good policy visits, at about `4·H + 1` times the cost per step.
+    #[arg(long, conflicts_with = "collect_policy_file")]
+    pub(crate) collect_two_step: bool,
+    /// Collect along the policy in this file (made for the case) instead of a heuristic:
+    /// e.g. an earlier solve, so that the beliefs are those its own searches visit.
+    #[arg(long)]
+    pub(crate) collect_policy_file: Option<PathBuf>,
     /// Probability of a random move during collection.
     #[arg(long, default_value_t = 0.1)]
     pub(crate) epsilon: f64,

@@ -32,13 +32,20 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
             Some(set)
         }
     };
+    let collect_policy = match &args.collect_policy_file {
+        Some(path) => PolicySpec::from_file(path, &case)?,
+        None if args.collect_two_step => PolicySpec::Heuristic(args.collect_policy)
+            .two_step()
+            .context("--collect-two-step")?,
+        None => PolicySpec::Heuristic(args.collect_policy),
+    };
     let config = PerseusConfig {
         case: args.case.clone(),
         gamma: args.gamma,
         shaping: args.shaping,
         collection: Collection {
             beliefs: usize::try_from(args.beliefs)?,
-            policy: PolicySpec::Heuristic(args.collect_policy),
+            policy: collect_policy,
             epsilon: args.epsilon,
             keep: args.keep,
             seed: args.seed,
