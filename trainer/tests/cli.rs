@@ -956,7 +956,7 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
     );
     assert!(eval(&solved, &[])["mean_t"].as_f64().unwrap() > 0.0);
     // A budget in numbers, `rank × (entries + vectors)`: rank 8 × (169 + 70) holds 70
-    // vectors, and this solve's first stage makes 65, so it runs; 8 × (169 + 40) holds 40,
+    // vectors, and this solve's first stage makes 7, so it runs; 8 × (169 + 5) holds 5,
     // and the solve stops before its first stage, with nothing to write.
     let budgeted = path("budgeted.plume");
     let solve_within = |numbers: &str, extra: &[&str]| {
@@ -1004,21 +1004,21 @@ fn compress_stores_a_solved_set_in_low_rank_that_inspects_and_evaluates() {
     };
     assert!(kept() <= 70);
     std::fs::remove_file(&budgeted).unwrap();
-    let out = solve_within("1672", &[]);
+    let out = solve_within("1392", &[]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         !out.status.success() && stderr.contains("(Budget)"),
         "{stderr}"
     );
     assert!(!std::path::Path::new(&budgeted).exists());
-    // Cut to that budget instead, the same solve runs its 8 stages at 40 vectors or fewer.
-    let out = solve_within("1672", &["--cut-to-budget"]);
+    // Cut to that budget instead, the same solve runs its 8 stages at 5 vectors or fewer.
+    let out = solve_within("1392", &["--cut-to-budget"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         out.status.success() && stderr.contains("(stopped: Stages)"),
         "{stderr}"
     );
-    assert!(kept() <= 40);
+    assert!(kept() <= 5);
     std::fs::remove_file(&budgeted).unwrap();
     // Refused in one line before anything is solved: a rank without its reference, a
     // reference that is a network or of another case.
