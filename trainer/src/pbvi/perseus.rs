@@ -378,8 +378,9 @@ impl ValueFunction {
     }
 
     /// `set` with its values on `beliefs`, from the beliefs' coordinates with a `subspace`
-    /// (where the set must lie): as a stage in it values its vectors, to the bit, so that a
-    /// vector a stage keeps has the value it had.
+    /// (where the set must lie), as a stage in it values its vectors: a vector a stage keeps
+    /// then has the value it had, but for the rounding of coordinates computed in another
+    /// batch (a stage valued against dense start values lost up to 1e-5 on every belief).
     pub fn valued(
         set: AlphaSet,
         beliefs: &BeliefSet,
@@ -524,15 +525,14 @@ pub fn stage(
     let mut backed_up = 0;
     let mut position = 0;
     let mut vector = vec![0.0f32; states];
-    // Per candidate: `None` for a backup, the old vector's index for a copy.
-    let mut copy_of: Vec<Option<usize>> = Vec::with_capacity(CHUNK);
+    let mut from_backup = Vec::with_capacity(CHUNK);
     let mut chunk = Vec::with_capacity(CHUNK);
     let mut kept = Vec::with_capacity(CHUNK);
     // Whether each old vector is already in `next` (or a candidate of the chunk): a belief
-    // that no backup lifts keeps its old vector, once. Its value recomputed in `next` can
-    // come out an ulp below the old one (another summation order, or the subspace's
-    // coordinates against the start's dense values), which must not make every such belief
-    // add a copy of its own.
+    // that no backup lifts keeps its old vector, once, and the other beliefs of that vector
+    // are done. Its value recomputed in `next` can come out an ulp below the old one
+    // (another summation order, or coordinates computed in another batch), which must not
+    // make every such belief add a copy of its own.
     let mut copied = vec![false; current.set.len()];
     // The vectors of `next` by [`vector_key`], to find a candidate that is one of them.
     let mut stored: HashMap<u64, Vec<u32>> = HashMap::new();
@@ -557,7 +557,7 @@ pub fn stage(
             backups[b] = Some(backup);
         }
         let mut candidates = AlphaSet::new(states);
-        copy_of.clear();
+        from_backup.clear();
         kept.clear();
         for &b in &chunk {
             let backup = backups[b].expect("every belief of the chunk is backed up");
@@ -573,14 +573,14 @@ pub fn stage(
             }
             if lifts {
                 candidates.push(backup.action, &vector);
-                copy_of.push(None);
+                from_backup.push(true);
                 kept.push(b);
             } else {
                 let old = current.best[b] as usize;
                 if !copied[old] {
                     copied[old] = true;
                     candidates.push(current.set.action(old), current.set.vector(old));
-                    copy_of.push(Some(old));
+                    from_backup.push(false);
                     kept.push(b);
                 }
             }
@@ -594,7 +594,7 @@ pub fn stage(
             // An earlier candidate of this chunk may have improved it already. A copy is
             // kept all the same: the beliefs of this chunk that share its old vector were
             // left to it.
-            if next.values[b] >= current.values[b] && copy_of[j].is_none() {
+            if next.values[b] >= current.values[b] && from_backup[j] {
                 continue;
             }
             // A backup that changes nothing is its belief's old vector, bit for bit, which
@@ -610,7 +610,7 @@ pub fn stage(
             let index = next.set.len() as u32;
             stored.entry(key).or_default().push(index);
             next.set.push(candidates.action(j), candidates.vector(j));
-            backed_up += usize::from(copy_of[j].is_none());
+            backed_up += usize::from(from_backup[j]);
             for ((v, best), &new) in next
                 .values
                 .iter_mut()
