@@ -530,24 +530,30 @@ fn otto_keras_import_inspect_and_eval() {
 #[test]
 fn perseus_prune_inspect_and_eval_through_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
+    // A 12-stage solve of the 7x7 case into `out`, with `extra` options.
+    let solve_7x7 = |out: &std::path::Path, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "perseus",
+            "--case",
+            "isotropic-7x7",
+            "--beliefs",
+            "300",
+            "--stages",
+            "12",
+            "--eval-every",
+            "4",
+            "--eval-episodes",
+            "200",
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        plume_ok(&args)
+    };
     let full = dir.path().join("perseus.plume");
-    let out = plume_ok(&[
-        "train",
-        "perseus",
-        "--case",
-        "isotropic-7x7",
-        "--beliefs",
-        "300",
-        "--stages",
-        "12",
-        "--eval-every",
-        "4",
-        "--eval-episodes",
-        "200",
-        "--quiet",
-        "--out",
-        full.to_str().unwrap(),
-    ]);
+    let out = solve_7x7(&full, &[]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("best: stage"), "{stderr}");
     // The log has a header and one line per stage; the curve is a PNG.
@@ -619,25 +625,7 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     // infotaxis'; each gives other stages than infotaxis' beliefs.
     let collected_along = |extra: &[&str], name: &str| {
         let out_path = dir.path().join(name);
-        let mut args = vec![
-            "train",
-            "perseus",
-            "--case",
-            "isotropic-7x7",
-            "--beliefs",
-            "300",
-            "--stages",
-            "12",
-            "--eval-every",
-            "4",
-            "--eval-episodes",
-            "200",
-            "--quiet",
-            "--out",
-            out_path.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        plume_ok(&args);
+        solve_7x7(&out_path, extra);
         std::fs::read_to_string(out_path.with_extension("csv")).unwrap()
     };
     let along_file = collected_along(

@@ -436,10 +436,16 @@ fn a_cut_keeps_the_vectors_best_on_the_most_beliefs_and_values_them_again() {
     }
 }
 
-#[test]
-fn stages_in_a_subspace_keep_every_vector_in_it_and_lose_no_value() {
+/// 300 beliefs of the 7x7 case, a reference of six dense stages from the blind vectors, the
+/// blind start, and the rank-10 subspace around the reference that holds the start.
+fn subspace_of_the_tiny_case() -> (
+    RelativeModel,
+    BeliefSet,
+    ValueFunction,
+    ValueFunction,
+    Basis,
+) {
     let (model, beliefs) = tiny_beliefs(300, 5);
-    // A reference to span the subspace with: a few dense stages from the blind vectors.
     let mut dense = ValueFunction::blind(&model, &beliefs);
     for _ in 0..6 {
         dense = stage(&model, &dense, &beliefs, BackupOrder::BellmanError, None).0;
@@ -447,6 +453,12 @@ fn stages_in_a_subspace_keep_every_vector_in_it_and_lose_no_value() {
     let start = ValueFunction::blind(&model, &beliefs);
     let fixed: Vec<Vec<f32>> = (0..4).map(|k| start.set.vector(k).to_vec()).collect();
     let basis = Basis::around(&fixed, &dense.set, 10).unwrap();
+    (model, beliefs, dense, start, basis)
+}
+
+#[test]
+fn stages_in_a_subspace_keep_every_vector_in_it_and_lose_no_value() {
+    let (model, beliefs, dense, start, basis) = subspace_of_the_tiny_case();
     assert_eq!(basis.rank(), 10);
     let coordinates = SubspaceBeliefs::new(&basis, &beliefs);
     // Valued from the coordinates, as the solve does, so that a kept vector keeps its value.
@@ -636,14 +648,7 @@ fn a_stage_keeps_an_old_vector_once_however_its_values_round() {
     // of its old vector of its own (on `windy-rare`, beliefs along a solved policy's
     // searches made stage 1 thousands of copies of the four blind vectors), and a backup
     // that is an old vector bit for bit is not kept twice.
-    let (model, beliefs) = tiny_beliefs(300, 5);
-    let mut dense = ValueFunction::blind(&model, &beliefs);
-    for _ in 0..6 {
-        dense = stage(&model, &dense, &beliefs, BackupOrder::BellmanError, None).0;
-    }
-    let start = ValueFunction::blind(&model, &beliefs);
-    let fixed: Vec<Vec<f32>> = (0..4).map(|k| start.set.vector(k).to_vec()).collect();
-    let basis = Basis::around(&fixed, &dense.set, 10).unwrap();
+    let (model, beliefs, dense, start, basis) = subspace_of_the_tiny_case();
     let coordinates = SubspaceBeliefs::new(&basis, &beliefs);
     for (subspace, mut current) in [(None, dense.clone()), (Some(&coordinates), start)] {
         for number in 0..6 {
