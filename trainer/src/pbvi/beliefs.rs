@@ -18,7 +18,10 @@
 //!   whether a policy ever fails, and that physical searches seldom reach.
 //!
 //! Episodes are simulated in parallel and kept in episode order, so a set depends only on its
-//! parameters and seed.
+//! parameters and seed. An episode keeps at most the beliefs still wanted (the later ones
+//! would be cut), per cell of the grid until they are placed, and a parallel batch is as
+//! small as it must be for its episodes' beliefs to fit in 4 GiB: a set that loops runs its
+//! searches to `Tmax`, and one such search on an 81x41 grid keeps 10,000 beliefs.
 
 use crate::error::{Result, ensure};
 use plume_runtime::grid::Action;
@@ -81,6 +84,8 @@ impl BeliefSet {
     /// Appends the beliefs of `other` (of the same case).
     pub fn extend(&mut self, other: &BeliefSet) -> Result<()> {
         ensure!(other.states == self.states, "beliefs of another case");
+        // Exactly: the set may be gigabytes, and an amortised reserve would double it.
+        self.data.reserve_exact(other.data.len());
         self.data.extend_from_slice(&other.data);
         Ok(())
     }
@@ -104,8 +109,20 @@ pub struct Collection<'f> {
     pub mode: Mode,
 }
 
-/// Episodes simulated per parallel batch.
-const BATCH: u64 = 64;
+/// Episodes simulated per parallel batch, at most.
+const BATCH: usize = 64;
+
+/// What a parallel batch's episodes may keep at most, in bytes, before their beliefs join the
+/// set: 64 searches that run to `Tmax` on a windy grid would keep 8.5 GB (34 GB in the
+/// relative layout).
+const BATCH_BYTES: usize = 4 << 30;
+
+/// Episodes per parallel batch where each may keep `cap` beliefs of `bytes_per_belief`:
+/// as many as fit `batch_bytes`, from 1 to [`BATCH`]. The set does not depend on it
+/// (episodes are kept in order), only the memory and the load balance do.
+fn batch_size(cap: usize, bytes_per_belief: usize, batch_bytes: usize) -> usize {
+    (batch_bytes / cap.max(1).saturating_mul(bytes_per_belief).max(1)).clamp(1, BATCH)
+}
 
 /// At most this many episodes per requested belief: a policy that never keeps anything ends
 /// the collection with an error rather than a hang.
@@ -114,20 +131,37 @@ const MAX_EPISODES_PER_BELIEF: u64 = 1000;
 /// The relative layout of the belief `probabilities` (over the grid's cells) of an agent at
 /// `agent`, added into `out` (of `(2nx-1)(2ny-1)` entries): source `s` goes to the state of
 /// `u = s - agent`.
-pub fn place(grid: Grid, agent: Cell, probabilities: &[f64], out: &mut [f32]) {
+pub fn place(grid: Grid, agent: Cell, probabilities: &[f32], out: &mut [f32]) {
     let (nx, ny) = (usize::from(grid.nx()), usize::from(grid.ny()));
     let wy = 2 * ny - 1;
     for sx in 0..nx {
         let row = &probabilities[sx * ny..(sx + 1) * ny];
         let start = (sx + nx - 1 - usize::from(agent.x)) * wy + ny - 1 - usize::from(agent.y);
         for (o, &p) in out[start..start + ny].iter_mut().zip(row) {
-            *o += p as f32;
+            *o += p;
         }
     }
 }
 
+/// The beliefs one episode kept, in order: the probabilities over the grid's cells (4 times
+/// fewer numbers than the relative layout on a grid as wide as it is high) and the agent's
+/// cell of each.
+struct Kept {
+    probabilities: Vec<f32>,
+    agents: Vec<Cell>,
+}
+
 /// Collects `collection.beliefs` beliefs on `case`.
 pub fn collect(case: &Case, collection: &Collection<'_>) -> Result<BeliefSet> {
+    collect_within(case, collection, BATCH_BYTES)
+}
+
+/// [`collect`], with parallel batches whose episodes keep at most `batch_bytes`.
+fn collect_within(
+    case: &Case,
+    collection: &Collection<'_>,
+    batch_bytes: usize,
+) -> Result<BeliefSet> {
     ensure!(
         collection.beliefs > 0,
         "at least one belief must be collected"
@@ -144,27 +178,42 @@ pub fn collect(case: &Case, collection: &Collection<'_>) -> Result<BeliefSet> {
     );
     let tables = Tables::<f64>::new(case)?;
     let initial_hits = InitialHits::of(case);
-    let states = case.grid().offsets();
+    let grid = case.grid();
+    let states = grid.offsets();
     let wanted = collection.beliefs;
-    let mut data = Vec::with_capacity(wanted * states);
+    let bytes_per_belief = grid.cells() * size_of::<f32>();
+    let mut data = vec![0.0f32; wanted * states];
+    let mut filled = 0;
     let mut next = 0u64;
     let limit = (wanted as u64).saturating_mul(MAX_EPISODES_PER_BELIEF);
-    while data.len() < wanted * states {
+    while filled < wanted {
         ensure!(
             next < limit,
-            "{next} episodes kept only {} of {wanted} beliefs",
-            data.len() / states
+            "{next} episodes kept only {filled} of {wanted} beliefs"
         );
-        let episodes: Vec<Result<Vec<f32>>> = (next..next + BATCH)
+        // No episode of this batch adds more than what is still wanted, nor more than `Tmax`
+        // beliefs (one per decision).
+        let cap = (wanted - filled).min(case.t_max() as usize);
+        let batch = batch_size(cap, bytes_per_belief, batch_bytes) as u64;
+        let episodes: Vec<Result<Kept>> = (next..next + batch)
             .into_par_iter()
-            .map(|i| episode(case, &tables, &initial_hits, collection, i))
+            .map(|i| episode(case, &tables, &initial_hits, collection, i, cap))
             .collect();
-        for beliefs in episodes {
-            data.extend_from_slice(&beliefs?);
+        for kept in episodes {
+            let kept = kept?;
+            let cells = kept.probabilities.chunks_exact(grid.cells());
+            for (probabilities, &agent) in cells.zip(&kept.agents).take(wanted - filled) {
+                place(
+                    grid,
+                    agent,
+                    probabilities,
+                    &mut data[filled * states..(filled + 1) * states],
+                );
+                filled += 1;
+            }
         }
-        next += BATCH;
+        next += batch;
     }
-    data.truncate(wanted * states);
     BeliefSet::from_rows(states, data)
 }
 
@@ -190,16 +239,17 @@ pub fn collect_along(
     )
 }
 
-/// The beliefs kept along episode `index`, concatenated.
+/// The beliefs kept along episode `index`, at most `cap` of them: the episode ends with its
+/// `cap`-th (the set is full, or this episode fills it, and the later beliefs are cut).
 fn episode(
     case: &Case,
     tables: &Tables<f64>,
     initial_hits: &InitialHits,
     collection: &Collection<'_>,
     index: u64,
-) -> Result<Vec<f32>> {
+    cap: usize,
+) -> Result<Kept> {
     let grid = case.grid();
-    let states = grid.offsets();
     let lik = tables.likelihood();
     let mut env = stream(collection.seed, index, Stream::Environment);
     let mut exploration = stream(collection.seed, index, Stream::Exploration);
@@ -224,17 +274,18 @@ fn episode(
     };
     let mut stuck = StuckDetector::new(case.start());
     let mut p_not_found = 1.0f64;
-    let mut kept = Vec::new();
+    let mut kept = Kept {
+        probabilities: Vec::new(),
+        agents: Vec::new(),
+    };
     for _ in 0..case.t_max() {
         if uniform(&mut exploration) < collection.keep {
-            let start = kept.len();
-            kept.resize(start + states, 0.0);
-            place(
-                grid,
-                belief.agent(),
-                belief.probabilities(),
-                &mut kept[start..],
-            );
+            kept.probabilities
+                .extend(belief.probabilities().iter().map(|&p| p as f32));
+            kept.agents.push(belief.agent());
+            if kept.agents.len() >= cap {
+                break;
+            }
         }
         let action = if uniform(&mut exploration) < collection.epsilon {
             let legal: Vec<Action> = Action::ALL
@@ -315,5 +366,33 @@ mod tests {
         // Same b0, then other searches: marginal hits come from the belief, not a source.
         assert_eq!(sets[0].row(0), sets[1].row(0), "both start from b0");
         assert_ne!(sets[0], sets[1]);
+    }
+
+    #[test]
+    fn a_collection_does_not_depend_on_how_its_episodes_are_batched() {
+        let case = Preset::IsotropicSmall.case();
+        let cells = case.grid().cells() * size_of::<f32>();
+        let collection = Collection {
+            beliefs: 700,
+            policy: PolicySpec::from_name("infotaxis").unwrap(),
+            epsilon: 0.3,
+            keep: 0.7,
+            seed: 5,
+            mode: Mode::Marginal,
+        };
+        let batched = collect(&case, &collection).unwrap();
+        assert_eq!(batch_size(700, cells, BATCH_BYTES), BATCH);
+        // One episode at a time, then a few: the first batches hold fewer episodes than the
+        // set needs, the last one more, and each episode ends at the beliefs still wanted.
+        for batch_bytes in [1, 700 * cells * 5] {
+            assert_eq!(
+                collect_within(&case, &collection, batch_bytes).unwrap(),
+                batched
+            );
+        }
+        assert_eq!(batch_size(700, cells, 1), 1);
+        assert_eq!(batch_size(700, cells, 700 * cells * 5), 5);
+        // A windy search that runs to `Tmax` keeps 10,000 beliefs of 3,321 cells: 32 fit.
+        assert_eq!(batch_size(10_000, 3_321 * 4, BATCH_BYTES), 32);
     }
 }
