@@ -553,9 +553,31 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
         plume_ok(&args)
     };
     let full = dir.path().join("perseus.plume");
-    let out = solve_7x7(&full, &[]);
+    let stages = dir.path().join("stages");
+    let out = solve_7x7(&full, &["--save-stages", stages.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("best: stage"), "{stderr}");
+    // Every evaluated stage's file, and only those; the one kept is the best stage's.
+    let mut saved: Vec<String> = std::fs::read_dir(&stages)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    saved.sort();
+    assert_eq!(
+        saved,
+        ["stage-004.plume", "stage-008.plume", "stage-012.plume"]
+    );
+    let best: usize = stderr
+        .split("best: stage ")
+        .nth(1)
+        .and_then(|rest| rest.split(',').next())
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(
+        std::fs::read(stages.join(format!("stage-{best:03}.plume"))).unwrap(),
+        std::fs::read(&full).unwrap()
+    );
     // The log has a header and one line per stage; the curve is a PNG.
     let log = std::fs::read_to_string(full.with_extension("csv")).unwrap();
     assert_eq!(log.lines().count(), 13, "{log}");

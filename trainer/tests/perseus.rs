@@ -211,7 +211,7 @@ fn the_solve_beats_infotaxis_on_the_tiny_case_and_writes_a_loadable_file() {
     let mut bests = 0;
     let run = solve(&config, |r, best| {
         seen.push(r.stage);
-        bests += usize::from(best.is_some());
+        bests += usize::from(best.is_some_and(|f| f.best));
     })
     .unwrap();
     assert!(bests >= 1);

@@ -166,6 +166,15 @@ pub struct StageRecord {
     pub beliefs: usize,
 }
 
+/// The policy file of an evaluated stage, as [`solve`] hands it to its caller.
+#[derive(Clone, Copy, Debug)]
+pub struct StageFile<'a> {
+    /// The file's bytes (the set in the values of the unshaped problem).
+    pub bytes: &'a [u8],
+    /// Whether the stage is the best so far (the one the solve would write now).
+    pub best: bool,
+}
+
 /// Why a solve stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StopReason {
@@ -264,10 +273,11 @@ impl PerseusConfig<'_> {
 }
 
 /// Runs the solve; `on_stage` sees every record as it is made (for logs), with the stage's
-/// policy file when it is the best so far (so that a long solve can save it as it goes).
+/// policy file when it was evaluated (so that a long solve can save the best as it goes, or
+/// every evaluated stage for a selection on more searches than its own).
 pub fn solve(
     config: &PerseusConfig<'_>,
-    mut on_stage: impl FnMut(&StageRecord, Option<&[u8]>) + Send,
+    mut on_stage: impl FnMut(&StageRecord, Option<StageFile<'_>>) + Send,
 ) -> Result<PerseusRun> {
     let pool = crate::thread_pool(config.threads)?;
     pool.install(|| solve_in_pool(config, &mut on_stage))
@@ -275,7 +285,7 @@ pub fn solve(
 
 fn solve_in_pool(
     config: &PerseusConfig<'_>,
-    on_stage: &mut (dyn FnMut(&StageRecord, Option<&[u8]>) + Send),
+    on_stage: &mut (dyn FnMut(&StageRecord, Option<StageFile<'_>>) + Send),
 ) -> Result<PerseusRun> {
     let start = Instant::now();
     config.validate()?;
@@ -350,9 +360,10 @@ fn solve_in_pool(
         // The last stage is always evaluated, so that a solve always has a policy to write.
         let last_stage = number == config.stages || converged;
         let mut improved = false;
-        // This stage's set in the values of the unshaped problem, when it was evaluated and
-        // not kept as the best (then it is the best's).
+        // This stage's set in the values of the unshaped problem and its file, when it was
+        // evaluated and not kept as the best (then they are the best's).
         let mut evaluated = None;
+        let mut evaluated_file = None;
         let evaluation = if number.is_multiple_of(config.eval_every.max(1)) || last_stage {
             let set = unshaped_set(&model, &current.set);
             let file = evaluator.policy_file(&set)?;
@@ -366,6 +377,7 @@ fn solve_in_pool(
                 improved = true;
             } else {
                 evaluated = Some(set);
+                evaluated_file = Some(file);
                 since_best += 1;
             }
             Some(e)
@@ -409,7 +421,12 @@ fn solve_in_pool(
             elapsed_s: start.elapsed().as_secs_f64(),
             beliefs: beliefs.len(),
         };
-        on_stage(&record, best_file.as_deref().filter(|_| improved));
+        let file = match (&best_file, &evaluated_file) {
+            (Some(bytes), _) if improved => Some(StageFile { bytes, best: true }),
+            (_, Some(bytes)) => Some(StageFile { bytes, best: false }),
+            _ => None,
+        };
+        on_stage(&record, file);
         records.push(record);
         bar.set_position(number as u64);
         bar.set_message(format!(

@@ -613,6 +613,11 @@ pub(crate) struct PerseusArgs {
     /// Output policy file.
     #[arg(long)]
     pub(crate) out: PathBuf,
+    /// Also write every evaluated stage's policy into this directory (created if missing) as
+    /// `stage-NNN.plume`: a selection on more searches than the solve's own evaluations, whose
+    /// few hundred searches choose a stage partly by luck.
+    #[arg(long)]
+    pub(crate) save_stages: Option<PathBuf>,
     #[command(flatten)]
     pub(crate) report: SolverReport,
 }

@@ -108,8 +108,11 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
         std::fs::File::create(&log_path)
             .with_context(|| format!("creating {}", log_path.display()))?,
     );
+    if let Some(dir) = &args.save_stages {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
     let mut failure = None;
-    let run = pbvi::solve::solve(&config, |record, best| {
+    let run = pbvi::solve::solve(&config, |record, file| {
         if failure.is_some() {
             return;
         }
@@ -117,10 +120,17 @@ pub(crate) fn run_perseus(args: PerseusArgs) -> Result<()> {
             .and_then(|()| Ok(log.flush()?))
             .with_context(|| format!("writing {}", log_path.display()));
         // The best policy so far is on disk at every moment, so an interrupted solve keeps it.
-        let saved = best.map_or(Ok(()), |bytes| {
-            write_file(&args.out, bytes).map_err(anyhow::Error::from)
+        let saved = file.filter(|f| f.best).map_or(Ok(()), |f| {
+            write_file(&args.out, f.bytes).map_err(anyhow::Error::from)
         });
-        failure = logged.and(saved).err();
+        let stage_saved = match (&args.save_stages, file) {
+            (Some(dir), Some(f)) => {
+                let path = dir.join(format!("stage-{:03}.plume", record.stage));
+                write_file(&path, f.bytes).with_context(|| format!("writing {}", path.display()))
+            }
+            _ => Ok(()),
+        };
+        failure = logged.and(saved).and(stage_saved).err();
     })?;
     if let Some(e) = failure {
         return Err(e);
