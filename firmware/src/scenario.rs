@@ -187,7 +187,7 @@ fn scenarios() -> [Scenario; 6] {
     ]
 }
 
-/// The windy-rare image's search: the bundled rank-56 alpha-vector set's `i8` copy (909 kB,
+/// The windy-rare image's search: the bundled rank-56 alpha-vector set's `i8` copy (919 kB,
 /// most of the flash), the one policy there that beats infotaxis. Its tables (104 kB in `f32`)
 /// would not fit beside it: they are computed at boot.
 #[cfg(feature = "windy-rare")]
@@ -201,7 +201,7 @@ fn scenarios() -> [Scenario; 1] {
         )),
         source: Cell::new(47, 18),
         seed: 3,
-        max_steps: 150,
+        max_steps: 200,
     }]
 }
 

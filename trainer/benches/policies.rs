@@ -185,13 +185,13 @@ fn entries() -> Vec<Entry> {
     }
     // The same policies stored in rank 30 (the bundled isotropic-small set's): 30 projections
     // of the belief, then 30 numbers per vector.
-    // On windy-rare, the bundled rank-56 set's shape (2,336 vectors).
+    // On windy-rare, the bundled rank-56 set's shape (2,494 vectors; 2,336 in the first one).
     let rare = Preset::WindyRare.case();
     let rare_rows = usize::from(rare.grid().nx()) * (2 * usize::from(rare.grid().ny()) - 1);
     for (case, rows, count, rank) in [
         (small, rows, 1_000, 30),
         (small, rows, 10_000, 30),
-        (rare, rare_rows, 2_336, 56),
+        (rare, rare_rows, 2_494, 56),
     ] {
         for weights in [WeightType::F32, WeightType::I8] {
             let prefix = if case == rare { "windy-rare-" } else { "" };
