@@ -530,8 +530,9 @@ fn otto_keras_import_inspect_and_eval() {
 #[test]
 fn perseus_prune_inspect_and_eval_through_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
-    // A 12-stage solve of the 7x7 case into `out`, with `extra` options.
-    let solve_7x7 = |out: &std::path::Path, extra: &[&str]| {
+    // A 12-stage solve of the 7x7 case into `out`, evaluated every `eval_every` stages, with
+    // `extra` options.
+    let solve_7x7 = |out: &std::path::Path, eval_every: &str, extra: &[&str]| {
         let mut args = vec![
             "train",
             "perseus",
@@ -542,7 +543,7 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
             "--stages",
             "12",
             "--eval-every",
-            "4",
+            eval_every,
             "--eval-episodes",
             "200",
             "--quiet",
@@ -554,7 +555,7 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     };
     let full = dir.path().join("perseus.plume");
     let stages = dir.path().join("stages");
-    let out = solve_7x7(&full, &["--save-stages", stages.to_str().unwrap()]);
+    let out = solve_7x7(&full, "4", &["--save-stages", stages.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("best: stage"), "{stderr}");
     // Every evaluated stage's file, and only those; the one kept is the best stage's.
@@ -587,29 +588,18 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
 
     // The original Perseus's random order: the same stages, another set.
     let random = dir.path().join("random.plume");
-    let out = plume_ok(&[
-        "train",
-        "perseus",
-        "--case",
-        "isotropic-7x7",
-        "--beliefs",
-        "300",
-        "--stages",
+    let out = solve_7x7(
+        &random,
         "12",
-        "--eval-every",
-        "12",
-        "--eval-episodes",
-        "200",
-        "--backup-order",
-        "random",
-        "--resample-every",
-        "6",
-        "--resample-beliefs",
-        "50",
-        "--quiet",
-        "--out",
-        random.to_str().unwrap(),
-    ]);
+        &[
+            "--backup-order",
+            "random",
+            "--resample-every",
+            "6",
+            "--resample-beliefs",
+            "50",
+        ],
+    );
     assert!(String::from_utf8_lossy(&out.stderr).contains("best: stage 12"));
     let random_log = std::fs::read_to_string(random.with_extension("csv")).unwrap();
     assert_eq!(random_log.lines().count(), 13, "{random_log}");
@@ -647,7 +637,7 @@ fn perseus_prune_inspect_and_eval_through_the_command_line() {
     // infotaxis'; each gives other stages than infotaxis' beliefs.
     let collected_along = |extra: &[&str], name: &str| {
         let out_path = dir.path().join(name);
-        solve_7x7(&out_path, extra);
+        solve_7x7(&out_path, "4", extra);
         std::fs::read_to_string(out_path.with_extension("csv")).unwrap()
     };
     let along_file = collected_along(

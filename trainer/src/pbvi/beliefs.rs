@@ -371,7 +371,7 @@ mod tests {
     #[test]
     fn a_collection_does_not_depend_on_how_its_episodes_are_batched() {
         let case = Preset::IsotropicSmall.case();
-        let cells = case.grid().cells() * size_of::<f32>();
+        let bytes_per_belief = case.grid().cells() * size_of::<f32>();
         let collection = Collection {
             beliefs: 700,
             policy: PolicySpec::from_name("infotaxis").unwrap(),
@@ -381,17 +381,20 @@ mod tests {
             mode: Mode::Marginal,
         };
         let batched = collect(&case, &collection).unwrap();
-        assert_eq!(batch_size(700, cells, BATCH_BYTES), BATCH);
+        assert_eq!(batch_size(700, bytes_per_belief, BATCH_BYTES), BATCH);
         // One episode at a time, then a few: the first batches hold fewer episodes than the
         // set needs, the last one more, and each episode ends at the beliefs still wanted.
-        for batch_bytes in [1, 700 * cells * 5] {
+        for batch_bytes in [1, 700 * bytes_per_belief * 5] {
             assert_eq!(
                 collect_within(&case, &collection, batch_bytes).unwrap(),
                 batched
             );
         }
-        assert_eq!(batch_size(700, cells, 1), 1);
-        assert_eq!(batch_size(700, cells, 700 * cells * 5), 5);
+        assert_eq!(batch_size(700, bytes_per_belief, 1), 1);
+        assert_eq!(
+            batch_size(700, bytes_per_belief, 700 * bytes_per_belief * 5),
+            5
+        );
         // A windy search that runs to `Tmax` keeps 10,000 beliefs of 3,321 cells: 32 fit.
         assert_eq!(batch_size(10_000, 3_321 * 4, BATCH_BYTES), 32);
     }

@@ -362,8 +362,7 @@ fn solve_in_pool(
         let mut improved = false;
         // This stage's set in the values of the unshaped problem and its file, when it was
         // evaluated and not kept as the best (then they are the best's).
-        let mut evaluated = None;
-        let mut evaluated_file = None;
+        let mut evaluated: Option<(AlphaSet, Vec<u8>)> = None;
         let evaluation = if number.is_multiple_of(config.eval_every.max(1)) || last_stage {
             let set = unshaped_set(&model, &current.set);
             let file = evaluator.policy_file(&set)?;
@@ -376,8 +375,7 @@ fn solve_in_pool(
                 since_best = 0;
                 improved = true;
             } else {
-                evaluated = Some(set);
-                evaluated_file = Some(file);
+                evaluated = Some((set, file));
                 since_best += 1;
             }
             Some(e)
@@ -391,9 +389,9 @@ fn solve_in_pool(
             // The policy of this stage's set, as the runtime runs it, collects the beliefs it
             // meets; they join the set at the values the set gives them.
             let computed;
-            let set = match (&best, evaluated.as_ref()) {
+            let set = match (&best, &evaluated) {
                 (Some((_, set, _)), _) if improved => set,
-                (_, Some(set)) => set,
+                (_, Some((set, _))) => set,
                 _ => {
                     computed = unshaped_set(&model, &current.set);
                     &computed
@@ -421,9 +419,9 @@ fn solve_in_pool(
             elapsed_s: start.elapsed().as_secs_f64(),
             beliefs: beliefs.len(),
         };
-        let file = match (&best_file, &evaluated_file) {
+        let file = match (&best_file, &evaluated) {
             (Some(bytes), _) if improved => Some(StageFile { bytes, best: true }),
-            (_, Some(bytes)) => Some(StageFile { bytes, best: false }),
+            (_, Some((_, bytes))) => Some(StageFile { bytes, best: false }),
             _ => None,
         };
         on_stage(&record, file);
