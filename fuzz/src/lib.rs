@@ -91,7 +91,10 @@ fn check_file(file: &PolicyFile<'_>, data: &[u8]) {
     assert_eq!(bytes.len(), total, "file length is not the length field");
     assert_eq!(bytes, &data[..total]);
     let header_len = u32::from_le_bytes([data[12], data[13], data[14], data[15]]) as usize;
-    let layout = FileLayout::new(file.header(), header_len).expect("a parsed header lays out");
+    let version = u16::from_le_bytes([data[8], data[9]]);
+    let layout =
+        FileLayout::new(file.header(), header_len, version).expect("a parsed header lays out");
+    assert_eq!(layout.version(), version);
     assert_eq!(
         layout.total_len(),
         total,

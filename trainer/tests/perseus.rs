@@ -616,7 +616,13 @@ fn an_i8_copy_of_a_low_rank_set_is_within_half_a_scale_and_decides_as_its_number
     for j in 0..rank {
         let column = |c: &[f32]| -> Vec<f32> { (0..count).map(|k| c[k * rank + j]).collect() };
         let (column, i8_column) = (column(&coefficients), column(&i8_coefficients));
-        let step = column.iter().fold(0.0f32, |m, v| m.max(v.abs())) / 127.0;
+        // 255 levels over the column's range, centred on its middle.
+        let (low, high) = column
+            .iter()
+            .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &v| {
+                (l.min(v), h.max(v))
+            });
+        let step = (high - low) / 254.0;
         for (v, q) in column.iter().zip(&i8_column) {
             assert!(
                 (v - q).abs() <= 0.5 * step * 1.0001,
@@ -638,6 +644,22 @@ fn an_i8_copy_of_a_low_rank_set_is_within_half_a_scale_and_decides_as_its_number
     assert!(
         (i8_t - f32_t).abs() < 0.05 * f32_t,
         "{i8_t} against {f32_t}"
+    );
+    // A first column far from zero (as on `windy-rare`, 5,682 to 5,698): adding `C β_0` to
+    // every vector adds `C p_0` to every value and changes no decision, and the copy keeps the
+    // column's differences by its offset (at one scale from zero they would round to one
+    // number).
+    let lift = 1000.0 * (0..count).fold(0.0f32, |m, k| m.max(coefficients[k * rank].abs()));
+    let mut lifted = coefficients.clone();
+    for k in 0..count {
+        lifted[k * rank] += lift;
+    }
+    let lifted_i8 =
+        write_low_rank_alpha_vectors_i8(&case, &actions, &basis, &lifted, false).unwrap();
+    let (lifted_t, _) = evaluate_file(&lifted_i8, 400);
+    assert!(
+        (lifted_t - f32_t).abs() < 0.05 * f32_t,
+        "{lifted_t} against {f32_t}"
     );
 }
 

@@ -134,7 +134,7 @@ fn low_rank_alpha(case: &Case, count: u32, rank: u32, lookahead: bool, seed: u64
 }
 
 /// [`low_rank_alpha`] stored in `i8`: integer basis entries and coefficients, basis block
-/// scales in [0.1, 0.3] and coefficient scales in [1e-3, 4e-3].
+/// scales in [0.1, 0.3], coefficient scales in [1e-3, 4e-3] and offsets in [-0.5, 0.5].
 fn low_rank_alpha_i8(case: &Case, count: u32, rank: u32, seed: u64) -> Vec<u8> {
     let header = Header {
         case: CaseSpec::of(case),
@@ -163,6 +163,7 @@ fn low_rank_alpha_i8(case: &Case, count: u32, rank: u32, seed: u64) -> Vec<u8> {
         }
         Section::BasisScales => put_f32s(out, &mut rng, 0.1, 0.3),
         Section::CoefficientScales => put_f32s(out, &mut rng, 1e-3, 4e-3),
+        Section::CoefficientOffsets => put_f32s(out, &mut rng, -0.5, 0.5),
         _ => {}
     })
     .expect("seed header lays out")

@@ -67,7 +67,7 @@ impl fmt::Display for FileError {
             FileError::UnsupportedVersion(v) => {
                 write!(
                     f,
-                    "policy file format version {v}, this runtime reads {VERSION}"
+                    "policy file format version {v}, this runtime reads {OLDEST_VERSION} to {VERSION}"
                 )
             }
             FileError::UnsupportedFlags(v) => write!(f, "policy file flags {v:#x} not supported"),

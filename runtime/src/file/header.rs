@@ -237,3 +237,14 @@ pub struct Header {
     /// The policy.
     pub policy: PolicySpec,
 }
+
+impl Header {
+    /// The format version a file with this header is written in: the oldest that holds it
+    /// (2 for an `i8` low-rank set, whose coefficients have offsets; 1 for everything else).
+    pub const fn format_version(&self) -> u16 {
+        match self.policy {
+            PolicySpec::LowRankAlphaVectorsI8(_) => 2,
+            _ => 1,
+        }
+    }
+}

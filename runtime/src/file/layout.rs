@@ -26,7 +26,8 @@ pub(super) enum Sections {
     },
     /// Dense (`rank` 0: `vectors` holds `count` vectors) or low-rank (`vectors` holds the
     /// `rank` basis vectors, `coefficients` the `count · rank` coefficients). A low-rank set
-    /// in `i8` also has the basis' block scales and the coefficients' column scales (`f32`).
+    /// in `i8` also has the basis' block scales and the coefficients' column scales (`f32`),
+    /// and from format version 2 the coefficients' column offsets (`f32`; 0 where absent).
     Alpha {
         count: usize,
         len: usize,
@@ -37,12 +38,14 @@ pub(super) enum Sections {
         coefficients: usize,
         basis_scales: usize,
         coefficient_scales: usize,
+        coefficient_offsets: usize,
     },
 }
 
 /// The byte layout of a file: where its sections go and its total length.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct FileLayout {
+    pub(super) version: u16,
     pub(super) sections: Sections,
     pub(super) payload_start: usize,
     pub(super) total_len: usize,
@@ -72,16 +75,17 @@ pub fn write_file(
         .map_err(|_| FileError::BadHeader)?
         .len();
     out[..8].copy_from_slice(&MAGIC);
-    out[8..10].copy_from_slice(&VERSION.to_le_bytes());
+    out[8..10].copy_from_slice(&layout.version.to_le_bytes());
     out[12..16].copy_from_slice(&(header_len as u32).to_le_bytes());
     out[16..20].copy_from_slice(&(total as u32).to_le_bytes());
-    const ALPHA: usize = 6;
+    const ALPHA: usize = 7;
     let mut sections = [Section::Actions; ALPHA + 3 * MAX_LAYERS];
     sections[1] = Section::Vectors;
     sections[2] = Section::Basis;
     sections[3] = Section::Coefficients;
     sections[4] = Section::BasisScales;
     sections[5] = Section::CoefficientScales;
+    sections[6] = Section::CoefficientOffsets;
     for l in 0..MAX_LAYERS {
         sections[ALPHA + 3 * l] = Section::Kernel(l);
         sections[ALPHA + 1 + 3 * l] = Section::Scales(l);
@@ -121,6 +125,9 @@ pub enum Section {
     BasisScales,
     /// An `i8` low-rank set's coefficient scales, one per basis vector (column).
     CoefficientScales,
+    /// An `i8` low-rank set's coefficient offsets, one per basis vector (column; format
+    /// version 2).
+    CoefficientOffsets,
 }
 
 fn align_up(n: usize) -> Option<usize> {
@@ -133,8 +140,12 @@ fn extent(base: usize, count: usize, size: usize) -> Option<usize> {
 }
 
 impl FileLayout {
-    /// The layout of a file with `header`, whose postcard encoding is `header_len` bytes.
-    pub fn new(header: &Header, header_len: usize) -> Result<FileLayout, FileError> {
+    /// The layout of a file of format `version` with `header`, whose postcard encoding is
+    /// `header_len` bytes.
+    pub fn new(header: &Header, header_len: usize, version: u16) -> Result<FileLayout, FileError> {
+        if !(OLDEST_VERSION..=VERSION).contains(&version) {
+            return Err(FileError::UnsupportedVersion(version));
+        }
         const OVERFLOW: FileError = FileError::InconsistentShapes("sizes overflow");
         let case = header.case.to_case().map_err(FileError::BadCase)?;
         let offsets = case.grid().offsets();
@@ -178,13 +189,13 @@ impl FileLayout {
             }
             PolicySpec::LowRankAlphaVectors(alpha) => alpha_sections(
                 alpha.count as usize,
-                Some((alpha.rank as usize, WeightType::F32)),
+                Some((alpha.rank as usize, WeightType::F32, false)),
                 offsets,
                 &mut place,
             )?,
             PolicySpec::LowRankAlphaVectorsI8(alpha) => alpha_sections(
                 alpha.count as usize,
-                Some((alpha.rank as usize, WeightType::I8)),
+                Some((alpha.rank as usize, WeightType::I8, version >= 2)),
                 offsets,
                 &mut place,
             )?,
@@ -194,19 +205,26 @@ impl FileLayout {
             return Err(OVERFLOW);
         }
         Ok(FileLayout {
+            version,
             sections,
             payload_start,
             total_len,
         })
     }
 
-    /// The layout of a file with `header` (its postcard encoding computed here).
+    /// The layout of the file a writer makes for `header`: its postcard encoding computed
+    /// here, in [`Header::format_version`].
     pub fn for_header(header: &Header) -> Result<FileLayout, FileError> {
         let mut encoded = [0u8; MAX_HEADER_LEN];
         let header_len = postcard::to_slice(header, &mut encoded)
             .map_err(|_| FileError::BadHeader)?
             .len();
-        FileLayout::new(header, header_len)
+        FileLayout::new(header, header_len, header.format_version())
+    }
+
+    /// The file's format version.
+    pub const fn version(&self) -> u16 {
+        self.version
     }
 
     /// The file's length in bytes, CRC included.
@@ -253,13 +271,15 @@ impl FileLayout {
                     coefficients,
                     basis_scales,
                     coefficient_scales,
+                    coefficient_offsets,
                 },
                 Section::Actions
                 | Section::Vectors
                 | Section::Basis
                 | Section::Coefficients
                 | Section::BasisScales
-                | Section::CoefficientScales,
+                | Section::CoefficientScales
+                | Section::CoefficientOffsets,
             ) => {
                 let size = weights.bytes();
                 let quantized = weights == WeightType::I8;
@@ -276,6 +296,9 @@ impl FileLayout {
                     Section::CoefficientScales if quantized => {
                         Some(coefficient_scales..coefficient_scales + 4 * rank)
                     }
+                    Section::CoefficientOffsets if coefficient_offsets > 0 => {
+                        Some(coefficient_offsets..coefficient_offsets + 4 * rank)
+                    }
                     _ => None,
                 }
             }
@@ -291,11 +314,11 @@ pub(crate) const fn low_rank_blocks(len: usize) -> usize {
 }
 
 /// The sections of an alpha-vector set of `count` vectors over `len` offsets, dense (`rank`
-/// `None`) or in low rank (with its numbers' type), placed by `place(count, size)` after
-/// checking the shapes.
+/// `None`) or in low rank (with its numbers' type and whether an `i8` set's coefficients have
+/// offsets), placed by `place(count, size)` after checking the shapes.
 fn alpha_sections(
     count: usize,
-    rank: Option<(usize, WeightType)>,
+    rank: Option<(usize, WeightType, bool)>,
     len: usize,
     place: &mut impl FnMut(usize, usize) -> Result<usize, FileError>,
 ) -> Result<Sections, FileError> {
@@ -304,36 +327,41 @@ fn alpha_sections(
         return Err(FileError::InconsistentShapes("no alpha vectors"));
     }
     // More basis vectors than vectors only costs: the dense set is smaller.
-    if rank.is_some_and(|(rank, _)| rank == 0 || rank > count) {
+    if rank.is_some_and(|(rank, _, _)| rank == 0 || rank > count) {
         return Err(FileError::InconsistentShapes(
             "low-rank set's rank is not 1 to its vector count",
         ));
     }
-    let weights = rank.map_or(WeightType::F32, |(_, weights)| weights);
+    let weights = rank.map_or(WeightType::F32, |(_, weights, _)| weights);
     let size = weights.bytes();
     let actions = place(count, 1)?;
     // The vectors themselves, or the basis.
-    let rows = rank.map_or(count, |(rank, _)| rank);
+    let rows = rank.map_or(count, |(rank, _, _)| rank);
     let vectors = place(rows.checked_mul(len).ok_or(OVERFLOW)?, size)?;
     let (mut coefficients, mut basis_scales, mut coefficient_scales) = (0, 0, 0);
-    if let Some((rank, _)) = rank {
+    let mut coefficient_offsets = 0;
+    if let Some((rank, _, offset)) = rank {
         coefficients = place(count.checked_mul(rank).ok_or(OVERFLOW)?, size)?;
         if weights == WeightType::I8 {
             let blocks = rank.checked_mul(low_rank_blocks(len)).ok_or(OVERFLOW)?;
             basis_scales = place(blocks, 4)?;
             coefficient_scales = place(rank, 4)?;
+            if offset {
+                coefficient_offsets = place(rank, 4)?;
+            }
         }
     }
     Ok(Sections::Alpha {
         count,
         len,
-        rank: rank.map_or(0, |(rank, _)| rank),
+        rank: rank.map_or(0, |(rank, _, _)| rank),
         weights,
         actions,
         vectors,
         coefficients,
         basis_scales,
         coefficient_scales,
+        coefficient_offsets,
     })
 }
 

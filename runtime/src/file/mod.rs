@@ -11,7 +11,7 @@
 //! | offset | bytes | field |
 //! |---|---|---|
 //! | 0 | 8 | magic `PLUMEPOL` |
-//! | 8 | 2 | format version, [`VERSION`] |
+//! | 8 | 2 | format version, [`OLDEST_VERSION`] to [`VERSION`] (below) |
 //! | 10 | 2 | flags, 0 (reserved) |
 //! | 12 | 4 | header length `n` |
 //! | 16 | 4 | total length `L`, CRC included |
@@ -27,8 +27,15 @@
 //! low-rank alpha-vector set: one action byte per vector, the `rank` basis vectors (`f32`, each
 //! over the agent-centred offsets), then the coefficients, row-major `(count, rank)`; in an
 //! `i8` low-rank set both are `i8`, followed by the basis' scales (`f32`, one per
-//! [`LOW_RANK_BLOCK`] entries of each basis vector, row-major `(rank, blocks)`) and the
-//! coefficients' (`f32`, one per basis vector).
+//! [`LOW_RANK_BLOCK`] entries of each basis vector, row-major `(rank, blocks)`), the
+//! coefficients' (`f32`, one per basis vector) and, from version 2, the coefficients' offsets
+//! (`f32`, one per basis vector): coefficient `c_kj = o_j + q_kj · s_j`.
+//!
+//! # Versions
+//! Version 2 added the `i8` low-rank set's coefficient offsets (a version-1 one reads with
+//! offsets 0); every other file is the same in both. A writer gives each file the oldest version
+//! that holds it ([`Header::format_version`]), so that a runtime built before a version still
+//! reads every file it can.
 //!
 //! Network inputs and alpha vectors use the *agent-centred* layout of MODEL.md: for a source
 //! `s` and the agent `a`, entry `(nx-1 + sx-ax)·(2ny-1) + (ny-1 + sy-ay)`, `(2nx-1)(2ny-1)`
@@ -64,8 +71,10 @@ use serde::{Deserialize, Serialize};
 
 /// The first 8 bytes of every policy file.
 pub const MAGIC: [u8; 8] = *b"PLUMEPOL";
-/// The format version this runtime reads and writes.
-pub const VERSION: u16 = 1;
+/// The newest format version this runtime reads and writes (see the module docs).
+pub const VERSION: u16 = 2;
+/// The oldest format version this runtime reads.
+pub const OLDEST_VERSION: u16 = 1;
 /// Bytes before the header: magic, version, flags, header length, total length.
 pub const PREFIX_LEN: usize = 20;
 /// Alignment of every payload section, from the start of the file (a cache line). The runtime

@@ -39,7 +39,7 @@ impl<'a> PolicyFile<'a> {
             return Err(FileError::BadMagic);
         }
         let version = u16_at(bytes, 8);
-        if version != VERSION {
+        if !(OLDEST_VERSION..=VERSION).contains(&version) {
             return Err(FileError::UnsupportedVersion(version));
         }
         let flags = u16_at(bytes, 10);
@@ -81,7 +81,7 @@ impl<'a> PolicyFile<'a> {
             Ok(encoded) if *encoded == bytes[PREFIX_LEN..PREFIX_LEN + header_len] => {}
             _ => return Err(FileError::BadHeader),
         }
-        let layout = FileLayout::new(&header, header_len)?;
+        let layout = FileLayout::new(&header, header_len, version)?;
         if layout.total_len != total_len {
             return Err(FileError::InconsistentShapes(
                 "payload length differs from what the header implies",
@@ -155,10 +155,11 @@ impl<'a> PolicyFile<'a> {
             Sections::Alpha { .. } => {
                 sections[1] = Section::Basis;
                 sections[2] = Section::Coefficients;
-                // Absent (skipped below) in an `f32` set.
+                // Absent (skipped below) in an `f32` set, the offsets in format version 1.
                 sections[3] = Section::BasisScales;
                 sections[4] = Section::CoefficientScales;
-                5
+                sections[5] = Section::CoefficientOffsets;
+                6
             }
         };
         let end = self.bytes.len() - CRC_LEN;
@@ -225,6 +226,12 @@ impl<'a> PolicyFile<'a> {
                         self.section(Section::CoefficientScales),
                         true,
                     )?;
+                    finite(
+                        "coefficient offsets",
+                        0,
+                        self.section(Section::CoefficientOffsets),
+                        false,
+                    )?;
                 }
                 self.check_low_rank_bound()?;
             }
@@ -268,6 +275,20 @@ impl<'a> PolicyFile<'a> {
             }
         }
         let limit = f32::MAX / 2.0;
+        // An `i8` set with offsets is computed as `Σ_j o_j p_j + Σ_j q_kj (s_j p_j)`: each part
+        // must stay finite too, whatever the vectors' sum.
+        if view.weights() == WeightType::I8 {
+            let parts = (0..rank).fold(0.0f32, |sum, j| {
+                sum + view.coefficient_offset(j).abs() + 127.0 * view.coefficient_scale(j)
+            });
+            if largest * parts > limit {
+                return Err(FileError::NonFinite {
+                    section: "low-rank vectors (their offsets and scales overflow f32)",
+                    layer: 0,
+                    index: 0,
+                });
+            }
+        }
         for vector in 0..view.count() {
             let mut sum = 0.0f32;
             for j in 0..rank {
@@ -301,6 +322,11 @@ impl<'a> PolicyFile<'a> {
     /// The header.
     pub fn header(&self) -> &Header {
         &self.header
+    }
+
+    /// The file's format version ([`OLDEST_VERSION`] to [`VERSION`]).
+    pub const fn version(&self) -> u16 {
+        self.layout.version
     }
 
     /// The validated case the policy was made for.
@@ -385,6 +411,7 @@ impl<'a> PolicyFile<'a> {
             coefficients: self.section(Section::Coefficients),
             basis_scales: self.section(Section::BasisScales),
             coefficient_scales: self.section(Section::CoefficientScales),
+            coefficient_offsets: self.section(Section::CoefficientOffsets),
         })
     }
 }
@@ -571,8 +598,14 @@ mod tests {
 
     /// An `i8` low-rank file on the 7x7 case (169 entries: blocks of 64, 64 and 41): basis
     /// `q = (i % 7) - 3 + j` with block scale `(j + 1) · 0.01 · (block + 1)`, coefficients
-    /// `q = k - j` with column scale `coefficient_scale` for `j = 0`, 0.5 otherwise.
-    fn i8_low_rank_file(count: u32, rank: u32, coefficient_scale: f32) -> std::vec::Vec<u8> {
+    /// `q = k - j` with column scale `coefficient_scale` and offset `offset` for `j = 0`, 0.5
+    /// and -1.5 otherwise.
+    fn i8_low_rank_file(
+        count: u32,
+        rank: u32,
+        coefficient_scale: f32,
+        offset: f32,
+    ) -> std::vec::Vec<u8> {
         let len = NamedCase::Isotropic7x7.case().grid().offsets();
         let blocks = len.div_ceil(LOW_RANK_BLOCK);
         let policy = PolicySpec::LowRankAlphaVectorsI8(LowRankAlphaSpec {
@@ -606,6 +639,12 @@ mod tests {
                     v.copy_from_slice(&scale.to_le_bytes());
                 }
             }
+            Section::CoefficientOffsets => {
+                for (j, v) in out.chunks_exact_mut(4).enumerate() {
+                    let o = if j == 0 { offset } else { -1.5 };
+                    v.copy_from_slice(&o.to_le_bytes());
+                }
+            }
             _ => unreachable!("an i8 low-rank set has no {section:?} section"),
         })
     }
@@ -613,8 +652,9 @@ mod tests {
     #[test]
     fn an_i8_low_rank_set_reads_back_dequantized_by_block_and_by_column() {
         let case = NamedCase::Isotropic7x7.case();
-        let bytes = i8_low_rank_file(4, 2, 0.25);
+        let bytes = i8_low_rank_file(4, 2, 0.25, 40.0);
         let file = PolicyFile::load(&bytes, &case).unwrap();
+        assert_eq!(file.version(), 2);
         assert_eq!(
             file.header().policy.kind_name(),
             "low-rank-alpha-vectors-i8"
@@ -625,13 +665,13 @@ mod tests {
         assert_eq!(set.weights(), WeightType::I8);
         // The same numbers as the f32 kind; a quarter of their bytes, plus the scales.
         assert_eq!(set.numbers(), 2 * len + 4 * 2);
-        assert_eq!(set.bytes(), 4 + 2 * len + 4 * 2 + 4 * (2 * 3 + 2));
+        assert_eq!(set.bytes(), 4 + 2 * len + 4 * 2 + 4 * (2 * 3 + 2 + 2));
         // Entry 130 of basis vector 1 is in block 2: q = 130 % 7 - 3 + 1 = 2, scale 0.06.
         assert_eq!(set.basis_entry(1, 130), 2.0 * (2.0 * 0.01 * 3.0));
         // Entry 5 of basis vector 0: q = 2, scale 0.01.
         assert_eq!(set.basis_entry(0, 5), 2.0 * 0.01);
-        assert_eq!(set.coefficient(3, 0), 3.0 * 0.25);
-        assert_eq!(set.coefficient(3, 1), 2.0 * 0.5);
+        assert_eq!(set.coefficient(3, 0), 40.0 + 3.0 * 0.25);
+        assert_eq!(set.coefficient(3, 1), -1.5 + 2.0 * 0.5);
         let expected = set.coefficient(3, 0) * set.basis_entry(0, 5)
             + set.coefficient(3, 1) * set.basis_entry(1, 5);
         assert!((set.entry(3, 5) - expected).abs() < 1e-6);
@@ -648,7 +688,7 @@ mod tests {
             // Finite, but vector 2's q = 2 times it overflows f32.
             (f32::MAX, "a scale whose products overflow"),
         ] {
-            let bytes = i8_low_rank_file(3, 2, scale);
+            let bytes = i8_low_rank_file(3, 2, scale, 0.0);
             assert!(
                 matches!(
                     PolicyFile::load(&bytes, &case),
@@ -657,9 +697,35 @@ mod tests {
                 "{what}"
             );
         }
-        // A zero column is valid: those coefficients are all 0.
-        assert!(PolicyFile::load(&i8_low_rank_file(3, 2, 0.0), &case).is_ok());
-        let bytes = i8_low_rank_file(3, 2, 0.25);
+        for (offset, what) in [
+            (f32::NAN, "a NaN offset"),
+            (f32::NEG_INFINITY, "an infinite offset"),
+        ] {
+            let bytes = i8_low_rank_file(3, 2, 0.25, offset);
+            assert!(
+                matches!(
+                    PolicyFile::load(&bytes, &case),
+                    Err(FileError::NonFinite { .. })
+                ),
+                "{what}"
+            );
+        }
+        // One vector whose only coefficient is its offset (q = 0), 0.5: finite and small, but
+        // the runtime's `q · (s · p)` may overflow at that scale.
+        let bytes = i8_low_rank_file(1, 1, f32::MAX / 10.0, 0.5);
+        assert_eq!(
+            PolicyFile::load(&bytes, &case).unwrap_err(),
+            FileError::NonFinite {
+                section: "low-rank vectors (their offsets and scales overflow f32)",
+                layer: 0,
+                index: 0
+            }
+        );
+        // A zero column is valid: those coefficients are all its offset.
+        let file_bytes = i8_low_rank_file(3, 2, 0.0, 2.0);
+        let file = PolicyFile::load(&file_bytes, &case).unwrap();
+        assert_eq!(file.alpha_vectors().unwrap().coefficient(2, 0), 2.0);
+        let bytes = i8_low_rank_file(3, 2, 0.25, 40.0);
         for len in 0..bytes.len() {
             assert!(PolicyFile::parse(&bytes[..len]).is_err(), "{len} bytes");
         }
@@ -674,6 +740,50 @@ mod tests {
                 flipped[at] ^= 1 << bit;
             }
         }
+    }
+
+    /// `bytes` (an `i8` low-rank file of version 2) as version 1 wrote it: without the
+    /// coefficient offsets, the last section.
+    fn as_version_1(bytes: &[u8]) -> std::vec::Vec<u8> {
+        let file = PolicyFile::parse(bytes).unwrap();
+        let scales = file.layout.section(Section::CoefficientScales).unwrap();
+        let mut old = bytes[..scales.end].to_vec();
+        old[8..10].copy_from_slice(&1u16.to_le_bytes());
+        let total = (old.len() + CRC_LEN) as u32;
+        old[16..20].copy_from_slice(&total.to_le_bytes());
+        let crc = crc32(&old);
+        old.extend_from_slice(&crc.to_le_bytes());
+        old
+    }
+
+    #[test]
+    fn a_version_1_i8_low_rank_set_reads_with_offsets_0() {
+        let case = NamedCase::Isotropic7x7.case();
+        let new = i8_low_rank_file(4, 2, 0.25, 40.0);
+        let old = as_version_1(&new);
+        assert!(old.len() < new.len());
+        let file = PolicyFile::load(&old, &case).unwrap();
+        assert_eq!(file.version(), 1);
+        let set = file.alpha_vectors().unwrap();
+        assert_eq!(set.coefficient(3, 0), 3.0 * 0.25);
+        assert_eq!(set.coefficient(3, 1), 2.0 * 0.5);
+        assert_eq!(set.bytes(), 4 + 2 * 169 + 4 * 2 + 4 * (2 * 3 + 2));
+        // Version 2 must have the offsets, version 1 must not; no other version is read.
+        let mut short = old.clone();
+        short[8..10].copy_from_slice(&2u16.to_le_bytes());
+        let end = short.len() - CRC_LEN;
+        let crc = crc32(&short[..end]);
+        short[end..].copy_from_slice(&crc.to_le_bytes());
+        assert!(matches!(
+            PolicyFile::parse(&short),
+            Err(FileError::InconsistentShapes(_))
+        ));
+        let mut later = new.clone();
+        later[8..10].copy_from_slice(&3u16.to_le_bytes());
+        assert_eq!(
+            PolicyFile::parse(&later).unwrap_err(),
+            FileError::UnsupportedVersion(3)
+        );
     }
 
     #[test]

@@ -130,6 +130,9 @@ pub struct AlphaView<'a> {
     pub(super) basis_scales: &'a [u8],
     /// An `i8` set's coefficient scales, one per basis vector; empty otherwise.
     pub(super) coefficient_scales: &'a [u8],
+    /// An `i8` set's coefficient offsets, one per basis vector; empty otherwise (and in
+    /// format version 1, where they are 0).
+    pub(super) coefficient_offsets: &'a [u8],
 }
 
 impl<'a> AlphaView<'a> {
@@ -202,7 +205,9 @@ impl<'a> AlphaView<'a> {
         match self.weights {
             WeightType::F32 => f32_at(self.coefficients, k * self.rank + j),
             WeightType::I8 => {
-                f32::from(self.coefficients[k * self.rank + j] as i8) * self.coefficient_scale(j)
+                self.coefficient_offset(j)
+                    + f32::from(self.coefficients[k * self.rank + j] as i8)
+                        * self.coefficient_scale(j)
             }
         }
     }
@@ -230,6 +235,15 @@ impl<'a> AlphaView<'a> {
     /// The scale of an `i8` set's coefficients of basis vector `j`.
     pub(crate) fn coefficient_scale(&self, j: usize) -> f32 {
         f32_at(self.coefficient_scales, j)
+    }
+
+    /// The offset of an `i8` set's coefficients of basis vector `j` (0 without offsets).
+    pub(crate) fn coefficient_offset(&self, j: usize) -> f32 {
+        if self.coefficient_offsets.is_empty() {
+            0.0
+        } else {
+            f32_at(self.coefficient_offsets, j)
+        }
     }
 
     /// An `i8` set's block scales of basis vector `j` (empty for an `f32` set).
@@ -260,5 +274,6 @@ impl<'a> AlphaView<'a> {
             + self.coefficients.len()
             + self.basis_scales.len()
             + self.coefficient_scales.len()
+            + self.coefficient_offsets.len()
     }
 }

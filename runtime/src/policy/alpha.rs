@@ -14,8 +14,12 @@
 //! A low-rank set (`α_k = Σ_j c_kj β_j`) is the same policy computed in another order: the
 //! belief (or each successor) is projected on the `rank` basis vectors once, `p_j = β_j · b`,
 //! and `α_k · b = Σ_j c_kj p_j`. In an `i8` set the basis entries are `q · s` with one scale
-//! per block of entries and the coefficients `q · s_j`, so `p_j` is `s_j` times the sum over
-//! blocks of each block's scale times its integer dot, and `α_k · b = Σ_j q_kj p_j`.
+//! per block of entries and the coefficients `o_j + q_kj · s_j`, so `p_j` is the sum over
+//! blocks of each block's scale times its integer dot, and
+//! `α_k · b = Σ_j o_j p_j + Σ_j q_kj (s_j p_j)`: the first sum is the same for every vector
+//! (computed once per belief), and the offsets keep a column whose coefficients all sit near
+//! one large value (on `windy-rare` the first, 5,682 to 5,698) from losing its differences
+//! to the scale.
 
 use super::{Policy, PolicyError, check_grid, check_scratch};
 use crate::belief::Belief;
@@ -104,7 +108,7 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
         let (x, projections) = self.scratch.split_at_mut(plane_len(grid));
         place(grid, belief.agent(), belief.probabilities(), |_, b| b, x);
         let p = &mut projections[..self.set.rank()];
-        project(&self.set, grid, belief.agent(), x, p);
+        let shared = project(&self.set, grid, belief.agent(), x, p);
         let mut best = (f32::NEG_INFINITY, 0);
         for k in 0..self.set.count() {
             let v = vector_dot(&self.set, k, grid, belief.agent(), x, p);
@@ -117,6 +121,7 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
                 best = (v, k);
             }
         }
+        let best = (shared + best.0, best.1);
         if !best.0.is_finite() {
             return Err(PolicyError::NonFinite);
         }
@@ -142,13 +147,14 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
         let agents = Action::ALL.map(|a| grid.step_or_stay(belief.agent(), a));
         let p = belief.probabilities();
         let lik = self.lik;
-        for (a, &cell) in agents.iter().enumerate() {
-            for h in 0..hit_values {
+        let mut shared = [[0.0f32; MAX_HIT_VALUES]; 4];
+        for (a, (&cell, shared)) in agents.iter().zip(shared.iter_mut()).enumerate() {
+            for (h, shared) in shared.iter_mut().enumerate().take(hit_values) {
                 let slot = a * hit_values + h;
                 let x = &mut planes[slot * plane..(slot + 1) * plane];
                 // b(s) · Pr(h | s; cell), row by row of sources.
                 place(grid, cell, p, |sx, b| (b, lik.row(h, cell, sx)), x);
-                project(
+                *shared = project(
                     &self.set,
                     grid,
                     cell,
@@ -173,10 +179,11 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
             }
         }
         let mut scores = [T::ZERO; 4];
-        for (score, best) in scores.iter_mut().zip(&best) {
+        for ((score, best), shared) in scores.iter_mut().zip(&best).zip(&shared) {
             *score = best[..hit_values]
                 .iter()
-                .fold(T::ZERO, |sum, &v| sum + T::from_f32(v));
+                .zip(shared)
+                .fold(T::ZERO, |sum, (&v, &o)| sum + T::from_f32(o + v));
             if !score.is_finite() {
                 return Err(PolicyError::NonFinite);
             }
@@ -235,7 +242,8 @@ fn place<'r, T: Real, R: SourceRow<'r, T>>(
 
 /// `α_k · x` with `x` laid out by [`place`] for `agent`: the window dot of a dense set's
 /// vector, or the coefficients of a low-rank set's against the projections `p` of `x` (in an
-/// `i8` set, `p` already carries the coefficients' scales).
+/// `i8` set, `p` already carries the coefficients' scales, and the offsets' part, the same for
+/// every `k`, is left to the caller: [`project`] returns it).
 #[inline]
 fn vector_dot(set: &AlphaView<'_>, k: usize, grid: Grid, agent: Cell, x: &[f32], p: &[f32]) -> f32 {
     if set.rank() == 0 {
@@ -270,16 +278,20 @@ fn vector_dot(set: &AlphaView<'_>, k: usize, grid: Grid, agent: Cell, x: &[f32],
 
 /// The projections `p_j = β_j · x` of `x` (laid out for `agent`) on a low-rank set's basis,
 /// times the coefficients' scale `s_j` in an `i8` set; nothing for a dense set (`p` is empty).
-fn project(set: &AlphaView<'_>, grid: Grid, agent: Cell, x: &[f32], p: &mut [f32]) {
+/// Returns the offsets' part of every vector's value, `Σ_j o_j p_j` (0 but in an `i8` set).
+fn project(set: &AlphaView<'_>, grid: Grid, agent: Cell, x: &[f32], p: &mut [f32]) -> f32 {
+    let mut shared = 0.0;
     for (j, p) in p.iter_mut().enumerate() {
         *p = match set.weights() {
             WeightType::F32 => window_dot(set.row_bytes(j), grid, agent, x),
             WeightType::I8 => {
-                set.coefficient_scale(j)
-                    * window_dot_i8(set.row_bytes(j), set.basis_scale_bytes(j), grid, agent, x)
+                let dot = window_dot_i8(set.row_bytes(j), set.basis_scale_bytes(j), grid, agent, x);
+                shared += set.coefficient_offset(j) * dot;
+                set.coefficient_scale(j) * dot
             }
         };
     }
+    shared
 }
 
 /// [`window_dot`] for an `i8` basis vector with one `f32` scale per [`LOW_RANK_BLOCK`]

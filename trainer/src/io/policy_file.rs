@@ -9,7 +9,7 @@ use plume_runtime::case::Case;
 use plume_runtime::features::FeatureSet;
 use plume_runtime::file::{
     AlphaSpec, CaseSpec, FeatureNetworkSpec, FileLayout, Header, LOW_RANK_BLOCK, LowRankAlphaSpec,
-    NetworkSpec, NetworkView, PolicyFile, PolicySpec, Section, VERSION, WeightType, write_file,
+    NetworkSpec, NetworkView, PolicyFile, PolicySpec, Section, WeightType, write_file,
 };
 use plume_runtime::grid::Symmetry;
 
@@ -299,17 +299,30 @@ fn quantise_groups(values: &[f32], group: usize) -> (Vec<i8>, Vec<f32>) {
     (q, scales)
 }
 
+/// A low-rank set's numbers as its `i8` copy stores them ([`quantise_low_rank`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct QuantisedLowRank {
+    /// The basis rows, `q` of `q · scale`.
+    pub basis: Vec<i8>,
+    /// One scale per [`LOW_RANK_BLOCK`] entries of each basis row, row-major `(rank, blocks)`.
+    pub basis_scales: Vec<f32>,
+    /// Row-major `(count, rank)`, `q_kj` of `c_kj = o_j + q_kj · s_j`.
+    pub coefficients: Vec<i8>,
+    /// `s_j`, one per basis vector.
+    pub coefficient_scales: Vec<f32>,
+    /// `o_j`, one per basis vector.
+    pub coefficient_offsets: Vec<f32>,
+}
+
 /// The `i8` copy of a low-rank set (`rank` basis rows of `len` entries, `count · rank`
 /// coefficients): each basis row in blocks of [`LOW_RANK_BLOCK`] entries with a scale each,
-/// and the coefficients by column, one scale per basis vector. Per-row scales lose far more
-/// here than in a network's kernel: on `windy-rare` a basis row spans entries from near 0 to
-/// its largest, and the coefficients of later basis vectors are orders of magnitude below the
-/// first's.
-pub fn quantise_low_rank(
-    basis: &[f32],
-    coefficients: &[f32],
-    rank: usize,
-) -> (Vec<i8>, Vec<f32>, Vec<i8>, Vec<f32>) {
+/// and the coefficients by column, each with an offset (the middle of the column's range) and
+/// a scale. Per-row scales lose far more here than in a network's kernel: on `windy-rare` a
+/// basis row spans entries from near 0 to its largest, and the coefficients of later basis
+/// vectors are orders of magnitude below the first's. Without the offsets the first column
+/// (5,682 to 5,698 there, a step of 45 at one scale) is nearly one number, and the `i8` copy
+/// searched 4.6 % longer than the `f32` set.
+pub fn quantise_low_rank(basis: &[f32], coefficients: &[f32], rank: usize) -> QuantisedLowRank {
     let len = basis.len() / rank.max(1);
     let (mut basis_q, mut basis_scales) = (Vec::new(), Vec::new());
     for row in basis.chunks(len.max(1)) {
@@ -319,16 +332,32 @@ pub fn quantise_low_rank(
     }
     let count = coefficients.len() / rank.max(1);
     let mut coefficients_q = vec![0i8; coefficients.len()];
-    let mut coefficient_scales = Vec::with_capacity(rank);
+    let (mut coefficient_scales, mut coefficient_offsets) = (Vec::new(), Vec::new());
     for j in 0..rank {
-        let column: Vec<f32> = (0..count).map(|k| coefficients[k * rank + j]).collect();
-        let (q, s) = quantise_groups(&column, count.max(1));
+        let column = || (0..count).map(|k| coefficients[k * rank + j]);
+        let (low, high) = column().fold((f32::INFINITY, f32::NEG_INFINITY), |(low, high), c| {
+            (low.min(c), high.max(c))
+        });
+        let offset = if count == 0 {
+            0.0
+        } else {
+            0.5 * low + 0.5 * high
+        };
+        let centred: Vec<f32> = column().map(|c| c - offset).collect();
+        let (q, s) = quantise_groups(&centred, count.max(1));
         for (k, q) in q.into_iter().enumerate() {
             coefficients_q[k * rank + j] = q;
         }
         coefficient_scales.push(s.first().copied().unwrap_or(0.0));
+        coefficient_offsets.push(offset);
     }
-    (basis_q, basis_scales, coefficients_q, coefficient_scales)
+    QuantisedLowRank {
+        basis: basis_q,
+        basis_scales,
+        coefficients: coefficients_q,
+        coefficient_scales,
+        coefficient_offsets,
+    }
 }
 
 /// [`write_low_rank_alpha_vectors`] with the basis and coefficients stored in `i8`
@@ -341,8 +370,7 @@ pub fn write_low_rank_alpha_vectors_i8(
     lookahead: bool,
 ) -> Result<Vec<u8>> {
     let spec = low_rank_spec(case, actions, basis, coefficients, lookahead)?;
-    let (basis_q, basis_scales, coefficients_q, coefficient_scales) =
-        quantise_low_rank(basis, coefficients, spec.rank as usize);
+    let quantised = quantise_low_rank(basis, coefficients, spec.rank as usize);
     let header = Header {
         case: CaseSpec::of(case),
         policy: PolicySpec::LowRankAlphaVectorsI8(spec),
@@ -354,10 +382,11 @@ pub fn write_low_rank_alpha_vectors_i8(
     };
     assemble(&header, |section, out| match section {
         Section::Actions => out.copy_from_slice(actions),
-        Section::Basis => put_i8s(out, &basis_q),
-        Section::Coefficients => put_i8s(out, &coefficients_q),
-        Section::BasisScales => put_f32s(out, &basis_scales),
-        Section::CoefficientScales => put_f32s(out, &coefficient_scales),
+        Section::Basis => put_i8s(out, &quantised.basis),
+        Section::Coefficients => put_i8s(out, &quantised.coefficients),
+        Section::BasisScales => put_f32s(out, &quantised.basis_scales),
+        Section::CoefficientScales => put_f32s(out, &quantised.coefficient_scales),
+        Section::CoefficientOffsets => put_f32s(out, &quantised.coefficient_offsets),
         _ => {}
     })
 }
@@ -386,7 +415,8 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
     let crc = u32::from_le_bytes(bytes[bytes.len() - 4..].try_into().unwrap_or([0; 4]));
     let _ = writeln!(
         out,
-        "format       plume policy file v{VERSION}, {} bytes, CRC-32 {crc:#010x}",
+        "format       plume policy file v{}, {} bytes, CRC-32 {crc:#010x}",
+        file.version(),
         bytes.len()
     );
     let _ = writeln!(out, "kind         {}", header.policy.kind_name());

@@ -783,7 +783,7 @@ pub(crate) enum ExportCommand {
     /// A network's i8 copy (one scale per output channel), as training writes it beside its
     /// f32 network: a quarter of the kernels' flash, for a network trained elsewhere or a
     /// run whose i8 copy was lost; or a low-rank alpha-vector set's (the basis in blocks of
-    /// 64 entries with a scale each, the coefficients with one scale per basis vector).
+    /// 64 entries with a scale each, the coefficients with an offset and a scale per basis vector).
     I8(ExportI8Args),
 }
 
