@@ -742,17 +742,24 @@ mod tests {
         }
     }
 
+    /// Writes the CRC of `bytes` (a whole file) into its last 4 bytes.
+    fn fix_crc(bytes: &mut [u8]) {
+        let end = bytes.len() - CRC_LEN;
+        let crc = crc32(&bytes[..end]);
+        bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    }
+
     /// `bytes` (an `i8` low-rank file of version 2) as version 1 wrote it: without the
     /// coefficient offsets, the last section.
     fn as_version_1(bytes: &[u8]) -> std::vec::Vec<u8> {
         let file = PolicyFile::parse(bytes).unwrap();
         let scales = file.layout.section(Section::CoefficientScales).unwrap();
         let mut old = bytes[..scales.end].to_vec();
+        old.extend_from_slice(&[0; CRC_LEN]);
         old[8..10].copy_from_slice(&1u16.to_le_bytes());
-        let total = (old.len() + CRC_LEN) as u32;
+        let total = old.len() as u32;
         old[16..20].copy_from_slice(&total.to_le_bytes());
-        let crc = crc32(&old);
-        old.extend_from_slice(&crc.to_le_bytes());
+        fix_crc(&mut old);
         old
     }
 
@@ -771,9 +778,7 @@ mod tests {
         // Version 2 must have the offsets, version 1 must not; no other version is read.
         let mut short = old.clone();
         short[8..10].copy_from_slice(&2u16.to_le_bytes());
-        let end = short.len() - CRC_LEN;
-        let crc = crc32(&short[..end]);
-        short[end..].copy_from_slice(&crc.to_le_bytes());
+        fix_crc(&mut short);
         assert!(matches!(
             PolicyFile::parse(&short),
             Err(FileError::InconsistentShapes(_))
