@@ -97,8 +97,14 @@ fn header(u: &mut Unstructured<'_>) -> Result<Header> {
             u.int_in_range(1..=6)?
         };
         let lookahead = u.arbitrary()?;
+        // Only the flip is an alpha-vector set's group: D4 must be refused.
+        let symmetry = *u.choose(&[Symmetry::None, Symmetry::YFlip, Symmetry::D4])?;
         if u.arbitrary()? {
-            PolicySpec::AlphaVectors(AlphaSpec { count, lookahead })
+            PolicySpec::AlphaVectors(AlphaSpec {
+                count,
+                lookahead,
+                symmetry,
+            })
         } else {
             // Rank 1 to count is valid; 0 and above count must be refused.
             let rank = if rare(u)? {
@@ -110,6 +116,7 @@ fn header(u: &mut Unstructured<'_>) -> Result<Header> {
                 count,
                 rank,
                 lookahead,
+                symmetry,
             };
             if u.arbitrary()? {
                 PolicySpec::LowRankAlphaVectorsI8(spec)

@@ -309,9 +309,11 @@ fn run<T: Real>(file: &PolicyFile<'_>, control: &[u8]) {
             let mut policy = AlphaVectors::new(file, lik, &mut scratch, Some(lookahead))
                 .expect("scratch_len is enough");
             for step in 0..DECISIONS {
-                if let Ok((v, k)) = policy.value(&belief) {
-                    assert!(v.is_finite(), "V = {v}");
-                    assert!(k < count);
+                if let Ok(best) = policy.value(&belief) {
+                    assert!(best.value.is_finite(), "V = {}", best.value);
+                    assert!(best.vector < count);
+                    let flips = file.alpha_vectors().map(|set| set.symmetry().copies());
+                    assert!(!best.mirrored || flips == Ok(2), "a mirror in a set without flip");
                 }
                 // `lookahead_scores` needs the lookahead scratch (4·H·cells): only call it
                 // when the policy was sized for it (see the README's findings).

@@ -92,6 +92,15 @@ impl Action {
         self as usize
     }
 
+    /// This move seen in the grid flipped `y → -y`: `y - 1` and `y + 1` swap.
+    pub const fn flipped_y(self) -> Action {
+        match self {
+            Action::YMinus => Action::YPlus,
+            Action::YPlus => Action::YMinus,
+            other => other,
+        }
+    }
+
     /// The displacement `(dx, dy)` of this move.
     pub const fn delta(self) -> (i32, i32) {
         match self {

@@ -5,7 +5,7 @@
 
 use plume_runtime::case::Case;
 use plume_runtime::file::PolicyFile;
-use plume_runtime::grid::{Action, Cell, Grid};
+use plume_runtime::grid::{Action, Cell, Grid, Symmetry};
 use plume_runtime::model::{HitModel, Likelihood};
 use plume_runtime::policy::{AlphaVectors, Policy};
 use plume_runtime::prior::initial_belief;
@@ -79,9 +79,101 @@ fn a_low_rank_set_matches_direct_evaluation_of_its_vectors() {
     });
 }
 
+/// A set closed under the `y`-flip decides as the set of its vectors and their mirrors: its
+/// value the larger at `b` and at `σb`, a mirror's move flipped. Dense, low-rank and `i8`, on a
+/// windy grid started off its middle row (so that `b` and `σb` differ from the first step).
+#[test]
+fn a_set_closed_under_the_flip_matches_direct_evaluation_at_the_belief_and_its_mirror() {
+    let model = HitModel::Windy {
+        r_bar: 2.0,
+        v_bar: 2.0,
+        tau_bar: 50.0,
+    };
+    let case = Case::new(Grid::new(7, 5).unwrap(), Cell::new(5, 1), model, 3, 100).unwrap();
+    let len = case.grid().offsets();
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(9);
+    let (count, rank) = (23, 5);
+    let mut uniform = |scale: f32| (rng.next_u32() % 2001) as f32 / 1000.0 * scale - scale;
+    let basis: Vec<f32> = (0..rank * len).map(|_| uniform(5.0) - 5.0).collect();
+    let coefficients: Vec<f32> = (0..count * rank).map(|_| uniform(1.0)).collect();
+    let actions: Vec<u8> = (0..count).map(|k| (k % 4) as u8).collect();
+    let flip = |bytes: Vec<u8>| {
+        let file = PolicyFile::parse(&bytes).unwrap();
+        policy_file::with_alpha_symmetry(&file, Symmetry::YFlip).unwrap()
+    };
+    let low_rank = |lookahead| {
+        policy_file::write_low_rank_alpha_vectors(&case, &actions, &basis, &coefficients, lookahead)
+            .unwrap()
+    };
+    let vectors = policy_file::read_alpha_vectors(&PolicyFile::parse(&low_rank(false)).unwrap())
+        .unwrap()
+        .1;
+    check_against_direct_evaluation(&case, &actions, &vectors, |lookahead| {
+        flip(policy_file::write_alpha_vectors(&case, &actions, &vectors, lookahead).unwrap())
+    });
+    check_against_direct_evaluation(&case, &actions, &vectors, |lookahead| {
+        flip(low_rank(lookahead))
+    });
+    // The i8 copy against its own dequantised vectors (the file's policy without the flip).
+    let i8_file = |lookahead| {
+        policy_file::write_low_rank_alpha_vectors_i8(
+            &case,
+            &actions,
+            &basis,
+            &coefficients,
+            lookahead,
+        )
+        .unwrap()
+    };
+    let dequantised = policy_file::read_alpha_vectors(&PolicyFile::parse(&i8_file(false)).unwrap())
+        .unwrap()
+        .1;
+    check_against_direct_evaluation(&case, &actions, &dequantised, |lookahead| {
+        flip(i8_file(lookahead))
+    });
+}
+
+/// A symmetric set's file is format version 3 and says so; taking the flip back gives the
+/// original bytes; its vectors as the trainer reads them are the set and its mirrors.
+#[test]
+fn a_symmetric_set_round_trips_and_reads_as_its_vectors_and_their_mirrors() {
+    let case = small_case();
+    let len = case.grid().offsets();
+    let actions = [0u8, 2, 3];
+    let vectors: Vec<f32> = (0..actions.len() * len)
+        .map(|i| -(i as f32) / 7.0)
+        .collect();
+    let plain = policy_file::write_alpha_vectors(&case, &actions, &vectors, false).unwrap();
+    let file = PolicyFile::parse(&plain).unwrap();
+    assert_eq!(file.version(), 1);
+    let symmetric = policy_file::with_alpha_symmetry(&file, Symmetry::YFlip).unwrap();
+    let sym_file = PolicyFile::parse(&symmetric).unwrap();
+    assert_eq!(sym_file.version(), 3);
+    assert_eq!(
+        sym_file.alpha_vectors().unwrap().symmetry(),
+        Symmetry::YFlip
+    );
+    assert_eq!(
+        policy_file::with_alpha_symmetry(&sym_file, Symmetry::None).unwrap(),
+        plain
+    );
+    let (read_actions, read) = policy_file::read_alpha_vectors(&sym_file).unwrap();
+    assert_eq!(read_actions, [0, 2, 3, 0, 3, 2]);
+    assert_eq!(read[..vectors.len()], vectors[..]);
+    // Entry (ix, iy) of a mirror is entry (ix, 2ny-2-iy) of its vector.
+    let height = 2 * usize::from(case.grid().ny()) - 1;
+    for (i, &m) in read[vectors.len()..].iter().enumerate() {
+        let (k, rest) = (i / len, i % len);
+        let (ix, iy) = (rest / height, rest % height);
+        assert_eq!(m, vectors[k * len + ix * height + (height - 1 - iy)]);
+    }
+}
+
 /// Runs the file `write(lookahead)` writes, with and without lookahead, along a search of
 /// `case`, checking every value, choice and score against the dense `vectors` (`actions` the
-/// vectors' actions).
+/// vectors' actions); for a file closed under the `y`-flip, against the larger of each
+/// vector's values at the belief and at the belief flipped (built here, cell by cell), a
+/// mirror's move flipped.
 fn check_against_direct_evaluation(
     case: &Case,
     actions: &[u8],
@@ -93,32 +185,49 @@ fn check_against_direct_evaluation(
     let count = actions.len();
     let mut table = vec![0.0; Likelihood::<f64>::table_len(&case)];
     let lik = Likelihood::build(&case, &mut table).unwrap();
+    let grid = case.grid();
     for lookahead in [false, true] {
         let bytes = write(lookahead);
         let file = PolicyFile::load(&bytes, &case).unwrap();
+        let copies = file.alpha_vectors().unwrap().symmetry().copies();
+        // `max_k α_k · b` over the belief's copies: (value, vector, mirrored).
+        let direct = |belief: &[f64], agent: Cell| {
+            let mut best = (f64::NEG_INFINITY, 0, false);
+            for mirrored in [false, true].into_iter().take(copies) {
+                let b = if mirrored {
+                    centred(&case, &flipped(&case, belief), flipped_cell(&case, agent))
+                } else {
+                    centred(&case, belief, agent)
+                };
+                for k in 0..count {
+                    let v = dot(&vectors[k * len..(k + 1) * len], &b);
+                    if v > best.0 {
+                        best = (v, k, mirrored);
+                    }
+                }
+            }
+            best
+        };
         let mut scratch = vec![0.0f32; AlphaVectors::<f64>::scratch_len(&file, None).unwrap()];
         let mut policy = AlphaVectors::new(&file, lik, &mut scratch, None).unwrap();
-        let mut storage = vec![0.0; case.grid().cells()];
+        let mut storage = vec![0.0; grid.cells()];
         let mut belief = initial_belief(&case, &lik, 1, &mut storage).unwrap();
         for step in 0..12 {
-            let b = centred(&case, belief.probabilities(), belief.agent());
-            let values: Vec<f64> = (0..count)
-                .map(|k| dot(&vectors[k * len..(k + 1) * len], &b))
-                .collect();
-            let best = (0..count)
-                .max_by(|&i, &j| values[i].total_cmp(&values[j]).then(j.cmp(&i)))
-                .unwrap();
-            let (v, k) = policy.value(&belief).unwrap();
-            assert!(
-                close(f64::from(v), values[best], 1e-5),
-                "{v} vs {}",
-                values[best]
-            );
-            assert!(close(values[k], values[best], 1e-5));
+            let (want, _, _) = direct(belief.probabilities(), belief.agent());
+            let got = policy.value(&belief).unwrap();
+            assert!(close(f64::from(got.value), want, 1e-5), "{got:?} vs {want}");
+            // The runtime's vector is a best one (near-ties may pick another than `direct`).
+            let b = if got.mirrored {
+                let agent = flipped_cell(&case, belief.agent());
+                centred(&case, &flipped(&case, belief.probabilities()), agent)
+            } else {
+                centred(&case, belief.probabilities(), belief.agent())
+            };
+            let k = got.vector;
+            assert!(close(dot(&vectors[k * len..(k + 1) * len], &b), want, 1e-5));
             let chosen = policy.choose(&belief).unwrap();
             if lookahead {
                 let scores = policy.lookahead_scores(&belief).unwrap();
-                let grid = case.grid();
                 for (a, &score) in scores.iter().enumerate() {
                     let cell =
                         grid.step_or_stay(belief.agent(), Action::from_index(a as u8).unwrap());
@@ -130,10 +239,7 @@ fn check_against_direct_evaluation(
                             .enumerate()
                             .map(|(i, &p)| p * lik.get(h, cell, grid.cell(i)).unwrap())
                             .collect();
-                        let c = centred(&case, &weighted, cell);
-                        want += (0..count)
-                            .map(|k| dot(&vectors[k * len..(k + 1) * len], &c))
-                            .fold(f64::NEG_INFINITY, f64::max);
+                        want += direct(&weighted, cell).0;
                     }
                     assert!(
                         close(score, want, 1e-5),
@@ -141,12 +247,33 @@ fn check_against_direct_evaluation(
                     );
                 }
             } else {
-                assert_eq!(chosen.index(), usize::from(actions[k]));
+                let action = Action::from_index(actions[k]).unwrap();
+                let want = if got.mirrored {
+                    action.flipped_y()
+                } else {
+                    action
+                };
+                assert_eq!(chosen, want);
             }
-            let cell = case.grid().step_or_stay(belief.agent(), chosen);
+            let cell = grid.step_or_stay(belief.agent(), chosen);
             if belief.observe(&lik, cell, step % 2).is_err() {
                 break;
             }
         }
     }
+}
+
+/// The belief flipped `y → ny-1-y` (storage is x-major: each column of `ny` cells reversed).
+fn flipped(case: &Case, belief: &[f64]) -> Vec<f64> {
+    let ny = usize::from(case.grid().ny());
+    let mut out = vec![0.0; belief.len()];
+    for (i, &p) in belief.iter().enumerate() {
+        let s = case.grid().cell(i);
+        out[usize::from(s.x) * ny + (ny - 1 - usize::from(s.y))] = p;
+    }
+    out
+}
+
+fn flipped_cell(case: &Case, cell: Cell) -> Cell {
+    Cell::new(cell.x, case.grid().ny() - 1 - cell.y)
 }

@@ -110,13 +110,21 @@ fn layers(
 
 /// `count` alpha vectors in rank `rank`, actions 0..4 in turn, basis entries negative and
 /// coefficients in [0.1, 0.5].
-fn low_rank_alpha(case: &Case, count: u32, rank: u32, lookahead: bool, seed: u64) -> Vec<u8> {
+fn low_rank_alpha(
+    case: &Case,
+    count: u32,
+    rank: u32,
+    lookahead: bool,
+    symmetry: Symmetry,
+    seed: u64,
+) -> Vec<u8> {
     let header = Header {
         case: CaseSpec::of(case),
         policy: PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
             count,
             rank,
             lookahead,
+            symmetry,
         }),
     };
     let mut rng = Rng(seed);
@@ -142,6 +150,7 @@ fn low_rank_alpha_i8(case: &Case, count: u32, rank: u32, seed: u64) -> Vec<u8> {
             count,
             rank,
             lookahead: false,
+            symmetry: Symmetry::None,
         }),
     };
     let mut rng = Rng(seed);
@@ -170,10 +179,14 @@ fn low_rank_alpha_i8(case: &Case, count: u32, rank: u32, seed: u64) -> Vec<u8> {
 }
 
 /// `count` alpha vectors with actions 0..4 in turn, entries negative (minus steps left).
-fn alpha(case: &Case, count: u32, lookahead: bool, seed: u64) -> Vec<u8> {
+fn alpha(case: &Case, count: u32, lookahead: bool, symmetry: Symmetry, seed: u64) -> Vec<u8> {
     let header = Header {
         case: CaseSpec::of(case),
-        policy: PolicySpec::AlphaVectors(AlphaSpec { count, lookahead }),
+        policy: PolicySpec::AlphaVectors(AlphaSpec {
+            count,
+            lookahead,
+            symmetry,
+        }),
     };
     let mut rng = Rng(seed);
     assemble(&header, |section, out| match section {
@@ -235,15 +248,15 @@ fn main() {
             "net_f32_5x5_linear",
             network(&small, &[], f32w, Symmetry::None, 3),
         ),
-        ("alpha_5x5", alpha(&small, 4, false, 4)),
-        ("alpha_lookahead_5x5", alpha(&small, 4, true, 5)),
+        ("alpha_5x5", alpha(&small, 4, false, Symmetry::None, 4)),
+        ("alpha_lookahead_5x5", alpha(&small, 4, true, Symmetry::None, 5)),
         (
             "low_rank_alpha_5x5",
-            low_rank_alpha(&small, 5, 2, false, 12),
+            low_rank_alpha(&small, 5, 2, false, Symmetry::None, 12),
         ),
         (
             "low_rank_alpha_lookahead_5x5",
-            low_rank_alpha(&small, 5, 3, true, 13),
+            low_rank_alpha(&small, 5, 3, true, Symmetry::None, 13),
         ),
         ("low_rank_alpha_i8_5x5", low_rank_alpha_i8(&small, 5, 2, 14)),
         (
@@ -254,13 +267,21 @@ fn main() {
             "net_i8_isotropic_small_d4",
             network(&iso, &[6, 4], i8w, Symmetry::D4, 7),
         ),
-        ("alpha_isotropic_small", alpha(&iso, 2, false, 8)),
-        ("alpha_lookahead_isotropic_small", alpha(&iso, 2, true, 9)),
+        ("alpha_isotropic_small", alpha(&iso, 2, false, Symmetry::None, 8)),
+        ("alpha_lookahead_isotropic_small", alpha(&iso, 2, true, Symmetry::None, 9)),
         (
             "net_f32_windy_9x5_yflip",
             network(&windy, &[8], f32w, Symmetry::YFlip, 10),
         ),
-        ("alpha_lookahead_windy_9x5", alpha(&windy, 3, true, 11)),
+        ("alpha_lookahead_windy_9x5", alpha(&windy, 3, true, Symmetry::None, 11)),
+        (
+            "alpha_yflip_windy_9x5",
+            alpha(&windy, 3, false, Symmetry::YFlip, 15),
+        ),
+        (
+            "low_rank_alpha_lookahead_yflip_windy_9x5",
+            low_rank_alpha(&windy, 4, 2, true, Symmetry::YFlip, 16),
+        ),
         (
             "features_f32_windy_9x5",
             feature_network(&windy, &[8, 8], f32w, 12),

@@ -150,6 +150,11 @@ pub struct AlphaSpec {
     /// Decide by one-step lookahead over the successor beliefs instead of the action of the
     /// best vector.
     pub lookahead: bool,
+    /// The group the set is closed under: [`Symmetry::YFlip`] makes the policy's value
+    /// `max_k max(α_k · b, α_k · σb)` with `σ` the flip `y → -y` (the mirror of a vector is
+    /// taken with its move mirrored), so a solve's vectors count twice for the same numbers
+    /// (format version 3; [`Symmetry::None`] in earlier files).
+    pub symmetry: Symmetry,
 }
 
 /// An alpha-vector set stored in low rank: vector `k` is `α_k = Σ_j c_kj β_j`, a combination
@@ -166,6 +171,8 @@ pub struct LowRankAlphaSpec {
     pub rank: u32,
     /// Decide by one-step lookahead, as [`AlphaSpec::lookahead`].
     pub lookahead: bool,
+    /// The group the set is closed under, as [`AlphaSpec::symmetry`].
+    pub symmetry: Symmetry,
 }
 
 /// Entries of a basis vector that share one scale in an `i8` low-rank set
@@ -240,11 +247,156 @@ pub struct Header {
 
 impl Header {
     /// The format version a file with this header is written in: the oldest that holds it
-    /// (2 for an `i8` low-rank set, whose coefficients have offsets; 1 for everything else).
-    pub const fn format_version(&self) -> u16 {
-        match self.policy {
-            PolicySpec::LowRankAlphaVectorsI8(_) => 2,
-            _ => 1,
+    /// (3 for an alpha-vector set closed under a symmetry, whose header says so; 2 for an
+    /// `i8` low-rank set, whose coefficients have offsets; 1 for everything else).
+    pub fn format_version(&self) -> u16 {
+        if self.alpha_symmetry() != Symmetry::None {
+            3
+        } else if matches!(self.policy, PolicySpec::LowRankAlphaVectorsI8(_)) {
+            2
+        } else {
+            1
+        }
+    }
+
+    /// The group an alpha-vector set is closed under ([`Symmetry::None`] for a network).
+    pub const fn alpha_symmetry(&self) -> Symmetry {
+        match &self.policy {
+            PolicySpec::AlphaVectors(spec) => spec.symmetry,
+            PolicySpec::LowRankAlphaVectors(spec) | PolicySpec::LowRankAlphaVectorsI8(spec) => {
+                spec.symmetry
+            }
+            PolicySpec::ValueNetwork(_) | PolicySpec::FeatureNetwork(_) => Symmetry::None,
+        }
+    }
+
+    /// Decodes the header of a file of format `version`, returning the bytes after it.
+    /// Versions 1 and 2 encode the alpha-vector specs without their symmetry.
+    pub(super) fn decode(bytes: &[u8], version: u16) -> Result<(Header, &[u8]), FileError> {
+        if version >= 3 {
+            postcard::take_from_bytes(bytes).map_err(|_| FileError::BadHeader)
+        } else {
+            let (old, rest): (before_3::Header, &[u8]) =
+                postcard::take_from_bytes(bytes).map_err(|_| FileError::BadHeader)?;
+            Ok((old.into(), rest))
+        }
+    }
+
+    /// Encodes the header as a file of format `version` stores it, into `out`; a header that
+    /// version cannot hold (a symmetric set before version 3) is refused.
+    pub(super) fn encode<'o>(
+        &self,
+        version: u16,
+        out: &'o mut [u8],
+    ) -> Result<&'o mut [u8], FileError> {
+        let encoded = if version >= 3 {
+            postcard::to_slice(self, out)
+        } else {
+            let old = before_3::Header::try_from(self)?;
+            postcard::to_slice(&old, out)
+        };
+        encoded.map_err(|_| FileError::BadHeader)
+    }
+}
+
+/// The header as format versions 1 and 2 encode it: the alpha-vector specs without their
+/// symmetry (postcard is not self-describing, so a field is a new encoding).
+mod before_3 {
+    use super::{
+        CaseSpec, Deserialize, FeatureNetworkSpec, FileError, NetworkSpec, Serialize, Symmetry,
+    };
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct AlphaSpec {
+        count: u32,
+        lookahead: bool,
+    }
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct LowRankAlphaSpec {
+        count: u32,
+        rank: u32,
+        lookahead: bool,
+    }
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) enum PolicySpec {
+        ValueNetwork(NetworkSpec),
+        AlphaVectors(AlphaSpec),
+        FeatureNetwork(FeatureNetworkSpec),
+        LowRankAlphaVectors(LowRankAlphaSpec),
+        LowRankAlphaVectorsI8(LowRankAlphaSpec),
+    }
+
+    #[derive(Serialize, Deserialize)]
+    pub(super) struct Header {
+        case: CaseSpec,
+        policy: PolicySpec,
+    }
+
+    fn low_rank(spec: LowRankAlphaSpec) -> super::LowRankAlphaSpec {
+        super::LowRankAlphaSpec {
+            count: spec.count,
+            rank: spec.rank,
+            lookahead: spec.lookahead,
+            symmetry: Symmetry::None,
+        }
+    }
+
+    impl From<Header> for super::Header {
+        fn from(old: Header) -> super::Header {
+            use super::PolicySpec as New;
+            let policy = match old.policy {
+                PolicySpec::ValueNetwork(net) => New::ValueNetwork(net),
+                PolicySpec::AlphaVectors(spec) => New::AlphaVectors(super::AlphaSpec {
+                    count: spec.count,
+                    lookahead: spec.lookahead,
+                    symmetry: Symmetry::None,
+                }),
+                PolicySpec::FeatureNetwork(spec) => New::FeatureNetwork(spec),
+                PolicySpec::LowRankAlphaVectors(spec) => New::LowRankAlphaVectors(low_rank(spec)),
+                PolicySpec::LowRankAlphaVectorsI8(spec) => {
+                    New::LowRankAlphaVectorsI8(low_rank(spec))
+                }
+            };
+            super::Header {
+                case: old.case,
+                policy,
+            }
+        }
+    }
+
+    impl TryFrom<&super::Header> for Header {
+        type Error = FileError;
+
+        fn try_from(new: &super::Header) -> Result<Header, FileError> {
+            use super::PolicySpec as New;
+            if new.alpha_symmetry() != Symmetry::None {
+                return Err(FileError::InconsistentShapes(
+                    "a symmetric alpha-vector set needs format version 3",
+                ));
+            }
+            let low_rank = |spec: &super::LowRankAlphaSpec| LowRankAlphaSpec {
+                count: spec.count,
+                rank: spec.rank,
+                lookahead: spec.lookahead,
+            };
+            let policy = match &new.policy {
+                New::ValueNetwork(net) => PolicySpec::ValueNetwork(net.clone()),
+                New::AlphaVectors(spec) => PolicySpec::AlphaVectors(AlphaSpec {
+                    count: spec.count,
+                    lookahead: spec.lookahead,
+                }),
+                New::FeatureNetwork(spec) => PolicySpec::FeatureNetwork(spec.clone()),
+                New::LowRankAlphaVectors(spec) => PolicySpec::LowRankAlphaVectors(low_rank(spec)),
+                New::LowRankAlphaVectorsI8(spec) => {
+                    PolicySpec::LowRankAlphaVectorsI8(low_rank(spec))
+                }
+            };
+            Ok(Header {
+                case: new.case,
+                policy,
+            })
         }
     }
 }

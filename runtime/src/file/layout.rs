@@ -71,9 +71,7 @@ pub fn write_file(
     }
     let out = &mut out[..total];
     out.fill(0);
-    let header_len = postcard::to_slice(header, &mut out[PREFIX_LEN..])
-        .map_err(|_| FileError::BadHeader)?
-        .len();
+    let header_len = header.encode(layout.version, &mut out[PREFIX_LEN..])?.len();
     out[..8].copy_from_slice(&MAGIC);
     out[8..10].copy_from_slice(&layout.version.to_le_bytes());
     out[12..16].copy_from_slice(&(header_len as u32).to_le_bytes());
@@ -148,6 +146,7 @@ impl FileLayout {
         }
         const OVERFLOW: FileError = FileError::InconsistentShapes("sizes overflow");
         let case = header.case.to_case().map_err(FileError::BadCase)?;
+        check_alpha_symmetry(header.alpha_symmetry(), version)?;
         let offsets = case.grid().offsets();
         let payload_start = PREFIX_LEN
             .checked_add(header_len)
@@ -215,11 +214,10 @@ impl FileLayout {
     /// The layout of the file a writer makes for `header`: its postcard encoding computed
     /// here, in [`Header::format_version`].
     pub fn for_header(header: &Header) -> Result<FileLayout, FileError> {
+        let version = header.format_version();
         let mut encoded = [0u8; MAX_HEADER_LEN];
-        let header_len = postcard::to_slice(header, &mut encoded)
-            .map_err(|_| FileError::BadHeader)?
-            .len();
-        FileLayout::new(header, header_len, header.format_version())
+        let header_len = header.encode(version, &mut encoded)?.len();
+        FileLayout::new(header, header_len, version)
     }
 
     /// The file's format version.
@@ -405,6 +403,21 @@ fn network_sections(
         count,
         weights: net.weights,
     })
+}
+
+/// An alpha-vector set's group: the `y`-flip (a symmetry of every case), from version 3. The
+/// square's other elements move a belief's rows, which the runtime's window layout does not.
+fn check_alpha_symmetry(symmetry: Symmetry, version: u16) -> Result<(), FileError> {
+    match symmetry {
+        Symmetry::None => Ok(()),
+        Symmetry::YFlip if version >= 3 => Ok(()),
+        Symmetry::YFlip => Err(FileError::InconsistentShapes(
+            "a symmetric alpha-vector set needs format version 3",
+        )),
+        Symmetry::D4 => Err(FileError::InconsistentShapes(
+            "an alpha-vector set is closed under the y-flip or nothing",
+        )),
+    }
 }
 
 pub(super) fn check_symmetry(symmetry: Symmetry, case: &Case) -> Result<(), FileError> {

@@ -33,7 +33,9 @@
 //!
 //! # Versions
 //! Version 2 added the `i8` low-rank set's coefficient offsets (a version-1 one reads with
-//! offsets 0); every other file is the same in both. A writer gives each file the oldest version
+//! offsets 0); every other file is the same in both. Version 3 added an alpha-vector set's
+//! symmetry to its header ([`AlphaSpec::symmetry`]: the set closed under the `y`-flip); versions
+//! 1 and 2 encode the header without it. A writer gives each file the oldest version
 //! that holds it ([`Header::format_version`]), so that a runtime built before a version still
 //! reads every file it can.
 //!
@@ -72,7 +74,7 @@ use serde::{Deserialize, Serialize};
 /// The first 8 bytes of every policy file.
 pub const MAGIC: [u8; 8] = *b"PLUMEPOL";
 /// The newest format version this runtime reads and writes (see the module docs).
-pub const VERSION: u16 = 2;
+pub const VERSION: u16 = 3;
 /// The oldest format version this runtime reads.
 pub const OLDEST_VERSION: u16 = 1;
 /// Bytes before the header: magic, version, flags, header length, total length.

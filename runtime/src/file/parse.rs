@@ -68,16 +68,14 @@ impl<'a> PolicyFile<'a> {
         if stored != computed {
             return Err(FileError::CrcMismatch { stored, computed });
         }
-        let (header, rest): (Header, &[u8]) =
-            postcard::take_from_bytes(&bytes[PREFIX_LEN..PREFIX_LEN + header_len])
-                .map_err(|_| FileError::BadHeader)?;
+        let (header, rest) = Header::decode(&bytes[PREFIX_LEN..PREFIX_LEN + header_len], version)?;
         if !rest.is_empty() {
             return Err(FileError::BadHeader);
         }
         // One file, one byte string: the header must be postcard's own encoding of itself
         // (no overlong varints), so that a file read and written back is the same bytes.
         let mut canonical = [0u8; MAX_HEADER_LEN];
-        match postcard::to_slice(&header, &mut canonical) {
+        match header.encode(version, &mut canonical) {
             Ok(encoded) if *encoded == bytes[PREFIX_LEN..PREFIX_LEN + header_len] => {}
             _ => return Err(FileError::BadHeader),
         }
@@ -102,6 +100,7 @@ impl<'a> PolicyFile<'a> {
     ///
     /// ```
     /// use plume_runtime::case::NamedCase;
+    /// use plume_runtime::grid::Symmetry;
     /// use plume_runtime::file::{
     ///     AlphaSpec, CaseSpec, FileError, FileLayout, Header, PolicyFile, PolicySpec, Section,
     ///     write_file,
@@ -110,7 +109,11 @@ impl<'a> PolicyFile<'a> {
     /// let case = NamedCase::Isotropic7x7.case();
     /// let header = Header {
     ///     case: CaseSpec::of(&case),
-    ///     policy: PolicySpec::AlphaVectors(AlphaSpec { count: 1, lookahead: false }),
+    ///     policy: PolicySpec::AlphaVectors(AlphaSpec {
+    ///         count: 1,
+    ///         lookahead: false,
+    ///         symmetry: Symmetry::None,
+    ///     }),
     /// };
     /// let mut bytes = vec![0u8; FileLayout::for_header(&header).unwrap().total_len()];
     /// write_file(&header, &mut bytes, |section, out| match section {
@@ -379,10 +382,10 @@ impl<'a> PolicyFile<'a> {
 
     /// The alpha vectors, if the file holds them, dense or in low rank.
     pub fn alpha_vectors(&self) -> Result<AlphaView<'a>, FileError> {
-        let lookahead = match &self.header.policy {
-            PolicySpec::AlphaVectors(spec) => spec.lookahead,
+        let (lookahead, symmetry) = match &self.header.policy {
+            PolicySpec::AlphaVectors(spec) => (spec.lookahead, spec.symmetry),
             PolicySpec::LowRankAlphaVectors(spec) | PolicySpec::LowRankAlphaVectorsI8(spec) => {
-                spec.lookahead
+                (spec.lookahead, spec.symmetry)
             }
             _ => return Err(FileError::WrongKind),
         };
@@ -402,6 +405,7 @@ impl<'a> PolicyFile<'a> {
             rank,
             weights,
             lookahead,
+            symmetry,
             actions: self.section(Section::Actions),
             vectors: if rank == 0 {
                 self.section(Section::Vectors)
@@ -439,6 +443,7 @@ mod tests {
         let policy = PolicySpec::AlphaVectors(AlphaSpec {
             count,
             lookahead: true,
+            symmetry: Symmetry::None,
         });
         let bytes = file_7x7(policy, |section, out| match section {
             Section::Actions => {
@@ -503,6 +508,7 @@ mod tests {
             count,
             rank,
             lookahead: false,
+            symmetry: Symmetry::None,
         });
         file_7x7(policy, |section, out| match section {
             Section::Actions => out.fill(3),
@@ -559,6 +565,7 @@ mod tests {
                     count,
                     rank,
                     lookahead: true,
+                    symmetry: Symmetry::None,
                 }),
             };
             assert!(
@@ -612,6 +619,7 @@ mod tests {
             count,
             rank,
             lookahead: false,
+            symmetry: Symmetry::None,
         });
         file_7x7(policy, |section, out| match section {
             Section::Actions => out.fill(1),
@@ -784,11 +792,63 @@ mod tests {
             Err(FileError::InconsistentShapes(_))
         ));
         let mut later = new.clone();
-        later[8..10].copy_from_slice(&3u16.to_le_bytes());
+        later[8..10].copy_from_slice(&4u16.to_le_bytes());
         assert_eq!(
             PolicyFile::parse(&later).unwrap_err(),
-            FileError::UnsupportedVersion(3)
+            FileError::UnsupportedVersion(4)
         );
+    }
+
+    /// A set closed under the flip is written in version 3, whose header carries the group;
+    /// its header is not a version-2 one, and only the flip is a group of an alpha-vector set.
+    #[test]
+    fn a_symmetric_set_is_version_3_and_refused_as_anything_else() {
+        let case = NamedCase::Isotropic7x7.case();
+        let spec = |symmetry| {
+            PolicySpec::LowRankAlphaVectors(LowRankAlphaSpec {
+                count: 3,
+                rank: 2,
+                lookahead: false,
+                symmetry,
+            })
+        };
+        let fill = |section: Section, out: &mut [u8]| {
+            if section == Section::Actions {
+                out.copy_from_slice(&[0, 2, 3]);
+            }
+        };
+        let plain = file_7x7(spec(Symmetry::None), fill);
+        let bytes = file_7x7(spec(Symmetry::YFlip), fill);
+        // One byte more of header (the group), the same payload.
+        assert_eq!(u32_at(&bytes, 12), u32_at(&plain, 12) + 1);
+        let file = PolicyFile::load(&bytes, &case).unwrap();
+        assert_eq!(file.version(), 3);
+        assert_eq!(PolicyFile::parse(&plain).unwrap().version(), 1);
+        assert_eq!(file.alpha_vectors().unwrap().symmetry(), Symmetry::YFlip);
+        assert_eq!(file.header().alpha_symmetry(), Symmetry::YFlip);
+        let mut older = bytes.clone();
+        older[8..10].copy_from_slice(&2u16.to_le_bytes());
+        fix_crc(&mut older);
+        assert_eq!(PolicyFile::parse(&older).unwrap_err(), FileError::BadHeader);
+        // A writer cannot put the group in an older version, nor another group anywhere.
+        let header = Header {
+            case: CaseSpec::of(&case),
+            policy: spec(Symmetry::YFlip),
+        };
+        assert!(matches!(
+            FileLayout::new(&header, 40, 2),
+            Err(FileError::InconsistentShapes(_))
+        ));
+        let square = Header {
+            case: CaseSpec::of(&case),
+            policy: spec(Symmetry::D4),
+        };
+        assert!(matches!(
+            FileLayout::for_header(&square),
+            Err(FileError::InconsistentShapes(_))
+        ));
+        let mut scratch = [0u8; MAX_HEADER_LEN];
+        assert!(header.encode(2, &mut scratch).is_err());
     }
 
     #[test]
@@ -796,6 +856,7 @@ mod tests {
         let policy = PolicySpec::AlphaVectors(AlphaSpec {
             count: 1,
             lookahead: false,
+            symmetry: Symmetry::None,
         });
         let bytes = file_7x7(policy, |section, out| {
             if section == Section::Vectors {

@@ -121,6 +121,7 @@ pub struct AlphaView<'a> {
     /// The basis' and coefficients' type (`f32` for a dense set).
     pub(super) weights: WeightType,
     pub(super) lookahead: bool,
+    pub(super) symmetry: Symmetry,
     pub(super) actions: &'a [u8],
     /// The vectors of a dense set, the basis of a low-rank one.
     pub(super) vectors: &'a [u8],
@@ -168,6 +169,11 @@ impl<'a> AlphaView<'a> {
     /// True if the file asks for one-step lookahead.
     pub const fn lookahead(&self) -> bool {
         self.lookahead
+    }
+
+    /// The group the set is closed under ([`crate::file::AlphaSpec::symmetry`]).
+    pub const fn symmetry(&self) -> Symmetry {
+        self.symmetry
     }
 
     /// How a low-rank set's basis and coefficients are stored (`f32` for a dense set).

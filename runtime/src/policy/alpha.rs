@@ -20,11 +20,18 @@
 //! (computed once per belief), and the offsets keep a column whose coefficients all sit near
 //! one large value (on `windy-rare` the first, 5,682 to 5,698) from losing its differences
 //! to the scale.
+//!
+//! A set closed under the `y`-flip `σ` ([`Symmetry::YFlip`] in its file) is the set `{α_k} ∪
+//! {σα_k}`, the mirror of each vector taken with its move mirrored: `V(b) = max_k max(α_k · b,
+//! α_k · σb)`, since `σα_k · b = α_k · σb`. Every case is symmetric under the flip, so a
+//! mirrored vector is as valid a bound on the value as its original, and a solve's vectors
+//! count twice for the same numbers; a decision lays out and projects `σb` (or each
+//! successor's mirror) in the same scratch after `b`, at twice the work.
 
 use super::{Policy, PolicyError, check_grid, check_scratch};
 use crate::belief::Belief;
 use crate::file::{AlphaView, FileError, LOW_RANK_BLOCK, PolicyFile, WeightType};
-use crate::grid::{Action, Cell, Grid};
+use crate::grid::{Action, Cell, Grid, Symmetry};
 use crate::model::{Likelihood, MAX_HIT_VALUES};
 use crate::real::Real;
 
@@ -101,29 +108,58 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
         })
     }
 
-    /// `max_k α_k · b` and the maximising vector (the first of equal ones).
-    pub fn value(&mut self, belief: &Belief<'_, T>) -> Result<(f32, usize), PolicyError> {
+    /// `max_k α_k · b` and the maximising vector (the first of equal ones; in a set closed
+    /// under the flip, the maximum over `b` and `σb`, `b`'s first, and `b`'s alone where `b`
+    /// is its own mirror).
+    pub fn value(&mut self, belief: &Belief<'_, T>) -> Result<BestVector, PolicyError> {
         check_grid(belief, &self.lik)?;
         let grid = belief.grid();
         let (x, projections) = self.scratch.split_at_mut(plane_len(grid));
-        place(grid, belief.agent(), belief.probabilities(), |_, b| b, x);
         let p = &mut projections[..self.set.rank()];
-        let shared = project(&self.set, grid, belief.agent(), x, p);
-        let mut best = (f32::NEG_INFINITY, 0);
-        for k in 0..self.set.count() {
-            let v = vector_dot(&self.set, k, grid, belief.agent(), x, p);
-            // Entries are finite, but a dot product of huge ones can overflow: say so rather
-            // than skip the vector.
-            if v.is_nan() {
+        let mut best = BestVector {
+            value: f32::NEG_INFINITY,
+            vector: 0,
+            mirrored: false,
+        };
+        for mirrored in copies(self.set.symmetry()) {
+            // A belief equal to its mirror has the mirror's values but for rounding, which
+            // would then choose between a move and its mirror: such a decision is the
+            // identity copy's.
+            if mirrored && is_symmetric(belief) {
+                break;
+            }
+            place(
+                grid,
+                belief.agent(),
+                belief.probabilities(),
+                |_, b| b,
+                mirrored,
+                x,
+            );
+            let shared = project(&self.set, grid, belief.agent(), x, p);
+            let mut copy_best = (f32::NEG_INFINITY, 0);
+            for k in 0..self.set.count() {
+                let v = vector_dot(&self.set, k, grid, belief.agent(), x, p);
+                // Entries are finite, but a dot product of huge ones can overflow: say so
+                // rather than skip the vector.
+                if v.is_nan() {
+                    return Err(PolicyError::NonFinite);
+                }
+                if v > copy_best.0 {
+                    copy_best = (v, k);
+                }
+            }
+            let value = shared + copy_best.0;
+            if !value.is_finite() {
                 return Err(PolicyError::NonFinite);
             }
-            if v > best.0 {
-                best = (v, k);
+            if value > best.value {
+                best = BestVector {
+                    value,
+                    vector: copy_best.1,
+                    mirrored,
+                };
             }
-        }
-        let best = (shared + best.0, best.1);
-        if !best.0.is_finite() {
-            return Err(PolicyError::NonFinite);
         }
         Ok(best)
     }
@@ -147,49 +183,97 @@ impl<'a, T: Real> AlphaVectors<'a, T> {
         let agents = Action::ALL.map(|a| grid.step_or_stay(belief.agent(), a));
         let p = belief.probabilities();
         let lik = self.lik;
-        let mut shared = [[0.0f32; MAX_HIT_VALUES]; 4];
-        for (a, (&cell, shared)) in agents.iter().zip(shared.iter_mut()).enumerate() {
-            for (h, shared) in shared.iter_mut().enumerate().take(hit_values) {
-                let slot = a * hit_values + h;
-                let x = &mut planes[slot * plane..(slot + 1) * plane];
-                // b(s) · Pr(h | s; cell), row by row of sources.
-                place(grid, cell, p, |sx, b| (b, lik.row(h, cell, sx)), x);
-                *shared = project(
-                    &self.set,
-                    grid,
-                    cell,
-                    x,
-                    &mut projections[slot * rank..(slot + 1) * rank],
-                );
-            }
-        }
+        // The value of each successor `b'_{a,h}`: in a symmetric set the larger of its own and
+        // its mirror's, each with its copy's offsets' part.
         let mut best = [[f32::NEG_INFINITY; MAX_HIT_VALUES]; 4];
-        for k in 0..self.set.count() {
-            for (a, (&cell, best)) in agents.iter().zip(best.iter_mut()).enumerate() {
-                for (h, best) in best.iter_mut().enumerate().take(hit_values) {
+        for mirrored in copies(self.set.symmetry()) {
+            let mut shared = [[0.0f32; MAX_HIT_VALUES]; 4];
+            for (a, (&cell, shared)) in agents.iter().zip(shared.iter_mut()).enumerate() {
+                for (h, shared) in shared.iter_mut().enumerate().take(hit_values) {
                     let slot = a * hit_values + h;
-                    let x = &planes[slot * plane..(slot + 1) * plane];
-                    let p = &projections[slot * rank..(slot + 1) * rank];
-                    let v = vector_dot(&self.set, k, grid, cell, x, p);
-                    if v.is_nan() {
-                        return Err(PolicyError::NonFinite);
+                    let x = &mut planes[slot * plane..(slot + 1) * plane];
+                    // b(s) · Pr(h | s; cell), row by row of sources.
+                    place(
+                        grid,
+                        cell,
+                        p,
+                        |sx, b| (b, lik.row(h, cell, sx)),
+                        mirrored,
+                        x,
+                    );
+                    *shared = project(
+                        &self.set,
+                        grid,
+                        cell,
+                        x,
+                        &mut projections[slot * rank..(slot + 1) * rank],
+                    );
+                }
+            }
+            let mut copy_best = [[f32::NEG_INFINITY; MAX_HIT_VALUES]; 4];
+            for k in 0..self.set.count() {
+                for (a, (&cell, best)) in agents.iter().zip(copy_best.iter_mut()).enumerate() {
+                    for (h, best) in best.iter_mut().enumerate().take(hit_values) {
+                        let slot = a * hit_values + h;
+                        let x = &planes[slot * plane..(slot + 1) * plane];
+                        let p = &projections[slot * rank..(slot + 1) * rank];
+                        let v = vector_dot(&self.set, k, grid, cell, x, p);
+                        if v.is_nan() {
+                            return Err(PolicyError::NonFinite);
+                        }
+                        *best = best.max(v);
                     }
-                    *best = best.max(v);
+                }
+            }
+            for ((best, copy_best), shared) in best.iter_mut().zip(&copy_best).zip(&shared) {
+                for ((best, &v), &o) in best.iter_mut().zip(copy_best).zip(shared) {
+                    *best = best.max(o + v);
                 }
             }
         }
         let mut scores = [T::ZERO; 4];
-        for ((score, best), shared) in scores.iter_mut().zip(&best).zip(&shared) {
+        for (score, best) in scores.iter_mut().zip(&best) {
             *score = best[..hit_values]
                 .iter()
-                .zip(shared)
-                .fold(T::ZERO, |sum, (&v, &o)| sum + T::from_f32(o + v));
+                .fold(T::ZERO, |sum, &v| sum + T::from_f32(v));
             if !score.is_finite() {
                 return Err(PolicyError::NonFinite);
             }
         }
         Ok(scores)
     }
+}
+
+/// The vector that maximises a set's value at a belief ([`AlphaVectors::value`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BestVector {
+    /// The value, `max_k α_k · b` (over `b` and `σb` in a set closed under the flip).
+    pub value: f32,
+    /// The maximising vector's index.
+    pub vector: usize,
+    /// True if the maximum is at the mirrored belief `σb`: the mirrored vector `σα_k`
+    /// maximises, and its move is the vector's own flipped.
+    pub mirrored: bool,
+}
+
+/// True if the belief is its own mirror under the flip: the agent on the middle row and
+/// every column of sources a palindrome, bit for bit.
+fn is_symmetric<T: Real>(belief: &Belief<'_, T>) -> bool {
+    let ny = usize::from(belief.grid().ny());
+    if 2 * usize::from(belief.agent().y) + 1 != ny {
+        return false;
+    }
+    belief
+        .probabilities()
+        .chunks_exact(ny)
+        .all(|column| column.iter().eq(column.iter().rev()))
+}
+
+/// The copies of a belief a set is evaluated on: `b`, then `σb` in a set closed under the
+/// flip (validated at parse: no other group).
+fn copies(symmetry: Symmetry) -> impl Iterator<Item = bool> {
+    let flips = if symmetry == Symmetry::YFlip { 2 } else { 1 };
+    [false, true].into_iter().take(flips)
 }
 
 /// Entries of the `nx` rows of the agent-centred layout that the grid covers.
@@ -218,24 +302,37 @@ impl<'r, T: Real> SourceRow<'r, T> for (&'r [T], &'r [T]) {
 
 /// Lays `belief` (weighted by `row(sx, belief_row)`) out on the rows `nx-1-ax ..` of the
 /// agent-centred layout seen from `agent`, zeros elsewhere: a vector's dot with it is then one
-/// contiguous pass over `nx · (2ny-1)` entries.
+/// contiguous pass over `nx · (2ny-1)` entries. `mirrored` lays out `σb` instead, the belief
+/// flipped `y → ny-1-y` with its agent: each row of offsets reversed, on the same rows.
 fn place<'r, T: Real, R: SourceRow<'r, T>>(
     grid: Grid,
     agent: Cell,
     belief: &'r [T],
     row: impl Fn(u16, &'r [T]) -> R,
+    mirrored: bool,
     out: &mut [f32],
 ) {
     let ny = usize::from(grid.ny());
     let wy = 2 * ny - 1;
     out.fill(0.0);
-    let y0 = ny - 1 - usize::from(agent.y);
+    // The flipped agent's row is `ny-1-ay`, so its belief starts at offset `ay`.
+    let y0 = if mirrored {
+        usize::from(agent.y)
+    } else {
+        ny - 1 - usize::from(agent.y)
+    };
     for sx in 0..grid.nx() {
         let at = usize::from(sx) * ny;
         let source_row = row(sx, &belief[at..at + ny]);
         let dst = &mut out[usize::from(sx) * wy + y0..usize::from(sx) * wy + y0 + ny];
-        for (y, d) in dst.iter_mut().enumerate() {
-            *d = source_row.value(y);
+        if mirrored {
+            for (y, d) in dst.iter_mut().rev().enumerate() {
+                *d = source_row.value(y);
+            }
+        } else {
+            for (y, d) in dst.iter_mut().enumerate() {
+                *d = source_row.value(y);
+            }
         }
     }
 }
@@ -355,9 +452,15 @@ impl<T: Real> Policy<T> for AlphaVectors<'_, T> {
             let tolerance = T::from_f64(ALPHA_TIE_TOLERANCE);
             Ok(super::first_within(&scores, tolerance, true))
         } else {
-            let (_, k) = self.value(belief)?;
+            let best = self.value(belief)?;
             // Validated at parse: every action byte is 0..4.
-            Action::from_index(self.set.action(k)).ok_or(PolicyError::NoLegalMove)
+            let action =
+                Action::from_index(self.set.action(best.vector)).ok_or(PolicyError::NoLegalMove)?;
+            Ok(if best.mirrored {
+                action.flipped_y()
+            } else {
+                action
+            })
         }
     }
 }

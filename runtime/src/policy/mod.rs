@@ -26,7 +26,7 @@ mod simple;
 mod two_step;
 mod value_net;
 
-pub use alpha::{ALPHA_TIE_TOLERANCE, AlphaVectors};
+pub use alpha::{ALPHA_TIE_TOLERANCE, AlphaVectors, BestVector};
 pub use any::AnyPolicy;
 pub use feature_net::FeatureNetwork;
 pub use infotaxis::{Infotaxis, SpaceAwareInfotaxis, SpaceAwareWeights, space_aware_value};

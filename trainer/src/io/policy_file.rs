@@ -11,7 +11,7 @@ use plume_runtime::file::{
     AlphaSpec, CaseSpec, FeatureNetworkSpec, FileLayout, Header, LOW_RANK_BLOCK, LowRankAlphaSpec,
     NetworkSpec, NetworkView, PolicyFile, PolicySpec, Section, WeightType, write_file,
 };
-use plume_runtime::grid::Symmetry;
+use plume_runtime::grid::{Action, Symmetry};
 
 /// One dense layer, `y = x · kernel + bias`, in `f32`.
 #[derive(Clone, Debug, PartialEq)]
@@ -216,6 +216,7 @@ pub fn write_alpha_vectors(
         policy: PolicySpec::AlphaVectors(AlphaSpec {
             count: u32::try_from(actions.len()).context("too many vectors")?,
             lookahead,
+            symmetry: Symmetry::None,
         }),
     };
     assemble(&header, |section, out| match section {
@@ -277,6 +278,34 @@ fn low_rank_spec(
         count: u32::try_from(actions.len()).context("too many vectors")?,
         rank: u32::try_from(rank).context("rank too large")?,
         lookahead,
+        symmetry: Symmetry::None,
+    })
+}
+
+/// `file`'s alpha-vector set with its header saying that the set is closed under `symmetry`
+/// (the same numbers; [`Symmetry::None`] takes it back): the policy's value becomes the larger
+/// of each vector's at the belief and at its mirror ([`AlphaSpec::symmetry`]), so that the
+/// vectors count twice at twice a decision's work.
+pub fn with_alpha_symmetry(file: &PolicyFile<'_>, symmetry: Symmetry) -> Result<Vec<u8>> {
+    let mut header = file.header().clone();
+    match &mut header.policy {
+        PolicySpec::AlphaVectors(spec) => spec.symmetry = symmetry,
+        PolicySpec::LowRankAlphaVectors(spec) | PolicySpec::LowRankAlphaVectorsI8(spec) => {
+            spec.symmetry = symmetry
+        }
+        PolicySpec::ValueNetwork(_) | PolicySpec::FeatureNetwork(_) => {
+            bail!("a network, not an alpha-vector set")
+        }
+    }
+    let bytes = file.bytes();
+    let header_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap_or([0; 4])) as usize;
+    let old = FileLayout::new(file.header(), header_len, file.version())?;
+    // Every section is as long in both files; a version-1 `i8` set has no offsets section,
+    // and its copy's offsets stay 0.
+    assemble(&header, |section, out| {
+        if let Some(range) = old.section(section) {
+            out.copy_from_slice(&bytes[range]);
+        }
     })
 }
 
@@ -495,12 +524,13 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
                 "vectors      {} of {} entries (f32); decision: {}",
                 spec.count,
                 grid.offsets(),
-                alpha_decision(spec.lookahead)
+                alpha_decision(spec.lookahead, spec.symmetry)
             );
             let n = spec.count as usize * grid.offsets();
-            // The nx rows of each vector that the grid covers, read contiguously.
+            // The nx rows of each vector that the grid covers, read contiguously (once per
+            // copy of the belief).
             let rows = usize::from(grid.nx()) * (2 * usize::from(grid.ny()) - 1);
-            (n, spec.count as usize * rows * 4)
+            (n, spec.count as usize * rows * 4 * spec.symmetry.copies())
         }
         PolicySpec::LowRankAlphaVectors(spec) | PolicySpec::LowRankAlphaVectorsI8(spec) => {
             let weights = match header.policy {
@@ -515,7 +545,7 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
                 grid.offsets(),
                 spec.rank,
                 weights.name(),
-                alpha_decision(spec.lookahead)
+                alpha_decision(spec.lookahead, spec.symmetry)
             );
             let (count, rank) = (spec.count as usize, spec.rank as usize);
             // The basis' rows that the grid covers, and every coefficient (with their
@@ -527,7 +557,7 @@ pub fn describe(file: &PolicyFile<'_>) -> String {
             };
             (
                 spec.numbers(grid.offsets()),
-                (rank * rows + count * rank) * weights.bytes() + scales,
+                ((rank * rows + count * rank) * weights.bytes() + scales) * spec.symmetry.copies(),
             )
         }
     };
@@ -570,6 +600,8 @@ pub struct LowRankParts {
     pub lookahead: bool,
     /// How the file stores them.
     pub weights: WeightType,
+    /// The group the set is closed under ([`with_alpha_symmetry`] writes it back).
+    pub symmetry: Symmetry,
 }
 
 /// The low-rank set in a validated file, dequantised to `f32` if it is stored in `i8`.
@@ -589,6 +621,7 @@ pub fn read_low_rank_alpha_vectors(file: &PolicyFile<'_>) -> Result<LowRankParts
             .collect(),
         lookahead: set.lookahead(),
         weights: set.weights(),
+        symmetry: set.symmetry(),
     })
 }
 
@@ -628,23 +661,49 @@ fn network_of(view: &NetworkView<'_>) -> (Network, WeightType) {
     )
 }
 
-fn alpha_decision(lookahead: bool) -> &'static str {
-    if lookahead {
+fn alpha_decision(lookahead: bool, symmetry: Symmetry) -> String {
+    let rule = if lookahead {
         "one-step lookahead"
     } else {
         "action of the best vector"
+    };
+    match symmetry {
+        Symmetry::None => rule.to_owned(),
+        // Validated at parse: an alpha-vector set's only group is the flip.
+        _ => format!("{rule}; closed under the y-flip (each vector and its mirror)"),
     }
 }
 
-/// The actions and vectors of a validated alpha-vector file (a low-rank set's vectors
-/// recombined, as the runtime sums them).
+/// The actions and vectors of a validated alpha-vector file's policy (a low-rank set's vectors
+/// recombined, as the runtime sums them); a set closed under the `y`-flip gives its vectors,
+/// then their mirrors with their moves flipped, the set its policy maximises over.
 pub fn read_alpha_vectors(file: &PolicyFile<'_>) -> Result<(Vec<u8>, Vec<f32>)> {
     let set = file.alpha_vectors()?;
-    let actions = (0..set.count()).map(|k| set.action(k)).collect();
-    let vectors = (0..set.count())
+    let mut actions: Vec<u8> = (0..set.count()).map(|k| set.action(k)).collect();
+    let mut vectors: Vec<f32> = (0..set.count())
         .flat_map(|k| (0..set.len()).map(move |i| set.entry(k, i)))
         .collect();
+    if set.symmetry() == Symmetry::YFlip {
+        let mirrors = mirrored_y(file.case(), &actions, &vectors);
+        actions.extend(mirrors.0);
+        vectors.extend(mirrors.1);
+    }
     Ok((actions, vectors))
+}
+
+/// Each vector of a set over `case`'s agent-centred offsets flipped `y → -y`, with its move.
+pub fn mirrored_y(case: &Case, actions: &[u8], vectors: &[f32]) -> (Vec<u8>, Vec<f32>) {
+    let height = 2 * usize::from(case.grid().ny()) - 1;
+    let flipped = actions
+        .iter()
+        .map(|&a| Action::from_index(a).map_or(a, |a| a.flipped_y() as u8))
+        .collect();
+    // Offset `(ux, uy)` is entry `(nx-1+ux)·height + (ny-1+uy)`: the flip reverses each row.
+    let mirrored = vectors
+        .chunks(height)
+        .flat_map(|row| row.iter().rev().copied())
+        .collect();
+    (flipped, mirrored)
 }
 
 #[cfg(test)]

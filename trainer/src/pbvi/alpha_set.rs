@@ -40,7 +40,9 @@ impl AlphaSet {
         }
     }
 
-    /// The set in a validated alpha-vector policy file, and the file's lookahead setting.
+    /// The set in a validated alpha-vector policy file, and the file's lookahead setting; a
+    /// set closed under the `y`-flip as its vectors and their mirrors, the set its policy
+    /// maximises over ([`read_alpha_vectors`]).
     pub fn from_file(file: &PolicyFile<'_>) -> Result<(AlphaSet, bool)> {
         let lookahead = file.alpha_vectors()?.lookahead();
         let (actions, vectors) = read_alpha_vectors(file)?;

@@ -785,6 +785,22 @@ pub(crate) enum ExportCommand {
     /// run whose i8 copy was lost; or a low-rank alpha-vector set's (the basis in blocks of
     /// 64 entries with a scale each, the coefficients with an offset and a scale per basis vector).
     I8(ExportI8Args),
+    /// An alpha-vector set closed under the y-flip: the same numbers, each vector counted
+    /// with its mirror (moves y-1 and y+1 swapped), so the policy's value is the larger of a
+    /// vector's at the belief and at the belief flipped; a decision does twice the work.
+    Symmetric(ExportSymmetricArgs),
+}
+
+#[derive(Args)]
+pub(crate) struct ExportSymmetricArgs {
+    /// An alpha-vector policy file (dense or low-rank, f32 or i8).
+    pub(crate) file: PathBuf,
+    /// Write the set without the flip instead (its vectors alone).
+    #[arg(long)]
+    pub(crate) none: bool,
+    /// Output policy file.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
 }
 
 #[derive(Args)]

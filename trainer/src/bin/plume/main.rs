@@ -39,6 +39,9 @@ fn run(command: Command) -> Result<()> {
         Command::Export(ExportCommand::Pomdp(args)) => commands::export::run_export_pomdp(args),
         Command::Export(ExportCommand::Tables(args)) => commands::export::run_export_tables(args),
         Command::Export(ExportCommand::I8(args)) => commands::export::run_export_i8(args),
+        Command::Export(ExportCommand::Symmetric(args)) => {
+            commands::export::run_export_symmetric(args)
+        }
         Command::Inspect(args) => commands::inspect::run_inspect(args),
         Command::Bench(BenchCommand::Train(args)) => commands::bench::run_bench_train(args),
         Command::Train(train) => match *train {

@@ -1,11 +1,13 @@
 //! `plume export pomdp`: a case in the `.pomdp` format of SARSOP and other solvers; `plume
 //! export tables`: its likelihood tables, for a robot's flash; `plume export i8`: the i8 copy
-//! of a network or of a low-rank alpha-vector set.
+//! of a network or of a low-rank alpha-vector set; `plume export symmetric`: an alpha-vector
+//! set closed under the `y`-flip.
 
 use anyhow::{Context, Result, bail};
 use plume_runtime::Real;
 use plume_runtime::case::Case;
-use plume_runtime::file::{PolicySpec, WeightType};
+use plume_runtime::file::{PolicyFile, PolicySpec, WeightType};
+use plume_runtime::grid::Symmetry;
 use plume_runtime::model::Likelihood;
 use plume_runtime::model::table_file::{table_file_len, write_table_file};
 use plume_trainer::eval::Precision;
@@ -56,13 +58,19 @@ pub(crate) fn run_export_i8(args: ExportI8Args) -> Result<()> {
     let i8_bytes = match &file.header().policy {
         PolicySpec::LowRankAlphaVectors(_) => {
             let set = policy_file::read_low_rank_alpha_vectors(&file)?;
-            policy_file::write_low_rank_alpha_vectors_i8(
+            let copy = policy_file::write_low_rank_alpha_vectors_i8(
                 case,
                 &set.actions,
                 &set.basis,
                 &set.coefficients,
                 set.lookahead,
-            )?
+            )?;
+            if set.symmetry == Symmetry::None {
+                copy
+            } else {
+                let copy = PolicyFile::parse(&copy)?;
+                policy_file::with_alpha_symmetry(&copy, set.symmetry)?
+            }
         }
         PolicySpec::FeatureNetwork(_) => {
             let (features, net, _) = policy_file::read_feature_network(&file)?;
@@ -79,6 +87,33 @@ pub(crate) fn run_export_i8(args: ExportI8Args) -> Result<()> {
         args.out.display(),
         i8_bytes.len(),
         bytes.len()
+    );
+    Ok(())
+}
+
+pub(crate) fn run_export_symmetric(args: ExportSymmetricArgs) -> Result<()> {
+    let bytes = plume_host::fs::read_bounded(&args.file)?;
+    let file = parse_policy_file(&args.file, &bytes)?;
+    let symmetry = if args.none {
+        Symmetry::None
+    } else {
+        Symmetry::YFlip
+    };
+    if file.alpha_vectors().is_err() {
+        bail!(
+            "{}: a {}, not an alpha-vector set (a network's file says its own averaging)",
+            args.file.display(),
+            file.header().policy.kind_name()
+        );
+    }
+    let out = policy_file::with_alpha_symmetry(&file, symmetry)
+        .with_context(|| format!("rewriting {}", args.file.display()))?;
+    plume_host::fs::write_atomic(&args.out, &out)?;
+    eprintln!(
+        "wrote {} ({} bytes, format version {})",
+        args.out.display(),
+        out.len(),
+        PolicyFile::parse(&out)?.version()
     );
     Ok(())
 }
