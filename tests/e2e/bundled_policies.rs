@@ -12,10 +12,11 @@
 use plume_host::case::{parse_case, parse_given_case};
 use plume_host::policy::{LoadedFile, PolicySpec};
 use plume_runtime::file::PolicyFile;
+use plume_runtime::grid::Symmetry;
 use plume_tests::{fixtures_dir, load_json};
 use plume_trainer::eval::{EvalConfig, Mode, Precision, evaluate};
 use plume_trainer::io::policy_file::{
-    read_low_rank_alpha_vectors, write_low_rank_alpha_vectors_i8,
+    read_low_rank_alpha_vectors, with_alpha_symmetry, write_low_rank_alpha_vectors_i8,
 };
 
 /// Bundled policy files must stay below this (the limit for the repository).
@@ -52,6 +53,12 @@ fn bundled_alpha_vector_sets_load_and_evaluate_as_recorded() {
             "{name}"
         );
         assert_eq!(set.lookahead(), entry["lookahead"].as_bool().unwrap());
+        // A set closed under the flip says so (`"symmetry": "y-flip"`).
+        assert_eq!(
+            set.symmetry() == Symmetry::YFlip,
+            entry.get("symmetry").map(|s| s.as_str().unwrap()) == Some("y-flip"),
+            "{name}"
+        );
         // A set stored in low rank lists its rank and the numbers it stores.
         assert_eq!(
             set.rank() as u64,
@@ -83,7 +90,7 @@ fn bundled_i8_alpha_vector_copies_are_their_sources_export() {
         let source_bytes = std::fs::read(fixtures_dir().join("policies").join(source)).unwrap();
         let parts = read_low_rank_alpha_vectors(&load(&entry, &source_bytes)).unwrap();
         let case = parse_case(entry["case"].as_str().unwrap()).unwrap().case();
-        let exported = write_low_rank_alpha_vectors_i8(
+        let mut exported = write_low_rank_alpha_vectors_i8(
             &case,
             &parts.actions,
             &parts.basis,
@@ -91,6 +98,11 @@ fn bundled_i8_alpha_vector_copies_are_their_sources_export() {
             parts.lookahead,
         )
         .unwrap();
+        // `plume export i8` keeps the source's group.
+        if parts.symmetry != Symmetry::None {
+            let file = PolicyFile::parse(&exported).unwrap();
+            exported = with_alpha_symmetry(&file, parts.symmetry).unwrap();
+        }
         assert!(exported == bytes, "{name} is not the i8 export of {source}");
         copies += 1;
     }

@@ -5,7 +5,8 @@
 //! 1369-64-64-1, and on `windy-detections` with y-flip averaging 13041-16-16-1 and
 //! 13041-64-64-1 (the windy runs' sizes), each in f32 and i8; alpha-vector sets of 100, 1,000 and 10,000 vectors on
 //! `isotropic-small`, dense and (1,000 and 10,000) in rank 30, and in rank 56 with the bundled
-//! `windy-rare` set's 2,336 vectors, each low-rank set in f32 and i8. Each policy's bytes are also summed as `u64`s (`stream/…`), which is what
+//! `windy-rare` set's 2,494 vectors, each low-rank set in f32 and i8 (the windy-rare ones also
+//! closed under the y-flip, as bundled, `…-yflip`). Each policy's bytes are also summed as `u64`s (`stream/…`), which is what
 //! reading them from memory costs at best; the table printed at the end gives, per policy, the
 //! bytes a decision reads and the ratio decision / stream (1 would be at the memory limit), and
 //! the multiply-adds of a decision and their rate. A network decision applies every weight to
@@ -195,12 +196,29 @@ fn entries() -> Vec<Entry> {
     ] {
         for weights in [WeightType::F32, WeightType::I8] {
             let prefix = if case == rare { "windy-rare-" } else { "" };
+            let bytes = low_rank_file(&case, count, rank, weights);
+            let (read, macs) = (
+                low_rank_read(rows, count, rank, weights),
+                rank * rows + count * rank,
+            );
+            if case == rare {
+                // The bundled set is closed under the y-flip: the same numbers read and
+                // multiplied once for the belief and once for its mirror.
+                let file = PolicyFile::parse(&bytes).unwrap();
+                out.push(Entry {
+                    name: format!("{prefix}alpha-{count}-rank-{rank}-{}-yflip", weights.name()),
+                    case,
+                    bytes: policy_file::with_alpha_symmetry(&file, Symmetry::YFlip).unwrap(),
+                    read: 2 * read,
+                    macs: 2 * macs,
+                });
+            }
             out.push(Entry {
                 name: format!("{prefix}alpha-{count}-rank-{rank}-{}", weights.name()),
                 case,
-                bytes: low_rank_file(&case, count, rank, weights),
-                read: low_rank_read(rows, count, rank, weights),
-                macs: rank * rows + count * rank,
+                bytes,
+                read,
+                macs,
             });
         }
     }
