@@ -186,10 +186,14 @@ fn check_against_direct_evaluation(
     let mut table = vec![0.0; Likelihood::<f64>::table_len(&case)];
     let lik = Likelihood::build(&case, &mut table).unwrap();
     let grid = case.grid();
+    // How often a mirror was the best vector: a symmetric file's test must see it happen.
+    let mut mirrors_chosen = 0;
+    let mut symmetric = false;
     for lookahead in [false, true] {
         let bytes = write(lookahead);
         let file = PolicyFile::load(&bytes, &case).unwrap();
         let copies = file.alpha_vectors().unwrap().symmetry().copies();
+        symmetric = copies == 2;
         // `max_k α_k · b` over the belief's copies: (value, vector, mirrored).
         let direct = |belief: &[f64], agent: Cell| {
             let mut best = (f64::NEG_INFINITY, 0, false);
@@ -225,6 +229,7 @@ fn check_against_direct_evaluation(
             };
             let k = got.vector;
             assert!(close(dot(&vectors[k * len..(k + 1) * len], &b), want, 1e-5));
+            mirrors_chosen += usize::from(got.mirrored);
             let chosen = policy.choose(&belief).unwrap();
             if lookahead {
                 let scores = policy.lookahead_scores(&belief).unwrap();
@@ -261,6 +266,7 @@ fn check_against_direct_evaluation(
             }
         }
     }
+    assert_eq!(symmetric, mirrors_chosen > 0, "{mirrors_chosen} mirrors chosen");
 }
 
 /// The belief flipped `y → ny-1-y` (storage is x-major: each column of `ny` cells reversed).
