@@ -266,7 +266,11 @@ fn check_against_direct_evaluation(
             }
         }
     }
-    assert_eq!(symmetric, mirrors_chosen > 0, "{mirrors_chosen} mirrors chosen");
+    assert_eq!(
+        symmetric,
+        mirrors_chosen > 0,
+        "{mirrors_chosen} mirrors chosen"
+    );
 }
 
 /// The belief flipped `y → ny-1-y` (storage is x-major: each column of `ny` cells reversed).
