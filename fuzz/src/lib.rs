@@ -313,7 +313,10 @@ fn run<T: Real>(file: &PolicyFile<'_>, control: &[u8]) {
                     assert!(best.value.is_finite(), "V = {}", best.value);
                     assert!(best.vector < count);
                     let flips = file.alpha_vectors().map(|set| set.symmetry().copies());
-                    assert!(!best.mirrored || flips == Ok(2), "a mirror in a set without flip");
+                    assert!(
+                        !best.mirrored || flips == Ok(2),
+                        "a mirror in a set without flip"
+                    );
                 }
                 // `lookahead_scores` needs the lookahead scratch (4·H·cells): only call it
                 // when the policy was sized for it (see the README's findings).

@@ -249,7 +249,10 @@ fn main() {
             network(&small, &[], f32w, Symmetry::None, 3),
         ),
         ("alpha_5x5", alpha(&small, 4, false, Symmetry::None, 4)),
-        ("alpha_lookahead_5x5", alpha(&small, 4, true, Symmetry::None, 5)),
+        (
+            "alpha_lookahead_5x5",
+            alpha(&small, 4, true, Symmetry::None, 5),
+        ),
         (
             "low_rank_alpha_5x5",
             low_rank_alpha(&small, 5, 2, false, Symmetry::None, 12),
@@ -267,13 +270,22 @@ fn main() {
             "net_i8_isotropic_small_d4",
             network(&iso, &[6, 4], i8w, Symmetry::D4, 7),
         ),
-        ("alpha_isotropic_small", alpha(&iso, 2, false, Symmetry::None, 8)),
-        ("alpha_lookahead_isotropic_small", alpha(&iso, 2, true, Symmetry::None, 9)),
+        (
+            "alpha_isotropic_small",
+            alpha(&iso, 2, false, Symmetry::None, 8),
+        ),
+        (
+            "alpha_lookahead_isotropic_small",
+            alpha(&iso, 2, true, Symmetry::None, 9),
+        ),
         (
             "net_f32_windy_9x5_yflip",
             network(&windy, &[8], f32w, Symmetry::YFlip, 10),
         ),
-        ("alpha_lookahead_windy_9x5", alpha(&windy, 3, true, Symmetry::None, 11)),
+        (
+            "alpha_lookahead_windy_9x5",
+            alpha(&windy, 3, true, Symmetry::None, 11),
+        ),
         (
             "alpha_yflip_windy_9x5",
             alpha(&windy, 3, false, Symmetry::YFlip, 15),
