@@ -1308,6 +1308,85 @@ fn export_i8_refuses_a_dense_alpha_vector_set_and_quantises_a_low_rank_one() {
     );
 }
 
+/// `plume export symmetric`: an alpha-vector set closed under the y-flip (format version 3,
+/// said by `inspect`), that searches; `--none` gives the original bytes back; an `i8` export
+/// keeps the flip; a network is refused in one line and nothing is written.
+#[test]
+fn export_symmetric_closes_a_set_under_the_flip_and_refuses_a_network() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixture = |name: &str| {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../fixtures/policies")
+            .join(name)
+    };
+    let (flip, back) = (dir.path().join("flip.plume"), dir.path().join("back.plume"));
+    let network = fixture("dqn-isotropic-small-32x2.plume");
+    let refused = plume(&[
+        "export",
+        "symmetric",
+        network.to_str().unwrap(),
+        "--out",
+        flip.to_str().unwrap(),
+    ]);
+    assert!(!refused.status.success());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("not an alpha-vector set"), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(!flip.exists());
+
+    let pruned = fixture("perseus-isotropic-small-90.plume");
+    let (pruned, flip_s, back_s) = (
+        pruned.to_str().unwrap(),
+        flip.to_str().unwrap(),
+        back.to_str().unwrap(),
+    );
+    plume_ok(&["export", "symmetric", pruned, "--out", flip_s]);
+    let inspected = plume_ok(&["inspect", flip_s]);
+    let text = String::from_utf8_lossy(&inspected.stdout);
+    assert!(text.contains("plume policy file v3"), "{text}");
+    assert!(text.contains("closed under the y-flip"), "{text}");
+    let eval = plume_ok(&[
+        "eval",
+        "--case",
+        "isotropic-small",
+        "--policy-file",
+        flip_s,
+        "--baseline-file",
+        pruned,
+        "--episodes",
+        "300",
+        "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_slice(&eval.stdout).unwrap();
+    // 13.44 on 20,000 searches, 0.155 below the set without the flip (README).
+    let mean_t = report["mean_t"].as_f64().unwrap();
+    assert!((12.0..15.5).contains(&mean_t), "{report}");
+    // The mirrors change decisions: the two policies' searches differ.
+    assert!(
+        report["baseline"]["difference"].as_f64().unwrap() != 0.0,
+        "{report}"
+    );
+    plume_ok(&["export", "symmetric", flip_s, "--none", "--out", back_s]);
+    assert_eq!(
+        std::fs::read(&back).unwrap(),
+        std::fs::read(pruned).unwrap()
+    );
+
+    let low_rank = fixture("perseus-isotropic-small-r30.plume");
+    plume_ok(&[
+        "export",
+        "symmetric",
+        low_rank.to_str().unwrap(),
+        "--out",
+        flip_s,
+    ]);
+    plume_ok(&["export", "i8", flip_s, "--out", back_s]);
+    let inspected = plume_ok(&["inspect", back_s]);
+    let text = String::from_utf8_lossy(&inspected.stdout);
+    assert!(text.contains("low-rank-alpha-vectors-i8"), "{text}");
+    assert!(text.contains("closed under the y-flip"), "{text}");
+}
+
 #[test]
 fn api_then_dqn_from_its_network_through_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
