@@ -115,8 +115,8 @@ fn framing_errors_are_typed() {
         FileError::BadMagic
     );
     assert_eq!(
-        PolicyFile::parse(&with(8, 3)).unwrap_err(),
-        FileError::UnsupportedVersion(3)
+        PolicyFile::parse(&with(8, 4)).unwrap_err(),
+        FileError::UnsupportedVersion(4)
     );
     assert_eq!(
         PolicyFile::parse(&with(10, 1)).unwrap_err(),
