@@ -371,11 +371,8 @@ mod before_3 {
 
         fn try_from(new: &super::Header) -> Result<Header, FileError> {
             use super::PolicySpec as New;
-            if new.alpha_symmetry() != Symmetry::None {
-                return Err(FileError::InconsistentShapes(
-                    "a symmetric alpha-vector set needs format version 3",
-                ));
-            }
+            // The layout's own check: these versions hold no group.
+            super::super::layout::check_alpha_symmetry(new.alpha_symmetry(), 2)?;
             let low_rank = |spec: &super::LowRankAlphaSpec| LowRankAlphaSpec {
                 count: spec.count,
                 rank: spec.rank,

@@ -407,7 +407,7 @@ fn network_sections(
 
 /// An alpha-vector set's group: the `y`-flip (a symmetry of every case), from version 3. The
 /// square's other elements move a belief's rows, which the runtime's window layout does not.
-fn check_alpha_symmetry(symmetry: Symmetry, version: u16) -> Result<(), FileError> {
+pub(super) fn check_alpha_symmetry(symmetry: Symmetry, version: u16) -> Result<(), FileError> {
     match symmetry {
         Symmetry::None => Ok(()),
         Symmetry::YFlip if version >= 3 => Ok(()),

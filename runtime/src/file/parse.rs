@@ -332,6 +332,11 @@ impl<'a> PolicyFile<'a> {
         self.layout.version
     }
 
+    /// Where each section of the file lies ([`FileLayout::section`]).
+    pub const fn layout(&self) -> &FileLayout {
+        &self.layout
+    }
+
     /// The validated case the policy was made for.
     pub const fn case(&self) -> &Case {
         &self.case

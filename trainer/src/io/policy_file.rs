@@ -293,13 +293,12 @@ pub fn with_alpha_symmetry(file: &PolicyFile<'_>, symmetry: Symmetry) -> Result<
         PolicySpec::LowRankAlphaVectors(spec) | PolicySpec::LowRankAlphaVectorsI8(spec) => {
             spec.symmetry = symmetry
         }
-        PolicySpec::ValueNetwork(_) | PolicySpec::FeatureNetwork(_) => {
-            bail!("a network, not an alpha-vector set")
-        }
+        PolicySpec::ValueNetwork(_) | PolicySpec::FeatureNetwork(_) => bail!(
+            "a {}, not an alpha-vector set (a network's file says its own averaging)",
+            header.policy.kind_name()
+        ),
     }
-    let bytes = file.bytes();
-    let header_len = u32::from_le_bytes(bytes[12..16].try_into().unwrap_or([0; 4])) as usize;
-    let old = FileLayout::new(file.header(), header_len, file.version())?;
+    let (bytes, old) = (file.bytes(), file.layout());
     // Every section is as long in both files; a version-1 `i8` set has no offsets section,
     // and its copy's offsets stay 0.
     assemble(&header, |section, out| {

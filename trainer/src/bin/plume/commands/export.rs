@@ -99,15 +99,8 @@ pub(crate) fn run_export_symmetric(args: ExportSymmetricArgs) -> Result<()> {
     } else {
         Symmetry::YFlip
     };
-    if file.alpha_vectors().is_err() {
-        bail!(
-            "{}: a {}, not an alpha-vector set (a network's file says its own averaging)",
-            args.file.display(),
-            file.header().policy.kind_name()
-        );
-    }
     let out = policy_file::with_alpha_symmetry(&file, symmetry)
-        .with_context(|| format!("rewriting {}", args.file.display()))?;
+        .with_context(|| format!("{}", args.file.display()))?;
     plume_host::fs::write_atomic(&args.out, &out)?;
     eprintln!(
         "wrote {} ({} bytes, format version {})",
